@@ -1,0 +1,446 @@
+//! The job file: what a user writes to define a task (TOML, see `docs/job-format.md`).
+//!
+//! [`JobFile::load`] reads the text, applies `--set key=value` overrides and
+//! deserializes it into [`JobSpec`], rejecting unknown keys. [`JobFile::compile`]
+//! resolves names and compiles the constraint expressions into a [`Task`].
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+use toml::Spanned;
+
+use crate::task::Task;
+
+/// Why a job file was rejected. Every message says where and what to do.
+#[derive(Debug, Error)]
+pub enum JobError {
+    /// The file could not be read.
+    #[error("{path}: cannot read the job file: {reason}")]
+    Io {
+        /// The path given.
+        path: String,
+        /// The operating system's reason.
+        reason: std::io::Error,
+    },
+    /// The file is malformed or inconsistent at a known place.
+    #[error("{path}:{line}:{column}: {message}")]
+    Invalid {
+        /// The path given.
+        path: String,
+        /// 1-based line.
+        line: usize,
+        /// 1-based column.
+        column: usize,
+        /// What is wrong and how to fix it.
+        message: String,
+    },
+    /// A `--set key=value` override could not be applied.
+    #[error("--set {setting}: {message}")]
+    Override {
+        /// The override as given.
+        setting: String,
+        /// What is wrong.
+        message: String,
+    },
+}
+
+/// The whole job file, as written. Sections for scenes, clusters and schedules join
+/// as the features that read them land; until then they are unknown keys (an error).
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct JobSpec {
+    /// Name and description.
+    pub task: TaskSpec,
+    /// The movable things, in the order states list them.
+    pub entities: Vec<EntitySpec>,
+    /// Where entities can be.
+    pub positions: Vec<PositionSpec>,
+    /// Which positions `adjacent(p, q)` connects.
+    #[serde(default)]
+    pub adjacency: AdjacencySpec,
+    /// The initial state: position name -> entities, bottom to top.
+    pub initial: Spanned<BTreeMap<String, Vec<Spanned<String>>>>,
+    /// State and transition constraints.
+    #[serde(default)]
+    pub constraints: ConstraintsSpec,
+    /// Operation templates.
+    pub operations: Vec<OperationSpec>,
+    /// Planner settings.
+    #[serde(default)]
+    pub plan: PlanSpec,
+    /// Dataset settings.
+    #[serde(default)]
+    pub dataset: DatasetSpec,
+}
+
+/// `[task]`
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct TaskSpec {
+    /// Short name; names output folders.
+    pub name: Spanned<String>,
+    /// Free text.
+    #[serde(default)]
+    pub description: String,
+}
+
+/// `[[entities]]`
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct EntitySpec {
+    /// Identifier used in expressions and state names.
+    pub name: Spanned<String>,
+    /// Words used in language goals (default: the name with `_` as spaces).
+    pub label: Option<String>,
+    /// Attributes readable in expressions as functions: `radius(gray)`.
+    #[serde(default)]
+    pub attrs: BTreeMap<String, Spanned<toml::Value>>,
+}
+
+/// How a position holds its entities.
+#[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+pub enum PositionKind {
+    /// Unordered, like a river bank.
+    Set,
+    /// Ordered bottom to top, like a Hanoi rod or a chess block; only the top moves.
+    Stack,
+}
+
+/// `[[positions]]`
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct PositionSpec {
+    /// Identifier used in expressions and state names.
+    pub name: Spanned<String>,
+    /// Words used in language goals (default: the name with `_` as spaces).
+    pub label: Option<String>,
+    /// `set` or `stack`.
+    pub kind: PositionKind,
+    /// Stacks only: the order is fixed by this entity attribute, largest at the
+    /// bottom (Hanoi), so each assignment of entities gives one state instead of
+    /// one per permutation.
+    pub order_by: Option<Spanned<String>>,
+    /// Attributes readable in expressions: `impassable(b0)`.
+    #[serde(default)]
+    pub attrs: BTreeMap<String, Spanned<toml::Value>>,
+}
+
+/// `[adjacency]`
+#[derive(Clone, Debug, Default, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct AdjacencySpec {
+    /// Pairs of position names.
+    #[serde(default)]
+    pub pairs: Vec<Spanned<(String, String)>>,
+    /// Whether `[a, b]` connects only a to b (default: both ways).
+    #[serde(default)]
+    pub directed: bool,
+}
+
+/// `[constraints]`: named boolean expressions (see `docs/job-format.md`).
+#[derive(Clone, Debug, Default, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct ConstraintsSpec {
+    /// Every state must satisfy all of these.
+    #[serde(default)]
+    pub state: BTreeMap<String, Spanned<String>>,
+    /// Every transition must satisfy all of these, read on its source state with
+    /// `entity`, `from` and `to` bound.
+    #[serde(default)]
+    pub transition: BTreeMap<String, Spanned<String>>,
+}
+
+/// `[[operations]]`: a template expanded over its parameter lists.
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct OperationSpec {
+    /// Name template, e.g. `move_{entity}_to_{to}`; names must come out unique.
+    pub name: Spanned<String>,
+    /// Entities the operation may move (default: all).
+    pub entity: Option<Vec<Spanned<String>>>,
+    /// Source positions; when given, the operation also requires `at(entity) == from`.
+    pub from: Option<Vec<Spanned<String>>>,
+    /// Destination positions (default: all).
+    pub to: Option<Vec<Spanned<String>>>,
+    /// Static filter over the parameters, e.g. `adjacent(from, to)`; cannot read states.
+    pub only: Option<Spanned<String>>,
+    /// Precondition read on the source state.
+    pub requires: Option<Spanned<String>>,
+    /// Language goal template with `{entity}`, `{from}`, `{to}` (filled with labels).
+    pub goal: Spanned<String>,
+}
+
+/// `[plan]`
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PlanSpec {
+    /// Edge expansions the single-path depth-first search may make before falling
+    /// back to shortest paths.
+    pub search_steps: u64,
+    /// Candidate states the enumeration may visit before giving up.
+    pub max_candidates: u64,
+}
+
+impl Default for PlanSpec {
+    fn default() -> Self {
+        PlanSpec {
+            search_steps: 2_000_000,
+            max_candidates: 200_000_000,
+        }
+    }
+}
+
+/// `[dataset]`
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DatasetSpec {
+    /// Demonstrations recorded per transition.
+    pub demos_per_transition: u32,
+    /// First seed; seed `k` of a build is `seed + k`.
+    pub seed: u64,
+}
+
+impl Default for DatasetSpec {
+    fn default() -> Self {
+        DatasetSpec {
+            demos_per_transition: 10,
+            seed: 0,
+        }
+    }
+}
+
+/// A loaded job file: its effective text (after overrides) and its model.
+#[derive(Clone, Debug)]
+pub struct JobFile {
+    /// Where it came from, as given (used in messages).
+    pub path: PathBuf,
+    /// The effective text, after `--set` overrides.
+    pub text: String,
+    /// The deserialized model.
+    pub spec: JobSpec,
+}
+
+impl JobFile {
+    /// Reads `path` and applies `overrides` (`key.path=value`, TOML values; bare
+    /// words are taken as strings).
+    pub fn load(path: &Path, overrides: &[String]) -> Result<JobFile, JobError> {
+        let text = std::fs::read_to_string(path).map_err(|reason| JobError::Io {
+            path: path.display().to_string(),
+            reason,
+        })?;
+        JobFile::parse(path, &text, overrides)
+    }
+
+    /// Like [`JobFile::load`], for text already in memory; `path` names it in messages.
+    pub fn parse(path: &Path, text: &str, overrides: &[String]) -> Result<JobFile, JobError> {
+        let text = if overrides.is_empty() {
+            text.to_string()
+        } else {
+            apply_overrides(path, text, overrides)?
+        };
+        let spec: JobSpec = toml::from_str(&text).map_err(|e| {
+            let offset = e.span().map_or(0, |s| s.start);
+            invalid(path, &text, offset, e.message().to_string())
+        })?;
+        Ok(JobFile {
+            path: path.to_path_buf(),
+            text,
+            spec,
+        })
+    }
+
+    /// Resolves names, checks types and the initial state, and compiles the task.
+    pub fn compile(&self) -> Result<Task, JobError> {
+        Task::compile(self)
+    }
+
+    /// An error at byte `offset` of the effective text.
+    pub fn error_at(&self, offset: usize, message: impl Into<String>) -> JobError {
+        invalid(&self.path, &self.text, offset, message.into())
+    }
+}
+
+fn invalid(path: &Path, text: &str, offset: usize, message: String) -> JobError {
+    let (line, column) = line_column(text, offset);
+    JobError::Invalid {
+        path: path.display().to_string(),
+        line,
+        column,
+        message,
+    }
+}
+
+/// 1-based line and column (in characters) of byte `offset`.
+fn line_column(text: &str, offset: usize) -> (usize, usize) {
+    let offset = offset.min(text.len());
+    let before = text.get(..offset).unwrap_or(text);
+    let line = before.matches('\n').count() + 1;
+    let line_start = before.rfind('\n').map_or(0, |i| i + 1);
+    let column = before[line_start..].chars().count() + 1;
+    (line, column)
+}
+
+/// Applies `key.path=value` edits with toml_edit, which keeps the layout of the
+/// rest of the file, so locations in later messages still match the file.
+fn apply_overrides(path: &Path, text: &str, overrides: &[String]) -> Result<String, JobError> {
+    let mut doc: toml_edit::DocumentMut = text.parse().map_err(|e: toml_edit::TomlError| {
+        let offset = e.span().map_or(0, |s| s.start);
+        invalid(path, text, offset, e.message().to_string())
+    })?;
+    for setting in overrides {
+        let fail = |message: String| JobError::Override {
+            setting: setting.clone(),
+            message,
+        };
+        let (key, raw) = setting.split_once('=').ok_or_else(|| {
+            fail("expected key=value, e.g. dataset.demos_per_transition=2".into())
+        })?;
+        // A TOML value (`2`, `true`, `"text"`, `[1, 2]`); anything else is a bare string.
+        let value: toml_edit::Value = raw
+            .trim()
+            .parse()
+            .unwrap_or_else(|_| toml_edit::Value::from(raw.trim()));
+        let parts: Vec<&str> = key.trim().split('.').collect();
+        if parts.iter().any(|p| p.is_empty()) {
+            return Err(fail("the key has an empty part".into()));
+        }
+        set_in_table(doc.as_table_mut(), &parts, value).map_err(fail)?;
+    }
+    Ok(doc.to_string())
+}
+
+/// Sets `parts` (a dotted path) inside `table`, creating missing tables;
+/// a number after an array of tables selects one of its tables.
+fn set_in_table(
+    table: &mut dyn toml_edit::TableLike,
+    parts: &[&str],
+    value: toml_edit::Value,
+) -> Result<(), String> {
+    let Some((first, rest)) = parts.split_first() else {
+        return Err("empty key".into());
+    };
+    if rest.is_empty() {
+        if matches!(table.get(first), Some(i) if i.is_table_like() || i.is_array_of_tables()) {
+            return Err(format!("`{first}` is a table; set one of its keys instead"));
+        }
+        table.insert(first, toml_edit::Item::Value(value));
+        return Ok(());
+    }
+    if table.get(first).is_none() {
+        table.insert(first, toml_edit::Item::Table(toml_edit::Table::new()));
+    }
+    match table.get_mut(first) {
+        Some(toml_edit::Item::ArrayOfTables(array)) => {
+            let (index, rest) = rest.split_first().unwrap_or((&"", &[]));
+            let index: usize = index
+                .parse()
+                .map_err(|_| format!("`{first}` is an array of tables: follow it with an index"))?;
+            let len = array.len();
+            let entry = array.get_mut(index).ok_or_else(|| {
+                format!("`{first}.{index}` is out of range (the array has {len})")
+            })?;
+            set_in_table(entry, rest, value)
+        }
+        Some(item) => match item.as_table_like_mut() {
+            Some(child) => set_in_table(child, rest, value),
+            None => Err(format!("`{first}` is not a table")),
+        },
+        None => Err(format!("cannot create `{first}`")),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const MINI: &str = r#"
+[task]
+name = "mini"
+
+[[entities]]
+name = "a"
+
+[[positions]]
+name = "p"
+kind = "set"
+
+[[positions]]
+name = "q"
+kind = "set"
+
+[initial]
+p = ["a"]
+
+[[operations]]
+name = "move_{entity}_to_{to}"
+goal = "move the {entity} to {to}"
+"#;
+
+    fn parse(text: &str, overrides: &[&str]) -> Result<JobFile, JobError> {
+        let overrides: Vec<String> = overrides.iter().map(|s| s.to_string()).collect();
+        JobFile::parse(Path::new("mini.toml"), text, &overrides)
+    }
+
+    #[test]
+    fn overrides_set_values_and_create_tables() {
+        let job = parse(
+            MINI,
+            &["dataset.demos_per_transition=2", "task.description=hello"],
+        )
+        .expect("parses");
+        assert_eq!(job.spec.dataset.demos_per_transition, 2);
+        assert_eq!(job.spec.task.description, "hello");
+        let job = parse(
+            MINI,
+            &["operations.0.goal=\"go {to}\"", "plan.search_steps=5"],
+        )
+        .expect("parses");
+        assert_eq!(job.spec.operations[0].goal.get_ref(), "go {to}");
+        assert_eq!(job.spec.plan.search_steps, 5);
+    }
+
+    #[test]
+    fn bad_overrides_are_named() {
+        let e = parse(MINI, &["dataset.demos_per_transition"]).expect_err("no =");
+        assert!(
+            e.to_string()
+                .starts_with("--set dataset.demos_per_transition:"),
+            "{e}"
+        );
+        let e = parse(MINI, &["task.name.x=1"]).expect_err("not a table");
+        assert!(e.to_string().contains("not a table"), "{e}");
+        let e = parse(MINI, &["operations.7.goal=x"]).expect_err("out of range");
+        assert!(e.to_string().contains("out of range"), "{e}");
+        let e = parse(MINI, &["dataset.demos_per_transition=many"]).expect_err("type");
+        assert!(e.to_string().contains("invalid type"), "{e}");
+    }
+
+    #[test]
+    fn malformed_toml_and_unknown_keys_have_locations() {
+        let e = parse("[task]\nname = = \"x\"\n", &[]).expect_err("malformed");
+        let JobError::Invalid { line, column, .. } = e else {
+            panic!("{e}")
+        };
+        assert_eq!((line, column), (2, 8));
+        let text = MINI.replace(
+            "kind = \"set\"\n\n[initial]",
+            "kind = \"set\"\ncolour = 1\n\n[initial]",
+        );
+        let e = parse(&text, &[]).expect_err("unknown key");
+        let msg = e.to_string();
+        assert!(
+            msg.starts_with("mini.toml:15:1:") && msg.contains("unknown field `colour`"),
+            "{msg}"
+        );
+    }
+
+    #[test]
+    fn line_column_counts_characters() {
+        assert_eq!(line_column("ab\ncdé f", 0), (1, 1));
+        assert_eq!(line_column("ab\ncdé f", 3), (2, 1));
+        assert_eq!(line_column("ab\ncdé f", "ab\ncdé ".len()), (2, 5));
+    }
+}

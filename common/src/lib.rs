@@ -1,0 +1,16 @@
+//! leap's shared vocabulary: the job-file model, the constraint language, the SMSL
+//! planner and its coverage paths, and id types. Its only I/O is reading files.
+//!
+//! ```
+//! use leap_common::{job::JobFile, smsl};
+//! let job = JobFile::load("../jobs/hanoi.toml".as_ref(), &[]).unwrap();
+//! let machine = smsl::plan(&job.compile().unwrap()).unwrap();
+//! assert_eq!((machine.states.len(), machine.transitions.len()), (27, 78));
+//! ```
+
+pub mod coverage;
+pub mod expr;
+pub mod ids;
+pub mod job;
+pub mod smsl;
+pub mod task;

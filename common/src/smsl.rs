@@ -1,0 +1,485 @@
+//! The SMSL planner: the paper's indirect generation, as code.
+//!
+//! 1. Enumerate candidate states as the Cartesian product of entity positions (and,
+//!    for free stacks, their orders), streaming: only states that pass the state
+//!    constraints are kept.
+//! 2. For every state and operation, check the operation's precondition and the
+//!    transition constraints, apply it, and keep the transition if the resulting
+//!    state is valid.
+//! 3. Plan coverage paths from the initial state ([`crate::coverage`]).
+//!
+//! [`Smsl`] is the serialisable result (`coordinator plan --out smsl.json`).
+
+use rustc_hash::FxHashMap;
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+use crate::coverage::{self, Coverage};
+use crate::expr::{Bindings, EvalError};
+use crate::ids::{OperationId, StateId, TransitionId};
+use crate::task::{Layout, Occupancy, Task, sort_stack};
+
+/// Why planning failed.
+#[derive(Debug, Error)]
+pub enum PlanError {
+    /// A constraint could not be evaluated on some state.
+    #[error("{constraint} ({location}) fails on state {state}: {source}")]
+    Eval {
+        /// Which constraint.
+        constraint: String,
+        /// Where it is written.
+        location: String,
+        /// The readable state name.
+        state: String,
+        /// Why.
+        source: EvalError,
+    },
+    /// The candidate space is larger than `[plan] max_candidates`.
+    #[error(
+        "more than {limit} candidate states (plan.max_candidates); raise it with --set plan.max_candidates=N or fix the order of stacks with `order_by`"
+    )]
+    TooManyCandidates {
+        /// The limit.
+        limit: u64,
+    },
+    /// No state passed the constraints (cannot happen for a compiled task, whose
+    /// initial state is checked; kept for tasks built in code).
+    #[error("the task has no states: every candidate violates a state constraint")]
+    NoStates,
+}
+
+/// A state of the machine.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq, Eq)]
+pub struct SmslState {
+    /// Dense id, in enumeration order.
+    pub id: StateId,
+    /// Readable name, e.g. `blue[] red[] brown[green,yellow,gray]`.
+    pub name: String,
+    /// Per position (in the order of [`Smsl::positions`]), entities bottom to top.
+    pub placement: Vec<Vec<String>>,
+}
+
+/// An operation of the machine.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq, Eq)]
+pub struct SmslOperation {
+    /// Dense id, in template order.
+    pub id: OperationId,
+    /// Unique name.
+    pub name: String,
+    /// The moved entity.
+    pub entity: String,
+    /// The required source position, if fixed.
+    pub from: Option<String>,
+    /// The destination.
+    pub to: String,
+}
+
+/// A valid transition `from --operation--> to` with its language goal.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq, Eq)]
+pub struct SmslTransition {
+    /// Dense id, ordered by source state then operation.
+    pub id: TransitionId,
+    /// Source state.
+    pub from: StateId,
+    /// The operation.
+    pub operation: OperationId,
+    /// Resulting state.
+    pub to: StateId,
+    /// The language goal, e.g. "move the gray ring to the blue stand".
+    pub goal: String,
+}
+
+/// The serialised state machine (SMSL as JSON).
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct Smsl {
+    /// Format version of this JSON.
+    pub smsl_version: u32,
+    /// Task name.
+    pub task: String,
+    /// Task description.
+    pub description: String,
+    /// Entity names, in the order of a state tuple.
+    pub entities: Vec<String>,
+    /// Position names.
+    pub positions: Vec<String>,
+    /// The initial state.
+    pub initial_state: StateId,
+    /// All valid states.
+    pub states: Vec<SmslState>,
+    /// All operations.
+    pub operations: Vec<SmslOperation>,
+    /// All valid transitions.
+    pub transitions: Vec<SmslTransition>,
+    /// Coverage paths from the initial state.
+    pub coverage: Coverage,
+}
+
+/// The current SMSL JSON format version.
+pub const SMSL_VERSION: u32 = 1;
+
+impl Smsl {
+    /// Number of transitions along all coverage paths.
+    pub fn path_steps(&self) -> usize {
+        self.coverage
+            .paths
+            .iter()
+            .map(|p| p.transitions.len())
+            .sum()
+    }
+}
+
+/// Valid states in compact form: per state, the position then the level of every entity.
+struct StateTable {
+    entities: usize,
+    data: Vec<u8>,
+    index: FxHashMap<Box<[u8]>, u32>,
+}
+
+impl StateTable {
+    fn len(&self) -> usize {
+        self.data.len() / (2 * self.entities)
+    }
+    fn get(&self, id: usize) -> (&[u8], &[u8]) {
+        let row = &self.data[id * 2 * self.entities..(id + 1) * 2 * self.entities];
+        row.split_at(self.entities)
+    }
+    fn push(&mut self, key: &[u8]) {
+        let id = self.len() as u32;
+        self.data.extend_from_slice(key);
+        self.index.insert(key.into(), id);
+    }
+}
+
+/// Plans the task: states, transitions and coverage paths.
+pub fn plan(task: &Task) -> Result<Smsl, PlanError> {
+    let table = enumerate_states(task)?;
+    if table.len() == 0 {
+        return Err(PlanError::NoStates);
+    }
+    let (initial_pos, initial_level) = task.encode(&task.initial);
+    let initial_key: Vec<u8> = [initial_pos, initial_level].concat();
+    // The compiled task checked the initial state against the constraints.
+    let initial = *table
+        .index
+        .get(initial_key.as_slice())
+        .ok_or(PlanError::NoStates)?;
+
+    let edges = transitions(task, &table)?;
+    let mut successors: Vec<Vec<(u32, u32)>> = vec![Vec::new(); table.len()];
+    for (t, &(from, _, to)) in edges.iter().enumerate() {
+        successors[from as usize].push((to, t as u32));
+    }
+    let coverage = coverage::plan(&successors, initial, task.plan.search_steps);
+
+    let states = (0..table.len())
+        .map(|id| {
+            let (pos, level) = table.get(id);
+            let stacks = stacks_of(task, pos, level);
+            SmslState {
+                id: StateId(id as u32),
+                name: state_name(task, &stacks),
+                placement: stacks
+                    .iter()
+                    .map(|s| {
+                        s.iter()
+                            .map(|&e| task.entities[usize::from(e)].name.clone())
+                            .collect()
+                    })
+                    .collect(),
+            }
+        })
+        .collect();
+    let transitions = edges
+        .iter()
+        .enumerate()
+        .map(|(t, &(from, op, to))| {
+            let operation = &task.operations[op as usize];
+            let (pos, _) = table.get(from as usize);
+            let source = pos[usize::from(operation.entity)];
+            let goal = operation
+                .goal
+                .replace("{from}", &task.positions[usize::from(source)].named.label);
+            SmslTransition {
+                id: TransitionId(t as u32),
+                from: StateId(from),
+                operation: OperationId(op),
+                to: StateId(to),
+                goal,
+            }
+        })
+        .collect();
+    Ok(Smsl {
+        smsl_version: SMSL_VERSION,
+        task: task.name.clone(),
+        description: task.description.clone(),
+        entities: task.entities.iter().map(|e| e.name.clone()).collect(),
+        positions: task
+            .positions
+            .iter()
+            .map(|p| p.named.name.clone())
+            .collect(),
+        initial_state: StateId(initial),
+        states,
+        operations: task
+            .operations
+            .iter()
+            .enumerate()
+            .map(|(i, o)| SmslOperation {
+                id: OperationId(i as u32),
+                name: o.name.clone(),
+                entity: task.entities[usize::from(o.entity)].name.clone(),
+                from: o
+                    .from
+                    .map(|f| task.positions[usize::from(f)].named.name.clone()),
+                to: task.positions[usize::from(o.to)].named.name.clone(),
+            })
+            .collect(),
+        transitions,
+        coverage,
+    })
+}
+
+/// Per position, entities bottom to top.
+fn stacks_of(task: &Task, pos: &[u8], level: &[u8]) -> Vec<Vec<u8>> {
+    let mut stacks: Vec<Vec<u8>> = vec![Vec::new(); task.positions.len()];
+    for (e, &p) in pos.iter().enumerate() {
+        stacks[usize::from(p)].push(e as u8);
+    }
+    for s in &mut stacks {
+        s.sort_by_key(|&e| (level[usize::from(e)], e));
+    }
+    stacks
+}
+
+/// `red_land{human,sheep} boat{} green_land{wolf,grass}`; stacks use `[bottom,...,top]`.
+pub fn state_name(task: &Task, stacks: &[Vec<u8>]) -> String {
+    let mut name = String::new();
+    for (p, stack) in stacks.iter().enumerate() {
+        if p > 0 {
+            name.push(' ');
+        }
+        let (open, close) = if task.positions[p].layout == Layout::Set {
+            ('{', '}')
+        } else {
+            ('[', ']')
+        };
+        name.push_str(&task.positions[p].named.name);
+        name.push(open);
+        for (i, &e) in stack.iter().enumerate() {
+            if i > 0 {
+                name.push(',');
+            }
+            name.push_str(&task.entities[usize::from(e)].name);
+        }
+        name.push(close);
+    }
+    name
+}
+
+fn eval_error(
+    task: &Task,
+    c: &crate::task::Constraint,
+    pos: &[u8],
+    level: &[u8],
+    source: EvalError,
+) -> PlanError {
+    PlanError::Eval {
+        constraint: c.name.clone(),
+        location: c.location.clone(),
+        state: state_name(task, &stacks_of(task, pos, level)),
+        source,
+    }
+}
+
+/// Streams the Cartesian product of positions (and free-stack orders) and keeps
+/// the candidates that satisfy every state constraint.
+fn enumerate_states(task: &Task) -> Result<StateTable, PlanError> {
+    let n_e = task.entities.len();
+    let n_p = task.positions.len();
+    let mut table = StateTable {
+        entities: n_e,
+        data: Vec::new(),
+        index: FxHashMap::default(),
+    };
+    let mut pos = vec![0u8; n_e];
+    let mut level = vec![0u8; n_e];
+    let mut occupancy = Occupancy::new(n_p);
+    let mut key = vec![0u8; 2 * n_e];
+    let mut stacks: Vec<Vec<u8>> = vec![Vec::new(); n_p];
+    let mut candidates: u64 = 0;
+    let limit = task.plan.max_candidates;
+
+    loop {
+        // Group the assignment into stacks in canonical order.
+        for s in &mut stacks {
+            s.clear();
+        }
+        for (e, &p) in pos.iter().enumerate() {
+            stacks[usize::from(p)].push(e as u8);
+        }
+        for (p, s) in stacks.iter_mut().enumerate() {
+            if let Layout::SortedStack(attr) = task.positions[p].layout {
+                sort_stack(s, &task.vocabulary.entity_attrs[attr]);
+            }
+        }
+        // Every order of every free stack (lexicographic permutations, nested).
+        let free: Vec<usize> = (0..n_p)
+            .filter(|&p| task.positions[p].layout == Layout::Stack && stacks[p].len() > 1)
+            .collect();
+        loop {
+            candidates += 1;
+            if candidates > limit {
+                return Err(PlanError::TooManyCandidates { limit });
+            }
+            for (p, s) in stacks.iter().enumerate() {
+                let ordered = task.positions[p].layout != Layout::Set;
+                for (l, &e) in s.iter().enumerate() {
+                    level[usize::from(e)] = if ordered { l as u8 } else { 0 };
+                }
+            }
+            occupancy.fill(&pos, &level);
+            let mut valid = true;
+            for c in &task.state_constraints {
+                let env = occupancy.env(task, &pos, &level, None);
+                if !c
+                    .expr
+                    .holds(&env)
+                    .map_err(|e| eval_error(task, c, &pos, &level, e))?
+                {
+                    valid = false;
+                    break;
+                }
+            }
+            if valid {
+                key[..n_e].copy_from_slice(&pos);
+                key[n_e..].copy_from_slice(&level);
+                table.push(&key);
+            }
+            // Advance the innermost free stack; carry into the next one.
+            let mut advanced = false;
+            for &p in free.iter().rev() {
+                if next_permutation(&mut stacks[p]) {
+                    advanced = true;
+                    break;
+                }
+                // next_permutation wrapped it back to sorted order: carry.
+            }
+            if !advanced {
+                break;
+            }
+        }
+        // Advance the mixed-radix assignment (entity 0 is the most significant digit).
+        let mut e = n_e;
+        loop {
+            if e == 0 {
+                return Ok(table);
+            }
+            e -= 1;
+            pos[e] += 1;
+            if usize::from(pos[e]) < n_p {
+                break;
+            }
+            pos[e] = 0;
+        }
+    }
+}
+
+/// Rearranges into the next lexicographic permutation; returns false (and sorts
+/// ascending) after the last one.
+fn next_permutation(s: &mut [u8]) -> bool {
+    let Some(i) = s.windows(2).rposition(|w| w[0] < w[1]) else {
+        s.reverse();
+        return false;
+    };
+    let j = s.iter().rposition(|&x| x > s[i]).unwrap_or(i + 1);
+    s.swap(i, j);
+    s[i + 1..].reverse();
+    true
+}
+
+/// All valid transitions as (from, operation, to), ordered by source then operation.
+fn transitions(task: &Task, table: &StateTable) -> Result<Vec<(u32, u32, u32)>, PlanError> {
+    let n_e = task.entities.len();
+    let mut out = Vec::new();
+    let mut occupancy = Occupancy::new(task.positions.len());
+    let mut next = vec![0u8; 2 * n_e];
+    let mut stack: Vec<u8> = Vec::new();
+    for s in 0..table.len() {
+        let (pos, level) = table.get(s);
+        occupancy.fill(pos, level);
+        'ops: for (o, op) in task.operations.iter().enumerate() {
+            let e = usize::from(op.entity);
+            let from = pos[e];
+            if op.from.is_some_and(|f| f != from) || op.to == from {
+                continue;
+            }
+            // Only the top of a stack can be picked.
+            if task.positions[usize::from(from)].layout != Layout::Set
+                && usize::from(occupancy.top[usize::from(from)]) != e
+            {
+                continue;
+            }
+            let bindings = Some(Bindings {
+                entity: u16::from(op.entity),
+                from: u16::from(from),
+                to: u16::from(op.to),
+            });
+            let env = occupancy.env(task, pos, level, bindings);
+            let checks = op
+                .requires
+                .iter()
+                .map(|c| c.as_ref())
+                .chain(&task.transition_constraints);
+            for c in checks {
+                if !c
+                    .expr
+                    .holds(&env)
+                    .map_err(|err| eval_error(task, c, pos, level, err))?
+                {
+                    continue 'ops;
+                }
+            }
+            // Apply: move the entity onto the destination.
+            next[..n_e].copy_from_slice(pos);
+            next[n_e..].copy_from_slice(level);
+            next[e] = op.to;
+            let to = usize::from(op.to);
+            match task.positions[to].layout {
+                Layout::Set => next[n_e + e] = 0,
+                Layout::Stack => next[n_e + e] = occupancy.count[to],
+                Layout::SortedStack(attr) => {
+                    stack.clear();
+                    stack.extend(
+                        (0..n_e)
+                            .filter(|&x| usize::from(next[x]) == to)
+                            .map(|x| x as u8),
+                    );
+                    sort_stack(&mut stack, &task.vocabulary.entity_attrs[attr]);
+                    for (l, &x) in stack.iter().enumerate() {
+                        next[n_e + usize::from(x)] = l as u8;
+                    }
+                }
+            }
+            if let Some(&target) = table.index.get(next.as_slice()) {
+                out.push((s as u32, o as u32, target));
+            }
+        }
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn permutations_cycle() {
+        let mut s = [0u8, 1, 2];
+        let mut seen = vec![s];
+        while next_permutation(&mut s) {
+            seen.push(s);
+        }
+        assert_eq!(seen.len(), 6);
+        assert_eq!(s, [0, 1, 2]);
+    }
+}

@@ -1,0 +1,750 @@
+//! The compiled task: names resolved to indices, expressions type-checked,
+//! operation templates expanded. Everything the planner needs, nothing it must parse.
+
+use std::sync::Arc;
+
+use crate::expr::{
+    Attribute, Bindings, Env, Expr, ExprError, Scope, StateView, Ty, Value, Vocabulary,
+};
+use crate::job::{JobError, JobFile, PlanSpec, PositionKind};
+
+/// Hard limit on entities and positions: states store indices as bytes.
+pub const MAX_NAMES: usize = 254;
+
+/// An entity or position with its goal-text label.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Named {
+    /// Identifier.
+    pub name: String,
+    /// Words for language goals.
+    pub label: String,
+}
+
+/// How a position orders its entities.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Layout {
+    /// Unordered.
+    Set,
+    /// Ordered, any order.
+    Stack,
+    /// Ordered by an entity attribute (index into `Vocabulary::entity_attrs`),
+    /// largest at the bottom; ties keep declaration order.
+    SortedStack(usize),
+}
+
+/// A position of the task.
+#[derive(Clone, Debug)]
+pub struct Position {
+    /// Name and label.
+    pub named: Named,
+    /// Set or stack.
+    pub layout: Layout,
+}
+
+/// A named boolean constraint and where it was written.
+#[derive(Clone, Debug)]
+pub struct Constraint {
+    /// Its key in the job file.
+    pub name: String,
+    /// The compiled expression.
+    pub expr: Expr,
+    /// `file:line:column`, for messages.
+    pub location: String,
+}
+
+/// One concrete operation: move `entity` to `to` (from `from`, when fixed).
+#[derive(Clone, Debug)]
+pub struct Operation {
+    /// Unique name, from the template.
+    pub name: String,
+    /// The moved entity.
+    pub entity: u8,
+    /// The required source position, if the template fixes one.
+    pub from: Option<u8>,
+    /// The destination.
+    pub to: u8,
+    /// Precondition on the source state.
+    pub requires: Option<Arc<Constraint>>,
+    /// Goal template; `{from}` is filled per transition.
+    pub goal: String,
+}
+
+/// A task ready for planning.
+#[derive(Clone, Debug)]
+pub struct Task {
+    /// `[task] name`.
+    pub name: String,
+    /// `[task] description`.
+    pub description: String,
+    /// Entities in declaration order.
+    pub entities: Vec<Named>,
+    /// Positions in declaration order.
+    pub positions: Vec<Position>,
+    /// What expressions read.
+    pub vocabulary: Vocabulary,
+    /// The initial state: per position, entities bottom to top.
+    pub initial: Vec<Vec<u8>>,
+    /// Every state satisfies these.
+    pub state_constraints: Vec<Constraint>,
+    /// Every transition satisfies these.
+    pub transition_constraints: Vec<Constraint>,
+    /// All operations, template by template.
+    pub operations: Vec<Operation>,
+    /// Planner settings.
+    pub plan: PlanSpec,
+}
+
+const STATE_SCOPE: Scope = Scope {
+    reads_state: true,
+    binds_operation: false,
+};
+const OPERATION_SCOPE: Scope = Scope {
+    reads_state: true,
+    binds_operation: true,
+};
+const STATIC_SCOPE: Scope = Scope {
+    reads_state: false,
+    binds_operation: true,
+};
+
+fn label_of(name: &str, label: &Option<String>) -> String {
+    label.clone().unwrap_or_else(|| name.replace('_', " "))
+}
+
+impl Task {
+    /// Compiles a loaded job file; see [`JobFile::compile`].
+    pub fn compile(job: &JobFile) -> Result<Task, JobError> {
+        let spec = &job.spec;
+        let at = |span: std::ops::Range<usize>, msg: String| job.error_at(span.start, msg);
+        let location = |span: std::ops::Range<usize>| -> String {
+            match job.error_at(span.start, "") {
+                JobError::Invalid {
+                    path, line, column, ..
+                } => format!("{path}:{line}:{column}"),
+                other => other.to_string(),
+            }
+        };
+
+        if spec.entities.is_empty() || spec.positions.is_empty() {
+            return Err(at(
+                spec.task.name.span(),
+                "the task has no states: declare at least one [[entities]] and one [[positions]]"
+                    .into(),
+            ));
+        }
+        if spec.entities.len() > MAX_NAMES || spec.positions.len() > MAX_NAMES {
+            return Err(at(
+                spec.task.name.span(),
+                format!("at most {MAX_NAMES} entities and {MAX_NAMES} positions are supported"),
+            ));
+        }
+
+        // Names: unique, identifier-shaped, not reserved.
+        let mut seen: Vec<&str> = Vec::new();
+        let all_names = spec
+            .entities
+            .iter()
+            .map(|e| &e.name)
+            .chain(spec.positions.iter().map(|p| &p.name));
+        for name in all_names {
+            let n = name.get_ref().as_str();
+            let ok = n.chars().next().is_some_and(|c| c.is_ascii_alphabetic())
+                && n.chars().all(|c| c.is_ascii_alphanumeric() || c == '_');
+            if !ok {
+                return Err(at(
+                    name.span(),
+                    format!(
+                        "`{n}` is not a valid name: use letters, digits and `_`, starting with a letter"
+                    ),
+                ));
+            }
+            if RESERVED.contains(&n) {
+                return Err(at(
+                    name.span(),
+                    format!("`{n}` is reserved in expressions; pick another name"),
+                ));
+            }
+            if seen.contains(&n) {
+                return Err(at(
+                    name.span(),
+                    format!(
+                        "`{n}` is declared twice (entity and position names share one namespace)"
+                    ),
+                ));
+            }
+            seen.push(n);
+        }
+
+        let entity_names: Vec<String> = spec
+            .entities
+            .iter()
+            .map(|e| e.name.get_ref().clone())
+            .collect();
+        let position_names: Vec<String> = spec
+            .positions
+            .iter()
+            .map(|p| p.name.get_ref().clone())
+            .collect();
+        let entity_index = |name: &toml::Spanned<String>| -> Result<u8, JobError> {
+            entity_names
+                .iter()
+                .position(|n| n == name.get_ref())
+                .map(|i| i as u8)
+                .ok_or_else(|| {
+                    at(
+                        name.span(),
+                        format!(
+                            "unknown entity `{}`; entities: {}",
+                            name.get_ref(),
+                            entity_names.join(", ")
+                        ),
+                    )
+                })
+        };
+        let position_index = |name: &toml::Spanned<String>| -> Result<u8, JobError> {
+            position_names
+                .iter()
+                .position(|n| n == name.get_ref())
+                .map(|i| i as u8)
+                .ok_or_else(|| {
+                    at(
+                        name.span(),
+                        format!(
+                            "unknown position `{}`; positions: {}",
+                            name.get_ref(),
+                            position_names.join(", ")
+                        ),
+                    )
+                })
+        };
+
+        let entity_attrs = attributes(job, spec.entities.iter().map(|e| (&e.name, &e.attrs)))?;
+        let position_attrs = attributes(job, spec.positions.iter().map(|p| (&p.name, &p.attrs)))?;
+        for a in &entity_attrs {
+            if position_attrs.iter().any(|b| b.name == a.name) {
+                return Err(at(
+                    spec.task.name.span(),
+                    format!(
+                        "attribute `{}` is declared on entities and on positions; rename one",
+                        a.name
+                    ),
+                ));
+            }
+        }
+
+        let n = position_names.len();
+        let mut adjacent = vec![false; n * n];
+        for pair in &spec.adjacency.pairs {
+            let (a, b) = pair.get_ref();
+            let lookup = |name: &String| {
+                position_names
+                    .iter()
+                    .position(|p| p == name)
+                    .ok_or_else(|| {
+                        at(
+                            pair.span(),
+                            format!(
+                                "adjacency names unknown position `{name}`; positions: {}",
+                                position_names.join(", ")
+                            ),
+                        )
+                    })
+            };
+            let (a, b) = (lookup(a)?, lookup(b)?);
+            adjacent[a * n + b] = true;
+            if !spec.adjacency.directed {
+                adjacent[b * n + a] = true;
+            }
+        }
+
+        let vocabulary = Vocabulary {
+            entities: entity_names.clone(),
+            positions: position_names.clone(),
+            adjacent,
+            entity_attrs,
+            position_attrs,
+        };
+
+        let mut positions = Vec::with_capacity(n);
+        for p in &spec.positions {
+            let layout = match (p.kind, &p.order_by) {
+                (PositionKind::Set, None) => Layout::Set,
+                (PositionKind::Stack, None) => Layout::Stack,
+                (PositionKind::Set, Some(by)) => {
+                    return Err(at(by.span(), "`order_by` applies to stacks only".into()));
+                }
+                (PositionKind::Stack, Some(by)) => {
+                    let i = vocabulary
+                        .entity_attrs
+                        .iter()
+                        .position(|a| a.name == *by.get_ref())
+                        .ok_or_else(|| {
+                            at(
+                                by.span(),
+                                format!(
+                                    "`order_by` names `{}`, which is not an entity attribute",
+                                    by.get_ref()
+                                ),
+                            )
+                        })?;
+                    if !matches!(vocabulary.entity_attrs[i].ty, Ty::Int | Ty::Float) {
+                        return Err(at(
+                            by.span(),
+                            format!(
+                                "`order_by` needs a numeric attribute; `{}` is not",
+                                by.get_ref()
+                            ),
+                        ));
+                    }
+                    Layout::SortedStack(i)
+                }
+            };
+            positions.push(Position {
+                named: Named {
+                    name: p.name.get_ref().clone(),
+                    label: label_of(p.name.get_ref(), &p.label),
+                },
+                layout,
+            });
+        }
+
+        // Initial state: every entity exactly once, stacks consistent with their order.
+        let mut initial: Vec<Vec<u8>> = vec![Vec::new(); n];
+        let mut placed = vec![false; entity_names.len()];
+        let initial_span = spec.initial.span();
+        for (position, entities) in spec.initial.get_ref() {
+            let p = position_names
+                .iter()
+                .position(|x| x == position)
+                .ok_or_else(|| {
+                    at(
+                        initial_span.clone(),
+                        format!(
+                            "[initial] names unknown position `{position}`; positions: {}",
+                            position_names.join(", ")
+                        ),
+                    )
+                })?;
+            for e in entities {
+                let i = entity_index(e)?;
+                if std::mem::replace(&mut placed[usize::from(i)], true) {
+                    return Err(at(
+                        e.span(),
+                        format!("entity `{}` is placed twice in [initial]", e.get_ref()),
+                    ));
+                }
+                initial[p].push(i);
+            }
+            if let Layout::SortedStack(attr) = positions[p].layout {
+                let mut sorted = initial[p].clone();
+                sort_stack(&mut sorted, &vocabulary.entity_attrs[attr]);
+                if sorted != initial[p] {
+                    return Err(at(
+                        initial_span.clone(),
+                        format!(
+                            "[initial] {position}: a stack ordered by `{}` lists entities bottom to top, largest first",
+                            vocabulary.entity_attrs[attr].name
+                        ),
+                    ));
+                }
+            }
+        }
+        if let Some(e) = placed.iter().position(|p| !p) {
+            return Err(at(
+                initial_span,
+                format!(
+                    "[initial] does not place entity `{}`; every entity needs a position",
+                    entity_names[e]
+                ),
+            ));
+        }
+
+        let compile = |name: &str,
+                       text: &toml::Spanned<String>,
+                       scope: Scope|
+         -> Result<Constraint, JobError> {
+            let expr = Expr::compile(text.get_ref(), &vocabulary, scope, Ty::Bool)
+                .map_err(|e: ExprError| at(text.span(), format!("{name}: {e}")))?;
+            Ok(Constraint {
+                name: name.to_string(),
+                expr,
+                location: location(text.span()),
+            })
+        };
+        let state_constraints = spec
+            .constraints
+            .state
+            .iter()
+            .map(|(k, v)| compile(&format!("state constraint `{k}`"), v, STATE_SCOPE))
+            .collect::<Result<Vec<_>, _>>()?;
+        let transition_constraints = spec
+            .constraints
+            .transition
+            .iter()
+            .map(|(k, v)| compile(&format!("transition constraint `{k}`"), v, OPERATION_SCOPE))
+            .collect::<Result<Vec<_>, _>>()?;
+
+        let mut operations = Vec::new();
+        for template in &spec.operations {
+            let entities = match &template.entity {
+                Some(list) => list
+                    .iter()
+                    .map(entity_index)
+                    .collect::<Result<Vec<_>, _>>()?,
+                None => (0..entity_names.len() as u8).collect(),
+            };
+            let froms: Vec<Option<u8>> = match &template.from {
+                Some(list) => list
+                    .iter()
+                    .map(|p| position_index(p).map(Some))
+                    .collect::<Result<Vec<_>, _>>()?,
+                None => vec![None],
+            };
+            let tos = match &template.to {
+                Some(list) => list
+                    .iter()
+                    .map(position_index)
+                    .collect::<Result<Vec<_>, _>>()?,
+                None => (0..n as u8).collect(),
+            };
+            for placeholder in
+                placeholders(template.name.get_ref()).chain(placeholders(template.goal.get_ref()))
+            {
+                let known = matches!(placeholder, "entity" | "from" | "to");
+                if !known {
+                    return Err(at(
+                        template.name.span(),
+                        format!(
+                            "unknown placeholder `{{{placeholder}}}`; use {{entity}}, {{from}} or {{to}}"
+                        ),
+                    ));
+                }
+            }
+            if template.from.is_none() && placeholders(template.name.get_ref()).any(|p| p == "from")
+            {
+                return Err(at(template.name.span(), "the name uses {from}, but the operation has no `from` list; without one, names would repeat".into()));
+            }
+            let only = template
+                .only
+                .as_ref()
+                .map(|t| {
+                    if template.from.is_none() && mentions_from(t.get_ref()) {
+                        return Err(at(
+                            t.span(),
+                            "`only` reads `from`, but the operation has no `from` list".into(),
+                        ));
+                    }
+                    compile("operation filter `only`", t, STATIC_SCOPE)
+                })
+                .transpose()?;
+            let requires = template
+                .requires
+                .as_ref()
+                .map(|t| {
+                    compile(
+                        &format!("operation `{}` requires", template.name.get_ref()),
+                        t,
+                        OPERATION_SCOPE,
+                    )
+                })
+                .transpose()?
+                .map(Arc::new);
+            for &entity in &entities {
+                for &from in &froms {
+                    for &to in &tos {
+                        if from == Some(to) {
+                            continue;
+                        }
+                        if let Some(only) = &only {
+                            let env = Env {
+                                vocabulary: &vocabulary,
+                                state: None,
+                                bindings: Some(Bindings {
+                                    entity: u16::from(entity),
+                                    from: u16::from(from.unwrap_or(to)),
+                                    to: u16::from(to),
+                                }),
+                            };
+                            let keep = only
+                                .expr
+                                .holds(&env)
+                                .map_err(|e| at(template.name.span(), format!("`only`: {e}")))?;
+                            if !keep {
+                                continue;
+                            }
+                        }
+                        let fill = |text: &str, name_of: &dyn Fn(&Named) -> String| {
+                            let mut out = text.replace(
+                                "{entity}",
+                                &name_of(&Named {
+                                    name: entity_names[usize::from(entity)].clone(),
+                                    label: label_of(
+                                        &entity_names[usize::from(entity)],
+                                        &spec.entities[usize::from(entity)].label,
+                                    ),
+                                }),
+                            );
+                            out = out.replace("{to}", &name_of(&positions[usize::from(to)].named));
+                            if let Some(f) = from {
+                                out = out
+                                    .replace("{from}", &name_of(&positions[usize::from(f)].named));
+                            }
+                            out
+                        };
+                        let name = fill(template.name.get_ref(), &|x| x.name.clone());
+                        if operations.iter().any(|o: &Operation| o.name == name) {
+                            return Err(at(
+                                template.name.span(),
+                                format!(
+                                    "operation name `{name}` comes out twice; add placeholders so names are unique"
+                                ),
+                            ));
+                        }
+                        operations.push(Operation {
+                            name,
+                            entity,
+                            from,
+                            to,
+                            requires: requires.clone(),
+                            goal: fill(template.goal.get_ref(), &|x| x.label.clone()),
+                        });
+                    }
+                }
+            }
+        }
+        if operations.is_empty() {
+            let span = spec
+                .operations
+                .first()
+                .map_or(spec.task.name.span(), |o| o.name.span());
+            return Err(at(span, "the task has no operations: add an [[operations]] template whose filter keeps some".into()));
+        }
+
+        let task = Task {
+            name: spec.task.name.get_ref().clone(),
+            description: spec.task.description.clone(),
+            entities: spec
+                .entities
+                .iter()
+                .map(|e| Named {
+                    name: e.name.get_ref().clone(),
+                    label: label_of(e.name.get_ref(), &e.label),
+                })
+                .collect(),
+            positions,
+            vocabulary,
+            initial,
+            state_constraints,
+            transition_constraints,
+            operations,
+            plan: spec.plan.clone(),
+        };
+        let (position_of, level_of) = task.encode(&task.initial);
+        if let Some(violated) = task
+            .violated_state_constraint(&position_of, &level_of)
+            .map_err(|e| at(spec.initial.span(), format!("the initial state: {e}")))?
+        {
+            return Err(at(
+                spec.initial.span(),
+                format!(
+                    "the initial state violates {} ({}); fix [initial] or the constraint",
+                    violated.name, violated.location
+                ),
+            ));
+        }
+        Ok(task)
+    }
+
+    /// Dense per-entity arrays (position, level) of a placement.
+    pub fn encode(&self, stacks: &[Vec<u8>]) -> (Vec<u8>, Vec<u8>) {
+        let mut position_of = vec![0u8; self.entities.len()];
+        let mut level_of = vec![0u8; self.entities.len()];
+        for (p, stack) in stacks.iter().enumerate() {
+            let ordered = self.positions[p].layout != Layout::Set;
+            for (level, &e) in stack.iter().enumerate() {
+                position_of[usize::from(e)] = p as u8;
+                level_of[usize::from(e)] = if ordered { level as u8 } else { 0 };
+            }
+        }
+        (position_of, level_of)
+    }
+
+    /// The first state constraint the state violates, if any.
+    pub fn violated_state_constraint(
+        &self,
+        position_of: &[u8],
+        level_of: &[u8],
+    ) -> Result<Option<&Constraint>, crate::expr::EvalError> {
+        let mut scratch = Occupancy::new(self.positions.len());
+        scratch.fill(position_of, level_of);
+        for c in &self.state_constraints {
+            if !c
+                .expr
+                .holds(&scratch.env(self, position_of, level_of, None))?
+            {
+                return Ok(Some(c));
+            }
+        }
+        Ok(None)
+    }
+}
+
+/// Counts and tops per position, derived from the per-entity arrays; reused across states.
+#[derive(Clone, Debug)]
+pub struct Occupancy {
+    /// Entities per position.
+    pub count: Vec<u8>,
+    /// Top entity per position ([`StateView::EMPTY`] if none).
+    pub top: Vec<u8>,
+}
+
+impl Occupancy {
+    /// Scratch space for `positions` positions.
+    pub fn new(positions: usize) -> Occupancy {
+        Occupancy {
+            count: vec![0; positions],
+            top: vec![StateView::EMPTY; positions],
+        }
+    }
+
+    /// Recomputes counts and tops for one state.
+    pub fn fill(&mut self, position_of: &[u8], level_of: &[u8]) {
+        self.count.fill(0);
+        self.top.fill(StateView::EMPTY);
+        for (e, &p) in position_of.iter().enumerate() {
+            let p = usize::from(p);
+            self.count[p] += 1;
+            let top = self.top[p];
+            // In sets every level is 0: the last declared entity counts as "top".
+            if top == StateView::EMPTY || level_of[e] >= level_of[usize::from(top)] {
+                self.top[p] = e as u8;
+            }
+        }
+    }
+
+    /// The evaluation environment for this state.
+    pub fn env<'a>(
+        &'a self,
+        task: &'a Task,
+        position_of: &'a [u8],
+        level_of: &'a [u8],
+        bindings: Option<Bindings>,
+    ) -> Env<'a> {
+        Env {
+            vocabulary: &task.vocabulary,
+            state: Some(StateView {
+                position_of,
+                level_of,
+                count: &self.count,
+                top: &self.top,
+            }),
+            bindings,
+        }
+    }
+}
+
+/// Sorts a stack by the attribute, largest at the bottom; stable for ties.
+pub fn sort_stack(stack: &mut [u8], attr: &Attribute) {
+    stack.sort_by(|&a, &b| {
+        let key = |e: u8| match attr.values[usize::from(e)] {
+            Value::Int(i) => i as f64,
+            Value::Float(f) => f,
+            _ => 0.0,
+        };
+        key(b).total_cmp(&key(a))
+    });
+}
+
+/// Names the expression language keeps for itself.
+const RESERVED: &[&str] = &[
+    "entity", "from", "to", "true", "false", "at", "is_at", "count", "is_empty", "top", "bottom",
+    "is_top", "height", "on", "adjacent", "abs", "min", "max",
+];
+
+fn placeholders(text: &str) -> impl Iterator<Item = &str> {
+    text.split('{')
+        .skip(1)
+        .filter_map(|s| s.split_once('}').map(|(p, _)| p))
+}
+
+fn mentions_from(text: &str) -> bool {
+    evalexpr::build_operator_tree::<evalexpr::DefaultNumericTypes>(text)
+        .map(|t| t.iter_variable_identifiers().any(|v| v == "from"))
+        .unwrap_or(false)
+}
+
+/// Collects typed attributes; every owner must give every attribute, all of one type.
+fn attributes<'a>(
+    job: &JobFile,
+    owners: impl Iterator<
+        Item = (
+            &'a toml::Spanned<String>,
+            &'a std::collections::BTreeMap<String, toml::Spanned<toml::Value>>,
+        ),
+    > + Clone,
+) -> Result<Vec<Attribute>, JobError> {
+    let mut names: Vec<String> = Vec::new();
+    for (_, attrs) in owners.clone() {
+        for k in attrs.keys() {
+            if !names.contains(k) {
+                names.push(k.clone());
+            }
+        }
+    }
+    names.sort();
+    let mut out = Vec::new();
+    for name in names {
+        if RESERVED.contains(&name.as_str()) {
+            let (owner, _) = owners.clone().next().expect("an owner declared it");
+            return Err(job.error_at(
+                owner.span().start,
+                format!("attribute name `{name}` is reserved; pick another"),
+            ));
+        }
+        let mut ty = None;
+        let mut values = Vec::new();
+        for (owner, attrs) in owners.clone() {
+            let Some(v) = attrs.get(&name) else {
+                return Err(job.error_at(owner.span().start, format!(
+                    "`{}` lacks attribute `{name}`, which others of its kind have; give it a value",
+                    owner.get_ref()
+                )));
+            };
+            let (t, value) = match v.get_ref() {
+                toml::Value::Integer(i) => (Ty::Int, Value::Int(*i)),
+                toml::Value::Float(f) => (Ty::Float, Value::Float(*f)),
+                toml::Value::Boolean(b) => (Ty::Bool, Value::Bool(*b)),
+                _ => {
+                    return Err(job.error_at(
+                        v.span().start,
+                        format!("attribute `{name}` must be a number or a boolean"),
+                    ));
+                }
+            };
+            // Mixed ints and floats are all floats.
+            let t = match (ty, t) {
+                (None, t) => t,
+                (Some(a), b) if a == b => a,
+                (Some(Ty::Int | Ty::Float), Ty::Int | Ty::Float) => Ty::Float,
+                (Some(a), b) => {
+                    return Err(job.error_at(
+                        v.span().start,
+                        format!("attribute `{name}` is a {b:?} here but a {a:?} elsewhere"),
+                    ));
+                }
+            };
+            ty = Some(t);
+            values.push(value);
+        }
+        let ty = ty.unwrap_or(Ty::Int);
+        if ty == Ty::Float {
+            for v in &mut values {
+                if let Value::Int(i) = *v {
+                    *v = Value::Float(i as f64);
+                }
+            }
+        }
+        out.push(Attribute { name, ty, values });
+    }
+    Ok(out)
+}

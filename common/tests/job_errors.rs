@@ -1,0 +1,197 @@
+//! Bad job files get clear, located errors; mutated files never panic.
+
+use std::path::Path;
+
+use leap_common::job::{JobError, JobFile};
+use leap_common::smsl;
+use proptest::prelude::*;
+
+fn river() -> String {
+    std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("../jobs/river.toml"))
+        .expect("river.toml exists")
+}
+
+/// Loads and compiles `text`; returns the error message.
+fn error_of(text: &str) -> String {
+    let result = JobFile::parse(Path::new("river.toml"), text, &[]).and_then(|j| j.compile());
+    match result {
+        Ok(_) => panic!("accepted:\n{text}"),
+        Err(e) => e.to_string(),
+    }
+}
+
+fn line_of(text: &str, needle: &str) -> usize {
+    text.lines()
+        .position(|l| l.contains(needle))
+        .expect("needle in text")
+        + 1
+}
+
+#[test]
+fn each_mistake_is_named_and_located() {
+    let base = river();
+    let cases: Vec<(String, &str, &str)> = vec![
+        // (mutated text, expected fragment, text on the expected line)
+        (
+            base.replace(
+                "kind = \"set\"\n\n[[positions]]\nname = \"boat\"",
+                "kind = \"set\"\ncolour = \"red\"\n\n[[positions]]\nname = \"boat\"",
+            ),
+            "unknown field `colour`",
+            "colour = \"red\"",
+        ),
+        (
+            base.replace("name = \"river\"", "name = \"river"),
+            "",
+            "name = \"river",
+        ),
+        (
+            base.replace("at(sheep) != at(wolf)", "at(sheep) != at(wolff)"),
+            "unknown name `wolff`",
+            "safety =",
+        ),
+        (
+            base.replace("count(boat) <= 2", "count(boat) <= boat"),
+            "cannot compare a int with a position",
+            "capacity =",
+        ),
+        (
+            base.replace("count(boat) <= 2 &&", "count(boat) &&"),
+            "type error",
+            "capacity =",
+        ),
+        (
+            base.replace("adjacent(from, to)", "count(from) < 2"),
+            "reads the state",
+            "only =",
+        ),
+        (
+            base.replace(
+                "[\"boat\", \"green_land\"]]",
+                "[\"boat\", \"green_lands\"]]",
+            ),
+            "unknown position `green_lands`",
+            "pairs =",
+        ),
+        (
+            base.replace(
+                "red_land = [\"human\", \"sheep\", \"wolf\", \"grass\"]",
+                "red_land = [\"human\", \"wolf\"]\ngreen_land = [\"sheep\", \"grass\"]",
+            ),
+            "the initial state violates state constraint `safety`",
+            "[initial]",
+        ),
+        (
+            base.replace(
+                "red_land = [\"human\", \"sheep\", \"wolf\", \"grass\"]",
+                "red_land = [\"human\", \"sheep\", \"wolf\"]",
+            ),
+            "does not place entity `grass`",
+            "[initial]",
+        ),
+        (
+            base.replace("red_land = [\"human\",", "red_land = [\"dog\", \"human\","),
+            "unknown entity `dog`",
+            "red_land =",
+        ),
+        (
+            base.replace("goal = \"move the {entity}", "goal = \"move the {thing}"),
+            "unknown placeholder `{thing}`",
+            "name = \"move_",
+        ),
+        (
+            base.replace("only = \"adjacent(from, to)\"", "only = \"false\""),
+            "the task has no operations",
+            "name = \"move_",
+        ),
+    ];
+    for (text, fragment, line_text) in cases {
+        assert_ne!(text, base, "mutation for {fragment:?} did not apply");
+        let msg = error_of(&text);
+        assert!(msg.contains(fragment), "{msg:?} lacks {fragment:?}");
+        let want = format!("river.toml:{}:", line_of(&text, line_text));
+        assert!(msg.starts_with(&want), "{msg:?} should start with {want:?}");
+    }
+}
+
+#[test]
+fn a_task_without_entities_has_no_states() {
+    let text =
+        "entities = []\npositions = []\noperations = []\n[task]\nname = \"empty\"\n[initial]\n";
+    let msg = error_of(text);
+    assert!(msg.contains("the task has no states"), "{msg}");
+}
+
+#[test]
+fn a_missing_file_is_named() {
+    let e = JobFile::load(Path::new("/nonexistent/job.toml"), &[]).expect_err("missing");
+    assert!(matches!(e, JobError::Io { .. }));
+    assert!(
+        e.to_string()
+            .starts_with("/nonexistent/job.toml: cannot read"),
+        "{e}"
+    );
+}
+
+/// Byte-level and line-level mutations of every shipped job file.
+fn mutate(text: &str, kind: u8, at: usize, len: usize, insert: &str) -> String {
+    let chars: Vec<char> = text.chars().collect();
+    let at = at % (chars.len() + 1);
+    let end = (at + len).min(chars.len());
+    match kind % 4 {
+        0 => chars[..at].iter().chain(&chars[end..]).collect(),
+        1 => chars[..at]
+            .iter()
+            .copied()
+            .chain(insert.chars())
+            .chain(chars[at..].iter().copied())
+            .collect(),
+        2 => {
+            let mut lines: Vec<&str> = text.lines().collect();
+            if lines.len() > 1 {
+                let i = at % lines.len();
+                let j = len % lines.len();
+                lines.swap(i, j);
+            }
+            lines.join("\n")
+        }
+        _ => {
+            let mut lines: Vec<&str> = text.lines().collect();
+            if !lines.is_empty() {
+                let i = at % lines.len();
+                lines.insert(i, insert);
+            }
+            lines.join("\n")
+        }
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 400, ..ProptestConfig::default() })]
+
+    #[test]
+    fn mutated_job_files_never_panic(
+        file in 0usize..4,
+        kind in any::<u8>(),
+        at in any::<usize>(),
+        len in 0usize..40,
+        insert in prop::sample::select(vec![
+            "\"", "[", "]", "{", "}", "=", "\n", "x", "(", ")", "&&", "||", "!", "0", "-1",
+            "at(", "count(boat)", "[[entities]]\nname = \"e9\"", "kind = \"stack\"",
+            "order_by = \"radius\"", "top(", "1e400", "99999999999999999999", "é",
+            "requires = \"top(to) == entity\"", "[plan]\nmax_candidates = 10",
+        ]),
+    ) {
+        let name = ["hanoi.toml", "river.toml", "chess.toml", "blocks.toml"][file];
+        let text = std::fs::read_to_string(
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("../jobs").join(name),
+        ).expect("shipped job");
+        let mutated = mutate(&text, kind, at, len, insert);
+        // Ok or Err are both fine; a panic fails the property.
+        if let Ok(job) = JobFile::parse(Path::new(name), &mutated, &[])
+            && let Ok(task) = job.compile()
+        {
+            let _ = smsl::plan(&task);
+        }
+    }
+}

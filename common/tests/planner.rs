@@ -1,0 +1,196 @@
+//! The planner against the paper's Table I, generated tasks, and an independent count.
+
+mod support;
+
+use std::collections::{BTreeSet, HashSet};
+use std::path::Path;
+
+use leap_common::coverage::CoverageMethod;
+use leap_common::job::JobFile;
+use leap_common::smsl::{self, Smsl};
+
+fn plan_file(name: &str) -> Smsl {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../jobs")
+        .join(name);
+    let job = JobFile::load(&path, &[]).expect("job loads");
+    smsl::plan(&job.compile().expect("job compiles")).expect("plans")
+}
+
+fn plan_text(text: &str) -> Smsl {
+    let job = JobFile::parse(Path::new("generated.toml"), text, &[]).expect("job parses");
+    smsl::plan(&job.compile().expect("job compiles")).expect("plans")
+}
+
+/// Every path starts at the initial state, follows real transitions, and the paths
+/// together visit every reachable state.
+fn assert_paths_cover(m: &Smsl) {
+    let mut covered = BTreeSet::new();
+    for path in &m.coverage.paths {
+        assert_eq!(path.states[0], m.initial_state);
+        assert_eq!(path.transitions.len() + 1, path.states.len());
+        for (i, t) in path.transitions.iter().enumerate() {
+            let t = &m.transitions[t.0 as usize];
+            assert_eq!(
+                (t.from, t.to),
+                (path.states[i], path.states[i + 1]),
+                "broken chain"
+            );
+        }
+        covered.extend(path.states.iter().copied());
+    }
+    assert_eq!(covered.len(), m.coverage.covered_states);
+    assert_eq!(
+        covered.len() + m.coverage.unreachable_states.len(),
+        m.states.len()
+    );
+    // Independent reachability: a plain graph search over the transitions.
+    let mut seen = HashSet::from([m.initial_state]);
+    let mut frontier = vec![m.initial_state];
+    while let Some(s) = frontier.pop() {
+        for t in m.transitions.iter().filter(|t| t.from == s) {
+            if seen.insert(t.to) {
+                frontier.push(t.to);
+            }
+        }
+    }
+    assert_eq!(seen.len(), covered.len());
+    assert!(
+        m.transitions
+            .iter()
+            .all(|t| !t.goal.is_empty() && !t.goal.contains('{'))
+    );
+}
+
+#[test]
+fn table_one_is_reproduced() {
+    for (file, states, operations, transitions) in [
+        ("hanoi.toml", 27, 9, 78),
+        ("river.toml", 40, 16, 92),
+        ("chess.toml", 90, 18, 324),
+    ] {
+        let m = plan_file(file);
+        assert_eq!(
+            (m.states.len(), m.operations.len(), m.transitions.len()),
+            (states, operations, transitions),
+            "{file}"
+        );
+        assert_paths_cover(&m);
+        println!(
+            "{file}: {states} states, {operations} operations, {transitions} transitions, {:?} with {} path(s), {} steps, {} unreachable",
+            m.coverage.method,
+            m.coverage.paths.len(),
+            m.path_steps(),
+            m.coverage.unreachable_states.len()
+        );
+    }
+}
+
+#[test]
+fn names_and_goals_read_well() {
+    let m = plan_file("hanoi.toml");
+    let initial = &m.states[m.initial_state.0 as usize];
+    assert_eq!(initial.name, "blue[] red[] brown[green,yellow,gray]");
+    let first = m
+        .transitions
+        .iter()
+        .find(|t| t.from == m.initial_state)
+        .expect("the initial state has moves");
+    assert!(
+        first.goal.starts_with("move the gray ring to the "),
+        "{}",
+        first.goal
+    );
+    let river = plan_file("river.toml");
+    let t = river
+        .transitions
+        .iter()
+        .find(|t| t.from == river.initial_state)
+        .expect("moves");
+    assert!(
+        t.goal.contains("from the red land to the boat"),
+        "{}",
+        t.goal
+    );
+}
+
+#[test]
+fn hanoi_with_n_rings_follows_the_closed_form() {
+    for n in 4..=6u32 {
+        let m = plan_text(&support::hanoi::hanoi_job(n as usize));
+        assert_eq!(m.states.len(), 3usize.pow(n), "states for {n} rings");
+        assert_eq!(
+            m.transitions.len(),
+            3usize.pow(n + 1) - 3,
+            "transitions for {n} rings"
+        );
+        assert_eq!(m.operations.len(), 3 * n as usize);
+        assert_paths_cover(&m);
+        assert_eq!(m.coverage.method, CoverageMethod::SinglePath, "{n} rings");
+    }
+}
+
+/// Blocks world, counted by a separate brute-force model: states are lists of
+/// three ordered stacks; a move takes a top block to another spot.
+#[test]
+fn blocks_world_matches_an_independent_count() {
+    type Arrangement = [Vec<u8>; 3];
+    fn arrangements(blocks: &[u8]) -> Vec<Arrangement> {
+        let Some((&first, rest)) = blocks.split_first() else {
+            return vec![[vec![], vec![], vec![]]];
+        };
+        let mut out = Vec::new();
+        for a in arrangements(rest) {
+            for spot in 0..3 {
+                for at in 0..=a[spot].len() {
+                    let mut b = a.clone();
+                    b[spot].insert(at, first);
+                    out.push(b);
+                }
+            }
+        }
+        out
+    }
+    let valid = |a: &Arrangement| a[2].len() <= 2;
+    let states: Vec<Arrangement> = arrangements(&[0, 1, 2]).into_iter().filter(valid).collect();
+    let unique: HashSet<Arrangement> = states.iter().cloned().collect();
+    assert_eq!(unique.len(), states.len());
+    let mut moves = 0;
+    for s in &states {
+        for from in 0..3 {
+            for to in 0..3 {
+                if from == to || s[from].is_empty() {
+                    continue;
+                }
+                let mut next = s.clone();
+                let block = next[from].pop().expect("non-empty");
+                next[to].push(block);
+                if valid(&next) {
+                    moves += 1;
+                }
+            }
+        }
+    }
+    let m = plan_file("blocks.toml");
+    assert_eq!(m.states.len(), states.len());
+    assert_eq!(m.states.len(), 54);
+    assert_eq!(m.transitions.len(), moves);
+    assert_eq!(m.operations.len(), 9);
+    assert_paths_cover(&m);
+}
+
+#[test]
+fn overrides_reach_the_plan_settings() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../jobs/river.toml");
+    let job = JobFile::load(&path, &["plan.search_steps=0".to_string()]).expect("loads");
+    let m = smsl::plan(&job.compile().expect("compiles")).expect("plans");
+    assert_eq!(m.coverage.method, CoverageMethod::ShortestPaths);
+    assert_paths_cover(&m);
+}
+
+#[test]
+fn plans_are_deterministic() {
+    let a = serde_json::to_string(&plan_file("chess.toml")).expect("serializes");
+    let b = serde_json::to_string(&plan_file("chess.toml")).expect("serializes");
+    assert_eq!(a, b);
+}

@@ -1,0 +1,49 @@
+//! Writes a file so that readers see either nothing or all of it: the bytes go to a
+//! temporary file beside the target, are synced, and are renamed over it.
+
+use std::io::Write;
+use std::path::Path;
+
+use anyhow::Context;
+
+/// Writes `bytes` to `path` atomically (same-directory temporary file + rename).
+pub fn write(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let name = path
+        .file_name()
+        .with_context(|| format!("{} is not a file path", path.display()))?;
+    let tmp = dir.join(format!(
+        ".{}.tmp-{}",
+        name.to_string_lossy(),
+        std::process::id()
+    ));
+    let result = (|| -> std::io::Result<()> {
+        let mut f = std::fs::File::create(&tmp)?;
+        f.write_all(bytes)?;
+        f.sync_all()?;
+        std::fs::rename(&tmp, path)
+    })();
+    if result.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    result.with_context(|| format!("cannot write {}", path.display()))
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn writes_and_replaces_without_leftovers() {
+        let dir = std::env::temp_dir().join(format!("leap-atomic-{}", std::process::id()));
+        let path = dir.join("a.json");
+        super::write(&path, b"one").expect("writes");
+        super::write(&path, b"two").expect("replaces");
+        assert_eq!(std::fs::read(&path).expect("reads"), b"two");
+        let entries = std::fs::read_dir(&dir).expect("lists").count();
+        assert_eq!(entries, 1, "no temporary file is left behind");
+        std::fs::remove_dir_all(&dir).expect("cleans up");
+    }
+}
