@@ -73,6 +73,98 @@ pub struct JobSpec {
     /// Dataset settings.
     #[serde(default)]
     pub dataset: DatasetSpec,
+    /// Scene geometry for the simulator (needed by `worker`, not by the planner).
+    pub scene: Option<SceneSpec>,
+}
+
+/// `[scene]`: how symbolic positions map to geometry.
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct SceneSpec {
+    /// Folder of the URDF assets, relative to the job file.
+    #[serde(default = "default_assets")]
+    pub assets: String,
+    /// Success tolerance: position in metres (x and y), yaw in degrees.
+    pub tolerance: ToleranceSpec,
+    /// Where fixed objects may spawn: `x = [min, max]`, `y = [min, max]` in metres.
+    #[serde(default)]
+    pub spawn: SpawnSpec,
+    /// Fixed objects (stands, lands, board), spawned at random collision-free poses.
+    pub fixed: Vec<FixedSpec>,
+    /// Entity name -> its asset.
+    pub entities: BTreeMap<String, EntityAssetSpec>,
+    /// Position name -> where on which fixed object it is.
+    pub positions: BTreeMap<String, SlotSpec>,
+}
+
+fn default_assets() -> String {
+    "../assets".into()
+}
+
+/// `[scene.tolerance]`
+#[derive(Clone, Copy, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct ToleranceSpec {
+    /// Allowed x/y error of a placed entity, metres.
+    pub position_m: f64,
+    /// Allowed yaw error of a placed (non-symmetric) entity, degrees.
+    pub yaw_deg: f64,
+}
+
+/// `[scene.spawn]`
+#[derive(Clone, Copy, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct SpawnSpec {
+    /// x range, metres.
+    pub x: [f64; 2],
+    /// y range, metres.
+    pub y: [f64; 2],
+}
+
+impl Default for SpawnSpec {
+    fn default() -> Self {
+        // The Ravens workspace (x 0.25..0.75, y -0.5..0.5) less a margin.
+        SpawnSpec {
+            x: [0.32, 0.68],
+            y: [-0.4, 0.4],
+        }
+    }
+}
+
+/// `[[scene.fixed]]`
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct FixedSpec {
+    /// Name used by `[scene.positions]` and in pose dictionaries.
+    pub name: String,
+    /// URDF file inside the assets folder.
+    pub asset: String,
+    /// Radius of the disc the object occupies on the table, for collision-free spawning.
+    pub footprint_m: f64,
+    /// Yaw range, radians (default: any yaw).
+    pub yaw: Option<[f64; 2]>,
+}
+
+/// `[scene.entities.NAME]`
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct EntityAssetSpec {
+    /// URDF file inside the assets folder.
+    pub asset: String,
+    /// Whether yaw is irrelevant (rings): then yaw is neither changed nor checked.
+    #[serde(default)]
+    pub symmetric: bool,
+}
+
+/// `[scene.positions.NAME]`
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct SlotSpec {
+    /// The fixed object the position belongs to.
+    pub on: String,
+    /// Slot points `[x, y, z]` in that object's frame (z = the surface entities rest
+    /// on). A stack has one slot; a set one per entity it can hold.
+    pub slots: Vec<[f64; 3]>,
 }
 
 /// `[task]`

@@ -1,0 +1,56 @@
+//! The state classifier: reads the symbolic state back from geometry. An entity is
+//! at the position whose slot is nearest (within [`CAPTURE_M`]); a stack is ordered
+//! by height.
+
+use crate::pose::PoseDict;
+use crate::scene::{CAPTURE_M, SceneModel};
+
+/// Per position, the entities seen there bottom to top; `None` if some entity is
+/// at no position (fallen off, dropped between slots).
+pub fn observe(model: &SceneModel, poses: &PoseDict) -> Option<Vec<Vec<u8>>> {
+    let layout = model.layout_of(poses);
+    let mut stacks: Vec<Vec<(f64, u8)>> = vec![Vec::new(); model.positions.len()];
+    for (i, e) in model.entities.iter().enumerate() {
+        let at = poses.get(&e.name)?.isometry().translation.vector;
+        let mut best: Option<(f64, usize)> = None;
+        for (p, pos) in model.positions.iter().enumerate() {
+            for k in 0..pos.slots.len() {
+                let d = (model.slot(&layout, p, k).translation.vector - at)
+                    .xy()
+                    .norm();
+                if best.is_none_or(|(bd, _)| d < bd) {
+                    best = Some((d, p));
+                }
+            }
+        }
+        let (d, p) = best?;
+        if d > CAPTURE_M {
+            return None;
+        }
+        stacks[p].push((at.z, i as u8));
+    }
+    Some(
+        stacks
+            .into_iter()
+            .map(|mut s| {
+                s.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+                s.into_iter().map(|(_, e)| e).collect()
+            })
+            .collect(),
+    )
+}
+
+/// Canonical form for comparison: sets sorted by entity, stacks as they are.
+pub fn normalize(model: &SceneModel, stacks: &[Vec<u8>]) -> Vec<Vec<u8>> {
+    stacks
+        .iter()
+        .zip(&model.positions)
+        .map(|(s, p)| {
+            let mut s = s.clone();
+            if !p.stacked {
+                s.sort_unstable();
+            }
+            s
+        })
+        .collect()
+}

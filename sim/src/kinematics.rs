@@ -1,0 +1,200 @@
+//! UR5 kinematics from its published DH parameters: forward kinematics and the
+//! closed-form inverse (Hawkins, "Analytic Inverse Kinematics for the Universal
+//! Robots UR-5/UR-10 Arms", up to 8 solutions), choosing the one nearest the
+//! current joints.
+
+use nalgebra::{Isometry3, Matrix4, Translation3, UnitQuaternion, Vector3};
+use std::f64::consts::{FRAC_PI_2, PI};
+
+/// DH `d` offsets of the UR5 (CB series), metres.
+pub const D: [f64; 6] = [0.089159, 0.0, 0.0, 0.10915, 0.09465, 0.0823];
+/// DH `a` lengths, metres.
+pub const A: [f64; 6] = [0.0, -0.425, -0.39225, 0.0, 0.0, 0.0];
+/// DH `alpha` twists, radians.
+pub const ALPHA: [f64; 6] = [FRAC_PI_2, 0.0, 0.0, FRAC_PI_2, -FRAC_PI_2, 0.0];
+/// Distance from the flange (tool0) to the suction tip along the tool z axis.
+pub const SUCTION_LENGTH_M: f64 = 0.12;
+
+/// Joint angles, radians.
+pub type Joints = [f64; 6];
+
+/// The fixed part of DH step `i`: `Tz(d) Tx(a) Rx(alpha)`.
+pub fn dh_fixed(i: usize) -> Isometry3<f64> {
+    Isometry3::from_parts(
+        Translation3::new(A[i], 0.0, D[i]),
+        UnitQuaternion::from_axis_angle(&Vector3::x_axis(), ALPHA[i]),
+    )
+}
+
+/// `A_i(theta) = Rz(theta) Tz(d) Tx(a) Rx(alpha)`.
+fn dh(i: usize, theta: f64) -> Matrix4<f64> {
+    let rz = Isometry3::from_parts(
+        Translation3::identity(),
+        UnitQuaternion::from_axis_angle(&Vector3::z_axis(), theta),
+    );
+    (rz * dh_fixed(i)).to_homogeneous()
+}
+
+/// Flange pose (tool0) in the arm's base frame.
+pub fn forward(q: &Joints) -> Isometry3<f64> {
+    let m = (0..6).fold(Matrix4::identity(), |m, i| m * dh(i, q[i]));
+    to_isometry(&m)
+}
+
+/// Poses of the base and of every link frame 1..=6 (in the base frame), for drawing.
+pub fn link_frames(q: &Joints) -> [Isometry3<f64>; 7] {
+    let mut out = [Isometry3::identity(); 7];
+    let mut m = Matrix4::identity();
+    for i in 0..6 {
+        m *= dh(i, q[i]);
+        out[i + 1] = to_isometry(&m);
+    }
+    out
+}
+
+fn to_isometry(m: &Matrix4<f64>) -> Isometry3<f64> {
+    let r = m.fixed_view::<3, 3>(0, 0).into_owned();
+    let rot = nalgebra::Rotation3::from_matrix_unchecked(r);
+    Isometry3::from_parts(
+        Translation3::new(m[(0, 3)], m[(1, 3)], m[(2, 3)]),
+        UnitQuaternion::from_rotation_matrix(&rot),
+    )
+}
+
+/// Every closed-form solution for a flange pose in the base frame (0 to 8).
+pub fn inverse(target: &Isometry3<f64>) -> Vec<Joints> {
+    let t = target.to_homogeneous();
+    let mut out = Vec::new();
+    // theta1: the wrist centre p05 lies d6 behind the flange.
+    let p05 = t * nalgebra::Vector4::new(0.0, 0.0, -D[5], 1.0);
+    let r = p05.x.hypot(p05.y);
+    if r < D[3] {
+        return out;
+    }
+    let psi = p05.y.atan2(p05.x);
+    let phi = (D[3] / r).acos();
+    for theta1 in [psi + phi + FRAC_PI_2, psi - phi + FRAC_PI_2] {
+        let (s1, c1) = theta1.sin_cos();
+        // theta5 from the flange position.
+        let c5 = (t[(0, 3)] * s1 - t[(1, 3)] * c1 - D[3]) / D[5];
+        if c5.abs() > 1.0 + 1e-9 {
+            continue;
+        }
+        let a5 = c5.clamp(-1.0, 1.0).acos();
+        for theta5 in [a5, -a5] {
+            let s5 = theta5.sin();
+            // theta6 from the inverse transform's x and y axes.
+            let t60 = t.try_inverse().unwrap_or_else(Matrix4::identity);
+            let theta6 = if s5.abs() < 1e-9 {
+                0.0
+            } else {
+                let y = (-t60[(1, 0)] * s1 + t60[(1, 1)] * c1) / s5;
+                let x = (t60[(0, 0)] * s1 - t60[(0, 1)] * c1) / s5;
+                y.atan2(x)
+            };
+            // Reduce to the planar 3-link problem between frames 1 and 4.
+            let t01 = dh(0, theta1);
+            let t45 = dh(4, theta5);
+            let t56 = dh(5, theta6);
+            let (Some(i01), Some(i46)) = (t01.try_inverse(), (t45 * t56).try_inverse()) else {
+                continue;
+            };
+            let t14 = i01 * t * i46;
+            // Joints 2 and 3 turn about z1, so the planar problem lives in x1-y1.
+            let (px, py) = (t14[(0, 3)], t14[(1, 3)]);
+            let reach = px.hypot(py);
+            let c3 = (reach * reach - A[1] * A[1] - A[2] * A[2]) / (2.0 * A[1] * A[2]);
+            if c3.abs() > 1.0 + 1e-9 {
+                continue;
+            }
+            let a3 = c3.clamp(-1.0, 1.0).acos();
+            for theta3 in [a3, -a3] {
+                let theta2 = py.atan2(px) - (A[2] * theta3.sin()).atan2(A[1] + A[2] * theta3.cos());
+                let t12 = dh(1, theta2);
+                let t23 = dh(2, theta3);
+                let Some(i13) = (t12 * t23).try_inverse() else {
+                    continue;
+                };
+                let t34 = i13 * t14;
+                let theta4 = t34[(1, 0)].atan2(t34[(0, 0)]);
+                out.push([theta1, theta2, theta3, theta4, theta5, theta6].map(wrap));
+            }
+        }
+    }
+    out
+}
+
+/// Wraps an angle into (-pi, pi].
+pub fn wrap(a: f64) -> f64 {
+    let mut a = a % (2.0 * PI);
+    if a > PI {
+        a -= 2.0 * PI;
+    } else if a <= -PI {
+        a += 2.0 * PI;
+    }
+    a
+}
+
+/// The solution nearest `current` (each joint taken at its closest 2*pi turn), if any.
+pub fn inverse_nearest(target: &Isometry3<f64>, current: &Joints) -> Option<Joints> {
+    inverse(target)
+        .into_iter()
+        .map(|mut q| {
+            for (j, c) in q.iter_mut().zip(current) {
+                *j = c + wrap(*j - c);
+            }
+            q
+        })
+        .min_by(|a, b| distance(a, current).total_cmp(&distance(b, current)))
+}
+
+/// Largest absolute joint difference.
+pub fn distance(a: &Joints, b: &Joints) -> f64 {
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f64::max)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn lcg(state: &mut u64) -> f64 {
+        *state = state
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((*state >> 11) as f64) / ((1u64 << 53) as f64)
+    }
+
+    #[test]
+    fn inverse_round_trips_forward() {
+        let mut s = 7u64;
+        for _ in 0..500 {
+            let q: Joints = std::array::from_fn(|_| (lcg(&mut s) * 2.0 - 1.0) * PI);
+            let pose = forward(&q);
+            let solutions = inverse(&pose);
+            assert!(!solutions.is_empty(), "no solution for {q:?}");
+            for sol in &solutions {
+                let back = forward(sol);
+                let dp = (back.translation.vector - pose.translation.vector).norm();
+                let dr = back.rotation.angle_to(&pose.rotation);
+                assert!(
+                    dp < 1e-6 && dr < 1e-6,
+                    "bad solution {sol:?} for {q:?}: {dp} {dr}"
+                );
+            }
+            let nearest = inverse_nearest(&pose, &q).expect("solvable");
+            assert!(
+                distance(&nearest, &q) < 1e-5,
+                "nearest {nearest:?} vs {q:?}"
+            );
+        }
+    }
+
+    #[test]
+    fn unreachable_poses_have_no_solution() {
+        let far = Isometry3::translation(2.0, 0.0, 0.0);
+        assert!(inverse(&far).is_empty());
+    }
+}

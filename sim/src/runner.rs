@@ -1,0 +1,117 @@
+//! One task's simulator: the planned machine plus its scene, ready to spawn states
+//! and execute transitions. What workers and the evaluation hold per job file.
+
+use leap_common::ids::{StateId, TransitionId};
+use leap_common::job::JobFile;
+use leap_common::smsl::{self, Smsl};
+use thiserror::Error;
+
+use crate::expert::{self, Outcome};
+use crate::pose::PoseDict;
+use crate::scene::{SceneError, SceneModel, World};
+
+/// Why a simulator could not be set up.
+#[derive(Debug, Error)]
+pub enum SimError {
+    /// The job file was rejected.
+    #[error(transparent)]
+    Job(#[from] leap_common::job::JobError),
+    /// Planning failed.
+    #[error(transparent)]
+    Plan(#[from] smsl::PlanError),
+    /// The scene was rejected.
+    #[error(transparent)]
+    Scene(#[from] SceneError),
+    /// An id out of range.
+    #[error("{0}")]
+    NoSuch(String),
+}
+
+/// A task's machine and scene.
+pub struct Simulator {
+    /// The scene model.
+    pub model: SceneModel,
+    /// The planned SMSL machine.
+    pub machine: Smsl,
+    stacks: Vec<Vec<Vec<u8>>>,
+}
+
+impl Simulator {
+    /// Compiles, plans and resolves the scene of a job file.
+    pub fn new(job: &JobFile) -> Result<Simulator, SimError> {
+        let task = job.compile()?;
+        let machine = smsl::plan(&task)?;
+        let model = SceneModel::new(job, &task)?;
+        let index = |name: &str| {
+            task.entities
+                .iter()
+                .position(|e| e.name == name)
+                .unwrap_or(0) as u8
+        };
+        let stacks = machine
+            .states
+            .iter()
+            .map(|s| {
+                s.placement
+                    .iter()
+                    .map(|p| p.iter().map(|n| index(n)).collect())
+                    .collect()
+            })
+            .collect();
+        Ok(Simulator {
+            model,
+            machine,
+            stacks,
+        })
+    }
+
+    /// Per position, the entities of a state, bottom to top.
+    pub fn stacks(&self, state: StateId) -> &[Vec<u8>] {
+        &self.stacks[state.0 as usize]
+    }
+
+    /// A random scene of `state` from `seed`.
+    pub fn spawn(&self, state: StateId, seed: u64) -> Result<PoseDict, SimError> {
+        if state.0 as usize >= self.stacks.len() {
+            return Err(SimError::NoSuch(format!(
+                "state {state} does not exist (the task has {})",
+                self.stacks.len()
+            )));
+        }
+        Ok(self.model.spawn(self.stacks(state), seed)?)
+    }
+
+    /// Rebuilds the scene from `dict`, settles it, and executes transition `t`.
+    pub fn run_transition(&self, t: TransitionId, dict: &PoseDict) -> Result<Outcome, SimError> {
+        let world = self.world(dict);
+        self.execute(t, world)
+    }
+
+    /// The settled world of a pose dictionary, arm at home.
+    pub fn world(&self, dict: &PoseDict) -> World {
+        let mut world = World::build(&self.model, dict, self.model.home_joints());
+        world.settle(5, 300);
+        world
+    }
+
+    /// Executes transition `t` in an already built world.
+    pub fn execute(&self, t: TransitionId, mut world: World) -> Result<Outcome, SimError> {
+        let transition = self.machine.transitions.get(t.0 as usize).ok_or_else(|| {
+            SimError::NoSuch(format!(
+                "transition {t} does not exist (the task has {})",
+                self.machine.transitions.len()
+            ))
+        })?;
+        let op = &self.model.task.operations[transition.operation.0 as usize];
+        let settle_steps = world.steps;
+        let mut outcome = expert::execute(
+            &self.model,
+            &mut world,
+            usize::from(op.entity),
+            usize::from(op.to),
+            self.stacks(transition.to),
+        );
+        outcome.sim_steps += settle_steps;
+        Ok(outcome)
+    }
+}

@@ -1,0 +1,549 @@
+//! Scenes: the job file's `[scene]` section resolved against the task and assets
+//! ([`SceneModel`]), pose dictionaries for symbolic states (random fixed objects,
+//! entities in their slots), and the rapier world rebuilt from a dictionary ([`World`]).
+//!
+//! Entity `i` of the task is always body `i` of the world, inserted in task order:
+//! the paper's persistent entity -> object-id dictionary, and what makes two
+//! rebuilds of one dictionary step bit-identically.
+
+use std::path::{Path, PathBuf};
+
+use leap_common::job::{JobFile, SceneSpec, ToleranceSpec};
+use leap_common::task::{Layout, Task};
+use nalgebra::{Isometry3, Vector3};
+use rand_chacha::ChaCha8Rng;
+use rand_chacha::rand_core::{Rng, SeedableRng};
+use rapier3d::prelude::*;
+use thiserror::Error;
+
+use crate::assets::{self, Asset, Shape};
+use crate::kinematics::{self, Joints};
+use crate::pose::{Pose, PoseDict, at_yaw};
+
+/// Why a scene could not be set up.
+#[derive(Debug, Error)]
+pub enum SceneError {
+    /// The job has no `[scene]` section.
+    #[error(
+        "{0}: the job has no [scene] section; the simulator needs one (see docs/job-format.md)"
+    )]
+    NoScene(String),
+    /// The section names something that does not exist.
+    #[error("{path}: [scene] {message}")]
+    Invalid {
+        /// The job file.
+        path: String,
+        /// What is wrong.
+        message: String,
+    },
+    /// An asset failed to load.
+    #[error(transparent)]
+    Asset(#[from] assets::AssetError),
+    /// No collision-free layout of the fixed objects was found.
+    #[error(
+        "no collision-free layout of the fixed objects after {0} tries; widen [scene.spawn] or shrink footprints"
+    )]
+    NoLayout(usize),
+}
+
+/// A fixed object (stand, land, board).
+#[derive(Clone, Debug)]
+pub struct FixedModel {
+    /// Its name in pose dictionaries.
+    pub name: String,
+    /// Geometry.
+    pub asset: Asset,
+    /// Footprint radius for spawning, metres.
+    pub footprint_m: f64,
+    /// Yaw range, radians.
+    pub yaw: [f64; 2],
+}
+
+/// An entity (ring, token, piece).
+#[derive(Clone, Debug)]
+pub struct EntityModel {
+    /// Task entity name.
+    pub name: String,
+    /// Geometry.
+    pub asset: Asset,
+    /// Stacking height, metres.
+    pub height_m: f64,
+    /// Suction point in the entity frame.
+    pub grasp: Vector3<f64>,
+    /// Yaw irrelevant (rings).
+    pub symmetric: bool,
+}
+
+/// Where a symbolic position is.
+#[derive(Clone, Debug)]
+pub struct PositionModel {
+    /// Index into [`SceneModel::fixed`].
+    pub fixed: usize,
+    /// Slot points in the fixed object's frame.
+    pub slots: Vec<Vector3<f64>>,
+    /// Whether entities stack (one slot) or sit side by side (a set).
+    pub stacked: bool,
+}
+
+/// Everything static about a task's scene; built once, shared by every run.
+#[derive(Clone, Debug)]
+pub struct SceneModel {
+    /// The compiled task.
+    pub task: Task,
+    /// Fixed objects, in `[[scene.fixed]]` order.
+    pub fixed: Vec<FixedModel>,
+    /// Entities, in task order.
+    pub entities: Vec<EntityModel>,
+    /// Positions, in task order.
+    pub positions: Vec<PositionModel>,
+    /// The arm.
+    pub arm: Asset,
+    /// Success tolerance.
+    pub tolerance: ToleranceSpec,
+    /// Spawn area.
+    pub spawn: [[f64; 2]; 2],
+}
+
+/// Distance within which an entity counts as being at a slot.
+pub const CAPTURE_M: f64 = 0.05;
+
+impl SceneModel {
+    /// Resolves `[scene]` against the task; assets are read relative to the job file.
+    pub fn new(job: &JobFile, task: &Task) -> Result<SceneModel, SceneError> {
+        let path = job.path.display().to_string();
+        let spec: &SceneSpec = job
+            .spec
+            .scene
+            .as_ref()
+            .ok_or_else(|| SceneError::NoScene(path.clone()))?;
+        let invalid = |message: String| SceneError::Invalid {
+            path: path.clone(),
+            message,
+        };
+        let base = job.path.parent().unwrap_or(Path::new("."));
+        let assets_dir: PathBuf = base.join(&spec.assets);
+        let load = |file: &str| assets::load(&assets_dir.join(file));
+
+        let fixed = spec
+            .fixed
+            .iter()
+            .map(|f| {
+                Ok(FixedModel {
+                    name: f.name.clone(),
+                    asset: load(&f.asset)?,
+                    footprint_m: f.footprint_m,
+                    yaw: f
+                        .yaw
+                        .unwrap_or([-std::f64::consts::PI, std::f64::consts::PI]),
+                })
+            })
+            .collect::<Result<Vec<_>, SceneError>>()?;
+        for name in spec.entities.keys() {
+            if !task.entities.iter().any(|e| &e.name == name) {
+                return Err(invalid(format!("names unknown entity `{name}`")));
+            }
+        }
+        for name in spec.positions.keys() {
+            if !task.positions.iter().any(|p| &p.named.name == name) {
+                return Err(invalid(format!("names unknown position `{name}`")));
+            }
+        }
+        let entities =
+            task.entities
+                .iter()
+                .map(|e| {
+                    let s = spec.entities.get(&e.name).ok_or_else(|| {
+                        invalid(format!("gives no asset for entity `{}`", e.name))
+                    })?;
+                    let asset = load(&s.asset)?;
+                    Ok(EntityModel {
+                        name: e.name.clone(),
+                        height_m: asset.height(),
+                        grasp: asset.grasp_point(),
+                        asset,
+                        symmetric: s.symmetric,
+                    })
+                })
+                .collect::<Result<Vec<_>, SceneError>>()?;
+        let positions = task
+            .positions
+            .iter()
+            .map(|p| {
+                let s = spec.positions.get(&p.named.name).ok_or_else(|| {
+                    invalid(format!("gives no slots for position `{}`", p.named.name))
+                })?;
+                let fixed_index = fixed.iter().position(|f| f.name == s.on).ok_or_else(|| {
+                    invalid(format!(
+                        "position `{}` is on unknown fixed object `{}`",
+                        p.named.name, s.on
+                    ))
+                })?;
+                let stacked = p.layout != Layout::Set;
+                if s.slots.is_empty() || (stacked && s.slots.len() != 1) {
+                    return Err(invalid(format!(
+                        "position `{}` needs {} slot{}",
+                        p.named.name,
+                        if stacked {
+                            "exactly one"
+                        } else {
+                            "at least one"
+                        },
+                        if stacked { "" } else { "s" }
+                    )));
+                }
+                Ok(PositionModel {
+                    fixed: fixed_index,
+                    slots: s
+                        .slots
+                        .iter()
+                        .map(|v| Vector3::new(v[0], v[1], v[2]))
+                        .collect(),
+                    stacked,
+                })
+            })
+            .collect::<Result<Vec<_>, SceneError>>()?;
+        let arm = load("ur5/ur5_suction.urdf")?;
+        Ok(SceneModel {
+            task: task.clone(),
+            fixed,
+            entities,
+            positions,
+            arm,
+            tolerance: spec.tolerance,
+            spawn: [spec.spawn.x, spec.spawn.y],
+        })
+    }
+
+    /// Random collision-free poses of the fixed objects, from a seed: objects are
+    /// dropped one by one; if one finds no room, the whole layout starts again.
+    pub fn random_layout(&self, seed: u64) -> Result<Vec<Isometry3<f64>>, SceneError> {
+        const LAYOUTS: usize = 1000;
+        const TRIES: usize = 200;
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut uniform = |lo: f64, hi: f64| {
+            lo + (hi - lo) * ((rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64)
+        };
+        'layout: for _ in 0..LAYOUTS {
+            let mut placed: Vec<(Vector3<f64>, f64)> = Vec::new();
+            let mut out = Vec::new();
+            for f in &self.fixed {
+                let r = f.footprint_m;
+                let mut found = None;
+                for _ in 0..TRIES {
+                    let x = uniform(
+                        self.spawn[0][0] + r,
+                        (self.spawn[0][1] - r).max(self.spawn[0][0] + r),
+                    );
+                    let y = uniform(
+                        self.spawn[1][0] + r,
+                        (self.spawn[1][1] - r).max(self.spawn[1][0] + r),
+                    );
+                    let yaw = uniform(f.yaw[0], f.yaw[1]);
+                    let p = Vector3::new(x, y, 0.0);
+                    if placed.iter().all(|(q, rq)| (p - q).norm() >= r + rq) {
+                        found = Some((p, yaw));
+                        break;
+                    }
+                }
+                let Some((p, yaw)) = found else {
+                    continue 'layout;
+                };
+                placed.push((p, r));
+                out.push(at_yaw(p, yaw));
+            }
+            return Ok(out);
+        }
+        Err(SceneError::NoLayout(LAYOUTS))
+    }
+
+    /// World pose of slot `k` of position `p`, given the fixed objects' poses.
+    pub fn slot(&self, layout: &[Isometry3<f64>], p: usize, k: usize) -> Isometry3<f64> {
+        let pos = &self.positions[p];
+        let frame = layout[pos.fixed];
+        let point = frame * nalgebra::Point3::from(pos.slots[k]);
+        Isometry3::from_parts(point.coords.into(), frame.rotation)
+    }
+
+    /// Fixed-object poses read back from a dictionary.
+    pub fn layout_of(&self, dict: &PoseDict) -> Vec<Isometry3<f64>> {
+        self.fixed
+            .iter()
+            .map(|f| {
+                dict.get(&f.name)
+                    .map_or(Isometry3::identity(), Pose::isometry)
+            })
+            .collect()
+    }
+
+    /// The pose dictionary of a symbolic state (`stacks[p]` = entities bottom to
+    /// top) with the fixed objects at `layout`: entities sit in their slots,
+    /// stacked by height, turned like the object they are on.
+    pub fn place(
+        &self,
+        layout: &[Isometry3<f64>],
+        stacks: &[Vec<u8>],
+    ) -> Result<PoseDict, SceneError> {
+        let mut dict = PoseDict::new();
+        for (f, pose) in self.fixed.iter().zip(layout) {
+            dict.insert(
+                f.name.clone(),
+                Pose::from_rapier(&Pose::from_isometry(pose).rapier()),
+            );
+        }
+        for (p, stack) in stacks.iter().enumerate() {
+            let mut z = 0.0;
+            for (k, &e) in stack.iter().enumerate() {
+                let slot_index = if self.positions[p].stacked { 0 } else { k };
+                if slot_index >= self.positions[p].slots.len() {
+                    return Err(SceneError::Invalid {
+                        path: self.task.name.clone(),
+                        message: format!(
+                            "position `{}` has {} slots but holds {} entities",
+                            self.task.positions[p].named.name,
+                            self.positions[p].slots.len(),
+                            stack.len()
+                        ),
+                    });
+                }
+                let slot = self.slot(layout, p, slot_index);
+                let entity = &self.entities[usize::from(e)];
+                // A hair of clearance so stacked bodies start apart, not interpenetrating.
+                let pose = slot * Isometry3::translation(0.0, 0.0, z + 0.0005);
+                z += entity.height_m;
+                dict.insert(
+                    entity.name.clone(),
+                    Pose::from_rapier(&Pose::from_isometry(&pose).rapier()),
+                );
+            }
+        }
+        Ok(dict)
+    }
+
+    /// A random scene of a symbolic state from a seed (the paper's constrained
+    /// random initial scene, usable for any state).
+    pub fn spawn(&self, stacks: &[Vec<u8>], seed: u64) -> Result<PoseDict, SceneError> {
+        let layout = self.random_layout(seed)?;
+        self.place(&layout, stacks)
+    }
+
+    /// The arm's home joints: the suction tip above the table, out of the heightmap.
+    pub fn home_joints(&self) -> Joints {
+        let reference = [
+            0.0,
+            -std::f64::consts::FRAC_PI_2,
+            std::f64::consts::FRAC_PI_2,
+            -std::f64::consts::FRAC_PI_2,
+            -std::f64::consts::FRAC_PI_2,
+            0.0,
+        ];
+        let tip = crate::expert::tip_pose(Vector3::new(0.2, 0.0, 0.45), 0.0);
+        kinematics::inverse_nearest(&crate::expert::base_from_tip(&tip), &reference)
+            .unwrap_or(reference)
+    }
+}
+
+/// Collision groups: entities collide with everything, the suction tip with entities only.
+const ENTITIES: Group = Group::GROUP_1;
+const STATIC: Group = Group::GROUP_2;
+const TIP: Group = Group::GROUP_3;
+
+/// Physics rate, as in the Ravens scripts.
+pub const HZ: f32 = 480.0;
+
+/// A live rapier world of one scene.
+pub struct World {
+    /// The rapier sets and pipelines.
+    pub physics: PhysicsWorld,
+    /// Body of entity `i`.
+    pub entity_bodies: Vec<RigidBodyHandle>,
+    /// Collider of entity `i`.
+    pub entity_colliders: Vec<ColliderHandle>,
+    /// The kinematic suction-tip body.
+    pub tip: RigidBodyHandle,
+    /// Its collider.
+    pub tip_collider: ColliderHandle,
+    /// Current arm joints.
+    pub joints: Joints,
+    /// Fixed objects' poses.
+    pub layout: Vec<Isometry3<f64>>,
+    /// Physics steps taken.
+    pub steps: u64,
+    /// The entity held by suction and its joint.
+    pub held: Option<(usize, ImpulseJointHandle)>,
+}
+
+fn to_rapier(iso: &Isometry3<f64>) -> rapier3d::math::Pose {
+    Pose::from_isometry(iso).rapier()
+}
+
+/// Rapier shapes of an asset's collision parts (cylinders turned from y to z).
+fn collider_parts(asset: &Asset) -> Vec<(rapier3d::math::Pose, SharedShape)> {
+    let z_from_y = Isometry3::from_parts(
+        nalgebra::Translation3::identity(),
+        nalgebra::UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::FRAC_PI_2),
+    );
+    asset
+        .body()
+        .collisions
+        .iter()
+        .map(|p| match p.shape {
+            Shape::Box(s) => (
+                to_rapier(&p.origin),
+                SharedShape::cuboid(s[0] as f32 / 2.0, s[1] as f32 / 2.0, s[2] as f32 / 2.0),
+            ),
+            Shape::Cylinder { radius, length } => (
+                to_rapier(&(p.origin * z_from_y)),
+                SharedShape::cylinder(length as f32 / 2.0, radius as f32),
+            ),
+            Shape::Sphere(r) => (to_rapier(&p.origin), SharedShape::ball(r as f32)),
+        })
+        .collect()
+}
+
+fn volume(asset: &Asset) -> f64 {
+    asset
+        .body()
+        .collisions
+        .iter()
+        .map(|p| match p.shape {
+            Shape::Box(s) => s[0] * s[1] * s[2],
+            Shape::Cylinder { radius, length } => std::f64::consts::PI * radius * radius * length,
+            Shape::Sphere(r) => 4.0 / 3.0 * std::f64::consts::PI * r * r * r,
+        })
+        .sum()
+}
+
+impl World {
+    /// Builds the world of a pose dictionary: ground, fixed objects, entities (in
+    /// task order), and the arm at `joints`.
+    pub fn build(model: &SceneModel, dict: &PoseDict, joints: Joints) -> World {
+        let mut physics = PhysicsWorld::new();
+        physics.gravity = rapier3d::math::Vector::new(0.0, 0.0, -9.81);
+        physics.integration_parameters.dt = 1.0 / HZ;
+        // Recycled contacts keep stale distances while the tip creeps down a
+        // millimetre a step; the suction test needs fresh ones.
+        physics.integration_parameters.contact_recycling = false;
+        let static_groups = InteractionGroups::new(STATIC, ENTITIES, InteractionTestMode::And);
+        let ground = physics.insert_body(RigidBodyBuilder::fixed());
+        physics.insert_collider(
+            ColliderBuilder::cuboid(2.0, 2.0, 0.05)
+                .translation(rapier3d::math::Vector::new(0.0, 0.0, -0.05))
+                .collision_groups(static_groups)
+                .friction(0.8),
+            Some(ground),
+        );
+        let layout = model.layout_of(dict);
+        for (f, pose) in model.fixed.iter().zip(&layout) {
+            let body = physics.insert_body(RigidBodyBuilder::fixed().pose(to_rapier(pose)));
+            physics.insert_collider(
+                ColliderBuilder::compound(collider_parts(&f.asset))
+                    .collision_groups(static_groups)
+                    .friction(0.8),
+                Some(body),
+            );
+        }
+        let mut entity_bodies = Vec::new();
+        let mut entity_colliders = Vec::new();
+        for e in &model.entities {
+            let pose = dict
+                .get(&e.name)
+                .map_or(Isometry3::identity(), Pose::isometry);
+            let body = physics.insert_body(
+                RigidBodyBuilder::dynamic()
+                    .pose(to_rapier(&pose))
+                    .linear_damping(0.5)
+                    .angular_damping(1.0)
+                    .ccd_enabled(false),
+            );
+            let density = (e.asset.body().mass.max(0.01) / volume(&e.asset).max(1e-9)) as f32;
+            let collider = physics.insert_collider(
+                ColliderBuilder::compound(collider_parts(&e.asset))
+                    .density(density)
+                    .friction(0.8)
+                    .collision_groups(InteractionGroups::new(
+                        ENTITIES,
+                        ENTITIES | STATIC | TIP,
+                        InteractionTestMode::And,
+                    )),
+                Some(body),
+            );
+            entity_bodies.push(body);
+            entity_colliders.push(collider);
+        }
+        let tip_pose = crate::expert::world_tip(&joints);
+        let tip = physics
+            .insert_body(RigidBodyBuilder::kinematic_position_based().pose(to_rapier(&tip_pose)));
+        let tip_collider = physics.insert_collider(
+            ColliderBuilder::cylinder(0.002, 0.004)
+                .rotation(rapier3d::math::Vector::new(
+                    std::f32::consts::FRAC_PI_2,
+                    0.0,
+                    0.0,
+                ))
+                .translation(rapier3d::math::Vector::new(0.0, 0.0, -0.002))
+                .collision_groups(InteractionGroups::new(
+                    TIP,
+                    ENTITIES,
+                    InteractionTestMode::And,
+                )),
+            Some(tip),
+        );
+        World {
+            physics,
+            entity_bodies,
+            entity_colliders,
+            tip,
+            tip_collider,
+            joints,
+            layout,
+            steps: 0,
+            held: None,
+        }
+    }
+
+    /// Advances physics by one step.
+    pub fn step(&mut self) {
+        self.physics.step();
+        self.steps += 1;
+    }
+
+    /// World pose of entity `i`.
+    pub fn entity_pose(&self, i: usize) -> Isometry3<f64> {
+        Pose::from_rapier(self.physics.bodies[self.entity_bodies[i]].position()).isometry()
+    }
+
+    /// The current pose dictionary (fixed objects and entities).
+    pub fn poses(&self, model: &SceneModel) -> PoseDict {
+        let mut dict = PoseDict::new();
+        for (f, pose) in model.fixed.iter().zip(&self.layout) {
+            dict.insert(f.name.clone(), Pose::from_rapier(&to_rapier(pose)));
+        }
+        for (e, &body) in model.entities.iter().zip(&self.entity_bodies) {
+            dict.insert(
+                e.name.clone(),
+                Pose::from_rapier(self.physics.bodies[body].position()),
+            );
+        }
+        dict
+    }
+
+    /// Whether every entity rests (slower than 5 mm/s, or asleep).
+    pub fn at_rest(&self) -> bool {
+        self.entity_bodies.iter().all(|&h| {
+            let b = &self.physics.bodies[h];
+            b.is_sleeping() || (b.linvel().length() < 5e-3 && b.angvel().length() < 5e-2)
+        })
+    }
+
+    /// Steps until everything rests (at least `min` steps, at most `budget`); returns steps taken.
+    pub fn settle(&mut self, min: u64, budget: u64) -> u64 {
+        let start = self.steps;
+        while self.steps - start < budget {
+            self.step();
+            if self.steps - start >= min && self.at_rest() {
+                break;
+            }
+        }
+        self.steps - start
+    }
+}

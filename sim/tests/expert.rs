@@ -1,0 +1,120 @@
+//! The scripted expert against the planner: every transition of every shipped task,
+//! from 10 random scenes each, lands in the expected next state; a chained run along
+//! the coverage paths visits every reachable state.
+
+use std::collections::BTreeSet;
+use std::path::Path;
+
+use leap_common::job::JobFile;
+use leap_sim::classify;
+use leap_sim::runner::Simulator;
+
+const SEEDS: u64 = 10;
+
+fn simulator(name: &str) -> Simulator {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("../jobs/{name}.toml"));
+    Simulator::new(&JobFile::load(&path, &[]).expect("job loads")).expect("simulator builds")
+}
+
+/// Runs every transition over every seed on two named threads; returns (successes, runs, failures).
+fn success_rate(name: &str) -> (usize, usize, Vec<String>) {
+    let sim = simulator(name);
+    let transitions = &sim.machine.transitions;
+    let results: Vec<(bool, String)> = std::thread::scope(|scope| {
+        let workers: Vec<_> = (0..2)
+            .map(|w| {
+                let sim = &sim;
+                std::thread::Builder::new()
+                    .name(format!("expert-{w}"))
+                    .spawn_scoped(scope, move || {
+                        let mut out = Vec::new();
+                        for (i, t) in transitions.iter().enumerate().filter(|(i, _)| i % 2 == w) {
+                            for seed in 0..SEEDS {
+                                let dict =
+                                    sim.spawn(t.from, seed * 7919 + i as u64).expect("spawns");
+                                let o = sim.run_transition(t.id, &dict).expect("runs");
+                                out.push((
+                                    o.success,
+                                    format!("t{} seed {seed} ({}): {:?}", t.id, t.goal, o.failure),
+                                ));
+                            }
+                        }
+                        out
+                    })
+                    .expect("thread starts")
+            })
+            .collect();
+        workers
+            .into_iter()
+            .flat_map(|w| w.join().expect("worker thread"))
+            .collect()
+    });
+    let ok = results.iter().filter(|r| r.0).count();
+    let failures = results
+        .iter()
+        .filter(|r| !r.0)
+        .map(|r| r.1.clone())
+        .collect();
+    (ok, results.len(), failures)
+}
+
+fn check_rate(name: &str) {
+    let (ok, runs, failures) = success_rate(name);
+    let rate = ok as f64 / runs as f64;
+    println!(
+        "{name}: {ok}/{runs} transitions x seeds landed in the expected state ({:.2}%)",
+        100.0 * rate
+    );
+    for f in failures.iter().take(10) {
+        println!("  failed: {f}");
+    }
+    assert!(rate >= 0.99, "{name}: success rate {rate:.4} below 0.99");
+}
+
+#[test]
+fn hanoi_every_transition_succeeds() {
+    check_rate("hanoi");
+}
+
+#[test]
+fn river_every_transition_succeeds() {
+    check_rate("river");
+}
+
+#[test]
+fn chess_every_transition_succeeds() {
+    check_rate("chess");
+}
+
+/// Walks every coverage path from one random initial scene, carrying the pose
+/// dictionary from step to step (stage 1 of the dataset build).
+#[test]
+fn chained_runs_visit_every_state() {
+    for name in ["hanoi", "river", "chess"] {
+        let sim = simulator(name);
+        let mut visited = BTreeSet::new();
+        let initial = sim.spawn(sim.machine.initial_state, 3).expect("spawns");
+        for path in &sim.machine.coverage.paths {
+            let mut dict = initial.clone();
+            visited.insert(path.states[0]);
+            for (k, t) in path.transitions.iter().enumerate() {
+                let o = sim.run_transition(*t, &dict).expect("runs");
+                let expected = path.states[k + 1];
+                let seen = o
+                    .observed
+                    .as_ref()
+                    .map(|s| classify::normalize(&sim.model, s));
+                assert_eq!(
+                    seen,
+                    Some(classify::normalize(&sim.model, sim.stacks(expected))),
+                    "{name}: transition {t} did not reach state {expected}: {:?}",
+                    o.failure
+                );
+                visited.insert(expected);
+                dict = o.poses;
+            }
+        }
+        assert_eq!(visited.len(), sim.machine.coverage.covered_states, "{name}");
+        println!("{name}: chained run visited {} states", visited.len());
+    }
+}

@@ -1,0 +1,74 @@
+//! `worker run-one`: one transition from a random scene of its source state.
+
+use anyhow::Context;
+use leap_common::ids::TransitionId;
+use leap_common::job::JobFile;
+use leap_sim::runner::Simulator;
+use serde_json::json;
+
+use crate::cli::RunOneArgs;
+
+/// Spawns the source state, executes the transition, prints the outcome.
+pub fn run(args: &RunOneArgs) -> anyhow::Result<()> {
+    let job = JobFile::load(&args.job.job, &args.job.overrides)?;
+    let sim = Simulator::new(&job)?;
+    let t = TransitionId(args.transition);
+    let transition = sim
+        .machine
+        .transitions
+        .get(t.0 as usize)
+        .with_context(|| {
+            format!(
+                "transition {t} does not exist (the task has {})",
+                sim.machine.transitions.len()
+            )
+        })?
+        .clone();
+    let dict = sim.spawn(transition.from, args.seed)?;
+    let outcome = sim.run_transition(t, &dict)?;
+    let observed = outcome.observed.as_ref().and_then(|o| {
+        sim.machine.states.iter().find(|s| {
+            leap_sim::classify::normalize(&sim.model, sim.stacks(s.id))
+                == leap_sim::classify::normalize(&sim.model, o)
+        })
+    });
+    let summary = json!({
+        "success": outcome.success,
+        "failure": outcome.failure,
+        "transition": t,
+        "from": transition.from,
+        "to": transition.to,
+        "observed": observed.map(|s| s.id),
+        "observed_name": observed.map(|s| s.name.clone()),
+        "goal": transition.goal,
+        "pick": outcome.pick,
+        "place": outcome.place,
+        "sim_steps": outcome.sim_steps,
+        "seed": args.seed,
+        "poses": outcome.poses,
+    });
+    if let Some(out) = &args.out {
+        std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+        std::fs::write(
+            out.join("outcome.json"),
+            serde_json::to_vec_pretty(&summary)?,
+        )
+        .with_context(|| format!("cannot write {}", out.display()))?;
+    }
+    if args.json {
+        println!("{summary}");
+    } else {
+        println!(
+            "transition {t} ({}): {} -> {}: {} in {} steps",
+            transition.goal,
+            sim.machine.states[transition.from.0 as usize].name,
+            sim.machine.states[transition.to.0 as usize].name,
+            if outcome.success { "success" } else { "FAILED" },
+            outcome.sim_steps
+        );
+        if let Some(why) = &outcome.failure {
+            println!("  {why}");
+        }
+    }
+    Ok(())
+}
