@@ -381,6 +381,65 @@ pub fn render_heightmap(mesh: &Mesh) -> Heightmap {
     }
 }
 
+/// What the policy sees before an action: the heightmap and colour map, and the
+/// three camera views when asked for.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Observation {
+    /// The fused top-down view.
+    pub heightmap: Heightmap,
+    /// Front, left and right RGB-D images (empty unless requested).
+    pub cameras: Vec<(&'static str, Image)>,
+}
+
+/// Renders the observation of a scene with the arm at `joints`.
+pub fn observe(
+    model: &SceneModel,
+    poses: &PoseDict,
+    joints: &Joints,
+    with_cameras: bool,
+) -> Observation {
+    let mesh = scene_mesh(model, poses, joints);
+    let cameras = if with_cameras {
+        ravens_cameras()
+            .iter()
+            .map(|c| (c.name, render_camera(&mesh, c)))
+            .collect()
+    } else {
+        Vec::new()
+    };
+    Observation {
+        heightmap: render_heightmap(&mesh),
+        cameras,
+    }
+}
+
+impl Observation {
+    /// PNG files: `heightmap.png` (16-bit, 0.1 mm), `heightmap_preview.png` (8-bit),
+    /// `colormap.png`, and per camera `NAME_rgb.png` and `NAME_depth.png` (16-bit, mm).
+    pub fn pngs(&self) -> Vec<(String, Vec<u8>)> {
+        let h = &self.heightmap;
+        let mut files = vec![
+            (
+                "heightmap.png".to_string(),
+                png_depth(h.cols, h.rows, &h.height, 1e-4),
+            ),
+            ("heightmap_preview.png".to_string(), png_height_preview(h)),
+            ("colormap.png".to_string(), png_rgb(h.cols, h.rows, &h.rgb)),
+        ];
+        for (name, image) in &self.cameras {
+            files.push((
+                format!("{name}_rgb.png"),
+                png_rgb(image.width, image.height, &image.rgb),
+            ));
+            files.push((
+                format!("{name}_depth.png"),
+                png_depth(image.width, image.height, &image.depth, 1e-3),
+            ));
+        }
+        files
+    }
+}
+
 /// Encodes 8-bit RGB as PNG.
 pub fn png_rgb(width: usize, height: usize, rgb: &[u8]) -> Vec<u8> {
     encode(

@@ -455,6 +455,9 @@ impl World {
                     .angular_damping(1.0)
                     .ccd_enabled(false),
             );
+            // Resting entities fall asleep after 50 ms instead of rapier's 2 s: the
+            // stacks a pick leaves behind then cost nothing while the arm works.
+            physics.bodies[body].activation_mut().time_until_sleep = 0.05;
             let density = (e.asset.body().mass.max(0.01) / volume(&e.asset).max(1e-9)) as f32;
             let collider = physics.insert_collider(
                 ColliderBuilder::compound(collider_parts(&e.asset))

@@ -54,6 +54,9 @@ pub struct RunOneArgs {
     /// Print one JSON object on stdout instead of text.
     #[arg(long)]
     pub json: bool,
+    /// Also render the three RGB-D camera views (the heightmap is always rendered).
+    #[arg(long)]
+    pub cameras: bool,
 }
 
 /// `worker render`.
@@ -62,9 +65,9 @@ pub struct RenderArgs {
     /// The job file and overrides.
     #[command(flatten)]
     pub job: JobArgs,
-    /// State id (see `coordinator plan --out`; the initial state is usually 0).
-    #[arg(long, default_value_t = 0)]
-    pub state: u32,
+    /// State id (see `coordinator plan --out`); default: the initial state.
+    #[arg(long)]
+    pub state: Option<u32>,
     /// Scene seed.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -136,6 +139,6 @@ mod tests {
         let Command::Render(args) = cli.command else {
             panic!("not render")
         };
-        assert_eq!((args.state, args.seed), (4, 0));
+        assert_eq!((args.state, args.seed), (Some(4), 0));
     }
 }

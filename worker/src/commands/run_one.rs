@@ -25,7 +25,14 @@ pub fn run(args: &RunOneArgs) -> anyhow::Result<()> {
         })?
         .clone();
     let dict = sim.spawn(transition.from, args.seed)?;
-    let outcome = sim.run_transition(t, &dict)?;
+    let world = sim.world(&dict);
+    let observation = leap_sim::render::observe(
+        &sim.model,
+        &world.poses(&sim.model),
+        &world.joints,
+        args.cameras,
+    );
+    let outcome = sim.execute(t, world)?;
     let observed = outcome.observed.as_ref().and_then(|o| {
         sim.machine.states.iter().find(|s| {
             leap_sim::classify::normalize(&sim.model, sim.stacks(s.id))
@@ -49,6 +56,10 @@ pub fn run(args: &RunOneArgs) -> anyhow::Result<()> {
     });
     if let Some(out) = &args.out {
         std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+        for (name, bytes) in observation.pngs() {
+            std::fs::write(out.join(&name), bytes)
+                .with_context(|| format!("cannot write {name} in {}", out.display()))?;
+        }
         std::fs::write(
             out.join("outcome.json"),
             serde_json::to_vec_pretty(&summary)?,
