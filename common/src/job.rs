@@ -285,14 +285,31 @@ impl Default for PlanSpec {
     }
 }
 
+/// How scenes of a dataset are laid out.
+#[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq, Eq)]
+#[serde(rename_all = "kebab-case")]
+pub enum DatasetMode {
+    /// The paper's method: demos start from stored configurations of SMSL states.
+    Smsl,
+    /// The control condition (GenSim/Ravens): every demo starts from all objects
+    /// spawned at random on the table; same number of demos per operation.
+    RandomPlacement,
+}
+
 /// `[dataset]`
 #[derive(Clone, Debug, Deserialize, Serialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct DatasetSpec {
-    /// Demonstrations recorded per transition.
+    /// Demonstrations recorded per transition (= seeds).
     pub demos_per_transition: u32,
     /// First seed; seed `k` of a build is `seed + k`.
     pub seed: u64,
+    /// `smsl` or `random-placement`.
+    pub mode: DatasetMode,
+    /// Also record the three RGB-D camera views (the heightmap is always recorded).
+    pub cameras: bool,
+    /// Transitions per shard (one stage-2 job each).
+    pub transitions_per_shard: u32,
 }
 
 impl Default for DatasetSpec {
@@ -300,6 +317,9 @@ impl Default for DatasetSpec {
         DatasetSpec {
             demos_per_transition: 10,
             seed: 0,
+            mode: DatasetMode::Smsl,
+            cameras: false,
+            transitions_per_shard: 64,
         }
     }
 }

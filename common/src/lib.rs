@@ -12,5 +12,6 @@ pub mod coverage;
 pub mod expr;
 pub mod ids;
 pub mod job;
+pub mod jobs;
 pub mod smsl;
 pub mod task;

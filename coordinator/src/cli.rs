@@ -20,6 +20,40 @@ pub struct Cli {
 pub enum Command {
     /// Plan a job file: enumerate states, transitions and coverage paths (SMSL).
     Plan(PlanArgs),
+    /// Build the dataset of a job file on local workers (resumes a partial build).
+    Submit(SubmitArgs),
+    /// Summarise a built dataset; optionally write a contact sheet of observations.
+    Inspect(InspectArgs),
+}
+
+/// `coordinator submit`.
+#[derive(Debug, Args)]
+pub struct SubmitArgs {
+    /// The job file and overrides.
+    #[command(flatten)]
+    pub job: JobArgs,
+    /// Dataset folder (default: datasets/<task>/).
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Worker threads (default: one per core).
+    #[arg(long)]
+    pub workers: Option<usize>,
+    /// Print one JSON summary object on stdout instead of text.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `coordinator inspect`.
+#[derive(Debug, Args)]
+pub struct InspectArgs {
+    /// The dataset folder.
+    pub dir: PathBuf,
+    /// Write a PNG contact sheet of sample observations with their goals.
+    #[arg(long, value_name = "FILE")]
+    pub contact_sheet: Option<PathBuf>,
+    /// Print one JSON object on stdout instead of text.
+    #[arg(long)]
+    pub json: bool,
 }
 
 /// Flags every subcommand that reads a job file shares.
@@ -50,6 +84,8 @@ pub struct PlanArgs {
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Plan(args) => commands::plan::run(&args),
+        Command::Submit(args) => commands::submit::run(&args),
+        Command::Inspect(args) => commands::inspect::run(&args),
     }
 }
 
@@ -72,11 +108,40 @@ mod tests {
             "plan.search_steps=9",
         ])
         .expect("parses");
-        let Command::Plan(args) = cli.command;
+        let Command::Plan(args) = cli.command else {
+            panic!("not plan")
+        };
         assert_eq!(args.job.job, PathBuf::from("jobs/river.toml"));
         assert_eq!(args.out, Some(PathBuf::from("s.json")));
         assert!(args.json);
         assert_eq!(args.job.overrides.len(), 2);
+    }
+
+    #[test]
+    fn submit_and_inspect_flags_parse() {
+        let cli = Cli::try_parse_from([
+            "coordinator",
+            "submit",
+            "jobs/river.toml",
+            "--out",
+            "d",
+            "--workers",
+            "3",
+            "--json",
+            "--set",
+            "dataset.demos_per_transition=2",
+        ])
+        .expect("parses");
+        let Command::Submit(args) = cli.command else {
+            panic!("not submit")
+        };
+        assert_eq!((args.workers, args.json), (Some(3), true));
+        let cli = Cli::try_parse_from(["coordinator", "inspect", "d", "--contact-sheet", "s.png"])
+            .expect("parses");
+        let Command::Inspect(args) = cli.command else {
+            panic!("not inspect")
+        };
+        assert_eq!(args.contact_sheet, Some(PathBuf::from("s.png")));
     }
 
     #[test]

@@ -1,7 +1,7 @@
-//! The coordinator: reads a job file, plans its SMSL state machine and (as the
-//! roadmap lands) expands it into jobs for workers. The binary in `main.rs` only
-//! parses flags and calls [`cli::run`].
+//! The coordinator: reads a job file, plans its SMSL state machine, expands it into
+//! jobs, runs them on workers and finishes the dataset. The binary in `main.rs`
+//! only parses flags and calls [`cli::run`].
 
-pub mod atomic_file;
+pub mod build;
 pub mod cli;
 pub mod commands;

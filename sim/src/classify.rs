@@ -40,6 +40,28 @@ pub fn observe(model: &SceneModel, poses: &PoseDict) -> Option<Vec<Vec<u8>>> {
     )
 }
 
+/// The position entity `e` is at (nearest slot within [`CAPTURE_M`]), if any.
+pub fn position_of(model: &SceneModel, poses: &PoseDict, e: usize) -> Option<usize> {
+    let layout = model.layout_of(poses);
+    let at = poses
+        .get(&model.entities[e].name)?
+        .isometry()
+        .translation
+        .vector;
+    let mut best: Option<(f64, usize)> = None;
+    for (p, pos) in model.positions.iter().enumerate() {
+        for k in 0..pos.slots.len() {
+            let d = (model.slot(&layout, p, k).translation.vector - at)
+                .xy()
+                .norm();
+            if best.is_none_or(|(bd, _)| d < bd) {
+                best = Some((d, p));
+            }
+        }
+    }
+    best.filter(|(d, _)| *d <= CAPTURE_M).map(|(_, p)| p)
+}
+
 /// Canonical form for comparison: sets sorted by entity, stacks as they are.
 pub fn normalize(model: &SceneModel, stacks: &[Vec<u8>]) -> Vec<Vec<u8>> {
     stacks

@@ -80,14 +80,16 @@ enum Motion {
     Stuck(&'static str),
 }
 
-/// Executes "move entity `entity` onto position `to`", expecting `expected` (the
-/// next state's stacks), in `world`.
+/// Executes "move entity `entity` onto position `to`" in `world`. With `expected`
+/// (the next state's stacks) success also needs the classifier to see that state;
+/// without it (random-placement scenes, where other entities lie anywhere) only the
+/// moved entity's landing is checked.
 pub fn execute(
     model: &SceneModel,
     world: &mut World,
     entity: usize,
     to: usize,
-    expected: &[Vec<u8>],
+    expected: Option<&[Vec<u8>]>,
 ) -> Outcome {
     let start = world.steps;
     let e = &model.entities[entity];
@@ -95,7 +97,8 @@ pub fn execute(
     let entity_yaw = Pose::from_isometry(&entity_pose).yaw();
 
     // Target: the slot of `to`, at the height of what lies below in the next state.
-    let below: f64 = expected[to]
+    let below: f64 = expected
+        .map_or(&[][..], |x| x[to].as_slice())
         .iter()
         .take_while(|&&x| usize::from(x) != entity)
         .map(|&x| model.entities[usize::from(x)].height_m)
@@ -203,9 +206,14 @@ pub fn execute(
     let dyaw = kinematics::wrap(Pose::from_isometry(&final_pose).yaw() - target_yaw)
         .abs()
         .to_degrees();
-    let expected_norm = classify::normalize(model, expected);
-    let failure = if observed.as_ref().map(|o| classify::normalize(model, o)) != Some(expected_norm)
-    {
+    let state_ok = match expected {
+        Some(x) => {
+            observed.as_ref().map(|o| classify::normalize(model, o))
+                == Some(classify::normalize(model, x))
+        }
+        None => classify::position_of(model, &poses, entity) == Some(to),
+    };
+    let failure = if !state_ok {
         Some("the classifier does not see the expected next state".to_string())
     } else if dx > model.tolerance.position_m {
         Some(format!("the entity landed {dx:.4} m from its target"))

@@ -94,6 +94,31 @@ impl Simulator {
         world
     }
 
+    /// Executes transition `t`'s operation in a random-placement scene (no state
+    /// to reach: success is the entity landing on its destination).
+    pub fn execute_operation(
+        &self,
+        t: TransitionId,
+        mut world: World,
+    ) -> Result<Outcome, SimError> {
+        let transition = self
+            .machine
+            .transitions
+            .get(t.0 as usize)
+            .ok_or_else(|| SimError::NoSuch(format!("transition {t} does not exist")))?;
+        let op = &self.model.task.operations[transition.operation.0 as usize];
+        let settle_steps = world.steps;
+        let mut outcome = expert::execute(
+            &self.model,
+            &mut world,
+            usize::from(op.entity),
+            usize::from(op.to),
+            None,
+        );
+        outcome.sim_steps += settle_steps;
+        Ok(outcome)
+    }
+
     /// Executes transition `t` in an already built world.
     pub fn execute(&self, t: TransitionId, mut world: World) -> Result<Outcome, SimError> {
         let transition = self.machine.transitions.get(t.0 as usize).ok_or_else(|| {
@@ -109,7 +134,7 @@ impl Simulator {
             &mut world,
             usize::from(op.entity),
             usize::from(op.to),
-            self.stacks(transition.to),
+            Some(self.stacks(transition.to)),
         );
         outcome.sim_steps += settle_steps;
         Ok(outcome)

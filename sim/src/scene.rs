@@ -326,6 +326,53 @@ impl SceneModel {
         self.place(&layout, stacks)
     }
 
+    /// A random-placement scene (the control condition): fixed objects at a random
+    /// layout, every entity at a random free spot on the table, not in any slot.
+    pub fn spawn_random_placement(&self, seed: u64) -> Result<PoseDict, SceneError> {
+        const TRIES: usize = 10_000;
+        let layout = self.random_layout(seed)?;
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x05ee_d0f7_ab1e);
+        let mut uniform = |lo: f64, hi: f64| {
+            lo + (hi - lo) * ((rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64)
+        };
+        let mut dict = PoseDict::new();
+        for (f, pose) in self.fixed.iter().zip(&layout) {
+            dict.insert(
+                f.name.clone(),
+                Pose::from_rapier(&Pose::from_isometry(pose).rapier()),
+            );
+        }
+        let mut taken: Vec<(Vector3<f64>, f64)> = self
+            .fixed
+            .iter()
+            .zip(&layout)
+            .map(|(f, p)| (p.translation.vector, f.footprint_m))
+            .collect();
+        for e in &self.entities {
+            let radius = 0.045;
+            let mut found = None;
+            for _ in 0..TRIES {
+                let p = Vector3::new(
+                    uniform(self.spawn[0][0], self.spawn[0][1]),
+                    uniform(self.spawn[1][0], self.spawn[1][1]),
+                    0.0005,
+                );
+                if taken.iter().all(|(q, r)| (p - q).xy().norm() >= r + radius) {
+                    found = Some(p);
+                    break;
+                }
+            }
+            let p = found.ok_or(SceneError::NoLayout(TRIES))?;
+            taken.push((p, radius));
+            let pose = at_yaw(p, uniform(-std::f64::consts::PI, std::f64::consts::PI));
+            dict.insert(
+                e.name.clone(),
+                Pose::from_rapier(&Pose::from_isometry(&pose).rapier()),
+            );
+        }
+        Ok(dict)
+    }
+
     /// The arm's home joints: the suction tip above the table, out of the heightmap.
     pub fn home_joints(&self) -> Joints {
         let reference = [

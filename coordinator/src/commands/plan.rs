@@ -19,7 +19,8 @@ pub fn run(args: &PlanArgs) -> anyhow::Result<()> {
     let seconds = started.elapsed().as_secs_f64();
     if let Some(out) = &args.out {
         let bytes = serde_json::to_vec(&machine).context("serializing the SMSL")?;
-        crate::atomic_file::write(out, &bytes)?;
+        leap_dataset::atomic::write(out, &bytes)
+            .with_context(|| format!("cannot write {}", out.display()))?;
     }
     report_unreachable(&machine);
     if args.json {

@@ -4,24 +4,20 @@
 use std::io::Write;
 use std::path::Path;
 
-use anyhow::Context;
-
-/// Writes `bytes` to `path` atomically (same-directory temporary file + rename).
-pub fn write(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
+/// Writes `bytes` to `path` atomically (same-directory temporary file + rename),
+/// creating parent folders.
+pub fn write(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
     let dir = match path.parent() {
         Some(d) if !d.as_os_str().is_empty() => d,
         _ => Path::new("."),
     };
-    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    std::fs::create_dir_all(dir)?;
     let name = path
         .file_name()
-        .with_context(|| format!("{} is not a file path", path.display()))?;
-    let tmp = dir.join(format!(
-        ".{}.tmp-{}",
-        name.to_string_lossy(),
-        std::process::id()
-    ));
-    let result = (|| -> std::io::Result<()> {
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let tmp = dir.join(format!(".{name}.tmp-{}", std::process::id()));
+    let result = (|| {
         let mut f = std::fs::File::create(&tmp)?;
         f.write_all(bytes)?;
         f.sync_all()?;
@@ -30,7 +26,7 @@ pub fn write(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
     if result.is_err() {
         let _ = std::fs::remove_file(&tmp);
     }
-    result.with_context(|| format!("cannot write {}", path.display()))
+    result
 }
 
 #[cfg(test)]
@@ -42,8 +38,11 @@ mod tests {
         super::write(&path, b"one").expect("writes");
         super::write(&path, b"two").expect("replaces");
         assert_eq!(std::fs::read(&path).expect("reads"), b"two");
-        let entries = std::fs::read_dir(&dir).expect("lists").count();
-        assert_eq!(entries, 1, "no temporary file is left behind");
+        assert_eq!(
+            std::fs::read_dir(&dir).expect("lists").count(),
+            1,
+            "no temporary file left"
+        );
         std::fs::remove_dir_all(&dir).expect("cleans up");
     }
 }

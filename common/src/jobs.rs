@@ -1,0 +1,122 @@
+//! Build jobs: the independent, serialisable units a dataset build is made of.
+//!
+//! Stage 1 ([`JobKind::StateConfigs`]) walks the coverage paths for one seed and
+//! stores the pose dictionary of every state; stage 2 ([`JobKind::Demos`]) records
+//! the demonstrations of a run of transitions for one seed into one shard and
+//! depends on the stage-1 job of its seed. A [`JobId`] is derived from everything
+//! that determines the job's output, so the same inputs always give the same id.
+
+use std::fmt;
+
+use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
+
+/// Stable id of a job: 16 hex digits of a SHA-256 over its inputs.
+#[derive(Clone, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[serde(transparent)]
+pub struct JobId(pub String);
+
+impl fmt::Display for JobId {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+/// What a job does.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case")]
+pub enum JobKind {
+    /// Walk the coverage paths from a random initial scene; store every state's poses.
+    StateConfigs {
+        /// The scene seed.
+        seed: u64,
+    },
+    /// Record demos of transitions `first..first + count` for one seed into one shard.
+    Demos {
+        /// The scene seed.
+        seed: u64,
+        /// First transition id.
+        first: u32,
+        /// Number of transitions.
+        count: u32,
+        /// Shard number (LeRobot `file_index`).
+        file_index: u32,
+        /// Global episode index of the first demo.
+        first_episode: u64,
+    },
+}
+
+/// One unit of work.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Job {
+    /// Stable id.
+    pub id: JobId,
+    /// What to do.
+    pub kind: JobKind,
+    /// Jobs whose outputs this one reads.
+    pub inputs: Vec<JobId>,
+    /// Output file, relative to the dataset folder.
+    pub output: String,
+}
+
+impl Job {
+    /// A job of `kind` for the job file with hash `job_hash`.
+    pub fn new(job_hash: &str, kind: JobKind, inputs: Vec<JobId>, output: String) -> Job {
+        let mut h = Sha256::new();
+        h.update(b"leap-job-v1\n");
+        h.update(job_hash.as_bytes());
+        // The kind's JSON is canonical: fixed field order, integers only.
+        h.update(serde_json::to_vec(&kind).unwrap_or_default());
+        let digest = h.finalize();
+        let id = digest.iter().take(8).map(|b| format!("{b:02x}")).collect();
+        Job {
+            id: JobId(id),
+            kind,
+            inputs,
+            output,
+        }
+    }
+}
+
+/// SHA-256 of a job file's effective text (after overrides), as hex.
+pub fn job_hash(text: &str) -> String {
+    Sha256::digest(text.as_bytes())
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ids_are_stable_and_depend_on_inputs() {
+        let a = Job::new("h", JobKind::StateConfigs { seed: 1 }, vec![], "x".into());
+        let b = Job::new("h", JobKind::StateConfigs { seed: 1 }, vec![], "y".into());
+        let c = Job::new("h", JobKind::StateConfigs { seed: 2 }, vec![], "x".into());
+        let d = Job::new("g", JobKind::StateConfigs { seed: 1 }, vec![], "x".into());
+        assert_eq!(a.id, b.id);
+        assert_ne!(a.id, c.id);
+        assert_ne!(a.id, d.id);
+        assert_eq!(a.id.0.len(), 16);
+    }
+
+    #[test]
+    fn jobs_round_trip_through_json() {
+        let job = Job::new(
+            "h",
+            JobKind::Demos {
+                seed: 3,
+                first: 64,
+                count: 28,
+                file_index: 7,
+                first_episode: 340,
+            },
+            vec![JobId("00ff".into())],
+            "data/chunk-000/file-007.parquet".into(),
+        );
+        let text = serde_json::to_string(&job).expect("serializes");
+        assert_eq!(serde_json::from_str::<Job>(&text).expect("parses"), job);
+    }
+}

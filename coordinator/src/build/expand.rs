@@ -1,0 +1,112 @@
+//! Plan -> jobs. Stage 1: one state-configuration job per seed (SMSL mode). Stage 2:
+//! per seed, one demo job per run of `transitions_per_shard` transitions. Episode
+//! indices and shard numbers follow (seed, transition) order, so they do not
+//! depend on how many workers run the jobs.
+
+use leap_common::job::{DatasetMode, DatasetSpec};
+use leap_common::jobs::{Job, JobKind};
+use leap_common::smsl::Smsl;
+use leap_dataset::lerobot::data_path;
+use leap_worker::run_job::state_config_path;
+
+/// All jobs of a build, stage 1 first.
+pub fn expand(job_hash: &str, smsl: &Smsl, spec: &DatasetSpec) -> Vec<Job> {
+    let transitions = smsl.transitions.len() as u32;
+    let chunk = spec.transitions_per_shard.max(1);
+    let shards_per_seed = transitions.div_ceil(chunk);
+    let mut stage1 = Vec::new();
+    let mut stage2 = Vec::new();
+    for k in 0..spec.demos_per_transition {
+        let seed = spec.seed + u64::from(k);
+        let inputs = if spec.mode == DatasetMode::Smsl {
+            let job = Job::new(
+                job_hash,
+                JobKind::StateConfigs { seed },
+                Vec::new(),
+                state_config_path(seed),
+            );
+            let id = job.id.clone();
+            stage1.push(job);
+            vec![id]
+        } else {
+            Vec::new()
+        };
+        for c in 0..shards_per_seed {
+            let first = c * chunk;
+            let count = chunk.min(transitions - first);
+            let file_index = k * shards_per_seed + c;
+            let kind = JobKind::Demos {
+                seed,
+                first,
+                count,
+                file_index,
+                first_episode: u64::from(k) * u64::from(transitions) + u64::from(first),
+            };
+            stage2.push(Job::new(
+                job_hash,
+                kind,
+                inputs.clone(),
+                data_path(u64::from(file_index)),
+            ));
+        }
+    }
+    stage1.extend(stage2);
+    stage1
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use leap_common::job::JobFile;
+    use std::path::Path;
+
+    #[test]
+    fn jobs_cover_every_transition_and_seed_once() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../jobs/river.toml");
+        let job = JobFile::load(
+            &path,
+            &[
+                "dataset.demos_per_transition=3".into(),
+                "dataset.transitions_per_shard=40".into(),
+            ],
+        )
+        .expect("loads");
+        let smsl = leap_common::smsl::plan(&job.compile().expect("compiles")).expect("plans");
+        let jobs = expand("hash", &smsl, &job.spec.dataset);
+        let stage1 = jobs
+            .iter()
+            .filter(|j| matches!(j.kind, JobKind::StateConfigs { .. }))
+            .count();
+        assert_eq!(stage1, 3);
+        let mut episodes = Vec::new();
+        for j in &jobs {
+            if let JobKind::Demos {
+                first,
+                count,
+                first_episode,
+                ..
+            } = j.kind
+            {
+                assert_eq!(
+                    j.inputs.len(),
+                    1,
+                    "a demo job depends on its seed's stage 1"
+                );
+                episodes.extend((0..count).map(|i| (first_episode + u64::from(i), first + i)));
+            }
+        }
+        assert_eq!(episodes.len(), 3 * 92);
+        episodes.sort();
+        assert!(
+            episodes.windows(2).all(|w| w[0].0 + 1 == w[1].0),
+            "episode indices are dense"
+        );
+        let ids: std::collections::BTreeSet<_> = jobs.iter().map(|j| j.id.clone()).collect();
+        assert_eq!(ids.len(), jobs.len(), "ids are unique");
+        assert_eq!(
+            expand("hash", &smsl, &job.spec.dataset),
+            jobs,
+            "expansion is deterministic"
+        );
+    }
+}

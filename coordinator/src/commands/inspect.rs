@@ -1,0 +1,209 @@
+//! `coordinator inspect`: what a dataset holds, read from its manifest, and a
+//! contact sheet of sample observations with their goals.
+
+use std::collections::BTreeMap;
+use std::fs::File;
+
+use anyhow::{Context, bail};
+use arrow_array::{Array, BinaryArray, StringArray, StructArray};
+use leap_dataset::manifest::Manifest;
+use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
+use serde_json::json;
+
+use crate::cli::InspectArgs;
+
+/// Tiles on a contact sheet.
+const SHEET_TILES: usize = 12;
+const SHEET_COLUMNS: usize = 4;
+
+/// Prints the summary and writes the contact sheet if asked.
+pub fn run(args: &InspectArgs) -> anyhow::Result<()> {
+    let Some(m) = Manifest::read(&args.dir)? else {
+        bail!(
+            "{} has no manifest.json: it is not a finished leap dataset (run coordinator submit)",
+            args.dir.display()
+        );
+    };
+    let c = &m.counts;
+    let per_demo = if c.demos > 0 {
+        c.bytes as f64 / c.demos as f64
+    } else {
+        0.0
+    };
+    let mut failures_by_op: BTreeMap<&str, u64> = BTreeMap::new();
+    for f in &m.failures {
+        *failures_by_op.entry(f.operation.as_str()).or_default() += 1;
+    }
+    if args.json {
+        println!(
+            "{}",
+            json!({
+                "task": m.task, "mode": m.mode, "demos": c.demos, "failed": c.failed, "shards": c.shards,
+                "bytes": c.bytes, "bytes_per_demo": per_demo, "demos_per_operation": m.demos_per_operation,
+                "failures_per_operation": failures_by_op,
+            })
+        );
+    } else {
+        println!(
+            "{} ({}): {} demos, {} failed, {} shards, {:.2} MB ({:.1} kB per demo)",
+            m.task,
+            m.mode,
+            c.demos,
+            c.failed,
+            c.shards,
+            c.bytes as f64 / 1e6,
+            per_demo / 1e3
+        );
+        println!(
+            "{} states, {} operations, {} transitions, {} seeds",
+            c.states, c.operations, c.transitions, c.seeds
+        );
+        println!("demos per operation:");
+        for (op, n) in &m.demos_per_operation {
+            let failed = failures_by_op.get(op.as_str()).copied().unwrap_or(0);
+            println!("  {op:<40} {n:>6}  ({failed} failed)");
+        }
+        for f in m.failures.iter().take(10) {
+            println!(
+                "failed: episode {} ({}, seed {}): {}",
+                f.episode_index, f.operation, f.seed, f.reason
+            );
+        }
+    }
+    if let Some(path) = &args.contact_sheet {
+        let sheet = contact_sheet(&args.dir, &m)?;
+        leap_dataset::atomic::write(path, &sheet)
+            .with_context(|| format!("cannot write {}", path.display()))?;
+        if !args.json {
+            println!("wrote contact sheet {}", path.display());
+        }
+    }
+    Ok(())
+}
+
+/// Samples spread over the dataset: (colour map PNG, goal).
+fn samples(dir: &std::path::Path, m: &Manifest) -> anyhow::Result<Vec<(Vec<u8>, String)>> {
+    let mut all = Vec::new();
+    let step = (m.shards.len() / SHEET_TILES).max(1);
+    for shard in m.shards.iter().step_by(step) {
+        let path = dir.join(&shard.path);
+        let file = File::open(&path).with_context(|| format!("cannot open {}", path.display()))?;
+        let reader = ParquetRecordBatchReaderBuilder::try_new(file)?.build()?;
+        for batch in reader {
+            let batch = batch?;
+            let images = batch
+                .column_by_name("observation.image")
+                .and_then(|c| c.as_any().downcast_ref::<StructArray>())
+                .context("no observation.image column")?;
+            let bytes = images
+                .column(0)
+                .as_any()
+                .downcast_ref::<BinaryArray>()
+                .context("image bytes are not binary")?;
+            let goals = batch
+                .column_by_name("goal")
+                .and_then(|c| c.as_any().downcast_ref::<StringArray>())
+                .context("no goal column")?;
+            let per_shard = SHEET_TILES.div_ceil(m.shards.len().clamp(1, SHEET_TILES));
+            let stride = (bytes.len() / per_shard).max(1);
+            for i in (0..bytes.len()).step_by(stride).take(per_shard) {
+                all.push((bytes.value(i).to_vec(), goals.value(i).to_string()));
+            }
+        }
+        if all.len() >= SHEET_TILES {
+            break;
+        }
+    }
+    all.truncate(SHEET_TILES);
+    Ok(all)
+}
+
+/// Tiles colour maps in a grid with each goal written underneath (8x8 bitmap font).
+fn contact_sheet(dir: &std::path::Path, m: &Manifest) -> anyhow::Result<Vec<u8>> {
+    let samples = samples(dir, m)?;
+    if samples.is_empty() {
+        bail!("the dataset has no demos to show");
+    }
+    let decoded: Vec<(usize, usize, Vec<u8>, String)> = samples
+        .into_iter()
+        .map(|(png_bytes, goal)| {
+            let decoder = png::Decoder::new(std::io::Cursor::new(png_bytes));
+            let mut reader = decoder.read_info()?;
+            let mut buf = vec![0; reader.output_buffer_size().unwrap_or(0)];
+            let info = reader.next_frame(&mut buf)?;
+            buf.truncate(info.buffer_size());
+            Ok((info.width as usize, info.height as usize, buf, goal))
+        })
+        .collect::<anyhow::Result<_>>()?;
+    let (tw, th) = (decoded[0].0, decoded[0].1);
+    let caption_lines = 4;
+    let cell_w = tw.max(26 * 8) + 8;
+    let cell_h = th + caption_lines * 10 + 8;
+    let cols = SHEET_COLUMNS.min(decoded.len());
+    let rows = decoded.len().div_ceil(cols);
+    let (w, h) = (cols * cell_w, rows * cell_h);
+    let mut img = vec![255u8; w * h * 3];
+    for (k, (iw, ih, pixels, goal)) in decoded.iter().enumerate() {
+        let (ox, oy) = ((k % cols) * cell_w + 4, (k / cols) * cell_h + 4);
+        for y in 0..*ih.min(&th) {
+            for x in 0..*iw.min(&tw) {
+                let src = (y * iw + x) * 3;
+                let dst = ((oy + y) * w + ox + x) * 3;
+                img[dst..dst + 3].copy_from_slice(&pixels[src..src + 3]);
+            }
+        }
+        draw_text(
+            &mut img,
+            w,
+            ox,
+            oy + th + 4,
+            cell_w / 8 - 1,
+            caption_lines,
+            goal,
+        );
+    }
+    Ok(leap_sim::render::png_rgb(w, h, &img))
+}
+
+/// Writes `text` in black, wrapped at `width` characters, at most `lines` lines.
+fn draw_text(
+    img: &mut [u8],
+    stride: usize,
+    x0: usize,
+    y0: usize,
+    width: usize,
+    lines: usize,
+    text: &str,
+) {
+    use font8x8::UnicodeFonts;
+    let mut line = 0;
+    let mut col = 0;
+    for word in text.split(' ') {
+        if col > 0 && col + word.len() > width {
+            line += 1;
+            col = 0;
+        }
+        if line >= lines {
+            return;
+        }
+        for ch in word.chars().chain(std::iter::once(' ')) {
+            if col >= width {
+                break;
+            }
+            if let Some(glyph) = font8x8::BASIC_FONTS.get(ch) {
+                for (gy, bits) in glyph.iter().enumerate() {
+                    for gx in 0..8 {
+                        if bits >> gx & 1 == 1 {
+                            let (x, y) = (x0 + col * 8 + gx, y0 + line * 10 + gy);
+                            let i = (y * stride + x) * 3;
+                            if i + 3 <= img.len() {
+                                img[i..i + 3].copy_from_slice(&[0, 0, 0]);
+                            }
+                        }
+                    }
+                }
+            }
+            col += 1;
+        }
+    }
+}

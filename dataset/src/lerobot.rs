@@ -1,0 +1,171 @@
+//! LeRobot v3.0 metadata: `meta/info.json`, `meta/tasks.parquet`,
+//! `meta/episodes/chunk-000/file-000.parquet`, `meta/stats.json`. Each demo is one
+//! episode of one frame; shards are the data files.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::sync::Arc;
+
+use arrow_array::builder::{Int64Builder, ListBuilder, StringBuilder};
+use arrow_array::{ArrayRef, RecordBatch};
+use arrow_schema::{DataType, Field, Schema};
+use parquet::arrow::ArrowWriter;
+use serde_json::{Value, json};
+
+use crate::DatasetError;
+use crate::schema::lerobot_features;
+use crate::stats::Moments;
+
+/// Files per chunk folder.
+pub const CHUNKS_SIZE: u64 = 1000;
+
+/// `data/chunk-XXX/file-YYY.parquet` of shard `file_index`.
+pub fn data_path(file_index: u64) -> String {
+    format!(
+        "data/chunk-{:03}/file-{:03}.parquet",
+        file_index / CHUNKS_SIZE,
+        file_index % CHUNKS_SIZE
+    )
+}
+
+/// One episode's entry in `meta/episodes`.
+#[derive(Clone, Debug)]
+pub struct Episode {
+    /// Global episode index.
+    pub index: i64,
+    /// Its goal.
+    pub task: String,
+    /// Shard number.
+    pub file_index: i64,
+}
+
+fn write_parquet(path: &Path, batch: &RecordBatch) -> Result<(), DatasetError> {
+    let mut out = Vec::new();
+    let mut writer = ArrowWriter::try_new(&mut out, batch.schema(), None)?;
+    writer.write(batch)?;
+    writer.close()?;
+    crate::atomic::write(path, &out).map_err(|e| DatasetError::Io(path.display().to_string(), e))
+}
+
+fn write_json(path: &Path, value: &Value) -> Result<(), DatasetError> {
+    let mut bytes = serde_json::to_vec_pretty(value)?;
+    bytes.push(b'\n');
+    crate::atomic::write(path, &bytes).map_err(|e| DatasetError::Io(path.display().to_string(), e))
+}
+
+/// `meta/info.json`.
+pub fn write_info(
+    dir: &Path,
+    episodes: u64,
+    tasks: u64,
+    cameras: bool,
+) -> Result<(), DatasetError> {
+    let info = json!({
+        "codebase_version": "v3.0",
+        "robot_type": "ur5_suction",
+        "total_episodes": episodes,
+        "total_frames": episodes,
+        "total_tasks": tasks,
+        "chunks_size": CHUNKS_SIZE,
+        "data_files_size_in_mb": 100,
+        "video_files_size_in_mb": 500,
+        "fps": 1,
+        "splits": {"train": format!("0:{episodes}")},
+        "data_path": "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet",
+        "video_path": null,
+        "features": lerobot_features(cameras),
+    });
+    write_json(&dir.join("meta/info.json"), &info)
+}
+
+/// `meta/tasks.parquet`: a pandas frame indexed by the task string.
+pub fn write_tasks(dir: &Path, tasks: &[String]) -> Result<(), DatasetError> {
+    let pandas = json!({
+        "index_columns": ["task"],
+        "column_indexes": [{"name": null, "field_name": null, "pandas_type": "unicode", "numpy_type": "object", "metadata": {"encoding": "UTF-8"}}],
+        "columns": [
+            {"name": "task_index", "field_name": "task_index", "pandas_type": "int64", "numpy_type": "int64", "metadata": null},
+            {"name": "task", "field_name": "task", "pandas_type": "unicode", "numpy_type": "object", "metadata": null}
+        ],
+        "creator": {"library": "leap", "version": env!("CARGO_PKG_VERSION")},
+        "pandas_version": "2.2.3"
+    });
+    let schema = Schema::new(vec![
+        Field::new("task_index", DataType::Int64, false),
+        Field::new("task", DataType::Utf8, false),
+    ])
+    .with_metadata(
+        [("pandas".to_string(), pandas.to_string())]
+            .into_iter()
+            .collect::<std::collections::HashMap<String, String>>(),
+    );
+    let mut index = Int64Builder::new();
+    let mut task = StringBuilder::new();
+    for (i, t) in tasks.iter().enumerate() {
+        index.append_value(i as i64);
+        task.append_value(t);
+    }
+    let columns: Vec<ArrayRef> = vec![Arc::new(index.finish()), Arc::new(task.finish())];
+    write_parquet(
+        &dir.join("meta/tasks.parquet"),
+        &RecordBatch::try_new(Arc::new(schema), columns)?,
+    )
+}
+
+/// `meta/episodes/chunk-000/file-000.parquet`.
+pub fn write_episodes(dir: &Path, episodes: &[Episode]) -> Result<(), DatasetError> {
+    let int = |name: &str| Field::new(name, DataType::Int64, false);
+    let schema = Schema::new(vec![
+        int("episode_index"),
+        Field::new(
+            "tasks",
+            DataType::List(Arc::new(Field::new("item", DataType::Utf8, true))),
+            false,
+        ),
+        int("length"),
+        int("data/chunk_index"),
+        int("data/file_index"),
+        int("dataset_from_index"),
+        int("dataset_to_index"),
+        int("meta/episodes/chunk_index"),
+        int("meta/episodes/file_index"),
+    ]);
+    let column = |f: &dyn Fn(&Episode) -> i64| -> ArrayRef {
+        let mut b = Int64Builder::new();
+        episodes.iter().for_each(|e| b.append_value(f(e)));
+        Arc::new(b.finish())
+    };
+    let mut tasks = ListBuilder::new(StringBuilder::new());
+    for e in episodes {
+        tasks.values().append_value(&e.task);
+        tasks.append(true);
+    }
+    let columns: Vec<ArrayRef> = vec![
+        column(&|e| e.index),
+        Arc::new(tasks.finish()),
+        column(&|_| 1),
+        column(&|e| e.file_index / CHUNKS_SIZE as i64),
+        column(&|e| e.file_index % CHUNKS_SIZE as i64),
+        column(&|e| e.index),
+        column(&|e| e.index + 1),
+        column(&|_| 0),
+        column(&|_| 0),
+    ];
+    write_parquet(
+        &dir.join("meta/episodes/chunk-000/file-000.parquet"),
+        &RecordBatch::try_new(Arc::new(schema), columns)?,
+    )
+}
+
+/// `meta/stats.json` from merged per-feature moments; `images` names image features.
+pub fn write_stats(
+    dir: &Path,
+    stats: &BTreeMap<String, Moments>,
+    images: &[String],
+) -> Result<(), DatasetError> {
+    let mut out = serde_json::Map::new();
+    for (name, m) in stats {
+        out.insert(name.clone(), m.to_json(images.contains(name)));
+    }
+    write_json(&dir.join("meta/stats.json"), &Value::Object(out))
+}

@@ -1,0 +1,32 @@
+//! leap's dataset format: Parquet shards of demo rows ([`shard`], [`schema`]),
+//! LeRobot v3.0 metadata ([`lerobot`]), statistics ([`stats`]) and the manifest
+//! that readers trust ([`manifest`]). Everything is written atomically ([`atomic`]).
+
+pub mod atomic;
+pub mod lerobot;
+pub mod manifest;
+pub mod schema;
+pub mod shard;
+pub mod stats;
+
+use thiserror::Error;
+
+/// Why a dataset file could not be written or read.
+#[derive(Debug, Error)]
+pub enum DatasetError {
+    /// A file operation failed.
+    #[error("{0}: {1}")]
+    Io(String, std::io::Error),
+    /// Arrow rejected the data.
+    #[error("arrow: {0}")]
+    Arrow(#[from] arrow_schema::ArrowError),
+    /// Parquet rejected the data.
+    #[error("parquet: {0}")]
+    Parquet(#[from] parquet::errors::ParquetError),
+    /// JSON could not be written or read.
+    #[error("json: {0}")]
+    Json(#[from] serde_json::Error),
+    /// The folder holds something else.
+    #[error("{0}")]
+    Invalid(String),
+}

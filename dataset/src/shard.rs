@@ -1,0 +1,78 @@
+//! The shard writer: demo rows -> one zstd Parquet file, written atomically.
+
+use std::path::Path;
+
+use parquet::arrow::ArrowWriter;
+use parquet::basic::{Compression, ZstdLevel};
+use parquet::file::properties::WriterProperties;
+use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
+
+use crate::DatasetError;
+use crate::schema::{DemoRow, record_batch};
+
+/// What a written shard holds, as the manifest lists it.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ShardInfo {
+    /// Path relative to the dataset folder.
+    pub path: String,
+    /// Rows (demos).
+    pub rows: u64,
+    /// File size.
+    pub bytes: u64,
+    /// SHA-256 of the file, hex.
+    pub sha256: String,
+}
+
+/// Writes Parquet shards of demo rows.
+pub struct ShardWriter {
+    cameras: bool,
+}
+
+impl ShardWriter {
+    /// A writer for rows with (or without) camera columns.
+    pub fn new(cameras: bool) -> ShardWriter {
+        ShardWriter { cameras }
+    }
+
+    /// Encodes `rows` as Parquet (zstd, one row group) in memory.
+    pub fn encode(&self, rows: &[DemoRow]) -> Result<Vec<u8>, DatasetError> {
+        let batch = record_batch(rows, self.cameras)?;
+        let props = WriterProperties::builder()
+            .set_compression(Compression::ZSTD(ZstdLevel::try_new(3)?))
+            .set_created_by("leap".to_string())
+            .build();
+        let mut out = Vec::new();
+        let mut writer = ArrowWriter::try_new(&mut out, batch.schema(), Some(props))?;
+        writer.write(&batch)?;
+        writer.close()?;
+        Ok(out)
+    }
+
+    /// Writes `rows` to `dir/relative` atomically and describes the result.
+    pub fn write(
+        &self,
+        dir: &Path,
+        relative: &str,
+        rows: &[DemoRow],
+    ) -> Result<ShardInfo, DatasetError> {
+        let bytes = self.encode(rows)?;
+        let path = dir.join(relative);
+        crate::atomic::write(&path, &bytes)
+            .map_err(|e| DatasetError::Io(path.display().to_string(), e))?;
+        Ok(ShardInfo {
+            path: relative.to_string(),
+            rows: rows.len() as u64,
+            bytes: bytes.len() as u64,
+            sha256: sha256_hex(&bytes),
+        })
+    }
+}
+
+/// SHA-256 of bytes, hex.
+pub fn sha256_hex(bytes: &[u8]) -> String {
+    Sha256::digest(bytes)
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect()
+}

@@ -1,0 +1,331 @@
+//! Runs one build job through the simulator and writes its output: a state
+//! configuration file (stage 1) or a Parquet shard (stage 2). The returned
+//! [`JobReport`] is what the coordinator records; it is also the message a remote
+//! worker will send back.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use anyhow::Context;
+use leap_common::ids::{StateId, TransitionId};
+use leap_common::job::{DatasetMode, DatasetSpec};
+use leap_common::jobs::{Job, JobId, JobKind};
+use leap_dataset::manifest::{Artifact, Failure};
+use leap_dataset::schema::{ACTION_LEN, CameraImages, DemoRow};
+use leap_dataset::shard::{ShardInfo, ShardWriter, sha256_hex};
+use leap_dataset::stats::Moments;
+use leap_sim::pose::PoseDict;
+use leap_sim::render;
+use leap_sim::runner::Simulator;
+use serde::{Deserialize, Serialize};
+
+/// What a finished job produced.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct JobReport {
+    /// The job.
+    pub job: JobId,
+    /// A shard (stage 2).
+    pub shard: Option<ShardInfo>,
+    /// A state configuration file (stage 1).
+    pub state_config: Option<Artifact>,
+    /// Demos that failed verification.
+    pub failures: Vec<Failure>,
+    /// Per-feature moments of the shard's demos.
+    pub stats: BTreeMap<String, Moments>,
+    /// Demos per operation name.
+    pub demos_per_operation: BTreeMap<String, u64>,
+    /// (episode index, goal) of every demo, in row order.
+    pub episodes: Vec<(i64, String)>,
+}
+
+/// How a state's configuration came about.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ConfigSource {
+    /// Reached by the expert walking a coverage path.
+    Walk,
+    /// Placed directly in the seed's layout: the state is unreachable, or the walk's
+    /// step into it failed verification.
+    Placed,
+}
+
+/// One state's stored configuration.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct StateConfig {
+    /// The state.
+    pub state: StateId,
+    /// How it was obtained.
+    pub source: ConfigSource,
+    /// Its pose dictionary.
+    pub poses: PoseDict,
+}
+
+/// The state dictionary of one seed (`states/seed-NNNNNN.json`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct StateConfigs {
+    /// The seed.
+    pub seed: u64,
+    /// One entry per state, by state id.
+    pub states: Vec<StateConfig>,
+}
+
+/// Where stage 1 of `seed` stores its state dictionary.
+pub fn state_config_path(seed: u64) -> String {
+    format!("states/seed-{seed:06}.json")
+}
+
+/// Everything a job reads besides itself.
+pub struct JobContext<'a> {
+    /// The task's simulator.
+    pub sim: &'a Simulator,
+    /// The `[dataset]` table.
+    pub spec: &'a DatasetSpec,
+    /// The dataset folder.
+    pub dir: &'a Path,
+    /// Goal strings in task-index order.
+    pub tasks: &'a [String],
+    /// Called after each demo (progress).
+    pub on_demo: &'a (dyn Fn() + Sync),
+}
+
+/// Runs a job and writes its output atomically.
+pub fn run_job(ctx: &JobContext<'_>, job: &Job) -> anyhow::Result<JobReport> {
+    match job.kind {
+        JobKind::StateConfigs { seed } => state_configs(ctx, job, seed),
+        JobKind::Demos {
+            seed,
+            first,
+            count,
+            first_episode,
+            ..
+        } => demos(ctx, job, seed, first, count, first_episode),
+    }
+}
+
+fn empty_report(job: &Job) -> JobReport {
+    JobReport {
+        job: job.id.clone(),
+        shard: None,
+        state_config: None,
+        failures: Vec::new(),
+        stats: BTreeMap::new(),
+        demos_per_operation: BTreeMap::new(),
+        episodes: Vec::new(),
+    }
+}
+
+/// Stage 1: walk every coverage path from one random initial scene.
+fn state_configs(ctx: &JobContext<'_>, job: &Job, seed: u64) -> anyhow::Result<JobReport> {
+    let sim = ctx.sim;
+    let machine = &sim.machine;
+    let layout = sim.model.random_layout(seed)?;
+    let settled = |stacks: &[Vec<u8>]| -> anyhow::Result<PoseDict> {
+        let dict = sim.model.place(&layout, stacks)?;
+        Ok(sim.world(&dict).poses(&sim.model))
+    };
+    let mut configs: BTreeMap<u32, (ConfigSource, PoseDict)> = BTreeMap::new();
+    let initial = machine.initial_state;
+    configs.insert(
+        initial.0,
+        (ConfigSource::Walk, settled(sim.stacks(initial))?),
+    );
+    for path in &machine.coverage.paths {
+        let mut at = initial.0;
+        for t in &path.transitions {
+            let to = machine.transitions[t.0 as usize].to.0;
+            if !configs.contains_key(&to) {
+                let from_poses = &configs[&at].1;
+                let outcome = sim.run_transition(*t, from_poses)?;
+                let entry = if outcome.success {
+                    (ConfigSource::Walk, outcome.poses)
+                } else {
+                    tracing::warn!(
+                        seed,
+                        transition = t.0,
+                        "walk step failed ({:?}); placing state {to} directly",
+                        outcome.failure
+                    );
+                    (ConfigSource::Placed, settled(sim.stacks(StateId(to)))?)
+                };
+                configs.insert(to, entry);
+            }
+            at = to;
+        }
+    }
+    for s in &machine.states {
+        if let std::collections::btree_map::Entry::Vacant(slot) = configs.entry(s.id.0) {
+            slot.insert((ConfigSource::Placed, settled(sim.stacks(s.id))?));
+        }
+    }
+    let file = StateConfigs {
+        seed,
+        states: configs
+            .into_iter()
+            .map(|(id, (source, poses))| StateConfig {
+                state: StateId(id),
+                source,
+                poses,
+            })
+            .collect(),
+    };
+    let bytes = serde_json::to_vec(&file)?;
+    let path = ctx.dir.join(&job.output);
+    leap_dataset::atomic::write(&path, &bytes)
+        .with_context(|| format!("cannot write {}", path.display()))?;
+    let mut report = empty_report(job);
+    report.state_config = Some(Artifact {
+        path: job.output.clone(),
+        sha256: sha256_hex(&bytes),
+    });
+    Ok(report)
+}
+
+fn pose7(p: &leap_sim::pose::Pose) -> [f32; 7] {
+    let [x, y, z] = p.position;
+    let [qx, qy, qz, qw] = p.quaternion;
+    [x, y, z, qx, qy, qz, qw].map(|v| v as f32)
+}
+
+/// Stage 2: one shard of demos.
+fn demos(
+    ctx: &JobContext<'_>,
+    job: &Job,
+    seed: u64,
+    first: u32,
+    count: u32,
+    first_episode: u64,
+) -> anyhow::Result<JobReport> {
+    let sim = ctx.sim;
+    let random = ctx.spec.mode == DatasetMode::RandomPlacement;
+    let configs: Option<StateConfigs> = if random {
+        None
+    } else {
+        let path = ctx.dir.join(state_config_path(seed));
+        let bytes = std::fs::read(&path)
+            .with_context(|| format!("cannot read the stage-1 output {}", path.display()))?;
+        Some(
+            serde_json::from_slice(&bytes)
+                .with_context(|| format!("{} is corrupt", path.display()))?,
+        )
+    };
+    let mut report = empty_report(job);
+    let mut rows = Vec::with_capacity(count as usize);
+    for (k, t) in (first..first + count).enumerate() {
+        let transition = &sim.machine.transitions[t as usize];
+        let op = &sim.machine.operations[transition.operation.0 as usize];
+        let dict = match &configs {
+            Some(c) => c.states[transition.from.0 as usize].poses.clone(),
+            // A fresh random scene per (seed, transition), as GenSim resets per demo.
+            None => sim
+                .model
+                .spawn_random_placement(seed.wrapping_mul(1_000_003).wrapping_add(u64::from(t)))?,
+        };
+        let world = sim.world(&dict);
+        let observation = render::observe(
+            &sim.model,
+            &world.poses(&sim.model),
+            &world.joints,
+            ctx.spec.cameras,
+        );
+        let outcome = if random {
+            sim.execute_operation(TransitionId(t), world)?
+        } else {
+            sim.execute(TransitionId(t), world)?
+        };
+        let episode = (first_episode + k as u64) as i64;
+        let goal = transition.goal.clone();
+        let task_index = ctx.tasks.iter().position(|g| *g == goal).unwrap_or(0) as i64;
+        let mut action = [0f32; ACTION_LEN];
+        action[..7].copy_from_slice(&pose7(&outcome.pick));
+        action[7..].copy_from_slice(&pose7(&outcome.place));
+
+        let h = &observation.heightmap;
+        report
+            .stats
+            .entry("observation.image".into())
+            .or_default()
+            .add_image(&h.rgb, 3, 1.0 / 255.0);
+        report
+            .stats
+            .entry("observation.heightmap".into())
+            .or_default()
+            .add_image(&h.height, 1, 1.0);
+        report
+            .stats
+            .entry("action".into())
+            .or_default()
+            .add_vector(&action.map(f64::from));
+        let mut cameras = Vec::new();
+        for (name, image) in &observation.cameras {
+            report
+                .stats
+                .entry(format!("observation.images.{name}"))
+                .or_default()
+                .add_image(&image.rgb, 3, 1.0 / 255.0);
+            report
+                .stats
+                .entry(format!("observation.depth.{name}"))
+                .or_default()
+                .add_image(&image.depth, 1, 1.0);
+            cameras.push(CameraImages {
+                name: name.to_string(),
+                rgb_png: render::png_rgb(image.width, image.height, &image.rgb),
+                depth_png: render::png_depth(image.width, image.height, &image.depth, 1e-3),
+            });
+        }
+        if !outcome.success {
+            report.failures.push(Failure {
+                episode_index: episode,
+                transition: if random { -1 } else { i64::from(t) },
+                operation: op.name.clone(),
+                seed: seed as i64,
+                reason: outcome.failure.clone().unwrap_or_default(),
+            });
+        }
+        *report
+            .demos_per_operation
+            .entry(op.name.clone())
+            .or_default() += 1;
+        report.episodes.push((episode, goal.clone()));
+        let state_name = |s: StateId| sim.machine.states[s.0 as usize].name.clone();
+        rows.push(DemoRow {
+            episode_index: episode,
+            task_index,
+            goal,
+            colormap_png: render::png_rgb(h.cols, h.rows, &h.rgb),
+            heightmap_png: render::png_depth(h.cols, h.rows, &h.height, 1e-4),
+            cameras,
+            action,
+            transition: if random { -1 } else { i64::from(t) },
+            operation_id: i64::from(op.id.0),
+            operation: op.name.clone(),
+            from_state: if random {
+                -1
+            } else {
+                i64::from(transition.from.0)
+            },
+            to_state: if random {
+                -1
+            } else {
+                i64::from(transition.to.0)
+            },
+            from_name: if random {
+                "random placement".into()
+            } else {
+                state_name(transition.from)
+            },
+            to_name: if random {
+                String::new()
+            } else {
+                state_name(transition.to)
+            },
+            seed: seed as i64,
+            success: outcome.success,
+            failure: outcome.failure,
+            sim_steps: outcome.sim_steps as i64,
+        });
+        (ctx.on_demo)();
+    }
+    report.shard = Some(ShardWriter::new(ctx.spec.cameras).write(ctx.dir, &job.output, &rows)?);
+    Ok(report)
+}
