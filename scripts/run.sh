@@ -1,12 +1,19 @@
 #!/usr/bin/env bash
-# Runs the main job on the embedded defaults: plans jobs/river.toml into
-# out/river.smsl.json. Extra arguments go to the coordinator (e.g. --set k=v).
-# Usage: scripts/run.sh [JOB.toml] [coordinator flags...]
+# Runs the main job on the embedded defaults: builds the River dataset
+# (jobs/river.toml) on local workers into datasets/river/, then summarises it.
+# Extra arguments go to `coordinator submit` (e.g. --set dataset.demos_per_transition=2).
+# Usage: scripts/run.sh [JOB.toml] [submit flags...]
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$HOME/.cache/leap/target}"
 job="${1:-jobs/river.toml}"
 shift || true
+cargo build --release --quiet --bin coordinator --bin worker
+bin="$CARGO_TARGET_DIR/release"
+"$bin/coordinator" submit "$job" "$@"
 name="$(basename "$job" .toml)"
-cargo build --release --quiet --bin coordinator
-"$CARGO_TARGET_DIR/release/coordinator" plan "$job" --out "out/$name.smsl.json" "$@"
+out="datasets/$name"
+for ((i = 1; i <= $#; i++)); do
+  if [ "${!i}" = "--out" ]; then j=$((i + 1)); out="${!j}"; fi
+done
+"$bin/coordinator" inspect "$out" --contact-sheet "$out/contact-sheet.png"

@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Runs every check and test: formatting, lints, unit and end-to-end tests.
+# Runs every check and test: formatting, lints, Rust unit and end-to-end tests, and
+# the Python dataset checks (pyarrow, HF datasets, LeRobot fields).
 # Usage: scripts/test.sh   (CI runs exactly this through .ci/run)
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -13,3 +14,7 @@ echo "== cargo clippy --all-targets -D warnings"
 cargo clippy --workspace --all-targets --quiet -- -D warnings
 echo "== cargo test --workspace"
 cargo test --workspace
+echo "== python dataset checks"
+python="$(scripts/python-env.sh)"
+cargo build --quiet --bin coordinator
+LEAP_BIN_DIR="$CARGO_TARGET_DIR/debug" "$python" -m pytest -q tests/python

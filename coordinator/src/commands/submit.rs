@@ -54,7 +54,10 @@ impl Progress {
         self.bar.inc(1);
         // Plain mode: a line per 10% of the work.
         if self.plain && self.total > 0 && (n * 10 / self.total) != ((n - 1) * 10 / self.total) {
-            eprintln!("progress: {n}/{} {what}", self.total);
+            eprintln!(
+                "progress: {n}/{} (demos and state configurations; last: {what})",
+                self.total
+            );
         }
     }
 }

@@ -1,0 +1,224 @@
+//! `coordinator submit` end to end: deterministic bytes whatever the worker count,
+//! no-op re-runs, and builds killed at various moments that resume without losing
+//! or duplicating anything.
+
+use std::collections::BTreeMap;
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+
+fn repo() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn submit(job: &str, out: &Path, extra: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_coordinator"))
+        .args([
+            "submit",
+            job,
+            "--json",
+            "--out",
+            out.to_str().expect("utf-8"),
+        ])
+        .args(extra)
+        .current_dir(repo())
+        .output()
+        .expect("coordinator runs")
+}
+
+fn summary(out: &Output) -> serde_json::Value {
+    assert!(
+        out.status.success(),
+        "stderr: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).expect("one JSON object")
+}
+
+/// Every file under `dir` (relative path -> bytes).
+fn files(dir: &Path) -> BTreeMap<String, Vec<u8>> {
+    let mut out = BTreeMap::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for entry in std::fs::read_dir(&d).expect("readable") {
+            let path = entry.expect("entry").path();
+            if path.is_dir() {
+                stack.push(path);
+            } else {
+                let rel = path
+                    .strip_prefix(dir)
+                    .expect("inside")
+                    .to_string_lossy()
+                    .into_owned();
+                out.insert(rel, std::fs::read(&path).expect("readable"));
+            }
+        }
+    }
+    out
+}
+
+fn assert_same_files(a: &Path, b: &Path) {
+    let (fa, fb) = (files(a), files(b));
+    assert_eq!(
+        fa.keys().collect::<Vec<_>>(),
+        fb.keys().collect::<Vec<_>>(),
+        "different file sets"
+    );
+    for (name, bytes) in &fa {
+        assert!(bytes == &fb[name], "{name} differs");
+    }
+}
+
+const RIVER: &[&str] = &[
+    "--set",
+    "dataset.demos_per_transition=2",
+    "--set",
+    "dataset.transitions_per_shard=30",
+];
+
+#[test]
+fn same_job_same_bytes_whatever_the_worker_count() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let (one, two) = (dir.path().join("one"), dir.path().join("two"));
+    let a = summary(&submit(
+        "jobs/river.toml",
+        &one,
+        &[RIVER, &["--workers", "1"]].concat(),
+    ));
+    let b = summary(&submit(
+        "jobs/river.toml",
+        &two,
+        &[RIVER, &["--workers", "2"]].concat(),
+    ));
+    assert_eq!(a["demos"], 184);
+    assert_eq!(
+        (a["demos"].clone(), a["shards"].clone()),
+        (b["demos"].clone(), b["shards"].clone())
+    );
+    assert!(a["bytes"].as_u64().expect("bytes") > 0);
+    assert_same_files(&one, &two);
+    let manifest: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(one.join("manifest.json")).expect("manifest"))
+            .expect("JSON");
+    assert_eq!(manifest["shards"].as_array().expect("shards").len(), 8);
+    assert_eq!(manifest["counts"]["demos"], 184);
+}
+
+#[test]
+fn rerunning_a_complete_dataset_is_a_noop() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let out = dir.path().join("river");
+    let first = summary(&submit("jobs/river.toml", &out, RIVER));
+    assert_eq!(first["up_to_date"], false);
+    let before = files(&out);
+    let modified = std::fs::metadata(out.join("manifest.json"))
+        .and_then(|m| m.modified())
+        .expect("mtime");
+    let again = summary(&submit("jobs/river.toml", &out, RIVER));
+    assert_eq!(again["up_to_date"], true);
+    assert_eq!(again["demos"], first["demos"]);
+    assert_eq!(files(&out), before);
+    let after = std::fs::metadata(out.join("manifest.json"))
+        .and_then(|m| m.modified())
+        .expect("mtime");
+    assert_eq!(modified, after, "the manifest was not rewritten");
+}
+
+#[test]
+fn another_job_file_cannot_write_into_a_dataset() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let out = dir.path().join("river");
+    summary(&submit("jobs/river.toml", &out, RIVER));
+    let other = submit(
+        "jobs/river.toml",
+        &out,
+        &["--set", "dataset.demos_per_transition=3"],
+    );
+    assert_eq!(other.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&other.stderr).contains("holds a dataset of another job file"));
+}
+
+/// Kills the build (SIGKILL) after its `lines`-th progress line, then lets it finish.
+fn killed_then_resumed(out: &Path, args: &[&str], lines: usize) {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_coordinator"))
+        .args([
+            "submit",
+            "jobs/hanoi.toml",
+            "--out",
+            out.to_str().expect("utf-8"),
+        ])
+        .args(args)
+        .current_dir(repo())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("coordinator starts");
+    let stderr = child.stderr.take().expect("piped");
+    let mut seen = 0;
+    for line in BufReader::new(stderr).lines() {
+        if line.expect("utf-8").starts_with("progress:") {
+            seen += 1;
+            if seen == lines {
+                child.kill().expect("kill");
+                break;
+            }
+        }
+    }
+    child.wait().expect("reaped");
+    let resumed = summary(&submit("jobs/hanoi.toml", out, args));
+    assert_eq!(resumed["up_to_date"], false);
+}
+
+#[test]
+fn killed_builds_resume_without_loss_or_duplicates() {
+    let args = [
+        "--set",
+        "dataset.demos_per_transition=3",
+        "--set",
+        "dataset.transitions_per_shard=8",
+        "--workers",
+        "2",
+    ];
+    let dir = tempfile::tempdir().expect("temp dir");
+    let reference = dir.path().join("reference");
+    let full = summary(&submit("jobs/hanoi.toml", &reference, &args));
+    assert_eq!(full["demos"], 3 * 78);
+    for lines in [1, 4, 8] {
+        let out = dir.path().join(format!("killed-{lines}"));
+        killed_then_resumed(&out, &args, lines);
+        assert_same_files(&reference, &out);
+    }
+}
+
+#[test]
+fn random_placement_matches_demos_per_operation() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let (smsl, random) = (dir.path().join("smsl"), dir.path().join("random"));
+    summary(&submit(
+        "jobs/chess.toml",
+        &smsl,
+        &["--set", "dataset.demos_per_transition=1"],
+    ));
+    let r = summary(&submit(
+        "jobs/chess.toml",
+        &random,
+        &[
+            "--set",
+            "dataset.demos_per_transition=1",
+            "--set",
+            "dataset.mode=random-placement",
+        ],
+    ));
+    assert_eq!(r["mode"], "random-placement");
+    let per_op = |d: &Path| {
+        let m: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(d.join("manifest.json")).expect("manifest"))
+                .expect("JSON");
+        m["demos_per_operation"].clone()
+    };
+    assert_eq!(per_op(&smsl), per_op(&random));
+    assert!(
+        !random.join("states").exists(),
+        "random placement has no stage 1"
+    );
+}
