@@ -222,3 +222,33 @@ fn random_placement_matches_demos_per_operation() {
         "random placement has no stage 1"
     );
 }
+
+#[test]
+fn inspect_summarises_and_draws_a_contact_sheet() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let out = dir.path().join("river");
+    summary(&submit("jobs/river.toml", &out, RIVER));
+    let sheet = dir.path().join("sheet.png");
+    let inspect = Command::new(env!("CARGO_BIN_EXE_coordinator"))
+        .args([
+            "inspect",
+            out.to_str().expect("utf-8"),
+            "--json",
+            "--contact-sheet",
+            sheet.to_str().expect("utf-8"),
+        ])
+        .output()
+        .expect("runs");
+    let v = summary(&inspect);
+    assert_eq!(v["demos"], 184);
+    assert_eq!(v["demos_per_operation"].as_object().expect("map").len(), 16);
+    assert!(v["bytes_per_demo"].as_f64().expect("number") > 0.0);
+    let png = std::fs::read(&sheet).expect("contact sheet written");
+    assert_eq!(&png[1..4], b"PNG");
+    let missing = Command::new(env!("CARGO_BIN_EXE_coordinator"))
+        .args(["inspect", dir.path().to_str().expect("utf-8")])
+        .output()
+        .expect("runs");
+    assert_eq!(missing.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&missing.stderr).contains("has no manifest.json"));
+}

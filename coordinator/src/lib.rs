@@ -3,5 +3,15 @@
 //! only parses flags and calls [`cli::run`].
 
 pub mod build;
+/// `println!` that returns an `io::Result` instead of panicking when stdout is
+/// closed early (`coordinator inspect DIR | head`).
+#[macro_export]
+macro_rules! say {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        writeln!(std::io::stdout().lock(), $($arg)*)
+    }};
+}
+
 pub mod cli;
 pub mod commands;

@@ -91,7 +91,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Render(args) => commands::render::run(&args),
         Command::Assets(args) => {
             let n = leap_sim::assets::write_all(&args.out)?;
-            println!("wrote {n} assets to {}", args.out.display());
+            crate::say!("wrote {n} assets to {}", args.out.display())?;
             Ok(())
         }
     }

@@ -16,6 +16,15 @@ fn main() -> ExitCode {
     let cli = leap_worker::cli::Cli::parse();
     match leap_worker::cli::run(cli) {
         Ok(()) => ExitCode::SUCCESS,
+        // A closed stdout (`| head`) is not a failure.
+        Err(e)
+            if e.chain().any(|c| {
+                c.downcast_ref::<std::io::Error>()
+                    .is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
+            }) =>
+        {
+            ExitCode::SUCCESS
+        }
         Err(e) => {
             eprintln!("error: {e:#}");
             ExitCode::FAILURE

@@ -35,16 +35,16 @@ pub fn run(args: &InspectArgs) -> anyhow::Result<()> {
         *failures_by_op.entry(f.operation.as_str()).or_default() += 1;
     }
     if args.json {
-        println!(
+        crate::say!(
             "{}",
             json!({
                 "task": m.task, "mode": m.mode, "demos": c.demos, "failed": c.failed, "shards": c.shards,
                 "bytes": c.bytes, "bytes_per_demo": per_demo, "demos_per_operation": m.demos_per_operation,
                 "failures_per_operation": failures_by_op,
             })
-        );
+        )?;
     } else {
-        println!(
+        crate::say!(
             "{} ({}): {} demos, {} failed, {} shards, {:.2} MB ({:.1} kB per demo)",
             m.task,
             m.mode,
@@ -53,21 +53,27 @@ pub fn run(args: &InspectArgs) -> anyhow::Result<()> {
             c.shards,
             c.bytes as f64 / 1e6,
             per_demo / 1e3
-        );
-        println!(
+        )?;
+        crate::say!(
             "{} states, {} operations, {} transitions, {} seeds",
-            c.states, c.operations, c.transitions, c.seeds
-        );
-        println!("demos per operation:");
+            c.states,
+            c.operations,
+            c.transitions,
+            c.seeds
+        )?;
+        crate::say!("demos per operation:")?;
         for (op, n) in &m.demos_per_operation {
             let failed = failures_by_op.get(op.as_str()).copied().unwrap_or(0);
-            println!("  {op:<40} {n:>6}  ({failed} failed)");
+            crate::say!("  {op:<40} {n:>6}  ({failed} failed)")?;
         }
         for f in m.failures.iter().take(10) {
-            println!(
+            crate::say!(
                 "failed: episode {} ({}, seed {}): {}",
-                f.episode_index, f.operation, f.seed, f.reason
-            );
+                f.episode_index,
+                f.operation,
+                f.seed,
+                f.reason
+            )?;
         }
     }
     if let Some(path) = &args.contact_sheet {
@@ -75,7 +81,7 @@ pub fn run(args: &InspectArgs) -> anyhow::Result<()> {
         leap_dataset::atomic::write(path, &sheet)
             .with_context(|| format!("cannot write {}", path.display()))?;
         if !args.json {
-            println!("wrote contact sheet {}", path.display());
+            crate::say!("wrote contact sheet {}", path.display())?;
         }
     }
     Ok(())

@@ -24,9 +24,9 @@ pub fn run(args: &PlanArgs) -> anyhow::Result<()> {
     }
     report_unreachable(&machine);
     if args.json {
-        println!("{}", summary(&machine, seconds, args));
+        crate::say!("{}", summary(&machine, seconds, args))?;
     } else {
-        print_text(&machine, seconds, args);
+        print_text(&machine, seconds, args)?;
     }
     Ok(())
 }
@@ -48,29 +48,30 @@ fn summary(m: &Smsl, seconds: f64, args: &PlanArgs) -> serde_json::Value {
     })
 }
 
-fn print_text(m: &Smsl, seconds: f64, args: &PlanArgs) {
-    println!(
+fn print_text(m: &Smsl, seconds: f64, args: &PlanArgs) -> std::io::Result<()> {
+    crate::say!(
         "{}: {} states, {} operations, {} transitions ({seconds:.3} s)",
         m.task,
         m.states.len(),
         m.operations.len(),
         m.transitions.len()
-    );
+    )?;
     let how = match m.coverage.method {
         leap_common::coverage::CoverageMethod::SinglePath => "one path".to_string(),
         leap_common::coverage::CoverageMethod::ShortestPaths => {
             format!("{} shortest paths", m.coverage.paths.len())
         }
     };
-    println!(
+    crate::say!(
         "coverage: {how}, {} steps, covers {} states; {} unreachable",
         m.path_steps(),
         m.coverage.covered_states,
         m.coverage.unreachable_states.len()
-    );
+    )?;
     if let Some(out) = &args.out {
-        println!("wrote {}", out.display());
+        crate::say!("wrote {}", out.display())?;
     }
+    Ok(())
 }
 
 /// Unreachable states are legal but usually a modelling surprise: name a few.

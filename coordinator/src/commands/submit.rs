@@ -142,7 +142,7 @@ pub fn run(args: &SubmitArgs) -> anyhow::Result<()> {
     let seconds = started.elapsed().as_secs_f64();
     let c = &manifest.counts;
     if args.json {
-        println!(
+        crate::say!(
             "{}",
             json!({
                 "task": manifest.task,
@@ -155,14 +155,14 @@ pub fn run(args: &SubmitArgs) -> anyhow::Result<()> {
                 "out": out,
                 "up_to_date": up_to_date,
             })
-        );
+        )?;
     } else {
         let verb = if up_to_date {
             "already complete"
         } else {
             "built"
         };
-        println!(
+        crate::say!(
             "{}: {verb}: {} demos ({} failed) in {} shards, {:.1} MB, {seconds:.1} s -> {}",
             manifest.task,
             c.demos,
@@ -170,7 +170,7 @@ pub fn run(args: &SubmitArgs) -> anyhow::Result<()> {
             c.shards,
             c.bytes as f64 / 1e6,
             out.display()
-        );
+        )?;
     }
     Ok(())
 }

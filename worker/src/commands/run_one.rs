@@ -67,18 +67,18 @@ pub fn run(args: &RunOneArgs) -> anyhow::Result<()> {
         .with_context(|| format!("cannot write {}", out.display()))?;
     }
     if args.json {
-        println!("{summary}");
+        crate::say!("{summary}")?;
     } else {
-        println!(
+        crate::say!(
             "transition {t} ({}): {} -> {}: {} in {} steps",
             transition.goal,
             sim.machine.states[transition.from.0 as usize].name,
             sim.machine.states[transition.to.0 as usize].name,
             if outcome.success { "success" } else { "FAILED" },
             outcome.sim_steps
-        );
+        )?;
         if let Some(why) = &outcome.failure {
-            println!("  {why}");
+            crate::say!("  {why}")?;
         }
     }
     Ok(())
