@@ -8,24 +8,24 @@
   <link name="base">
     <inertial><mass value="0"/><inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"/></inertial>
     <visual><origin xyz="0 0 0.005" rpy="0 0 0"/><geometry><box size="0.19 0.19 0.01"/></geometry><material name="cream"/></visual>
-    <collision><origin xyz="0 0 0.005" rpy="0 0 0"/><geometry><box size="0.19 0.19 0.01"/></geometry></collision>
     <visual><origin xyz="0.06 0.06 0.03" rpy="0 0 0"/><geometry><box size="0.055 0.055 0.04"/></geometry><material name="black"/></visual>
-    <collision><origin xyz="0.06 0.06 0.03" rpy="0 0 0"/><geometry><box size="0.055 0.055 0.04"/></geometry></collision>
     <visual><origin xyz="0.06 0 0.015" rpy="0 0 0"/><geometry><box size="0.055 0.055 0.01"/></geometry><material name="white"/></visual>
-    <collision><origin xyz="0.06 0 0.015" rpy="0 0 0"/><geometry><box size="0.055 0.055 0.01"/></geometry></collision>
     <visual><origin xyz="0.06 -0.06 0.03" rpy="0 0 0"/><geometry><box size="0.055 0.055 0.04"/></geometry><material name="black"/></visual>
-    <collision><origin xyz="0.06 -0.06 0.03" rpy="0 0 0"/><geometry><box size="0.055 0.055 0.04"/></geometry></collision>
     <visual><origin xyz="0 0.06 0.015" rpy="0 0 0"/><geometry><box size="0.055 0.055 0.01"/></geometry><material name="white"/></visual>
-    <collision><origin xyz="0 0.06 0.015" rpy="0 0 0"/><geometry><box size="0.055 0.055 0.01"/></geometry></collision>
     <visual><origin xyz="0 0 0.015" rpy="0 0 0"/><geometry><box size="0.055 0.055 0.01"/></geometry><material name="steel"/></visual>
-    <collision><origin xyz="0 0 0.015" rpy="0 0 0"/><geometry><box size="0.055 0.055 0.01"/></geometry></collision>
     <visual><origin xyz="0 -0.06 0.015" rpy="0 0 0"/><geometry><box size="0.055 0.055 0.01"/></geometry><material name="white"/></visual>
-    <collision><origin xyz="0 -0.06 0.015" rpy="0 0 0"/><geometry><box size="0.055 0.055 0.01"/></geometry></collision>
     <visual><origin xyz="-0.06 0.06 0.015" rpy="0 0 0"/><geometry><box size="0.055 0.055 0.01"/></geometry><material name="steel"/></visual>
-    <collision><origin xyz="-0.06 0.06 0.015" rpy="0 0 0"/><geometry><box size="0.055 0.055 0.01"/></geometry></collision>
     <visual><origin xyz="-0.06 0 0.03" rpy="0 0 0"/><geometry><box size="0.055 0.055 0.04"/></geometry><material name="black"/></visual>
-    <collision><origin xyz="-0.06 0 0.03" rpy="0 0 0"/><geometry><box size="0.055 0.055 0.04"/></geometry></collision>
     <visual><origin xyz="-0.06 -0.06 0.015" rpy="0 0 0"/><geometry><box size="0.055 0.055 0.01"/></geometry><material name="steel"/></visual>
+    <collision><origin xyz="0 0 0.005" rpy="0 0 0"/><geometry><box size="0.19 0.19 0.01"/></geometry></collision>
+    <collision><origin xyz="0.06 0.06 0.03" rpy="0 0 0"/><geometry><box size="0.055 0.055 0.04"/></geometry></collision>
+    <collision><origin xyz="0.06 0 0.015" rpy="0 0 0"/><geometry><box size="0.055 0.055 0.01"/></geometry></collision>
+    <collision><origin xyz="0.06 -0.06 0.03" rpy="0 0 0"/><geometry><box size="0.055 0.055 0.04"/></geometry></collision>
+    <collision><origin xyz="0 0.06 0.015" rpy="0 0 0"/><geometry><box size="0.055 0.055 0.01"/></geometry></collision>
+    <collision><origin xyz="0 0 0.015" rpy="0 0 0"/><geometry><box size="0.055 0.055 0.01"/></geometry></collision>
+    <collision><origin xyz="0 -0.06 0.015" rpy="0 0 0"/><geometry><box size="0.055 0.055 0.01"/></geometry></collision>
+    <collision><origin xyz="-0.06 0.06 0.015" rpy="0 0 0"/><geometry><box size="0.055 0.055 0.01"/></geometry></collision>
+    <collision><origin xyz="-0.06 0 0.03" rpy="0 0 0"/><geometry><box size="0.055 0.055 0.04"/></geometry></collision>
     <collision><origin xyz="-0.06 -0.06 0.015" rpy="0 0 0"/><geometry><box size="0.055 0.055 0.01"/></geometry></collision>
   </link>
 </robot>

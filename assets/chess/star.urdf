@@ -5,6 +5,11 @@
   <link name="base">
     <inertial><mass value="0.05"/><inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"/></inertial>
     <visual><origin xyz="0 0 0.0075" rpy="0 0 0"/><geometry><cylinder radius="0.009" length="0.015"/></geometry><material name="yellow"/></visual>
+    <visual><origin xyz="0.01 0 0.0075" rpy="0 0 0"/><geometry><box size="0.018 0.008 0.015"/></geometry><material name="yellow"/></visual>
+    <visual><origin xyz="0.0030901699437494747 0.009510565162951536 0.0075" rpy="0 0 1.2566370614359172"/><geometry><box size="0.018 0.008 0.015"/></geometry><material name="yellow"/></visual>
+    <visual><origin xyz="-0.008090169943749474 0.005877852522924732 0.0075" rpy="0 0 2.5132741228718345"/><geometry><box size="0.018 0.008 0.015"/></geometry><material name="yellow"/></visual>
+    <visual><origin xyz="-0.008090169943749476 -0.005877852522924731 0.0075" rpy="0 0 3.7699111843077517"/><geometry><box size="0.018 0.008 0.015"/></geometry><material name="yellow"/></visual>
+    <visual><origin xyz="0.0030901699437494725 -0.009510565162951536 0.0075" rpy="0 0 5.026548245743669"/><geometry><box size="0.018 0.008 0.015"/></geometry><material name="yellow"/></visual>
     <collision><origin xyz="0 0 0.0075" rpy="0 0 0"/><geometry><cylinder radius="0.018" length="0.015"/></geometry></collision>
   </link>
 </robot>

@@ -5,36 +5,36 @@
   <link name="base">
     <inertial><mass value="0.1"/><inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"/></inertial>
     <visual><origin xyz="0.0225 0 0.005" rpy="0 0 0"/><geometry><box size="0.015 0.01193474204277948 0.01"/></geometry><material name="gray"/></visual>
-    <collision><origin xyz="0.0225 0 0.005" rpy="0 0 0"/><geometry><box size="0.015 0.01193474204277948 0.01"/></geometry></collision>
     <visual><origin xyz="0.020787289481503952 0.008610377228214519 0.005" rpy="0 0 0.39269908169872414"/><geometry><box size="0.015 0.01193474204277948 0.01"/></geometry><material name="gray"/></visual>
-    <collision><origin xyz="0.020787289481503952 0.008610377228214519 0.005" rpy="0 0 0.39269908169872414"/><geometry><box size="0.015 0.01193474204277948 0.01"/></geometry></collision>
     <visual><origin xyz="0.01590990257669732 0.01590990257669732 0.005" rpy="0 0 0.7853981633974483"/><geometry><box size="0.015 0.01193474204277948 0.01"/></geometry><material name="gray"/></visual>
-    <collision><origin xyz="0.01590990257669732 0.01590990257669732 0.005" rpy="0 0 0.7853981633974483"/><geometry><box size="0.015 0.01193474204277948 0.01"/></geometry></collision>
     <visual><origin xyz="0.00861037722821452 0.020787289481503952 0.005" rpy="0 0 1.1780972450961724"/><geometry><box size="0.015 0.01193474204277948 0.01"/></geometry><material name="gray"/></visual>
-    <collision><origin xyz="0.00861037722821452 0.020787289481503952 0.005" rpy="0 0 1.1780972450961724"/><geometry><box size="0.015 0.01193474204277948 0.01"/></geometry></collision>
     <visual><origin xyz="0.0000000000000000013777276490407724 0.0225 0.005" rpy="0 0 1.5707963267948966"/><geometry><box size="0.015 0.01193474204277948 0.01"/></geometry><material name="gray"/></visual>
-    <collision><origin xyz="0.0000000000000000013777276490407724 0.0225 0.005" rpy="0 0 1.5707963267948966"/><geometry><box size="0.015 0.01193474204277948 0.01"/></geometry></collision>
     <visual><origin xyz="-0.008610377228214519 0.020787289481503952 0.005" rpy="0 0 1.9634954084936207"/><geometry><box size="0.015 0.01193474204277948 0.01"/></geometry><material name="gray"/></visual>
-    <collision><origin xyz="-0.008610377228214519 0.020787289481503952 0.005" rpy="0 0 1.9634954084936207"/><geometry><box size="0.015 0.01193474204277948 0.01"/></geometry></collision>
     <visual><origin xyz="-0.01590990257669732 0.01590990257669732 0.005" rpy="0 0 2.356194490192345"/><geometry><box size="0.015 0.01193474204277948 0.01"/></geometry><material name="gray"/></visual>
-    <collision><origin xyz="-0.01590990257669732 0.01590990257669732 0.005" rpy="0 0 2.356194490192345"/><geometry><box size="0.015 0.01193474204277948 0.01"/></geometry></collision>
     <visual><origin xyz="-0.020787289481503952 0.008610377228214523 0.005" rpy="0 0 2.748893571891069"/><geometry><box size="0.015 0.01193474204277948 0.01"/></geometry><material name="gray"/></visual>
-    <collision><origin xyz="-0.020787289481503952 0.008610377228214523 0.005" rpy="0 0 2.748893571891069"/><geometry><box size="0.015 0.01193474204277948 0.01"/></geometry></collision>
     <visual><origin xyz="-0.0225 0.0000000000000000027554552980815448 0.005" rpy="0 0 3.141592653589793"/><geometry><box size="0.015 0.01193474204277948 0.01"/></geometry><material name="gray"/></visual>
-    <collision><origin xyz="-0.0225 0.0000000000000000027554552980815448 0.005" rpy="0 0 3.141592653589793"/><geometry><box size="0.015 0.01193474204277948 0.01"/></geometry></collision>
     <visual><origin xyz="-0.020787289481503952 -0.008610377228214517 0.005" rpy="0 0 3.5342917352885173"/><geometry><box size="0.015 0.01193474204277948 0.01"/></geometry><material name="gray"/></visual>
-    <collision><origin xyz="-0.020787289481503952 -0.008610377228214517 0.005" rpy="0 0 3.5342917352885173"/><geometry><box size="0.015 0.01193474204277948 0.01"/></geometry></collision>
     <visual><origin xyz="-0.015909902576697322 -0.01590990257669732 0.005" rpy="0 0 3.9269908169872414"/><geometry><box size="0.015 0.01193474204277948 0.01"/></geometry><material name="gray"/></visual>
-    <collision><origin xyz="-0.015909902576697322 -0.01590990257669732 0.005" rpy="0 0 3.9269908169872414"/><geometry><box size="0.015 0.01193474204277948 0.01"/></geometry></collision>
     <visual><origin xyz="-0.008610377228214533 -0.020787289481503945 0.005" rpy="0 0 4.319689898685965"/><geometry><box size="0.015 0.01193474204277948 0.01"/></geometry><material name="gray"/></visual>
-    <collision><origin xyz="-0.008610377228214533 -0.020787289481503945 0.005" rpy="0 0 4.319689898685965"/><geometry><box size="0.015 0.01193474204277948 0.01"/></geometry></collision>
     <visual><origin xyz="-0.0000000000000000041331829471223164 -0.0225 0.005" rpy="0 0 4.71238898038469"/><geometry><box size="0.015 0.01193474204277948 0.01"/></geometry><material name="gray"/></visual>
-    <collision><origin xyz="-0.0000000000000000041331829471223164 -0.0225 0.005" rpy="0 0 4.71238898038469"/><geometry><box size="0.015 0.01193474204277948 0.01"/></geometry></collision>
     <visual><origin xyz="0.008610377228214524 -0.02078728948150395 0.005" rpy="0 0 5.105088062083414"/><geometry><box size="0.015 0.01193474204277948 0.01"/></geometry><material name="gray"/></visual>
-    <collision><origin xyz="0.008610377228214524 -0.02078728948150395 0.005" rpy="0 0 5.105088062083414"/><geometry><box size="0.015 0.01193474204277948 0.01"/></geometry></collision>
     <visual><origin xyz="0.015909902576697315 -0.015909902576697322 0.005" rpy="0 0 5.497787143782138"/><geometry><box size="0.015 0.01193474204277948 0.01"/></geometry><material name="gray"/></visual>
-    <collision><origin xyz="0.015909902576697315 -0.015909902576697322 0.005" rpy="0 0 5.497787143782138"/><geometry><box size="0.015 0.01193474204277948 0.01"/></geometry></collision>
     <visual><origin xyz="0.020787289481503945 -0.008610377228214533 0.005" rpy="0 0 5.890486225480862"/><geometry><box size="0.015 0.01193474204277948 0.01"/></geometry><material name="gray"/></visual>
+    <collision><origin xyz="0.0225 0 0.005" rpy="0 0 0"/><geometry><box size="0.015 0.01193474204277948 0.01"/></geometry></collision>
+    <collision><origin xyz="0.020787289481503952 0.008610377228214519 0.005" rpy="0 0 0.39269908169872414"/><geometry><box size="0.015 0.01193474204277948 0.01"/></geometry></collision>
+    <collision><origin xyz="0.01590990257669732 0.01590990257669732 0.005" rpy="0 0 0.7853981633974483"/><geometry><box size="0.015 0.01193474204277948 0.01"/></geometry></collision>
+    <collision><origin xyz="0.00861037722821452 0.020787289481503952 0.005" rpy="0 0 1.1780972450961724"/><geometry><box size="0.015 0.01193474204277948 0.01"/></geometry></collision>
+    <collision><origin xyz="0.0000000000000000013777276490407724 0.0225 0.005" rpy="0 0 1.5707963267948966"/><geometry><box size="0.015 0.01193474204277948 0.01"/></geometry></collision>
+    <collision><origin xyz="-0.008610377228214519 0.020787289481503952 0.005" rpy="0 0 1.9634954084936207"/><geometry><box size="0.015 0.01193474204277948 0.01"/></geometry></collision>
+    <collision><origin xyz="-0.01590990257669732 0.01590990257669732 0.005" rpy="0 0 2.356194490192345"/><geometry><box size="0.015 0.01193474204277948 0.01"/></geometry></collision>
+    <collision><origin xyz="-0.020787289481503952 0.008610377228214523 0.005" rpy="0 0 2.748893571891069"/><geometry><box size="0.015 0.01193474204277948 0.01"/></geometry></collision>
+    <collision><origin xyz="-0.0225 0.0000000000000000027554552980815448 0.005" rpy="0 0 3.141592653589793"/><geometry><box size="0.015 0.01193474204277948 0.01"/></geometry></collision>
+    <collision><origin xyz="-0.020787289481503952 -0.008610377228214517 0.005" rpy="0 0 3.5342917352885173"/><geometry><box size="0.015 0.01193474204277948 0.01"/></geometry></collision>
+    <collision><origin xyz="-0.015909902576697322 -0.01590990257669732 0.005" rpy="0 0 3.9269908169872414"/><geometry><box size="0.015 0.01193474204277948 0.01"/></geometry></collision>
+    <collision><origin xyz="-0.008610377228214533 -0.020787289481503945 0.005" rpy="0 0 4.319689898685965"/><geometry><box size="0.015 0.01193474204277948 0.01"/></geometry></collision>
+    <collision><origin xyz="-0.0000000000000000041331829471223164 -0.0225 0.005" rpy="0 0 4.71238898038469"/><geometry><box size="0.015 0.01193474204277948 0.01"/></geometry></collision>
+    <collision><origin xyz="0.008610377228214524 -0.02078728948150395 0.005" rpy="0 0 5.105088062083414"/><geometry><box size="0.015 0.01193474204277948 0.01"/></geometry></collision>
+    <collision><origin xyz="0.015909902576697315 -0.015909902576697322 0.005" rpy="0 0 5.497787143782138"/><geometry><box size="0.015 0.01193474204277948 0.01"/></geometry></collision>
     <collision><origin xyz="0.020787289481503945 -0.008610377228214533 0.005" rpy="0 0 5.890486225480862"/><geometry><box size="0.015 0.01193474204277948 0.01"/></geometry></collision>
   </link>
 </robot>

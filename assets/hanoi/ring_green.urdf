@@ -5,36 +5,36 @@
   <link name="base">
     <inertial><mass value="0.1"/><inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"/></inertial>
     <visual><origin xyz="0.0275 0 0.005" rpy="0 0 0"/><geometry><box size="0.025 0.01591298939037264 0.01"/></geometry><material name="green"/></visual>
-    <collision><origin xyz="0.0275 0 0.005" rpy="0 0 0"/><geometry><box size="0.025 0.01591298939037264 0.01"/></geometry></collision>
     <visual><origin xyz="0.025406687144060386 0.010523794390039969 0.005" rpy="0 0 0.39269908169872414"/><geometry><box size="0.025 0.01591298939037264 0.01"/></geometry><material name="green"/></visual>
-    <collision><origin xyz="0.025406687144060386 0.010523794390039969 0.005" rpy="0 0 0.39269908169872414"/><geometry><box size="0.025 0.01591298939037264 0.01"/></geometry></collision>
     <visual><origin xyz="0.019445436482630057 0.019445436482630054 0.005" rpy="0 0 0.7853981633974483"/><geometry><box size="0.025 0.01591298939037264 0.01"/></geometry><material name="green"/></visual>
-    <collision><origin xyz="0.019445436482630057 0.019445436482630054 0.005" rpy="0 0 0.7853981633974483"/><geometry><box size="0.025 0.01591298939037264 0.01"/></geometry></collision>
     <visual><origin xyz="0.01052379439003997 0.025406687144060386 0.005" rpy="0 0 1.1780972450961724"/><geometry><box size="0.025 0.01591298939037264 0.01"/></geometry><material name="green"/></visual>
-    <collision><origin xyz="0.01052379439003997 0.025406687144060386 0.005" rpy="0 0 1.1780972450961724"/><geometry><box size="0.025 0.01591298939037264 0.01"/></geometry></collision>
     <visual><origin xyz="0.0000000000000000016838893488276106 0.0275 0.005" rpy="0 0 1.5707963267948966"/><geometry><box size="0.025 0.01591298939037264 0.01"/></geometry><material name="green"/></visual>
-    <collision><origin xyz="0.0000000000000000016838893488276106 0.0275 0.005" rpy="0 0 1.5707963267948966"/><geometry><box size="0.025 0.01591298939037264 0.01"/></geometry></collision>
     <visual><origin xyz="-0.010523794390039967 0.025406687144060386 0.005" rpy="0 0 1.9634954084936207"/><geometry><box size="0.025 0.01591298939037264 0.01"/></geometry><material name="green"/></visual>
-    <collision><origin xyz="-0.010523794390039967 0.025406687144060386 0.005" rpy="0 0 1.9634954084936207"/><geometry><box size="0.025 0.01591298939037264 0.01"/></geometry></collision>
     <visual><origin xyz="-0.019445436482630054 0.019445436482630057 0.005" rpy="0 0 2.356194490192345"/><geometry><box size="0.025 0.01591298939037264 0.01"/></geometry><material name="green"/></visual>
-    <collision><origin xyz="-0.019445436482630054 0.019445436482630057 0.005" rpy="0 0 2.356194490192345"/><geometry><box size="0.025 0.01591298939037264 0.01"/></geometry></collision>
     <visual><origin xyz="-0.025406687144060386 0.010523794390039972 0.005" rpy="0 0 2.748893571891069"/><geometry><box size="0.025 0.01591298939037264 0.01"/></geometry><material name="green"/></visual>
-    <collision><origin xyz="-0.025406687144060386 0.010523794390039972 0.005" rpy="0 0 2.748893571891069"/><geometry><box size="0.025 0.01591298939037264 0.01"/></geometry></collision>
     <visual><origin xyz="-0.0275 0.000000000000000003367778697655221 0.005" rpy="0 0 3.141592653589793"/><geometry><box size="0.025 0.01591298939037264 0.01"/></geometry><material name="green"/></visual>
-    <collision><origin xyz="-0.0275 0.000000000000000003367778697655221 0.005" rpy="0 0 3.141592653589793"/><geometry><box size="0.025 0.01591298939037264 0.01"/></geometry></collision>
     <visual><origin xyz="-0.02540668714406039 -0.010523794390039967 0.005" rpy="0 0 3.5342917352885173"/><geometry><box size="0.025 0.01591298939037264 0.01"/></geometry><material name="green"/></visual>
-    <collision><origin xyz="-0.02540668714406039 -0.010523794390039967 0.005" rpy="0 0 3.5342917352885173"/><geometry><box size="0.025 0.01591298939037264 0.01"/></geometry></collision>
     <visual><origin xyz="-0.01944543648263006 -0.019445436482630054 0.005" rpy="0 0 3.9269908169872414"/><geometry><box size="0.025 0.01591298939037264 0.01"/></geometry><material name="green"/></visual>
-    <collision><origin xyz="-0.01944543648263006 -0.019445436482630054 0.005" rpy="0 0 3.9269908169872414"/><geometry><box size="0.025 0.01591298939037264 0.01"/></geometry></collision>
     <visual><origin xyz="-0.010523794390039984 -0.02540668714406038 0.005" rpy="0 0 4.319689898685965"/><geometry><box size="0.025 0.01591298939037264 0.01"/></geometry><material name="green"/></visual>
-    <collision><origin xyz="-0.010523794390039984 -0.02540668714406038 0.005" rpy="0 0 4.319689898685965"/><geometry><box size="0.025 0.01591298939037264 0.01"/></geometry></collision>
     <visual><origin xyz="-0.0000000000000000050516680464828316 -0.0275 0.005" rpy="0 0 4.71238898038469"/><geometry><box size="0.025 0.01591298939037264 0.01"/></geometry><material name="green"/></visual>
-    <collision><origin xyz="-0.0000000000000000050516680464828316 -0.0275 0.005" rpy="0 0 4.71238898038469"/><geometry><box size="0.025 0.01591298939037264 0.01"/></geometry></collision>
     <visual><origin xyz="0.010523794390039976 -0.025406687144060382 0.005" rpy="0 0 5.105088062083414"/><geometry><box size="0.025 0.01591298939037264 0.01"/></geometry><material name="green"/></visual>
-    <collision><origin xyz="0.010523794390039976 -0.025406687144060382 0.005" rpy="0 0 5.105088062083414"/><geometry><box size="0.025 0.01591298939037264 0.01"/></geometry></collision>
     <visual><origin xyz="0.019445436482630054 -0.01944543648263006 0.005" rpy="0 0 5.497787143782138"/><geometry><box size="0.025 0.01591298939037264 0.01"/></geometry><material name="green"/></visual>
-    <collision><origin xyz="0.019445436482630054 -0.01944543648263006 0.005" rpy="0 0 5.497787143782138"/><geometry><box size="0.025 0.01591298939037264 0.01"/></geometry></collision>
     <visual><origin xyz="0.02540668714406038 -0.010523794390039986 0.005" rpy="0 0 5.890486225480862"/><geometry><box size="0.025 0.01591298939037264 0.01"/></geometry><material name="green"/></visual>
+    <collision><origin xyz="0.0275 0 0.005" rpy="0 0 0"/><geometry><box size="0.025 0.01591298939037264 0.01"/></geometry></collision>
+    <collision><origin xyz="0.025406687144060386 0.010523794390039969 0.005" rpy="0 0 0.39269908169872414"/><geometry><box size="0.025 0.01591298939037264 0.01"/></geometry></collision>
+    <collision><origin xyz="0.019445436482630057 0.019445436482630054 0.005" rpy="0 0 0.7853981633974483"/><geometry><box size="0.025 0.01591298939037264 0.01"/></geometry></collision>
+    <collision><origin xyz="0.01052379439003997 0.025406687144060386 0.005" rpy="0 0 1.1780972450961724"/><geometry><box size="0.025 0.01591298939037264 0.01"/></geometry></collision>
+    <collision><origin xyz="0.0000000000000000016838893488276106 0.0275 0.005" rpy="0 0 1.5707963267948966"/><geometry><box size="0.025 0.01591298939037264 0.01"/></geometry></collision>
+    <collision><origin xyz="-0.010523794390039967 0.025406687144060386 0.005" rpy="0 0 1.9634954084936207"/><geometry><box size="0.025 0.01591298939037264 0.01"/></geometry></collision>
+    <collision><origin xyz="-0.019445436482630054 0.019445436482630057 0.005" rpy="0 0 2.356194490192345"/><geometry><box size="0.025 0.01591298939037264 0.01"/></geometry></collision>
+    <collision><origin xyz="-0.025406687144060386 0.010523794390039972 0.005" rpy="0 0 2.748893571891069"/><geometry><box size="0.025 0.01591298939037264 0.01"/></geometry></collision>
+    <collision><origin xyz="-0.0275 0.000000000000000003367778697655221 0.005" rpy="0 0 3.141592653589793"/><geometry><box size="0.025 0.01591298939037264 0.01"/></geometry></collision>
+    <collision><origin xyz="-0.02540668714406039 -0.010523794390039967 0.005" rpy="0 0 3.5342917352885173"/><geometry><box size="0.025 0.01591298939037264 0.01"/></geometry></collision>
+    <collision><origin xyz="-0.01944543648263006 -0.019445436482630054 0.005" rpy="0 0 3.9269908169872414"/><geometry><box size="0.025 0.01591298939037264 0.01"/></geometry></collision>
+    <collision><origin xyz="-0.010523794390039984 -0.02540668714406038 0.005" rpy="0 0 4.319689898685965"/><geometry><box size="0.025 0.01591298939037264 0.01"/></geometry></collision>
+    <collision><origin xyz="-0.0000000000000000050516680464828316 -0.0275 0.005" rpy="0 0 4.71238898038469"/><geometry><box size="0.025 0.01591298939037264 0.01"/></geometry></collision>
+    <collision><origin xyz="0.010523794390039976 -0.025406687144060382 0.005" rpy="0 0 5.105088062083414"/><geometry><box size="0.025 0.01591298939037264 0.01"/></geometry></collision>
+    <collision><origin xyz="0.019445436482630054 -0.01944543648263006 0.005" rpy="0 0 5.497787143782138"/><geometry><box size="0.025 0.01591298939037264 0.01"/></geometry></collision>
     <collision><origin xyz="0.02540668714406038 -0.010523794390039986 0.005" rpy="0 0 5.890486225480862"/><geometry><box size="0.025 0.01591298939037264 0.01"/></geometry></collision>
   </link>
 </robot>

@@ -5,8 +5,8 @@
   <link name="base">
     <inertial><mass value="0"/><inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"/></inertial>
     <visual><origin xyz="0 0 0.005" rpy="0 0 0"/><geometry><box size="0.1 0.1 0.01"/></geometry><material name="brown"/></visual>
-    <collision><origin xyz="0 0 0.005" rpy="0 0 0"/><geometry><box size="0.1 0.1 0.01"/></geometry></collision>
     <visual><origin xyz="0 0 0.045" rpy="0 0 0"/><geometry><cylinder radius="0.006" length="0.07"/></geometry><material name="brown"/></visual>
+    <collision><origin xyz="0 0 0.005" rpy="0 0 0"/><geometry><box size="0.1 0.1 0.01"/></geometry></collision>
     <collision><origin xyz="0 0 0.045" rpy="0 0 0"/><geometry><cylinder radius="0.006" length="0.07"/></geometry></collision>
   </link>
 </robot>

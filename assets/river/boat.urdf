@@ -6,10 +6,10 @@
   <link name="base">
     <inertial><mass value="0"/><inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"/></inertial>
     <visual><origin xyz="0 0 0.005" rpy="0 0 0"/><geometry><box size="0.12 0.07 0.01"/></geometry><material name="brown"/></visual>
-    <collision><origin xyz="0 0 0.005" rpy="0 0 0"/><geometry><box size="0.12 0.07 0.01"/></geometry></collision>
     <visual><origin xyz="0 0.04 0.0125" rpy="0 0 0"/><geometry><box size="0.12 0.01 0.025"/></geometry><material name="beige"/></visual>
-    <collision><origin xyz="0 0.04 0.0125" rpy="0 0 0"/><geometry><box size="0.12 0.01 0.025"/></geometry></collision>
     <visual><origin xyz="0 -0.04 0.0125" rpy="0 0 0"/><geometry><box size="0.12 0.01 0.025"/></geometry><material name="beige"/></visual>
+    <collision><origin xyz="0 0 0.005" rpy="0 0 0"/><geometry><box size="0.12 0.07 0.01"/></geometry></collision>
+    <collision><origin xyz="0 0.04 0.0125" rpy="0 0 0"/><geometry><box size="0.12 0.01 0.025"/></geometry></collision>
     <collision><origin xyz="0 -0.04 0.0125" rpy="0 0 0"/><geometry><box size="0.12 0.01 0.025"/></geometry></collision>
   </link>
 </robot>

@@ -110,7 +110,7 @@ impl Asset {
         self.body()
             .collisions
             .iter()
-            .map(|p| p.origin.translation.z + half_height(&p.shape, &p.origin))
+            .map(|p| p.origin.translation.z + half_height(&p.shape))
             .fold(0.0, f64::max)
     }
 
@@ -119,7 +119,7 @@ impl Asset {
     pub fn grasp_point(&self) -> Vector3<f64> {
         let mut best: Option<(f64, f64, Vector3<f64>)> = None;
         for p in &self.body().collisions {
-            let top = p.origin.translation.z + half_height(&p.shape, &p.origin);
+            let top = p.origin.translation.z + half_height(&p.shape);
             let xy = p.origin.translation.vector.xy().norm();
             let candidate = (
                 top,
@@ -135,9 +135,8 @@ impl Asset {
     }
 }
 
-fn half_height(shape: &Shape, origin: &Isometry3<f64>) -> f64 {
-    // Parts are axis-aligned or turned about z only, except arm parts (never stacked).
-    let _ = origin;
+/// Half the vertical extent of an upright part (object parts are turned about z only).
+fn half_height(shape: &Shape) -> f64 {
     match shape {
         Shape::Box(s) => s[2] / 2.0,
         Shape::Cylinder { length, .. } => length / 2.0,
@@ -287,7 +286,17 @@ struct LinkText {
     name: String,
     mass: f64,
     parts: Vec<([f64; 3], [f64; 3], Shape, &'static str)>,
-    collide: bool,
+    collision: Collision,
+}
+
+/// What a generated link collides with.
+enum Collision {
+    /// Nothing (arm links: drawn, not simulated).
+    None,
+    /// Its visual parts.
+    Visuals,
+    /// Other parts (xyz, rpy, shape), e.g. a star drawn with arms that stacks like a disc.
+    Parts(Vec<([f64; 3], [f64; 3], Shape)>),
 }
 
 const COLORS: &[(&str, Rgb)] = &[
@@ -326,23 +335,32 @@ fn link_xml(l: &LinkText) -> String {
         "    <inertial><mass value=\"{}\"/><inertia ixx=\"0\" ixy=\"0\" ixz=\"0\" iyy=\"0\" iyz=\"0\" izz=\"0\"/></inertial>",
         l.mass
     );
-    for (xyz, rpy, shape, color) in &l.parts {
-        let origin = format!(
+    let origin = |xyz: &[f64; 3], rpy: &[f64; 3]| {
+        format!(
             "<origin xyz=\"{} {} {}\" rpy=\"{} {} {}\"/>",
             xyz[0], xyz[1], xyz[2], rpy[0], rpy[1], rpy[2]
-        );
+        )
+    };
+    for (xyz, rpy, shape, color) in &l.parts {
         let _ = writeln!(
             s,
-            "    <visual>{origin}<geometry>{}</geometry><material name=\"{color}\"/></visual>",
+            "    <visual>{}<geometry>{}</geometry><material name=\"{color}\"/></visual>",
+            origin(xyz, rpy),
             geometry_xml(shape)
         );
-        if l.collide {
-            let _ = writeln!(
-                s,
-                "    <collision>{origin}<geometry>{}</geometry></collision>",
-                geometry_xml(shape)
-            );
-        }
+    }
+    let collisions: Vec<([f64; 3], [f64; 3], Shape)> = match &l.collision {
+        Collision::None => Vec::new(),
+        Collision::Visuals => l.parts.iter().map(|(x, r, g, _)| (*x, *r, *g)).collect(),
+        Collision::Parts(parts) => parts.clone(),
+    };
+    for (xyz, rpy, shape) in &collisions {
+        let _ = writeln!(
+            s,
+            "    <collision>{}<geometry>{}</geometry></collision>",
+            origin(xyz, rpy),
+            geometry_xml(shape)
+        );
     }
     s.push_str("  </link>\n");
     s
@@ -380,7 +398,7 @@ fn object(name: &str, mass: f64, parts: Vec<([f64; 3], [f64; 3], Shape, &'static
             name: "base".into(),
             mass,
             parts,
-            collide: true,
+            collision: Collision::Visuals,
         }],
         "",
     )
@@ -548,17 +566,24 @@ fn star() -> String {
             "yellow",
         ));
     }
-    let mut text = object("star", 0.05, parts);
-    // Replace the arm collisions by one cylinder so the star stacks like the circle.
-    let start = text.find("    <collision>").unwrap_or(0);
-    let end = text
-        .rfind("</collision>\n")
-        .map_or(start, |i| i + "</collision>\n".len());
-    text.replace_range(
-        start..end,
-        "    <collision><origin xyz=\"0 0 0.0075\" rpy=\"0 0 0\"/><geometry><cylinder radius=\"0.018\" length=\"0.015\"/></geometry></collision>\n",
-    );
-    text
+    // Collides as one cylinder, so the star stacks like the circle.
+    robot_xml(
+        "star",
+        &[LinkText {
+            name: "base".into(),
+            mass: 0.05,
+            parts,
+            collision: Collision::Parts(vec![(
+                [0.0, 0.0, 0.0075],
+                [0.0; 3],
+                Shape::Cylinder {
+                    radius: 0.018,
+                    length: 0.015,
+                },
+            )]),
+        }],
+        "",
+    )
 }
 
 fn circle() -> String {
@@ -604,7 +629,7 @@ fn ur5() -> String {
             },
             "dark",
         )],
-        collide: false,
+        collision: Collision::None,
     }];
     let mut joints = String::new();
     for i in 0..6 {
@@ -636,7 +661,7 @@ fn ur5() -> String {
             name: format!("link{}", i + 1),
             mass: 2.0,
             parts,
-            collide: false,
+            collision: Collision::None,
         });
         let origin = if i == 0 {
             Isometry3::identity()
@@ -668,7 +693,7 @@ fn ur5() -> String {
             },
             "gray",
         )],
-        collide: false,
+        collision: Collision::None,
     });
     links.push(LinkText {
         name: "suction".into(),
@@ -682,7 +707,7 @@ fn ur5() -> String {
             },
             "black",
         )],
-        collide: true,
+        collision: Collision::Visuals,
     });
     let _ = writeln!(
         joints,
