@@ -12,6 +12,8 @@ echo "== cargo fmt --check"
 cargo fmt --all -- --check
 echo "== cargo clippy --all-targets -D warnings"
 cargo clippy --workspace --all-targets --quiet -- -D warnings
+echo "== dependency rules"
+scripts/check-deps.sh
 echo "== cargo test --workspace"
 cargo test --workspace
 echo "== python dataset checks"

@@ -194,3 +194,40 @@ fn plans_are_deterministic() {
     let b = serde_json::to_string(&plan_file("chess.toml")).expect("serializes");
     assert_eq!(a, b);
 }
+
+/// The whole Hanoi machine as text, compared with `tests/golden/hanoi3.plan.txt`;
+/// `LEAP_BLESS=1` rewrites the golden file (review the diff).
+#[test]
+fn hanoi_plan_matches_the_golden_file() {
+    let m = plan_file("hanoi.toml");
+    let mut text = format!(
+        "# {} states, {} transitions, initial {}\n",
+        m.states.len(),
+        m.transitions.len(),
+        m.initial_state
+    );
+    for s in &m.states {
+        text.push_str(&format!("state {:>2} {}\n", s.id, s.name));
+    }
+    for t in &m.transitions {
+        let op = &m.operations[t.operation.0 as usize].name;
+        text.push_str(&format!(
+            "transition {:>2} {:>2} --{op}--> {:>2} \"{}\"\n",
+            t.id, t.from, t.to, t.goal
+        ));
+    }
+    for p in &m.coverage.paths {
+        let states: Vec<String> = p.states.iter().map(|s| s.to_string()).collect();
+        text.push_str(&format!("path {}\n", states.join(" ")));
+    }
+    let golden = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/golden/hanoi3.plan.txt");
+    if std::env::var_os("LEAP_BLESS").is_some() {
+        std::fs::write(&golden, &text).expect("bless");
+    }
+    let expected =
+        std::fs::read_to_string(&golden).expect("golden file (run with LEAP_BLESS=1 to create)");
+    assert!(
+        expected == text,
+        "the plan changed; review and re-bless with LEAP_BLESS=1"
+    );
+}
