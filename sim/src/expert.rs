@@ -58,9 +58,9 @@ pub struct Outcome {
     pub success: bool,
     /// Why not, when not.
     pub failure: Option<String>,
-    /// Suction pose at the pick (world).
+    /// Suction-tip pose where it gripped (world; the planned pick if it never did).
     pub pick: Pose,
-    /// Suction pose at the place (world).
+    /// Suction-tip pose where it released (world; the planned place if it never did).
     pub place: Pose,
     /// Where the moved entity was meant to land.
     pub target: Pose,
@@ -151,6 +151,8 @@ pub fn execute(
         );
     }
     attach(world, entity);
+    // The recorded action is where the suction actually gripped and released.
+    let pick = current_tip(world);
     // Place so the entity, as actually held, lands on the target (the oracle keeps yaw only).
     let place = {
         let tip_from_entity = current_tip(world).inverse() * world.entity_pose(entity);
@@ -190,6 +192,7 @@ pub fn execute(
         return fail(world, format!("placing: {why}"), &pick, &place);
     }
     // 6. Release and lift away; 7. let everything settle.
+    let place = current_tip(world);
     release(world);
     let retreat = above(&current_tip(world));
     if let Motion::Stuck(why) = move_tip(world, &retreat, FREE_SPEED_M, None, start) {

@@ -6,8 +6,6 @@
 //! Rasterising (rather than ray casting every pixel, ~150 ms a view) keeps three
 //! 640x480 views within a few milliseconds each.
 
-use std::io::Write;
-
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 
 use crate::assets::{Part, Rgb, Shape};
@@ -503,7 +501,6 @@ fn encode(
         let mut writer = encoder.write_header().expect("PNG header into memory");
         writer.write_image_data(data).expect("PNG data into memory");
     }
-    let _ = out.flush();
     out
 }
 
