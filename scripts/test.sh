@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
-# Runs every check and test: formatting, lints, Rust unit and end-to-end tests, and
-# the Python dataset checks (pyarrow, HF datasets, LeRobot fields).
+# Runs every check and test: formatting, lints, dependency rules, Rust unit and
+# end-to-end tests, the LeRobot v3.0 reader on a built dataset, and the Python
+# dataset checks (pyarrow, pandas, HF datasets, LeRobot fields).
 # Usage: scripts/test.sh   (CI runs exactly this through .ci/run)
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -16,7 +17,16 @@ echo "== dependency rules"
 scripts/check-deps.sh
 echo "== cargo test --workspace"
 cargo test --workspace
-echo "== python dataset checks"
-python="$(scripts/python-env.sh)"
 cargo build --quiet --bin coordinator
-LEAP_BIN_DIR="$CARGO_TARGET_DIR/debug" "$python" -m pytest -q tests/python
+export LEAP_BIN_DIR="$CARGO_TARGET_DIR/debug"
+# The LeRobot reader needs Python 3.12 (pyenv provides it on these machines).
+echo "== LeRobot v3.0 reader (lerobot 0.6.1)"
+if command -v python3.12 >/dev/null; then
+  lerobot_python="$(scripts/python-env.sh lerobot)"
+  HF_HUB_OFFLINE=1 "$lerobot_python" -m pytest -q -p no:cacheprovider tests/lerobot
+else
+  echo "python3.12 not found: the LeRobot reader is not run; tests/python checks the fields it requires"
+fi
+echo "== python dataset checks (pyarrow, pandas, HF datasets, LeRobot fields)"
+python="$(scripts/python-env.sh)"
+"$python" -m pytest -q -p no:cacheprovider tests/python

@@ -44,7 +44,7 @@ pub struct DemoRow {
     pub goal: String,
     /// Colour map PNG, 320x160 RGB.
     pub colormap_png: Vec<u8>,
-    /// Heightmap PNG, 320x160, 16-bit, 0.1 mm units.
+    /// Heightmap PNG, 320x160, 16-bit, millimetres.
     pub heightmap_png: Vec<u8>,
     /// Camera views, if the job asked for them.
     pub cameras: Vec<CameraImages>,
@@ -140,7 +140,7 @@ pub fn lerobot_features(cameras: bool) -> Value {
         let mut feature =
             json!({"dtype": "image", "shape": shape, "names": ["height", "width", "channels"]});
         if depth {
-            feature["info"] = json!({"is_depth_map": true});
+            feature["info"] = json!({"is_depth_map": true, "depth_unit": "mm"});
         }
         f.insert(col, feature);
     }

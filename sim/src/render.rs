@@ -412,14 +412,14 @@ pub fn observe(
 }
 
 impl Observation {
-    /// PNG files: `heightmap.png` (16-bit, 0.1 mm), `heightmap_preview.png` (8-bit),
+    /// PNG files: `heightmap.png` (16-bit, mm), `heightmap_preview.png` (8-bit),
     /// `colormap.png`, and per camera `NAME_rgb.png` and `NAME_depth.png` (16-bit, mm).
     pub fn pngs(&self) -> Vec<(String, Vec<u8>)> {
         let h = &self.heightmap;
         let mut files = vec![
             (
                 "heightmap.png".to_string(),
-                png_depth(h.cols, h.rows, &h.height, 1e-4),
+                png_depth(h.cols, h.rows, &h.height, 1e-3),
             ),
             ("heightmap_preview.png".to_string(), png_height_preview(h)),
             ("colormap.png".to_string(), png_rgb(h.cols, h.rows, &h.rgb)),
@@ -449,7 +449,7 @@ pub fn png_rgb(width: usize, height: usize, rgb: &[u8]) -> Vec<u8> {
     )
 }
 
-/// Encodes metres as a 16-bit grey PNG in units of `unit_m` (depth: 1 mm; heights: 0.1 mm).
+/// Encodes metres as a 16-bit grey PNG in units of `unit_m` (both depth and heights: 1 mm, LeRobot's "mm" depth unit).
 pub fn png_depth(width: usize, height: usize, metres: &[f32], unit_m: f64) -> Vec<u8> {
     let mut data = Vec::with_capacity(metres.len() * 2);
     for &m in metres {

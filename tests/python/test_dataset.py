@@ -88,6 +88,7 @@ def test_lerobot_v3_fields(dataset):
         assert {"dtype", "shape", "names"} <= feature.keys(), name
         if "depth" in name or "heightmap" in name:
             assert feature["info"]["is_depth_map"] is True
+            assert feature["info"]["depth_unit"] == "mm"
     # Data files: at the templated paths, with exactly the declared features as columns.
     for shard in m["shards"]:
         assert shard["path"].startswith("data/chunk-") and shard["path"].endswith(".parquet")

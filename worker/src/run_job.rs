@@ -249,7 +249,7 @@ fn demos(
             .stats
             .entry("observation.heightmap".into())
             .or_default()
-            .add_image(&h.height, 1, 1.0);
+            .add_image(&h.height, 1, 1000.0);
         report
             .stats
             .entry("action".into())
@@ -266,7 +266,7 @@ fn demos(
                 .stats
                 .entry(format!("observation.depth.{name}"))
                 .or_default()
-                .add_image(&image.depth, 1, 1.0);
+                .add_image(&image.depth, 1, 1000.0);
             cameras.push(CameraImages {
                 name: name.to_string(),
                 rgb_png: render::png_rgb(image.width, image.height, &image.rgb),
@@ -293,7 +293,7 @@ fn demos(
             task_index,
             goal,
             colormap_png: render::png_rgb(h.cols, h.rows, &h.rgb),
-            heightmap_png: render::png_depth(h.cols, h.rows, &h.height, 1e-4),
+            heightmap_png: render::png_depth(h.cols, h.rows, &h.height, 1e-3),
             cameras,
             action,
             transition: if random { -1 } else { i64::from(t) },
