@@ -44,6 +44,8 @@ fn files(dir: &Path) -> BTreeMap<String, Vec<u8>> {
             let path = entry.expect("entry").path();
             if path.is_dir() {
                 stack.push(path);
+            } else if path.ends_with(".leap/lock") {
+                // The build lock: empty, and present in every built folder.
             } else {
                 let rel = path
                     .strip_prefix(dir)
@@ -251,4 +253,38 @@ fn inspect_summarises_and_draws_a_contact_sheet() {
         .expect("runs");
     assert_eq!(missing.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&missing.stderr).contains("has no manifest.json"));
+}
+
+#[test]
+fn a_second_build_into_the_same_folder_is_refused_while_one_runs() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let out = dir.path().join("hanoi");
+    let args = ["--set", "dataset.demos_per_transition=3", "--workers", "1"];
+    let mut first = Command::new(env!("CARGO_BIN_EXE_coordinator"))
+        .args([
+            "submit",
+            "jobs/hanoi.toml",
+            "--out",
+            out.to_str().expect("utf-8"),
+        ])
+        .args(args)
+        .current_dir(repo())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("coordinator starts");
+    // Once the first build reports progress it holds the lock.
+    let mut lines = BufReader::new(first.stderr.take().expect("piped")).lines();
+    assert!(
+        lines.any(|l| l.expect("utf-8").starts_with("progress:")),
+        "the first build never progressed"
+    );
+    let second = submit("jobs/hanoi.toml", &out, &args);
+    first.kill().expect("kill");
+    first.wait().expect("reaped");
+    assert_eq!(second.status.code(), Some(1));
+    assert!(
+        String::from_utf8_lossy(&second.stderr)
+            .contains("another `coordinator submit` is building")
+    );
 }

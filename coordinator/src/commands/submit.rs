@@ -74,6 +74,9 @@ pub fn run(args: &SubmitArgs) -> anyhow::Result<()> {
         .clone()
         .unwrap_or_else(|| Path::new("datasets").join(&smsl.task));
     claim_folder(&out, &job.text, &hash)?;
+    // One build per folder at a time; the lock goes with the process, even on SIGKILL.
+    let _lock = lock_folder(&out)?;
+    remove_stale_temporaries(&out)?;
     leap_dataset::atomic::write(&out.join("smsl.json"), &serde_json::to_vec(smsl)?)
         .with_context(|| format!("cannot write {}", out.display()))?;
 
@@ -171,6 +174,56 @@ pub fn run(args: &SubmitArgs) -> anyhow::Result<()> {
             c.bytes as f64 / 1e6,
             out.display()
         )?;
+    }
+    Ok(())
+}
+
+/// Takes the folder's build lock (`.leap/lock`), released when the file closes.
+fn lock_folder(out: &Path) -> anyhow::Result<std::fs::File> {
+    let path = out.join(".leap/lock");
+    std::fs::create_dir_all(out.join(".leap"))
+        .with_context(|| format!("cannot create {}", out.display()))?;
+    let file = std::fs::OpenOptions::new()
+        .create(true)
+        .truncate(false)
+        .write(true)
+        .open(&path)
+        .with_context(|| format!("cannot open {}", path.display()))?;
+    match file.try_lock() {
+        Ok(()) => Ok(file),
+        Err(std::fs::TryLockError::WouldBlock) => {
+            bail!(
+                "another `coordinator submit` is building {}; wait for it or use another --out",
+                out.display()
+            )
+        }
+        Err(std::fs::TryLockError::Error(e)) => {
+            Err(e).with_context(|| format!("cannot lock {}", path.display()))
+        }
+    }
+}
+
+/// Removes temporary files a killed build left behind (`.NAME.tmp-PID`, see
+/// `leap_dataset::atomic`); safe because this process holds the folder's lock.
+fn remove_stale_temporaries(out: &Path) -> anyhow::Result<()> {
+    let mut dirs = vec![out.to_path_buf()];
+    while let Some(dir) = dirs.pop() {
+        for entry in
+            std::fs::read_dir(&dir).with_context(|| format!("cannot list {}", dir.display()))?
+        {
+            let path = entry?.path();
+            let name = path
+                .file_name()
+                .map(|n| n.to_string_lossy().into_owned())
+                .unwrap_or_default();
+            if path.is_dir() {
+                dirs.push(path);
+            } else if name.starts_with('.') && name.contains(".tmp-") {
+                tracing::warn!("removing {} left by an interrupted build", path.display());
+                std::fs::remove_file(&path)
+                    .with_context(|| format!("cannot remove {}", path.display()))?;
+            }
+        }
     }
     Ok(())
 }
