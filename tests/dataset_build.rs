@@ -183,13 +183,51 @@ fn killed_builds_resume_without_loss_or_duplicates() {
     ];
     let dir = tempfile::tempdir().expect("temp dir");
     let reference = dir.path().join("reference");
+    let started = std::time::Instant::now();
     let full = summary(&submit("jobs/hanoi.toml", &reference, &args));
+    let build_time = started.elapsed();
     assert_eq!(full["demos"], 3 * 78);
+    // At fixed points of the progress (during stage 2) ...
     for lines in [1, 4, 8] {
         let out = dir.path().join(format!("killed-{lines}"));
         killed_then_resumed(&out, &args, lines);
         assert_same_files(&reference, &out);
     }
+    // ... and at pseudo-random moments of the wall time (start-up, stage 1, stage 2).
+    let mut x = 0x9e37_79b9_7f4a_7c15_u64 ^ u64::from(std::process::id());
+    for k in 0..3 {
+        x ^= x << 13;
+        x ^= x >> 7;
+        x ^= x << 17;
+        let fraction = (x % 1000) as f64 / 1000.0 * 0.9;
+        let delay = build_time.mul_f64(fraction);
+        eprintln!("kill {k}: after {delay:?} of a {build_time:?} build");
+        let out = dir.path().join(format!("killed-at-{k}"));
+        killed_after(&out, &args, delay);
+        assert_same_files(&reference, &out);
+    }
+}
+
+/// Kills the build (SIGKILL) after `delay` of wall time, then lets it finish.
+fn killed_after(out: &Path, args: &[&str], delay: std::time::Duration) {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_coordinator"))
+        .args([
+            "submit",
+            "jobs/hanoi.toml",
+            "--out",
+            out.to_str().expect("utf-8"),
+        ])
+        .args(args)
+        .current_dir(repo())
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("coordinator starts");
+    // The kill moment itself is what is being varied; nothing waits on it.
+    std::thread::sleep(delay);
+    let _ = child.kill();
+    child.wait().expect("reaped");
+    summary(&submit("jobs/hanoi.toml", out, args));
 }
 
 #[test]
