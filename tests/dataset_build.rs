@@ -140,9 +140,9 @@ fn another_job_file_cannot_write_into_a_dataset() {
     assert!(String::from_utf8_lossy(&other.stderr).contains("holds a dataset of another job file"));
 }
 
-/// Kills the build (SIGKILL) after its `lines`-th progress line, then lets it finish.
-fn killed_then_resumed(out: &Path, args: &[&str], lines: usize) {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_coordinator"))
+/// Starts `coordinator submit jobs/hanoi.toml` in the background.
+fn start_build(out: &Path, args: &[&str], stderr: Stdio) -> std::process::Child {
+    Command::new(env!("CARGO_BIN_EXE_coordinator"))
         .args([
             "submit",
             "jobs/hanoi.toml",
@@ -152,9 +152,14 @@ fn killed_then_resumed(out: &Path, args: &[&str], lines: usize) {
         .args(args)
         .current_dir(repo())
         .stdout(Stdio::null())
-        .stderr(Stdio::piped())
+        .stderr(stderr)
         .spawn()
-        .expect("coordinator starts");
+        .expect("coordinator starts")
+}
+
+/// Kills the build (SIGKILL) after its `lines`-th progress line, then lets it finish.
+fn killed_then_resumed(out: &Path, args: &[&str], lines: usize) {
+    let mut child = start_build(out, args, Stdio::piped());
     let stderr = child.stderr.take().expect("piped");
     let mut seen = 0;
     for line in BufReader::new(stderr).lines() {
@@ -210,19 +215,7 @@ fn killed_builds_resume_without_loss_or_duplicates() {
 
 /// Kills the build (SIGKILL) after `delay` of wall time, then lets it finish.
 fn killed_after(out: &Path, args: &[&str], delay: std::time::Duration) {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_coordinator"))
-        .args([
-            "submit",
-            "jobs/hanoi.toml",
-            "--out",
-            out.to_str().expect("utf-8"),
-        ])
-        .args(args)
-        .current_dir(repo())
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .expect("coordinator starts");
+    let mut child = start_build(out, args, Stdio::null());
     // The kill moment itself is what is being varied; nothing waits on it.
     std::thread::sleep(delay);
     let _ = child.kill();
@@ -298,19 +291,7 @@ fn a_second_build_into_the_same_folder_is_refused_while_one_runs() {
     let dir = tempfile::tempdir().expect("temp dir");
     let out = dir.path().join("hanoi");
     let args = ["--set", "dataset.demos_per_transition=3", "--workers", "1"];
-    let mut first = Command::new(env!("CARGO_BIN_EXE_coordinator"))
-        .args([
-            "submit",
-            "jobs/hanoi.toml",
-            "--out",
-            out.to_str().expect("utf-8"),
-        ])
-        .args(args)
-        .current_dir(repo())
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("coordinator starts");
+    let mut first = start_build(&out, &args, Stdio::piped());
     // Once the first build reports progress it holds the lock.
     let mut lines = BufReader::new(first.stderr.take().expect("piped")).lines();
     assert!(

@@ -124,6 +124,16 @@ const SCALARS: [(&str, DataType); 17] = [
     ("sim_steps", DataType::Int64),
 ];
 
+/// The dtype name LeRobot and HF `datasets` share for a scalar column.
+fn dtype_name(ty: &DataType) -> &'static str {
+    match ty {
+        DataType::Float32 => "float32",
+        DataType::Int64 => "int64",
+        DataType::Boolean => "bool",
+        _ => "string",
+    }
+}
+
 /// LeRobot v3.0 `features` of `meta/info.json`.
 pub fn lerobot_features(cameras: bool) -> Value {
     let mut f = serde_json::Map::new();
@@ -149,12 +159,7 @@ pub fn lerobot_features(cameras: bool) -> Value {
         json!({"dtype": "float32", "shape": [ACTION_LEN], "names": ACTION_NAMES}),
     );
     for (name, ty) in &SCALARS {
-        let dtype = match ty {
-            DataType::Float32 => "float32",
-            DataType::Int64 => "int64",
-            DataType::Boolean => "bool",
-            _ => "string",
-        };
+        let dtype = dtype_name(ty);
         f.insert(
             (*name).into(),
             json!({"dtype": dtype, "shape": [1], "names": null}),
@@ -174,12 +179,7 @@ fn hf_features(cameras: bool) -> Value {
         json!({"feature": {"dtype": "float32", "_type": "Value"}, "length": ACTION_LEN, "_type": "Sequence"}),
     );
     for (name, ty) in &SCALARS {
-        let dtype = match ty {
-            DataType::Float32 => "float32",
-            DataType::Int64 => "int64",
-            DataType::Boolean => "bool",
-            _ => "string",
-        };
+        let dtype = dtype_name(ty);
         f.insert((*name).into(), json!({"dtype": dtype, "_type": "Value"}));
     }
     json!({"info": {"features": f}})

@@ -5,6 +5,26 @@
 use crate::pose::PoseDict;
 use crate::scene::{CAPTURE_M, SceneModel};
 
+/// The position whose slot is nearest to `at` in x/y, if within [`CAPTURE_M`].
+fn nearest_position(
+    model: &SceneModel,
+    layout: &[nalgebra::Isometry3<f64>],
+    at: &nalgebra::Vector3<f64>,
+) -> Option<usize> {
+    let mut best: Option<(f64, usize)> = None;
+    for (p, pos) in model.positions.iter().enumerate() {
+        for k in 0..pos.slots.len() {
+            let d = (model.slot(layout, p, k).translation.vector - at)
+                .xy()
+                .norm();
+            if best.is_none_or(|(bd, _)| d < bd) {
+                best = Some((d, p));
+            }
+        }
+    }
+    best.filter(|(d, _)| *d <= CAPTURE_M).map(|(_, p)| p)
+}
+
 /// Per position, the entities seen there bottom to top; `None` if some entity is
 /// at no position (fallen off, dropped between slots).
 pub fn observe(model: &SceneModel, poses: &PoseDict) -> Option<Vec<Vec<u8>>> {
@@ -12,21 +32,7 @@ pub fn observe(model: &SceneModel, poses: &PoseDict) -> Option<Vec<Vec<u8>>> {
     let mut stacks: Vec<Vec<(f64, u8)>> = vec![Vec::new(); model.positions.len()];
     for (i, e) in model.entities.iter().enumerate() {
         let at = poses.get(&e.name)?.isometry().translation.vector;
-        let mut best: Option<(f64, usize)> = None;
-        for (p, pos) in model.positions.iter().enumerate() {
-            for k in 0..pos.slots.len() {
-                let d = (model.slot(&layout, p, k).translation.vector - at)
-                    .xy()
-                    .norm();
-                if best.is_none_or(|(bd, _)| d < bd) {
-                    best = Some((d, p));
-                }
-            }
-        }
-        let (d, p) = best?;
-        if d > CAPTURE_M {
-            return None;
-        }
+        let p = nearest_position(model, &layout, &at)?;
         stacks[p].push((at.z, i as u8));
     }
     Some(
@@ -42,24 +48,12 @@ pub fn observe(model: &SceneModel, poses: &PoseDict) -> Option<Vec<Vec<u8>>> {
 
 /// The position entity `e` is at (nearest slot within [`CAPTURE_M`]), if any.
 pub fn position_of(model: &SceneModel, poses: &PoseDict, e: usize) -> Option<usize> {
-    let layout = model.layout_of(poses);
     let at = poses
         .get(&model.entities[e].name)?
         .isometry()
         .translation
         .vector;
-    let mut best: Option<(f64, usize)> = None;
-    for (p, pos) in model.positions.iter().enumerate() {
-        for k in 0..pos.slots.len() {
-            let d = (model.slot(&layout, p, k).translation.vector - at)
-                .xy()
-                .norm();
-            if best.is_none_or(|(bd, _)| d < bd) {
-                best = Some((d, p));
-            }
-        }
-    }
-    best.filter(|(d, _)| *d <= CAPTURE_M).map(|(_, p)| p)
+    nearest_position(model, &model.layout_of(poses), &at)
 }
 
 /// Canonical form for comparison: sets sorted by entity, stacks as they are.

@@ -94,33 +94,24 @@ impl Simulator {
         world
     }
 
+    /// Executes transition `t` in an already built world; success means reaching
+    /// its target state.
+    pub fn execute(&self, t: TransitionId, world: World) -> Result<Outcome, SimError> {
+        self.run_operation(t, world, true)
+    }
+
     /// Executes transition `t`'s operation in a random-placement scene (no state
     /// to reach: success is the entity landing on its destination).
-    pub fn execute_operation(
+    pub fn execute_operation(&self, t: TransitionId, world: World) -> Result<Outcome, SimError> {
+        self.run_operation(t, world, false)
+    }
+
+    fn run_operation(
         &self,
         t: TransitionId,
         mut world: World,
+        to_state: bool,
     ) -> Result<Outcome, SimError> {
-        let transition = self
-            .machine
-            .transitions
-            .get(t.0 as usize)
-            .ok_or_else(|| SimError::NoSuch(format!("transition {t} does not exist")))?;
-        let op = &self.model.task.operations[transition.operation.0 as usize];
-        let settle_steps = world.steps;
-        let mut outcome = expert::execute(
-            &self.model,
-            &mut world,
-            usize::from(op.entity),
-            usize::from(op.to),
-            None,
-        );
-        outcome.sim_steps += settle_steps;
-        Ok(outcome)
-    }
-
-    /// Executes transition `t` in an already built world.
-    pub fn execute(&self, t: TransitionId, mut world: World) -> Result<Outcome, SimError> {
         let transition = self.machine.transitions.get(t.0 as usize).ok_or_else(|| {
             SimError::NoSuch(format!(
                 "transition {t} does not exist (the task has {})",
@@ -129,12 +120,13 @@ impl Simulator {
         })?;
         let op = &self.model.task.operations[transition.operation.0 as usize];
         let settle_steps = world.steps;
+        let expected = to_state.then(|| self.stacks(transition.to));
         let mut outcome = expert::execute(
             &self.model,
             &mut world,
             usize::from(op.entity),
             usize::from(op.to),
-            Some(self.stacks(transition.to)),
+            expected,
         );
         outcome.sim_steps += settle_steps;
         Ok(outcome)
