@@ -67,22 +67,28 @@ pub fn finalize(
     failures.sort_by_key(|f| f.episode_index);
     let demos = episodes.len() as u64;
     // Scalar columns' statistics follow from the indices alone.
-    for (name, value) in [
-        ("timestamp", None),
-        ("frame_index", None),
-        ("episode_index", Some(0)),
-        ("index", Some(0)),
-        ("task_index", Some(1)),
-    ] {
-        let m = stats.entry(name.to_string()).or_default();
-        for e in &episodes {
-            let v = match value {
-                None => 0.0,
-                Some(0) => e.index as f64,
-                _ => tasks.iter().position(|t| *t == e.task).unwrap_or(0) as f64,
-            };
+    let task_index: BTreeMap<&str, usize> = tasks
+        .iter()
+        .enumerate()
+        .map(|(i, t)| (t.as_str(), i))
+        .collect();
+    const SCALARS: [&str; 5] = [
+        "timestamp",
+        "frame_index",
+        "episode_index",
+        "index",
+        "task_index",
+    ];
+    let mut scalar_stats: [Moments; 5] = Default::default();
+    for e in &episodes {
+        let task = task_index.get(e.task.as_str()).copied().unwrap_or(0) as f64;
+        let values = [0.0, 0.0, e.index as f64, e.index as f64, task];
+        for (m, v) in scalar_stats.iter_mut().zip(values) {
             m.add_vector(&[v]);
         }
+    }
+    for (name, m) in SCALARS.into_iter().zip(scalar_stats) {
+        stats.entry(name.to_string()).or_default().merge(&m);
     }
     lerobot::write_info(dir, demos, tasks.len() as u64, spec.cameras)?;
     lerobot::write_tasks(dir, &tasks)?;

@@ -83,6 +83,11 @@ pub fn run(args: &SubmitArgs) -> anyhow::Result<()> {
     let spec = &job.spec.dataset;
     let jobs = expand::expand(&hash, smsl, spec);
     let table = JobTable::new(&out);
+    let index_of: std::collections::HashMap<_, _> = jobs
+        .iter()
+        .enumerate()
+        .map(|(i, j)| (j.id.clone(), i))
+        .collect();
     let mut reports: Vec<Option<JobReport>> = jobs.iter().map(|j| table.done(&out, j)).collect();
     let pending: Vec<usize> = (0..jobs.len()).filter(|&i| reports[i].is_none()).collect();
     let existing = Manifest::read(&out)?;
@@ -125,10 +130,7 @@ pub fn run(args: &SubmitArgs) -> anyhow::Result<()> {
                     if stage {
                         progress.tick("state configurations");
                     }
-                    let i = jobs
-                        .iter()
-                        .position(|x| x.id == j.id)
-                        .context("a report for an unknown job")?;
+                    let i = *index_of.get(&j.id).context("a report for an unknown job")?;
                     reports[i] = Some(report);
                     Ok(())
                 };
