@@ -176,6 +176,62 @@ pub enum ExprError {
     /// `entity`, `from`, `to` used outside an operation.
     #[error("`{0}` is only bound in operation and transition constraints")]
     NeedsOperation(String),
+    /// More operators or deeper parentheses than an expression may have.
+    #[error(
+        "the expression is too large: {0}; split it into several named constraints (each must hold)"
+    )]
+    TooLarge(String),
+}
+
+/// Most operators an expression may hold (`&&`, `<=`, `!`, `-`, ... each count one).
+pub const MAX_OPERATORS: usize = 256;
+/// Deepest nesting of parentheses.
+pub const MAX_NESTING: usize = 64;
+
+/// Bounds an expression's size before any parser sees it: the lowering and the
+/// evaluation recurse once per operator, so a generated constraint of thousands
+/// of terms would overflow the stack instead of failing. Hand-written
+/// constraints stay far below these bounds; longer ones split into several
+/// named constraints, which must all hold.
+pub fn check_size(text: &str) -> Result<(), ExprError> {
+    let (mut operators, mut depth, mut deepest) = (0usize, 0usize, 0usize);
+    let chars: Vec<char> = text.chars().collect();
+    let mut i = 0;
+    while i < chars.len() {
+        let c = chars[i];
+        let pair = chars.get(i + 1).copied();
+        match c {
+            '(' => {
+                depth += 1;
+                deepest = deepest.max(depth);
+            }
+            ')' => depth = depth.saturating_sub(1),
+            '&' | '|' | '=' | '!' | '<' | '>' | '+' | '-' | '*' | '/' | '%' | '^' | ',' => {
+                operators += 1;
+                // Two-character operators count once.
+                if matches!(
+                    (c, pair),
+                    ('&', Some('&')) | ('|', Some('|')) | (_, Some('='))
+                ) && c != ','
+                {
+                    i += 1;
+                }
+            }
+            _ => {}
+        }
+        i += 1;
+    }
+    if operators > MAX_OPERATORS {
+        return Err(ExprError::TooLarge(format!(
+            "{operators} operators, at most {MAX_OPERATORS}"
+        )));
+    }
+    if deepest > MAX_NESTING {
+        return Err(ExprError::TooLarge(format!(
+            "parentheses nested {deepest} deep, at most {MAX_NESTING}"
+        )));
+    }
+    Ok(())
 }
 
 /// Why evaluating a well-typed expression failed for one state.
@@ -187,6 +243,9 @@ pub enum EvalError {
     /// Integer division or remainder by zero.
     #[error("division by zero")]
     DivisionByZero,
+    /// An integer result outside the 64-bit range.
+    #[error("integer overflow in `{0}` (results must stay within +-9223372036854775807)")]
+    Overflow(&'static str),
 }
 
 const BUILTINS_HELP: &str = "at(e), is_at(e, p), count(p), is_empty(p), top(p), bottom(p), \
@@ -269,6 +328,7 @@ impl Expr {
         scope: Scope,
         expect: Ty,
     ) -> Result<Expr, ExprError> {
+        check_size(text)?;
         let tree = evalexpr::build_operator_tree::<DefaultNumericTypes>(text)
             .map_err(|e| ExprError::Parse(e.to_string()))?;
         let lowering = Lowering { vocabulary, scope };
@@ -592,7 +652,7 @@ fn eval(node: &Node, env: &Env<'_>) -> Result<Value, EvalError> {
         }
         Node::Not(a) => Value::Bool(!as_bool(eval(a, env)?)),
         Node::Neg(a) => match eval(a, env)? {
-            Value::Int(i) => Value::Int(i.wrapping_neg()),
+            Value::Int(i) => Value::Int(i.checked_neg().ok_or(EvalError::Overflow("-"))?),
             v => Value::Float(-v.as_f64()),
         },
         Node::And(a, b) => Value::Bool(as_bool(eval(a, env)?) && as_bool(eval(b, env)?)),
@@ -631,13 +691,18 @@ fn eval(node: &Node, env: &Env<'_>) -> Result<Value, EvalError> {
                 let (Value::Int(x), Value::Int(y)) = (x, y) else {
                     unreachable!("integer arithmetic on non-integers")
                 };
-                Value::Int(match op {
-                    ArithOp::Add => x.wrapping_add(y),
-                    ArithOp::Sub => x.wrapping_sub(y),
-                    ArithOp::Mul => x.wrapping_mul(y),
-                    ArithOp::Div => x.checked_div(y).ok_or(EvalError::DivisionByZero)?,
-                    ArithOp::Rem => x.checked_rem(y).ok_or(EvalError::DivisionByZero)?,
-                })
+                let (result, symbol) = match op {
+                    ArithOp::Add => (x.checked_add(y), "+"),
+                    ArithOp::Sub => (x.checked_sub(y), "-"),
+                    ArithOp::Mul => (x.checked_mul(y), "*"),
+                    ArithOp::Div | ArithOp::Rem if y == 0 => {
+                        return Err(EvalError::DivisionByZero);
+                    }
+                    // i64::MIN / -1 is the one other way to leave the range.
+                    ArithOp::Div => (x.checked_div(y), "/"),
+                    ArithOp::Rem => (x.checked_rem(y), "%"),
+                };
+                Value::Int(result.ok_or(EvalError::Overflow(symbol))?)
             }
         }
         Node::Call(builtin, args) => call(*builtin, args, env)?,
@@ -706,7 +771,7 @@ fn call(builtin: Builtin, args: &[Node], env: &Env<'_>) -> Result<Value, EvalErr
             Value::Bool(vocabulary.adjacent[p * vocabulary.positions.len() + q])
         }
         Builtin::Abs => match arg(0)? {
-            Value::Int(i) => Value::Int(i.wrapping_abs()),
+            Value::Int(i) => Value::Int(i.checked_abs().ok_or(EvalError::Overflow("abs"))?),
             v => Value::Float(v.as_f64().abs()),
         },
         Builtin::Min | Builtin::Max => {

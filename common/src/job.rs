@@ -11,6 +11,7 @@ use serde::{Deserialize, Serialize};
 use thiserror::Error;
 use toml::Spanned;
 
+use crate::identity::Identity;
 use crate::task::Task;
 
 /// Why a job file was rejected. Every message says where and what to do.
@@ -96,6 +97,9 @@ pub struct SceneSpec {
     /// Position name -> where on which fixed object it is.
     pub positions: BTreeMap<String, SlotSpec>,
 }
+
+/// The arm every scene loads, inside the assets folder.
+pub const ARM_ASSET: &str = "ur5/ur5_suction.urdf";
 
 fn default_assets() -> String {
     "../assets".into()
@@ -272,15 +276,25 @@ pub struct PlanSpec {
     /// Edge expansions the single-path depth-first search may make before falling
     /// back to shortest paths.
     pub search_steps: u64,
-    /// Candidate states the enumeration may visit before giving up.
+    /// Candidate states the enumeration may visit; counted before enumerating,
+    /// so a task beyond it is refused at once.
     pub max_candidates: u64,
+    /// Valid states the plan may hold (each costs memory for its name and placement).
+    pub max_states: u64,
+    /// Valid transitions the plan may hold.
+    pub max_transitions: u64,
 }
 
 impl Default for PlanSpec {
     fn default() -> Self {
+        // Sized for a machine with a few GB to spare: enumerating 50 million
+        // candidates takes seconds; 5 million states and 50 million transitions
+        // take a few GB.
         PlanSpec {
             search_steps: 2_000_000,
-            max_candidates: 200_000_000,
+            max_candidates: 50_000_000,
+            max_states: 5_000_000,
+            max_transitions: 50_000_000,
         }
     }
 }
@@ -310,6 +324,9 @@ pub struct DatasetSpec {
     pub cameras: bool,
     /// Transitions per shard (one stage-2 job each).
     pub transitions_per_shard: u32,
+    /// A build whose failed demos exceed this fraction exits non-zero (the
+    /// dataset is still written, failures and all).
+    pub max_failed_fraction: f64,
 }
 
 impl Default for DatasetSpec {
@@ -320,6 +337,7 @@ impl Default for DatasetSpec {
             mode: DatasetMode::Smsl,
             cameras: false,
             transitions_per_shard: 64,
+            max_failed_fraction: 0.25,
         }
     }
 }
@@ -333,6 +351,10 @@ pub struct JobFile {
     pub text: String,
     /// The deserialized model.
     pub spec: JobSpec,
+    /// The `--set` overrides applied, in order.
+    pub overrides: Vec<String>,
+    /// For each line of `text`, the line of the file it came from (`None`: an override made it).
+    origin: Vec<Option<usize>>,
 }
 
 impl JobFile {
@@ -348,20 +370,39 @@ impl JobFile {
 
     /// Like [`JobFile::load`], for text already in memory; `path` names it in messages.
     pub fn parse(path: &Path, text: &str, overrides: &[String]) -> Result<JobFile, JobError> {
-        let text = if overrides.is_empty() {
-            text.to_string()
+        let (effective, origin) = if overrides.is_empty() {
+            let lines = text.split('\n').count();
+            (text.to_string(), (1..=lines).map(Some).collect())
         } else {
-            apply_overrides(path, text, overrides)?
+            let effective = apply_overrides(path, text, overrides)?;
+            let origin = line_origins(text, &effective);
+            (effective, origin)
         };
-        let spec: JobSpec = toml::from_str(&text).map_err(|e| {
-            let offset = e.span().map_or(0, |s| s.start);
-            invalid(path, &text, offset, e.message().to_string())
-        })?;
-        Ok(JobFile {
+        let spec = match toml::from_str::<JobSpec>(&effective) {
+            Ok(spec) => spec,
+            Err(e) => {
+                let offset = e.span().map_or(0, |s| s.start);
+                let message = e.message().trim_end().to_string();
+                return Err(locate(
+                    path, &effective, &origin, overrides, offset, message,
+                ));
+            }
+        };
+        let job = JobFile {
             path: path.to_path_buf(),
-            text,
+            text: effective,
             spec,
-        })
+            overrides: overrides.to_vec(),
+            origin,
+        };
+        crate::validate::job(&job)?;
+        Ok(job)
+    }
+
+    /// The identity of the job's output: a SHA-256 over the model (not the text, so
+    /// comments and layout do not count) and the content of every asset it names.
+    pub fn identity(&self) -> Result<Identity, JobError> {
+        Identity::of(self)
     }
 
     /// Resolves names, checks types and the initial state, and compiles the task.
@@ -369,10 +410,77 @@ impl JobFile {
         Task::compile(self)
     }
 
-    /// An error at byte `offset` of the effective text.
+    /// An error at byte `offset` of the effective text: located in the file, or
+    /// blamed on the `--set` flag that wrote that line.
     pub fn error_at(&self, offset: usize, message: impl Into<String>) -> JobError {
-        invalid(&self.path, &self.text, offset, message.into())
+        locate(
+            &self.path,
+            &self.text,
+            &self.origin,
+            &self.overrides,
+            offset,
+            message.into(),
+        )
     }
+
+    /// An error at the value of `key` (a dotted path; numbers index arrays), or at
+    /// the nearest enclosing table that is written out.
+    pub fn error_at_key(&self, key: &str, message: impl Into<String>) -> JobError {
+        self.error_at(self.offset_of(key), message)
+    }
+
+    /// Byte offset of the value of `key` in the effective text (0 if not written).
+    pub fn offset_of(&self, key: &str) -> usize {
+        let Ok(doc) = toml_edit::Document::parse(self.text.as_str()) else {
+            return 0;
+        };
+        let parts: Vec<&str> = key.split('.').collect();
+        table_span(doc.as_table(), &parts).unwrap_or(0)
+    }
+}
+
+/// An error at byte `offset` of the effective text `text`, whose lines came from
+/// the file (`origin[i]` = its line) or from an override (`None`).
+fn locate(
+    path: &Path,
+    text: &str,
+    origin: &[Option<usize>],
+    overrides: &[String],
+    offset: usize,
+    message: String,
+) -> JobError {
+    let (line, column) = line_column(text, offset);
+    match origin.get(line - 1).copied().flatten() {
+        Some(file_line) => JobError::Invalid {
+            path: path.display().to_string(),
+            line: file_line,
+            column,
+            message,
+        },
+        None => {
+            let written = text.lines().nth(line - 1).unwrap_or("");
+            JobError::Override {
+                setting: override_behind(overrides, written),
+                message,
+            }
+        }
+    }
+}
+
+/// Which `--set` flag wrote `line` of the effective text: the last one whose
+/// key's final part appears on it.
+fn override_behind(overrides: &[String], line: &str) -> String {
+    let last_part = |s: &String| {
+        let key = s.split_once('=').map_or(s.as_str(), |(k, _)| k).trim();
+        key.rsplit('.').next().unwrap_or(key).to_string()
+    };
+    overrides
+        .iter()
+        .rev()
+        .find(|s| line.contains(&last_part(s)))
+        .or(overrides.last())
+        .cloned()
+        .unwrap_or_default()
 }
 
 fn invalid(path: &Path, text: &str, offset: usize, message: String) -> JobError {
@@ -383,6 +491,89 @@ fn invalid(path: &Path, text: &str, offset: usize, message: String) -> JobError 
         column,
         message,
     }
+}
+
+/// Start of the deepest written item along `parts` inside `table`.
+fn table_span(table: &toml_edit::Table, parts: &[&str]) -> Option<usize> {
+    let here = table.span().map(|s| s.start);
+    let Some((first, rest)) = parts.split_first() else {
+        return here;
+    };
+    let deeper = table.get(first).and_then(|item| item_span(item, rest));
+    deeper.or(here)
+}
+
+fn item_span(item: &toml_edit::Item, parts: &[&str]) -> Option<usize> {
+    match item {
+        toml_edit::Item::Table(t) => table_span(t, parts),
+        toml_edit::Item::Value(v) => value_span(v, parts),
+        toml_edit::Item::ArrayOfTables(a) => {
+            let here = a.span().map(|s| s.start);
+            let Some((first, rest)) = parts.split_first() else {
+                return here;
+            };
+            let deeper = first
+                .parse::<usize>()
+                .ok()
+                .and_then(|i| a.get(i))
+                .and_then(|t| table_span(t, rest));
+            deeper.or(here)
+        }
+        toml_edit::Item::None => None,
+    }
+}
+
+fn value_span(value: &toml_edit::Value, parts: &[&str]) -> Option<usize> {
+    let here = value.span().map(|s| s.start);
+    let Some((first, rest)) = parts.split_first() else {
+        return here;
+    };
+    let deeper = match value {
+        toml_edit::Value::Array(a) => first
+            .parse::<usize>()
+            .ok()
+            .and_then(|i| a.get(i))
+            .and_then(|v| value_span(v, rest)),
+        toml_edit::Value::InlineTable(t) => t.get(first).and_then(|v| value_span(v, rest)),
+        _ => None,
+    };
+    deeper.or(here)
+}
+
+/// For each line of `effective`, the 1-based line of `original` it is a copy of,
+/// by a longest-common-subsequence alignment of lines; `None` for lines an
+/// override wrote. toml_edit keeps untouched lines verbatim, so this is exact
+/// for them.
+fn line_origins(original: &str, effective: &str) -> Vec<Option<usize>> {
+    let a: Vec<&str> = original.split('\n').collect();
+    let b: Vec<&str> = effective.split('\n').collect();
+    let (n, m) = (a.len(), b.len());
+    // lcs[i][j]: LCS length of a[i..] and b[j..]; job files are small.
+    let mut lcs = vec![0u32; (n + 1) * (m + 1)];
+    let at = |i: usize, j: usize| i * (m + 1) + j;
+    for i in (0..n).rev() {
+        for j in (0..m).rev() {
+            lcs[at(i, j)] = if a[i] == b[j] {
+                lcs[at(i + 1, j + 1)] + 1
+            } else {
+                lcs[at(i + 1, j)].max(lcs[at(i, j + 1)])
+            };
+        }
+    }
+    let mut origin = vec![None; m];
+    let (mut i, mut j) = (0, 0);
+    while i < n && j < m {
+        if a[i] == b[j] {
+            origin[j] = Some(i + 1);
+            i += 1;
+            j += 1;
+        } else if lcs[at(i + 1, j)] >= lcs[at(i, j + 1)] {
+            i += 1;
+        } else {
+            j += 1;
+        }
+    }
+    origin
 }
 
 /// 1-based line and column (in characters) of byte `offset`.
@@ -410,15 +601,32 @@ fn apply_overrides(path: &Path, text: &str, overrides: &[String]) -> Result<Stri
         let (key, raw) = setting.split_once('=').ok_or_else(|| {
             fail("expected key=value, e.g. dataset.demos_per_transition=2".into())
         })?;
-        // A TOML value (`2`, `true`, `"text"`, `[1, 2]`); anything else is a bare string.
-        let value: toml_edit::Value = raw
-            .trim()
-            .parse()
-            .unwrap_or_else(|_| toml_edit::Value::from(raw.trim()));
         let parts: Vec<&str> = key.trim().split('.').collect();
         if parts.iter().any(|p| p.is_empty()) {
-            return Err(fail("the key has an empty part".into()));
+            return Err(fail(
+                "the key has an empty part; write it as dotted names, e.g. dataset.seed=3".into(),
+            ));
         }
+        // A TOML value (`2`, `true`, `"text"`, `[1, 2]`); a bare word is a string.
+        // Text that starts like a number, a string, an array or a table must parse
+        // as one: `01` is a mistake, not the string "01".
+        let raw = raw.trim();
+        let value: toml_edit::Value = match raw.parse() {
+            Ok(v) => v,
+            Err(e) if raw.starts_with(|c: char| c.is_ascii_digit() || "+-.\"'[{".contains(c)) => {
+                let why = e.to_string();
+                let why = why
+                    .lines()
+                    .rev()
+                    .find(|l| !l.trim().is_empty())
+                    .unwrap_or("");
+                return Err(fail(format!(
+                    "`{raw}` is not a TOML value ({}); quote text, e.g. {key}='\"{raw}\"'",
+                    why.trim().trim_start_matches("^").trim()
+                )));
+            }
+            Err(_) => toml_edit::Value::from(raw),
+        };
         set_in_table(doc.as_table_mut(), &parts, value).map_err(fail)?;
     }
     Ok(doc.to_string())
@@ -450,6 +658,11 @@ fn set_in_table(
             let index: usize = index
                 .parse()
                 .map_err(|_| format!("`{first}` is an array of tables: follow it with an index"))?;
+            if rest.is_empty() {
+                return Err(format!(
+                    "`{first}.{index}` is a table; set one of its keys, e.g. {first}.{index}.name=..."
+                ));
+            }
             let len = array.len();
             let entry = array.get_mut(index).ok_or_else(|| {
                 format!("`{first}.{index}` is out of range (the array has {len})")

@@ -4,7 +4,10 @@
 //! stores the pose dictionary of every state; stage 2 ([`JobKind::Demos`]) records
 //! the demonstrations of a run of transitions for one seed into one shard and
 //! depends on the stage-1 job of its seed. A [`JobId`] is derived from everything
-//! that determines the job's output, so the same inputs always give the same id.
+//! that determines the job's output (the job file's [`Identity::jobs`] basis and
+//! the job's own fields), so the same inputs always give the same id.
+//!
+//! [`Identity::jobs`]: crate::identity::Identity::jobs
 
 use std::fmt;
 
@@ -60,11 +63,11 @@ pub struct Job {
 }
 
 impl Job {
-    /// A job of `kind` for the job file with hash `job_hash`.
-    pub fn new(job_hash: &str, kind: JobKind, inputs: Vec<JobId>, output: String) -> Job {
+    /// A job of `kind` for a job file whose identity has job basis `basis`.
+    pub fn new(basis: &str, kind: JobKind, inputs: Vec<JobId>, output: String) -> Job {
         let mut h = Sha256::new();
-        h.update(b"leap-job-v1\n");
-        h.update(job_hash.as_bytes());
+        h.update(b"leap-job-v2\n");
+        h.update(basis.as_bytes());
         // The kind's JSON is canonical: fixed field order, integers only.
         h.update(serde_json::to_vec(&kind).unwrap_or_default());
         let digest = h.finalize();
@@ -76,14 +79,6 @@ impl Job {
             output,
         }
     }
-}
-
-/// SHA-256 of a job file's effective text (after overrides), as hex.
-pub fn job_hash(text: &str) -> String {
-    Sha256::digest(text.as_bytes())
-        .iter()
-        .map(|b| format!("{b:02x}"))
-        .collect()
 }
 
 #[cfg(test)]

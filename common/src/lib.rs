@@ -10,8 +10,11 @@
 
 pub mod coverage;
 pub mod expr;
+pub mod identity;
 pub mod ids;
 pub mod job;
 pub mod jobs;
 pub mod smsl;
 pub mod task;
+pub mod template;
+pub mod validate;

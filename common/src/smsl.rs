@@ -34,18 +34,43 @@ pub enum PlanError {
         /// Why.
         source: EvalError,
     },
-    /// The candidate space is larger than `[plan] max_candidates`.
+    /// The candidate space is larger than `[plan] max_candidates` (counted before
+    /// enumerating anything).
     #[error(
-        "more than {limit} candidate states (plan.max_candidates); raise it with --set plan.max_candidates=N or fix the order of stacks with `order_by`"
+        "{entities} entities on {positions} positions give {count} candidate states to enumerate, more than plan.max_candidates = {limit}; fix the order of stacks with `order_by`, use fewer entities or positions, or raise the limit with --set plan.max_candidates=N"
     )]
     TooManyCandidates {
+        /// Entities of the task.
+        entities: usize,
+        /// Positions of the task.
+        positions: usize,
+        /// The candidate count, formatted.
+        count: String,
         /// The limit.
         limit: u64,
+    },
+    /// More valid states or transitions than the plan may hold in memory.
+    #[error(
+        "more than {limit} valid {what} (plan.max_{what}); holding them takes about {bytes} or more; add constraints, shrink the task, or raise the limit with --set plan.max_{what}=N"
+    )]
+    TooLarge {
+        /// `states` or `transitions`.
+        what: &'static str,
+        /// The limit.
+        limit: u64,
+        /// Estimated memory at the limit, formatted.
+        bytes: String,
     },
     /// No state passed the constraints (cannot happen for a compiled task, whose
     /// initial state is checked; kept for tasks built in code).
     #[error("the task has no states: every candidate violates a state constraint")]
     NoStates,
+    /// The initial state is not among the enumerated states (a compiled task
+    /// rules this out; it would be a bug in the enumeration).
+    #[error(
+        "internal error: the initial state was not enumerated; please report it with the job file"
+    )]
+    InitialMissing,
 }
 
 /// A state of the machine.
@@ -150,8 +175,80 @@ impl StateTable {
     }
 }
 
+/// How many candidates the enumeration visits: the Cartesian product of entity
+/// positions, times every order of every free stack. Counted by dynamic
+/// programming over positions (entities are labelled, so splitting `k` of them
+/// off to one more position multiplies by `C(k, m)`, and a free stack of `m`
+/// by `m!`), in floating point: only its size matters, and it may be astronomic.
+pub fn candidate_count(task: &Task) -> f64 {
+    let n = task.entities.len();
+    let mut ways = vec![0.0f64; n + 1];
+    ways[0] = 1.0;
+    for p in &task.positions {
+        let mut next = vec![0.0f64; n + 1];
+        for (k, slot) in next.iter_mut().enumerate() {
+            let mut choose = 1.0f64; // C(k, m)
+            let mut orders = 1.0f64; // m!
+            for m in 0..=k {
+                if m > 0 {
+                    choose = choose * (k + 1 - m) as f64 / m as f64;
+                    if p.layout == Layout::Stack {
+                        orders *= m as f64;
+                    }
+                }
+                *slot += ways[k - m] * choose * orders;
+            }
+        }
+        ways = next;
+    }
+    ways[n]
+}
+
+/// Rough bytes a plan holds per state and per transition (tables, names, goals),
+/// for the messages of [`PlanError::TooLarge`].
+fn bytes_per_state(task: &Task) -> u64 {
+    let names: usize = task
+        .entities
+        .iter()
+        .map(|e| e.name.len() + 1)
+        .sum::<usize>()
+        + task
+            .positions
+            .iter()
+            .map(|p| p.named.name.len() + 2)
+            .sum::<usize>();
+    (2 * names + 40 * task.entities.len() + 24 * task.positions.len() + 160) as u64
+}
+const BYTES_PER_TRANSITION: u64 = 120;
+
+fn human_bytes(b: f64) -> String {
+    if b >= 1e9 {
+        format!("{:.1} GB", b / 1e9)
+    } else {
+        format!("{:.0} MB", b / 1e6)
+    }
+}
+
+fn human_count(c: f64) -> String {
+    if c < 1e12 {
+        format!("{c:.0}")
+    } else {
+        format!("{c:.2e}")
+    }
+}
+
 /// Plans the task: states, transitions and coverage paths.
 pub fn plan(task: &Task) -> Result<Smsl, PlanError> {
+    let candidates = candidate_count(task);
+    let limit = task.plan.max_candidates;
+    if candidates > limit as f64 {
+        return Err(PlanError::TooManyCandidates {
+            entities: task.entities.len(),
+            positions: task.positions.len(),
+            count: human_count(candidates),
+            limit,
+        });
+    }
     let table = enumerate_states(task)?;
     if table.len() == 0 {
         return Err(PlanError::NoStates);
@@ -162,7 +259,7 @@ pub fn plan(task: &Task) -> Result<Smsl, PlanError> {
     let initial = *table
         .index
         .get(initial_key.as_slice())
-        .ok_or(PlanError::NoStates)?;
+        .ok_or(PlanError::InitialMissing)?;
 
     let edges = transitions(task, &table)?;
     let mut successors: Vec<Vec<(u32, u32)>> = vec![Vec::new(); table.len()];
@@ -196,9 +293,11 @@ pub fn plan(task: &Task) -> Result<Smsl, PlanError> {
             let operation = &task.operations[op as usize];
             let (pos, _) = table.get(from as usize);
             let source = pos[usize::from(operation.entity)];
-            let goal = operation
-                .goal
-                .replace("{from}", &task.positions[usize::from(source)].named.label);
+            let goal = operation.goal.fill(
+                &task.entities[usize::from(operation.entity)].label,
+                Some(&task.positions[usize::from(source)].named.label),
+                &task.positions[usize::from(operation.to)].named.label,
+            );
             SmslTransition {
                 id: TransitionId(t as u32),
                 from: StateId(from),
@@ -306,8 +405,7 @@ fn enumerate_states(task: &Task) -> Result<StateTable, PlanError> {
     let mut occupancy = Occupancy::new(n_p);
     let mut key = vec![0u8; 2 * n_e];
     let mut stacks: Vec<Vec<u8>> = vec![Vec::new(); n_p];
-    let mut candidates: u64 = 0;
-    let limit = task.plan.max_candidates;
+    let max_states = task.plan.max_states;
 
     loop {
         // Group the assignment into stacks in canonical order.
@@ -327,10 +425,6 @@ fn enumerate_states(task: &Task) -> Result<StateTable, PlanError> {
             .filter(|&p| task.positions[p].layout == Layout::Stack && stacks[p].len() > 1)
             .collect();
         loop {
-            candidates += 1;
-            if candidates > limit {
-                return Err(PlanError::TooManyCandidates { limit });
-            }
             for (p, s) in stacks.iter().enumerate() {
                 let ordered = task.positions[p].layout != Layout::Set;
                 for (l, &e) in s.iter().enumerate() {
@@ -351,6 +445,13 @@ fn enumerate_states(task: &Task) -> Result<StateTable, PlanError> {
                 }
             }
             if valid {
+                if table.len() as u64 >= max_states {
+                    return Err(PlanError::TooLarge {
+                        what: "states",
+                        limit: max_states,
+                        bytes: human_bytes((max_states * bytes_per_state(task)) as f64),
+                    });
+                }
                 key[..n_e].copy_from_slice(&pos);
                 key[n_e..].copy_from_slice(&level);
                 table.push(&key);
@@ -461,6 +562,15 @@ fn transitions(task: &Task, table: &StateTable) -> Result<Vec<(u32, u32, u32)>, 
                 }
             }
             if let Some(&target) = table.index.get(next.as_slice()) {
+                if out.len() as u64 >= task.plan.max_transitions {
+                    return Err(PlanError::TooLarge {
+                        what: "transitions",
+                        limit: task.plan.max_transitions,
+                        bytes: human_bytes(
+                            (task.plan.max_transitions * BYTES_PER_TRANSITION) as f64,
+                        ),
+                    });
+                }
                 out.push((s as u32, o as u32, target));
             }
         }

@@ -7,6 +7,7 @@ use crate::expr::{
     Attribute, Bindings, Env, Expr, ExprError, Scope, StateView, Ty, Value, Vocabulary,
 };
 use crate::job::{JobError, JobFile, PlanSpec, PositionKind};
+use crate::template::Template;
 
 /// Hard limit on entities and positions: states store indices as bytes.
 pub const MAX_NAMES: usize = 254;
@@ -65,8 +66,9 @@ pub struct Operation {
     pub to: u8,
     /// Precondition on the source state.
     pub requires: Option<Arc<Constraint>>,
-    /// Goal template; `{from}` is filled per transition.
-    pub goal: String,
+    /// Goal template, filled per transition with labels (the source position
+    /// is known only then).
+    pub goal: Template,
 }
 
 /// A task ready for planning.
@@ -154,7 +156,7 @@ impl Task {
                 return Err(at(
                     name.span(),
                     format!(
-                        "`{n}` is not a valid name: use letters, digits and `_`, starting with a letter"
+                        "`{n}` is not a valid name: use ASCII letters (a-z, A-Z), digits and `_`, starting with a letter"
                     ),
                 ));
             }
@@ -296,6 +298,24 @@ impl Task {
                             ),
                         ));
                     }
+                    // Ties would make two orders of one stack equally "sorted".
+                    let values = &vocabulary.entity_attrs[i].values;
+                    for a in 0..values.len() {
+                        for b in a + 1..values.len() {
+                            if values[a] == values[b] {
+                                return Err(at(
+                                    by.span(),
+                                    format!(
+                                        "`order_by = \"{}\"` needs a different value for every entity, but `{}` and `{}` both have {:?}; give them distinct values or use a free stack",
+                                        by.get_ref(),
+                                        entity_names[a],
+                                        entity_names[b],
+                                        values[a]
+                                    ),
+                                ));
+                            }
+                        }
+                    }
                     Layout::SortedStack(i)
                 }
             };
@@ -407,21 +427,11 @@ impl Task {
                     .collect::<Result<Vec<_>, _>>()?,
                 None => (0..n as u8).collect(),
             };
-            for placeholder in
-                placeholders(template.name.get_ref()).chain(placeholders(template.goal.get_ref()))
-            {
-                let known = matches!(placeholder, "entity" | "from" | "to");
-                if !known {
-                    return Err(at(
-                        template.name.span(),
-                        format!(
-                            "unknown placeholder `{{{placeholder}}}`; use {{entity}}, {{from}} or {{to}}"
-                        ),
-                    ));
-                }
-            }
-            if template.from.is_none() && placeholders(template.name.get_ref()).any(|p| p == "from")
-            {
+            let name_template = Template::parse(template.name.get_ref())
+                .map_err(|e| at(template.name.span(), format!("operation name: {e}")))?;
+            let goal_template = Template::parse(template.goal.get_ref())
+                .map_err(|e| at(template.goal.span(), format!("goal: {e}")))?;
+            if template.from.is_none() && name_template.uses_from() {
                 return Err(at(template.name.span(), "the name uses {from}, but the operation has no `from` list; without one, names would repeat".into()));
             }
             let only = template
@@ -473,25 +483,11 @@ impl Task {
                                 continue;
                             }
                         }
-                        let fill = |text: &str, name_of: &dyn Fn(&Named) -> String| {
-                            let mut out = text.replace(
-                                "{entity}",
-                                &name_of(&Named {
-                                    name: entity_names[usize::from(entity)].clone(),
-                                    label: label_of(
-                                        &entity_names[usize::from(entity)],
-                                        &spec.entities[usize::from(entity)].label,
-                                    ),
-                                }),
-                            );
-                            out = out.replace("{to}", &name_of(&positions[usize::from(to)].named));
-                            if let Some(f) = from {
-                                out = out
-                                    .replace("{from}", &name_of(&positions[usize::from(f)].named));
-                            }
-                            out
-                        };
-                        let name = fill(template.name.get_ref(), &|x| x.name.clone());
+                        let name = name_template.fill(
+                            &entity_names[usize::from(entity)],
+                            from.map(|f| position_names[usize::from(f)].as_str()),
+                            &position_names[usize::from(to)],
+                        );
                         if operations.iter().any(|o: &Operation| o.name == name) {
                             return Err(at(
                                 template.name.span(),
@@ -506,7 +502,7 @@ impl Task {
                             from,
                             to,
                             requires: requires.clone(),
-                            goal: fill(template.goal.get_ref(), &|x| x.label.clone()),
+                            goal: goal_template.clone(),
                         });
                     }
                 }
@@ -542,7 +538,12 @@ impl Task {
         let (position_of, level_of) = task.encode(&task.initial);
         if let Some(violated) = task
             .violated_state_constraint(&position_of, &level_of)
-            .map_err(|e| at(spec.initial.span(), format!("the initial state: {e}")))?
+            .map_err(|(c, e)| {
+                at(
+                    spec.initial.span(),
+                    format!("the initial state: {} ({}): {e}", c.name, c.location),
+                )
+            })?
         {
             return Err(at(
                 spec.initial.span(),
@@ -574,13 +575,14 @@ impl Task {
         &self,
         position_of: &[u8],
         level_of: &[u8],
-    ) -> Result<Option<&Constraint>, crate::expr::EvalError> {
+    ) -> Result<Option<&Constraint>, (&Constraint, crate::expr::EvalError)> {
         let mut scratch = Occupancy::new(self.positions.len());
         scratch.fill(position_of, level_of);
         for c in &self.state_constraints {
             if !c
                 .expr
-                .holds(&scratch.env(self, position_of, level_of, None))?
+                .holds(&scratch.env(self, position_of, level_of, None))
+                .map_err(|e| (c, e))?
             {
                 return Ok(Some(c));
             }
@@ -661,13 +663,10 @@ const RESERVED: &[&str] = &[
     "is_top", "height", "on", "adjacent", "abs", "min", "max",
 ];
 
-fn placeholders(text: &str) -> impl Iterator<Item = &str> {
-    text.split('{')
-        .skip(1)
-        .filter_map(|s| s.split_once('}').map(|(p, _)| p))
-}
-
 fn mentions_from(text: &str) -> bool {
+    if crate::expr::check_size(text).is_err() {
+        return false; // compiling it reports the size
+    }
     evalexpr::build_operator_tree::<evalexpr::DefaultNumericTypes>(text)
         .map(|t| t.iter_variable_identifiers().any(|v| v == "from"))
         .unwrap_or(false)

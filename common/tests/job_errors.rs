@@ -6,9 +6,11 @@ use leap_common::job::{JobError, JobFile};
 use leap_common::smsl;
 use proptest::prelude::*;
 
+mod support;
+use support::{job_text, line_of};
+
 fn river() -> String {
-    std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("../jobs/river.toml"))
-        .expect("river.toml exists")
+    job_text("river.toml")
 }
 
 /// Loads and compiles `text`; returns the error message.
@@ -18,13 +20,6 @@ fn error_of(text: &str) -> String {
         Ok(_) => panic!("accepted:\n{text}"),
         Err(e) => e.to_string(),
     }
-}
-
-fn line_of(text: &str, needle: &str) -> usize {
-    text.lines()
-        .position(|l| l.contains(needle))
-        .expect("needle in text")
-        + 1
 }
 
 #[test]
@@ -97,7 +92,7 @@ fn each_mistake_is_named_and_located() {
         (
             base.replace("goal = \"move the {entity}", "goal = \"move the {thing}"),
             "unknown placeholder `{thing}`",
-            "name = \"move_",
+            "goal = \"move the {thing}",
         ),
         (
             base.replace("only = \"adjacent(from, to)\"", "only = \"false\""),
@@ -166,6 +161,12 @@ fn mutate(text: &str, kind: u8, at: usize, len: usize, insert: &str) -> String {
     }
 }
 
+/// Generated expressions far past any hand-written one: they must be refused, not overflow the stack.
+static LONG_AND: std::sync::LazyLock<String> =
+    std::sync::LazyLock::new(|| vec!["count(boat) <= 2"; 12_000].join(" && "));
+static LONG_NOT: std::sync::LazyLock<String> =
+    std::sync::LazyLock::new(|| format!("{}true", "!".repeat(50_000)));
+
 proptest! {
     #![proptest_config(ProptestConfig { cases: 400, ..ProptestConfig::default() })]
 
@@ -179,6 +180,8 @@ proptest! {
             "\"", "[", "]", "{", "}", "=", "\n", "x", "(", ")", "&&", "||", "!", "0", "-1",
             "at(", "count(boat)", "[[entities]]\nname = \"e9\"", "kind = \"stack\"",
             "order_by = \"radius\"", "top(", "1e400", "99999999999999999999", "é",
+            "label = \"{to} {\"", "9223372036854775807 * 2 > 0 && ",
+            LONG_AND.as_str(), LONG_NOT.as_str(), "[dataset]\nseed = 9223372036854775807",
             "requires = \"top(to) == entity\"", "[plan]\nmax_candidates = 10",
         ]),
     ) {

@@ -1,0 +1,189 @@
+//! What a build's output depends on, as hashes: the job file's model (not its
+//! text, so comments and layout do not count), minus the settings that only
+//! guard resources, plus the bytes of every asset the scene names. Job ids and
+//! the dataset folder's claim are derived from these, so an edited URDF can
+//! never be mixed into a dataset built from the old one.
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+
+use sha2::{Digest, Sha256};
+
+use crate::job::{ARM_ASSET, JobError, JobFile};
+
+/// The identity of a job file's output.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Identity {
+    /// Everything that determines the dataset: names the build and its folder.
+    pub build: String,
+    /// The job file's model alone (what `build` hashes besides the assets).
+    pub model: String,
+    /// What determines a job's output besides the job's own fields (seed,
+    /// transitions, shard): the basis of every job id. It leaves out the seed
+    /// range and the shard size, which each job's fields carry.
+    pub jobs: String,
+    /// Asset files (relative to the assets folder) -> SHA-256 of their bytes.
+    pub assets: BTreeMap<String, String>,
+}
+
+/// Keys that guard resources or tell where files are; they never change an output byte.
+const NOT_OUTPUT: [&[&str]; 5] = [
+    &["plan", "max_candidates"],
+    &["plan", "max_states"],
+    &["plan", "max_transitions"],
+    &["dataset", "max_failed_fraction"],
+    &["scene", "assets"],
+];
+
+/// Keys a job's own fields already carry.
+const PER_JOB: [&[&str]; 3] = [
+    &["dataset", "demos_per_transition"],
+    &["dataset", "transitions_per_shard"],
+    &["dataset", "seed"],
+];
+
+impl Identity {
+    /// Hashes the model and reads every asset the scene names.
+    pub fn of(job: &JobFile) -> Result<Identity, JobError> {
+        let mut model = serde_json::to_value(&job.spec)
+            .map_err(|e| job.error_at(0, format!("cannot serialise the job: {e}")))?;
+        for key in NOT_OUTPUT {
+            remove(&mut model, key);
+        }
+        let assets = asset_digests(job)?;
+        let mut listing = String::new();
+        for (path, sha) in &assets {
+            listing.push_str(&format!("{path} {sha}\n"));
+        }
+        let build = digest(&["leap-build-v1", &model.to_string(), &listing]);
+        let model_only = digest(&["leap-model-v1", &model.to_string()]);
+        for key in PER_JOB {
+            remove(&mut model, key);
+        }
+        let jobs = digest(&["leap-jobs-v1", &model.to_string(), &listing]);
+        Ok(Identity {
+            build,
+            model: model_only,
+            jobs,
+            assets,
+        })
+    }
+}
+
+/// The asset files a job's scene reads: fixed objects, entities and the arm.
+pub fn asset_files(job: &JobFile) -> Vec<(String, PathBuf)> {
+    let Some(scene) = &job.spec.scene else {
+        return Vec::new();
+    };
+    let base = job
+        .path
+        .parent()
+        .unwrap_or(std::path::Path::new("."))
+        .join(&scene.assets);
+    let mut names: Vec<String> = scene.fixed.iter().map(|f| f.asset.clone()).collect();
+    names.extend(scene.entities.values().map(|e| e.asset.clone()));
+    names.push(ARM_ASSET.to_string());
+    names.sort();
+    names.dedup();
+    names
+        .into_iter()
+        .map(|n| {
+            let path = base.join(&n);
+            (n, path)
+        })
+        .collect()
+}
+
+fn asset_digests(job: &JobFile) -> Result<BTreeMap<String, String>, JobError> {
+    let mut out = BTreeMap::new();
+    for (name, path) in asset_files(job) {
+        let bytes = std::fs::read(&path).map_err(|e| {
+            job.error_at_key(
+                &asset_key(job, &name),
+                format!("cannot read asset {}: {e}", path.display()),
+            )
+        })?;
+        out.insert(name, hex(&Sha256::digest(&bytes)));
+    }
+    Ok(out)
+}
+
+/// The job-file key that names asset `name`, for messages.
+fn asset_key(job: &JobFile, name: &str) -> String {
+    let Some(scene) = &job.spec.scene else {
+        return "scene".into();
+    };
+    if let Some(i) = scene.fixed.iter().position(|f| f.asset == name) {
+        return format!("scene.fixed.{i}.asset");
+    }
+    if let Some((e, _)) = scene.entities.iter().find(|(_, a)| a.asset == name) {
+        return format!("scene.entities.{e}.asset");
+    }
+    "scene.assets".into()
+}
+
+fn remove(value: &mut serde_json::Value, key: &[&str]) {
+    let Some((last, parents)) = key.split_last() else {
+        return;
+    };
+    let mut at = value;
+    for p in parents {
+        match at.get_mut(*p) {
+            Some(v) => at = v,
+            None => return,
+        }
+    }
+    if let Some(map) = at.as_object_mut() {
+        map.remove(*last);
+    }
+}
+
+fn digest(parts: &[&str]) -> String {
+    let mut h = Sha256::new();
+    for p in parts {
+        h.update(p.as_bytes());
+        h.update(b"\n");
+    }
+    hex(&h.finalize())
+}
+
+/// Lower-case hex of bytes.
+pub fn hex(bytes: &[u8]) -> String {
+    bytes.iter().map(|b| format!("{b:02x}")).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::path::Path;
+
+    fn river(overrides: &[&str], text: Option<&str>) -> Identity {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../jobs/river.toml");
+        let text = text.map_or_else(
+            || std::fs::read_to_string(&path).expect("river"),
+            str::to_string,
+        );
+        let overrides: Vec<String> = overrides.iter().map(|s| s.to_string()).collect();
+        JobFile::parse(&path, &text, &overrides)
+            .expect("parses")
+            .identity()
+            .expect("identity")
+    }
+
+    #[test]
+    fn comments_and_guards_do_not_count_but_outputs_do() {
+        let base = river(&[], None);
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../jobs/river.toml");
+        let text = std::fs::read_to_string(path).expect("river");
+        let commented = format!("# a comment\n{}", text.replace("\n[", "\n\n# more\n["));
+        assert_eq!(river(&[], Some(&commented)), base);
+        assert_eq!(river(&["plan.max_candidates=1000"], None), base);
+        let seeds = river(&["dataset.demos_per_transition=3"], None);
+        assert_ne!(seeds.build, base.build);
+        assert_eq!(seeds.jobs, base.jobs, "job ids carry their own seed");
+        let cameras = river(&["dataset.cameras=true"], None);
+        assert_ne!(cameras.jobs, base.jobs);
+        assert!(base.assets.contains_key(ARM_ASSET));
+        assert!(base.assets.keys().any(|a| a.starts_with("river/")));
+    }
+}

@@ -1,0 +1,114 @@
+//! Operation name and goal templates: literal text with `{entity}`, `{from}` and
+//! `{to}` slots, parsed once and filled in one pass, so a label that happens to
+//! contain `{to}` stays text.
+
+/// One piece of a template.
+#[derive(Clone, Debug, PartialEq, Eq)]
+enum Piece {
+    Text(String),
+    Entity,
+    From,
+    To,
+}
+
+/// A parsed template.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Template(Vec<Piece>);
+
+impl Template {
+    /// Parses `text`; the error says what is wrong and where (a character offset).
+    pub fn parse(text: &str) -> Result<Template, String> {
+        let mut pieces = Vec::new();
+        let mut literal = String::new();
+        let mut rest = text;
+        while let Some(i) = rest.find(['{', '}']) {
+            literal.push_str(&rest[..i]);
+            if rest[i..].starts_with('}') {
+                return Err(format!(
+                    "a `}}` without its `{{` at character {}; placeholders are {{entity}}, {{from}} and {{to}}",
+                    text.len() - rest.len() + i + 1
+                ));
+            }
+            let after = &rest[i + 1..];
+            let Some(close) = after.find('}').filter(|&c| !after[..c].contains('{')) else {
+                return Err(format!(
+                    "an unclosed `{{` at character {}; placeholders are {{entity}}, {{from}} and {{to}}",
+                    text.len() - rest.len() + i + 1
+                ));
+            };
+            let piece = match &after[..close] {
+                "entity" => Piece::Entity,
+                "from" => Piece::From,
+                "to" => Piece::To,
+                other => {
+                    return Err(format!(
+                        "unknown placeholder `{{{other}}}`; use {{entity}}, {{from}} or {{to}}"
+                    ));
+                }
+            };
+            if !literal.is_empty() {
+                pieces.push(Piece::Text(std::mem::take(&mut literal)));
+            }
+            pieces.push(piece);
+            rest = &after[close + 1..];
+        }
+        literal.push_str(rest);
+        if !literal.is_empty() {
+            pieces.push(Piece::Text(literal));
+        }
+        Ok(Template(pieces))
+    }
+
+    /// Whether `{from}` appears.
+    pub fn uses_from(&self) -> bool {
+        self.0.contains(&Piece::From)
+    }
+
+    /// The text with every slot filled; `from` is `None` where the operation does
+    /// not fix its source (then the slot must not appear, or stays empty).
+    pub fn fill(&self, entity: &str, from: Option<&str>, to: &str) -> String {
+        let mut out = String::new();
+        for p in &self.0 {
+            out.push_str(match p {
+                Piece::Text(t) => t,
+                Piece::Entity => entity,
+                Piece::From => from.unwrap_or(""),
+                Piece::To => to,
+            });
+        }
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn fills_in_one_pass() {
+        let t = Template::parse("move the {entity} from {from} to the {to}").expect("parses");
+        assert!(t.uses_from());
+        assert_eq!(
+            t.fill("{to} ring", Some("{from}"), "red stand"),
+            "move the {to} ring from {from} to the red stand"
+        );
+    }
+
+    #[test]
+    fn rejects_unbalanced_and_unknown_braces() {
+        for (text, want) in [
+            ("move {entity", "unclosed `{` at character 6"),
+            ("move entity}", "a `}` without its `{` at character 12"),
+            ("go to {there}", "unknown placeholder `{there}`"),
+        ] {
+            let e = Template::parse(text).expect_err(text);
+            assert!(e.contains(want), "{text}: {e}");
+        }
+        assert_eq!(
+            Template::parse("plain")
+                .expect("parses")
+                .fill("a", None, "b"),
+            "plain"
+        );
+    }
+}

@@ -1,0 +1,171 @@
+//! Checks of a job file's names and numbers that its types cannot express. Each
+//! refusal names the line of the key (or the `--set` flag that wrote it) and
+//! what to write instead, before anything is planned, simulated or written.
+
+use crate::job::{JobError, JobFile, SceneSpec};
+
+/// The table the simulator spawns on and renders: Ravens' heightmap workspace,
+/// `[x, y]` ranges in metres.
+pub const TABLE_XY: [[f64; 2]; 2] = [[0.25, 0.75], [-0.5, 0.5]];
+
+/// Longest `task.name`; it names a folder.
+const MAX_NAME_LEN: usize = 64;
+
+/// Every check, in file order.
+pub(crate) fn job(job: &JobFile) -> Result<(), JobError> {
+    task_name(job)?;
+    dataset(job)?;
+    if let Some(scene) = &job.spec.scene {
+        scene_numbers(job, scene)?;
+    }
+    Ok(())
+}
+
+/// `task.name` becomes the default dataset folder `datasets/<name>/`: one plain
+/// path component, never `..`, `/` or empty.
+fn task_name(job: &JobFile) -> Result<(), JobError> {
+    let name = &job.spec.task.name;
+    let n = name.get_ref();
+    let ok = !n.is_empty()
+        && n.len() <= MAX_NAME_LEN
+        && n.starts_with(|c: char| c.is_ascii_alphanumeric())
+        && n.chars()
+            .all(|c| c.is_ascii_alphanumeric() || matches!(c, '_' | '-' | '.'));
+    if ok {
+        return Ok(());
+    }
+    Err(job.error_at(
+        name.span().start,
+        format!(
+            "task name `{n}` is not usable as a folder name: use 1 to {MAX_NAME_LEN} ASCII letters, digits, `_`, `-` or `.`, starting with a letter or digit"
+        ),
+    ))
+}
+
+fn dataset(job: &JobFile) -> Result<(), JobError> {
+    let d = &job.spec.dataset;
+    if d.demos_per_transition == 0 {
+        return Err(job.error_at_key(
+            "dataset.demos_per_transition",
+            "demos_per_transition must be at least 1; a build with none would be empty",
+        ));
+    }
+    if d.transitions_per_shard == 0 {
+        return Err(job.error_at_key(
+            "dataset.transitions_per_shard",
+            "transitions_per_shard must be at least 1 (each shard holds that many transitions of one seed)",
+        ));
+    }
+    // Seeds are stored as Parquet int64: the last one must fit.
+    let last = u128::from(d.seed) + u128::from(d.demos_per_transition) - 1;
+    if last > i64::MAX as u128 {
+        return Err(job.error_at_key(
+            "dataset.seed",
+            format!(
+                "seeds run from {} to {last}, past the largest stored seed {}; lower dataset.seed",
+                d.seed,
+                i64::MAX
+            ),
+        ));
+    }
+    let f = d.max_failed_fraction;
+    if !(0.0..=1.0).contains(&f) {
+        return Err(job.error_at_key(
+            "dataset.max_failed_fraction",
+            format!("max_failed_fraction is {f}; it must be a fraction between 0 and 1"),
+        ));
+    }
+    Ok(())
+}
+
+/// Refuses `value` unless `ok`, at `key`.
+fn require(job: &JobFile, ok: bool, key: &str, message: String) -> Result<(), JobError> {
+    if ok {
+        Ok(())
+    } else {
+        Err(job.error_at_key(key, message))
+    }
+}
+
+fn scene_numbers(job: &JobFile, scene: &SceneSpec) -> Result<(), JobError> {
+    let t = scene.tolerance;
+    require(
+        job,
+        t.position_m.is_finite() && t.position_m > 0.0 && t.position_m <= 1.0,
+        "scene.tolerance.position_m",
+        format!(
+            "tolerance.position_m is {}; give a distance in metres above 0 and at most 1 (the paper uses 0.01 or 0.06)",
+            t.position_m
+        ),
+    )?;
+    require(
+        job,
+        t.yaw_deg.is_finite() && t.yaw_deg > 0.0 && t.yaw_deg <= 180.0,
+        "scene.tolerance.yaw_deg",
+        format!(
+            "tolerance.yaw_deg is {}; give an angle in degrees above 0 and at most 180 (the paper uses 15)",
+            t.yaw_deg
+        ),
+    )?;
+    for (axis, range, table) in [
+        ("x", scene.spawn.x, TABLE_XY[0]),
+        ("y", scene.spawn.y, TABLE_XY[1]),
+    ] {
+        let [lo, hi] = range;
+        require(
+            job,
+            lo.is_finite() && hi.is_finite() && lo < hi && lo >= table[0] && hi <= table[1],
+            &format!("scene.spawn.{axis}"),
+            format!(
+                "spawn.{axis} is [{lo}, {hi}]; give [min, max] with min < max inside the table, {axis} {} to {} m",
+                table[0], table[1]
+            ),
+        )?;
+    }
+    let width = (scene.spawn.x[1] - scene.spawn.x[0]).min(scene.spawn.y[1] - scene.spawn.y[0]);
+    for (i, f) in scene.fixed.iter().enumerate() {
+        let r = f.footprint_m;
+        require(
+            job,
+            r.is_finite() && r > 0.0,
+            &format!("scene.fixed.{i}.footprint_m"),
+            format!(
+                "footprint_m of `{}` is {r}; give a radius in metres above 0",
+                f.name
+            ),
+        )?;
+        require(
+            job,
+            2.0 * r <= width + 1e-12,
+            &format!("scene.fixed.{i}.footprint_m"),
+            format!(
+                "`{}` has a footprint {r} m across its centre, but [scene.spawn] is only {width:.3} m wide: it would stand off the spawn area; shrink the footprint or widen [scene.spawn]",
+                f.name
+            ),
+        )?;
+        if let Some([lo, hi]) = f.yaw {
+            require(
+                job,
+                lo.is_finite() && hi.is_finite() && lo <= hi,
+                &format!("scene.fixed.{i}.yaw"),
+                format!(
+                    "yaw of `{}` is [{lo}, {hi}]; give [min, max] in radians with min <= max",
+                    f.name
+                ),
+            )?;
+        }
+    }
+    for (name, slot) in &scene.positions {
+        for (k, point) in slot.slots.iter().enumerate() {
+            require(
+                job,
+                point.iter().all(|v| v.is_finite() && v.abs() <= 1.0),
+                &format!("scene.positions.{name}.slots.{k}"),
+                format!(
+                    "slot {k} of position `{name}` is {point:?}; give [x, y, z] in metres, each within 1 m of its object's frame"
+                ),
+            )?;
+        }
+    }
+    Ok(())
+}
