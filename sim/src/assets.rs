@@ -171,6 +171,16 @@ pub enum AssetError {
         /// The link.
         link: String,
     },
+    /// A number that cannot describe a body (negative, zero or not finite).
+    #[error("{path}: link `{link}`: {message}")]
+    Geometry {
+        /// The file.
+        path: String,
+        /// The link.
+        link: String,
+        /// What is wrong.
+        message: String,
+    },
 }
 
 /// Reads a URDF file with urdf-rs.
@@ -197,11 +207,27 @@ pub fn parse(text: &str, name: &str) -> Result<Asset, AssetError> {
                 .map(|c| (m.name.clone(), [c.rgba[0], c.rgba[1], c.rgba[2]]))
         })
         .collect();
+    if robot.links.is_empty() {
+        return Err(AssetError::Urdf {
+            path: name.to_string(),
+            reason: "it declares no <link>; an object needs one link with its collision shapes"
+                .into(),
+        });
+    }
     let mut links = Vec::new();
     for link in &robot.links {
+        let bad = |message: String| AssetError::Geometry {
+            path: name.to_string(),
+            link: link.name.clone(),
+            message,
+        };
+        let mass = link.inertial.mass.value;
+        if !(mass.is_finite() && mass >= 0.0) {
+            return Err(bad(format!("mass is {mass}; give kilograms, 0 or more")));
+        }
         let mut out = Link {
             name: link.name.clone(),
-            mass: link.inertial.mass.value,
+            mass,
             ..Link::default()
         };
         for v in &link.visual {
@@ -216,21 +242,15 @@ pub fn parse(text: &str, name: &str) -> Result<Asset, AssetError> {
                 })
                 .unwrap_or([0.6, 0.6, 0.6]);
             out.visuals.push(Part {
-                origin: pose(&v.origin),
-                shape: shape(&v.geometry).ok_or_else(|| AssetError::Mesh {
-                    path: name.to_string(),
-                    link: link.name.clone(),
-                })?,
+                origin: pose(&v.origin).map_err(bad)?,
+                shape: shape(&v.geometry, name, &link.name)?,
                 color,
             });
         }
         for c in &link.collision {
             out.collisions.push(Part {
-                origin: pose(&c.origin),
-                shape: shape(&c.geometry).ok_or_else(|| AssetError::Mesh {
-                    path: name.to_string(),
-                    link: link.name.clone(),
-                })?,
+                origin: pose(&c.origin).map_err(bad)?,
+                shape: shape(&c.geometry, name, &link.name)?,
                 color: [0.5, 0.5, 0.5],
             });
         }
@@ -252,29 +272,68 @@ pub fn parse(text: &str, name: &str) -> Result<Asset, AssetError> {
         joints.push(Joint {
             parent,
             child,
-            origin: pose(&j.origin),
+            origin: pose(&j.origin).map_err(|message| AssetError::Urdf {
+                path: name.to_string(),
+                reason: format!("joint `{}`: {message}", j.name),
+            })?,
             axis,
         });
     }
     Ok(Asset { links, joints })
 }
 
-fn pose(p: &urdf_rs::Pose) -> Isometry3<f64> {
-    Isometry3::from_parts(
+fn pose(p: &urdf_rs::Pose) -> Result<Isometry3<f64>, String> {
+    if !p.xyz.iter().chain(p.rpy.iter()).all(|v| v.is_finite()) {
+        return Err(format!(
+            "origin xyz {:?} rpy {:?} is not finite",
+            *p.xyz, *p.rpy
+        ));
+    }
+    Ok(Isometry3::from_parts(
         Translation3::new(p.xyz[0], p.xyz[1], p.xyz[2]),
         UnitQuaternion::from_euler_angles(p.rpy[0], p.rpy[1], p.rpy[2]),
-    )
+    ))
 }
 
-fn shape(g: &urdf_rs::Geometry) -> Option<Shape> {
-    match g {
-        urdf_rs::Geometry::Box { size } => Some(Shape::Box([size[0], size[1], size[2]])),
-        urdf_rs::Geometry::Cylinder { radius, length } => Some(Shape::Cylinder {
-            radius: *radius,
-            length: *length,
-        }),
-        urdf_rs::Geometry::Sphere { radius } => Some(Shape::Sphere(*radius)),
-        _ => None,
+/// Largest dimension a part may have, metres: everything stands on a 1 m table.
+const MAX_PART_M: f64 = 2.0;
+
+fn shape(g: &urdf_rs::Geometry, path: &str, link: &str) -> Result<Shape, AssetError> {
+    let (shape, dims): (Shape, Vec<f64>) = match g {
+        urdf_rs::Geometry::Box { size } => (Shape::Box([size[0], size[1], size[2]]), size.to_vec()),
+        urdf_rs::Geometry::Cylinder { radius, length } => (
+            Shape::Cylinder {
+                radius: *radius,
+                length: *length,
+            },
+            vec![*radius, *length],
+        ),
+        urdf_rs::Geometry::Sphere { radius } => (Shape::Sphere(*radius), vec![*radius]),
+        _ => {
+            return Err(AssetError::Mesh {
+                path: path.to_string(),
+                link: link.to_string(),
+            });
+        }
+    };
+    if dims
+        .iter()
+        .all(|d| d.is_finite() && *d > 0.0 && *d <= MAX_PART_M)
+    {
+        Ok(shape)
+    } else {
+        Err(AssetError::Geometry {
+            path: path.to_string(),
+            link: link.to_string(),
+            message: format!(
+                "a {} of size {dims:?}: every size must be above 0 and at most {MAX_PART_M} m",
+                match shape {
+                    Shape::Box(_) => "box",
+                    Shape::Cylinder { .. } => "cylinder",
+                    Shape::Sphere(_) => "sphere",
+                }
+            ),
+        })
     }
 }
 
@@ -749,10 +808,12 @@ pub fn write_all(dir: &Path) -> std::io::Result<usize> {
     let assets = generate();
     for (path, text) in &assets {
         let file = dir.join(path);
+        let named =
+            |e: std::io::Error| std::io::Error::new(e.kind(), format!("{}: {e}", file.display()));
         if let Some(parent) = file.parent() {
-            std::fs::create_dir_all(parent)?;
+            std::fs::create_dir_all(parent).map_err(named)?;
         }
-        std::fs::write(file, text)?;
+        std::fs::write(&file, text).map_err(named)?;
     }
     Ok(assets.len())
 }

@@ -42,6 +42,25 @@ impl Simulator {
         let task = job.compile()?;
         let machine = smsl::plan(&task)?;
         let model = SceneModel::new(job, &task)?;
+        // A set needs a slot for every entity some state puts there.
+        for (p, position) in model.positions.iter().enumerate() {
+            let most = machine
+                .states
+                .iter()
+                .map(|s| s.placement[p].len())
+                .max()
+                .unwrap_or(0);
+            if !position.stacked && position.slots.len() < most {
+                let name = &task.positions[p].named.name;
+                return Err(SimError::Job(job.error_at_key(
+                    &format!("scene.positions.{name}.slots"),
+                    format!(
+                        "position `{name}` has {} slots, but some states put {most} entities there; give it at least {most}",
+                        position.slots.len()
+                    ),
+                )));
+            }
+        }
         let index = |name: &str| {
             task.entities
                 .iter()

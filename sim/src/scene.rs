@@ -39,6 +39,9 @@ pub enum SceneError {
     /// An asset failed to load.
     #[error(transparent)]
     Asset(#[from] assets::AssetError),
+    /// The section is wrong at a known line of the job file (or `--set` flag).
+    #[error(transparent)]
+    Job(#[from] leap_common::job::JobError),
     /// No collision-free layout of the fixed objects was found.
     #[error(
         "no collision-free layout of the fixed objects after {0} tries; widen [scene.spawn] or shrink footprints"
@@ -116,21 +119,35 @@ impl SceneModel {
             .scene
             .as_ref()
             .ok_or_else(|| SceneError::NoScene(path.clone()))?;
-        let invalid = |message: String| SceneError::Invalid {
-            path: path.clone(),
-            message,
-        };
+        let invalid = |key: &str, message: String| SceneError::Job(job.error_at_key(key, message));
         let base = job.path.parent().unwrap_or(Path::new("."));
         let assets_dir: PathBuf = base.join(&spec.assets);
-        let load = |file: &str| assets::load(&assets_dir.join(file));
+        // An asset error names the URDF; the job file's line names who asked for it.
+        let load = |file: &str, key: &str| {
+            assets::load(&assets_dir.join(file)).map_err(|e| invalid(key, e.to_string()))
+        };
+        // A body the scene places must have something to collide with.
+        let load_object = |file: &str, key: &str| {
+            let asset = load(file, key)?;
+            if asset.body().collisions.is_empty() {
+                return Err(invalid(
+                    key,
+                    format!(
+                        "{file}: its first link has no <collision>; the simulator cannot place it"
+                    ),
+                ));
+            }
+            Ok(asset)
+        };
 
         let fixed = spec
             .fixed
             .iter()
-            .map(|f| {
+            .enumerate()
+            .map(|(i, f)| {
                 Ok(FixedModel {
                     name: f.name.clone(),
-                    asset: load(&f.asset)?,
+                    asset: load_object(&f.asset, &format!("scene.fixed.{i}.asset"))?,
                     footprint_m: f.footprint_m,
                     yaw: f
                         .yaw
@@ -138,58 +155,93 @@ impl SceneModel {
                 })
             })
             .collect::<Result<Vec<_>, SceneError>>()?;
+        for (i, f) in spec.fixed.iter().enumerate() {
+            if spec.fixed[..i].iter().any(|g| g.name == f.name) {
+                return Err(invalid(
+                    &format!("scene.fixed.{i}.name"),
+                    format!("fixed object `{}` is declared twice", f.name),
+                ));
+            }
+        }
         for name in spec.entities.keys() {
             if !task.entities.iter().any(|e| &e.name == name) {
-                return Err(invalid(format!("names unknown entity `{name}`")));
+                return Err(invalid(
+                    &format!("scene.entities.{name}"),
+                    format!("[scene.entities] names unknown entity `{name}`"),
+                ));
             }
         }
         for name in spec.positions.keys() {
             if !task.positions.iter().any(|p| &p.named.name == name) {
-                return Err(invalid(format!("names unknown position `{name}`")));
+                return Err(invalid(
+                    &format!("scene.positions.{name}"),
+                    format!("[scene.positions] names unknown position `{name}`"),
+                ));
             }
         }
-        let entities =
-            task.entities
-                .iter()
-                .map(|e| {
-                    let s = spec.entities.get(&e.name).ok_or_else(|| {
-                        invalid(format!("gives no asset for entity `{}`", e.name))
-                    })?;
-                    let asset = load(&s.asset)?;
-                    Ok(EntityModel {
-                        name: e.name.clone(),
-                        height_m: asset.height(),
-                        grasp: asset.grasp_point(),
-                        asset,
-                        symmetric: s.symmetric,
-                    })
+        let entities = task
+            .entities
+            .iter()
+            .map(|e| {
+                let s = spec.entities.get(&e.name).ok_or_else(|| {
+                    invalid(
+                        "scene.entities",
+                        format!(
+                            "[scene] gives no asset for entity `{}`; add [scene.entities.{}]",
+                            e.name, e.name
+                        ),
+                    )
+                })?;
+                let key = format!("scene.entities.{}.asset", e.name);
+                let asset = load_object(&s.asset, &key)?;
+                if asset.body().mass <= 0.0 {
+                    return Err(invalid(
+                        &key,
+                        format!(
+                            "{}: an entity needs a mass above 0 (it is picked and placed)",
+                            s.asset
+                        ),
+                    ));
+                }
+                Ok(EntityModel {
+                    name: e.name.clone(),
+                    height_m: asset.height(),
+                    grasp: asset.grasp_point(),
+                    asset,
+                    symmetric: s.symmetric,
                 })
-                .collect::<Result<Vec<_>, SceneError>>()?;
+            })
+            .collect::<Result<Vec<_>, SceneError>>()?;
         let positions = task
             .positions
             .iter()
             .map(|p| {
-                let s = spec.positions.get(&p.named.name).ok_or_else(|| {
-                    invalid(format!("gives no slots for position `{}`", p.named.name))
+                let name = &p.named.name;
+                let s = spec.positions.get(name).ok_or_else(|| {
+                    invalid(
+                        "scene.positions",
+                        format!("[scene] gives no slots for position `{name}`; add [scene.positions.{name}]"),
+                    )
                 })?;
                 let fixed_index = fixed.iter().position(|f| f.name == s.on).ok_or_else(|| {
-                    invalid(format!(
-                        "position `{}` is on unknown fixed object `{}`",
-                        p.named.name, s.on
-                    ))
+                    invalid(
+                        &format!("scene.positions.{name}.on"),
+                        format!("position `{name}` is on unknown fixed object `{}`", s.on),
+                    )
                 })?;
                 let stacked = p.layout != Layout::Set;
                 if s.slots.is_empty() || (stacked && s.slots.len() != 1) {
-                    return Err(invalid(format!(
-                        "position `{}` needs {} slot{}",
-                        p.named.name,
-                        if stacked {
-                            "exactly one"
-                        } else {
-                            "at least one"
-                        },
-                        if stacked { "" } else { "s" }
-                    )));
+                    return Err(invalid(
+                        &format!("scene.positions.{name}.slots"),
+                        format!(
+                            "position `{name}` needs {}",
+                            if stacked {
+                                "exactly one slot (a stack piles entities on it)"
+                            } else {
+                                "at least one slot"
+                            }
+                        ),
+                    ));
                 }
                 Ok(PositionModel {
                     fixed: fixed_index,
@@ -202,7 +254,7 @@ impl SceneModel {
                 })
             })
             .collect::<Result<Vec<_>, SceneError>>()?;
-        let arm = load("ur5/ur5_suction.urdf")?;
+        let arm = load(leap_common::job::ARM_ASSET, "scene.assets")?;
         Ok(SceneModel {
             task: task.clone(),
             fixed,
