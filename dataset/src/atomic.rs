@@ -1,8 +1,25 @@
 //! Writes a file so that readers see either nothing or all of it: the bytes go to a
-//! temporary file beside the target, are synced, and are renamed over it.
+//! temporary file beside the target, are synced, and are renamed over it. The
+//! temporary's name (`.NAME.leap-tmp-PID`, see [`is_temporary`]) marks it as
+//! ours, so a later build may remove what a killed one left, and nothing else.
 
 use std::io::Write;
 use std::path::Path;
+
+const TMP_MARK: &str = ".leap-tmp-";
+
+/// Whether a file name is one of [`write`]'s temporaries: `.NAME.leap-tmp-PID`.
+pub fn is_temporary(file_name: &str) -> bool {
+    let Some(rest) = file_name.strip_prefix('.') else {
+        return false;
+    };
+    match rest.rsplit_once(TMP_MARK) {
+        Some((name, pid)) => {
+            !name.is_empty() && !pid.is_empty() && pid.bytes().all(|b| b.is_ascii_digit())
+        }
+        None => false,
+    }
+}
 
 /// Writes `bytes` to `path` atomically (same-directory temporary file + rename),
 /// creating parent folders.
@@ -16,7 +33,7 @@ pub fn write(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default();
-    let tmp = dir.join(format!(".{name}.tmp-{}", std::process::id()));
+    let tmp = dir.join(format!(".{name}{TMP_MARK}{}", std::process::id()));
     let result = (|| {
         let mut f = std::fs::File::create(&tmp)?;
         f.write_all(bytes)?;
@@ -31,6 +48,20 @@ pub fn write(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn only_our_temporaries_are_recognised() {
+        assert!(super::is_temporary(".file-000.parquet.leap-tmp-4242"));
+        for other in [
+            ".x.tmp-1",
+            "file.leap-tmp-1",
+            ".x.leap-tmp-",
+            ".x.leap-tmp-12a",
+            "..leap-tmp-1",
+        ] {
+            assert!(!super::is_temporary(other), "{other}");
+        }
+    }
+
     #[test]
     fn writes_and_replaces_without_leftovers() {
         let dir = std::env::temp_dir().join(format!("leap-atomic-{}", std::process::id()));

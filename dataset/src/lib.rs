@@ -8,6 +8,7 @@ pub mod manifest;
 pub mod schema;
 pub mod shard;
 pub mod stats;
+pub mod verify;
 
 use thiserror::Error;
 
@@ -18,14 +19,24 @@ pub enum DatasetError {
     #[error("{0}: {1}")]
     Io(String, std::io::Error),
     /// Arrow rejected the data.
-    #[error("arrow: {0}")]
+    #[error(transparent)]
     Arrow(#[from] arrow_schema::ArrowError),
     /// Parquet rejected the data.
-    #[error("parquet: {0}")]
+    #[error(transparent)]
     Parquet(#[from] parquet::errors::ParquetError),
-    /// JSON could not be written or read.
-    #[error("json: {0}")]
+    /// JSON could not be written.
+    #[error(transparent)]
     Json(#[from] serde_json::Error),
+    /// A file of the dataset cannot be read back as what it should be.
+    #[error("{path} is corrupt ({reason}); {advice}")]
+    Corrupt {
+        /// The file.
+        path: String,
+        /// What the reader said.
+        reason: String,
+        /// What to do.
+        advice: &'static str,
+    },
     /// The folder holds something else.
     #[error("{0}")]
     Invalid(String),

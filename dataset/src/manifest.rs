@@ -10,7 +10,7 @@ use crate::DatasetError;
 use crate::shard::ShardInfo;
 
 /// Manifest format version.
-pub const MANIFEST_VERSION: u32 = 1;
+pub const MANIFEST_VERSION: u32 = 2;
 
 /// A demo that failed verification.
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -68,7 +68,8 @@ pub struct Manifest {
     pub mode: String,
     /// The effective job file (after overrides), copied into the dataset.
     pub job_file: String,
-    /// Its SHA-256.
+    /// The build's identity: a SHA-256 over the job's model and its assets
+    /// (`leap_common::identity`), not over the file's bytes.
     pub job_hash: String,
     /// The planned state machine.
     pub smsl: String,
@@ -84,16 +85,40 @@ pub struct Manifest {
     pub state_configs: Vec<Artifact>,
     /// LeRobot metadata files.
     pub lerobot: Vec<Artifact>,
+    /// The job file and the SMSL JSON as stored in the folder.
+    pub plan_files: Vec<Artifact>,
     /// Demos that failed verification.
     pub failures: Vec<Failure>,
 }
 
 impl Manifest {
+    /// Every file the manifest vouches for, with its SHA-256 and (for shards) size.
+    pub fn listed(&self) -> Vec<(&str, &str, Option<u64>)> {
+        let mut out: Vec<(&str, &str, Option<u64>)> = Vec::new();
+        for a in self.plan_files.iter().chain(&self.state_configs) {
+            out.push((&a.path, &a.sha256, None));
+        }
+        for s in &self.shards {
+            out.push((&s.path, &s.sha256, Some(s.bytes)));
+        }
+        for a in &self.lerobot {
+            out.push((&a.path, &a.sha256, None));
+        }
+        out
+    }
+
     /// Reads `dir/manifest.json`, if there is one.
     pub fn read(dir: &Path) -> Result<Option<Manifest>, DatasetError> {
         let path = dir.join("manifest.json");
         match std::fs::read(&path) {
-            Ok(bytes) => Ok(Some(serde_json::from_slice(&bytes)?)),
+            Ok(bytes) => match serde_json::from_slice(&bytes) {
+                Ok(m) => Ok(Some(m)),
+                Err(e) => Err(DatasetError::Corrupt {
+                    path: path.display().to_string(),
+                    reason: e.to_string(),
+                    advice: "run `coordinator submit` with the dataset's job file and --out to rebuild it",
+                }),
+            },
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
             Err(e) => Err(DatasetError::Io(path.display().to_string(), e)),
         }

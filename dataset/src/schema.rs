@@ -68,8 +68,9 @@ pub struct DemoRow {
     pub seed: i64,
     /// Whether the expert reached the target state within tolerance.
     pub success: bool,
-    /// Why not, when not.
-    pub failure: Option<String>,
+    /// Why not, when not; empty on success. Never null: loaders batch every
+    /// column through torch's `default_collate`, which refuses `None`.
+    pub failure: String,
     /// Physics steps.
     pub sim_steps: i64,
 }
@@ -200,7 +201,7 @@ pub fn schema(cameras: bool) -> Arc<Schema> {
         false,
     ));
     for (name, ty) in SCALARS {
-        fields.push(Field::new(name, ty, name == "failure"));
+        fields.push(Field::new(name, ty, false));
     }
     let mut metadata = BTreeMap::new();
     metadata.insert("huggingface".to_string(), hf_features(cameras).to_string());
@@ -288,7 +289,7 @@ pub fn record_batch(
     let mut success = BooleanBuilder::new();
     rows.iter().for_each(|r| success.append_value(r.success));
     columns.push(Arc::new(success.finish()));
-    columns.push(text(&|r| r.failure.as_deref()));
+    columns.push(text(&|r| Some(r.failure.as_str())));
     columns.push(int(&|r| r.sim_steps));
     RecordBatch::try_new(schema, columns)
 }
