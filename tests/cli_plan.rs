@@ -1,28 +1,9 @@
 //! `coordinator plan` end to end: the real binary on the shipped job files.
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::path::Path;
 
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
-
-fn coordinator(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_coordinator"))
-        .args(args)
-        .current_dir(repo())
-        .output()
-        .expect("coordinator runs")
-}
-
-fn json_of(out: &Output) -> serde_json::Value {
-    assert!(
-        out.status.success(),
-        "stderr: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    serde_json::from_slice(&out.stdout).expect("stdout is one JSON object")
-}
+mod support;
+use support::{coordinator, repo, summary as json_of};
 
 #[test]
 fn plan_json_reports_table_one() {

@@ -2,74 +2,12 @@
 //! no-op re-runs, and builds killed at various moments that resume without losing
 //! or duplicating anything.
 
-use std::collections::BTreeMap;
 use std::io::{BufRead, BufReader};
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output, Stdio};
+use std::path::Path;
+use std::process::{Command, Stdio};
 
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
-
-fn submit(job: &str, out: &Path, extra: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_coordinator"))
-        .args([
-            "submit",
-            job,
-            "--json",
-            "--out",
-            out.to_str().expect("utf-8"),
-        ])
-        .args(extra)
-        .current_dir(repo())
-        .output()
-        .expect("coordinator runs")
-}
-
-fn summary(out: &Output) -> serde_json::Value {
-    assert!(
-        out.status.success(),
-        "stderr: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    serde_json::from_slice(&out.stdout).expect("one JSON object")
-}
-
-/// Every file under `dir` (relative path -> bytes).
-fn files(dir: &Path) -> BTreeMap<String, Vec<u8>> {
-    let mut out = BTreeMap::new();
-    let mut stack = vec![dir.to_path_buf()];
-    while let Some(d) = stack.pop() {
-        for entry in std::fs::read_dir(&d).expect("readable") {
-            let path = entry.expect("entry").path();
-            if path.is_dir() {
-                stack.push(path);
-            } else if path.ends_with(".leap/lock") {
-                // The build lock: empty, and present in every built folder.
-            } else {
-                let rel = path
-                    .strip_prefix(dir)
-                    .expect("inside")
-                    .to_string_lossy()
-                    .into_owned();
-                out.insert(rel, std::fs::read(&path).expect("readable"));
-            }
-        }
-    }
-    out
-}
-
-fn assert_same_files(a: &Path, b: &Path) {
-    let (fa, fb) = (files(a), files(b));
-    assert_eq!(
-        fa.keys().collect::<Vec<_>>(),
-        fb.keys().collect::<Vec<_>>(),
-        "different file sets"
-    );
-    for (name, bytes) in &fa {
-        assert!(bytes == &fb[name], "{name} differs");
-    }
-}
+mod support;
+use support::{assert_same_files, files, repo, submit, summary};
 
 const RIVER: &[&str] = &[
     "--set",

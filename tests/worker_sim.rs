@@ -1,19 +1,9 @@
 //! `worker run-one` and `worker render` end to end: the real binary, real physics.
 
-use std::path::PathBuf;
-use std::process::{Command, Output};
+use std::process::Output;
 
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
-
-fn worker(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_worker"))
-        .args(args)
-        .current_dir(repo())
-        .output()
-        .expect("worker runs")
-}
+mod support;
+use support::worker;
 
 fn ok(out: &Output) -> String {
     assert!(

@@ -24,6 +24,27 @@ pub enum Command {
     Submit(SubmitArgs),
     /// Summarise a built dataset; optionally write a contact sheet of observations.
     Inspect(InspectArgs),
+    /// Check every file a dataset's manifest lists (sizes, SHA-256, Parquet rows).
+    Verify(VerifyArgs),
+}
+
+/// `coordinator verify`.
+#[derive(Debug, Args)]
+pub struct VerifyArgs {
+    /// The dataset folder.
+    pub dir: PathBuf,
+    /// Print one JSON object on stdout instead of text.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `--workers`: a count of at least one.
+fn workers(text: &str) -> Result<usize, String> {
+    match text.parse::<usize>() {
+        Ok(0) => Err("0 workers would run nothing; give 1 or more".into()),
+        Ok(n) => Ok(n),
+        Err(e) => Err(format!("`{text}` is not a count: {e}")),
+    }
 }
 
 /// `coordinator submit`.
@@ -36,7 +57,7 @@ pub struct SubmitArgs {
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
     /// Worker threads (default: one per core).
-    #[arg(long)]
+    #[arg(long, value_parser = workers)]
     pub workers: Option<usize>,
     /// Print one JSON summary object on stdout instead of text.
     #[arg(long)]
@@ -86,6 +107,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Plan(args) => commands::plan::run(&args),
         Command::Submit(args) => commands::submit::run(&args),
         Command::Inspect(args) => commands::inspect::run(&args),
+        Command::Verify(args) => commands::verify::run(&args),
     }
 }
 

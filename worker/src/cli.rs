@@ -90,7 +90,10 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::RunOne(args) => commands::run_one::run(&args),
         Command::Render(args) => commands::render::run(&args),
         Command::Assets(args) => {
-            let n = leap_sim::assets::write_all(&args.out)?;
+            commands::output_folder(&args.out)?;
+            let n = leap_sim::assets::write_all(&args.out).map_err(|e| {
+                anyhow::anyhow!("cannot write the assets to {}: {e}", args.out.display())
+            })?;
             crate::say!("wrote {n} assets to {}", args.out.display())?;
             Ok(())
         }

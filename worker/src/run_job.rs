@@ -321,7 +321,7 @@ fn demos(
             },
             seed: seed as i64,
             success: outcome.success,
-            failure: outcome.failure,
+            failure: outcome.failure.unwrap_or_default(),
             sim_steps: outcome.sim_steps as i64,
         });
         (ctx.on_demo)();

@@ -51,7 +51,20 @@ impl Executor for LocalExecutor {
                             let _span =
                                 tracing::debug_span!("job", job_id = %job.id, worker_id = w)
                                     .entered();
-                            let result = run_job(ctx, job)
+                            // A panic in one job (physics, a bug) fails the build with
+                            // a message instead of tearing the process down mid-write.
+                            let result =
+                                std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                                    run_job(ctx, job)
+                                }))
+                                .unwrap_or_else(|panic| {
+                                    let what = panic
+                                        .downcast_ref::<&str>()
+                                        .map(|s| s.to_string())
+                                        .or_else(|| panic.downcast_ref::<String>().cloned())
+                                        .unwrap_or_else(|| "a panic".into());
+                                    Err(anyhow::anyhow!("the job panicked: {what}"))
+                                })
                                 .with_context(|| format!("job {} ({})", job.id, job.output));
                             if tx.send((i, result)).is_err() {
                                 break;

@@ -3,14 +3,41 @@
 //! indices and shard numbers follow (seed, transition) order, so they do not
 //! depend on how many workers run the jobs.
 
-use leap_common::job::{DatasetMode, DatasetSpec};
+use leap_common::job::{DatasetMode, DatasetSpec, JobFile};
 use leap_common::jobs::{Job, JobKind};
 use leap_common::smsl::Smsl;
 use leap_dataset::lerobot::data_path;
 use leap_worker::run_job::state_config_path;
 
-/// All jobs of a build, stage 1 first.
-pub fn expand(job_hash: &str, smsl: &Smsl, spec: &DatasetSpec) -> Vec<Job> {
+/// Most jobs one build tracks: each costs a few hundred bytes in memory and a
+/// report file in the folder.
+pub const MAX_JOBS: u64 = 2_000_000;
+
+/// Refuses a build too large to track, before any job is allocated; the
+/// message carries the numbers and points at `demos_per_transition`.
+pub fn check_size(job: &JobFile, smsl: &Smsl) -> Result<(), leap_common::job::JobError> {
+    let spec = &job.spec.dataset;
+    let transitions = smsl.transitions.len() as u64;
+    let seeds = u64::from(spec.demos_per_transition);
+    let per_seed = transitions.div_ceil(u64::from(spec.transitions_per_shard.max(1)))
+        + u64::from(spec.mode == DatasetMode::Smsl);
+    let jobs = u128::from(seeds) * u128::from(per_seed);
+    if jobs > u128::from(MAX_JOBS) {
+        return Err(job.error_at_key(
+            "dataset.demos_per_transition",
+            format!(
+                "{seeds} demos per transition x {transitions} transitions = {} demos in {jobs} jobs, more than one build tracks ({MAX_JOBS} jobs); lower demos_per_transition or raise transitions_per_shard",
+                u128::from(seeds) * u128::from(transitions)
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// All jobs of a build, stage 1 first; `basis` is the job file's
+/// [`leap_common::identity::Identity::jobs`]. Call [`check_size`] first.
+pub fn expand(basis: &str, smsl: &Smsl, spec: &DatasetSpec) -> Vec<Job> {
+    let job_hash = basis;
     let transitions = smsl.transitions.len() as u32;
     let chunk = spec.transitions_per_shard.max(1);
     let shards_per_seed = transitions.div_ceil(chunk);

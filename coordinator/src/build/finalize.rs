@@ -108,6 +108,15 @@ pub fn finalize(
             sha256: sha256_hex(&bytes),
         });
     }
+    let mut plan_files = Vec::new();
+    for path in ["job.toml", "smsl.json"] {
+        let bytes =
+            std::fs::read(dir.join(path)).with_context(|| format!("cannot read back {path}"))?;
+        plan_files.push(Artifact {
+            path: path.to_string(),
+            sha256: sha256_hex(&bytes),
+        });
+    }
     let manifest = Manifest {
         manifest_version: MANIFEST_VERSION,
         task: smsl.task.clone(),
@@ -133,6 +142,7 @@ pub fn finalize(
         shards,
         state_configs,
         lerobot: meta,
+        plan_files,
         failures,
     };
     manifest.write(dir)?;

@@ -24,6 +24,18 @@ pub fn run(args: &InspectArgs) -> anyhow::Result<()> {
             args.dir.display()
         );
     };
+    // Cheap enough for every call: each listed file is there at its size.
+    let problems = leap_dataset::verify::verify(&args.dir, &m, leap_dataset::verify::Depth::Sizes);
+    if !problems.is_empty() {
+        let list: Vec<String> = problems.iter().take(5).map(|p| p.to_string()).collect();
+        bail!(
+            "{} does not match its manifest: {}{}; run `coordinator verify {}` for every check",
+            args.dir.display(),
+            list.join("; "),
+            if problems.len() > 5 { "; ..." } else { "" },
+            args.dir.display()
+        );
+    }
     let c = &m.counts;
     let per_demo = if c.demos > 0 {
         c.bytes as f64 / c.demos as f64
@@ -94,9 +106,18 @@ fn samples(dir: &std::path::Path, m: &Manifest) -> anyhow::Result<Vec<(Vec<u8>, 
     for shard in m.shards.iter().step_by(step) {
         let path = dir.join(&shard.path);
         let file = File::open(&path).with_context(|| format!("cannot open {}", path.display()))?;
-        let reader = ParquetRecordBatchReaderBuilder::try_new(file)?.build()?;
+        let corrupt = || {
+            format!(
+                "shard {} cannot be read; run `coordinator verify {}`",
+                path.display(),
+                dir.display()
+            )
+        };
+        let reader = ParquetRecordBatchReaderBuilder::try_new(file)
+            .and_then(|b| b.build())
+            .with_context(corrupt)?;
         for batch in reader {
-            let batch = batch?;
+            let batch = batch.with_context(corrupt)?;
             let images = batch
                 .column_by_name("observation.image")
                 .and_then(|c| c.as_any().downcast_ref::<StructArray>())
@@ -134,9 +155,10 @@ fn contact_sheet(dir: &std::path::Path, m: &Manifest) -> anyhow::Result<Vec<u8>>
         .into_iter()
         .map(|(png_bytes, goal)| {
             let decoder = png::Decoder::new(std::io::Cursor::new(png_bytes));
-            let mut reader = decoder.read_info()?;
+            let bad = || format!("a colour map of `{goal}` is not a readable PNG");
+            let mut reader = decoder.read_info().with_context(bad)?;
             let mut buf = vec![0; reader.output_buffer_size().unwrap_or(0)];
-            let info = reader.next_frame(&mut buf)?;
+            let info = reader.next_frame(&mut buf).with_context(bad)?;
             buf.truncate(info.buffer_size());
             Ok((info.width as usize, info.height as usize, buf, goal))
         })

@@ -3,3 +3,4 @@
 pub mod inspect;
 pub mod plan;
 pub mod submit;
+pub mod verify;

@@ -12,6 +12,9 @@ use crate::cli::PlanArgs;
 /// Loads, compiles and plans the job; writes `--out` only when everything succeeded.
 pub fn run(args: &PlanArgs) -> anyhow::Result<()> {
     let started = Instant::now();
+    if let Some(out) = &args.out {
+        refuse_overwriting_the_job(out, &args.job.job)?;
+    }
     let job = JobFile::load(&args.job.job, &args.job.overrides)?;
     let task = job.compile()?;
     let machine =
@@ -27,6 +30,27 @@ pub fn run(args: &PlanArgs) -> anyhow::Result<()> {
         crate::say!("{}", summary(&machine, seconds, args))?;
     } else {
         print_text(&machine, seconds, args)?;
+    }
+    Ok(())
+}
+
+/// `--out` names where the SMSL JSON goes; never over the job file it was read from.
+fn refuse_overwriting_the_job(out: &std::path::Path, job: &std::path::Path) -> anyhow::Result<()> {
+    use std::os::unix::fs::MetadataExt;
+    if let (Ok(a), Ok(b)) = (std::fs::metadata(out), std::fs::metadata(job))
+        && (a.dev(), a.ino()) == (b.dev(), b.ino())
+    {
+        anyhow::bail!(
+            "--out {} is the job file itself; writing the SMSL JSON there would destroy it: pass another file, e.g. --out smsl.json",
+            out.display()
+        );
+    }
+    if out.is_dir() {
+        anyhow::bail!(
+            "--out {} is a folder; pass a file name, e.g. --out {}/smsl.json",
+            out.display(),
+            out.display()
+        );
     }
     Ok(())
 }

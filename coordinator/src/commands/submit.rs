@@ -1,5 +1,10 @@
 //! `coordinator submit`: builds a dataset from a job file on local workers.
+//!
+//! Everything that can refuse the job (the file, its scene and assets, the
+//! plan, the build's size) runs before the dataset folder is touched, so a
+//! refused job writes nothing.
 
+use std::collections::{BTreeMap, HashMap};
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -8,144 +13,145 @@ use std::time::Instant;
 use anyhow::{Context, bail};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use leap_common::job::JobFile;
-use leap_common::jobs::{JobKind, job_hash};
+use leap_common::jobs::{Job, JobKind};
 use leap_dataset::manifest::Manifest;
+use leap_dataset::verify::{self, Depth};
 use leap_sim::runner::Simulator;
 use leap_worker::run_job::{JobContext, JobReport};
 use serde_json::json;
 
 use crate::build::executor::{Executor, LocalExecutor};
 use crate::build::table::JobTable;
-use crate::build::{expand, finalize};
+use crate::build::{expand, finalize, folder};
 use crate::cli::SubmitArgs;
 
-/// Progress shown as a bar on a terminal, as plain lines otherwise.
+/// Progress of one stage: a bar on a terminal, plain `progress:` lines otherwise.
 struct Progress {
     bar: ProgressBar,
     plain: bool,
+    stage: &'static str,
+    unit: &'static str,
     total: u64,
     done: AtomicU64,
 }
 
 impl Progress {
-    fn new(total: u64) -> Progress {
+    fn new(stage: &'static str, unit: &'static str, total: u64) -> Progress {
         let plain = !std::io::stderr().is_terminal();
         let bar = if plain {
             ProgressBar::with_draw_target(Some(total), ProgressDrawTarget::hidden())
         } else {
             let bar = ProgressBar::new(total);
-            if let Ok(style) = ProgressStyle::with_template(
-                "{elapsed_precise} [{bar:40}] {pos}/{len} {msg} (eta {eta})",
-            ) {
+            let template = format!(
+                "{stage} {{elapsed_precise}} [{{bar:40}}] {{pos}}/{{len}} {unit} ({{per_sec}}, eta {{eta}})"
+            );
+            if let Ok(style) = ProgressStyle::with_template(&template) {
                 bar.set_style(style.progress_chars("=> "));
             }
             bar
         };
+        if plain && total > 0 {
+            eprintln!("progress: {stage} 0/{total} {unit}");
+        }
         Progress {
             bar,
             plain,
+            stage,
+            unit,
             total,
             done: AtomicU64::new(0),
         }
     }
 
-    fn tick(&self, what: &str) {
+    fn tick(&self) {
         let n = self.done.fetch_add(1, Ordering::Relaxed) + 1;
         self.bar.inc(1);
-        // Plain mode: a line per 10% of the work.
+        // Plain mode: a line per 10% of the stage.
         if self.plain && self.total > 0 && (n * 10 / self.total) != ((n - 1) * 10 / self.total) {
-            eprintln!(
-                "progress: {n}/{} (demos and state configurations; last: {what})",
-                self.total
-            );
+            eprintln!("progress: {} {n}/{} {}", self.stage, self.total, self.unit);
         }
     }
 }
 
-/// Builds (or resumes) the dataset.
+/// Builds (or resumes, or repairs) the dataset.
 pub fn run(args: &SubmitArgs) -> anyhow::Result<()> {
     let started = Instant::now();
     let job = JobFile::load(&args.job.job, &args.job.overrides)?;
-    let hash = job_hash(&job.text);
+    let identity = job.identity()?;
     let sim = Simulator::new(&job)?;
     let smsl = &sim.machine;
+    expand::check_size(&job, smsl)?;
+    let spec = &job.spec.dataset;
+    let jobs = expand::expand(&identity.jobs, smsl, spec);
     let out: PathBuf = args
         .out
         .clone()
         .unwrap_or_else(|| Path::new("datasets").join(&smsl.task));
-    claim_folder(&out, &job.text, &hash)?;
-    // One build per folder at a time; the lock goes with the process, even on SIGKILL.
-    let _lock = lock_folder(&out)?;
-    remove_stale_temporaries(&out)?;
-    leap_dataset::atomic::write(&out.join("smsl.json"), &serde_json::to_vec(smsl)?)
-        .with_context(|| format!("cannot write {}", out.display()))?;
 
-    let spec = &job.spec.dataset;
-    let jobs = expand::expand(&hash, smsl, spec);
+    let claim = folder::claim(&out, &job, &identity)?;
+    folder::remove_stale_temporaries(&out, &claim)?;
+    let smsl_bytes = serde_json::to_vec(smsl)?;
+    let smsl_path = out.join("smsl.json");
+    if std::fs::read(&smsl_path).ok().as_deref() != Some(smsl_bytes.as_slice()) {
+        leap_dataset::atomic::write(&smsl_path, &smsl_bytes)
+            .with_context(|| format!("cannot write {}", smsl_path.display()))?;
+    }
+
     let table = JobTable::new(&out);
-    let index_of: std::collections::HashMap<_, _> = jobs
+    let index_of: HashMap<_, _> = jobs
         .iter()
         .enumerate()
         .map(|(i, j)| (j.id.clone(), i))
         .collect();
+    // A job counts as done only if its recorded output is still intact.
     let mut reports: Vec<Option<JobReport>> = jobs.iter().map(|j| table.done(&out, j)).collect();
     let pending: Vec<usize> = (0..jobs.len()).filter(|&i| reports[i].is_none()).collect();
-    let existing = Manifest::read(&out)?;
-    let up_to_date = pending.is_empty() && existing.as_ref().is_some_and(|m| m.job_hash == hash);
+    let existing = match Manifest::read(&out) {
+        Ok(m) => m,
+        Err(e @ leap_dataset::DatasetError::Corrupt { .. }) => {
+            tracing::warn!("{e}; rebuilding it");
+            None
+        }
+        Err(e) => return Err(e.into()),
+    };
+    // Complete means: nothing to run, and every file the manifest vouches for
+    // intact (the shards and state files were just checked by the job table).
+    let up_to_date = pending.is_empty()
+        && existing.as_ref().is_some_and(|m| {
+            m.job_hash == identity.build && {
+                let problems = verify::verify(&out, m, Depth::Checksums);
+                for p in &problems {
+                    tracing::warn!("{p}; repairing it");
+                }
+                problems.is_empty()
+            }
+        });
 
     let manifest = if up_to_date {
         existing.context("the manifest vanished")?
     } else {
-        let units: u64 = pending
-            .iter()
-            .map(|&i| match jobs[i].kind {
-                JobKind::StateConfigs { .. } => 1,
-                JobKind::Demos { count, .. } => u64::from(count),
-            })
-            .sum();
-        let progress = Progress::new(units);
-        progress.bar.set_message("demos");
-        let tasks = finalize::tasks(smsl);
-        let on_demo = || progress.tick("demos");
-        let ctx = JobContext {
-            sim: &sim,
-            spec,
-            dir: &out,
-            tasks: &tasks,
-            on_demo: &on_demo,
-        };
-        let executor = LocalExecutor {
-            workers: args.workers.unwrap_or_else(default_workers),
-        };
-        // Stage 1 before stage 2: every demo job reads its seed's state configurations.
-        for stage in [true, false] {
-            let batch: Vec<_> = pending
-                .iter()
-                .filter(|&&i| matches!(jobs[i].kind, JobKind::StateConfigs { .. }) == stage)
-                .map(|&i| jobs[i].clone())
-                .collect();
-            let mut record =
-                |j: &leap_common::jobs::Job, report: JobReport| -> anyhow::Result<()> {
-                    table.record(j, &report)?;
-                    if stage {
-                        progress.tick("state configurations");
-                    }
-                    let i = *index_of.get(&j.id).context("a report for an unknown job")?;
-                    reports[i] = Some(report);
-                    Ok(())
-                };
-            executor.run(&ctx, &batch, &mut record)?;
-        }
-        progress.bar.finish_and_clear();
+        run_pending(
+            args,
+            &sim,
+            &job,
+            &out,
+            &jobs,
+            &pending,
+            &index_of,
+            &table,
+            &mut reports,
+        )?;
         let reports: Vec<JobReport> = reports
             .into_iter()
             .map(|r| r.context("a job left no report"))
             .collect::<anyhow::Result<_>>()?;
-        finalize::finalize(&out, &job, &hash, smsl, &jobs, &reports)?
+        finalize::finalize(&out, &job, &identity.build, smsl, &jobs, &reports)?
     };
+    drop(claim);
 
     let seconds = started.elapsed().as_secs_f64();
     let c = &manifest.counts;
+    let too_many_failed = c.failed as f64 > spec.max_failed_fraction * c.demos as f64;
     if args.json {
         crate::say!(
             "{}",
@@ -159,6 +165,7 @@ pub fn run(args: &SubmitArgs) -> anyhow::Result<()> {
                 "seconds": seconds,
                 "out": out,
                 "up_to_date": up_to_date,
+                "too_many_failed": too_many_failed,
             })
         )?;
     } else {
@@ -177,86 +184,109 @@ pub fn run(args: &SubmitArgs) -> anyhow::Result<()> {
             out.display()
         )?;
     }
+    if too_many_failed {
+        bail!(
+            "{}",
+            failure_summary(&manifest, spec.max_failed_fraction, &out)
+        );
+    }
     Ok(())
 }
 
-/// Takes the folder's build lock (`.leap/lock`), released when the file closes.
-fn lock_folder(out: &Path) -> anyhow::Result<std::fs::File> {
-    let path = out.join(".leap/lock");
-    std::fs::create_dir_all(out.join(".leap"))
-        .with_context(|| format!("cannot create {}", out.display()))?;
-    let file = std::fs::OpenOptions::new()
-        .create(true)
-        .truncate(false)
-        .write(true)
-        .open(&path)
-        .with_context(|| format!("cannot open {}", path.display()))?;
-    match file.try_lock() {
-        Ok(()) => Ok(file),
-        Err(std::fs::TryLockError::WouldBlock) => {
-            bail!(
-                "another `coordinator submit` is building {}; wait for it or use another --out",
-                out.display()
-            )
+/// Runs the jobs not yet done, stage 1 first: every demo job reads its seed's
+/// state configurations.
+#[allow(clippy::too_many_arguments)]
+fn run_pending(
+    args: &SubmitArgs,
+    sim: &Simulator,
+    job: &JobFile,
+    out: &Path,
+    jobs: &[Job],
+    pending: &[usize],
+    index_of: &HashMap<leap_common::jobs::JobId, usize>,
+    table: &JobTable,
+    reports: &mut [Option<JobReport>],
+) -> anyhow::Result<()> {
+    let spec = &job.spec.dataset;
+    let tasks = finalize::tasks(&sim.machine);
+    let executor = LocalExecutor {
+        workers: args.workers.unwrap_or_else(default_workers),
+    };
+    let (stage1, stage2): (Vec<Job>, Vec<Job>) = pending
+        .iter()
+        .map(|&i| jobs[i].clone())
+        .partition(|j| matches!(j.kind, JobKind::StateConfigs { .. }));
+    let demos: u64 = stage2
+        .iter()
+        .map(|j| match j.kind {
+            JobKind::Demos { count, .. } => u64::from(count),
+            JobKind::StateConfigs { .. } => 0,
+        })
+        .sum();
+    let stages = [
+        (
+            true,
+            stage1.as_slice(),
+            "stage 1/2: state configurations",
+            "seeds",
+            stage1.len() as u64,
+        ),
+        (false, stage2.as_slice(), "stage 2/2: demos", "demos", demos),
+    ];
+    for (is_stage1, batch, stage, unit, total) in stages {
+        if batch.is_empty() {
+            continue;
         }
-        Err(std::fs::TryLockError::Error(e)) => {
-            Err(e).with_context(|| format!("cannot lock {}", path.display()))
-        }
-    }
-}
-
-/// Removes temporary files a killed build left behind (`.NAME.tmp-PID`, see
-/// `leap_dataset::atomic`); safe because this process holds the folder's lock.
-fn remove_stale_temporaries(out: &Path) -> anyhow::Result<()> {
-    let mut dirs = vec![out.to_path_buf()];
-    while let Some(dir) = dirs.pop() {
-        for entry in
-            std::fs::read_dir(&dir).with_context(|| format!("cannot list {}", dir.display()))?
-        {
-            let path = entry?.path();
-            let name = path
-                .file_name()
-                .map(|n| n.to_string_lossy().into_owned())
-                .unwrap_or_default();
-            if path.is_dir() {
-                dirs.push(path);
-            } else if name.starts_with('.') && name.contains(".tmp-") {
-                tracing::warn!("removing {} left by an interrupted build", path.display());
-                std::fs::remove_file(&path)
-                    .with_context(|| format!("cannot remove {}", path.display()))?;
+        let progress = Progress::new(stage, unit, total);
+        let on_demo = || progress.tick();
+        let ctx = JobContext {
+            sim,
+            spec,
+            dir: out,
+            tasks: &tasks,
+            on_demo: &on_demo,
+        };
+        let mut record = |j: &Job, report: JobReport| -> anyhow::Result<()> {
+            table.record(j, &report)?;
+            if is_stage1 {
+                progress.tick();
             }
-        }
+            let i = *index_of.get(&j.id).context("a report for an unknown job")?;
+            reports[i] = Some(report);
+            Ok(())
+        };
+        executor.run(&ctx, batch, &mut record)?;
+        progress.bar.finish_and_clear();
     }
     Ok(())
+}
+
+/// Why the build is refused although written: how many failed and why, most
+/// common reasons first.
+fn failure_summary(m: &Manifest, limit: f64, out: &Path) -> String {
+    let c = &m.counts;
+    let mut reasons: BTreeMap<&str, u64> = BTreeMap::new();
+    for f in &m.failures {
+        *reasons.entry(f.reason.as_str()).or_default() += 1;
+    }
+    let mut reasons: Vec<(&str, u64)> = reasons.into_iter().collect();
+    reasons.sort_by(|a, b| b.1.cmp(&a.1).then(a.0.cmp(b.0)));
+    let top: Vec<String> = reasons
+        .iter()
+        .take(3)
+        .map(|(r, n)| format!("{n} x {r}"))
+        .collect();
+    format!(
+        "{} of {} demos failed ({:.1}%), more than dataset.max_failed_fraction = {limit}; the dataset in {} keeps them (success = false). Most common: {}. See `coordinator inspect {}`",
+        c.failed,
+        c.demos,
+        100.0 * c.failed as f64 / c.demos.max(1) as f64,
+        out.display(),
+        top.join("; "),
+        out.display()
+    )
 }
 
 fn default_workers() -> usize {
     std::thread::available_parallelism().map_or(1, |n| n.get())
-}
-
-/// Makes `out` this job's folder: new, or already holding the same job file.
-fn claim_folder(out: &Path, text: &str, hash: &str) -> anyhow::Result<()> {
-    let job_copy = out.join("job.toml");
-    match std::fs::read_to_string(&job_copy) {
-        Ok(existing) if job_hash(&existing) == hash => Ok(()),
-        Ok(_) => bail!(
-            "{} holds a dataset of another job file (or other --set values); pass another --out or remove it",
-            out.display()
-        ),
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
-            if out.exists()
-                && std::fs::read_dir(out)
-                    .map(|mut d| d.next().is_some())
-                    .unwrap_or(false)
-            {
-                bail!(
-                    "{} exists and is not a leap dataset; pass another --out",
-                    out.display()
-                );
-            }
-            leap_dataset::atomic::write(&job_copy, text.as_bytes())
-                .with_context(|| format!("cannot write {}", job_copy.display()))
-        }
-        Err(e) => Err(e).with_context(|| format!("cannot read {}", job_copy.display())),
-    }
 }

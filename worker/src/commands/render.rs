@@ -18,8 +18,7 @@ pub fn run(args: &RenderArgs) -> anyhow::Result<()> {
     let world = sim.world(&dict);
     let poses = world.poses(&sim.model);
     let observation = render::observe(&sim.model, &poses, &world.joints, true);
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("cannot create {}", args.out.display()))?;
+    super::output_folder(&args.out)?;
     let files = observation.pngs();
     for (name, bytes) in &files {
         let path = args.out.join(name);

@@ -11,6 +11,15 @@ use crate::cli::RunOneArgs;
 /// Spawns the source state, executes the transition, prints the outcome.
 pub fn run(args: &RunOneArgs) -> anyhow::Result<()> {
     let job = JobFile::load(&args.job.job, &args.job.overrides)?;
+    if let Some(out) = &args.out {
+        // Before the simulation, so a wrong --out costs nothing.
+        if out.exists() && !out.is_dir() {
+            anyhow::bail!(
+                "--out {} is a file, not a folder; pass a folder (it is created if missing)",
+                out.display()
+            );
+        }
+    }
     let sim = Simulator::new(&job)?;
     let t = TransitionId(args.transition);
     let transition = sim
@@ -55,7 +64,7 @@ pub fn run(args: &RunOneArgs) -> anyhow::Result<()> {
         "poses": outcome.poses,
     });
     if let Some(out) = &args.out {
-        std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+        super::output_folder(out)?;
         for (name, bytes) in observation.pngs() {
             std::fs::write(out.join(&name), bytes)
                 .with_context(|| format!("cannot write {name} in {}", out.display()))?;

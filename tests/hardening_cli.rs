@@ -1,0 +1,603 @@
+//! What an adversarial tester broke, end to end through the real binaries: data
+//! written outside the dataset folder or lost, silent corruption, panics and
+//! hangs, and unclear errors. Each test failed before its fix.
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+mod support;
+use support::{RIVER_SMALL, coordinator, files, refused, repo, submit, summary, worker};
+
+fn tempdir() -> tempfile::TempDir {
+    tempfile::tempdir().expect("temp dir")
+}
+
+fn built_river(dir: &Path) -> PathBuf {
+    let out = dir.join("river");
+    summary(&submit("jobs/river.toml", &out, RIVER_SMALL));
+    out
+}
+
+fn path(p: &Path) -> &str {
+    p.to_str().expect("utf-8")
+}
+
+/// A copy of `jobs/` and `assets/` in `dir`, so a test may edit them.
+fn copy_of_the_tasks(dir: &Path) -> PathBuf {
+    fn copy(from: &Path, to: &Path) {
+        std::fs::create_dir_all(to).expect("mkdir");
+        for entry in std::fs::read_dir(from).expect("list") {
+            let entry = entry.expect("entry");
+            let target = to.join(entry.file_name());
+            if entry.file_type().expect("type").is_dir() {
+                copy(&entry.path(), &target);
+            } else {
+                std::fs::copy(entry.path(), target).expect("copy");
+            }
+        }
+    }
+    copy(&repo().join("jobs"), &dir.join("jobs"));
+    copy(&repo().join("assets"), &dir.join("assets"));
+    dir.join("jobs")
+}
+
+// --- Data loss and writing outside the dataset folder --------------------------
+
+#[test]
+fn plan_never_writes_over_its_job_file() {
+    let dir = tempdir();
+    let job = dir.path().join("river.toml");
+    std::fs::copy(repo().join("jobs/river.toml"), &job).expect("copy");
+    let before = std::fs::read(&job).expect("read");
+    let msg = refused(&coordinator(&["plan", path(&job), "--out", path(&job)]));
+    assert!(msg.contains("is the job file itself"), "{msg}");
+    assert_eq!(
+        std::fs::read(&job).expect("read"),
+        before,
+        "the job file is intact"
+    );
+    // Another spelling of the same file is caught too.
+    let other = dir.path().join(".").join("river.toml");
+    refused(&coordinator(&["plan", path(&job), "--out", path(&other)]));
+    assert_eq!(std::fs::read(&job).expect("read"), before);
+}
+
+#[test]
+fn task_names_cannot_escape_the_datasets_folder() {
+    let dir = tempdir();
+    let job = repo().join("jobs/river.toml");
+    for name in ["../../etc", "/abs/path", ""] {
+        let out = Command::new(env!("CARGO_BIN_EXE_coordinator"))
+            .args(["submit", path(&job), "--set"])
+            .arg(format!("task.name=\"{name}\""))
+            .current_dir(dir.path())
+            .output()
+            .expect("runs");
+        let msg = refused(&out);
+        assert!(
+            msg.contains("not usable as a folder name"),
+            "{name:?}: {msg}"
+        );
+    }
+    assert!(
+        std::fs::read_dir(dir.path())
+            .expect("list")
+            .next()
+            .is_none(),
+        "nothing was created"
+    );
+}
+
+#[test]
+fn a_new_folder_is_locked_before_it_is_claimed() {
+    let dir = tempdir();
+    let out = dir.path().join("river");
+    // Someone else holds the lock of a folder that has no job file yet.
+    std::fs::create_dir_all(out.join(".leap")).expect("mkdir");
+    let lock = std::fs::File::create(out.join(".leap/lock")).expect("lock file");
+    lock.try_lock().expect("locked");
+    let msg = refused(&submit("jobs/river.toml", &out, RIVER_SMALL));
+    assert!(
+        msg.contains("another `coordinator submit` is building"),
+        "{msg}"
+    );
+    assert!(!out.join("job.toml").exists(), "the loser wrote nothing");
+    drop(lock);
+    // Two different builds racing for one new folder: one wins, the other is
+    // refused, and the folder holds one consistent dataset.
+    for round in 0..4 {
+        let out = dir.path().join(format!("race-{round}"));
+        let start = |seed: &str| {
+            Command::new(env!("CARGO_BIN_EXE_coordinator"))
+                .args(["submit", "jobs/river.toml", "--json", "--out", path(&out)])
+                .args(RIVER_SMALL)
+                .args(["--set", seed])
+                .current_dir(repo())
+                .stdout(Stdio::piped())
+                .stderr(Stdio::piped())
+                .spawn()
+                .expect("starts")
+        };
+        let (a, b) = (start("dataset.seed=0"), start("dataset.seed=1"));
+        let (a, b) = (
+            a.wait_with_output().expect("a"),
+            b.wait_with_output().expect("b"),
+        );
+        let wins = [&a, &b].iter().filter(|o| o.status.success()).count();
+        assert!(wins >= 1, "round {round}: neither build finished");
+        let winner = if a.status.success() { &a } else { &b };
+        let manifest: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(out.join("manifest.json")).expect("manifest"))
+                .expect("JSON");
+        let job_toml = std::fs::read_to_string(out.join("job.toml")).expect("job.toml");
+        let seed = summary(winner)["out"].clone();
+        assert_eq!(seed, serde_json::json!(out));
+        assert_eq!(manifest["counts"]["demos"], 92, "round {round}");
+        // The manifest's seeds are the job file's seed.
+        let first_seed = manifest["state_configs"][0]["path"].as_str().expect("path");
+        let want = if job_toml.contains("seed = 1") {
+            "states/seed-000001.json"
+        } else {
+            "states/seed-000000.json"
+        };
+        assert_eq!(
+            first_seed, want,
+            "round {round}: job.toml and data disagree"
+        );
+        assert_eq!(
+            files(&out)
+                .keys()
+                .filter(|k| k.starts_with("states/"))
+                .count(),
+            1,
+            "round {round}: one build's state files only"
+        );
+    }
+}
+
+#[test]
+fn clean_up_never_follows_links_or_touches_foreign_files() {
+    let dir = tempdir();
+    let out = built_river(dir.path());
+    let elsewhere = dir.path().join("elsewhere");
+    std::fs::create_dir_all(&elsewhere).expect("mkdir");
+    for name in [".x.tmp-1", ".x.leap-tmp-1"] {
+        std::fs::write(elsewhere.join(name), "keep").expect("write");
+    }
+    std::os::unix::fs::symlink(&elsewhere, out.join("link")).expect("symlink");
+    // Inside the folder: a temporary of ours (stale) and a user's look-alike.
+    std::fs::write(out.join("data/.file-000.parquet.leap-tmp-999999"), "stale").expect("write");
+    std::fs::write(out.join(".notes.tmp-1"), "mine").expect("write");
+    // Links to the folder itself would loop a walk that follows them.
+    std::os::unix::fs::symlink(".", out.join("a")).expect("symlink");
+    std::os::unix::fs::symlink(".", out.join("b")).expect("symlink");
+    let child = Command::new(env!("CARGO_BIN_EXE_coordinator"))
+        .args(["submit", "jobs/river.toml", "--json", "--out", path(&out)])
+        .args(RIVER_SMALL)
+        .current_dir(repo())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("starts");
+    let output = wait_bounded(child, Duration::from_secs(120));
+    assert_eq!(summary(&output)["up_to_date"], true);
+    for name in [".x.tmp-1", ".x.leap-tmp-1"] {
+        assert!(elsewhere.join(name).exists(), "{name} outside was removed");
+    }
+    assert!(
+        out.join(".notes.tmp-1").exists(),
+        "a file not named as ours was removed"
+    );
+    assert!(!out.join("data/.file-000.parquet.leap-tmp-999999").exists());
+}
+
+/// Waits for `child`, killing it (and failing) past `limit`: a hang is a failure.
+fn wait_bounded(mut child: std::process::Child, limit: Duration) -> std::process::Output {
+    let started = Instant::now();
+    loop {
+        if child.try_wait().expect("poll").is_some() {
+            return child.wait_with_output().expect("output");
+        }
+        if started.elapsed() > limit {
+            let _ = child.kill();
+            panic!("the command hung for {limit:?}");
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+// --- Silent corruption, wrong output ------------------------------------------
+
+#[test]
+fn submit_repairs_what_the_manifest_vouches_for() {
+    let dir = tempdir();
+    let out = built_river(dir.path());
+    let reference = files(&out);
+    // Deleted metadata, junk metadata, a corrupt manifest: each is rebuilt.
+    let damage: [(&str, Option<&[u8]>); 3] = [
+        ("meta/info.json", None),
+        ("meta/tasks.parquet", Some(b"junk")),
+        ("manifest.json", Some(b"{1: 2}")),
+    ];
+    for (file, bytes) in damage {
+        match bytes {
+            None => std::fs::remove_file(out.join(file)).expect("rm"),
+            Some(b) => std::fs::write(out.join(file), b).expect("write"),
+        }
+        if file == "manifest.json" {
+            let msg = refused(&coordinator(&["inspect", path(&out)]));
+            assert_eq!(msg.matches("key must be a string").count(), 1, "{msg}");
+            assert!(msg.contains("manifest.json is corrupt") && msg.contains("coordinator submit"));
+        }
+        let again = summary(&submit("jobs/river.toml", &out, RIVER_SMALL));
+        assert_eq!(again["up_to_date"], false, "{file} was not noticed");
+        assert_eq!(files(&out), reference, "{file} was not repaired");
+    }
+}
+
+#[test]
+fn verify_and_inspect_catch_damaged_shards() {
+    let dir = tempdir();
+    let out = built_river(dir.path());
+    let ok = coordinator(&["verify", path(&out)]);
+    assert!(
+        ok.status.success(),
+        "{}",
+        String::from_utf8_lossy(&ok.stderr)
+    );
+    assert!(String::from_utf8_lossy(&ok.stdout).contains("match the manifest"));
+    let shard = out.join("data/chunk-000/file-001.parquet");
+    let good = std::fs::read(&shard).expect("shard");
+    let mut flipped = good.clone();
+    flipped[good.len() / 2] ^= 0x10;
+    let cases: [(&str, Option<Vec<u8>>, bool); 3] = [
+        ("truncated", Some(good[..good.len() - 100].to_vec()), true),
+        ("deleted", None, true),
+        ("bit-flipped", Some(flipped), false),
+    ];
+    for (what, bytes, inspect_sees_it) in cases {
+        match &bytes {
+            Some(b) => std::fs::write(&shard, b).expect("write"),
+            None => std::fs::remove_file(&shard).expect("rm"),
+        }
+        let msg = refused(&coordinator(&["verify", path(&out)]));
+        let stdout =
+            String::from_utf8_lossy(&coordinator(&["verify", path(&out)]).stdout).into_owned();
+        assert!(
+            stdout.contains("data/chunk-000/file-001.parquet") && msg.contains("1 of"),
+            "{what}: {stdout} {msg}"
+        );
+        let inspect = coordinator(&["inspect", path(&out)]);
+        assert_eq!(
+            !inspect.status.success(),
+            inspect_sees_it,
+            "{what}: inspect"
+        );
+        std::fs::write(&shard, &good).expect("restore");
+    }
+    let verify = coordinator(&["verify", path(&out), "--json"]);
+    assert_eq!(summary(&verify)["ok"], true);
+}
+
+#[test]
+fn assets_are_part_of_a_builds_identity() {
+    let dir = tempdir();
+    let jobs = copy_of_the_tasks(dir.path());
+    let job = jobs.join("river.toml");
+    let out = dir.path().join("river");
+    let mut args = vec!["submit", path(&job), "--json", "--out", path(&out)];
+    args.extend_from_slice(RIVER_SMALL);
+    summary(&coordinator(&args));
+    // A comment-only edit is the same job: the dataset stays complete.
+    let text = std::fs::read_to_string(&job).expect("job");
+    std::fs::write(&job, format!("# edited\n{text}")).expect("write");
+    assert_eq!(summary(&coordinator(&args))["up_to_date"], true);
+    // An edited URDF and a lost shard: a resume would mix old and new geometry.
+    let urdf = dir.path().join("assets/river/boat.urdf");
+    let edited = std::fs::read_to_string(&urdf)
+        .expect("urdf")
+        .replacen("0.0125", "0.0150", 1);
+    std::fs::write(&urdf, edited).expect("write");
+    std::fs::remove_file(out.join("data/chunk-000/file-001.parquet")).expect("rm");
+    let msg = refused(&coordinator(&args));
+    assert!(
+        msg.contains("was built from other assets (river/boat.urdf changed"),
+        "{msg}"
+    );
+}
+
+#[test]
+fn a_build_whose_demos_fail_exits_non_zero_with_a_summary() {
+    let dir = tempdir();
+    let out = dir.path().join("river");
+    let mut args = RIVER_SMALL.to_vec();
+    args.extend(["--set", "scene.tolerance.position_m=0.000000001"]);
+    let msg = refused(&submit("jobs/river.toml", &out, &args));
+    assert!(
+        msg.contains(
+            "92 of 92 demos failed (100.0%), more than dataset.max_failed_fraction = 0.25"
+        ),
+        "{msg}"
+    );
+    assert!(
+        out.join("manifest.json").exists(),
+        "the dataset is still written"
+    );
+    // The limit is a setting.
+    args.extend(["--set", "dataset.max_failed_fraction=1"]);
+    let other = dir.path().join("river-allowed");
+    assert_eq!(
+        summary(&submit("jobs/river.toml", &other, &args))["failed"],
+        92
+    );
+}
+
+// --- Panics, stack overflow, out of memory, hang --------------------------------
+
+#[test]
+fn a_urdf_without_links_is_refused_cleanly() {
+    let dir = tempdir();
+    let jobs = copy_of_the_tasks(dir.path());
+    std::fs::write(
+        dir.path().join("assets/hanoi/ring_gray.urdf"),
+        "<robot name=\"empty\"></robot>",
+    )
+    .expect("write");
+    let job = jobs.join("hanoi.toml");
+    let out = dir.path().join("hanoi");
+    let msg = refused(&coordinator(&[
+        "submit",
+        path(&job),
+        "--out",
+        path(&out),
+        "--set",
+        "dataset.demos_per_transition=1",
+    ]));
+    assert!(
+        msg.contains("ring_gray.urdf") && msg.contains("declares no <link>"),
+        "{msg}"
+    );
+    assert!(!out.exists(), "a refused job writes nothing");
+    let msg = refused(&worker(&["run-one", path(&job), "--transition", "0"]));
+    assert!(msg.contains("declares no <link>"), "{msg}");
+}
+
+#[test]
+fn sizes_that_cannot_fit_are_refused_at_once() {
+    let started = Instant::now();
+    let msg = refused(&coordinator(&[
+        "submit",
+        "jobs/river.toml",
+        "--set",
+        "dataset.demos_per_transition=1000000000",
+    ]));
+    assert!(
+        msg.contains("1000000000 demos per transition x 92 transitions")
+            && msg.contains("more than one build tracks"),
+        "{msg}"
+    );
+    let dir = tempdir();
+    let wide = dir.path().join("wide.toml");
+    let mut text = String::from("[task]\nname = \"wide\"\n");
+    for e in 0..50 {
+        text.push_str(&format!("[[entities]]\nname = \"e{e}\"\n"));
+    }
+    for p in 0..3 {
+        text.push_str(&format!("[[positions]]\nname = \"p{p}\"\nkind = \"set\"\n"));
+    }
+    let all: Vec<String> = (0..50).map(|e| format!("\"e{e}\"")).collect();
+    text.push_str(&format!("[initial]\np0 = [{}]\n", all.join(", ")));
+    text.push_str("[[operations]]\nname = \"m_{entity}_{to}\"\ngoal = \"move {entity} to {to}\"\n");
+    std::fs::write(&wide, text).expect("write");
+    let msg = refused(&coordinator(&["plan", path(&wide)]));
+    assert!(msg.contains("7.18e23 candidate states"), "{msg}");
+    // Both refusals came from estimates, not from allocating (a generous bound
+    // against the seconds-to-minutes an attempt took).
+    assert!(started.elapsed() < Duration::from_secs(60));
+}
+
+#[test]
+fn huge_expressions_are_an_error_not_an_abort() {
+    let dir = tempdir();
+    let job = dir.path().join("river.toml");
+    let long = vec!["count(boat) <= 2"; 12_000].join(" && ");
+    let text = std::fs::read_to_string(repo().join("jobs/river.toml"))
+        .expect("river")
+        .replace("capacity = \"", &format!("capacity = \"{long} && "));
+    std::fs::write(&job, text).expect("write");
+    for args in [
+        vec!["plan", path(&job)],
+        vec!["run-one", path(&job), "--transition", "0"],
+    ] {
+        let out = if args[0] == "plan" {
+            coordinator(&args)
+        } else {
+            worker(&args)
+        };
+        let msg = refused(&out);
+        assert!(msg.contains("the expression is too large"), "{msg}");
+    }
+}
+
+// --- Unclear errors -----------------------------------------------------------
+
+#[test]
+fn set_errors_name_the_flag() {
+    for (setting, fragment) in [
+        ("nope=1", "unknown field `nope`"),
+        ("a.b.c.d=1", "unknown field `a`"),
+        ("operations.0=1", "is a table; set one of its keys"),
+        ("dataset.seed=01", "`01` is not a TOML value"),
+    ] {
+        let msg = refused(&coordinator(&["plan", "jobs/river.toml", "--set", setting]));
+        assert!(
+            msg.starts_with(&format!("error: --set {setting}: ")) && msg.contains(fragment),
+            "{setting}: {msg}"
+        );
+    }
+}
+
+#[test]
+fn output_paths_are_named_in_errors() {
+    let dir = tempdir();
+    let file = dir.path().join("a-file");
+    std::fs::write(&file, "x").expect("write");
+    let msg = refused(&submit("jobs/river.toml", &file, RIVER_SMALL));
+    assert!(
+        msg.contains(&format!("--out {} is a file", file.display())),
+        "{msg}"
+    );
+    let msg = refused(&worker(&["assets", "--out", path(&file)]));
+    assert!(
+        msg.contains(&format!("--out {} is a file", file.display())),
+        "{msg}"
+    );
+    let below = file.join("sub");
+    let msg = refused(&worker(&["assets", "--out", path(&below)]));
+    assert!(msg.contains(path(&below)), "{msg}");
+    let msg = refused(&worker(&[
+        "run-one",
+        "jobs/river.toml",
+        "--transition",
+        "0",
+        "--out",
+        path(&file),
+    ]));
+    assert!(msg.contains("is a file, not a folder"), "{msg}");
+    let msg = refused(&coordinator(&[
+        "plan",
+        "jobs/river.toml",
+        "--out",
+        path(dir.path()),
+    ]));
+    assert!(msg.contains("is a folder"), "{msg}");
+}
+
+#[test]
+fn a_corrupt_shard_is_named_by_the_contact_sheet() {
+    let dir = tempdir();
+    let out = built_river(dir.path());
+    let shard = out.join("data/chunk-000/file-000.parquet");
+    let len = std::fs::metadata(&shard).expect("shard").len() as usize;
+    std::fs::write(&shard, vec![b'x'; len]).expect("same size, junk bytes");
+    let sheet = dir.path().join("sheet.png");
+    let msg = refused(&coordinator(&[
+        "inspect",
+        path(&out),
+        "--contact-sheet",
+        path(&sheet),
+    ]));
+    assert!(
+        msg.contains("file-000.parquet cannot be read") && msg.contains("coordinator verify"),
+        "{msg}"
+    );
+}
+
+#[test]
+fn scene_mistakes_name_the_job_files_line() {
+    let text = std::fs::read_to_string(repo().join("jobs/river.toml")).expect("river");
+    let dir = tempdir();
+    let cases = [
+        (
+            "position_m = 0.06",
+            "position_m = -0.06",
+            "tolerance.position_m is -0.06",
+        ),
+        (
+            "position_m = 0.06",
+            "position_m = nan",
+            "tolerance.position_m is NaN",
+        ),
+        (
+            "yaw_deg = 15.0",
+            "yaw_deg = -inf",
+            "tolerance.yaw_deg is -inf",
+        ),
+    ];
+    for (from, to, fragment) in cases {
+        let job = dir.path().join("river.toml");
+        let mutated = text.replacen(from, to, 1);
+        assert_ne!(mutated, text);
+        std::fs::write(&job, &mutated).expect("write");
+        let line = mutated.lines().position(|l| l.contains(to)).expect("line") + 1;
+        for out in [
+            worker(&["run-one", path(&job), "--transition", "0"]),
+            coordinator(&["submit", path(&job), "--out", path(&dir.path().join("d"))]),
+        ] {
+            let msg = refused(&out);
+            assert!(
+                msg.contains(&format!("river.toml:{line}:")) && msg.contains(fragment),
+                "{to}: {msg}"
+            );
+        }
+        assert!(
+            !dir.path().join("d").exists(),
+            "a refused build writes nothing"
+        );
+    }
+}
+
+// --- Small things -------------------------------------------------------------
+
+#[test]
+fn warnings_carry_no_colour_codes_off_a_terminal() {
+    let out = coordinator(&["plan", "jobs/chess.toml"]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("WARN"),
+        "chess warns about unreachable states: {stderr}"
+    );
+    assert!(!stderr.contains('\u{1b}'), "ANSI codes: {stderr:?}");
+}
+
+#[test]
+fn zero_workers_are_refused() {
+    // A usage error: clap's exit code 2, with the flag named.
+    let out = coordinator(&["submit", "jobs/river.toml", "--workers", "0"]);
+    let msg = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{msg}");
+    assert!(
+        msg.contains("'--workers <WORKERS>': 0 workers would run nothing"),
+        "{msg}"
+    );
+}
+
+#[test]
+fn progress_shows_stage_one_on_its_own() {
+    let dir = tempdir();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_coordinator"))
+        .args([
+            "submit",
+            "jobs/river.toml",
+            "--out",
+            path(&dir.path().join("r")),
+        ])
+        .args(RIVER_SMALL)
+        .current_dir(repo())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("starts");
+    let lines: Vec<String> = BufReader::new(child.stderr.take().expect("piped"))
+        .lines()
+        .map(|l| l.expect("utf-8"))
+        .filter(|l| l.starts_with("progress:"))
+        .collect();
+    assert!(child.wait().expect("exit").success());
+    let first_demo = lines
+        .iter()
+        .position(|l| l.contains("stage 2/2: demos"))
+        .expect("stage 2 lines");
+    assert!(
+        lines[..first_demo]
+            .iter()
+            .any(|l| l.contains("stage 1/2: state configurations 1/1 seeds")),
+        "{lines:?}"
+    );
+    assert!(
+        lines.last().is_some_and(|l| l.ends_with("92/92 demos")),
+        "{lines:?}"
+    );
+}
