@@ -17,16 +17,14 @@ echo "== dependency rules"
 scripts/check-deps.sh
 echo "== cargo test --workspace"
 cargo test --workspace
-cargo build --quiet --bin coordinator
+# The binaries `cargo test` just built (for tests/); building them again with
+# `cargo build` would resolve other features and recompile arrow and parquet.
 export LEAP_BIN_DIR="$CARGO_TARGET_DIR/debug"
-# The LeRobot reader needs Python 3.12 (pyenv provides it on these machines).
+# The LeRobot reader needs Python 3.12 (pyenv provides it on these machines,
+# selected or not); without one this step fails rather than passing unseen.
 echo "== LeRobot v3.0 reader (lerobot 0.6.1)"
-if command -v python3.12 >/dev/null; then
-  lerobot_python="$(scripts/python-env.sh lerobot)"
-  HF_HUB_OFFLINE=1 "$lerobot_python" -m pytest -q -p no:cacheprovider tests/lerobot
-else
-  echo "python3.12 not found: the LeRobot reader is not run; tests/python checks the fields it requires"
-fi
+lerobot_python="$(scripts/python-env.sh lerobot)"
+HF_HUB_OFFLINE=1 "$lerobot_python" -m pytest -q -p no:cacheprovider tests/lerobot
 echo "== python dataset checks (pyarrow, pandas, HF datasets, LeRobot fields)"
 python="$(scripts/python-env.sh)"
 "$python" -m pytest -q -p no:cacheprovider tests/python

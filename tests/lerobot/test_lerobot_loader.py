@@ -8,6 +8,7 @@ import subprocess
 from pathlib import Path
 
 import pytest
+import torch
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 REPO = Path(__file__).resolve().parents[2]
@@ -44,3 +45,25 @@ def test_lerobot_dataset_loads_every_episode(built):
     smsl = json.loads((out / "smsl.json").read_text())
     for i in range(0, ds.num_frames, 13):
         assert ds[i]["task"] == smsl["transitions"][i]["goal"]
+
+
+def test_a_dataloader_batches_an_epoch(built):
+    # What every LeRobot training script does: default_collate in worker processes.
+    out, cameras = built
+    ds = LeRobotDataset("leap/river", root=out)
+    # "spawn": forking a process that already runs threads may deadlock.
+    loader = torch.utils.data.DataLoader(ds, batch_size=4, shuffle=True, num_workers=2,
+                                         multiprocessing_context="spawn",
+                                         generator=torch.Generator().manual_seed(0))
+    seen = set()
+    for batch in loader:
+        n = batch["action"].shape[0]
+        assert tuple(batch["observation.image"].shape) == (n, 3, 320, 160)
+        assert tuple(batch["observation.heightmap"].shape) == (n, 1, 320, 160)
+        assert tuple(batch["action"].shape) == (n, 14)
+        assert batch["success"].dtype == torch.bool
+        assert len(batch["failure"]) == len(batch["task"]) == n
+        if cameras:
+            assert tuple(batch["observation.depth.front"].shape) == (n, 1, 480, 640)
+        seen.update(int(i) for i in batch["index"])
+    assert seen == set(range(ds.num_frames)), "one epoch visits every frame once"

@@ -61,6 +61,22 @@ def test_every_transition_is_present_with_a_goal(dataset):
     assert (~table["success"]).sum() == len(failed) == m["counts"]["failed"]
 
 
+def test_no_column_a_loader_sees_is_null(dataset):
+    # torch's default_collate refuses None: every column must be filled, failures included.
+    out, _ = dataset
+    m = manifest(out)
+    for shard in m["shards"]:
+        table = pq.read_table(out / shard["path"])
+        for name in table.column_names:
+            assert table.column(name).null_count == 0, (shard["path"], name)
+            if name.startswith("observation."):
+                assert table.column(name).combine_chunks().field("bytes").null_count == 0, name
+        assert not table.schema.field("failure").nullable
+        success = table.column("success").to_pylist()
+        failure = table.column("failure").to_pylist()
+        assert all((reason == "") == ok for ok, reason in zip(success, failure))
+
+
 def test_images_decode(dataset):
     out, _ = dataset
     m = manifest(out)
