@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # Checks the crate dependency rules of ARCHITECTURE.md with cargo tree:
-# common links no other leap crate and none of zenoh, rapier3d, tch; sim links no
-# zenoh, parquet, arrow or tch; dataset no rapier3d; nothing but a trainer links tch.
+# common links no other leap crate and none of zenoh, rapier3d, tch; scene and sim
+# link no zenoh, parquet, arrow or tch (scene no rapier3d either); dataset and the
+# protocol no rapier3d; the coordinator neither the simulator nor rapier3d (its
+# workers are processes); nothing but a trainer links tch.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 fail=0
@@ -16,10 +18,12 @@ forbid() {
     fi
   done
 }
-forbid leap-common leap-sim leap-dataset leap-worker leap-coordinator zenoh rapier3d tch
-forbid leap-sim leap-dataset leap-worker leap-coordinator zenoh parquet arrow-array tch
-forbid leap-dataset leap-sim leap-worker leap-coordinator rapier3d zenoh tch
+forbid leap-common leap-scene leap-sim leap-dataset leap-protocol leap-worker leap-coordinator zenoh rapier3d tch
+forbid leap-scene leap-sim leap-dataset leap-protocol leap-worker leap-coordinator zenoh rapier3d parquet arrow-array tch
+forbid leap-sim leap-dataset leap-protocol leap-worker leap-coordinator zenoh parquet arrow-array tch
+forbid leap-dataset leap-scene leap-sim leap-protocol leap-worker leap-coordinator rapier3d zenoh tch
+forbid leap-protocol leap-scene leap-sim leap-worker leap-coordinator rapier3d tch
 forbid leap-worker leap-coordinator tch
-forbid leap-coordinator tch
+forbid leap-coordinator leap-sim leap-worker rapier3d tch
 [ "$fail" = 0 ] && echo "dependency rules hold"
 exit "$fail"

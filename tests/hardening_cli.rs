@@ -553,15 +553,14 @@ fn warnings_carry_no_colour_codes_off_a_terminal() {
 }
 
 #[test]
-fn zero_workers_are_refused() {
-    // A usage error: clap's exit code 2, with the flag named.
-    let out = coordinator(&["submit", "jobs/river.toml", "--workers", "0"]);
-    let msg = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(2), "{msg}");
-    assert!(
-        msg.contains("'--workers <WORKERS>': 0 workers would run nothing"),
-        "{msg}"
-    );
+fn zero_workers_are_refused_unless_others_may_join() {
+    let msg = refused(&coordinator(&[
+        "submit",
+        "jobs/river.toml",
+        "--workers",
+        "0",
+    ]));
+    assert!(msg.contains("--workers 0 starts no local worker"), "{msg}");
 }
 
 #[test]
@@ -588,7 +587,7 @@ fn progress_shows_stage_one_on_its_own() {
     assert!(child.wait().expect("exit").success());
     let first_demo = lines
         .iter()
-        .position(|l| l.contains("stage 2/2: demos"))
+        .position(|l| l.contains("stage 2/2: demos") && !l.contains(" 0/92"))
         .expect("stage 2 lines");
     assert!(
         lines[..first_demo]
@@ -597,7 +596,9 @@ fn progress_shows_stage_one_on_its_own() {
         "{lines:?}"
     );
     assert!(
-        lines.last().is_some_and(|l| l.ends_with("92/92 demos")),
+        lines
+            .last()
+            .is_some_and(|l| l.contains("demos 92/92 demos")),
         "{lines:?}"
     );
 }

@@ -45,12 +45,24 @@ const PER_JOB: [&[&str]; 3] = [
 impl Identity {
     /// Hashes the model and reads every asset the scene names.
     pub fn of(job: &JobFile) -> Result<Identity, JobError> {
+        Identity::of_assets(job, &read_assets(job)?)
+    }
+
+    /// Hashes the model and the given asset bytes (as read by [`read_assets`]),
+    /// so what is hashed is what is sent to workers.
+    pub fn of_assets(
+        job: &JobFile,
+        assets: &BTreeMap<String, Vec<u8>>,
+    ) -> Result<Identity, JobError> {
         let mut model = serde_json::to_value(&job.spec)
             .map_err(|e| job.error_at(0, format!("cannot serialise the job: {e}")))?;
         for key in NOT_OUTPUT {
             remove(&mut model, key);
         }
-        let assets = asset_digests(job)?;
+        let assets: BTreeMap<String, String> = assets
+            .iter()
+            .map(|(k, v)| (k.clone(), hex(&Sha256::digest(v))))
+            .collect();
         let mut listing = String::new();
         for (path, sha) in &assets {
             listing.push_str(&format!("{path} {sha}\n"));
@@ -94,7 +106,8 @@ pub fn asset_files(job: &JobFile) -> Vec<(String, PathBuf)> {
         .collect()
 }
 
-fn asset_digests(job: &JobFile) -> Result<BTreeMap<String, String>, JobError> {
+/// The bytes of every asset the scene names, by path inside the assets folder.
+pub fn read_assets(job: &JobFile) -> Result<BTreeMap<String, Vec<u8>>, JobError> {
     let mut out = BTreeMap::new();
     for (name, path) in asset_files(job) {
         let bytes = std::fs::read(&path).map_err(|e| {
@@ -103,7 +116,7 @@ fn asset_digests(job: &JobFile) -> Result<BTreeMap<String, String>, JobError> {
                 format!("cannot read asset {}: {e}", path.display()),
             )
         })?;
-        out.insert(name, hex(&Sha256::digest(&bytes)));
+        out.insert(name, bytes);
     }
     Ok(out)
 }

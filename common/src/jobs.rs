@@ -27,7 +27,9 @@ impl fmt::Display for JobId {
 
 /// What a job does.
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(tag = "kind", rename_all = "kebab-case")]
+// Externally tagged (`{"demos": {...}}`): the protocol's postcard encoding
+// cannot decode internally tagged enums.
+#[serde(rename_all = "kebab-case")]
 pub enum JobKind {
     /// Walk the coverage paths from a random initial scene; store every state's poses.
     StateConfigs {
@@ -46,6 +48,12 @@ pub enum JobKind {
         file_index: u32,
         /// Global episode index of the first demo.
         first_episode: u64,
+    },
+    /// Does nothing and outputs nothing: measures and checks the protocol itself
+    /// (`coordinator bench-dispatch`).
+    Noop {
+        /// Its number among the benchmark's jobs.
+        index: u64,
     },
 }
 
@@ -79,6 +87,11 @@ impl Job {
             output,
         }
     }
+}
+
+/// Where stage 1 of `seed` stores its state dictionary (`states/seed-NNNNNN.json`).
+pub fn state_config_path(seed: u64) -> String {
+    format!("states/seed-{seed:06}.json")
 }
 
 #[cfg(test)]

@@ -20,12 +20,49 @@ pub struct Cli {
 pub enum Command {
     /// Plan a job file: enumerate states, transitions and coverage paths (SMSL).
     Plan(PlanArgs),
-    /// Build the dataset of a job file on local workers (resumes a partial build).
+    /// Build the dataset of a job file on worker processes (resumes a partial build).
     Submit(SubmitArgs),
     /// Summarise a built dataset; optionally write a contact sheet of observations.
     Inspect(InspectArgs),
     /// Check every file a dataset's manifest lists (sizes, SHA-256, Parquet rows).
     Verify(VerifyArgs),
+    /// Measure the protocol: no-op jobs through real worker processes.
+    BenchDispatch(BenchDispatchArgs),
+}
+
+/// `coordinator bench-dispatch`.
+#[derive(Debug, Args)]
+pub struct BenchDispatchArgs {
+    /// No-op jobs to dispatch.
+    #[arg(long, default_value_t = 100_000)]
+    pub jobs: u64,
+    /// Worker processes.
+    #[arg(long, default_value_t = 2, value_parser = workers)]
+    pub workers: usize,
+    /// Slots per worker (jobs claimed per request).
+    #[arg(long, default_value_t = 64)]
+    pub slots: usize,
+    /// Print one JSON object on stdout instead of text.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Where the coordinator meets its workers, and how it treats their jobs.
+#[derive(Debug, Args)]
+pub struct ClusterArgs {
+    /// Also accept workers here, e.g. tcp/0.0.0.0:7447 (repeatable; default: a
+    /// free loopback port for the local workers only).
+    #[arg(long, value_name = "ENDPOINT")]
+    pub listen: Vec<String>,
+    /// Meet workers through a zenohd router, e.g. tcp/router:7447 (repeatable).
+    #[arg(long, value_name = "ENDPOINT")]
+    pub connect: Vec<String>,
+    /// Milliseconds a worker holds a job without renewing its lease.
+    #[arg(long, default_value_t = 10_000)]
+    pub lease_ms: u64,
+    /// Tries of a job before it fails the build.
+    #[arg(long, default_value_t = 3)]
+    pub max_attempts: u32,
 }
 
 /// `coordinator verify`.
@@ -56,9 +93,13 @@ pub struct SubmitArgs {
     /// Dataset folder (default: datasets/<task>/).
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
-    /// Worker threads (default: one per core).
-    #[arg(long, value_parser = workers)]
+    /// Local worker processes (default: one per core; 0 with --listen or
+    /// --connect: only workers on other machines).
+    #[arg(long)]
     pub workers: Option<usize>,
+    /// Endpoints, leases and attempts.
+    #[command(flatten)]
+    pub cluster: ClusterArgs,
     /// Print one JSON summary object on stdout instead of text.
     #[arg(long)]
     pub json: bool,
@@ -108,6 +149,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Submit(args) => commands::submit::run(&args),
         Command::Inspect(args) => commands::inspect::run(&args),
         Command::Verify(args) => commands::verify::run(&args),
+        Command::BenchDispatch(args) => commands::bench_dispatch::run(&args),
     }
 }
 

@@ -13,6 +13,14 @@ use parquet::arrow::ArrowWriter;
 use serde_json::{Value, json};
 
 use crate::DatasetError;
+
+/// LeRobot tasks in task-index order: every transition's goal, sorted, unique.
+pub fn tasks(smsl: &leap_common::smsl::Smsl) -> Vec<String> {
+    let mut goals: Vec<String> = smsl.transitions.iter().map(|t| t.goal.clone()).collect();
+    goals.sort();
+    goals.dedup();
+    goals
+}
 use crate::schema::lerobot_features;
 use crate::stats::Moments;
 

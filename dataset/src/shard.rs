@@ -1,6 +1,5 @@
-//! The shard writer: demo rows -> one zstd Parquet file, written atomically.
-
-use std::path::Path;
+//! The shard writer: demo rows -> the bytes of one zstd Parquet file (the
+//! coordinator writes them into the dataset, atomically, after checking them).
 
 use parquet::arrow::ArrowWriter;
 use parquet::basic::{Compression, ZstdLevel};
@@ -47,25 +46,6 @@ impl ShardWriter {
         writer.write(&batch)?;
         writer.close()?;
         Ok(out)
-    }
-
-    /// Writes `rows` to `dir/relative` atomically and describes the result.
-    pub fn write(
-        &self,
-        dir: &Path,
-        relative: &str,
-        rows: &[DemoRow],
-    ) -> Result<ShardInfo, DatasetError> {
-        let bytes = self.encode(rows)?;
-        let path = dir.join(relative);
-        crate::atomic::write(&path, &bytes)
-            .map_err(|e| DatasetError::Io(path.display().to_string(), e))?;
-        Ok(ShardInfo {
-            path: relative.to_string(),
-            rows: rows.len() as u64,
-            bytes: bytes.len() as u64,
-            sha256: sha256_hex(&bytes),
-        })
     }
 }
 

@@ -9,10 +9,12 @@ use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use rapier3d::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::classify;
-use crate::kinematics::{self, Joints, SUCTION_LENGTH_M};
-use crate::pose::{Pose, PoseDict, at_yaw};
-use crate::scene::{SceneModel, World};
+use leap_scene::classify;
+use leap_scene::kinematics::{self, base_from_tip, tip_pose, world_tip};
+use leap_scene::model::SceneModel;
+use leap_scene::pose::{Pose, PoseDict, at_yaw};
+
+use crate::world::{World, pose_to_rapier};
 
 /// Joint position control: the most a joint moves in one step.
 pub const MAX_JOINT_STEP_RAD: f64 = 0.04;
@@ -28,28 +30,6 @@ pub const SLOW_ZONE_M: f64 = 0.02;
 pub const HOLD_STEPS: u64 = 12;
 /// Step budget of one pick-and-place.
 pub const STEP_BUDGET: u64 = 6000;
-
-/// World pose of the arm base: at the origin, yawed by pi (as in Ravens).
-pub fn world_from_base() -> Isometry3<f64> {
-    at_yaw(Vector3::zeros(), std::f64::consts::PI)
-}
-
-/// A suction-tip pose pointing straight down at `position`, turned by `yaw`.
-pub fn tip_pose(position: Vector3<f64>, yaw: f64) -> Isometry3<f64> {
-    let down = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw)
-        * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI);
-    Isometry3::from_parts(Translation3::from(position), down)
-}
-
-/// The flange pose (in the base frame) that puts the tip at `tip` (world).
-pub fn base_from_tip(tip: &Isometry3<f64>) -> Isometry3<f64> {
-    world_from_base().inverse() * tip * Isometry3::translation(0.0, 0.0, -SUCTION_LENGTH_M)
-}
-
-/// World pose of the suction tip at joints `q`.
-pub fn world_tip(q: &Joints) -> Isometry3<f64> {
-    world_from_base() * kinematics::forward(q) * Isometry3::translation(0.0, 0.0, SUCTION_LENGTH_M)
-}
 
 /// What one execution did.
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
@@ -311,7 +291,7 @@ fn move_tip(
                 *j += d;
                 reached &= (target - *j).abs() < 1e-9;
             }
-            let tip = Pose::from_isometry(&current_tip(world)).rapier();
+            let tip = pose_to_rapier(&Pose::from_isometry(&current_tip(world)));
             world.physics.bodies[world.tip].set_next_kinematic_position(tip);
             world.step();
             if let Some(c) = contact
@@ -376,7 +356,7 @@ fn descend_carrying(world: &mut World, goal: &Isometry3<f64>, start: u64) -> Mot
 
 /// Keeps the arm still for `steps` physics steps.
 fn hold(world: &mut World, steps: u64) {
-    let tip = Pose::from_isometry(&current_tip(world)).rapier();
+    let tip = pose_to_rapier(&Pose::from_isometry(&current_tip(world)));
     for _ in 0..steps {
         world.physics.bodies[world.tip].set_next_kinematic_position(tip);
         world.step();

@@ -1,13 +1,13 @@
-//! leap's simulator: a UR5 with a suction gripper over a tabletop (rapier3d), scenes
-//! rebuilt from pose dictionaries, a scripted pick-and-place expert, a state
-//! classifier and CPU rendering of RGB-D cameras and top-down heightmaps.
-//! No Zenoh, no Parquet, no tch: the worker and the evaluation both build on it.
+//! leap's simulator: a UR5 with a suction gripper over a tabletop (rapier3d),
+//! worlds rebuilt from pose dictionaries, a scripted pick-and-place expert and
+//! CPU rendering of RGB-D cameras and top-down heightmaps. What a scene *is*
+//! (assets, poses, the scene model, the classifier) lives in `leap-scene`,
+//! re-exported here. No Zenoh, no Parquet, no tch: the worker and the evaluation
+//! both build on it.
 
-pub mod assets;
-pub mod classify;
+pub use leap_scene::{assets, classify, kinematics, model, pose};
+
 pub mod expert;
-pub mod kinematics;
-pub mod pose;
 pub mod render;
 pub mod runner;
-pub mod scene;
+pub mod world;

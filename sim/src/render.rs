@@ -8,11 +8,10 @@
 
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 
-use crate::assets::{Part, Rgb, Shape};
-use crate::expert::world_from_base;
-use crate::kinematics::Joints;
-use crate::pose::PoseDict;
-use crate::scene::SceneModel;
+use leap_scene::assets::{Part, Rgb, Shape};
+use leap_scene::kinematics::{Joints, world_from_base};
+use leap_scene::model::SceneModel;
+use leap_scene::pose::PoseDict;
 
 /// Triangles in world coordinates with one colour each.
 #[derive(Clone, Debug, Default)]

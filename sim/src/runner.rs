@@ -6,9 +6,12 @@ use leap_common::job::JobFile;
 use leap_common::smsl::{self, Smsl};
 use thiserror::Error;
 
+use leap_scene::assets::AssetSource;
+use leap_scene::model::{SceneError, SceneModel, check_capacity};
+use leap_scene::pose::PoseDict;
+
 use crate::expert::{self, Outcome};
-use crate::pose::PoseDict;
-use crate::scene::{SceneError, SceneModel, World};
+use crate::world::World;
 
 /// Why a simulator could not be set up.
 #[derive(Debug, Error)]
@@ -37,30 +40,18 @@ pub struct Simulator {
 }
 
 impl Simulator {
-    /// Compiles, plans and resolves the scene of a job file.
+    /// Compiles, plans and resolves the scene of a job file, assets read
+    /// relative to it.
     pub fn new(job: &JobFile) -> Result<Simulator, SimError> {
+        Simulator::with_assets(job, &AssetSource::of_job(job))
+    }
+
+    /// Like [`Simulator::new`], with the assets from `assets`.
+    pub fn with_assets(job: &JobFile, assets: &AssetSource) -> Result<Simulator, SimError> {
         let task = job.compile()?;
         let machine = smsl::plan(&task)?;
-        let model = SceneModel::new(job, &task)?;
-        // A set needs a slot for every entity some state puts there.
-        for (p, position) in model.positions.iter().enumerate() {
-            let most = machine
-                .states
-                .iter()
-                .map(|s| s.placement[p].len())
-                .max()
-                .unwrap_or(0);
-            if !position.stacked && position.slots.len() < most {
-                let name = &task.positions[p].named.name;
-                return Err(SimError::Job(job.error_at_key(
-                    &format!("scene.positions.{name}.slots"),
-                    format!(
-                        "position `{name}` has {} slots, but some states put {most} entities there; give it at least {most}",
-                        position.slots.len()
-                    ),
-                )));
-            }
-        }
+        let model = SceneModel::with_assets(job, &task, assets)?;
+        check_capacity(job, &model, &machine)?;
         let index = |name: &str| {
             task.entities
                 .iter()

@@ -60,7 +60,8 @@ pub fn refused(out: &Output) -> String {
     stderr
 }
 
-/// Every file under `dir` (relative path -> bytes), without the build lock.
+/// Every file under `dir` (relative path -> bytes), without the build's own
+/// bookkeeping in `.leap/` (the journal's order follows completion order).
 pub fn files(dir: &Path) -> BTreeMap<String, Vec<u8>> {
     let mut out = BTreeMap::new();
     let mut stack = vec![dir.to_path_buf()];
@@ -70,8 +71,10 @@ pub fn files(dir: &Path) -> BTreeMap<String, Vec<u8>> {
             let path = entry.path();
             let kind = entry.file_type().expect("type");
             if kind.is_dir() {
-                stack.push(path);
-            } else if kind.is_file() && !path.ends_with(".leap/lock") {
+                if !path.ends_with(".leap") {
+                    stack.push(path);
+                }
+            } else if kind.is_file() {
                 let rel = path
                     .strip_prefix(dir)
                     .expect("inside")
@@ -104,3 +107,124 @@ pub const RIVER_SMALL: &[&str] = &[
     "--set",
     "dataset.transitions_per_shard=40",
 ];
+
+/// A free TCP port on loopback (each test its own).
+pub fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .map(|a| a.port())
+        .expect("a free port")
+}
+
+/// A child process whose stderr lines are collected as they come, so a test can
+/// wait for a line instead of sleeping.
+pub struct Watched {
+    pid: i32,
+    lines: std::sync::Arc<(std::sync::Mutex<Vec<String>>, std::sync::Condvar)>,
+    exit: std::sync::mpsc::Receiver<(std::process::ExitStatus, String)>,
+    status: Option<(std::process::ExitStatus, String)>,
+}
+
+impl Watched {
+    /// Starts `cmd` with stdout and stderr piped.
+    pub fn spawn(cmd: &mut Command) -> Watched {
+        use std::io::{BufRead, Read};
+        let mut child = cmd
+            .stdin(std::process::Stdio::null())
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .expect("the program starts");
+        let pid = child.id() as i32;
+        let lines =
+            std::sync::Arc::new((std::sync::Mutex::new(Vec::new()), std::sync::Condvar::new()));
+        let stderr = child.stderr.take().expect("piped");
+        let sink = lines.clone();
+        let reader = std::thread::Builder::new()
+            .name(format!("stderr-{pid}"))
+            .spawn(move || {
+                for line in std::io::BufReader::new(stderr).lines() {
+                    let Ok(line) = line else { break };
+                    let (list, ready) = &*sink;
+                    list.lock().expect("lines").push(line);
+                    ready.notify_all();
+                }
+            })
+            .expect("a thread");
+        let mut stdout = child.stdout.take().expect("piped");
+        let (tx, exit) = std::sync::mpsc::channel();
+        std::thread::Builder::new()
+            .name(format!("wait-{pid}"))
+            .spawn(move || {
+                let mut out = String::new();
+                let _ = stdout.read_to_string(&mut out);
+                let status = child.wait().expect("reaped");
+                let _ = reader.join();
+                let _ = tx.send((status, out));
+            })
+            .expect("a thread");
+        Watched {
+            pid,
+            lines,
+            exit,
+            status: None,
+        }
+    }
+
+    /// The process id.
+    pub fn pid(&self) -> i32 {
+        self.pid
+    }
+
+    /// Waits until a stderr line contains `pattern`; the line. Fails past `limit`.
+    pub fn wait_for(&self, pattern: &str, limit: std::time::Duration) -> String {
+        let deadline = std::time::Instant::now() + limit;
+        let (list, ready) = &*self.lines;
+        let mut lines = list.lock().expect("lines");
+        loop {
+            if let Some(l) = lines.iter().find(|l| l.contains(pattern)) {
+                return l.clone();
+            }
+            let now = std::time::Instant::now();
+            assert!(
+                now < deadline,
+                "no line with {pattern:?} within {limit:?}; stderr so far:\n{}",
+                lines.join("\n")
+            );
+            lines = ready.wait_timeout(lines, deadline - now).expect("lines").0;
+        }
+    }
+
+    /// Every stderr line so far.
+    pub fn stderr(&self) -> String {
+        self.lines.0.lock().expect("lines").join("\n")
+    }
+
+    /// Sends `signal` to the process.
+    pub fn signal(&self, signal: nix::sys::signal::Signal) {
+        let _ = nix::sys::signal::kill(nix::unistd::Pid::from_raw(self.pid), signal);
+    }
+
+    /// Waits for the exit (killing the process past `limit`): status and stdout.
+    pub fn finish(&mut self, limit: std::time::Duration) -> (std::process::ExitStatus, String) {
+        if self.status.is_none() {
+            let got = match self.exit.recv_timeout(limit) {
+                Ok(s) => s,
+                Err(_) => {
+                    self.signal(nix::sys::signal::Signal::SIGKILL);
+                    panic!("the process ran past {limit:?}; stderr:\n{}", self.stderr());
+                }
+            };
+            self.status = Some(got);
+        }
+        self.status.clone().expect("finished")
+    }
+}
+
+impl Drop for Watched {
+    fn drop(&mut self) {
+        if self.status.is_none() && self.exit.try_recv().is_err() {
+            self.signal(nix::sys::signal::Signal::SIGKILL);
+        }
+    }
+}

@@ -6,13 +6,48 @@ use clap::{Args, Parser, Subcommand};
 
 use crate::commands;
 
-/// leap's worker: simulates transitions of a job file's state machine.
+/// leap's worker: runs a coordinator's build jobs (`--connect`), or simulates
+/// single transitions of a job file (subcommands).
 #[derive(Debug, Parser)]
-#[command(name = "worker", version, about)]
+#[command(
+    name = "worker",
+    version,
+    about,
+    args_conflicts_with_subcommands = true
+)]
 pub struct Cli {
-    /// What to do.
+    /// Serve builds of a coordinator.
+    #[command(flatten)]
+    pub serve: ServeArgs,
+    /// Or do one thing.
     #[command(subcommand)]
-    pub command: Command,
+    pub command: Option<Command>,
+}
+
+/// `worker --connect ENDPOINT`: a long-lived worker.
+#[derive(Debug, Args)]
+pub struct ServeArgs {
+    /// The coordinator's (or a zenohd router's) endpoint, e.g. tcp/10.0.0.5:7447.
+    #[arg(long, value_name = "ENDPOINT")]
+    pub connect: Option<String>,
+    /// Jobs to run at once (default: one per core).
+    #[arg(long)]
+    pub slots: Option<usize>,
+    /// Name in the coordinator's logs (default: HOST-PID).
+    #[arg(long)]
+    pub name: Option<String>,
+    /// Serve only this build id (as the coordinator logs it).
+    #[arg(long, value_name = "ID")]
+    pub build: Option<String>,
+    /// Seconds to look for a coordinator before giving up.
+    #[arg(long, default_value_t = 60)]
+    pub connect_timeout: u64,
+    /// After a build finishes, wait for the next one instead of exiting.
+    #[arg(long)]
+    pub stay: bool,
+    /// Exit when process PID (the coordinator that started this worker) exits.
+    #[arg(long, value_name = "PID", hide = true)]
+    pub exit_with_parent: Option<i32>,
 }
 
 /// The subcommands.
@@ -86,7 +121,10 @@ pub struct AssetsArgs {
 
 /// Runs a parsed command line.
 pub fn run(cli: Cli) -> anyhow::Result<()> {
-    match cli.command {
+    let Some(command) = cli.command else {
+        return serve(&cli.serve);
+    };
+    match command {
         Command::RunOne(args) => commands::run_one::run(&args),
         Command::Render(args) => commands::render::run(&args),
         Command::Assets(args) => {
@@ -98,6 +136,37 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             Ok(())
         }
     }
+}
+
+fn serve(args: &ServeArgs) -> anyhow::Result<()> {
+    let Some(connect) = &args.connect else {
+        anyhow::bail!(
+            "give --connect ENDPOINT to serve a coordinator's builds, or a subcommand (run-one, render, assets); see worker --help"
+        );
+    };
+    if let Some(parent) = args.exit_with_parent {
+        crate::serve::exit_with_parent(parent)?;
+    }
+    let slots = args
+        .slots
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    if slots == 0 {
+        anyhow::bail!("--slots 0 would run nothing; give 1 or more");
+    }
+    let host = std::fs::read_to_string("/proc/sys/kernel/hostname")
+        .map(|h| h.trim().to_string())
+        .unwrap_or_else(|_| "worker".into());
+    crate::serve::run(&crate::serve::ServeOptions {
+        connect: connect.clone(),
+        slots,
+        name: args
+            .name
+            .clone()
+            .unwrap_or_else(|| format!("{host}-{}", std::process::id())),
+        build: args.build.clone(),
+        connect_timeout: std::time::Duration::from_secs(args.connect_timeout),
+        stay: args.stay,
+    })
 }
 
 #[cfg(test)]
@@ -117,7 +186,7 @@ mod tests {
             "--json",
         ])
         .expect("parses");
-        let Command::RunOne(args) = cli.command else {
+        let Some(Command::RunOne(args)) = cli.command else {
             panic!("not run-one")
         };
         assert_eq!((args.transition, args.seed, args.json), (3, 7, true));
@@ -139,9 +208,33 @@ mod tests {
             "x",
         ])
         .expect("parses");
-        let Command::Render(args) = cli.command else {
+        let Some(Command::Render(args)) = cli.command else {
             panic!("not render")
         };
         assert_eq!((args.state, args.seed), (Some(4), 0));
+    }
+
+    #[test]
+    fn serve_flags_parse_and_exclude_subcommands() {
+        let cli = Cli::try_parse_from([
+            "worker",
+            "--connect",
+            "tcp/10.0.0.5:7447",
+            "--slots",
+            "4",
+            "--name",
+            "gpu-7",
+        ])
+        .expect("parses");
+        assert!(cli.command.is_none());
+        assert_eq!(cli.serve.connect.as_deref(), Some("tcp/10.0.0.5:7447"));
+        assert_eq!(
+            (cli.serve.slots, cli.serve.name.as_deref()),
+            (Some(4), Some("gpu-7"))
+        );
+        assert!(
+            Cli::try_parse_from(["worker", "--connect", "tcp/x:1", "assets", "--out", "a"])
+                .is_err()
+        );
     }
 }

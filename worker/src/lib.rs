@@ -1,6 +1,7 @@
-//! The worker: executes transition jobs through the simulator (`leap-sim`) and
-//! reports what happened. Today it runs single transitions and renders scenes for
-//! people to look at; the job loop over Zenoh and the Parquet writer come next.
+//! The worker: runs a coordinator's build jobs through the simulator
+//! (`leap-sim`) over the protocol (`leap-protocol`, [`serve`]), each job into its
+//! output bytes and report ([`run_job`]); and, for people, single transitions
+//! and scene renders (`run-one`, `render`).
 
 /// `println!` that returns an `io::Result` instead of panicking when stdout is
 /// closed early (`coordinator inspect DIR | head`).
@@ -15,3 +16,4 @@ macro_rules! say {
 pub mod cli;
 pub mod commands;
 pub mod run_job;
+pub mod serve;

@@ -1,42 +1,24 @@
-//! Runs one build job through the simulator and writes its output: a state
-//! configuration file (stage 1) or a Parquet shard (stage 2). The returned
-//! [`JobReport`] is what the coordinator records; it is also the message a remote
-//! worker will send back.
+//! Runs one build job through the simulator into its output bytes: a state
+//! configuration file (stage 1) or a Parquet shard (stage 2). Nothing is written
+//! here: the worker sends the [`JobOutput`] (bytes and report) to the
+//! coordinator, which checks and commits it. Inputs (a seed's stage-1 file) come
+//! from the caller, fetched from the coordinator.
 
 use std::collections::BTreeMap;
-use std::path::Path;
 
 use anyhow::Context;
 use leap_common::ids::{StateId, TransitionId};
 use leap_common::job::{DatasetMode, DatasetSpec};
-use leap_common::jobs::{Job, JobId, JobKind};
+pub use leap_common::jobs::state_config_path;
+use leap_common::jobs::{Job, JobKind};
 use leap_dataset::manifest::{Artifact, Failure};
 use leap_dataset::schema::{ACTION_LEN, CameraImages, DemoRow};
 use leap_dataset::shard::{ShardInfo, ShardWriter, sha256_hex};
-use leap_dataset::stats::Moments;
+pub use leap_protocol::messages::{JobOutput, JobReport};
 use leap_sim::pose::PoseDict;
 use leap_sim::render;
 use leap_sim::runner::Simulator;
 use serde::{Deserialize, Serialize};
-
-/// What a finished job produced.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct JobReport {
-    /// The job.
-    pub job: JobId,
-    /// A shard (stage 2).
-    pub shard: Option<ShardInfo>,
-    /// A state configuration file (stage 1).
-    pub state_config: Option<Artifact>,
-    /// Demos that failed verification.
-    pub failures: Vec<Failure>,
-    /// Per-feature moments of the shard's demos.
-    pub stats: BTreeMap<String, Moments>,
-    /// Demos per operation name.
-    pub demos_per_operation: BTreeMap<String, u64>,
-    /// (episode index, goal) of every demo, in row order.
-    pub episodes: Vec<(i64, String)>,
-}
 
 /// How a state's configuration came about.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -69,27 +51,23 @@ pub struct StateConfigs {
     pub states: Vec<StateConfig>,
 }
 
-/// Where stage 1 of `seed` stores its state dictionary.
-pub fn state_config_path(seed: u64) -> String {
-    format!("states/seed-{seed:06}.json")
-}
-
 /// Everything a job reads besides itself.
 pub struct JobContext<'a> {
     /// The task's simulator.
     pub sim: &'a Simulator,
     /// The `[dataset]` table.
     pub spec: &'a DatasetSpec,
-    /// The dataset folder.
-    pub dir: &'a Path,
     /// Goal strings in task-index order.
     pub tasks: &'a [String],
     /// Called after each demo (progress).
     pub on_demo: &'a (dyn Fn() + Sync),
 }
 
-/// Runs a job and writes its output atomically.
-pub fn run_job(ctx: &JobContext<'_>, job: &Job) -> anyhow::Result<JobReport> {
+/// A job's input files by path (inside the dataset folder).
+pub type Inputs<'a> = &'a dyn Fn(&str) -> anyhow::Result<std::sync::Arc<Vec<u8>>>;
+
+/// Runs a job into its output bytes and report.
+pub fn run_job(ctx: &JobContext<'_>, job: &Job, inputs: Inputs<'_>) -> anyhow::Result<JobOutput> {
     match job.kind {
         JobKind::StateConfigs { seed } => state_configs(ctx, job, seed),
         JobKind::Demos {
@@ -98,24 +76,21 @@ pub fn run_job(ctx: &JobContext<'_>, job: &Job) -> anyhow::Result<JobReport> {
             count,
             first_episode,
             ..
-        } => demos(ctx, job, seed, first, count, first_episode),
+        } => demos(ctx, job, inputs, seed, first, count, first_episode),
+        // The protocol's own test job: no work, no output.
+        JobKind::Noop { .. } => Ok(JobOutput {
+            report: empty_report(job),
+            bytes: Vec::new(),
+        }),
     }
 }
 
 fn empty_report(job: &Job) -> JobReport {
-    JobReport {
-        job: job.id.clone(),
-        shard: None,
-        state_config: None,
-        failures: Vec::new(),
-        stats: BTreeMap::new(),
-        demos_per_operation: BTreeMap::new(),
-        episodes: Vec::new(),
-    }
+    JobReport::empty(&job.id)
 }
 
 /// Stage 1: walk every coverage path from one random initial scene.
-fn state_configs(ctx: &JobContext<'_>, job: &Job, seed: u64) -> anyhow::Result<JobReport> {
+fn state_configs(ctx: &JobContext<'_>, job: &Job, seed: u64) -> anyhow::Result<JobOutput> {
     let sim = ctx.sim;
     let machine = &sim.machine;
     let layout = sim.model.random_layout(seed)?;
@@ -169,15 +144,12 @@ fn state_configs(ctx: &JobContext<'_>, job: &Job, seed: u64) -> anyhow::Result<J
             .collect(),
     };
     let bytes = serde_json::to_vec(&file)?;
-    let path = ctx.dir.join(&job.output);
-    leap_dataset::atomic::write(&path, &bytes)
-        .with_context(|| format!("cannot write {}", path.display()))?;
     let mut report = empty_report(job);
     report.state_config = Some(Artifact {
         path: job.output.clone(),
         sha256: sha256_hex(&bytes),
     });
-    Ok(report)
+    Ok(JobOutput { report, bytes })
 }
 
 fn pose7(p: &leap_sim::pose::Pose) -> [f32; 7] {
@@ -190,23 +162,21 @@ fn pose7(p: &leap_sim::pose::Pose) -> [f32; 7] {
 fn demos(
     ctx: &JobContext<'_>,
     job: &Job,
+    inputs: Inputs<'_>,
     seed: u64,
     first: u32,
     count: u32,
     first_episode: u64,
-) -> anyhow::Result<JobReport> {
+) -> anyhow::Result<JobOutput> {
     let sim = ctx.sim;
     let random = ctx.spec.mode == DatasetMode::RandomPlacement;
     let configs: Option<StateConfigs> = if random {
         None
     } else {
-        let path = ctx.dir.join(state_config_path(seed));
-        let bytes = std::fs::read(&path)
-            .with_context(|| format!("cannot read the stage-1 output {}", path.display()))?;
-        Some(
-            serde_json::from_slice(&bytes)
-                .with_context(|| format!("{} is corrupt", path.display()))?,
-        )
+        let path = state_config_path(seed);
+        let bytes =
+            inputs(&path).with_context(|| format!("cannot read the stage-1 output {path}"))?;
+        Some(serde_json::from_slice(&bytes).with_context(|| format!("{path} is corrupt"))?)
     };
     let mut report = empty_report(job);
     let mut rows = Vec::with_capacity(count as usize);
@@ -326,6 +296,12 @@ fn demos(
         });
         (ctx.on_demo)();
     }
-    report.shard = Some(ShardWriter::new(ctx.spec.cameras).write(ctx.dir, &job.output, &rows)?);
-    Ok(report)
+    let bytes = ShardWriter::new(ctx.spec.cameras).encode(&rows)?;
+    report.shard = Some(ShardInfo {
+        path: job.output.clone(),
+        rows: rows.len() as u64,
+        bytes: bytes.len() as u64,
+        sha256: sha256_hex(&bytes),
+    });
+    Ok(JobOutput { report, bytes })
 }

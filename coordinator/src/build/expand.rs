@@ -4,10 +4,10 @@
 //! depend on how many workers run the jobs.
 
 use leap_common::job::{DatasetMode, DatasetSpec, JobFile};
+use leap_common::jobs::state_config_path;
 use leap_common::jobs::{Job, JobKind};
 use leap_common::smsl::Smsl;
 use leap_dataset::lerobot::data_path;
-use leap_worker::run_job::state_config_path;
 
 /// Most jobs one build tracks: each costs a few hundred bytes in memory and a
 /// report file in the folder.

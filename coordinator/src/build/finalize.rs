@@ -14,15 +14,9 @@ use leap_dataset::manifest::{Artifact, Counts, MANIFEST_VERSION, Manifest};
 use leap_dataset::schema::image_columns;
 use leap_dataset::shard::sha256_hex;
 use leap_dataset::stats::Moments;
-use leap_worker::run_job::JobReport;
+use leap_protocol::messages::JobReport;
 
-/// Goal strings in task-index order: every transition's goal, sorted, unique.
-pub fn tasks(smsl: &Smsl) -> Vec<String> {
-    let mut goals: Vec<String> = smsl.transitions.iter().map(|t| t.goal.clone()).collect();
-    goals.sort();
-    goals.dedup();
-    goals
-}
+pub use leap_dataset::lerobot::tasks;
 
 /// Writes `meta/*` and `manifest.json` (last) for a build whose jobs are all done.
 pub fn finalize(

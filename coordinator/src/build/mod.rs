@@ -1,10 +1,14 @@
-//! Dataset builds: the plan expanded into jobs ([`expand`]), run by an
-//! [`executor::Executor`], recorded in the job table ([`table`]) and finished into
-//! LeRobot metadata and the manifest ([`finalize`]), in a folder claimed by one
-//! build of one job file ([`folder`]).
+//! Dataset builds: the plan expanded into jobs ([`expand`]), served over Zenoh to
+//! worker processes ([`server`], deciding who runs what in [`dispatch`], with
+//! [`local_workers`] for the embedded default), recorded in the job journal
+//! ([`journal`]) and finished into LeRobot metadata and the manifest
+//! ([`finalize`]), in a folder claimed by one build of one job file ([`folder`]).
 
-pub mod executor;
+pub mod dispatch;
 pub mod expand;
 pub mod finalize;
 pub mod folder;
-pub mod table;
+pub mod journal;
+pub mod local_workers;
+pub mod progress;
+pub mod server;

@@ -190,7 +190,23 @@ fn contact_sheet(dir: &std::path::Path, m: &Manifest) -> anyhow::Result<Vec<u8>>
             goal,
         );
     }
-    Ok(leap_sim::render::png_rgb(w, h, &img))
+    png_rgb(w, h, &img)
+}
+
+/// An 8-bit RGB PNG of `rgb`.
+fn png_rgb(width: usize, height: usize, rgb: &[u8]) -> anyhow::Result<Vec<u8>> {
+    let mut out = Vec::new();
+    let mut encoder = png::Encoder::new(&mut out, width as u32, height as u32);
+    encoder.set_color(png::ColorType::Rgb);
+    encoder.set_depth(png::BitDepth::Eight);
+    let mut writer = encoder
+        .write_header()
+        .context("cannot encode the contact sheet")?;
+    writer
+        .write_image_data(rgb)
+        .context("cannot encode the contact sheet")?;
+    writer.finish().context("cannot encode the contact sheet")?;
+    Ok(out)
 }
 
 /// Writes `text` in black, wrapped at `width` characters, at most `lines` lines.

@@ -1,88 +1,45 @@
-//! `coordinator submit`: builds a dataset from a job file on local workers.
+//! `coordinator submit`: builds a dataset from a job file on worker processes.
 //!
 //! Everything that can refuse the job (the file, its scene and assets, the
 //! plan, the build's size) runs before the dataset folder is touched, so a
-//! refused job writes nothing.
+//! refused job writes nothing. The build then runs through the protocol: on
+//! local `worker` processes (the embedded default, on a loopback port), and on
+//! any worker that connects to `--listen` or through a `--connect`ed router.
 
-use std::collections::{BTreeMap, HashMap};
-use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicU64, Ordering};
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
-use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use leap_common::job::JobFile;
-use leap_common::jobs::{Job, JobKind};
+use leap_common::jobs::JobKind;
 use leap_dataset::manifest::Manifest;
 use leap_dataset::verify::{self, Depth};
-use leap_sim::runner::Simulator;
-use leap_worker::run_job::{JobContext, JobReport};
+use leap_protocol::keys;
+use leap_protocol::messages::Asset;
 use serde_json::json;
 
-use crate::build::executor::{Executor, LocalExecutor};
-use crate::build::table::JobTable;
+use crate::build::dispatch::Policy;
+use crate::build::journal::Journal;
+use crate::build::server::{self, BuildPlan, ServeOptions};
 use crate::build::{expand, finalize, folder};
-use crate::cli::SubmitArgs;
-
-/// Progress of one stage: a bar on a terminal, plain `progress:` lines otherwise.
-struct Progress {
-    bar: ProgressBar,
-    plain: bool,
-    stage: &'static str,
-    unit: &'static str,
-    total: u64,
-    done: AtomicU64,
-}
-
-impl Progress {
-    fn new(stage: &'static str, unit: &'static str, total: u64) -> Progress {
-        let plain = !std::io::stderr().is_terminal();
-        let bar = if plain {
-            ProgressBar::with_draw_target(Some(total), ProgressDrawTarget::hidden())
-        } else {
-            let bar = ProgressBar::new(total);
-            let template = format!(
-                "{stage} {{elapsed_precise}} [{{bar:40}}] {{pos}}/{{len}} {unit} ({{per_sec}}, eta {{eta}})"
-            );
-            if let Ok(style) = ProgressStyle::with_template(&template) {
-                bar.set_style(style.progress_chars("=> "));
-            }
-            bar
-        };
-        if plain && total > 0 {
-            eprintln!("progress: {stage} 0/{total} {unit}");
-        }
-        Progress {
-            bar,
-            plain,
-            stage,
-            unit,
-            total,
-            done: AtomicU64::new(0),
-        }
-    }
-
-    fn tick(&self) {
-        let n = self.done.fetch_add(1, Ordering::Relaxed) + 1;
-        self.bar.inc(1);
-        // Plain mode: a line per 10% of the stage.
-        if self.plain && self.total > 0 && (n * 10 / self.total) != ((n - 1) * 10 / self.total) {
-            eprintln!("progress: {} {n}/{} {}", self.stage, self.total, self.unit);
-        }
-    }
-}
+use crate::cli::{ClusterArgs, SubmitArgs};
 
 /// Builds (or resumes, or repairs) the dataset.
 pub fn run(args: &SubmitArgs) -> anyhow::Result<()> {
     let started = Instant::now();
+    let local_workers = local_workers(args)?;
     let job = JobFile::load(&args.job.job, &args.job.overrides)?;
-    let identity = job.identity()?;
-    let sim = Simulator::new(&job)?;
-    let smsl = &sim.machine;
-    expand::check_size(&job, smsl)?;
+    let assets = leap_common::identity::read_assets(&job)?;
+    let identity = leap_common::identity::Identity::of_assets(&job, &assets)?;
+    let task = job.compile()?;
+    let smsl = leap_common::smsl::plan(&task)
+        .with_context(|| format!("planning {}", args.job.job.display()))?;
+    // The scene is checked here, without physics: workers would refuse it later.
+    let model = leap_scene::model::SceneModel::new(&job, &task)?;
+    leap_scene::model::check_capacity(&job, &model, &smsl)?;
+    expand::check_size(&job, &smsl)?;
     let spec = &job.spec.dataset;
-    let jobs = expand::expand(&identity.jobs, smsl, spec);
+    let jobs = expand::expand(&identity.jobs, &smsl, spec);
     let out: PathBuf = args
         .out
         .clone()
@@ -90,22 +47,17 @@ pub fn run(args: &SubmitArgs) -> anyhow::Result<()> {
 
     let claim = folder::claim(&out, &job, &identity)?;
     folder::remove_stale_temporaries(&out, &claim)?;
-    let smsl_bytes = serde_json::to_vec(smsl)?;
+    let smsl_bytes = serde_json::to_vec(&smsl)?;
     let smsl_path = out.join("smsl.json");
     if std::fs::read(&smsl_path).ok().as_deref() != Some(smsl_bytes.as_slice()) {
         leap_dataset::atomic::write(&smsl_path, &smsl_bytes)
             .with_context(|| format!("cannot write {}", smsl_path.display()))?;
     }
 
-    let table = JobTable::new(&out);
-    let index_of: HashMap<_, _> = jobs
-        .iter()
-        .enumerate()
-        .map(|(i, j)| (j.id.clone(), i))
-        .collect();
+    let journal = Journal::open(&out)?;
     // A job counts as done only if its recorded output is still intact.
-    let mut reports: Vec<Option<JobReport>> = jobs.iter().map(|j| table.done(&out, j)).collect();
-    let pending: Vec<usize> = (0..jobs.len()).filter(|&i| reports[i].is_none()).collect();
+    let done: Vec<_> = jobs.iter().map(|j| journal.done(&out, j)).collect();
+    let pending = done.iter().filter(|d| d.is_none()).count();
     let existing = match Manifest::read(&out) {
         Ok(m) => m,
         Err(e @ leap_dataset::DatasetError::Corrupt { .. }) => {
@@ -115,8 +67,8 @@ pub fn run(args: &SubmitArgs) -> anyhow::Result<()> {
         Err(e) => return Err(e.into()),
     };
     // Complete means: nothing to run, and every file the manifest vouches for
-    // intact (the shards and state files were just checked by the job table).
-    let up_to_date = pending.is_empty()
+    // intact (the shards and state files were just checked by the journal).
+    let up_to_date = pending == 0
         && existing.as_ref().is_some_and(|m| {
             m.job_hash == identity.build && {
                 let problems = verify::verify(&out, m, Depth::Checksums);
@@ -127,25 +79,71 @@ pub fn run(args: &SubmitArgs) -> anyhow::Result<()> {
             }
         });
 
+    let mut jobs_run = 0;
+    let mut workers_seen = 0;
     let manifest = if up_to_date {
         existing.context("the manifest vanished")?
     } else {
-        run_pending(
-            args,
-            &sim,
-            &job,
-            &out,
-            &jobs,
-            &pending,
-            &index_of,
-            &table,
-            &mut reports,
-        )?;
-        let reports: Vec<JobReport> = reports
+        if pending > 0 && existing.is_some() {
+            // Readers trust the manifest: none while its files are being rebuilt.
+            std::fs::remove_file(out.join("manifest.json")).with_context(|| {
+                format!("cannot remove the stale {}/manifest.json", out.display())
+            })?;
+        }
+        let plan = BuildPlan {
+            build: keys::build_id(&identity.build),
+            job_name: args
+                .job
+                .job
+                .file_name()
+                .map_or_else(|| "job.toml".into(), |n| n.to_string_lossy().into_owned()),
+            job_text: job.text.clone(),
+            assets: assets
+                .into_iter()
+                .map(|(path, bytes)| Asset { path, bytes })
+                .collect(),
+            units: jobs
+                .iter()
+                .map(|j| match j.kind {
+                    JobKind::Demos { count, .. } => u64::from(count),
+                    JobKind::StateConfigs { .. } | JobKind::Noop { .. } => 0,
+                })
+                .collect(),
+            unit: "demos",
+            needs_cameras: spec.cameras,
+            jobs: jobs.clone(),
+            done,
+        };
+        let options = serve_options(&args.cluster, local_workers)?;
+        let served = server::serve(plan, &options, &out, journal)?;
+        jobs_run = served.jobs_run;
+        workers_seen = served.workers_seen;
+        if !served.failures.is_empty() {
+            let committed = served.reports.iter().filter(|r| r.is_some()).count();
+            let lines: Vec<String> = served
+                .failures
+                .iter()
+                .map(|(j, f)| {
+                    format!(
+                        "job {} ({}) after {} tries: {}",
+                        j.id, j.output, f.tries, f.error
+                    )
+                })
+                .collect();
+            bail!(
+                "{} of {} jobs failed:\n  {}\nthe other {committed} jobs are committed in {}; run the same submit again to retry the failed ones",
+                served.failures.len(),
+                jobs.len(),
+                lines.join("\n  "),
+                out.display()
+            );
+        }
+        let reports = served
+            .reports
             .into_iter()
             .map(|r| r.context("a job left no report"))
-            .collect::<anyhow::Result<_>>()?;
-        finalize::finalize(&out, &job, &identity.build, smsl, &jobs, &reports)?
+            .collect::<anyhow::Result<Vec<_>>>()?;
+        finalize::finalize(&out, &job, &identity.build, &smsl, &jobs, &reports)?
     };
     drop(claim);
 
@@ -166,6 +164,9 @@ pub fn run(args: &SubmitArgs) -> anyhow::Result<()> {
                 "out": out,
                 "up_to_date": up_to_date,
                 "too_many_failed": too_many_failed,
+                "jobs": jobs.len(),
+                "jobs_run": jobs_run,
+                "workers_seen": workers_seen,
             })
         )?;
     } else {
@@ -193,79 +194,65 @@ pub fn run(args: &SubmitArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Runs the jobs not yet done, stage 1 first: every demo job reads its seed's
-/// state configurations.
-#[allow(clippy::too_many_arguments)]
-fn run_pending(
-    args: &SubmitArgs,
-    sim: &Simulator,
-    job: &JobFile,
-    out: &Path,
-    jobs: &[Job],
-    pending: &[usize],
-    index_of: &HashMap<leap_common::jobs::JobId, usize>,
-    table: &JobTable,
-    reports: &mut [Option<JobReport>],
-) -> anyhow::Result<()> {
-    let spec = &job.spec.dataset;
-    let tasks = finalize::tasks(&sim.machine);
-    let executor = LocalExecutor {
-        workers: args.workers.unwrap_or_else(default_workers),
-    };
-    let (stage1, stage2): (Vec<Job>, Vec<Job>) = pending
-        .iter()
-        .map(|&i| jobs[i].clone())
-        .partition(|j| matches!(j.kind, JobKind::StateConfigs { .. }));
-    let demos: u64 = stage2
-        .iter()
-        .map(|j| match j.kind {
-            JobKind::Demos { count, .. } => u64::from(count),
-            JobKind::StateConfigs { .. } => 0,
-        })
-        .sum();
-    let stages = [
-        (
-            true,
-            stage1.as_slice(),
-            "stage 1/2: state configurations",
-            "seeds",
-            stage1.len() as u64,
+/// `--workers`, checked against the endpoints: zero local workers needs a way
+/// for others to join.
+fn local_workers(args: &SubmitArgs) -> anyhow::Result<usize> {
+    let open = !args.cluster.listen.is_empty() || !args.cluster.connect.is_empty();
+    match args.workers {
+        Some(0) if !open => bail!(
+            "--workers 0 starts no local worker, and without --listen or --connect no other worker can join: give 1 or more, or add --listen tcp/0.0.0.0:7447"
         ),
-        (false, stage2.as_slice(), "stage 2/2: demos", "demos", demos),
-    ];
-    for (is_stage1, batch, stage, unit, total) in stages {
-        if batch.is_empty() {
-            continue;
-        }
-        let progress = Progress::new(stage, unit, total);
-        let on_demo = || progress.tick();
-        let ctx = JobContext {
-            sim,
-            spec,
-            dir: out,
-            tasks: &tasks,
-            on_demo: &on_demo,
-        };
-        let mut record = |j: &Job, report: JobReport| -> anyhow::Result<()> {
-            table.record(j, &report)?;
-            if is_stage1 {
-                progress.tick();
-            }
-            let i = *index_of.get(&j.id).context("a report for an unknown job")?;
-            reports[i] = Some(report);
-            Ok(())
-        };
-        executor.run(&ctx, batch, &mut record)?;
-        progress.bar.finish_and_clear();
+        Some(n) => Ok(n),
+        None => Ok(std::thread::available_parallelism().map_or(1, |n| n.get())),
     }
-    Ok(())
+}
+
+/// The `worker` program local workers run: `LEAP_WORKER`, else beside this one.
+pub fn worker_program() -> anyhow::Result<PathBuf> {
+    if let Some(p) = std::env::var_os("LEAP_WORKER") {
+        return Ok(PathBuf::from(p));
+    }
+    let me = std::env::current_exe().context("cannot locate the coordinator program")?;
+    Ok(me.with_file_name("worker"))
+}
+
+/// Endpoints and policy from the flags; a free loopback port when none is given.
+pub fn serve_options(cluster: &ClusterArgs, local_workers: usize) -> anyhow::Result<ServeOptions> {
+    let mut listen = cluster.listen.clone();
+    if listen.is_empty() && cluster.connect.is_empty() {
+        listen.push(
+            leap_protocol::session::free_loopback_endpoint()
+                .context("cannot find a free loopback port")?,
+        );
+    }
+    if cluster.lease_ms < 100 {
+        bail!(
+            "--lease-ms {} is too short for a worker to renew; give 100 or more",
+            cluster.lease_ms
+        );
+    }
+    if cluster.max_attempts == 0 {
+        bail!("--max-attempts 0 would never run a job; give 1 or more");
+    }
+    Ok(ServeOptions {
+        listen,
+        connect: cluster.connect.clone(),
+        policy: Policy {
+            lease: Duration::from_millis(cluster.lease_ms),
+            max_attempts: cluster.max_attempts,
+            backoff: Duration::from_millis(200),
+        },
+        local_workers,
+        local_slots: 1,
+        worker_bin: worker_program()?,
+    })
 }
 
 /// Why the build is refused although written: how many failed and why, most
 /// common reasons first.
 fn failure_summary(m: &Manifest, limit: f64, out: &Path) -> String {
     let c = &m.counts;
-    let mut reasons: BTreeMap<&str, u64> = BTreeMap::new();
+    let mut reasons: std::collections::BTreeMap<&str, u64> = std::collections::BTreeMap::new();
     for f in &m.failures {
         *reasons.entry(f.reason.as_str()).or_default() += 1;
     }
@@ -285,8 +272,4 @@ fn failure_summary(m: &Manifest, limit: f64, out: &Path) -> String {
         top.join("; "),
         out.display()
     )
-}
-
-fn default_workers() -> usize {
-    std::thread::available_parallelism().map_or(1, |n| n.get())
 }

@@ -156,6 +156,31 @@ pub fn distance(a: &Joints, b: &Joints) -> f64 {
         .fold(0.0, f64::max)
 }
 
+// ---------------------------------------------------------------------------
+// Frames of the arm on the table (base at the origin, yawed by pi, as in Ravens)
+
+/// World pose of the arm base: at the origin, yawed by pi (as in Ravens).
+pub fn world_from_base() -> Isometry3<f64> {
+    crate::pose::at_yaw(Vector3::zeros(), PI)
+}
+
+/// A suction-tip pose pointing straight down at `position`, turned by `yaw`.
+pub fn tip_pose(position: Vector3<f64>, yaw: f64) -> Isometry3<f64> {
+    let down = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw)
+        * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), PI);
+    Isometry3::from_parts(Translation3::from(position), down)
+}
+
+/// The flange pose (in the base frame) that puts the tip at `tip` (world).
+pub fn base_from_tip(tip: &Isometry3<f64>) -> Isometry3<f64> {
+    world_from_base().inverse() * tip * Isometry3::translation(0.0, 0.0, -SUCTION_LENGTH_M)
+}
+
+/// World pose of the suction tip at joints `q`.
+pub fn world_tip(q: &Joints) -> Isometry3<f64> {
+    world_from_base() * forward(q) * Isometry3::translation(0.0, 0.0, SUCTION_LENGTH_M)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -183,6 +183,49 @@ pub enum AssetError {
     },
 }
 
+/// Where a scene's URDF files come from.
+#[derive(Clone, Debug)]
+pub enum AssetSource {
+    /// A folder on disk: the job file's `scene.assets`, relative to the job file.
+    Dir(std::path::PathBuf),
+    /// Files by their name inside the assets folder, e.g. as a coordinator sent them.
+    Memory(BTreeMap<String, Vec<u8>>),
+}
+
+impl AssetSource {
+    /// The assets folder a job file names.
+    pub fn of_job(job: &leap_common::job::JobFile) -> AssetSource {
+        let base = job.path.parent().unwrap_or(Path::new("."));
+        let folder = job
+            .spec
+            .scene
+            .as_ref()
+            .map_or("../assets", |s| s.assets.as_str());
+        AssetSource::Dir(base.join(folder))
+    }
+
+    /// Loads asset `name` (a path inside the assets folder).
+    pub fn load(&self, name: &str) -> Result<Asset, AssetError> {
+        match self {
+            AssetSource::Dir(dir) => load(&dir.join(name)),
+            AssetSource::Memory(files) => {
+                let bytes = files.get(name).ok_or_else(|| AssetError::Io {
+                    path: name.to_string(),
+                    reason: std::io::Error::new(
+                        std::io::ErrorKind::NotFound,
+                        "not among the assets the coordinator sent",
+                    ),
+                })?;
+                let text = std::str::from_utf8(bytes).map_err(|e| AssetError::Urdf {
+                    path: name.to_string(),
+                    reason: format!("not UTF-8 text: {e}"),
+                })?;
+                parse(text, name)
+            }
+        }
+    }
+}
+
 /// Reads a URDF file with urdf-rs.
 pub fn load(path: &Path) -> Result<Asset, AssetError> {
     let text = std::fs::read_to_string(path).map_err(|reason| AssetError::Io {

@@ -1,22 +1,19 @@
-//! Scenes: the job file's `[scene]` section resolved against the task and assets
-//! ([`SceneModel`]), pose dictionaries for symbolic states (random fixed objects,
-//! entities in their slots), and the rapier world rebuilt from a dictionary ([`World`]).
+//! The scene model: the job file's `[scene]` section resolved against the task and
+//! its assets ([`SceneModel`]), and pose dictionaries for symbolic states (random
+//! fixed objects, entities in their slots). No physics: the simulator (`leap-sim`)
+//! builds its rapier world from these; the coordinator checks a scene with them.
 //!
-//! Entity `i` of the task is always body `i` of the world, inserted in task order:
-//! the paper's persistent entity -> object-id dictionary, and what makes two
-//! rebuilds of one dictionary step bit-identically.
-
-use std::path::{Path, PathBuf};
+//! Entity `i` of the task is always entity `i` of the model and body `i` of a
+//! world: the paper's persistent entity -> object-id dictionary.
 
 use leap_common::job::{JobFile, SceneSpec, ToleranceSpec};
 use leap_common::task::{Layout, Task};
 use nalgebra::{Isometry3, Vector3};
 use rand_chacha::ChaCha8Rng;
 use rand_chacha::rand_core::{Rng, SeedableRng};
-use rapier3d::prelude::*;
 use thiserror::Error;
 
-use crate::assets::{self, Asset, Shape};
+use crate::assets::{self, Asset, AssetSource};
 use crate::kinematics::{self, Joints};
 use crate::pose::{Pose, PoseDict, at_yaw};
 
@@ -110,9 +107,47 @@ pub struct SceneModel {
 /// Distance within which an entity counts as being at a slot.
 pub const CAPTURE_M: f64 = 0.05;
 
+/// Refuses a scene whose sets have fewer slots than some state of `machine`
+/// puts there, at the job file's line of those slots.
+pub fn check_capacity(
+    job: &JobFile,
+    model: &SceneModel,
+    machine: &leap_common::smsl::Smsl,
+) -> Result<(), SceneError> {
+    for (p, position) in model.positions.iter().enumerate() {
+        let most = machine
+            .states
+            .iter()
+            .map(|s| s.placement[p].len())
+            .max()
+            .unwrap_or(0);
+        if !position.stacked && position.slots.len() < most {
+            let name = &model.task.positions[p].named.name;
+            return Err(SceneError::Job(job.error_at_key(
+                &format!("scene.positions.{name}.slots"),
+                format!(
+                    "position `{name}` has {} slots, but some states put {most} entities there; give it at least {most}",
+                    position.slots.len()
+                ),
+            )));
+        }
+    }
+    Ok(())
+}
+
 impl SceneModel {
     /// Resolves `[scene]` against the task; assets are read relative to the job file.
     pub fn new(job: &JobFile, task: &Task) -> Result<SceneModel, SceneError> {
+        SceneModel::with_assets(job, task, &AssetSource::of_job(job))
+    }
+
+    /// Resolves `[scene]` against the task with assets from `source` (a worker
+    /// holds the ones the coordinator sent, in memory).
+    pub fn with_assets(
+        job: &JobFile,
+        task: &Task,
+        source: &AssetSource,
+    ) -> Result<SceneModel, SceneError> {
         let path = job.path.display().to_string();
         let spec: &SceneSpec = job
             .spec
@@ -120,12 +155,9 @@ impl SceneModel {
             .as_ref()
             .ok_or_else(|| SceneError::NoScene(path.clone()))?;
         let invalid = |key: &str, message: String| SceneError::Job(job.error_at_key(key, message));
-        let base = job.path.parent().unwrap_or(Path::new("."));
-        let assets_dir: PathBuf = base.join(&spec.assets);
         // An asset error names the URDF; the job file's line names who asked for it.
-        let load = |file: &str, key: &str| {
-            assets::load(&assets_dir.join(file)).map_err(|e| invalid(key, e.to_string()))
-        };
+        let load =
+            |file: &str, key: &str| source.load(file).map_err(|e| invalid(key, e.to_string()));
         // A body the scene places must have something to collide with.
         let load_object = |file: &str, key: &str| {
             let asset = load(file, key)?;
@@ -337,10 +369,7 @@ impl SceneModel {
     ) -> Result<PoseDict, SceneError> {
         let mut dict = PoseDict::new();
         for (f, pose) in self.fixed.iter().zip(layout) {
-            dict.insert(
-                f.name.clone(),
-                Pose::from_rapier(&Pose::from_isometry(pose).rapier()),
-            );
+            dict.insert(f.name.clone(), Pose::from_isometry(pose).quantized());
         }
         for (p, stack) in stacks.iter().enumerate() {
             let mut z = 0.0;
@@ -362,10 +391,7 @@ impl SceneModel {
                 // A hair of clearance so stacked bodies start apart, not interpenetrating.
                 let pose = slot * Isometry3::translation(0.0, 0.0, z + 0.0005);
                 z += entity.height_m;
-                dict.insert(
-                    entity.name.clone(),
-                    Pose::from_rapier(&Pose::from_isometry(&pose).rapier()),
-                );
+                dict.insert(entity.name.clone(), Pose::from_isometry(&pose).quantized());
             }
         }
         Ok(dict)
@@ -389,10 +415,7 @@ impl SceneModel {
         };
         let mut dict = PoseDict::new();
         for (f, pose) in self.fixed.iter().zip(&layout) {
-            dict.insert(
-                f.name.clone(),
-                Pose::from_rapier(&Pose::from_isometry(pose).rapier()),
-            );
+            dict.insert(f.name.clone(), Pose::from_isometry(pose).quantized());
         }
         let mut taken: Vec<(Vector3<f64>, f64)> = self
             .fixed
@@ -417,10 +440,7 @@ impl SceneModel {
             let p = found.ok_or(SceneError::NoLayout(TRIES))?;
             taken.push((p, radius));
             let pose = at_yaw(p, uniform(-std::f64::consts::PI, std::f64::consts::PI));
-            dict.insert(
-                e.name.clone(),
-                Pose::from_rapier(&Pose::from_isometry(&pose).rapier()),
-            );
+            dict.insert(e.name.clone(), Pose::from_isometry(&pose).quantized());
         }
         Ok(dict)
     }
@@ -435,217 +455,8 @@ impl SceneModel {
             -std::f64::consts::FRAC_PI_2,
             0.0,
         ];
-        let tip = crate::expert::tip_pose(Vector3::new(0.2, 0.0, 0.45), 0.0);
-        kinematics::inverse_nearest(&crate::expert::base_from_tip(&tip), &reference)
+        let tip = kinematics::tip_pose(Vector3::new(0.2, 0.0, 0.45), 0.0);
+        kinematics::inverse_nearest(&kinematics::base_from_tip(&tip), &reference)
             .unwrap_or(reference)
-    }
-}
-
-/// Collision groups: entities collide with everything, the suction tip with entities only.
-const ENTITIES: Group = Group::GROUP_1;
-const STATIC: Group = Group::GROUP_2;
-const TIP: Group = Group::GROUP_3;
-
-/// Physics rate, as in the Ravens scripts.
-pub const HZ: f32 = 480.0;
-
-/// A live rapier world of one scene.
-pub struct World {
-    /// The rapier sets and pipelines.
-    pub physics: PhysicsWorld,
-    /// Body of entity `i`.
-    pub entity_bodies: Vec<RigidBodyHandle>,
-    /// Collider of entity `i`.
-    pub entity_colliders: Vec<ColliderHandle>,
-    /// The kinematic suction-tip body.
-    pub tip: RigidBodyHandle,
-    /// Its collider.
-    pub tip_collider: ColliderHandle,
-    /// Current arm joints.
-    pub joints: Joints,
-    /// Fixed objects' poses.
-    pub layout: Vec<Isometry3<f64>>,
-    /// Physics steps taken.
-    pub steps: u64,
-    /// The entity held by suction and its joint.
-    pub held: Option<(usize, ImpulseJointHandle)>,
-}
-
-fn to_rapier(iso: &Isometry3<f64>) -> rapier3d::math::Pose {
-    Pose::from_isometry(iso).rapier()
-}
-
-/// Rapier shapes of an asset's collision parts (cylinders turned from y to z).
-fn collider_parts(asset: &Asset) -> Vec<(rapier3d::math::Pose, SharedShape)> {
-    let z_from_y = Isometry3::from_parts(
-        nalgebra::Translation3::identity(),
-        nalgebra::UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::FRAC_PI_2),
-    );
-    asset
-        .body()
-        .collisions
-        .iter()
-        .map(|p| match p.shape {
-            Shape::Box(s) => (
-                to_rapier(&p.origin),
-                SharedShape::cuboid(s[0] as f32 / 2.0, s[1] as f32 / 2.0, s[2] as f32 / 2.0),
-            ),
-            Shape::Cylinder { radius, length } => (
-                to_rapier(&(p.origin * z_from_y)),
-                SharedShape::cylinder(length as f32 / 2.0, radius as f32),
-            ),
-            Shape::Sphere(r) => (to_rapier(&p.origin), SharedShape::ball(r as f32)),
-        })
-        .collect()
-}
-
-fn volume(asset: &Asset) -> f64 {
-    asset
-        .body()
-        .collisions
-        .iter()
-        .map(|p| match p.shape {
-            Shape::Box(s) => s[0] * s[1] * s[2],
-            Shape::Cylinder { radius, length } => std::f64::consts::PI * radius * radius * length,
-            Shape::Sphere(r) => 4.0 / 3.0 * std::f64::consts::PI * r * r * r,
-        })
-        .sum()
-}
-
-impl World {
-    /// Builds the world of a pose dictionary: ground, fixed objects, entities (in
-    /// task order), and the arm at `joints`.
-    pub fn build(model: &SceneModel, dict: &PoseDict, joints: Joints) -> World {
-        let mut physics = PhysicsWorld::new();
-        physics.gravity = rapier3d::math::Vector::new(0.0, 0.0, -9.81);
-        physics.integration_parameters.dt = 1.0 / HZ;
-        // Recycled contacts keep stale distances while the tip creeps down a
-        // millimetre a step; the suction test needs fresh ones.
-        physics.integration_parameters.contact_recycling = false;
-        let static_groups = InteractionGroups::new(STATIC, ENTITIES, InteractionTestMode::And);
-        let ground = physics.insert_body(RigidBodyBuilder::fixed());
-        physics.insert_collider(
-            ColliderBuilder::cuboid(2.0, 2.0, 0.05)
-                .translation(rapier3d::math::Vector::new(0.0, 0.0, -0.05))
-                .collision_groups(static_groups)
-                .friction(0.8),
-            Some(ground),
-        );
-        let layout = model.layout_of(dict);
-        for (f, pose) in model.fixed.iter().zip(&layout) {
-            let body = physics.insert_body(RigidBodyBuilder::fixed().pose(to_rapier(pose)));
-            physics.insert_collider(
-                ColliderBuilder::compound(collider_parts(&f.asset))
-                    .collision_groups(static_groups)
-                    .friction(0.8),
-                Some(body),
-            );
-        }
-        let mut entity_bodies = Vec::new();
-        let mut entity_colliders = Vec::new();
-        for e in &model.entities {
-            let pose = dict
-                .get(&e.name)
-                .map_or(Isometry3::identity(), Pose::isometry);
-            let body = physics.insert_body(
-                RigidBodyBuilder::dynamic()
-                    .pose(to_rapier(&pose))
-                    .linear_damping(0.5)
-                    .angular_damping(1.0)
-                    .ccd_enabled(false),
-            );
-            // Resting entities fall asleep after 50 ms instead of rapier's 2 s: the
-            // stacks a pick leaves behind then cost nothing while the arm works.
-            physics.bodies[body].activation_mut().time_until_sleep = 0.05;
-            let density = (e.asset.body().mass.max(0.01) / volume(&e.asset).max(1e-9)) as f32;
-            let collider = physics.insert_collider(
-                ColliderBuilder::compound(collider_parts(&e.asset))
-                    .density(density)
-                    .friction(0.8)
-                    .collision_groups(InteractionGroups::new(
-                        ENTITIES,
-                        ENTITIES | STATIC | TIP,
-                        InteractionTestMode::And,
-                    )),
-                Some(body),
-            );
-            entity_bodies.push(body);
-            entity_colliders.push(collider);
-        }
-        let tip_pose = crate::expert::world_tip(&joints);
-        let tip = physics
-            .insert_body(RigidBodyBuilder::kinematic_position_based().pose(to_rapier(&tip_pose)));
-        let tip_collider = physics.insert_collider(
-            ColliderBuilder::cylinder(0.002, 0.004)
-                .rotation(rapier3d::math::Vector::new(
-                    std::f32::consts::FRAC_PI_2,
-                    0.0,
-                    0.0,
-                ))
-                .translation(rapier3d::math::Vector::new(0.0, 0.0, -0.002))
-                .collision_groups(InteractionGroups::new(
-                    TIP,
-                    ENTITIES,
-                    InteractionTestMode::And,
-                )),
-            Some(tip),
-        );
-        World {
-            physics,
-            entity_bodies,
-            entity_colliders,
-            tip,
-            tip_collider,
-            joints,
-            layout,
-            steps: 0,
-            held: None,
-        }
-    }
-
-    /// Advances physics by one step.
-    pub fn step(&mut self) {
-        self.physics.step();
-        self.steps += 1;
-    }
-
-    /// World pose of entity `i`.
-    pub fn entity_pose(&self, i: usize) -> Isometry3<f64> {
-        Pose::from_rapier(self.physics.bodies[self.entity_bodies[i]].position()).isometry()
-    }
-
-    /// The current pose dictionary (fixed objects and entities).
-    pub fn poses(&self, model: &SceneModel) -> PoseDict {
-        let mut dict = PoseDict::new();
-        for (f, pose) in model.fixed.iter().zip(&self.layout) {
-            dict.insert(f.name.clone(), Pose::from_rapier(&to_rapier(pose)));
-        }
-        for (e, &body) in model.entities.iter().zip(&self.entity_bodies) {
-            dict.insert(
-                e.name.clone(),
-                Pose::from_rapier(self.physics.bodies[body].position()),
-            );
-        }
-        dict
-    }
-
-    /// Whether every entity rests (slower than 5 mm/s, or asleep).
-    pub fn at_rest(&self) -> bool {
-        self.entity_bodies.iter().all(|&h| {
-            let b = &self.physics.bodies[h];
-            b.is_sleeping() || (b.linvel().length() < 5e-3 && b.angvel().length() < 5e-2)
-        })
-    }
-
-    /// Steps until everything rests (at least `min` steps, at most `budget`); returns steps taken.
-    pub fn settle(&mut self, min: u64, budget: u64) -> u64 {
-        let start = self.steps;
-        while self.steps - start < budget {
-            self.step();
-            if self.steps - start >= min && self.at_rest() {
-                break;
-            }
-        }
-        self.steps - start
     }
 }

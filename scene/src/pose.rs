@@ -4,7 +4,6 @@
 use std::collections::BTreeMap;
 
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion, Vector3};
-use rapier3d::math::Pose as RapierPose;
 use serde::{Deserialize, Serialize};
 
 /// A rigid pose: position (metres) and unit quaternion `[x, y, z, w]`.
@@ -38,32 +37,13 @@ impl Pose {
         )
     }
 
-    /// From the simulator's f32 pose.
-    pub fn from_rapier(p: &RapierPose) -> Pose {
-        let t = p.translation;
-        let r = p.rotation;
+    /// The pose as the simulator stores it: every component rounded to f32 and
+    /// widened back, so a dictionary rebuilds bit-identical bodies.
+    pub fn quantized(&self) -> Pose {
         Pose {
-            position: [f64::from(t.x), f64::from(t.y), f64::from(t.z)],
-            quaternion: [
-                f64::from(r.x),
-                f64::from(r.y),
-                f64::from(r.z),
-                f64::from(r.w),
-            ],
+            position: self.position.map(|v| f64::from(v as f32)),
+            quaternion: self.quaternion.map(|v| f64::from(v as f32)),
         }
-    }
-
-    /// As the simulator's f32 pose (exact for poses read from it).
-    pub fn rapier(&self) -> RapierPose {
-        let [x, y, z, w] = self.quaternion.map(|v| v as f32);
-        RapierPose::from_parts(
-            rapier3d::math::Vector::new(
-                self.position[0] as f32,
-                self.position[1] as f32,
-                self.position[2] as f32,
-            ),
-            rapier3d::math::Rotation::from_xyzw(x, y, z, w),
-        )
     }
 
     /// Rotation about the world z axis, radians.
@@ -90,11 +70,10 @@ mod tests {
     use super::*;
 
     #[test]
-    fn rapier_round_trip_is_exact() {
+    fn quantizing_is_idempotent() {
         let p = Pose::from_isometry(&at_yaw(Vector3::new(0.4, -0.1, 0.02), 0.7));
-        let once = Pose::from_rapier(&p.rapier());
-        let twice = Pose::from_rapier(&once.rapier());
-        assert_eq!(once, twice);
+        let once = p.quantized();
+        assert_eq!(once, once.quantized());
         assert!((once.yaw() - 0.7).abs() < 1e-6);
     }
 }

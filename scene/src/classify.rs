@@ -2,8 +2,8 @@
 //! at the position whose slot is nearest (within [`CAPTURE_M`]); a stack is ordered
 //! by height.
 
+use crate::model::{CAPTURE_M, SceneModel};
 use crate::pose::PoseDict;
-use crate::scene::{CAPTURE_M, SceneModel};
 
 /// The position whose slot is nearest to `at` in x/y, if within [`CAPTURE_M`].
 fn nearest_position(

@@ -1,0 +1,90 @@
+//! `coordinator bench-dispatch`: the protocol's throughput, measured end to end.
+//! No-op jobs go through the real server, real worker processes and the real
+//! journal (synced per batch); the rate counts from the first job handed out to
+//! the last one committed.
+
+use anyhow::Context;
+use leap_common::jobs::{Job, JobKind};
+use serde_json::json;
+
+use crate::build::journal::Journal;
+use crate::build::server::{self, BuildPlan};
+use crate::cli::{BenchDispatchArgs, ClusterArgs};
+
+/// A job file without a scene: its workers can run no-op jobs only.
+const BENCH_JOB: &str = r#"[task]
+name = "dispatch-bench"
+
+[[entities]]
+name = "token"
+
+[[positions]]
+name = "a"
+kind = "set"
+
+[[positions]]
+name = "b"
+kind = "set"
+
+[initial]
+a = ["token"]
+
+[[operations]]
+name = "move_{entity}_to_{to}"
+goal = "move the {entity} to {to}"
+"#;
+
+/// Runs the benchmark and prints the rate.
+pub fn run(args: &BenchDispatchArgs) -> anyhow::Result<()> {
+    let dir = tempfile::tempdir().context("cannot make a temporary folder")?;
+    std::fs::create_dir_all(dir.path().join(".leap")).context("cannot make .leap")?;
+    let journal = Journal::open(dir.path())?;
+    let jobs: Vec<Job> = (0..args.jobs)
+        .map(|index| {
+            Job::new(
+                "dispatch-bench",
+                JobKind::Noop { index },
+                Vec::new(),
+                String::new(),
+            )
+        })
+        .collect();
+    let n = jobs.len();
+    let plan = BuildPlan {
+        build: format!("bench{:011x}", std::process::id()),
+        job_name: "dispatch-bench.toml".into(),
+        job_text: BENCH_JOB.into(),
+        assets: Vec::new(),
+        units: vec![1; n],
+        unit: "jobs",
+        needs_cameras: false,
+        done: vec![None; n],
+        jobs,
+    };
+    let cluster = ClusterArgs {
+        listen: Vec::new(),
+        connect: Vec::new(),
+        lease_ms: 30_000,
+        max_attempts: 3,
+    };
+    let mut options = crate::commands::submit::serve_options(&cluster, args.workers)?;
+    options.local_slots = args.slots;
+    let served = server::serve(plan, &options, dir.path(), journal)?;
+    let seconds = served.busy.as_secs_f64();
+    let rate = served.jobs_run as f64 / seconds.max(1e-9);
+    if args.json {
+        crate::say!(
+            "{}",
+            json!({"jobs": served.jobs_run, "workers": args.workers, "slots": args.slots,
+                   "seconds": seconds, "jobs_per_second": rate})
+        )?;
+    } else {
+        crate::say!(
+            "dispatch: {} no-op jobs through {} worker processes ({} slots each) in {seconds:.3} s: {rate:.0} jobs/s",
+            served.jobs_run,
+            args.workers,
+            args.slots
+        )?;
+    }
+    Ok(())
+}

@@ -1,0 +1,237 @@
+//! Every message of the protocol. Requests are Zenoh queries; each has one reply.
+//!
+//! | request (key)            | reply                  | purpose |
+//! |--------------------------|------------------------|---------|
+//! | [`Hello`] (`hello`)      | [`HelloReply`]         | a worker introduces itself and receives the job file and assets |
+//! | [`Claim`] (`claim`)      | [`ClaimReply`]         | up to `max` jobs, held as a long poll until some are ready |
+//! | [`Done`] (`done`)        | [`DoneReply`]          | finished jobs: outputs and reports, or errors |
+//! | [`Renew`] (`renew`)      | [`RenewReply`]         | extend the leases of the jobs a worker holds |
+//! | [`Release`] (`release`)  | [`RenewReply`]         | hand jobs back unstarted (a worker stopping) |
+//! | [`Fetch`] (`input`)      | [`FetchReply`]         | a job's input file (a seed's stage-1 state configurations) |
+
+use std::collections::BTreeMap;
+
+use leap_common::jobs::{Job, JobId};
+use leap_dataset::manifest::{Artifact, Failure};
+use leap_dataset::shard::ShardInfo;
+use leap_dataset::stats::Moments;
+use serde::{Deserialize, Serialize};
+
+/// What a finished job produced, besides its output bytes: what the coordinator
+/// records in its job table and merges into the manifest.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct JobReport {
+    /// The job.
+    pub job: JobId,
+    /// A shard (stage 2).
+    pub shard: Option<ShardInfo>,
+    /// A state configuration file (stage 1).
+    pub state_config: Option<Artifact>,
+    /// Demos that failed verification.
+    pub failures: Vec<Failure>,
+    /// Per-feature moments of the shard's demos.
+    pub stats: BTreeMap<String, Moments>,
+    /// Demos per operation name.
+    pub demos_per_operation: BTreeMap<String, u64>,
+    /// (episode index, goal) of every demo, in row order.
+    pub episodes: Vec<(i64, String)>,
+}
+
+impl JobReport {
+    /// An empty report of `job` (a no-op job's, or one being filled).
+    pub fn empty(job: &JobId) -> JobReport {
+        JobReport {
+            job: job.clone(),
+            shard: None,
+            state_config: None,
+            failures: Vec::new(),
+            stats: BTreeMap::new(),
+            demos_per_operation: BTreeMap::new(),
+            episodes: Vec::new(),
+        }
+    }
+
+    /// The SHA-256 and size the output must have, if the job has an output file.
+    pub fn expected_output(&self) -> Option<(&str, Option<u64>)> {
+        match (&self.shard, &self.state_config) {
+            (Some(s), _) => Some((&s.sha256, Some(s.bytes))),
+            (None, Some(a)) => Some((&a.sha256, None)),
+            (None, None) => None,
+        }
+    }
+}
+
+/// A job's report with its output file's bytes.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct JobOutput {
+    /// The report.
+    pub report: JobReport,
+    /// The bytes of the output file (`Job::output`); empty for a no-op job.
+    #[serde(with = "serde_bytes")]
+    pub bytes: Vec<u8>,
+}
+
+/// What a worker can run.
+pub mod capability {
+    /// Stage-1 walks and stage-2 demos without camera views.
+    pub const SIM: &str = "sim";
+    /// Also the three RGB-D camera views.
+    pub const CAMERAS: &str = "sim+cameras";
+}
+
+/// A worker introduces itself (key `leap/hello`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Hello {
+    /// leap's version on the worker.
+    pub leap_version: String,
+    /// The name it was given (`--name`, default `host-pid`).
+    pub name: String,
+    /// Its host name.
+    pub host: String,
+    /// Its process id.
+    pub pid: u32,
+    /// Jobs it runs at once.
+    pub slots: u32,
+    /// What it can run ([`capability`]).
+    pub capabilities: Vec<String>,
+    /// The only build it will serve (`worker --build`), if pinned.
+    pub build: Option<String>,
+}
+
+/// The coordinator's answer to a [`Hello`].
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub enum HelloReply {
+    /// Serve this build.
+    Welcome(Welcome),
+    /// Not this worker; why.
+    Refused(String),
+}
+
+/// Everything a worker needs to run a build's jobs: no shared filesystem.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Welcome {
+    /// The build's id ([`crate::keys::build_id`] of its identity).
+    pub build: String,
+    /// The id this worker goes by in this coordinator's run.
+    pub worker: u64,
+    /// The job file's name, for messages (e.g. `river.toml`).
+    pub job_name: String,
+    /// The effective job file text (after `--set` overrides).
+    pub job_text: String,
+    /// Every asset the scene names: path inside the assets folder -> bytes.
+    pub assets: Vec<Asset>,
+    /// How long a claimed job is held without a renewal, milliseconds.
+    pub lease_ms: u64,
+}
+
+/// An asset file.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Asset {
+    /// Path inside the assets folder.
+    pub path: String,
+    /// Its bytes.
+    #[serde(with = "serde_bytes")]
+    pub bytes: Vec<u8>,
+}
+
+/// Ask for up to `max` jobs (key `leap/build/<id>/claim`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Claim {
+    /// The worker's id from its [`Welcome`].
+    pub worker: u64,
+    /// Free slots.
+    pub max: u32,
+    /// How long the coordinator may hold the query when nothing is ready, ms.
+    pub wait_ms: u64,
+}
+
+/// A job handed to a worker, under a lease.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Assignment {
+    /// This attempt's id: results quote it; one that is no longer current is dropped.
+    pub attempt: u64,
+    /// 1 for the first attempt of the job, 2 for its first retry, ...
+    pub try_number: u32,
+    /// The job.
+    pub job: Job,
+    /// Its input files: (path, SHA-256), fetched with [`Fetch`] and cached.
+    pub inputs: Vec<(String, String)>,
+}
+
+/// The answer to a [`Claim`].
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub enum ClaimReply {
+    /// Run these.
+    Jobs(Vec<Assignment>),
+    /// Nothing ready within the wait; ask again.
+    Nothing,
+    /// The build is over: every job is done or failed.
+    Finished,
+    /// The coordinator does not know this worker (it restarted): say hello again.
+    Unknown,
+}
+
+/// One finished attempt.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct JobResult {
+    /// The attempt from the [`Assignment`].
+    pub attempt: u64,
+    /// Its output, or why it failed.
+    pub outcome: Result<JobOutput, String>,
+}
+
+/// Finished jobs (key `leap/build/<id>/done`), batched.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Done {
+    /// The worker.
+    pub worker: u64,
+    /// Results, in completion order.
+    pub results: Vec<JobResult>,
+}
+
+/// The answer to a [`Done`].
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct DoneReply {
+    /// Attempts taken for commit.
+    pub accepted: Vec<u64>,
+    /// Attempts dropped, with the reason (late: the lease expired; a duplicate).
+    pub dropped: Vec<(u64, String)>,
+}
+
+/// Extend the leases of held attempts (key `leap/build/<id>/renew`), or hand
+/// them back unstarted (key `leap/build/<id>/release`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Renew {
+    /// The worker.
+    pub worker: u64,
+    /// The attempts it holds.
+    pub attempts: Vec<u64>,
+}
+
+/// The answer to a [`Renew`] or a release.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RenewReply {
+    /// Attempts the worker no longer holds (expired and handed to another); their
+    /// results will be dropped.
+    pub lost: Vec<u64>,
+    /// Whether the coordinator knows the worker at all.
+    pub known: bool,
+}
+
+/// Ask for a job's input file (key `leap/build/<id>/input`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Fetch {
+    /// The worker.
+    pub worker: u64,
+    /// Path inside the dataset folder.
+    pub path: String,
+}
+
+/// The answer to a [`Fetch`].
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub enum FetchReply {
+    /// The file's bytes.
+    Bytes(#[serde(with = "serde_bytes")] Vec<u8>),
+    /// Not available; why.
+    Missing(String),
+}

@@ -1,0 +1,127 @@
+//! Opening a Zenoh session the way leap needs it: multicast scouting off (it
+//! cross-talks between parallel builds and fails in CI), explicit endpoints,
+//! quick reconnects so workers find a restarted coordinator within a second.
+
+use thiserror::Error;
+
+/// Why a session could not be opened.
+#[derive(Debug, Error)]
+pub enum SessionError {
+    /// An endpoint that Zenoh does not parse.
+    #[error("`{endpoint}` is not a Zenoh endpoint ({reason}); write it as tcp/HOST:PORT")]
+    Endpoint {
+        /// As given.
+        endpoint: String,
+        /// Zenoh's reason.
+        reason: String,
+    },
+    /// Zenoh refused to open (a port in use, nothing listening).
+    #[error("{0}")]
+    Open(String),
+}
+
+/// How this process joins the network.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Role {
+    /// A peer that listens (and may also connect to a `zenohd` router).
+    Coordinator,
+    /// A client of one coordinator or router.
+    Worker,
+}
+
+fn json_list(items: &[String]) -> String {
+    serde_json::to_string(items).unwrap_or_else(|_| "[]".into())
+}
+
+/// The Zenoh configuration for `role` with these endpoints.
+pub fn config(
+    role: Role,
+    listen: &[String],
+    connect: &[String],
+) -> Result<zenoh::Config, SessionError> {
+    for endpoint in listen.iter().chain(connect) {
+        check_endpoint(endpoint)?;
+    }
+    let mut c = zenoh::Config::default();
+    let set = |c: &mut zenoh::Config, key: &str, value: &str| {
+        c.insert_json5(key, value)
+            .map_err(|e| SessionError::Open(format!("zenoh config {key}: {e}")))
+    };
+    let mode = match role {
+        Role::Coordinator => "\"peer\"",
+        Role::Worker => "\"client\"",
+    };
+    set(&mut c, "mode", mode)?;
+    set(&mut c, "scouting/multicast/enabled", "false")?;
+    set(&mut c, "listen/endpoints", &json_list(listen))?;
+    set(&mut c, "connect/endpoints", &json_list(connect))?;
+    if role == Role::Coordinator && !connect.is_empty() {
+        // A router that cannot be reached is an error within 10 s, not a silent wait.
+        set(&mut c, "connect/timeout_ms", "10000")?;
+        set(&mut c, "connect/exit_on_failure", "true")?;
+    }
+    // Reconnect soon after a coordinator restarts; callers bound the first connect.
+    set(
+        &mut c,
+        "connect/retry",
+        "{ period_init_ms: 100, period_max_ms: 1000, period_increase_factor: 2 }",
+    )?;
+    Ok(c)
+}
+
+/// Zenoh parses endpoints leniently and fails only when it dials them; catch
+/// a bad port or a missing host at once.
+fn check_endpoint(endpoint: &str) -> Result<(), SessionError> {
+    let bad = |reason: String| SessionError::Endpoint {
+        endpoint: endpoint.to_string(),
+        reason,
+    };
+    endpoint
+        .parse::<zenoh::config::EndPoint>()
+        .map_err(|e| bad(e.to_string()))?;
+    let address = endpoint.split(['?', '#']).next().unwrap_or(endpoint);
+    if let Some(hostport) = address.strip_prefix("tcp/") {
+        let (host, port) = hostport
+            .rsplit_once(':')
+            .ok_or_else(|| bad("no port".into()))?;
+        if host.is_empty() {
+            return Err(bad("no host".into()));
+        }
+        port.parse::<u16>()
+            .map_err(|_| bad(format!("`{port}` is not a port number")))?;
+    }
+    Ok(())
+}
+
+/// Opens a session with [`config`].
+pub async fn open(
+    role: Role,
+    listen: &[String],
+    connect: &[String],
+) -> Result<zenoh::Session, SessionError> {
+    let c = config(role, listen, connect)?;
+    zenoh::open(c)
+        .await
+        .map_err(|e| SessionError::Open(e.to_string()))
+}
+
+/// A free TCP port on 127.0.0.1, for the embedded default's loopback endpoint.
+pub fn free_loopback_endpoint() -> std::io::Result<String> {
+    let listener = std::net::TcpListener::bind("127.0.0.1:0")?;
+    Ok(format!("tcp/127.0.0.1:{}", listener.local_addr()?.port()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn endpoints_are_checked_before_dialling() {
+        assert!(check_endpoint("tcp/127.0.0.1:7447").is_ok());
+        assert!(check_endpoint("tcp/[::1]:7447").is_ok());
+        assert!(check_endpoint("tcp/router.example:7447").is_ok());
+        for bad in ["tcp/host:port", "tcp/:7447", "tcp/host", "nonsense"] {
+            assert!(check_endpoint(bad).is_err(), "{bad}");
+        }
+    }
+}

@@ -1,0 +1,269 @@
+//! The rapier world of one scene, rebuilt from a pose dictionary.
+//!
+//! Bodies are inserted in a fixed order (ground, fixed objects, entities in task
+//! order, the suction tip), so two rebuilds of one dictionary step bit-identically.
+
+use leap_scene::assets::{Asset, Shape};
+use leap_scene::kinematics::{self, Joints};
+use leap_scene::model::SceneModel;
+use leap_scene::pose::{Pose, PoseDict};
+use nalgebra::{Isometry3, Vector3};
+use rapier3d::prelude::*;
+
+/// Collision groups: entities collide with everything, the suction tip with entities only.
+const ENTITIES: Group = Group::GROUP_1;
+const STATIC: Group = Group::GROUP_2;
+const TIP: Group = Group::GROUP_3;
+
+/// Physics rate, as in the Ravens scripts.
+pub const HZ: f32 = 480.0;
+
+/// A live rapier world of one scene.
+pub struct World {
+    /// The rapier sets and pipelines.
+    pub physics: PhysicsWorld,
+    /// Body of entity `i`.
+    pub entity_bodies: Vec<RigidBodyHandle>,
+    /// Collider of entity `i`.
+    pub entity_colliders: Vec<ColliderHandle>,
+    /// The kinematic suction-tip body.
+    pub tip: RigidBodyHandle,
+    /// Its collider.
+    pub tip_collider: ColliderHandle,
+    /// Current arm joints.
+    pub joints: Joints,
+    /// Fixed objects' poses.
+    pub layout: Vec<Isometry3<f64>>,
+    /// Physics steps taken.
+    pub steps: u64,
+    /// The entity held by suction and its joint.
+    pub held: Option<(usize, ImpulseJointHandle)>,
+}
+
+/// As the simulator's f32 pose (exact for poses read from it).
+pub fn to_rapier(iso: &Isometry3<f64>) -> rapier3d::math::Pose {
+    pose_to_rapier(&Pose::from_isometry(iso))
+}
+
+/// A dictionary pose as rapier's f32 pose.
+pub fn pose_to_rapier(p: &Pose) -> rapier3d::math::Pose {
+    let [x, y, z, w] = p.quaternion.map(|v| v as f32);
+    rapier3d::math::Pose::from_parts(
+        rapier3d::math::Vector::new(
+            p.position[0] as f32,
+            p.position[1] as f32,
+            p.position[2] as f32,
+        ),
+        rapier3d::math::Rotation::from_xyzw(x, y, z, w),
+    )
+}
+
+/// Rapier's f32 pose widened to a dictionary pose.
+pub fn from_rapier(p: &rapier3d::math::Pose) -> Pose {
+    let t = p.translation;
+    let r = p.rotation;
+    Pose {
+        position: [f64::from(t.x), f64::from(t.y), f64::from(t.z)],
+        quaternion: [
+            f64::from(r.x),
+            f64::from(r.y),
+            f64::from(r.z),
+            f64::from(r.w),
+        ],
+    }
+}
+
+/// Rapier shapes of an asset's collision parts (cylinders turned from y to z).
+fn collider_parts(asset: &Asset) -> Vec<(rapier3d::math::Pose, SharedShape)> {
+    let z_from_y = Isometry3::from_parts(
+        nalgebra::Translation3::identity(),
+        nalgebra::UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::FRAC_PI_2),
+    );
+    asset
+        .body()
+        .collisions
+        .iter()
+        .map(|p| match p.shape {
+            Shape::Box(s) => (
+                to_rapier(&p.origin),
+                SharedShape::cuboid(s[0] as f32 / 2.0, s[1] as f32 / 2.0, s[2] as f32 / 2.0),
+            ),
+            Shape::Cylinder { radius, length } => (
+                to_rapier(&(p.origin * z_from_y)),
+                SharedShape::cylinder(length as f32 / 2.0, radius as f32),
+            ),
+            Shape::Sphere(r) => (to_rapier(&p.origin), SharedShape::ball(r as f32)),
+        })
+        .collect()
+}
+
+fn volume(asset: &Asset) -> f64 {
+    asset
+        .body()
+        .collisions
+        .iter()
+        .map(|p| match p.shape {
+            Shape::Box(s) => s[0] * s[1] * s[2],
+            Shape::Cylinder { radius, length } => std::f64::consts::PI * radius * radius * length,
+            Shape::Sphere(r) => 4.0 / 3.0 * std::f64::consts::PI * r * r * r,
+        })
+        .sum()
+}
+
+impl World {
+    /// Builds the world of a pose dictionary: ground, fixed objects, entities (in
+    /// task order), and the arm at `joints`.
+    pub fn build(model: &SceneModel, dict: &PoseDict, joints: Joints) -> World {
+        let mut physics = PhysicsWorld::new();
+        physics.gravity = rapier3d::math::Vector::new(0.0, 0.0, -9.81);
+        physics.integration_parameters.dt = 1.0 / HZ;
+        // Recycled contacts keep stale distances while the tip creeps down a
+        // millimetre a step; the suction test needs fresh ones.
+        physics.integration_parameters.contact_recycling = false;
+        let static_groups = InteractionGroups::new(STATIC, ENTITIES, InteractionTestMode::And);
+        let ground = physics.insert_body(RigidBodyBuilder::fixed());
+        physics.insert_collider(
+            ColliderBuilder::cuboid(2.0, 2.0, 0.05)
+                .translation(rapier3d::math::Vector::new(0.0, 0.0, -0.05))
+                .collision_groups(static_groups)
+                .friction(0.8),
+            Some(ground),
+        );
+        let layout = model.layout_of(dict);
+        for (f, pose) in model.fixed.iter().zip(&layout) {
+            let body = physics.insert_body(RigidBodyBuilder::fixed().pose(to_rapier(pose)));
+            physics.insert_collider(
+                ColliderBuilder::compound(collider_parts(&f.asset))
+                    .collision_groups(static_groups)
+                    .friction(0.8),
+                Some(body),
+            );
+        }
+        let mut entity_bodies = Vec::new();
+        let mut entity_colliders = Vec::new();
+        for e in &model.entities {
+            let pose = dict
+                .get(&e.name)
+                .map_or(Isometry3::identity(), Pose::isometry);
+            let body = physics.insert_body(
+                RigidBodyBuilder::dynamic()
+                    .pose(to_rapier(&pose))
+                    .linear_damping(0.5)
+                    .angular_damping(1.0)
+                    .ccd_enabled(false),
+            );
+            // Resting entities fall asleep after 50 ms instead of rapier's 2 s: the
+            // stacks a pick leaves behind then cost nothing while the arm works.
+            physics.bodies[body].activation_mut().time_until_sleep = 0.05;
+            let density = (e.asset.body().mass.max(0.01) / volume(&e.asset).max(1e-9)) as f32;
+            let collider = physics.insert_collider(
+                ColliderBuilder::compound(collider_parts(&e.asset))
+                    .density(density)
+                    .friction(0.8)
+                    .collision_groups(InteractionGroups::new(
+                        ENTITIES,
+                        ENTITIES | STATIC | TIP,
+                        InteractionTestMode::And,
+                    )),
+                Some(body),
+            );
+            entity_bodies.push(body);
+            entity_colliders.push(collider);
+        }
+        let tip_pose = kinematics::world_tip(&joints);
+        let tip = physics
+            .insert_body(RigidBodyBuilder::kinematic_position_based().pose(to_rapier(&tip_pose)));
+        let tip_collider = physics.insert_collider(
+            ColliderBuilder::cylinder(0.002, 0.004)
+                .rotation(rapier3d::math::Vector::new(
+                    std::f32::consts::FRAC_PI_2,
+                    0.0,
+                    0.0,
+                ))
+                .translation(rapier3d::math::Vector::new(0.0, 0.0, -0.002))
+                .collision_groups(InteractionGroups::new(
+                    TIP,
+                    ENTITIES,
+                    InteractionTestMode::And,
+                )),
+            Some(tip),
+        );
+        World {
+            physics,
+            entity_bodies,
+            entity_colliders,
+            tip,
+            tip_collider,
+            joints,
+            layout,
+            steps: 0,
+            held: None,
+        }
+    }
+
+    /// Advances physics by one step.
+    pub fn step(&mut self) {
+        self.physics.step();
+        self.steps += 1;
+    }
+
+    /// World pose of entity `i`.
+    pub fn entity_pose(&self, i: usize) -> Isometry3<f64> {
+        from_rapier(self.physics.bodies[self.entity_bodies[i]].position()).isometry()
+    }
+
+    /// The current pose dictionary (fixed objects and entities).
+    pub fn poses(&self, model: &SceneModel) -> PoseDict {
+        let mut dict = PoseDict::new();
+        for (f, pose) in model.fixed.iter().zip(&self.layout) {
+            dict.insert(f.name.clone(), from_rapier(&to_rapier(pose)));
+        }
+        for (e, &body) in model.entities.iter().zip(&self.entity_bodies) {
+            dict.insert(
+                e.name.clone(),
+                from_rapier(self.physics.bodies[body].position()),
+            );
+        }
+        dict
+    }
+
+    /// Whether every entity rests (slower than 5 mm/s, or asleep).
+    pub fn at_rest(&self) -> bool {
+        self.entity_bodies.iter().all(|&h| {
+            let b = &self.physics.bodies[h];
+            b.is_sleeping() || (b.linvel().length() < 5e-3 && b.angvel().length() < 5e-2)
+        })
+    }
+
+    /// Steps until everything rests (at least `min` steps, at most `budget`); returns steps taken.
+    pub fn settle(&mut self, min: u64, budget: u64) -> u64 {
+        let start = self.steps;
+        while self.steps - start < budget {
+            self.step();
+            if self.steps - start >= min && self.at_rest() {
+                break;
+            }
+        }
+        self.steps - start
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use leap_scene::pose::at_yaw;
+
+    #[test]
+    fn rapier_round_trip_is_exact_and_matches_quantized() {
+        let p = Pose::from_isometry(&at_yaw(Vector3::new(0.4, -0.1, 0.02), 0.7));
+        let once = from_rapier(&pose_to_rapier(&p));
+        let twice = from_rapier(&pose_to_rapier(&once));
+        assert_eq!(once, twice);
+        assert_eq!(
+            once,
+            p.quantized(),
+            "the model quantizes exactly as rapier stores"
+        );
+        assert!((once.yaw() - 0.7).abs() < 1e-6);
+    }
+}

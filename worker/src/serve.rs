@@ -1,0 +1,591 @@
+//! `worker --connect ENDPOINT`: a long-lived worker process on any machine.
+//!
+//! It says hello, receives the job file and its assets (no shared filesystem),
+//! declares a liveliness token, then pulls jobs in batches sized to its free
+//! slots, runs each on a blocking thread through [`run_job`], and sends each
+//! result back, batched. Leases are renewed while jobs run. On SIGTERM (or
+//! SIGINT) it stops claiming, finishes what runs, reports it and exits; on a
+//! second one it hands back what it holds (the coordinator re-queues it without
+//! counting a try) and exits at once.
+
+use std::collections::{HashMap, HashSet};
+use std::path::Path;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, bail};
+use leap_common::job::JobFile;
+use leap_protocol::codec::{self, DecodeError};
+use leap_protocol::keys;
+use leap_protocol::messages::{
+    Assignment, Claim, ClaimReply, Done, DoneReply, Fetch, FetchReply, Hello, HelloReply,
+    JobResult, Renew, RenewReply, Welcome, capability,
+};
+use leap_protocol::session::{self, Role};
+use leap_sim::assets::AssetSource;
+use leap_sim::runner::Simulator;
+use tokio::sync::mpsc;
+
+use crate::run_job::{JobContext, run_job};
+
+/// How to serve.
+#[derive(Clone, Debug)]
+pub struct ServeOptions {
+    /// The coordinator's (or router's) endpoint.
+    pub connect: String,
+    /// Jobs at once.
+    pub slots: usize,
+    /// Name in the coordinator's logs.
+    pub name: String,
+    /// Serve only this build.
+    pub build: Option<String>,
+    /// How long to look for a coordinator before giving up.
+    pub connect_timeout: Duration,
+    /// After a build finishes, wait for the next one instead of exiting.
+    pub stay: bool,
+}
+
+/// How long a claim may wait at the coordinator for a job to become ready.
+const CLAIM_WAIT: Duration = Duration::from_millis(1000);
+/// A request's reply must come within this (a claim's wait comes on top).
+const REQUEST_TIMEOUT: Duration = Duration::from_secs(10);
+
+/// Makes this process exit when `parent` does (a local worker of a coordinator
+/// that was killed must not linger): the kernel sends SIGTERM on its death.
+pub fn exit_with_parent(parent: i32) -> anyhow::Result<()> {
+    nix::sys::prctl::set_pdeathsig(nix::sys::signal::Signal::SIGTERM)
+        .context("cannot ask to be stopped with the coordinator")?;
+    // The parent may have died before the request took effect.
+    if nix::unistd::getppid().as_raw() != parent {
+        bail!("the coordinator that started this worker (pid {parent}) is gone");
+    }
+    Ok(())
+}
+
+/// Runs the worker until its build is over, it is stopped, or it fails.
+pub fn run(options: &ServeOptions) -> anyhow::Result<()> {
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .context("cannot start the async runtime")?;
+    runtime.block_on(serve(options))
+}
+
+/// Why a build's work loop ended.
+enum Ended {
+    /// The coordinator said the build is over.
+    Finished,
+    /// SIGTERM/SIGINT.
+    Stopped,
+    /// The coordinator forgot this worker (it restarted): say hello again.
+    Forgotten,
+}
+
+async fn serve(options: &ServeOptions) -> anyhow::Result<()> {
+    let mut stop = stop_signal()?;
+    let session = connect(options).await?;
+    let result = async {
+        loop {
+            let welcome = tokio::select! {
+                w = hello(&session, options) => w?,
+                _ = stop.changed() => return Ok(()),
+            };
+            let span = tracing::info_span!("worker", name = %options.name, id = welcome.worker);
+            let _enter = span.enter();
+            tracing::info!(
+                "serving build {} ({}) with {} slots",
+                welcome.build,
+                welcome.job_name,
+                options.slots
+            );
+            match work(&session, options, welcome, &mut stop).await? {
+                Ended::Finished if options.stay => {
+                    tracing::info!("the build is finished; waiting for the next one")
+                }
+                Ended::Finished => {
+                    tracing::info!("the build is finished; exiting");
+                    return Ok(());
+                }
+                Ended::Stopped => return Ok(()),
+                Ended::Forgotten => tracing::warn!("the coordinator restarted; saying hello again"),
+            }
+        }
+    }
+    .await;
+    let _ = session.close().await;
+    result
+}
+
+/// Counts SIGTERM and SIGINT: 1 means drain, 2 means hand back and leave.
+fn stop_signal() -> anyhow::Result<tokio::sync::watch::Receiver<u32>> {
+    use tokio::signal::unix::{SignalKind, signal};
+    let (tx, rx) = tokio::sync::watch::channel(0u32);
+    let mut term = signal(SignalKind::terminate()).context("cannot watch SIGTERM")?;
+    let mut int = signal(SignalKind::interrupt()).context("cannot watch SIGINT")?;
+    tokio::spawn(async move {
+        loop {
+            tokio::select! {
+                _ = term.recv() => {}
+                _ = int.recv() => {}
+            }
+            let n = *tx.borrow() + 1;
+            if n == 1 {
+                tracing::info!(
+                    "stopping: finishing the jobs held (signal again to hand them back)"
+                );
+            }
+            if tx.send(n).is_err() {
+                return;
+            }
+        }
+    });
+    Ok(rx)
+}
+
+/// How long a stopping worker keeps trying to deliver its last results.
+const DELIVERY_GRACE: Duration = Duration::from_secs(15);
+
+/// Opens the session, retrying until the coordinator (or router) answers.
+async fn connect(options: &ServeOptions) -> anyhow::Result<zenoh::Session> {
+    let deadline = Instant::now() + options.connect_timeout;
+    loop {
+        match session::open(Role::Worker, &[], std::slice::from_ref(&options.connect)).await {
+            Ok(s) => return Ok(s),
+            Err(e @ session::SessionError::Endpoint { .. }) => return Err(e.into()),
+            Err(e) if Instant::now() >= deadline => bail!(
+                "no coordinator or router answers at {} within {:.0?} ({e}); start `coordinator submit --listen ...` there, or check the address",
+                options.connect,
+                options.connect_timeout
+            ),
+            Err(e) => {
+                tracing::debug!("{} not reachable yet: {e}", options.connect);
+                tokio::time::sleep(Duration::from_millis(250)).await;
+            }
+        }
+    }
+}
+
+fn host_name() -> String {
+    std::fs::read_to_string("/proc/sys/kernel/hostname")
+        .map(|h| h.trim().to_string())
+        .unwrap_or_else(|_| "unknown".into())
+}
+
+/// Says hello until a coordinator welcomes this worker, or refuses it.
+async fn hello(session: &zenoh::Session, options: &ServeOptions) -> anyhow::Result<Welcome> {
+    let message = Hello {
+        leap_version: leap_protocol::LEAP_VERSION.into(),
+        name: options.name.clone(),
+        host: host_name(),
+        pid: std::process::id(),
+        slots: options.slots as u32,
+        capabilities: vec![capability::SIM.into(), capability::CAMERAS.into()],
+        build: options.build.clone(),
+    };
+    let payload = codec::encode(&message);
+    let deadline = Instant::now() + options.connect_timeout;
+    let mut refusals = Vec::new();
+    loop {
+        // Right after connecting, routes may not exist yet: no reply means ask again.
+        let replies = session
+            .get(keys::HELLO)
+            .payload(payload.clone())
+            .timeout(Duration::from_secs(2))
+            .await
+            .map_err(|e| anyhow::anyhow!("cannot send hello: {e}"))?;
+        while let Ok(reply) = replies.recv_async().await {
+            let bytes = match reply.result() {
+                Ok(sample) => sample.payload().to_bytes().into_owned(),
+                Err(err) => err.payload().to_bytes().into_owned(),
+            };
+            match codec::decode::<HelloReply>(&bytes) {
+                Ok(HelloReply::Welcome(w)) => return Ok(w),
+                Ok(HelloReply::Refused(reason)) => refusals.push(reason),
+                Err(DecodeError::Version { theirs, ours }) => refusals.push(format!(
+                    "the coordinator speaks leap protocol {theirs}, this worker {ours}; run the same leap version on both"
+                )),
+                Err(DecodeError::Refused(reason)) => refusals.push(reason),
+                Err(e) => refusals.push(format!("an unreadable answer to hello: {e}")),
+            }
+        }
+        if !refusals.is_empty() {
+            bail!(
+                "refused by the coordinator at {}: {}",
+                options.connect,
+                refusals.join("; ")
+            );
+        }
+        if Instant::now() >= deadline {
+            bail!(
+                "connected to {}, but no coordinator answered hello within {:.0?}; is a build running there?",
+                options.connect,
+                options.connect_timeout
+            );
+        }
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+}
+
+/// One request/reply exchange; `None` when no reply came.
+async fn request<T: serde::de::DeserializeOwned>(
+    session: &zenoh::Session,
+    key: &str,
+    payload: Vec<u8>,
+    timeout: Duration,
+) -> anyhow::Result<Option<T>> {
+    let replies = session
+        .get(key)
+        .payload(payload)
+        .timeout(timeout)
+        .await
+        .map_err(|e| anyhow::anyhow!("cannot send to {key}: {e}"))?;
+    let Ok(reply) = replies.recv_async().await else {
+        return Ok(None);
+    };
+    let bytes = match reply.result() {
+        Ok(sample) => sample.payload().to_bytes().into_owned(),
+        Err(err) => err.payload().to_bytes().into_owned(),
+    };
+    codec::decode::<T>(&bytes)
+        .map(Some)
+        .with_context(|| format!("the coordinator's answer on {key}"))
+}
+
+/// Fault injection for the fault tests (documented in docs/protocol.md): a job
+/// whose output path contains `LEAP_FAULT_ABORT_JOB` kills this process; one
+/// that contains `LEAP_FAULT_CORRUPT_ONCE` sends a damaged output on its first try.
+struct Faults {
+    abort: Option<String>,
+    corrupt_once: Option<String>,
+}
+
+impl Faults {
+    fn from_env() -> Faults {
+        let var = |k: &str| std::env::var(k).ok().filter(|v| !v.is_empty());
+        Faults {
+            abort: var("LEAP_FAULT_ABORT_JOB"),
+            corrupt_once: var("LEAP_FAULT_CORRUPT_ONCE"),
+        }
+    }
+}
+
+/// The worker's side of one build.
+struct Build {
+    sim: Simulator,
+    spec: leap_common::job::DatasetSpec,
+    tasks: Vec<String>,
+    faults: Faults,
+}
+
+/// Fetched inputs by (path, SHA-256); a few seeds' stage-1 files at a time.
+type InputCache = Arc<Mutex<HashMap<(String, String), Arc<Vec<u8>>>>>;
+const CACHED_INPUTS: usize = 16;
+
+async fn work(
+    session: &zenoh::Session,
+    options: &ServeOptions,
+    welcome: Welcome,
+    stop: &mut tokio::sync::watch::Receiver<u32>,
+) -> anyhow::Result<Ended> {
+    let build_id = welcome.build.clone();
+    let me = welcome.worker;
+    let job = JobFile::parse(Path::new(&welcome.job_name), &welcome.job_text, &[])
+        .context("the job file the coordinator sent")?;
+    let assets = AssetSource::Memory(
+        welcome
+            .assets
+            .iter()
+            .map(|a| (a.path.clone(), a.bytes.clone()))
+            .collect(),
+    );
+    let build = tokio::task::spawn_blocking(move || -> anyhow::Result<Build> {
+        let sim = Simulator::with_assets(&job, &assets)?;
+        let tasks = leap_dataset::lerobot::tasks(&sim.machine);
+        Ok(Build {
+            spec: job.spec.dataset.clone(),
+            sim,
+            tasks,
+            faults: Faults::from_env(),
+        })
+    })
+    .await??;
+    let build = Arc::new(build);
+    let _token = session
+        .liveliness()
+        .declare_token(keys::worker_token(&build_id, me))
+        .await
+        .map_err(|e| anyhow::anyhow!("cannot declare the liveliness token: {e}"))?;
+    let lease = Duration::from_millis(welcome.lease_ms.max(300));
+    let mut renew_tick = tokio::time::interval(lease / 3);
+    renew_tick.tick().await;
+    let cache: InputCache = Arc::default();
+    let (done_tx, mut done_rx) = mpsc::unbounded_channel::<JobResult>();
+    let mut running: HashSet<u64> = HashSet::new();
+    let mut outbox: Vec<JobResult> = Vec::new();
+    let mut claim: Option<tokio::task::JoinHandle<anyhow::Result<Option<ClaimReply>>>> = None;
+    let (mut stopping, mut finished, mut forgotten) = (*stop.borrow() > 0, false, false);
+    let mut give_up_at: Option<Instant> = None;
+    loop {
+        // Ask for work while slots are free; one claim at a time, as a long poll.
+        let free = options.slots.saturating_sub(running.len());
+        if claim.is_none() && free > 0 && !stopping && !finished && !forgotten {
+            let message = codec::encode(&Claim {
+                worker: me,
+                max: free as u32,
+                wait_ms: CLAIM_WAIT.as_millis() as u64,
+            });
+            let (session, key) = (session.clone(), keys::build_key(&build_id, "claim"));
+            claim = Some(tokio::spawn(async move {
+                request::<ClaimReply>(&session, &key, message, CLAIM_WAIT + REQUEST_TIMEOUT).await
+            }));
+        }
+        if !outbox.is_empty() {
+            send_results(session, &build_id, me, &mut outbox).await;
+            if give_up_at.is_some_and(|t| Instant::now() > t) && !outbox.is_empty() {
+                tracing::warn!(
+                    "cannot deliver {} results; their jobs will run again elsewhere",
+                    outbox.len()
+                );
+                outbox.clear();
+            }
+        }
+        if running.is_empty() && outbox.is_empty() && claim.is_none() {
+            if stopping {
+                return Ok(Ended::Stopped);
+            }
+            if finished {
+                return Ok(Ended::Finished);
+            }
+            if forgotten {
+                return Ok(Ended::Forgotten);
+            }
+        }
+        tokio::select! {
+            reply = async {
+                match claim.as_mut() {
+                    Some(c) => c.await,
+                    None => std::future::pending().await,
+                }
+            }, if claim.is_some() => {
+                claim = None;
+                match reply.context("the claim task")? {
+                    Ok(Some(ClaimReply::Jobs(assignments))) => {
+                        for a in assignments {
+                            running.insert(a.attempt);
+                            start(session.clone(), build_id.clone(), me, a, build.clone(), cache.clone(), done_tx.clone());
+                        }
+                    }
+                    Ok(Some(ClaimReply::Nothing)) | Ok(None) => {}
+                    Ok(Some(ClaimReply::Finished)) => finished = true,
+                    Ok(Some(ClaimReply::Unknown)) => forgotten = true,
+                    Err(e) => {
+                        tracing::warn!("claim failed: {e:#}");
+                        tokio::time::sleep(Duration::from_millis(200)).await;
+                    }
+                }
+            }
+            Some(result) = done_rx.recv() => {
+                running.remove(&result.attempt);
+                outbox.push(result);
+                // Batch what else finished meanwhile into the same message.
+                while let Ok(more) = done_rx.try_recv() {
+                    running.remove(&more.attempt);
+                    outbox.push(more);
+                }
+            }
+            _ = renew_tick.tick(), if !running.is_empty() => {
+                let message = codec::encode(&Renew { worker: me, attempts: running.iter().copied().collect() });
+                match request::<RenewReply>(session, &keys::build_key(&build_id, "renew"), message, REQUEST_TIMEOUT).await {
+                    Ok(Some(r)) => {
+                        if !r.known {
+                            forgotten = true;
+                        }
+                        for lost in r.lost {
+                            tracing::warn!(attempt = lost, "lease lost: the job went to another worker; its result will be dropped");
+                        }
+                    }
+                    Ok(None) => tracing::warn!("no answer to a lease renewal"),
+                    Err(e) => tracing::warn!("lease renewal failed: {e:#}"),
+                }
+            }
+            Ok(()) = stop.changed() => {
+                stopping = true;
+                give_up_at.get_or_insert(Instant::now() + DELIVERY_GRACE);
+                if *stop.borrow() >= 2 {
+                    let attempts: Vec<u64> = running.iter().copied().collect();
+                    tracing::warn!("handing back {} jobs and leaving", attempts.len());
+                    let message = codec::encode(&Renew { worker: me, attempts });
+                    let key = keys::build_key(&build_id, "release");
+                    let _ = request::<RenewReply>(session, &key, message, REQUEST_TIMEOUT).await;
+                    return Ok(Ended::Stopped);
+                }
+            }
+        }
+    }
+}
+
+/// Sends finished results in one message; keeps them for a retry if no answer came.
+async fn send_results(session: &zenoh::Session, build: &str, me: u64, outbox: &mut Vec<JobResult>) {
+    let message = codec::encode(&Done {
+        worker: me,
+        results: std::mem::take(outbox),
+    });
+    match request::<DoneReply>(
+        session,
+        &keys::build_key(build, "done"),
+        message.clone(),
+        REQUEST_TIMEOUT,
+    )
+    .await
+    {
+        Ok(Some(reply)) => {
+            for (attempt, why) in reply.dropped {
+                tracing::warn!(attempt, "result dropped by the coordinator: {why}");
+            }
+        }
+        Ok(None) | Err(_) => {
+            tracing::warn!("no answer to a result; sending it again");
+            if let Ok(done) = codec::decode::<Done>(&message) {
+                *outbox = done.results;
+            }
+            tokio::time::sleep(Duration::from_millis(200)).await;
+        }
+    }
+}
+
+/// Fetches a job's inputs, then runs it on a blocking thread.
+fn start(
+    session: zenoh::Session,
+    build_id: String,
+    me: u64,
+    a: Assignment,
+    build: Arc<Build>,
+    cache: InputCache,
+    done: mpsc::UnboundedSender<JobResult>,
+) {
+    tokio::spawn(async move {
+        let attempt = a.attempt;
+        let span = tracing::info_span!("job", job = %a.job.id, output = %a.job.output, try_number = a.try_number);
+        span.in_scope(|| tracing::info!("running"));
+        let started = Instant::now();
+        let outcome = async {
+            let mut inputs: HashMap<String, Arc<Vec<u8>>> = HashMap::new();
+            for (path, sha) in &a.inputs {
+                inputs.insert(
+                    path.clone(),
+                    fetch(&session, &build_id, me, path, sha, &cache).await?,
+                );
+            }
+            let run = tokio::task::spawn_blocking(move || run_assignment(&build, &a, &inputs));
+            run.await.context("the job thread")?
+        }
+        .await;
+        let _e = span.enter();
+        match &outcome {
+            Ok(_) => tracing::info!("finished in {:.2} s", started.elapsed().as_secs_f64()),
+            Err(e) => tracing::warn!("job failed: {e:#}"),
+        }
+        let _ = done.send(JobResult {
+            attempt,
+            outcome: outcome.map_err(|e| format!("{e:#}")),
+        });
+    });
+}
+
+fn run_assignment(
+    build: &Build,
+    a: &Assignment,
+    inputs: &HashMap<String, Arc<Vec<u8>>>,
+) -> anyhow::Result<leap_protocol::messages::JobOutput> {
+    if build
+        .faults
+        .abort
+        .as_deref()
+        .is_some_and(|f| a.job.output.contains(f))
+    {
+        eprintln!("LEAP_FAULT_ABORT_JOB: aborting on {}", a.job.output);
+        std::process::abort();
+    }
+    let on_demo = || {};
+    let ctx = JobContext {
+        sim: &build.sim,
+        spec: &build.spec,
+        tasks: &build.tasks,
+        on_demo: &on_demo,
+    };
+    let get = |path: &str| {
+        inputs
+            .get(path)
+            .cloned()
+            .with_context(|| format!("the coordinator did not list {path} as an input"))
+    };
+    // A panic in one job (physics, a bug) is that job's failure, not the worker's.
+    let mut output =
+        std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| run_job(&ctx, &a.job, &get)))
+            .unwrap_or_else(|panic| {
+                let what = panic
+                    .downcast_ref::<&str>()
+                    .map(|s| s.to_string())
+                    .or_else(|| panic.downcast_ref::<String>().cloned())
+                    .unwrap_or_else(|| "a panic".into());
+                Err(anyhow::anyhow!("the job panicked: {what}"))
+            })?;
+    if a.try_number == 1
+        && build
+            .faults
+            .corrupt_once
+            .as_deref()
+            .is_some_and(|f| a.job.output.contains(f))
+        && let Some(b) = output.bytes.last_mut()
+    {
+        *b ^= 0xff;
+    }
+    Ok(output)
+}
+
+async fn fetch(
+    session: &zenoh::Session,
+    build: &str,
+    me: u64,
+    path: &str,
+    sha: &str,
+    cache: &InputCache,
+) -> anyhow::Result<Arc<Vec<u8>>> {
+    let key = (path.to_string(), sha.to_string());
+    if let Some(hit) = cache
+        .lock()
+        .map_err(|_| anyhow::anyhow!("input cache poisoned"))?
+        .get(&key)
+    {
+        return Ok(hit.clone());
+    }
+    let message = codec::encode(&Fetch {
+        worker: me,
+        path: path.to_string(),
+    });
+    let bytes = match request::<FetchReply>(
+        session,
+        &keys::build_key(build, "input"),
+        message,
+        REQUEST_TIMEOUT,
+    )
+    .await?
+    {
+        Some(FetchReply::Bytes(b)) => b,
+        Some(FetchReply::Missing(why)) => bail!("input {path}: {why}"),
+        None => bail!("input {path}: no answer"),
+    };
+    if leap_dataset::shard::sha256_hex(&bytes) != sha {
+        bail!("input {path} arrived damaged (SHA-256 differs)");
+    }
+    let bytes = Arc::new(bytes);
+    let mut cache = cache
+        .lock()
+        .map_err(|_| anyhow::anyhow!("input cache poisoned"))?;
+    if cache.len() >= CACHED_INPUTS {
+        cache.clear();
+    }
+    cache.insert(key, bytes.clone());
+    Ok(bytes)
+}
