@@ -67,13 +67,13 @@ fn remote_worker(endpoint: &str, name: &str, folder: &Path) -> Watched {
 }
 
 /// The embedded default (2 local workers) on [`SMALL`], with `env` set.
-fn embedded_coordinator(out: &Path, env: (&str, &str)) -> Watched {
+fn embedded_coordinator(out: &Path, env: &[(&str, &str)]) -> Watched {
     let mut cmd = Command::new(env!("CARGO_BIN_EXE_coordinator"));
     cmd.args(["submit", "jobs/river.toml", "--json", "--out", path(out)])
         .args(["--workers", "2"])
         .args(SMALL)
         .current_dir(repo())
-        .env(env.0, env.1);
+        .envs(env.iter().copied());
     Watched::spawn(&mut cmd)
 }
 
@@ -220,7 +220,7 @@ fn a_worker_may_join_late_and_others_wait_for_it() {
 fn a_job_that_kills_every_worker_fails_alone() {
     let dir = tempfile::tempdir().expect("temp dir");
     let out = dir.path().join("out");
-    let mut coordinator = embedded_coordinator(&out, ("LEAP_FAULT_ABORT_JOB", "file-005"));
+    let mut coordinator = embedded_coordinator(&out, &[("LEAP_FAULT_ABORT_JOB", "file-005")]);
     let (status, _) = coordinator.finish(LONG);
     let log = coordinator.stderr();
     assert_eq!(status.code(), Some(1), "{log}");
@@ -248,12 +248,20 @@ fn a_job_that_kills_every_worker_fails_alone() {
 fn a_damaged_output_is_never_committed_and_runs_again() {
     let dir = tempfile::tempdir().expect("temp dir");
     let out = dir.path().join("out");
-    let mut coordinator = embedded_coordinator(&out, ("LEAP_FAULT_CORRUPT_ONCE", "file-003"));
+    let mut coordinator = embedded_coordinator(
+        &out,
+        &[
+            ("LEAP_FAULT_CORRUPT_ONCE", "file-003"),
+            ("LEAP_FAULT_TRUNCATE_ONCE", "file-006"),
+        ],
+    );
     let s = finished_ok(&mut coordinator);
     assert_eq!(s["jobs_run"], 10);
     let log = coordinator.stderr();
     assert!(
-        log.contains("output refused, the job runs again: the output's SHA-256 differs"),
+        log.contains("output refused, the job runs again: the output's SHA-256 differs")
+            && log.contains("its report says")
+            && log.contains("(truncated?)"),
         "{log}"
     );
     assert_same_files(&out, reference());

@@ -86,11 +86,15 @@ async fn serve(options: &ServeOptions) -> anyhow::Result<()> {
     let mut stop = stop_signal()?;
     let session = connect(options).await?;
     let result = async {
+        let mut served = false;
         loop {
+            // With --stay, a worker between builds waits for the next one for ever.
+            let patience = (!(served && options.stay)).then_some(options.connect_timeout);
             let welcome = tokio::select! {
-                w = hello(&session, options) => w?,
+                w = hello(&session, options, patience) => w?,
                 _ = stop.changed() => return Ok(()),
             };
+            served = true;
             let span = tracing::info_span!("worker", name = %options.name, id = welcome.worker);
             let _enter = span.enter();
             tracing::info!(
@@ -173,7 +177,11 @@ fn host_name() -> String {
 }
 
 /// Says hello until a coordinator welcomes this worker, or refuses it.
-async fn hello(session: &zenoh::Session, options: &ServeOptions) -> anyhow::Result<Welcome> {
+async fn hello(
+    session: &zenoh::Session,
+    options: &ServeOptions,
+    patience: Option<Duration>,
+) -> anyhow::Result<Welcome> {
     let message = Hello {
         leap_version: leap_protocol::LEAP_VERSION.into(),
         name: options.name.clone(),
@@ -184,7 +192,7 @@ async fn hello(session: &zenoh::Session, options: &ServeOptions) -> anyhow::Resu
         build: options.build.clone(),
     };
     let payload = codec::encode(&message);
-    let deadline = Instant::now() + options.connect_timeout;
+    let deadline = patience.map(|p| Instant::now() + p);
     let mut refusals = Vec::new();
     loop {
         // Right after connecting, routes may not exist yet: no reply means ask again.
@@ -216,7 +224,7 @@ async fn hello(session: &zenoh::Session, options: &ServeOptions) -> anyhow::Resu
                 refusals.join("; ")
             );
         }
-        if Instant::now() >= deadline {
+        if deadline.is_some_and(|d| Instant::now() >= d) {
             bail!(
                 "connected to {}, but no coordinator answered hello within {:.0?}; is a build running there?",
                 options.connect,
@@ -254,10 +262,12 @@ async fn request<T: serde::de::DeserializeOwned>(
 
 /// Fault injection for the fault tests (documented in docs/protocol.md): a job
 /// whose output path contains `LEAP_FAULT_ABORT_JOB` kills this process; one
-/// that contains `LEAP_FAULT_CORRUPT_ONCE` sends a damaged output on its first try.
+/// that contains `LEAP_FAULT_CORRUPT_ONCE` (`LEAP_FAULT_TRUNCATE_ONCE`) sends a
+/// flipped (truncated) output on its first try.
 struct Faults {
     abort: Option<String>,
     corrupt_once: Option<String>,
+    truncate_once: Option<String>,
 }
 
 impl Faults {
@@ -266,13 +276,15 @@ impl Faults {
         Faults {
             abort: var("LEAP_FAULT_ABORT_JOB"),
             corrupt_once: var("LEAP_FAULT_CORRUPT_ONCE"),
+            truncate_once: var("LEAP_FAULT_TRUNCATE_ONCE"),
         }
     }
 }
 
 /// The worker's side of one build.
 struct Build {
-    sim: Simulator,
+    /// `None` for a job file without a scene: only no-op jobs can run.
+    sim: Option<Simulator>,
     spec: leap_common::job::DatasetSpec,
     tasks: Vec<String>,
     faults: Faults,
@@ -300,8 +312,14 @@ async fn work(
             .collect(),
     );
     let build = tokio::task::spawn_blocking(move || -> anyhow::Result<Build> {
-        let sim = Simulator::with_assets(&job, &assets)?;
-        let tasks = leap_dataset::lerobot::tasks(&sim.machine);
+        // A job file without a scene (the dispatch benchmark's) runs no-op jobs only.
+        let sim = match job.spec.scene {
+            Some(_) => Some(Simulator::with_assets(&job, &assets)?),
+            None => None,
+        };
+        let tasks = sim
+            .as_ref()
+            .map_or_else(Vec::new, |s| leap_dataset::lerobot::tasks(&s.machine));
         Ok(Build {
             spec: job.spec.dataset.clone(),
             sim,
@@ -507,9 +525,18 @@ fn run_assignment(
         eprintln!("LEAP_FAULT_ABORT_JOB: aborting on {}", a.job.output);
         std::process::abort();
     }
+    if let leap_common::jobs::JobKind::Noop { .. } = a.job.kind {
+        return Ok(leap_protocol::messages::JobOutput {
+            report: leap_protocol::messages::JobReport::empty(&a.job.id),
+            bytes: Vec::new(),
+        });
+    }
+    let Some(sim) = &build.sim else {
+        bail!("the job file has no [scene]; this worker can run no-op jobs only");
+    };
     let on_demo = || {};
     let ctx = JobContext {
-        sim: &build.sim,
+        sim,
         spec: &build.spec,
         tasks: &build.tasks,
         on_demo: &on_demo,
@@ -531,15 +558,16 @@ fn run_assignment(
                     .unwrap_or_else(|| "a panic".into());
                 Err(anyhow::anyhow!("the job panicked: {what}"))
             })?;
-    if a.try_number == 1
-        && build
-            .faults
-            .corrupt_once
-            .as_deref()
-            .is_some_and(|f| a.job.output.contains(f))
+    let first_try_of = |fault: &Option<String>| {
+        a.try_number == 1 && fault.as_deref().is_some_and(|f| a.job.output.contains(f))
+    };
+    if first_try_of(&build.faults.corrupt_once)
         && let Some(b) = output.bytes.last_mut()
     {
         *b ^= 0xff;
+    }
+    if first_try_of(&build.faults.truncate_once) {
+        output.bytes.truncate(output.bytes.len() / 2);
     }
     Ok(output)
 }

@@ -10,7 +10,8 @@
 //! fails for good with the last error. A result that does not quote the
 //! job's current attempt is dropped: exactly one attempt is committed per job.
 
-use std::collections::{BTreeMap, HashMap, HashSet, VecDeque};
+use std::cmp::Reverse;
+use std::collections::{BTreeMap, BinaryHeap, HashMap, HashSet, VecDeque};
 use std::time::{Duration, Instant};
 
 use leap_common::jobs::{Job, JobId};
@@ -79,6 +80,10 @@ pub struct Dispatcher {
     waiting_on: Vec<usize>,
     dependents: Vec<Vec<usize>>,
     ready: VecDeque<usize>,
+    /// Jobs waiting out a backoff, earliest first.
+    delayed: BinaryHeap<Reverse<(Instant, usize)>>,
+    /// Attempts under a lease now (what expiry looks at).
+    leased: HashMap<u64, usize>,
     attempts: HashMap<u64, usize>,
     next_attempt: u64,
     next_worker: u64,
@@ -133,6 +138,8 @@ impl Dispatcher {
             waiting_on,
             dependents,
             ready,
+            delayed: BinaryHeap::new(),
+            leased: HashMap::new(),
             attempts: HashMap::new(),
             next_attempt: epoch,
             next_worker: epoch,
@@ -212,6 +219,7 @@ impl Dispatcher {
                 deadline: now + self.policy.lease,
             };
             self.attempts.insert(attempt, i);
+            self.leased.insert(attempt, i);
             if let Some(w) = self.workers.get_mut(&worker) {
                 w.held.insert(attempt);
             }
@@ -257,6 +265,7 @@ impl Dispatcher {
                 attempt: a, worker, ..
             } if a == attempt => {
                 self.state[i] = State::Committing { attempt };
+                self.leased.remove(&attempt);
                 if let Some(w) = self.workers.get_mut(&worker) {
                     w.held.remove(&attempt);
                 }
@@ -296,6 +305,7 @@ impl Dispatcher {
             State::Leased {
                 attempt: a, worker, ..
             } if a == attempt => {
+                self.leased.remove(&attempt);
                 if let Some(w) = self.workers.get_mut(&worker) {
                     w.held.remove(&attempt);
                 }
@@ -339,6 +349,7 @@ impl Dispatcher {
         }
         let backoff = self.policy.backoff * 2u32.saturating_pow(self.tries[i].saturating_sub(1));
         self.state[i] = State::Delayed(now + backoff);
+        self.delayed.push(Reverse((now + backoff, i)));
         Vec::new()
     }
 
@@ -350,6 +361,7 @@ impl Dispatcher {
             {
                 self.tries[i] -= 1;
                 self.state[i] = State::Ready;
+                self.leased.remove(&a);
                 self.ready.push_front(i);
             }
         }
@@ -373,6 +385,7 @@ impl Dispatcher {
             if let Some(&i) = self.attempts.get(&a)
                 && matches!(self.state[i], State::Leased { attempt, .. } if attempt == a)
             {
+                self.leased.remove(&a);
                 let error = format!("worker {} ({}) {why}", info.name, info.host);
                 failed.extend(self.retry_or_fail(i, &error, now));
             }
@@ -383,19 +396,22 @@ impl Dispatcher {
     /// Fails attempts whose lease ran out; the jobs that failed for good.
     pub fn expire(&mut self, now: Instant) -> Vec<JobFailure> {
         let mut expired = Vec::new();
-        for (i, s) in self.state.iter().enumerate() {
+        for (&a, &i) in &self.leased {
             if let State::Leased {
                 attempt,
                 worker,
                 deadline,
-            } = *s
+            } = self.state[i]
+                && attempt == a
                 && deadline <= now
             {
                 expired.push((i, attempt, worker));
             }
         }
+        expired.sort_unstable();
         let mut failed = Vec::new();
         for (i, attempt, worker) in expired {
+            self.leased.remove(&attempt);
             let name = self
                 .workers
                 .get_mut(&worker)
@@ -414,11 +430,13 @@ impl Dispatcher {
 
     /// Delayed jobs whose backoff is over become ready.
     fn promote(&mut self, now: Instant) {
-        for (i, s) in self.state.iter_mut().enumerate() {
-            if let State::Delayed(at) = *s
-                && at <= now
-            {
-                *s = State::Ready;
+        while let Some(Reverse((at, i))) = self.delayed.peek().copied() {
+            if at > now {
+                break;
+            }
+            self.delayed.pop();
+            if self.state[i] == State::Delayed(at) {
+                self.state[i] = State::Ready;
                 self.ready.push_back(i);
             }
         }
@@ -427,7 +445,7 @@ impl Dispatcher {
     /// Whether some job is ready now (after promoting due ones).
     pub fn has_ready(&mut self, now: Instant) -> bool {
         self.promote(now);
-        self.ready.iter().any(|&i| self.state[i] == State::Ready)
+        !self.ready.is_empty()
     }
 
     /// The worker holding job `i` now, if any (for logs).

@@ -129,6 +129,8 @@ struct Server {
     waiters: Vec<Waiter>,
     /// Outputs of committed jobs: id -> (path, SHA-256); what inputs may be fetched.
     outputs: HashMap<JobId, (String, String)>,
+    /// Their paths.
+    output_paths: HashSet<String>,
     reports: Vec<Option<JobReport>>,
     failures: Vec<(Job, JobFailure)>,
     in_commit: usize,
@@ -175,7 +177,9 @@ impl Server {
                 .sum::<u64>()
         };
         let progress = Progress::new(pending(true), pending(false), plan.unit);
+        let output_paths = outputs.values().map(|(p, _)| p.clone()).collect();
         let mut server = Server {
+            output_paths,
             reports: plan.done.clone(),
             plan,
             dispatcher,
@@ -345,6 +349,7 @@ impl Server {
                 if let Some((sha, _)) = report.expected_output() {
                     self.outputs
                         .insert(job.id.clone(), (job.output.clone(), sha.to_string()));
+                    self.output_paths.insert(job.output.clone());
                 }
                 tracing::debug!(job = %job.id, output = %job.output, "committed");
                 if matches!(job.kind, JobKind::StateConfigs { .. }) {
@@ -553,8 +558,7 @@ impl Server {
             Err(reply) => return respond(&q, reply).await,
         };
         // Only committed outputs are inputs; nothing else of the folder is served.
-        let allowed: HashSet<&str> = self.outputs.values().map(|(p, _)| p.as_str()).collect();
-        let reply = if allowed.contains(fetch.path.as_str()) {
+        let reply = if self.output_paths.contains(&fetch.path) {
             match std::fs::read(self.dir.join(&fetch.path)) {
                 Ok(bytes) => FetchReply::Bytes(bytes),
                 Err(e) => FetchReply::Missing(format!("cannot read it: {e}")),

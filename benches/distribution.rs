@@ -1,0 +1,152 @@
+//! What distribution costs, on the river build (jobs/river.toml, 10 seeds):
+//!
+//! - the thread executor: every job run in this process on N threads through
+//!   `run_job`, outputs written to a folder (what `submit` did before workers
+//!   were processes), against
+//! - `coordinator submit --workers N`: the same jobs through the protocol on N
+//!   worker processes, planning, journal and LeRobot metadata included.
+//!
+//! Prints wall times, the protocol's overhead per job, and the scaling of the
+//! protocol build from 1 to 2 worker processes. Run in release:
+//! `cargo bench --bench distribution` (docs/BENCHMARKS.md keeps the figures).
+
+use std::collections::HashMap;
+use std::path::Path;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::{Duration, Instant};
+
+use leap_common::job::JobFile;
+use leap_common::jobs::{Job, JobKind};
+use leap_sim::runner::Simulator;
+use leap_worker::run_job::{JobContext, run_job};
+
+const ROUNDS: usize = 3;
+
+fn repo() -> &'static Path {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// Runs `jobs` on `threads` threads in this process, writing their outputs.
+fn thread_build(sim: &Simulator, job: &JobFile, jobs: &[Job], threads: usize, dir: &Path) {
+    let tasks = leap_dataset::lerobot::tasks(&sim.machine);
+    let outputs: std::sync::Mutex<HashMap<String, Arc<Vec<u8>>>> = Default::default();
+    for stage1 in [true, false] {
+        let batch: Vec<&Job> = jobs
+            .iter()
+            .filter(|j| matches!(j.kind, JobKind::StateConfigs { .. }) == stage1)
+            .collect();
+        let next = AtomicUsize::new(0);
+        std::thread::scope(|s| {
+            for _ in 0..threads {
+                s.spawn(|| {
+                    let on_demo = || {};
+                    let ctx = JobContext {
+                        sim,
+                        spec: &job.spec.dataset,
+                        tasks: &tasks,
+                        on_demo: &on_demo,
+                    };
+                    loop {
+                        let i = next.fetch_add(1, Ordering::Relaxed);
+                        let Some(j) = batch.get(i) else { break };
+                        let inputs = |path: &str| {
+                            outputs
+                                .lock()
+                                .map_err(|_| anyhow::anyhow!("poisoned"))?
+                                .get(path)
+                                .cloned()
+                                .ok_or_else(|| anyhow::anyhow!("no {path}"))
+                        };
+                        let out = run_job(&ctx, j, &inputs).expect("the job runs");
+                        leap_dataset::atomic::write(&dir.join(&j.output), &out.bytes)
+                            .expect("writes");
+                        outputs
+                            .lock()
+                            .expect("outputs")
+                            .insert(j.output.clone(), Arc::new(out.bytes));
+                    }
+                });
+            }
+        });
+    }
+}
+
+fn protocol_build(workers: usize, dir: &Path) -> serde_json::Value {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_coordinator"))
+        .args(["submit", "jobs/river.toml", "--json", "--workers"])
+        .arg(workers.to_string())
+        .arg("--out")
+        .arg(dir)
+        .current_dir(repo())
+        .output()
+        .expect("coordinator runs");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).expect("JSON")
+}
+
+fn median(mut v: Vec<Duration>) -> Duration {
+    v.sort();
+    v[v.len() / 2]
+}
+
+fn main() {
+    let path = repo().join("jobs/river.toml");
+    let job = JobFile::load(&path, &[]).expect("river");
+    let identity = job.identity().expect("identity");
+    let sim = Simulator::new(&job).expect("simulator");
+    let jobs = {
+        let smsl = &sim.machine;
+        leap_coordinator::build::expand::expand(&identity.jobs, smsl, &job.spec.dataset)
+    };
+    let demos = 920;
+    println!(
+        "river: {} jobs, {demos} demos, {ROUNDS} rounds each, medians",
+        jobs.len()
+    );
+    let mut rows = Vec::new();
+    for workers in [1usize, 2] {
+        let thread = median(
+            (0..ROUNDS)
+                .map(|_| {
+                    let dir = tempfile::tempdir().expect("temp dir");
+                    let started = Instant::now();
+                    thread_build(&sim, &job, &jobs, workers, dir.path());
+                    started.elapsed()
+                })
+                .collect(),
+        );
+        let protocol = median(
+            (0..ROUNDS)
+                .map(|_| {
+                    let dir = tempfile::tempdir().expect("temp dir");
+                    let started = Instant::now();
+                    let s = protocol_build(workers, &dir.path().join("river"));
+                    assert_eq!(s["demos"], demos);
+                    started.elapsed()
+                })
+                .collect(),
+        );
+        rows.push((workers, thread, protocol));
+    }
+    println!("workers  thread executor  protocol (processes)  overhead per job");
+    for (w, t, p) in &rows {
+        let per_job = (p.as_secs_f64() - t.as_secs_f64()) / jobs.len() as f64;
+        println!(
+            "{w:>7}  {:>13.2} s  {:>18.2} s  {:>12.1} ms",
+            t.as_secs_f64(),
+            p.as_secs_f64(),
+            per_job * 1e3
+        );
+    }
+    let (one, two) = (rows[0].2.as_secs_f64(), rows[1].2.as_secs_f64());
+    println!(
+        "scaling of the protocol build, 1 -> 2 worker processes: {:.2}x, efficiency {:.0}%",
+        one / two,
+        100.0 * one / (2.0 * two)
+    );
+}

@@ -1,0 +1,22 @@
+#!/bin/bash
+# leap workers as a Slurm array job: one worker per array task, each with the
+# task's cores as slots. The coordinator runs elsewhere and listens:
+#   coordinator submit jobs/river.toml --listen tcp/0.0.0.0:7447 --workers 0
+# Submit with the coordinator's address:
+#   LEAP_COORDINATOR=tcp/login-node:7447 sbatch --array=0-15 deploy/slurm-workers.sbatch
+# Workers need no shared filesystem: the job file and assets come over the network.
+# They exit when the build is finished; a worker that dies only re-queues its job.
+#SBATCH --job-name=leap-workers
+#SBATCH --cpus-per-task=8
+#SBATCH --mem=8G
+#SBATCH --time=04:00:00
+#SBATCH --output=leap-worker-%A_%a.log
+#SBATCH --signal=TERM@120
+set -euo pipefail
+: "${LEAP_COORDINATOR:?set LEAP_COORDINATOR=tcp/HOST:7447}"
+# Slurm sends SIGTERM 120 s before the time limit: the worker finishes its jobs
+# and leaves; a second SIGTERM hands them back at once.
+exec worker --connect "$LEAP_COORDINATOR" \
+  --slots "${SLURM_CPUS_PER_TASK:-1}" \
+  --name "slurm-${SLURM_ARRAY_JOB_ID:-0}-${SLURM_ARRAY_TASK_ID:-0}" \
+  --connect-timeout 300
