@@ -54,7 +54,7 @@ pub struct Outcome {
 }
 
 /// The arm's progress through one motion.
-enum Motion {
+pub(crate) enum Motion {
     Done,
     Contact,
     Stuck(&'static str),
@@ -118,10 +118,15 @@ pub fn execute(
 
     let above = |p: &Isometry3<f64>| Isometry3::translation(0.0, 0.0, APPROACH_M) * p;
     // 1. Above the pick, 2. down until the tip touches the entity.
-    if let Motion::Stuck(why) = move_tip(world, &above(&pick), FREE_SPEED_M, None, start) {
+    if let Motion::Stuck(why) = move_tip(world, &above(&pick), FREE_SPEED_M, Contact::None, start) {
         return fail(world, format!("approaching the pick: {why}"), &pick, &place);
     }
-    let touch = descend(world, &pick, world.entity_colliders[entity], start);
+    let touch = descend(
+        world,
+        &pick,
+        Contact::Entity(world.entity_colliders[entity]),
+        start,
+    );
     if !matches!(touch, Motion::Contact) {
         return fail(
             world,
@@ -142,7 +147,7 @@ pub fn execute(
     // 3. Lift, 4. above the place.
     let lift = above(&current_tip(world));
     for (goal, what) in [(lift, "lifting"), (above(&place), "carrying")] {
-        if let Motion::Stuck(why) = move_tip(world, &goal, FREE_SPEED_M, None, start) {
+        if let Motion::Stuck(why) = move_tip(world, &goal, FREE_SPEED_M, Contact::None, start) {
             return fail(world, format!("{what}: {why}"), &pick, &place);
         }
     }
@@ -160,7 +165,7 @@ pub fn execute(
             CONTACT_SPEED_M
         };
         let hover = Isometry3::translation(0.0, 0.0, clearance) * goal;
-        if let Motion::Stuck(why) = move_tip(world, &hover, speed, None, start) {
+        if let Motion::Stuck(why) = move_tip(world, &hover, speed, Contact::None, start) {
             return fail(world, format!("placing: {why}"), &pick, &place);
         }
         hold(world, HOLD_STEPS);
@@ -175,7 +180,7 @@ pub fn execute(
     let place = current_tip(world);
     release(world);
     let retreat = above(&current_tip(world));
-    if let Motion::Stuck(why) = move_tip(world, &retreat, FREE_SPEED_M, None, start) {
+    if let Motion::Stuck(why) = move_tip(world, &retreat, FREE_SPEED_M, Contact::None, start) {
         return fail(world, format!("retreating: {why}"), &pick, &place);
     }
     world.settle(5, 600);
@@ -220,7 +225,7 @@ pub fn execute(
 }
 
 /// The first slot of a set position with no entity on it.
-fn free_slot(model: &SceneModel, world: &World, p: usize, moving: usize) -> usize {
+pub(crate) fn free_slot(model: &SceneModel, world: &World, p: usize, moving: usize) -> usize {
     let slots = model.positions[p].slots.len();
     (0..slots)
         .find(|&k| {
@@ -237,16 +242,16 @@ fn rotation_distance(a: &UnitQuaternion<f64>, b: &UnitQuaternion<f64>) -> f64 {
     2.0 * a.coords.dot(&b.coords).abs().min(1.0).acos()
 }
 
-fn current_tip(world: &World) -> Isometry3<f64> {
+pub(crate) fn current_tip(world: &World) -> Isometry3<f64> {
     world_tip(&world.joints)
 }
 
 /// Moves the tip in a straight line to `goal` at `speed` metres per step.
-fn move_tip(
+pub(crate) fn move_tip(
     world: &mut World,
     goal: &Isometry3<f64>,
     speed: f64,
-    contact: Option<ColliderHandle>,
+    contact: Contact,
     start: u64,
 ) -> Motion {
     let mut commanded = current_tip(world);
@@ -294,9 +299,7 @@ fn move_tip(
             let tip = pose_to_rapier(&Pose::from_isometry(&current_tip(world)));
             world.physics.bodies[world.tip].set_next_kinematic_position(tip);
             world.step();
-            if let Some(c) = contact
-                && touching(world, c)
-            {
+            if contact.made(world) {
                 return Motion::Contact;
             }
             if reached {
@@ -314,26 +317,52 @@ fn move_tip(
 
 /// Descends onto `goal`: fast to just above it, then slowly until the tip touches
 /// `contact`; continues at most 2 cm past the goal.
-fn descend(
+pub(crate) fn descend(
     world: &mut World,
     goal: &Isometry3<f64>,
-    contact: ColliderHandle,
+    contact: Contact,
     start: u64,
 ) -> Motion {
     let near = Isometry3::translation(0.0, 0.0, SLOW_ZONE_M) * goal;
-    if let Motion::Stuck(why) = move_tip(world, &near, FREE_SPEED_M, Some(contact), start) {
+    if let Motion::Stuck(why) = move_tip(world, &near, FREE_SPEED_M, contact, start) {
         return Motion::Stuck(why);
     }
-    if touching(world, contact) {
+    if contact.made(world) {
         return Motion::Contact;
     }
     let past = Isometry3::translation(0.0, 0.0, -0.02) * goal;
-    move_tip(world, &past, CONTACT_SPEED_M, Some(contact), start)
+    move_tip(world, &past, CONTACT_SPEED_M, contact, start)
+}
+
+/// What ends a motion early: the tip touching one entity, or any.
+#[derive(Clone, Copy)]
+pub(crate) enum Contact {
+    None,
+    Entity(ColliderHandle),
+    AnyEntity,
+}
+
+impl Contact {
+    pub(crate) fn made(self, world: &World) -> bool {
+        match self {
+            Contact::None => false,
+            Contact::Entity(c) => touching(world, c),
+            Contact::AnyEntity => touched_entity(world).is_some(),
+        }
+    }
+}
+
+/// The entity the suction tip touches, if any (the lowest index on a tie).
+pub(crate) fn touched_entity(world: &World) -> Option<usize> {
+    world
+        .entity_colliders
+        .iter()
+        .position(|&c| touching(world, c))
 }
 
 /// Descends slowly from where the tip is until the carried entity presses on
 /// something, at most 2 cm past `goal`.
-fn descend_carrying(world: &mut World, goal: &Isometry3<f64>, start: u64) -> Motion {
+pub(crate) fn descend_carrying(world: &mut World, goal: &Isometry3<f64>, start: u64) -> Motion {
     let past = Isometry3::translation(0.0, 0.0, -0.02) * goal;
     let held = carried(world);
     let mut commanded = current_tip(world);
@@ -347,7 +376,9 @@ fn descend_carrying(world: &mut World, goal: &Isometry3<f64>, start: u64) -> Mot
         commanded = Isometry3::translation(0.0, 0.0, -CONTACT_SPEED_M) * commanded;
         commanded.translation.x = goal.translation.x;
         commanded.translation.y = goal.translation.y;
-        if let Motion::Stuck(why) = move_tip(world, &commanded, CONTACT_SPEED_M, None, start) {
+        if let Motion::Stuck(why) =
+            move_tip(world, &commanded, CONTACT_SPEED_M, Contact::None, start)
+        {
             return Motion::Stuck(why);
         }
     }
@@ -355,7 +386,7 @@ fn descend_carrying(world: &mut World, goal: &Isometry3<f64>, start: u64) -> Mot
 }
 
 /// Keeps the arm still for `steps` physics steps.
-fn hold(world: &mut World, steps: u64) {
+pub(crate) fn hold(world: &mut World, steps: u64) {
     let tip = pose_to_rapier(&Pose::from_isometry(&current_tip(world)));
     for _ in 0..steps {
         world.physics.bodies[world.tip].set_next_kinematic_position(tip);
@@ -401,7 +432,7 @@ fn carried_touches(world: &World, held: ColliderHandle) -> bool {
 }
 
 /// Suction on: a fixed joint freezing the entity's pose relative to the tip.
-fn attach(world: &mut World, entity: usize) {
+pub(crate) fn attach(world: &mut World, entity: usize) {
     let body = world.entity_bodies[entity];
     let tip = *world.physics.bodies[world.tip].position();
     let obj = *world.physics.bodies[body].position();
@@ -415,7 +446,7 @@ fn attach(world: &mut World, entity: usize) {
 }
 
 /// Suction off.
-fn release(world: &mut World) {
+pub(crate) fn release(world: &mut World) {
     if let Some((_, handle)) = world.held.take() {
         world.physics.remove_impulse_joint(handle);
     }

@@ -8,6 +8,7 @@
 pub use leap_scene::{assets, classify, kinematics, model, pose};
 
 pub mod expert;
+pub mod primitive;
 pub mod render;
 pub mod runner;
 pub mod world;

@@ -11,6 +11,7 @@ use leap_scene::model::{SceneError, SceneModel, check_capacity};
 use leap_scene::pose::PoseDict;
 
 use crate::expert::{self, Outcome};
+use crate::primitive::{self, Action};
 use crate::world::World;
 
 /// Why a simulator could not be set up.
@@ -114,6 +115,63 @@ impl Simulator {
     /// to reach: success is the entity landing on its destination).
     pub fn execute_operation(&self, t: TransitionId, world: World) -> Result<Outcome, SimError> {
         self.run_operation(t, world, false)
+    }
+
+    /// The scripted expert's pick and place for transition `t` in `world`, as a
+    /// policy action (what `--policy expert` replays).
+    pub fn expert_action(&self, t: TransitionId, world: &World) -> Result<Action, SimError> {
+        let (op, transition) = self.operation_of(t)?;
+        Ok(primitive::expert_action(
+            &self.model,
+            world,
+            usize::from(op.entity),
+            usize::from(op.to),
+            Some(self.stacks(transition.to)),
+        ))
+    }
+
+    /// Executes a policy's `action` for transition `t` and scores it: success
+    /// means reaching the transition's next state within tolerance.
+    pub fn execute_action(
+        &self,
+        t: TransitionId,
+        mut world: World,
+        action: &Action,
+    ) -> Result<Outcome, SimError> {
+        let (op, transition) = self.operation_of(t)?;
+        let settle_steps = world.steps;
+        let mut outcome = primitive::execute_action(
+            &self.model,
+            &mut world,
+            action,
+            usize::from(op.entity),
+            usize::from(op.to),
+            self.stacks(transition.to),
+        );
+        outcome.sim_steps += settle_steps;
+        Ok(outcome)
+    }
+
+    fn operation_of(
+        &self,
+        t: TransitionId,
+    ) -> Result<
+        (
+            &leap_common::task::Operation,
+            &leap_common::smsl::SmslTransition,
+        ),
+        SimError,
+    > {
+        let transition = self.machine.transitions.get(t.0 as usize).ok_or_else(|| {
+            SimError::NoSuch(format!(
+                "transition {t} does not exist (the task has {})",
+                self.machine.transitions.len()
+            ))
+        })?;
+        Ok((
+            &self.model.task.operations[transition.operation.0 as usize],
+            transition,
+        ))
     }
 
     fn run_operation(
