@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Runs every check and test: formatting, lints, dependency rules, Rust unit and
-# end-to-end tests, the LeRobot v3.0 reader on a built dataset, and the Python
-# dataset checks (pyarrow, pandas, HF datasets, LeRobot fields).
+# end-to-end tests (the trainer's included), the LeRobot v3.0 reader on a built
+# dataset, and the Python checks (pyarrow, pandas, HF datasets, LeRobot fields,
+# trainer checkpoints read with safetensors).
 # Usage: scripts/test.sh   (CI runs exactly this through .ci/run)
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -11,6 +12,10 @@ export CARGO_TERM_COLOR=never
 
 echo "== cargo fmt --check"
 cargo fmt --all -- --check
+# The trainer links the tests venv's PyTorch (tch, LIBTORCH_USE_PYTORCH): set the
+# venv up first (first run only: about 5 GB with torch), then build against it.
+echo "== python venv (pyarrow, pandas, HF datasets, torch 2.13.0 for the trainer)"
+. scripts/torch-env.sh
 echo "== cargo clippy --all-targets -D warnings"
 cargo clippy --workspace --all-targets --quiet -- -D warnings
 echo "== dependency rules"
@@ -25,6 +30,6 @@ export LEAP_BIN_DIR="$CARGO_TARGET_DIR/debug"
 echo "== LeRobot v3.0 reader (lerobot 0.6.1)"
 lerobot_python="$(scripts/python-env.sh lerobot)"
 HF_HUB_OFFLINE=1 "$lerobot_python" -m pytest -q -p no:cacheprovider tests/lerobot
-echo "== python dataset checks (pyarrow, pandas, HF datasets, LeRobot fields)"
+echo "== python checks (pyarrow, pandas, HF datasets, LeRobot fields, trainer checkpoints)"
 python="$(scripts/python-env.sh)"
 "$python" -m pytest -q -p no:cacheprovider tests/python
