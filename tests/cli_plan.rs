@@ -72,7 +72,7 @@ fn set_overrides_any_job_value() {
         "--set",
         "plan.search_steps=0",
     ]));
-    assert_eq!(summary["coverage_method"], "shortest-paths");
+    assert_eq!(summary["coverage_method"], "covering-walk");
     let summary = json_of(&coordinator(&["plan", "jobs/hanoi.toml", "--json"]));
     assert_eq!(summary["coverage_method"], "single-path");
     let out = coordinator(&["plan", "jobs/hanoi.toml", "--set", "plan.search_steps"]);

@@ -1,6 +1,8 @@
 //! Planner benchmark: Towers of Hanoi with 10 rings (59,049 states, 177,144
 //! transitions), planned with coverage. Prints wall time and peak memory; the
-//! figures go to docs/BENCHMARKS.md. Run: `cargo bench -p leap-common --bench plan`.
+//! figures go to docs/BENCHMARKS.md. Run: `cargo bench -p leap-common --bench plan`
+//! (`LEAP_BENCH_RINGS=12` for 531,441 states, `LEAP_BENCH_SEARCH=0` for the
+//! covering walk instead of the single-path search).
 
 #[path = "../tests/support/hanoi.rs"]
 mod hanoi;
@@ -20,21 +22,35 @@ fn peak_rss_mib() -> f64 {
         .map_or(f64::NAN, |kb| kb / 1024.0)
 }
 
+/// Starts the peak (VmHWM) afresh from the current resident size.
+fn reset_peak_rss() {
+    let _ = std::fs::write("/proc/self/clear_refs", "5");
+}
+
 fn main() {
     let rings: usize = std::env::var("LEAP_BENCH_RINGS")
         .ok()
         .and_then(|v| v.parse().ok())
         .unwrap_or(10);
-    let text = hanoi::hanoi_job(rings);
+    let mut text = hanoi::hanoi_job(rings);
+    // `LEAP_BENCH_SEARCH=0` skips the single-path search: the covering walk plans.
+    if let Ok(steps) = std::env::var("LEAP_BENCH_SEARCH") {
+        text.push_str(&format!("\n[plan]\nsearch_steps = {steps}\n"));
+    }
     let before = peak_rss_mib();
     let mut times = Vec::new();
     let mut last = None;
+    let mut planning_peak = f64::NAN;
     for _ in 0..5 {
+        // One plan alive at a time, and the peak of this one alone.
+        drop(last.take());
+        reset_peak_rss();
         let started = Instant::now();
         let job = JobFile::parse(Path::new("hanoi10.toml"), &text, &[]).expect("parses");
         let task = job.compile().expect("compiles");
         let machine = smsl::plan(&task).expect("plans");
         times.push(started.elapsed().as_secs_f64());
+        planning_peak = peak_rss_mib();
         last = Some(machine);
     }
     let machine = last.expect("ran at least once");
@@ -63,7 +79,7 @@ fn main() {
         json.len() as f64 / 1048576.0
     );
     println!(
-        "peak RSS: {:.1} MiB (before planning: {before:.1} MiB)",
+        "peak RSS while planning: {planning_peak:.1} MiB (before planning: {before:.1} MiB; with the JSON too: {:.1} MiB)",
         peak_rss_mib()
     );
 }

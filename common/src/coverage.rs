@@ -3,9 +3,12 @@
 //!
 //! First a depth-first search for one path through every reachable state, tracking
 //! visited states in a bitmask and trying successors with the fewest unvisited
-//! neighbours first (Warnsdorff's rule), bounded by a step budget. If it fails, the
-//! shortest paths from the initial state to the leaves of a breadth-first tree:
-//! every state lies on one of them, and none of them can be dropped.
+//! neighbours first (Warnsdorff's rule), bounded by a step budget. If it fails, a
+//! covering walk: greedy steps to the nearest unvisited state, a new path from the
+//! initial state only where nothing unvisited is reachable. Its length stays close
+//! to the number of states (separate shortest paths to every leaf of a
+//! breadth-first tree, the former fallback, repeat their common prefixes: Hanoi
+//! with 12 rings needed 484 million steps for 531,441 states).
 
 use std::collections::VecDeque;
 
@@ -19,8 +22,9 @@ use crate::ids::{StateId, TransitionId};
 pub enum CoverageMethod {
     /// One path visits every reachable state.
     SinglePath,
-    /// Several minimum-length paths from the initial state together cover them.
-    ShortestPaths,
+    /// A walk that steps to the nearest unvisited state, restarting at the
+    /// initial state only where nothing unvisited is reachable.
+    CoveringWalk,
 }
 
 /// One walk from the initial state.
@@ -50,17 +54,20 @@ pub struct Coverage {
 /// Plans coverage over `successors[s] = [(next state, transition), ...]`.
 pub fn plan(successors: &[Vec<(u32, u32)>], initial: u32, budget: u64) -> Coverage {
     let n = successors.len();
-    let tree = bfs_tree(successors, initial);
-    let reachable = tree.iter().filter(|t| t.is_some()).count();
+    let reached = reachable_from(successors, initial);
+    let reachable = reached.iter().filter(|&&r| r).count();
     let unreachable_states: Vec<StateId> = (0..n)
-        .filter(|&s| tree[s].is_none())
+        .filter(|&s| !reached[s])
         .map(|s| StateId(s as u32))
         .collect();
 
     let (found, search_steps) = single_path(successors, initial, reachable, budget);
     let (method, paths) = match found {
         Some(path) => (CoverageMethod::SinglePath, vec![path]),
-        None => (CoverageMethod::ShortestPaths, leaf_paths(&tree, initial)),
+        None => (
+            CoverageMethod::CoveringWalk,
+            covering_walk(successors, initial, reachable),
+        ),
     };
     Coverage {
         method,
@@ -71,62 +78,111 @@ pub fn plan(successors: &[Vec<(u32, u32)>], initial: u32, budget: u64) -> Covera
     }
 }
 
-/// Parent links (state, transition) of a breadth-first tree; the root points to itself.
-fn bfs_tree(successors: &[Vec<(u32, u32)>], initial: u32) -> Vec<Option<(u32, u32)>> {
-    let mut parent = vec![None; successors.len()];
-    parent[initial as usize] = Some((initial, u32::MAX));
+/// Which states a path from `initial` reaches.
+fn reachable_from(successors: &[Vec<(u32, u32)>], initial: u32) -> Vec<bool> {
+    let mut reached = vec![false; successors.len()];
+    reached[initial as usize] = true;
     let mut queue = VecDeque::from([initial]);
     while let Some(s) = queue.pop_front() {
-        for &(next, t) in &successors[s as usize] {
-            if parent[next as usize].is_none() {
-                parent[next as usize] = Some((s, t));
+        for &(next, _) in &successors[s as usize] {
+            if !reached[next as usize] {
+                reached[next as usize] = true;
                 queue.push_back(next);
             }
         }
     }
-    parent
+    reached
 }
 
-/// Root-to-leaf paths of the breadth-first tree, deepest first.
-fn leaf_paths(tree: &[Option<(u32, u32)>], initial: u32) -> Vec<CoveragePath> {
-    let n = tree.len();
-    let mut has_child = vec![false; n];
-    for (s, p) in tree.iter().enumerate() {
-        if let Some((parent, _)) = p
-            && *parent as usize != s
-        {
-            has_child[*parent as usize] = true;
+/// A walk through every reachable state, cut where it must start again: from
+/// where it stands it steps to an unvisited successor (the one with the fewest
+/// unvisited onward options, as the depth-first search chooses), else walks the
+/// shortest route to the nearest unvisited state, and only where none is
+/// reachable does a new path start at the initial state. Each step is a real
+/// transition, so every path can be executed from the initial scene.
+fn covering_walk(
+    successors: &[Vec<(u32, u32)>],
+    initial: u32,
+    reachable: usize,
+) -> Vec<CoveragePath> {
+    let n = successors.len();
+    let mut visited = vec![false; n];
+    visited[initial as usize] = true;
+    let mut remaining = reachable.saturating_sub(1);
+    // Breadth-first scratch, reused: the search that reached a state last, and
+    // the (state, transition) it was reached from.
+    let mut seen = vec![0u32; n];
+    let mut via = vec![(0u32, 0u32); n];
+    let mut search = 0u32;
+    let mut queue = VecDeque::new();
+    let fresh = || CoveragePath {
+        states: vec![StateId(initial)],
+        transitions: Vec::new(),
+    };
+    let mut paths = Vec::new();
+    let mut path = fresh();
+    let mut at = initial;
+    while remaining > 0 {
+        let onward = |s: u32, visited: &[bool]| {
+            successors[s as usize]
+                .iter()
+                .filter(|&&(x, _)| x != s && !visited[x as usize])
+                .count()
+        };
+        let step = successors[at as usize]
+            .iter()
+            .filter(|&&(next, _)| !visited[next as usize])
+            .min_by_key(|&&(next, t)| (onward(next, &visited), next, t));
+        let route = if let Some(&(next, t)) = step {
+            vec![(next, t)]
+        } else {
+            search += 1;
+            queue.clear();
+            queue.push_back(at);
+            seen[at as usize] = search;
+            let mut found = None;
+            'search: while let Some(s) = queue.pop_front() {
+                for &(next, t) in &successors[s as usize] {
+                    if seen[next as usize] == search {
+                        continue;
+                    }
+                    seen[next as usize] = search;
+                    via[next as usize] = (s, t);
+                    if !visited[next as usize] {
+                        found = Some(next);
+                        break 'search;
+                    }
+                    queue.push_back(next);
+                }
+            }
+            let Some(target) = found else {
+                // Nothing unvisited is reachable from here: start again at the
+                // initial state, from which every state is reachable.
+                paths.push(std::mem::replace(&mut path, fresh()));
+                at = initial;
+                continue;
+            };
+            let mut route = Vec::new();
+            let mut s = target;
+            while s != at {
+                let (from, t) = via[s as usize];
+                route.push((s, t));
+                s = from;
+            }
+            route.reverse();
+            route
+        };
+        for (next, t) in route {
+            path.states.push(StateId(next));
+            path.transitions.push(TransitionId(t));
+            at = next;
         }
+        visited[at as usize] = true;
+        remaining -= 1;
     }
-    let mut paths: Vec<CoveragePath> = (0..n)
-        .filter(|&s| tree[s].is_some() && !has_child[s])
-        .map(|leaf| {
-            let mut states = vec![StateId(leaf as u32)];
-            let mut transitions = Vec::new();
-            let mut s = leaf as u32;
-            while s != initial {
-                // Every reachable non-root state has a parent in the tree.
-                let Some((parent, t)) = tree[s as usize] else {
-                    break;
-                };
-                transitions.push(TransitionId(t));
-                states.push(StateId(parent));
-                s = parent;
-            }
-            states.reverse();
-            transitions.reverse();
-            CoveragePath {
-                states,
-                transitions,
-            }
-        })
-        .collect();
-    paths.sort_by(|a, b| {
-        b.states
-            .len()
-            .cmp(&a.states.len())
-            .then(a.states.cmp(&b.states))
-    });
+    if paths.is_empty() || !path.transitions.is_empty() {
+        paths.push(path);
+    }
     paths
 }
 
@@ -211,9 +267,9 @@ fn single_path(
 mod tests {
     use super::*;
 
-    /// A star: 0 -> 1, 0 -> 2, 0 -> 3 has no single path; three shortest paths.
+    /// A star: 0 -> 1, 0 -> 2, 0 -> 3 has no single path; the walk restarts twice.
     #[test]
-    fn star_falls_back_to_leaf_paths() {
+    fn star_falls_back_to_a_walk_that_restarts() {
         let succ = vec![
             vec![(1, 0), (2, 1), (3, 2)],
             vec![],
@@ -222,7 +278,7 @@ mod tests {
             vec![(0, 3)],
         ];
         let c = plan(&succ, 0, 1000);
-        assert_eq!(c.method, CoverageMethod::ShortestPaths);
+        assert_eq!(c.method, CoverageMethod::CoveringWalk);
         assert_eq!(c.paths.len(), 3);
         assert_eq!(c.covered_states, 4);
         assert_eq!(c.unreachable_states, vec![StateId(4)]);
@@ -247,7 +303,7 @@ mod tests {
     fn budget_bounds_the_search() {
         let succ = vec![vec![(1, 0)], vec![(2, 1)], vec![]];
         let c = plan(&succ, 0, 0);
-        assert_eq!(c.method, CoverageMethod::ShortestPaths);
+        assert_eq!(c.method, CoverageMethod::CoveringWalk);
         assert_eq!(c.paths.len(), 1);
     }
 }

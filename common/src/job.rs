@@ -274,7 +274,7 @@ pub struct OperationSpec {
 #[serde(deny_unknown_fields, default)]
 pub struct PlanSpec {
     /// Edge expansions the single-path depth-first search may make before falling
-    /// back to shortest paths.
+    /// back to a covering walk.
     pub search_steps: u64,
     /// Candidate states the enumeration may visit; counted before enumerating,
     /// so a task beyond it is refused at once.

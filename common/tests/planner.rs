@@ -2,7 +2,7 @@
 
 mod support;
 
-use std::collections::{BTreeSet, HashSet};
+use std::collections::{BTreeSet, HashMap, HashSet};
 use std::path::Path;
 
 use leap_common::coverage::CoverageMethod;
@@ -45,10 +45,14 @@ fn assert_paths_cover(m: &Smsl) {
         m.states.len()
     );
     // Independent reachability: a plain graph search over the transitions.
+    let mut outgoing: HashMap<_, Vec<&leap_common::smsl::SmslTransition>> = HashMap::new();
+    for t in &m.transitions {
+        outgoing.entry(t.from).or_default().push(t);
+    }
     let mut seen = HashSet::from([m.initial_state]);
     let mut frontier = vec![m.initial_state];
     while let Some(s) = frontier.pop() {
-        for t in m.transitions.iter().filter(|t| t.from == s) {
+        for t in outgoing.get(&s).into_iter().flatten() {
             if seen.insert(t.to) {
                 frontier.push(t.to);
             }
@@ -179,12 +183,47 @@ fn blocks_world_matches_an_independent_count() {
     assert_paths_cover(&m);
 }
 
+/// Where no single path is found (or none is searched for), the covering walk
+/// takes at most 1.3x the fewest steps any walk could (one per state beyond the
+/// first): the former fallback, a shortest path to every leaf of a
+/// breadth-first tree, took 752 steps for Hanoi's 256 states on 4 stands and
+/// 484 million for 12 rings.
+#[test]
+fn covering_walks_stay_close_to_one_step_per_state() {
+    for (rings, stands, search) in [(4, 4, None), (8, 3, Some(0)), (12, 3, Some(0))] {
+        let mut text = support::hanoi::hanoi_job_on(rings, stands);
+        if let Some(steps) = search {
+            text.push_str(&format!("\n[plan]\nsearch_steps = {steps}\n"));
+        }
+        let m = plan_text(&text);
+        assert_eq!(m.states.len(), stands.pow(rings as u32));
+        assert_eq!(
+            m.coverage.method,
+            CoverageMethod::CoveringWalk,
+            "{rings} rings"
+        );
+        assert_paths_cover(&m);
+        let floor = m.coverage.covered_states - 1;
+        let ratio = m.path_steps() as f64 / floor as f64;
+        println!(
+            "hanoi {rings} rings, {stands} stands: {} states, {} path(s), {} steps, {ratio:.3}x the floor",
+            m.states.len(),
+            m.coverage.paths.len(),
+            m.path_steps()
+        );
+        assert!(
+            ratio <= 1.3,
+            "{rings} rings on {stands} stands: {ratio:.3}x"
+        );
+    }
+}
+
 #[test]
 fn overrides_reach_the_plan_settings() {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../jobs/river.toml");
     let job = JobFile::load(&path, &["plan.search_steps=0".to_string()]).expect("loads");
     let m = smsl::plan(&job.compile().expect("compiles")).expect("plans");
-    assert_eq!(m.coverage.method, CoverageMethod::ShortestPaths);
+    assert_eq!(m.coverage.method, CoverageMethod::CoveringWalk);
     assert_paths_cover(&m);
 }
 

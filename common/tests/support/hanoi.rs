@@ -3,11 +3,20 @@
 
 /// The job file text for `n` rings on three stands, all starting on `brown`.
 pub fn hanoi_job(n: usize) -> String {
-    let mut text = String::from(
-        "[task]\nname = \"hanoi\"\n\n[[positions]]\nname = \"blue\"\nkind = \"stack\"\norder_by = \"radius\"\n\n\
-         [[positions]]\nname = \"red\"\nkind = \"stack\"\norder_by = \"radius\"\n\n\
-         [[positions]]\nname = \"brown\"\nkind = \"stack\"\norder_by = \"radius\"\n\n",
-    );
+    hanoi_job_on(n, 3)
+}
+
+/// The job file text for `n` rings on `stands` stands (3 to 6), all starting on `brown`.
+pub fn hanoi_job_on(n: usize, stands: usize) -> String {
+    let mut text = String::from("[task]\nname = \"hanoi\"\n\n");
+    for name in ["blue", "red", "brown", "green", "white", "black"]
+        .iter()
+        .take(stands)
+    {
+        text.push_str(&format!(
+            "[[positions]]\nname = \"{name}\"\nkind = \"stack\"\norder_by = \"radius\"\n\n"
+        ));
+    }
     for i in 0..n {
         text.push_str(&format!(
             "[[entities]]\nname = \"ring{i}\"\nattrs = {{ radius = {} }}\n\n",

@@ -82,9 +82,10 @@ fn print_text(m: &Smsl, seconds: f64, args: &PlanArgs) -> std::io::Result<()> {
     )?;
     let how = match m.coverage.method {
         leap_common::coverage::CoverageMethod::SinglePath => "one path".to_string(),
-        leap_common::coverage::CoverageMethod::ShortestPaths => {
-            format!("{} shortest paths", m.coverage.paths.len())
-        }
+        leap_common::coverage::CoverageMethod::CoveringWalk => match m.coverage.paths.len() {
+            1 => "a covering walk".to_string(),
+            n => format!("a covering walk in {n} paths"),
+        },
     };
     crate::say!(
         "coverage: {how}, {} steps, covers {} states; {} unreachable",
