@@ -10,66 +10,19 @@
 //! protocol build from 1 to 2 worker processes. Run in release:
 //! `cargo bench --bench distribution` (docs/BENCHMARKS.md keeps the figures).
 
-use std::collections::HashMap;
+mod support;
+
 use std::path::Path;
-use std::sync::Arc;
-use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
 
 use leap_common::job::JobFile;
-use leap_common::jobs::{Job, JobKind};
 use leap_sim::runner::Simulator;
-use leap_worker::run_job::{JobContext, run_job};
+use support::thread_build;
 
 const ROUNDS: usize = 3;
 
 fn repo() -> &'static Path {
     Path::new(env!("CARGO_MANIFEST_DIR"))
-}
-
-/// Runs `jobs` on `threads` threads in this process, writing their outputs.
-fn thread_build(sim: &Simulator, job: &JobFile, jobs: &[Job], threads: usize, dir: &Path) {
-    let tasks = leap_dataset::lerobot::tasks(&sim.machine);
-    let outputs: std::sync::Mutex<HashMap<String, Arc<Vec<u8>>>> = Default::default();
-    for stage1 in [true, false] {
-        let batch: Vec<&Job> = jobs
-            .iter()
-            .filter(|j| matches!(j.kind, JobKind::StateConfigs { .. }) == stage1)
-            .collect();
-        let next = AtomicUsize::new(0);
-        std::thread::scope(|s| {
-            for _ in 0..threads {
-                s.spawn(|| {
-                    let on_demo = || {};
-                    let ctx = JobContext {
-                        sim,
-                        spec: &job.spec.dataset,
-                        tasks: &tasks,
-                        on_demo: &on_demo,
-                    };
-                    loop {
-                        let i = next.fetch_add(1, Ordering::Relaxed);
-                        let Some(j) = batch.get(i) else { break };
-                        let inputs = |path: &str| {
-                            outputs
-                                .lock()
-                                .map_err(|_| anyhow::anyhow!("poisoned"))?
-                                .get(path)
-                                .cloned()
-                                .ok_or_else(|| anyhow::anyhow!("no {path}"))
-                        };
-                        let out = run_job(&ctx, j, &inputs).expect("the job runs");
-                        leap_dataset::atomic::write(&dir.join(&j.output), &out.bytes)
-                            .expect("writes");
-                        outputs
-                            .lock()
-                            .expect("outputs")
-                            .insert(j.output.clone(), Arc::new(out.bytes));
-                    }
-                });
-            }
-        });
-    }
 }
 
 fn protocol_build(workers: usize, dir: &Path) -> serde_json::Value {

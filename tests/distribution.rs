@@ -108,14 +108,19 @@ fn one_or_three_workers_give_the_thread_builds_bytes() {
     assert_eq!(b["workers_seen"], 3);
     assert_same_files(&one, &three);
     assert_same_files(&one, reference());
-    // The thread executor's build of the same job, before workers were processes:
-    // the SHA-256 of each of its files, kept in tests/golden.
-    let golden = std::fs::read_to_string(repo().join("tests/golden/river-thread-build.sha256"))
-        .expect("golden hashes");
+    // The SHA-256 of each file, kept in tests/golden: first the thread
+    // executor's build, before workers were processes; since, the bytes of this
+    // build wherever the output changed on purpose (PNG settings): `LEAP_BLESS=1`
+    // rewrites it, and the diff goes in the commit that explains why.
+    let golden_path = repo().join("tests/golden/river-thread-build.sha256");
     let ours: Vec<String> = files(&one)
         .into_iter()
         .map(|(name, bytes)| format!("{}  {name}", leap_dataset::shard::sha256_hex(&bytes)))
         .collect();
+    if std::env::var_os("LEAP_BLESS").is_some() {
+        std::fs::write(&golden_path, ours.join("\n") + "\n").expect("bless");
+    }
+    let golden = std::fs::read_to_string(&golden_path).expect("golden hashes");
     assert_eq!(
         ours.join("\n"),
         golden.trim_end(),

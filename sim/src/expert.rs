@@ -14,6 +14,7 @@ use leap_scene::kinematics::{self, base_from_tip, tip_pose, world_tip};
 use leap_scene::model::SceneModel;
 use leap_scene::pose::{Pose, PoseDict, at_yaw};
 
+use crate::profile::{self, Stage};
 use crate::world::{World, pose_to_rapier};
 
 /// Joint position control: the most a joint moves in one step.
@@ -186,7 +187,7 @@ pub fn execute(
     world.settle(5, 600);
 
     let poses = world.poses(model);
-    let observed = classify::observe(model, &poses);
+    let observed = profile::time(Stage::Classify, || classify::observe(model, &poses));
     let final_pose = world.entity_pose(entity);
     let dx = (final_pose.translation.vector - target.translation.vector)
         .xy()

@@ -7,8 +7,10 @@
 
 pub use leap_scene::{assets, classify, kinematics, model, pose};
 
+pub mod encode;
 pub mod expert;
 pub mod primitive;
+pub mod profile;
 pub mod render;
 pub mod runner;
 pub mod world;

@@ -1,7 +1,8 @@
 //! CPU rendering: the scene as triangles ([`scene_mesh`]), rasterised with a depth
 //! buffer into the three Ravens RealSense views ([`render_camera`]) and, with an
 //! orthographic top-down projection, into the heightmap and colour map the
-//! Transporter consumes ([`render_heightmap`]). PNG export for both.
+//! Transporter consumes ([`render_heightmap`]). PNG export for both (through
+//! [`crate::encode`]).
 //!
 //! Rasterising (rather than ray casting every pixel, ~150 ms a view) keeps three
 //! 640x480 views within a few milliseconds each.
@@ -437,32 +438,7 @@ impl Observation {
     }
 }
 
-/// Encodes 8-bit RGB as PNG.
-pub fn png_rgb(width: usize, height: usize, rgb: &[u8]) -> Vec<u8> {
-    encode(
-        width,
-        height,
-        png::ColorType::Rgb,
-        png::BitDepth::Eight,
-        rgb,
-    )
-}
-
-/// Encodes metres as a 16-bit grey PNG in units of `unit_m` (both depth and heights: 1 mm, LeRobot's "mm" depth unit).
-pub fn png_depth(width: usize, height: usize, metres: &[f32], unit_m: f64) -> Vec<u8> {
-    let mut data = Vec::with_capacity(metres.len() * 2);
-    for &m in metres {
-        let v = (f64::from(m) / unit_m).round().clamp(0.0, 65535.0) as u16;
-        data.extend_from_slice(&v.to_be_bytes());
-    }
-    encode(
-        width,
-        height,
-        png::ColorType::Grayscale,
-        png::BitDepth::Sixteen,
-        &data,
-    )
-}
+pub use crate::encode::{png_depth, png_rgb};
 
 /// An 8-bit preview of heights for people: 0 m black, the workspace top white.
 pub fn png_height_preview(map: &Heightmap) -> Vec<u8> {
@@ -475,32 +451,7 @@ pub fn png_height_preview(map: &Heightmap) -> Vec<u8> {
                 .clamp(0.0, 255.0) as u8
         })
         .collect();
-    encode(
-        map.cols,
-        map.rows,
-        png::ColorType::Grayscale,
-        png::BitDepth::Eight,
-        &grey,
-    )
-}
-
-fn encode(
-    width: usize,
-    height: usize,
-    color: png::ColorType,
-    depth: png::BitDepth,
-    data: &[u8],
-) -> Vec<u8> {
-    let mut out = Vec::new();
-    {
-        let mut encoder = png::Encoder::new(&mut out, width as u32, height as u32);
-        encoder.set_color(color);
-        encoder.set_depth(depth);
-        // Encoding into memory with matching sizes cannot fail.
-        let mut writer = encoder.write_header().expect("PNG header into memory");
-        writer.write_image_data(data).expect("PNG data into memory");
-    }
-    out
+    crate::encode::png_grey(map.cols, map.rows, &grey)
 }
 
 #[cfg(test)]

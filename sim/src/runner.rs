@@ -12,6 +12,7 @@ use leap_scene::pose::PoseDict;
 
 use crate::expert::{self, Outcome};
 use crate::primitive::{self, Action};
+use crate::profile::{self, Stage};
 use crate::world::World;
 
 /// Why a simulator could not be set up.
@@ -100,8 +101,10 @@ impl Simulator {
 
     /// The settled world of a pose dictionary, arm at home.
     pub fn world(&self, dict: &PoseDict) -> World {
-        let mut world = World::build(&self.model, dict, self.model.home_joints());
-        world.settle(5, 300);
+        let mut world = profile::time(Stage::Rebuild, || {
+            World::build(&self.model, dict, self.model.home_joints())
+        });
+        profile::time(Stage::Settle, || world.settle(5, 300));
         world
     }
 
@@ -189,13 +192,15 @@ impl Simulator {
         let op = &self.model.task.operations[transition.operation.0 as usize];
         let settle_steps = world.steps;
         let expected = to_state.then(|| self.stacks(transition.to));
-        let mut outcome = expert::execute(
-            &self.model,
-            &mut world,
-            usize::from(op.entity),
-            usize::from(op.to),
-            expected,
-        );
+        let mut outcome = profile::time(Stage::Execute, || {
+            expert::execute(
+                &self.model,
+                &mut world,
+                usize::from(op.entity),
+                usize::from(op.to),
+                expected,
+            )
+        });
         outcome.sim_steps += settle_steps;
         Ok(outcome)
     }

@@ -16,6 +16,7 @@ use leap_dataset::schema::{ACTION_LEN, CameraImages, DemoRow};
 use leap_dataset::shard::{ShardInfo, ShardWriter, sha256_hex};
 pub use leap_protocol::messages::{JobOutput, JobReport};
 use leap_sim::pose::PoseDict;
+use leap_sim::profile::{self, Stage};
 use leap_sim::render;
 use leap_sim::runner::Simulator;
 use serde::{Deserialize, Serialize};
@@ -143,7 +144,7 @@ fn state_configs(ctx: &JobContext<'_>, job: &Job, seed: u64) -> anyhow::Result<J
             })
             .collect(),
     };
-    let bytes = serde_json::to_vec(&file)?;
+    let bytes = profile::time(Stage::Write, || serde_json::to_vec(&file))?;
     let mut report = empty_report(job);
     report.state_config = Some(Artifact {
         path: job.output.clone(),
@@ -191,12 +192,14 @@ fn demos(
                 .spawn_random_placement(seed.wrapping_mul(1_000_003).wrapping_add(u64::from(t)))?,
         };
         let world = sim.world(&dict);
-        let observation = render::observe(
-            &sim.model,
-            &world.poses(&sim.model),
-            &world.joints,
-            ctx.spec.cameras,
-        );
+        let observation = profile::time(Stage::Render, || {
+            render::observe(
+                &sim.model,
+                &world.poses(&sim.model),
+                &world.joints,
+                ctx.spec.cameras,
+            )
+        });
         let outcome = if random {
             sim.execute_operation(TransitionId(t), world)?
         } else {
@@ -210,39 +213,47 @@ fn demos(
         action[7..].copy_from_slice(&pose7(&outcome.place));
 
         let h = &observation.heightmap;
-        report
-            .stats
-            .entry("observation.image".into())
-            .or_default()
-            .add_image(&h.rgb, 3, 1.0 / 255.0);
-        report
-            .stats
-            .entry("observation.heightmap".into())
-            .or_default()
-            .add_image(&h.height, 1, 1000.0);
-        report
-            .stats
-            .entry("action".into())
-            .or_default()
-            .add_vector(&action.map(f64::from));
-        let mut cameras = Vec::new();
-        for (name, image) in &observation.cameras {
+        // PNGs and the feature statistics LeRobot's meta/stats.json needs.
+        let (cameras, colormap_png, heightmap_png) = profile::time(Stage::Encode, || {
             report
                 .stats
-                .entry(format!("observation.images.{name}"))
+                .entry("observation.image".into())
                 .or_default()
-                .add_image(&image.rgb, 3, 1.0 / 255.0);
+                .add_image(&h.rgb, 3, 1.0 / 255.0);
             report
                 .stats
-                .entry(format!("observation.depth.{name}"))
+                .entry("observation.heightmap".into())
                 .or_default()
-                .add_image(&image.depth, 1, 1000.0);
-            cameras.push(CameraImages {
-                name: name.to_string(),
-                rgb_png: render::png_rgb(image.width, image.height, &image.rgb),
-                depth_png: render::png_depth(image.width, image.height, &image.depth, 1e-3),
-            });
-        }
+                .add_image(&h.height, 1, 1000.0);
+            report
+                .stats
+                .entry("action".into())
+                .or_default()
+                .add_vector(&action.map(f64::from));
+            let mut cameras = Vec::new();
+            for (name, image) in &observation.cameras {
+                report
+                    .stats
+                    .entry(format!("observation.images.{name}"))
+                    .or_default()
+                    .add_image(&image.rgb, 3, 1.0 / 255.0);
+                report
+                    .stats
+                    .entry(format!("observation.depth.{name}"))
+                    .or_default()
+                    .add_image(&image.depth, 1, 1000.0);
+                cameras.push(CameraImages {
+                    name: name.to_string(),
+                    rgb_png: render::png_rgb(image.width, image.height, &image.rgb),
+                    depth_png: render::png_depth(image.width, image.height, &image.depth, 1e-3),
+                });
+            }
+            (
+                cameras,
+                render::png_rgb(h.cols, h.rows, &h.rgb),
+                render::png_depth(h.cols, h.rows, &h.height, 1e-3),
+            )
+        });
         if !outcome.success {
             report.failures.push(Failure {
                 episode_index: episode,
@@ -262,8 +273,8 @@ fn demos(
             episode_index: episode,
             task_index,
             goal,
-            colormap_png: render::png_rgb(h.cols, h.rows, &h.rgb),
-            heightmap_png: render::png_depth(h.cols, h.rows, &h.height, 1e-3),
+            colormap_png,
+            heightmap_png,
             cameras,
             action,
             transition: if random { -1 } else { i64::from(t) },
@@ -296,7 +307,9 @@ fn demos(
         });
         (ctx.on_demo)();
     }
-    let bytes = ShardWriter::new(ctx.spec.cameras).encode(&rows)?;
+    let bytes = profile::time(Stage::Write, || {
+        ShardWriter::new(ctx.spec.cameras).encode(&rows)
+    })?;
     report.shard = Some(ShardInfo {
         path: job.output.clone(),
         rows: rows.len() as u64,

@@ -1,0 +1,119 @@
+//! Where a build's time goes. For each task, without and with the three
+//! cameras: every job of the build run in this process on one thread with
+//! `leap_sim::profile` on (the split per stage, stage 1's walks apart), then the
+//! same build through `coordinator submit --workers 1` (planning, process
+//! start-up, Zenoh, journal and metadata included). The whole build's cost per
+//! demo is compared with the in-process simulation cost per demo (rebuild,
+//! settle, render, execute, classify: what `cargo bench -p leap-sim --bench
+//! transition` measures). Run in release: `cargo bench --bench build_profile`
+//! (docs/BENCHMARKS.md keeps the figures). `LEAP_BENCH_SEEDS` (default 4) sets
+//! the demos per transition.
+
+// Shared with the distribution benchmark, which uses the rest of it.
+#[allow(dead_code)]
+mod support;
+
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+use leap_common::job::JobFile;
+use leap_sim::profile::Stage;
+use leap_sim::runner::Simulator;
+
+fn repo() -> &'static Path {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn submit(task: &str, sets: &[String], dir: &Path) -> Duration {
+    let started = Instant::now();
+    let mut cmd = std::process::Command::new(env!("CARGO_BIN_EXE_coordinator"));
+    cmd.args([
+        "submit",
+        &format!("jobs/{task}.toml"),
+        "--json",
+        "--workers",
+        "1",
+    ]);
+    for s in sets {
+        cmd.args(["--set", s]);
+    }
+    let out = cmd
+        .arg("--out")
+        .arg(dir)
+        .current_dir(repo())
+        .output()
+        .expect("coordinator runs");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    started.elapsed()
+}
+
+fn main() {
+    let seeds: u32 = std::env::var("LEAP_BENCH_SEEDS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(4);
+    println!("ms per demo, one core; {seeds} demos per transition");
+    print!("{:<6} {:<5} {:>5} {:>7}", "task", "cams", "demos", "stage1");
+    for s in Stage::ALL {
+        print!(" {:>8}", s.name());
+    }
+    println!(" {:>9} {:>9} {:>6}", "sim", "submit", "ratio");
+    for task in ["hanoi", "river", "chess"] {
+        for cameras in [false, true] {
+            let sets = vec![
+                format!("dataset.demos_per_transition={seeds}"),
+                format!("dataset.cameras={cameras}"),
+            ];
+            let job =
+                JobFile::load(&repo().join(format!("jobs/{task}.toml")), &sets).expect("job file");
+            let identity = job.identity().expect("identity");
+            let sim = Simulator::new(&job).expect("simulator");
+            let jobs = leap_coordinator::build::expand::expand(
+                &identity.jobs,
+                &sim.machine,
+                &job.spec.dataset,
+            );
+            let demos = (sim.machine.transitions.len() as u32 * seeds) as f64;
+            let dir = tempfile::tempdir().expect("temp dir");
+            let outputs = support::Outputs::default();
+            let walks = support::stage(&jobs, true);
+            let shards = support::stage(&jobs, false);
+            let stage1: Duration =
+                support::run_stage(&sim, &job, &walks, 1, dir.path(), &outputs, true)
+                    .iter()
+                    .sum();
+            let split = support::run_stage(&sim, &job, &shards, 1, dir.path(), &outputs, true);
+            let ms = |d: Duration| d.as_secs_f64() * 1e3 / demos;
+            let simulation: Duration = [
+                Stage::Rebuild,
+                Stage::Settle,
+                Stage::Render,
+                Stage::Execute,
+                Stage::Classify,
+            ]
+            .iter()
+            .map(|&s| split[s as usize])
+            .sum();
+            let out = tempfile::tempdir().expect("temp dir");
+            let whole = submit(task, &sets, &out.path().join(task));
+            print!(
+                "{task:<6} {:<5} {demos:>5} {:>7.2}",
+                if cameras { "3" } else { "none" },
+                ms(stage1)
+            );
+            for d in split {
+                print!(" {:>8.2}", ms(d));
+            }
+            println!(
+                " {:>9.2} {:>9.2} {:>5.2}x",
+                ms(simulation),
+                ms(whole),
+                whole.as_secs_f64() / simulation.as_secs_f64()
+            );
+        }
+    }
+}

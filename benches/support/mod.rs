@@ -1,0 +1,95 @@
+//! What the build benchmarks share: a build's jobs run in this process on
+//! threads through `run_job` (the thread executor), outputs written to a folder.
+
+use std::collections::HashMap;
+use std::path::Path;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use leap_common::job::JobFile;
+use leap_common::jobs::{Job, JobKind};
+use leap_sim::profile;
+use leap_sim::runner::Simulator;
+use leap_worker::run_job::{JobContext, run_job};
+
+/// Outputs of finished jobs by path, the inputs of later ones.
+pub type Outputs = Mutex<HashMap<String, Arc<Vec<u8>>>>;
+
+/// The jobs of one stage (stage 1: the seeds' walks; stage 2: the shards).
+pub fn stage(jobs: &[Job], stage1: bool) -> Vec<&Job> {
+    jobs.iter()
+        .filter(|j| matches!(j.kind, JobKind::StateConfigs { .. }) == stage1)
+        .collect()
+}
+
+/// Runs `batch` on `threads` threads, writing outputs under `dir`; with
+/// `timed`, returns the time per [`profile::Stage`] summed over the threads.
+pub fn run_stage(
+    sim: &Simulator,
+    job: &JobFile,
+    batch: &[&Job],
+    threads: usize,
+    dir: &Path,
+    outputs: &Outputs,
+    timed: bool,
+) -> [Duration; 7] {
+    let tasks = leap_dataset::lerobot::tasks(&sim.machine);
+    let next = AtomicUsize::new(0);
+    let totals = Mutex::new([Duration::ZERO; 7]);
+    std::thread::scope(|s| {
+        for _ in 0..threads {
+            s.spawn(|| {
+                profile::enable(timed);
+                let on_demo = || {};
+                let ctx = JobContext {
+                    sim,
+                    spec: &job.spec.dataset,
+                    tasks: &tasks,
+                    on_demo: &on_demo,
+                };
+                loop {
+                    let i = next.fetch_add(1, Ordering::Relaxed);
+                    let Some(j) = batch.get(i) else { break };
+                    let inputs = |path: &str| {
+                        outputs
+                            .lock()
+                            .map_err(|_| anyhow::anyhow!("poisoned"))?
+                            .get(path)
+                            .cloned()
+                            .ok_or_else(|| anyhow::anyhow!("no {path}"))
+                    };
+                    let out = run_job(&ctx, j, &inputs).expect("the job runs");
+                    leap_dataset::atomic::write(&dir.join(&j.output), &out.bytes).expect("writes");
+                    outputs
+                        .lock()
+                        .expect("outputs")
+                        .insert(j.output.clone(), Arc::new(out.bytes));
+                }
+                let mine = profile::take();
+                let mut totals = totals.lock().expect("totals");
+                for (t, d) in totals.iter_mut().zip(mine) {
+                    *t += d;
+                }
+                profile::enable(false);
+            });
+        }
+    });
+    totals.into_inner().expect("totals")
+}
+
+/// Runs every job (stage 1, then stage 2) on `threads` threads in this process.
+pub fn thread_build(sim: &Simulator, job: &JobFile, jobs: &[Job], threads: usize, dir: &Path) {
+    let outputs = Outputs::default();
+    for stage1 in [true, false] {
+        run_stage(
+            sim,
+            job,
+            &stage(jobs, stage1),
+            threads,
+            dir,
+            &outputs,
+            false,
+        );
+    }
+}

@@ -1,0 +1,116 @@
+//! PNG encoding benchmark: the images of real observations (the heightmap,
+//! colour map and three 640x480 RGB-D views of Hanoi, River and Chess scenes)
+//! encoded at each of the png crate's settings; time per observation and bytes.
+//! Run: `cargo bench -p leap-sim --bench encode`.
+
+use std::path::Path;
+use std::time::Instant;
+
+use leap_common::job::JobFile;
+use leap_sim::encode::{self, Setting};
+use leap_sim::render::{self, Observation};
+use leap_sim::runner::Simulator;
+
+fn observations(name: &str, n: usize) -> Vec<Observation> {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("../jobs/{name}.toml"));
+    let sim = Simulator::new(&JobFile::load(&path, &[]).expect("job")).expect("simulator");
+    sim.machine
+        .transitions
+        .iter()
+        .take(n)
+        .enumerate()
+        .map(|(i, t)| {
+            let world = sim.world(&sim.spawn(t.from, i as u64).expect("spawn"));
+            render::observe(&sim.model, &world.poses(&sim.model), &world.joints, true)
+        })
+        .collect()
+}
+
+/// Every image of an observation at `compression`: (seconds, bytes).
+fn encode_all(obs: &Observation, compression: Setting) -> (f64, usize) {
+    use png::{BitDepth, ColorType};
+    let started = Instant::now();
+    let h = &obs.heightmap;
+    let mut bytes = encode::encode(
+        h.cols,
+        h.rows,
+        ColorType::Rgb,
+        BitDepth::Eight,
+        &h.rgb,
+        compression,
+    )
+    .len();
+    let units = encode::depth_units(&h.height, 1e-3);
+    bytes += encode::encode(
+        h.cols,
+        h.rows,
+        ColorType::Grayscale,
+        BitDepth::Sixteen,
+        &units,
+        compression,
+    )
+    .len();
+    for (_, image) in &obs.cameras {
+        bytes += encode::encode(
+            image.width,
+            image.height,
+            ColorType::Rgb,
+            BitDepth::Eight,
+            &image.rgb,
+            compression,
+        )
+        .len();
+        let units = encode::depth_units(&image.depth, 1e-3);
+        bytes += encode::encode(
+            image.width,
+            image.height,
+            ColorType::Grayscale,
+            BitDepth::Sixteen,
+            &units,
+            compression,
+        )
+        .len();
+    }
+    (started.elapsed().as_secs_f64(), bytes)
+}
+
+fn main() {
+    println!(
+        "{:<7} {:<14} {:>12} {:>12} {:>10}",
+        "task", "compression", "per demo", "bytes", "vs default"
+    );
+    for name in ["hanoi", "river", "chess"] {
+        let obs = observations(name, 20);
+        let mut default = (0.0, 0.0);
+        for (label, c) in [
+            ("zlib 6", Setting::DEFAULT),
+            ("zlib 1", Setting::LEVEL1),
+            ("fdeflate", Setting::FDEFLATE),
+            ("stored", Setting::NONE),
+        ] {
+            let (mut secs, mut bytes) = (0.0, 0usize);
+            for o in &obs {
+                let (s, b) = encode_all(o, c);
+                secs += s;
+                bytes += b;
+            }
+            let (ms, kb) = (
+                secs / obs.len() as f64 * 1e3,
+                bytes as f64 / obs.len() as f64 / 1e3,
+            );
+            if label == "zlib 6" {
+                default = (ms, kb);
+            }
+            println!(
+                "{name:<7} {label:<14} {ms:>9.1} ms {kb:>9.0} kB {:>5.1}x time, {:.2}x size{}",
+                default.0 / ms,
+                kb / default.1,
+                if format!("{c:?}") == format!("{:?}", encode::SETTING) {
+                    "  <- used"
+                } else {
+                    ""
+                }
+            );
+        }
+    }
+}
