@@ -1,0 +1,112 @@
+//! Rendering benchmark: the three RealSense views and the heightmap of Hanoi,
+//! River and Chess scenes, timed separately, the new renderer against the one it
+//! replaced (`tests/reference`), one core. Target: three 640x480 views <= 6 ms.
+//! Run: `cargo bench -p leap-sim --bench render` (`LEAP_BENCH_SCENES`, default 8
+//! scenes a task; `LEAP_BENCH_REPEATS`, default 5 passes, the fastest kept).
+
+use std::hint::black_box;
+use std::path::Path;
+use std::time::Instant;
+
+use leap_common::job::JobFile;
+use leap_sim::render;
+use leap_sim::runner::Simulator;
+
+#[path = "../tests/reference/mod.rs"]
+mod reference;
+
+fn env(name: &str, default: usize) -> usize {
+    std::env::var(name)
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(default)
+}
+
+/// Milliseconds per call of `f` over `items`, fastest of `repeats` passes.
+fn time<T>(items: &[T], repeats: usize, mut f: impl FnMut(&T)) -> f64 {
+    (0..repeats)
+        .map(|_| {
+            let t = Instant::now();
+            for item in items {
+                f(item);
+            }
+            t.elapsed().as_secs_f64() * 1e3 / items.len() as f64
+        })
+        .fold(f64::INFINITY, f64::min)
+}
+
+fn main() {
+    let scenes = env("LEAP_BENCH_SCENES", 8);
+    let repeats = env("LEAP_BENCH_REPEATS", 5);
+    println!(
+        "{:<6} {:>5} {:>6} | {:>9} {:>9} {:>6} | {:>9} {:>9} {:>6} | {:>8} {:>8}",
+        "task",
+        "tris",
+        "scenes",
+        "3cams old",
+        "3cams new",
+        "ratio",
+        "hmap old",
+        "hmap new",
+        "ratio",
+        "mesh",
+        "observe"
+    );
+    let cameras = render::ravens_cameras();
+    for name in ["hanoi", "river", "chess"] {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("../jobs/{name}.toml"));
+        let sim = Simulator::new(&JobFile::load(&path, &[]).expect("job")).expect("simulator");
+        let inputs: Vec<_> = sim
+            .machine
+            .transitions
+            .iter()
+            .take(scenes)
+            .enumerate()
+            .map(|(i, t)| {
+                let world = sim.world(&sim.spawn(t.from, i as u64).expect("spawn"));
+                (world.poses(&sim.model), world.joints)
+            })
+            .collect();
+        let meshes: Vec<_> = inputs
+            .iter()
+            .map(|(poses, joints)| render::scene_mesh(&sim.model, poses, joints))
+            .collect();
+        let mesh_ms = time(&inputs, repeats, |(poses, joints)| {
+            black_box(render::scene_mesh(&sim.model, poses, joints));
+        });
+        let cams_old = time(&meshes, repeats, |m| {
+            for c in &cameras {
+                black_box(reference::render_camera(m, c));
+            }
+        });
+        let cams_new = time(&meshes, repeats, |m| {
+            for c in &cameras {
+                black_box(render::render_camera(m, c));
+            }
+        });
+        let hmap_old = time(&meshes, repeats, |m| {
+            black_box(reference::render_heightmap(m));
+        });
+        let hmap_new = time(&meshes, repeats, |m| {
+            black_box(render::render_heightmap(m));
+        });
+        let observe = time(&inputs, repeats, |(poses, joints)| {
+            black_box(render::observe(&sim.model, poses, joints, true));
+        });
+        let tris = meshes.iter().map(|m| m.triangles.len()).sum::<usize>() / meshes.len();
+        println!(
+            "{:<6} {:>5} {:>6} | {:>6.2} ms {:>6.2} ms {:>5.1}x | {:>6.2} ms {:>6.2} ms {:>5.1}x | {:>5.2} ms {:>5.2} ms",
+            name,
+            tris,
+            meshes.len(),
+            cams_old,
+            cams_new,
+            cams_old / cams_new,
+            hmap_old,
+            hmap_new,
+            hmap_old / hmap_new,
+            mesh_ms,
+            observe
+        );
+    }
+}
