@@ -16,10 +16,15 @@ use leap_scene::pose::PoseDict;
 /// Triangles in world coordinates with one colour each.
 #[derive(Clone, Debug, Default)]
 pub struct Mesh {
-    /// Vertices, three per triangle.
+    /// Vertices, three per triangle; [`Mesh::add_part`] winds them counter-clockwise
+    /// seen from outside the part.
     pub triangles: Vec<[Point3<f64>; 3]>,
     /// Colour per triangle (already shaded).
     pub colors: Vec<[u8; 3]>,
+    /// Every triangle belongs to a closed surface wound counter-clockwise seen from
+    /// outside (as [`Mesh::add_part`] builds them), so that a camera outside them
+    /// may skip triangles facing away ([`scene_mesh`] sets it; `false` draws all).
+    pub closed: bool,
 }
 
 /// Light direction (towards the light), from above and in front of the robot.
@@ -63,9 +68,10 @@ impl Mesh {
                     [0, 2, 6, 4],
                     [1, 5, 7, 3],
                 ] {
+                    // The corners go round each face clockwise seen from outside.
                     let [a, b, c, d] = face.map(corner);
-                    self.push([a, b, c], part.color);
-                    self.push([a, c, d], part.color);
+                    self.push([a, c, b], part.color);
+                    self.push([a, d, c], part.color);
                 }
             }
             Shape::Cylinder { radius, length } => {
@@ -146,6 +152,7 @@ pub fn scene_mesh(model: &SceneModel, poses: &PoseDict, joints: &Joints) -> Mesh
             mesh.add_part(&world, part);
         }
     }
+    mesh.closed = true;
     mesh
 }
 
@@ -210,113 +217,232 @@ pub struct Image {
     pub depth: Vec<f32>,
 }
 
-/// Clips a camera-frame triangle against the near plane (Sutherland-Hodgman).
-fn clip_near(tri: [Vector3<f64>; 3], near: f64) -> Vec<Vector3<f64>> {
-    let mut out = Vec::with_capacity(4);
+/// Clips a camera-frame triangle against the near plane (Sutherland-Hodgman): the
+/// polygon (up to four corners) and its length.
+fn clip_near(tri: &[Vector3<f64>; 3], near: f64) -> ([Vector3<f64>; 4], usize) {
+    let mut out = [Vector3::zeros(); 4];
+    let mut n = 0;
     for i in 0..3 {
         let (a, b) = (tri[i], tri[(i + 1) % 3]);
         let (ina, inb) = (a.z >= near, b.z >= near);
         if ina {
-            out.push(a);
+            out[n] = a;
+            n += 1;
         }
         if ina != inb {
             let t = (near - a.z) / (b.z - a.z);
-            out.push(a + (b - a) * t);
+            out[n] = a + (b - a) * t;
+            n += 1;
         }
     }
-    out
+    (out, n)
 }
 
-/// Rasterises one screen-space triangle; `visit(index, weights)` gets covered pixels.
-fn raster(p: [[f64; 2]; 3], width: usize, height: usize, mut visit: impl FnMut(usize, [f64; 3])) {
-    let area =
-        (p[1][0] - p[0][0]) * (p[2][1] - p[0][1]) - (p[2][0] - p[0][0]) * (p[1][1] - p[0][1]);
-    if area.abs() < 1e-12 {
-        return;
+/// A screen-space triangle set up for rasterising: its pixel rows and, per row,
+/// the span of pixel centres inside all three edges; an attribute (depth or
+/// height) that is affine in screen space, as a plane through its vertices.
+struct Setup {
+    p: [[f64; 2]; 3],
+    /// Per edge: inside where `dy * (py - ay) - dx * (px - ax) >= 0`, signs
+    /// folded in so that inside is non-negative whichever way it is wound.
+    edges: [[f64; 4]; 3],
+    rows: [usize; 2],
+    cols: [usize; 2],
+    /// The attribute: `value(px, py) = v0 + ax (px - p0x) + ay (py - p0y)`.
+    plane: [f64; 3],
+}
+
+impl Setup {
+    /// `None` when it is degenerate or covers no pixel centre of the `width` x `height` grid.
+    fn new(p: [[f64; 2]; 3], value: [f64; 3], width: usize, height: usize) -> Option<Setup> {
+        let area =
+            (p[1][0] - p[0][0]) * (p[2][1] - p[0][1]) - (p[2][0] - p[0][0]) * (p[1][1] - p[0][1]);
+        if area.abs() < 1e-12 {
+            return None;
+        }
+        let (lo_x, hi_x) = (
+            p[0][0].min(p[1][0]).min(p[2][0]),
+            p[0][0].max(p[1][0]).max(p[2][0]),
+        );
+        let (lo_y, hi_y) = (
+            p[0][1].min(p[1][1]).min(p[2][1]),
+            p[0][1].max(p[1][1]).max(p[2][1]),
+        );
+        // The same bounding box as a per-pixel loop, in whole pixels.
+        let clamp = |v: f64, n: usize| v.clamp(0.0, n as f64) as usize;
+        let cols = [clamp(lo_x.floor(), width), clamp(hi_x.ceil(), width)];
+        let rows = [clamp(lo_y.floor(), height), clamp(hi_y.ceil(), height)];
+        if cols[0] >= cols[1] || rows[0] >= rows[1] {
+            return None;
+        }
+        let s = area.signum();
+        let edge = |a: [f64; 2], b: [f64; 2]| [s * (b[0] - a[0]), s * (b[1] - a[1]), a[0], a[1]];
+        let (d1, d2) = (
+            [value[1] - value[0], p[1][0] - p[0][0], p[1][1] - p[0][1]],
+            [value[2] - value[0], p[2][0] - p[0][0], p[2][1] - p[0][1]],
+        );
+        Some(Setup {
+            p,
+            edges: [edge(p[1], p[2]), edge(p[2], p[0]), edge(p[0], p[1])],
+            rows,
+            cols,
+            plane: [
+                value[0],
+                (d1[0] * d2[2] - d2[0] * d1[2]) / area,
+                (d2[0] * d1[1] - d1[0] * d2[1]) / area,
+            ],
+        })
     }
-    let min_x = p
-        .iter()
-        .map(|v| v[0])
-        .fold(f64::INFINITY, f64::min)
-        .floor()
-        .max(0.0) as usize;
-    let max_x = (p
-        .iter()
-        .map(|v| v[0])
-        .fold(f64::NEG_INFINITY, f64::max)
-        .ceil() as isize)
-        .clamp(0, width as isize) as usize;
-    let min_y = p
-        .iter()
-        .map(|v| v[1])
-        .fold(f64::INFINITY, f64::min)
-        .floor()
-        .max(0.0) as usize;
-    let max_y = (p
-        .iter()
-        .map(|v| v[1])
-        .fold(f64::NEG_INFINITY, f64::max)
-        .ceil() as isize)
-        .clamp(0, height as isize) as usize;
-    let edge = |a: [f64; 2], b: [f64; 2], x: f64, y: f64| {
-        (b[0] - a[0]) * (y - a[1]) - (b[1] - a[1]) * (x - a[0])
-    };
-    for y in min_y..max_y {
+
+    /// Pixel centres `x0..x1` of row `y` inside the triangle.
+    #[inline]
+    fn span(&self, y: usize) -> (usize, usize) {
         let py = y as f64 + 0.5;
-        for x in min_x..max_x {
-            let px = x as f64 + 0.5;
-            let w0 = edge(p[1], p[2], px, py) / area;
-            let w1 = edge(p[2], p[0], px, py) / area;
-            let w2 = 1.0 - w0 - w1;
-            if w0 >= 0.0 && w1 >= 0.0 && w2 >= 0.0 {
-                visit(y * width + x, [w0, w1, w2]);
+        let (mut lo, mut hi) = (self.cols[0] as f64, self.cols[1] as f64);
+        for &[dx, dy, ax, ay] in &self.edges {
+            // dx (py - ay) - dy (px - ax) >= 0, solved for px = x + 0.5.
+            let e = dx * (py - ay);
+            if dy == 0.0 {
+                if e < 0.0 {
+                    return (0, 0);
+                }
+            } else {
+                let t = ax + e / dy - 0.5;
+                if dy < 0.0 {
+                    lo = lo.max(t.ceil());
+                } else {
+                    hi = hi.min(t.floor() + 1.0);
+                }
             }
         }
+        if lo < hi {
+            (lo as usize, hi as usize)
+        } else {
+            (0, 0)
+        }
     }
+
+    /// The attribute at the centre of pixel (`x`, `y`) and its step per pixel along x.
+    #[inline]
+    fn value(&self, x: usize, y: usize) -> (f64, f64) {
+        let [v0, ax, ay] = self.plane;
+        (
+            v0 + ax * (x as f64 + 0.5 - self.p[0][0]) + ay * (y as f64 + 0.5 - self.p[0][1]),
+            ax,
+        )
+    }
+}
+
+/// A colour packed into a pixel word (0: nothing drawn).
+fn pack(c: [u8; 3]) -> u32 {
+    u32::from_le_bytes([c[0], c[1], c[2], 1])
 }
 
 /// Renders a perspective RGB-D view.
+///
+/// Each triangle is transformed once, clipped against the near plane, and filled
+/// span by span (pixel centres inside all three edges, no per-pixel edge tests);
+/// the depth test on `1/z`, affine in screen space, comes before the colour is
+/// written. For a [`Mesh::closed`] mesh, triangles facing away from the camera are
+/// skipped unless some triangle crosses the near plane (then the camera could see
+/// into a clipped part, so every triangle is drawn).
 pub fn render_camera(mesh: &Mesh, camera: &Camera) -> Image {
     let (w, h) = (camera.width, camera.height);
-    let mut rgb = vec![0u8; w * h * 3];
-    let mut depth = vec![f32::INFINITY; w * h];
-    let camera_from_world = camera.world_from_camera.inverse();
-    for (tri, color) in mesh.triangles.iter().zip(&mesh.colors) {
-        let c = tri.map(|v| (camera_from_world * v).coords);
-        if c.iter().all(|v| v.z < camera.z_range[0]) || c.iter().all(|v| v.z > camera.z_range[1]) {
+    let [near, far] = camera.z_range;
+    let camera_from_world = camera.world_from_camera.inverse().to_homogeneous();
+    let rotation = camera_from_world.fixed_view::<3, 3>(0, 0).into_owned();
+    let shift = Vector3::new(
+        camera_from_world[(0, 3)],
+        camera_from_world[(1, 3)],
+        camera_from_world[(2, 3)],
+    );
+    let in_camera: Vec<[Vector3<f64>; 3]> = mesh
+        .triangles
+        .iter()
+        .map(|tri| tri.map(|v| rotation * v.coords + shift))
+        .collect();
+    let crosses_near = in_camera.iter().any(|c| {
+        let behind = c.iter().filter(|v| v.z < near).count();
+        behind > 0 && behind < 3
+    });
+    let cull = mesh.closed && !crosses_near;
+
+    // Per pixel: 1/z of the nearest surface (0: none) and its packed colour.
+    let mut inv_depth = vec![0.0f32; w * h];
+    let mut color = vec![0u32; w * h];
+    let project = |v: &Vector3<f64>| {
+        [
+            camera.fx * v.x / v.z + camera.cx,
+            camera.fy * v.y / v.z + camera.cy,
+        ]
+    };
+    for (c, rgb) in in_camera.iter().zip(&mesh.colors) {
+        if c.iter().all(|v| v.z < near) || c.iter().all(|v| v.z > far) {
             continue;
         }
-        let poly = clip_near(c, camera.z_range[0]);
-        for k in 1..poly.len().saturating_sub(1) {
+        // Wound counter-clockwise seen from outside: the camera (the origin) is
+        // behind the plane when the normal points away from it.
+        if cull && (c[1] - c[0]).cross(&(c[2] - c[0])).dot(&c[0]) > 0.0 {
+            continue;
+        }
+        let packed = pack(*rgb);
+        let (poly, n) = if c.iter().all(|v| v.z >= near) {
+            ([c[0], c[1], c[2], Vector3::zeros()], 3)
+        } else {
+            clip_near(c, near)
+        };
+        for k in 1..n.saturating_sub(1) {
             let verts = [poly[0], poly[k], poly[k + 1]];
-            let screen = verts.map(|v| {
-                [
-                    camera.fx * v.x / v.z + camera.cx,
-                    camera.fy * v.y / v.z + camera.cy,
-                ]
-            });
-            let inv_z = verts.map(|v| 1.0 / v.z);
-            raster(screen, w, h, |i, b| {
-                // Perspective-correct depth: 1/z is linear in screen space.
-                let z = (1.0 / (b[0] * inv_z[0] + b[1] * inv_z[1] + b[2] * inv_z[2])) as f32;
-                if z < depth[i] {
-                    depth[i] = z;
-                    rgb[i * 3..i * 3 + 3].copy_from_slice(color);
+            let Some(t) = Setup::new(verts.map(|v| project(&v)), verts.map(|v| 1.0 / v.z), w, h)
+            else {
+                continue;
+            };
+            for y in t.rows[0]..t.rows[1] {
+                let (x0, x1) = t.span(y);
+                if x0 >= x1 {
+                    continue;
                 }
-            });
+                let (v0, step) = t.value(x0, y);
+                let (v0, step) = (v0 as f32, step as f32);
+                let row = y * w;
+                let depths = &mut inv_depth[row + x0..row + x1];
+                let colors = &mut color[row + x0..row + x1];
+                for (k, (d, c)) in depths.iter_mut().zip(colors.iter_mut()).enumerate() {
+                    let v = v0 + step * k as f32;
+                    if v > *d {
+                        *d = v;
+                        *c = packed;
+                    }
+                }
+            }
         }
     }
-    for d in &mut depth {
-        if !d.is_finite() || f64::from(*d) > camera.z_range[1] {
-            *d = 0.0;
-        }
-    }
+    let depth = inv_depth
+        .iter()
+        .map(|&v| {
+            let z = 1.0 / v;
+            if v > 0.0 && z.is_finite() && f64::from(z) <= far {
+                z
+            } else {
+                0.0
+            }
+        })
+        .collect();
     Image {
         width: w,
         height: h,
-        rgb,
+        rgb: unpack(&color),
         depth,
     }
+}
+
+/// Packed pixel words to RGB bytes.
+fn unpack(color: &[u32]) -> Vec<u8> {
+    let mut rgb = vec![0u8; color.len() * 3];
+    for (out, c) in rgb.chunks_exact_mut(3).zip(color) {
+        out.copy_from_slice(&c.to_le_bytes()[..3]);
+    }
+    rgb
 }
 
 /// Workspace bounds of the heightmap (Ravens): x, y, z ranges in metres.
@@ -343,9 +469,10 @@ pub fn render_heightmap(mesh: &Mesh) -> Heightmap {
     let cols = ((BOUNDS[0][1] - BOUNDS[0][0]) / PIXEL_M).round() as usize;
     let rows = ((BOUNDS[1][1] - BOUNDS[1][0]) / PIXEL_M).round() as usize;
     let mut height = vec![f32::NEG_INFINITY; rows * cols];
-    let mut rgb = vec![0u8; rows * cols * 3];
-    for (tri, color) in mesh.triangles.iter().zip(&mesh.colors) {
-        if tri.iter().all(|v| v.z > BOUNDS[2][1]) {
+    let mut color = vec![0u32; rows * cols];
+    let top = BOUNDS[2][1];
+    for (tri, rgb) in mesh.triangles.iter().zip(&mesh.colors) {
+        if tri.iter().all(|v| v.z > top) {
             continue;
         }
         let screen = tri.map(|v| {
@@ -354,14 +481,29 @@ pub fn render_heightmap(mesh: &Mesh) -> Heightmap {
                 (v.y - BOUNDS[1][0]) / PIXEL_M,
             ]
         });
-        let z = tri.map(|v| v.z);
-        raster(screen, cols, rows, |i, b| {
-            let h = b[0] * z[0] + b[1] * z[1] + b[2] * z[2];
-            if h <= BOUNDS[2][1] && h as f32 > height[i] {
-                height[i] = h as f32;
-                rgb[i * 3..i * 3 + 3].copy_from_slice(color);
+        let Some(t) = Setup::new(screen, tri.map(|v| v.z), cols, rows) else {
+            continue;
+        };
+        let packed = pack(*rgb);
+        // Below the top everywhere: no per-pixel test against it.
+        let below = tri.iter().all(|v| v.z <= top);
+        for y in t.rows[0]..t.rows[1] {
+            let (x0, x1) = t.span(y);
+            if x0 >= x1 {
+                continue;
             }
-        });
+            let (v0, step) = t.value(x0, y);
+            let row = y * cols;
+            let heights = &mut height[row + x0..row + x1];
+            let colors = &mut color[row + x0..row + x1];
+            for (k, (d, c)) in heights.iter_mut().zip(colors.iter_mut()).enumerate() {
+                let v = v0 + step * k as f64;
+                if (below || v <= top) && v as f32 > *d {
+                    *d = v as f32;
+                    *c = packed;
+                }
+            }
+        }
     }
     for v in &mut height {
         *v = if v.is_finite() {
@@ -374,7 +516,7 @@ pub fn render_heightmap(mesh: &Mesh) -> Heightmap {
         rows,
         cols,
         height,
-        rgb,
+        rgb: unpack(&color),
     }
 }
 
@@ -549,6 +691,51 @@ mod tests {
         let d = image.depth[v * 640 + u];
         assert!((f64::from(d) - p.z).abs() < 0.01, "depth {d} vs {}", p.z);
         assert_eq!(image.rgb[(v * 640 + u) * 3 + 1], 0, "the block is red");
+    }
+
+    /// Back-face culling relies on it: every primitive is closed and wound
+    /// counter-clockwise seen from outside, whatever its pose.
+    #[test]
+    fn parts_are_wound_outwards() {
+        let pose = Isometry3::from_parts(
+            Translation3::new(0.3, -0.2, 0.1),
+            UnitQuaternion::from_euler_angles(0.4, -1.1, 2.0),
+        );
+        for shape in [
+            Shape::Box([0.05, 0.02, 0.3]),
+            Shape::Cylinder {
+                radius: 0.03,
+                length: 0.1,
+            },
+            Shape::Sphere(0.04),
+        ] {
+            let part = Part {
+                origin: Isometry3::translation(0.01, 0.02, -0.03),
+                shape,
+                color: [0.5, 0.5, 0.5],
+            };
+            let mut mesh = Mesh::default();
+            mesh.add_part(&pose, &part);
+            let centre = pose * part.origin * Point3::origin();
+            let mut edges = std::collections::BTreeMap::new();
+            for t in &mesh.triangles {
+                let n = (t[1] - t[0]).cross(&(t[2] - t[0]));
+                if n.norm() < 1e-12 {
+                    continue;
+                }
+                let mid = (t[0].coords + t[1].coords + t[2].coords) / 3.0;
+                assert!(n.dot(&(mid - centre.coords)) > 0.0, "{shape:?} inward");
+                // Closed: every directed edge has its reverse in another triangle.
+                for k in 0..3 {
+                    let key = |a: &Point3<f64>, b: &Point3<f64>| {
+                        format!("{:.9?} {:.9?}", a.coords.as_slice(), b.coords.as_slice())
+                    };
+                    *edges.entry(key(&t[k], &t[(k + 1) % 3])).or_insert(0) += 1;
+                    *edges.entry(key(&t[(k + 1) % 3], &t[k])).or_insert(0) -= 1;
+                }
+            }
+            assert!(edges.values().all(|&v| v == 0), "{shape:?} not closed");
+        }
     }
 
     #[test]

@@ -149,10 +149,18 @@ fn new_renderer_matches_the_reference() {
             let poses = world.poses(&sim.model);
             let home = world.joints;
             let low = reaching(&home, 0.45 + 0.05 * k as f64, -0.15 + 0.15 * k as f64, 0.06);
+            let mut maps = Vec::new();
             for (arm, joints) in [("home", home), ("low", low)] {
                 let mesh = render::scene_mesh(&sim.model, &poses, &joints);
                 compare_mesh(&format!("{name} t{} seed {seed} arm {arm}", t.id), &mesh);
+                maps.push(render::render_heightmap(&mesh).height);
             }
+            // The low arm is in the heightmap (the one at home is above it).
+            let moved = maps[0].iter().zip(&maps[1]).filter(|(a, b)| a != b).count();
+            assert!(
+                moved > maps[0].len() / 100,
+                "{name}: the arm moved {moved} pixels"
+            );
         }
     }
 }
@@ -182,6 +190,7 @@ fn block_on_table(x: f64, y: f64, size: f64) -> Mesh {
             color: [1.0, 0.0, 0.0],
         },
     );
+    mesh.closed = true;
     mesh
 }
 
