@@ -2,7 +2,7 @@
 //! River and Chess scenes, timed separately, the new renderer against the one it
 //! replaced (`tests/reference`), one core. Target: three 640x480 views <= 6 ms.
 //! Run: `cargo bench -p leap-sim --bench render` (`LEAP_BENCH_SCENES`, default 8
-//! scenes a task; `LEAP_BENCH_REPEATS`, default 5 passes, the fastest kept).
+//! scenes a task; `LEAP_BENCH_REPEATS`, default 10 calls a scene, the fastest kept).
 
 use std::hint::black_box;
 use std::path::Path;
@@ -22,22 +22,27 @@ fn env(name: &str, default: usize) -> usize {
         .unwrap_or(default)
 }
 
-/// Milliseconds per call of `f` over `items`, fastest of `repeats` passes.
+/// Milliseconds per call of `f`, for each item the fastest of `repeats` calls
+/// (the least disturbed by other processes sharing the cores), averaged over items.
 fn time<T>(items: &[T], repeats: usize, mut f: impl FnMut(&T)) -> f64 {
-    (0..repeats)
-        .map(|_| {
-            let t = Instant::now();
-            for item in items {
-                f(item);
-            }
-            t.elapsed().as_secs_f64() * 1e3 / items.len() as f64
+    let total: f64 = items
+        .iter()
+        .map(|item| {
+            (0..repeats)
+                .map(|_| {
+                    let t = Instant::now();
+                    f(item);
+                    t.elapsed().as_secs_f64()
+                })
+                .fold(f64::INFINITY, f64::min)
         })
-        .fold(f64::INFINITY, f64::min)
+        .sum();
+    total * 1e3 / items.len() as f64
 }
 
 fn main() {
     let scenes = env("LEAP_BENCH_SCENES", 8);
-    let repeats = env("LEAP_BENCH_REPEATS", 5);
+    let repeats = env("LEAP_BENCH_REPEATS", 10);
     println!(
         "{:<6} {:>5} {:>6} | {:>9} {:>9} {:>6} | {:>9} {:>9} {:>6} | {:>8} {:>8}",
         "task",

@@ -242,14 +242,25 @@ fn clip_near(tri: &[Vector3<f64>; 3], near: f64) -> ([Vector3<f64>; 4], usize) {
 /// the span of pixel centres inside all three edges; an attribute (depth or
 /// height) that is affine in screen space, as a plane through its vertices.
 struct Setup {
-    p: [[f64; 2]; 3],
-    /// Per edge: inside where `dy * (py - ay) - dx * (px - ax) >= 0`, signs
-    /// folded in so that inside is non-negative whichever way it is wound.
-    edges: [[f64; 4]; 3],
+    p0: [f64; 2],
+    /// Per edge not parallel to x, the pixel-centre bound along x of a row at
+    /// `py`, `x = c0 + c1 py`, and whether it bounds from below.
+    bounds: [(f64, f64, bool); 3],
+    n_bounds: usize,
+    /// Per edge parallel to x: inside where `s (py - ay) >= 0`.
+    flats: [(f64, f64); 3],
+    n_flats: usize,
     rows: [usize; 2],
     cols: [usize; 2],
     /// The attribute: `value(px, py) = v0 + ax (px - p0x) + ay (py - p0y)`.
     plane: [f64; 3],
+}
+
+/// `ceil(v)` of a non-negative `v` without the libm call.
+#[inline]
+fn ceil_non_negative(v: f64) -> usize {
+    let t = v as usize;
+    t + usize::from((t as f64) < v)
 }
 
 impl Setup {
@@ -276,50 +287,65 @@ impl Setup {
             return None;
         }
         let s = area.signum();
-        let edge = |a: [f64; 2], b: [f64; 2]| [s * (b[0] - a[0]), s * (b[1] - a[1]), a[0], a[1]];
+        let mut setup = Setup {
+            p0: p[0],
+            bounds: [(0.0, 0.0, false); 3],
+            n_bounds: 0,
+            flats: [(0.0, 0.0); 3],
+            n_flats: 0,
+            rows,
+            cols,
+            plane: [0.0; 3],
+        };
+        for (a, b) in [(p[1], p[2]), (p[2], p[0]), (p[0], p[1])] {
+            // Inside: s ((bx - ax) (py - ay) - (by - ay) (px - ax)) >= 0.
+            let (dx, dy) = (s * (b[0] - a[0]), s * (b[1] - a[1]));
+            if dy == 0.0 {
+                setup.flats[setup.n_flats] = (dx, a[1]);
+                setup.n_flats += 1;
+            } else {
+                // px = ax + dx / dy (py - ay), pixel x = px - 0.5; from below when dy < 0.
+                let c1 = dx / dy;
+                setup.bounds[setup.n_bounds] = (a[0] - c1 * a[1] - 0.5, c1, dy < 0.0);
+                setup.n_bounds += 1;
+            }
+        }
         let (d1, d2) = (
             [value[1] - value[0], p[1][0] - p[0][0], p[1][1] - p[0][1]],
             [value[2] - value[0], p[2][0] - p[0][0], p[2][1] - p[0][1]],
         );
-        Some(Setup {
-            p,
-            edges: [edge(p[1], p[2]), edge(p[2], p[0]), edge(p[0], p[1])],
-            rows,
-            cols,
-            plane: [
-                value[0],
-                (d1[0] * d2[2] - d2[0] * d1[2]) / area,
-                (d2[0] * d1[1] - d1[0] * d2[1]) / area,
-            ],
-        })
+        setup.plane = [
+            value[0],
+            (d1[0] * d2[2] - d2[0] * d1[2]) / area,
+            (d2[0] * d1[1] - d1[0] * d2[1]) / area,
+        ];
+        Some(setup)
     }
 
-    /// Pixel centres `x0..x1` of row `y` inside the triangle.
+    /// Pixel centres `x0..x1` of row `y` inside the triangle (empty: `x0 >= x1`).
     #[inline]
     fn span(&self, y: usize) -> (usize, usize) {
         let py = y as f64 + 0.5;
-        let (mut lo, mut hi) = (self.cols[0] as f64, self.cols[1] as f64);
-        for &[dx, dy, ax, ay] in &self.edges {
-            // dx (py - ay) - dy (px - ax) >= 0, solved for px = x + 0.5.
-            let e = dx * (py - ay);
-            if dy == 0.0 {
-                if e < 0.0 {
-                    return (0, 0);
-                }
-            } else {
-                let t = ax + e / dy - 0.5;
-                if dy < 0.0 {
-                    lo = lo.max(t.ceil());
-                } else {
-                    hi = hi.min(t.floor() + 1.0);
-                }
+        for &(dx, ay) in &self.flats[..self.n_flats] {
+            if dx * (py - ay) < 0.0 {
+                return (0, 0);
             }
         }
-        if lo < hi {
-            (lo as usize, hi as usize)
-        } else {
-            (0, 0)
+        // Bounds on pixel x, both inclusive.
+        let (mut lo, mut hi) = (self.cols[0] as f64, self.cols[1] as f64 - 1.0);
+        for &(c0, c1, below) in &self.bounds[..self.n_bounds] {
+            let x = c0 + c1 * py;
+            if below {
+                lo = lo.max(x);
+            } else {
+                hi = hi.min(x);
+            }
         }
+        if hi < lo {
+            return (0, 0);
+        }
+        // Both are within [0, width) here: casts truncate, i.e. floor.
+        (ceil_non_negative(lo), hi as usize + 1)
     }
 
     /// The attribute at the centre of pixel (`x`, `y`) and its step per pixel along x.
@@ -327,7 +353,7 @@ impl Setup {
     fn value(&self, x: usize, y: usize) -> (f64, f64) {
         let [v0, ax, ay] = self.plane;
         (
-            v0 + ax * (x as f64 + 0.5 - self.p[0][0]) + ay * (y as f64 + 0.5 - self.p[0][1]),
+            v0 + ax * (x as f64 + 0.5 - self.p0[0]) + ay * (y as f64 + 0.5 - self.p0[1]),
             ax,
         )
     }
@@ -407,41 +433,37 @@ pub fn render_camera(mesh: &Mesh, camera: &Camera) -> Image {
                 let row = y * w;
                 let depths = &mut inv_depth[row + x0..row + x1];
                 let colors = &mut color[row + x0..row + x1];
+                // Branch-free so that it vectorises; spans are at most `w` < 2^24 long.
                 for (k, (d, c)) in depths.iter_mut().zip(colors.iter_mut()).enumerate() {
-                    let v = v0 + step * k as f32;
-                    if v > *d {
-                        *d = v;
-                        *c = packed;
-                    }
+                    let v = v0 + step * (k as i32) as f32;
+                    let nearer = v > *d;
+                    *d = if nearer { v } else { *d };
+                    *c = if nearer { packed } else { *c };
                 }
             }
         }
     }
-    let depth = inv_depth
-        .iter()
-        .map(|&v| {
-            let z = 1.0 / v;
-            if v > 0.0 && z.is_finite() && f64::from(z) <= far {
-                z
-            } else {
-                0.0
-            }
-        })
-        .collect();
+    let far = far as f32;
+    for v in &mut inv_depth {
+        let z = 1.0 / *v;
+        *v = if *v > 0.0 && z <= far { z } else { 0.0 };
+    }
     Image {
         width: w,
         height: h,
         rgb: unpack(&color),
-        depth,
+        depth: inv_depth,
     }
 }
 
 /// Packed pixel words to RGB bytes.
 fn unpack(color: &[u32]) -> Vec<u8> {
-    let mut rgb = vec![0u8; color.len() * 3];
-    for (out, c) in rgb.chunks_exact_mut(3).zip(color) {
-        out.copy_from_slice(&c.to_le_bytes()[..3]);
+    // Four bytes a pixel, the fourth overwritten by the next pixel's first.
+    let mut rgb = vec![0u8; color.len() * 3 + 1];
+    for (i, c) in color.iter().enumerate() {
+        rgb[3 * i..3 * i + 4].copy_from_slice(&c.to_le_bytes());
     }
+    rgb.truncate(color.len() * 3);
     rgb
 }
 
@@ -497,7 +519,7 @@ pub fn render_heightmap(mesh: &Mesh) -> Heightmap {
             let heights = &mut height[row + x0..row + x1];
             let colors = &mut color[row + x0..row + x1];
             for (k, (d, c)) in heights.iter_mut().zip(colors.iter_mut()).enumerate() {
-                let v = v0 + step * k as f64;
+                let v = v0 + step * f64::from(k as i32);
                 if (below || v <= top) && v as f32 > *d {
                     *d = v as f32;
                     *c = packed;
