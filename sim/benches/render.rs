@@ -79,15 +79,12 @@ fn main() {
         let mesh_ms = time(&inputs, repeats, |(poses, joints)| {
             black_box(render::scene_mesh(&sim.model, poses, joints));
         });
+        // The three images live together, as in an observation.
         let cams_old = time(&meshes, repeats, |m| {
-            for c in &cameras {
-                black_box(reference::render_camera(m, c));
-            }
+            black_box(cameras.each_ref().map(|c| reference::render_camera(m, c)));
         });
         let cams_new = time(&meshes, repeats, |m| {
-            for c in &cameras {
-                black_box(render::render_camera(m, c));
-            }
+            black_box(cameras.each_ref().map(|c| render::render_camera(m, c)));
         });
         let hmap_old = time(&meshes, repeats, |m| {
             black_box(reference::render_heightmap(m));

@@ -6,6 +6,8 @@
 //! Rasterising (rather than ray casting every pixel, ~150 ms a view) keeps three
 //! 640x480 views within a few milliseconds each.
 
+use std::cell::RefCell;
+
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 
 use leap_scene::assets::{Part, Rgb, Shape};
@@ -359,9 +361,45 @@ impl Setup {
     }
 }
 
-/// A colour packed into a pixel word (0: nothing drawn).
+/// A colour packed into a pixel word.
 fn pack(c: [u8; 3]) -> u32 {
-    u32::from_le_bytes([c[0], c[1], c[2], 1])
+    u32::from_le_bytes([c[0], c[1], c[2], 0])
+}
+
+thread_local! {
+    /// Packed colour per pixel, kept between renders on a thread (fresh pages
+    /// cost more than the drawing): read only where the depth buffer says a
+    /// triangle was drawn, so it is never cleared.
+    static COLORS: RefCell<Vec<u32>> = const { RefCell::new(Vec::new()) };
+}
+
+/// Runs `f` with the thread's colour buffer of `n` pixels (stale contents).
+fn with_colors<R>(n: usize, f: impl FnOnce(&mut [u32]) -> R) -> R {
+    COLORS.with_borrow_mut(|colors| {
+        if colors.len() < n {
+            colors.resize(n, 0);
+        }
+        f(&mut colors[..n])
+    })
+}
+
+/// Packed colours to RGB bytes, black where `drawn` is false.
+fn unpack(colors: &[u32], drawn: impl Fn(usize) -> bool) -> Vec<u8> {
+    let word = |i: usize| if drawn(i) { colors[i] & 0xff_ffff } else { 0 };
+    let mut rgb = vec![0u8; colors.len() * 3];
+    // Four pixels into twelve bytes at a time.
+    let mut chunks = rgb.chunks_exact_mut(12);
+    for (q, out) in (&mut chunks).enumerate() {
+        let [a, b, c, d] = [0, 1, 2, 3].map(|k| word(4 * q + k));
+        out[..4].copy_from_slice(&(a | b << 24).to_le_bytes());
+        out[4..8].copy_from_slice(&(b >> 8 | c << 16).to_le_bytes());
+        out[8..].copy_from_slice(&(c >> 16 | d << 8).to_le_bytes());
+    }
+    let done = colors.len() / 4 * 4;
+    for (k, out) in chunks.into_remainder().chunks_exact_mut(3).enumerate() {
+        out.copy_from_slice(&word(done + k).to_le_bytes()[..3]);
+    }
+    rgb
 }
 
 /// Renders a perspective RGB-D view.
@@ -395,7 +433,35 @@ pub fn render_camera(mesh: &Mesh, camera: &Camera) -> Image {
 
     // Per pixel: 1/z of the nearest surface (0: none) and its packed colour.
     let mut inv_depth = vec![0.0f32; w * h];
-    let mut color = vec![0u32; w * h];
+    with_colors(w * h, |color| {
+        draw_camera(mesh, camera, &in_camera, cull, &mut inv_depth, color);
+        let rgb = unpack(color, |i| inv_depth[i] > 0.0);
+        let far = far as f32;
+        for v in &mut inv_depth {
+            let z = 1.0 / *v;
+            *v = if *v > 0.0 && z <= far { z } else { 0.0 };
+        }
+        Image {
+            width: w,
+            height: h,
+            rgb,
+            depth: inv_depth,
+        }
+    })
+}
+
+/// Draws the camera-frame triangles `in_camera` of `mesh` into `inv_depth` (1/z,
+/// nearest wins) and `color`.
+fn draw_camera(
+    mesh: &Mesh,
+    camera: &Camera,
+    in_camera: &[[Vector3<f64>; 3]],
+    cull: bool,
+    inv_depth: &mut [f32],
+    color: &mut [u32],
+) {
+    let (w, h) = (camera.width, camera.height);
+    let [near, far] = camera.z_range;
     let project = |v: &Vector3<f64>| {
         [
             camera.fx * v.x / v.z + camera.cx,
@@ -443,28 +509,6 @@ pub fn render_camera(mesh: &Mesh, camera: &Camera) -> Image {
             }
         }
     }
-    let far = far as f32;
-    for v in &mut inv_depth {
-        let z = 1.0 / *v;
-        *v = if *v > 0.0 && z <= far { z } else { 0.0 };
-    }
-    Image {
-        width: w,
-        height: h,
-        rgb: unpack(&color),
-        depth: inv_depth,
-    }
-}
-
-/// Packed pixel words to RGB bytes.
-fn unpack(color: &[u32]) -> Vec<u8> {
-    // Four bytes a pixel, the fourth overwritten by the next pixel's first.
-    let mut rgb = vec![0u8; color.len() * 3 + 1];
-    for (i, c) in color.iter().enumerate() {
-        rgb[3 * i..3 * i + 4].copy_from_slice(&c.to_le_bytes());
-    }
-    rgb.truncate(color.len() * 3);
-    rgb
 }
 
 /// Workspace bounds of the heightmap (Ravens): x, y, z ranges in metres.
@@ -491,7 +535,28 @@ pub fn render_heightmap(mesh: &Mesh) -> Heightmap {
     let cols = ((BOUNDS[0][1] - BOUNDS[0][0]) / PIXEL_M).round() as usize;
     let rows = ((BOUNDS[1][1] - BOUNDS[1][0]) / PIXEL_M).round() as usize;
     let mut height = vec![f32::NEG_INFINITY; rows * cols];
-    let mut color = vec![0u32; rows * cols];
+    with_colors(rows * cols, |color| {
+        draw_heightmap(mesh, cols, rows, &mut height, color);
+        let rgb = unpack(color, |i| height[i].is_finite());
+        for v in &mut height {
+            *v = if v.is_finite() {
+                (*v - BOUNDS[2][0] as f32).max(0.0)
+            } else {
+                0.0
+            };
+        }
+        Heightmap {
+            rows,
+            cols,
+            height,
+            rgb,
+        }
+    })
+}
+
+/// Draws `mesh` from above into `height` (highest wins, up to the workspace's
+/// top) and `color`, a `cols` x `rows` grid.
+fn draw_heightmap(mesh: &Mesh, cols: usize, rows: usize, height: &mut [f32], color: &mut [u32]) {
     let top = BOUNDS[2][1];
     for (tri, rgb) in mesh.triangles.iter().zip(&mesh.colors) {
         if tri.iter().all(|v| v.z > top) {
@@ -526,19 +591,6 @@ pub fn render_heightmap(mesh: &Mesh) -> Heightmap {
                 }
             }
         }
-    }
-    for v in &mut height {
-        *v = if v.is_finite() {
-            (*v - BOUNDS[2][0] as f32).max(0.0)
-        } else {
-            0.0
-        };
-    }
-    Heightmap {
-        rows,
-        cols,
-        height,
-        rgb: unpack(&color),
     }
 }
 
