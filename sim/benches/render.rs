@@ -44,9 +44,9 @@ fn main() {
     let scenes = env("LEAP_BENCH_SCENES", 8);
     let repeats = env("LEAP_BENCH_REPEATS", 10);
     println!(
-        "{:<6} {:>5} {:>6} | {:>9} {:>9} {:>6} | {:>9} {:>9} {:>6} | {:>8} {:>8}",
+        "{:<6} {:>9} {:>6} | {:>9} {:>9} {:>6} | {:>9} {:>9} {:>6} | {:>8} {:>8}",
         "task",
-        "tris",
+        "tris o/n",
         "scenes",
         "3cams old",
         "3cams new",
@@ -72,6 +72,10 @@ fn main() {
                 (world.poses(&sim.model), world.joints)
             })
             .collect();
+        let old_meshes: Vec<_> = inputs
+            .iter()
+            .map(|(poses, joints)| reference::scene_mesh(&sim.model, poses, joints))
+            .collect();
         let meshes: Vec<_> = inputs
             .iter()
             .map(|(poses, joints)| render::scene_mesh(&sim.model, poses, joints))
@@ -80,13 +84,13 @@ fn main() {
             black_box(render::scene_mesh(&sim.model, poses, joints));
         });
         // The three images live together, as in an observation.
-        let cams_old = time(&meshes, repeats, |m| {
+        let cams_old = time(&old_meshes, repeats, |m| {
             black_box(cameras.each_ref().map(|c| reference::render_camera(m, c)));
         });
         let cams_new = time(&meshes, repeats, |m| {
             black_box(cameras.each_ref().map(|c| render::render_camera(m, c)));
         });
-        let hmap_old = time(&meshes, repeats, |m| {
+        let hmap_old = time(&old_meshes, repeats, |m| {
             black_box(reference::render_heightmap(m));
         });
         let hmap_new = time(&meshes, repeats, |m| {
@@ -95,11 +99,12 @@ fn main() {
         let observe = time(&inputs, repeats, |(poses, joints)| {
             black_box(render::observe(&sim.model, poses, joints, true));
         });
-        let tris = meshes.iter().map(|m| m.triangles.len()).sum::<usize>() / meshes.len();
+        let tris =
+            |m: &[render::Mesh]| m.iter().map(|m| m.triangles.len()).sum::<usize>() / m.len();
         println!(
-            "{:<6} {:>5} {:>6} | {:>6.2} ms {:>6.2} ms {:>5.1}x | {:>6.2} ms {:>6.2} ms {:>5.1}x | {:>5.2} ms {:>5.2} ms",
+            "{:<6} {:>9} {:>6} | {:>6.2} ms {:>6.2} ms {:>5.1}x | {:>6.2} ms {:>6.2} ms {:>5.1}x | {:>5.2} ms {:>5.2} ms",
             name,
-            tris,
+            format!("{}/{}", tris(&old_meshes), tris(&meshes)),
             meshes.len(),
             cams_old,
             cams_new,

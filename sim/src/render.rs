@@ -117,22 +117,47 @@ impl Mesh {
 /// The table colour.
 const TABLE: Rgb = [0.78, 0.76, 0.72];
 
+/// The table, x in [-0.5, 1.5] m, y in [-1, 1] m, top at z = 0, as a grid of
+/// 0.2 m tiles so that near-plane clipping stays local: the tiles' tops and
+/// bottoms and the grid's outer sides, a closed surface. The sides between two
+/// tiles are left out: they are inside the table, never seen, and for a camera
+/// they would be most of the rows to rasterise.
+fn table() -> Mesh {
+    static TABLE_MESH: std::sync::OnceLock<Mesh> = std::sync::OnceLock::new();
+    TABLE_MESH
+        .get_or_init(|| {
+            let mut tiles = Mesh::default();
+            for i in 0..10 {
+                for j in 0..10 {
+                    let x = -0.5 + 0.2 * i as f64;
+                    let y = -1.0 + 0.2 * j as f64;
+                    let tile = Part {
+                        origin: Isometry3::translation(x + 0.1, y + 0.1, -0.0005),
+                        shape: Shape::Box([0.2, 0.2, 0.001]),
+                        color: TABLE,
+                    };
+                    tiles.add_part(&Isometry3::identity(), &tile);
+                }
+            }
+            let inside = |v: f64, lo: f64, hi: f64| (v - lo).abs() > 1e-9 && (v - hi).abs() > 1e-9;
+            let mut table = Mesh::default();
+            for (tri, color) in tiles.triangles.iter().zip(&tiles.colors) {
+                let n = (tri[1] - tri[0]).cross(&(tri[2] - tri[0]));
+                let between = (n.x.abs() > n.y.abs().max(n.z.abs()) && inside(tri[0].x, -0.5, 1.5))
+                    || (n.y.abs() > n.x.abs().max(n.z.abs()) && inside(tri[0].y, -1.0, 1.0));
+                if !between {
+                    table.triangles.push(*tri);
+                    table.colors.push(*color);
+                }
+            }
+            table
+        })
+        .clone()
+}
+
 /// Triangles of the whole scene: table, fixed objects, entities and the arm at `joints`.
 pub fn scene_mesh(model: &SceneModel, poses: &PoseDict, joints: &Joints) -> Mesh {
-    let mut mesh = Mesh::default();
-    // The table as a grid of tiles, so near-plane clipping stays local.
-    for i in 0..10 {
-        for j in 0..10 {
-            let x = -0.5 + 0.2 * i as f64;
-            let y = -1.0 + 0.2 * j as f64;
-            let tile = Part {
-                origin: Isometry3::translation(x + 0.1, y + 0.1, -0.0005),
-                shape: Shape::Box([0.2, 0.2, 0.001]),
-                color: TABLE,
-            };
-            mesh.add_part(&Isometry3::identity(), &tile);
-        }
-    }
+    let mut mesh = table();
     for f in &model.fixed {
         if let Some(p) = poses.get(&f.name) {
             for part in &f.asset.body().visuals {

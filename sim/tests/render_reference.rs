@@ -1,5 +1,5 @@
-//! The renderer against the one it replaced (`reference`, the rasteriser as of
-//! commit 3732c4c): every task, several scenes, the arm at home and reaching low
+//! The renderer against the one it replaced (`reference`, the scene's triangles
+//! and the rasteriser as of commit 3732c4c): every task, several scenes, the arm at home and reaching low
 //! over the table, all three cameras and the heightmap; and depth in millimetres
 //! in the PNGs.
 //!
@@ -104,10 +104,11 @@ fn check(what: &str, diff: &Diff) {
     );
 }
 
-/// Renders `mesh` with both renderers and checks they agree.
-fn compare_mesh(what: &str, mesh: &Mesh) {
+/// Renders `old_mesh` with the reference and `mesh` with the renderer and checks
+/// that they agree.
+fn compare_mesh(what: &str, old_mesh: &Mesh, mesh: &Mesh) {
     for camera in render::ravens_cameras() {
-        let old = reference::render_camera(mesh, &camera);
+        let old = reference::render_camera(old_mesh, &camera);
         let new = render::render_camera(mesh, &camera);
         assert_eq!((new.width, new.height), (old.width, old.height));
         let diff = compare(
@@ -118,7 +119,7 @@ fn compare_mesh(what: &str, mesh: &Mesh) {
         );
         check(&format!("{what} {}", camera.name), &diff);
     }
-    let old = reference::render_heightmap(mesh);
+    let old = reference::render_heightmap(old_mesh);
     let new = render::render_heightmap(mesh);
     assert_eq!((new.rows, new.cols), (old.rows, old.cols));
     let diff = compare(
@@ -151,8 +152,13 @@ fn new_renderer_matches_the_reference() {
             let low = reaching(&home, 0.45 + 0.05 * k as f64, -0.15 + 0.15 * k as f64, 0.06);
             let mut maps = Vec::new();
             for (arm, joints) in [("home", home), ("low", low)] {
+                let old = reference::scene_mesh(&sim.model, &poses, &joints);
                 let mesh = render::scene_mesh(&sim.model, &poses, &joints);
-                compare_mesh(&format!("{name} t{} seed {seed} arm {arm}", t.id), &mesh);
+                compare_mesh(
+                    &format!("{name} t{} seed {seed} arm {arm}", t.id),
+                    &old,
+                    &mesh,
+                );
                 maps.push(render::render_heightmap(&mesh).height);
             }
             // The low arm is in the heightmap (the one at home is above it).
@@ -214,7 +220,7 @@ fn decode_u16(bytes: &[u8]) -> (usize, usize, Vec<u16>) {
 #[test]
 fn depth_pngs_are_in_millimetres() {
     let mesh = block_on_table(0.5, 0.1, 0.04);
-    compare_mesh("block on table", &mesh);
+    compare_mesh("block on table", &mesh, &mesh);
     for camera in render::ravens_cameras() {
         let image = render::render_camera(&mesh, &camera);
         let (w, h, mm) = decode_u16(&render::png_depth(

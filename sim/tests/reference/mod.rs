@@ -1,15 +1,65 @@
 //! The renderer as it was before the rasteriser was rewritten (commit 3732c4c,
 //! `sim/src/render.rs`), copied verbatim apart from names: the reference the new
 //! renderer's images are compared with (`tests/render_reference.rs`) and timed
-//! against (`benches/render.rs`). Per triangle: f64 camera transform, near-plane
+//! against (`benches/render.rs`). The scene's triangles as they were too (the
+//! table as 100 whole boxes), through `Mesh::add_part`, which since only changed
+//! the order of a box face's corners (now counter-clockwise from outside, which
+//! this rasteriser does not look at). Per triangle: f64 camera transform, near-plane
 //! clipping, bounding box; per pixel of the box: three edge functions with a
 //! division each, a closure, a perspective-correct depth.
 
 #![allow(dead_code)]
 
-use nalgebra::Vector3;
+use nalgebra::{Isometry3, Vector3};
 
+use leap_sim::assets::{Part, Shape};
+use leap_sim::kinematics::{Joints, world_from_base};
+use leap_sim::model::SceneModel;
+use leap_sim::pose::PoseDict;
 use leap_sim::render::{BOUNDS, Camera, Heightmap, Image, Mesh, PIXEL_M};
+
+/// The table colour.
+const TABLE: [f64; 3] = [0.78, 0.76, 0.72];
+
+/// Triangles of the whole scene: table, fixed objects, entities and the arm at `joints`.
+pub fn scene_mesh(model: &SceneModel, poses: &PoseDict, joints: &Joints) -> Mesh {
+    let mut mesh = Mesh::default();
+    // The table as a grid of tiles, so near-plane clipping stays local.
+    for i in 0..10 {
+        for j in 0..10 {
+            let x = -0.5 + 0.2 * i as f64;
+            let y = -1.0 + 0.2 * j as f64;
+            let tile = Part {
+                origin: Isometry3::translation(x + 0.1, y + 0.1, -0.0005),
+                shape: Shape::Box([0.2, 0.2, 0.001]),
+                color: TABLE,
+            };
+            mesh.add_part(&Isometry3::identity(), &tile);
+        }
+    }
+    for f in &model.fixed {
+        if let Some(p) = poses.get(&f.name) {
+            for part in &f.asset.body().visuals {
+                mesh.add_part(&p.isometry(), part);
+            }
+        }
+    }
+    for e in &model.entities {
+        if let Some(p) = poses.get(&e.name) {
+            for part in &e.asset.body().visuals {
+                mesh.add_part(&p.isometry(), part);
+            }
+        }
+    }
+    let links = model.arm.link_poses(joints);
+    for (link, pose) in model.arm.links.iter().zip(&links) {
+        let world = world_from_base() * pose;
+        for part in &link.visuals {
+            mesh.add_part(&world, part);
+        }
+    }
+    mesh
+}
 
 /// Clips a camera-frame triangle against the near plane (Sutherland-Hodgman).
 fn clip_near(tri: [Vector3<f64>; 3], near: f64) -> Vec<Vector3<f64>> {
