@@ -1,6 +1,7 @@
 //! Rendering benchmark: the three RealSense views and the heightmap of Hanoi,
 //! River and Chess scenes, timed separately, the new renderer against the one it
-//! replaced (`tests/reference`), one core. Target: three 640x480 views <= 6 ms.
+//! replaced (`tests/reference`), one core; and whole observations (scene mesh,
+//! three views, heightmap), fresh (`observe`) or into kept buffers (`observe_into`). Target: three 640x480 views <= 6 ms.
 //! Run: `cargo bench -p leap-sim --bench render` (`LEAP_BENCH_SCENES`, default 8
 //! scenes a task; `LEAP_BENCH_REPEATS`, default 10 calls a scene, the fastest kept).
 
@@ -44,7 +45,7 @@ fn main() {
     let scenes = env("LEAP_BENCH_SCENES", 8);
     let repeats = env("LEAP_BENCH_REPEATS", 10);
     println!(
-        "{:<6} {:>9} {:>6} | {:>9} {:>9} {:>6} | {:>9} {:>9} {:>6} | {:>8} {:>8}",
+        "{:<6} {:>9} {:>6} | {:>9} {:>9} {:>6} | {:>9} {:>9} {:>6} | {:>8} {:>8} {:>8}",
         "task",
         "tris o/n",
         "scenes",
@@ -55,7 +56,8 @@ fn main() {
         "hmap new",
         "ratio",
         "mesh",
-        "observe"
+        "observe",
+        "reusing"
     );
     let cameras = render::ravens_cameras();
     for name in ["hanoi", "river", "chess"] {
@@ -99,10 +101,16 @@ fn main() {
         let observe = time(&inputs, repeats, |(poses, joints)| {
             black_box(render::observe(&sim.model, poses, joints, true));
         });
+        // One observation's buffers reused, as a caller keeping one would.
+        let mut kept = render::Observation::default();
+        let observe_into = time(&inputs, repeats, |(poses, joints)| {
+            render::observe_into(&sim.model, poses, joints, true, &mut kept);
+            black_box(&kept);
+        });
         let tris =
             |m: &[render::Mesh]| m.iter().map(|m| m.triangles.len()).sum::<usize>() / m.len();
         println!(
-            "{:<6} {:>9} {:>6} | {:>6.2} ms {:>6.2} ms {:>5.1}x | {:>6.2} ms {:>6.2} ms {:>5.1}x | {:>5.2} ms {:>5.2} ms",
+            "{:<6} {:>9} {:>6} | {:>6.2} ms {:>6.2} ms {:>5.1}x | {:>6.2} ms {:>6.2} ms {:>5.1}x | {:>5.2} ms {:>5.2} ms {:>5.2} ms",
             name,
             format!("{}/{}", tris(&old_meshes), tris(&meshes)),
             meshes.len(),
@@ -113,7 +121,8 @@ fn main() {
             hmap_new,
             hmap_old / hmap_new,
             mesh_ms,
-            observe
+            observe,
+            observe_into
         );
     }
 }

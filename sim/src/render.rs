@@ -232,7 +232,7 @@ pub fn ravens_cameras() -> [Camera; 3] {
 }
 
 /// An RGB-D image.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq)]
 pub struct Image {
     /// Width, pixels.
     pub width: usize,
@@ -408,23 +408,24 @@ fn with_colors<R>(n: usize, f: impl FnOnce(&mut [u32]) -> R) -> R {
     })
 }
 
-/// Packed colours to RGB bytes, black where `drawn` is false.
-fn unpack(colors: &[u32], drawn: impl Fn(usize) -> bool) -> Vec<u8> {
-    let word = |i: usize| if drawn(i) { colors[i] & 0xff_ffff } else { 0 };
-    let mut rgb = vec![0u8; colors.len() * 3];
+/// Packed colours to RGB bytes in `rgb`, black where `drawn(value)` is false.
+fn unpack(colors: &[u32], values: &[f32], drawn: impl Fn(f32) -> bool, rgb: &mut [u8]) {
+    assert!(values.len() == colors.len() && rgb.len() == colors.len() * 3);
+    let word = |c: u32, v: f32| if drawn(v) { c & 0xff_ffff } else { 0 };
     // Four pixels into twelve bytes at a time.
-    let mut chunks = rgb.chunks_exact_mut(12);
-    for (q, out) in (&mut chunks).enumerate() {
-        let [a, b, c, d] = [0, 1, 2, 3].map(|k| word(4 * q + k));
+    let mut out = rgb.chunks_exact_mut(12);
+    let (mut c, mut v) = (colors.chunks_exact(4), values.chunks_exact(4));
+    for ((out, c), v) in (&mut out).zip(&mut c).zip(&mut v) {
+        let (a, b) = (word(c[0], v[0]), word(c[1], v[1]));
+        let (c, d) = (word(c[2], v[2]), word(c[3], v[3]));
         out[..4].copy_from_slice(&(a | b << 24).to_le_bytes());
         out[4..8].copy_from_slice(&(b >> 8 | c << 16).to_le_bytes());
         out[8..].copy_from_slice(&(c >> 16 | d << 8).to_le_bytes());
     }
-    let done = colors.len() / 4 * 4;
-    for (k, out) in chunks.into_remainder().chunks_exact_mut(3).enumerate() {
-        out.copy_from_slice(&word(done + k).to_le_bytes()[..3]);
+    let rest = out.into_remainder().chunks_exact_mut(3);
+    for ((out, &c), &v) in rest.zip(c.remainder()).zip(v.remainder()) {
+        out.copy_from_slice(&word(c, v).to_le_bytes()[..3]);
     }
-    rgb
 }
 
 /// Renders a perspective RGB-D view.
@@ -436,6 +437,14 @@ fn unpack(colors: &[u32], drawn: impl Fn(usize) -> bool) -> Vec<u8> {
 /// skipped unless some triangle crosses the near plane (then the camera could see
 /// into a clipped part, so every triangle is drawn).
 pub fn render_camera(mesh: &Mesh, camera: &Camera) -> Image {
+    let mut image = Image::default();
+    render_camera_into(mesh, camera, &mut image);
+    image
+}
+
+/// [`render_camera`] into `image`, reusing its buffers: fresh pages cost about as
+/// much as drawing them, so a caller rendering many frames may keep one.
+pub fn render_camera_into(mesh: &Mesh, camera: &Camera, image: &mut Image) {
     let (w, h) = (camera.width, camera.height);
     let [near, far] = camera.z_range;
     let camera_from_world = camera.world_from_camera.inverse().to_homogeneous();
@@ -457,22 +466,22 @@ pub fn render_camera(mesh: &Mesh, camera: &Camera) -> Image {
     let cull = mesh.closed && !crosses_near;
 
     // Per pixel: 1/z of the nearest surface (0: none) and its packed colour.
-    let mut inv_depth = vec![0.0f32; w * h];
+    image.width = w;
+    image.height = h;
+    let inv_depth = &mut image.depth;
+    inv_depth.clear();
+    inv_depth.resize(w * h, 0.0);
+    // Every byte is written below.
+    image.rgb.resize(w * h * 3, 0);
     with_colors(w * h, |color| {
-        draw_camera(mesh, camera, &in_camera, cull, &mut inv_depth, color);
-        let rgb = unpack(color, |i| inv_depth[i] > 0.0);
-        let far = far as f32;
-        for v in &mut inv_depth {
-            let z = 1.0 / *v;
-            *v = if *v > 0.0 && z <= far { z } else { 0.0 };
-        }
-        Image {
-            width: w,
-            height: h,
-            rgb,
-            depth: inv_depth,
-        }
-    })
+        draw_camera(mesh, camera, &in_camera, cull, inv_depth, color);
+        unpack(color, inv_depth, |v| v > 0.0, &mut image.rgb);
+    });
+    let far = far as f32;
+    for v in inv_depth {
+        let z = 1.0 / *v;
+        *v = if *v > 0.0 && z <= far { z } else { 0.0 };
+    }
 }
 
 /// Draws the camera-frame triangles `in_camera` of `mesh` into `inv_depth` (1/z,
@@ -542,7 +551,7 @@ pub const BOUNDS: [[f64; 2]; 3] = [[0.25, 0.75], [-0.5, 0.5], [0.0, 0.28]];
 pub const PIXEL_M: f64 = 0.003125;
 
 /// A top-down heightmap and colour map: 320 rows (y) x 160 columns (x).
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq)]
 pub struct Heightmap {
     /// Rows (along y).
     pub rows: usize,
@@ -557,26 +566,33 @@ pub struct Heightmap {
 /// Renders the orthographic top-down heightmap: highest point wins; geometry above
 /// the workspace's z range (the arm at home) is left out, as Ravens does.
 pub fn render_heightmap(mesh: &Mesh) -> Heightmap {
+    let mut map = Heightmap::default();
+    render_heightmap_into(mesh, &mut map);
+    map
+}
+
+/// [`render_heightmap`] into `map`, reusing its buffers.
+pub fn render_heightmap_into(mesh: &Mesh, map: &mut Heightmap) {
     let cols = ((BOUNDS[0][1] - BOUNDS[0][0]) / PIXEL_M).round() as usize;
     let rows = ((BOUNDS[1][1] - BOUNDS[1][0]) / PIXEL_M).round() as usize;
-    let mut height = vec![f32::NEG_INFINITY; rows * cols];
+    map.rows = rows;
+    map.cols = cols;
+    let height = &mut map.height;
+    height.clear();
+    height.resize(rows * cols, f32::NEG_INFINITY);
+    // Every byte is written below.
+    map.rgb.resize(rows * cols * 3, 0);
     with_colors(rows * cols, |color| {
-        draw_heightmap(mesh, cols, rows, &mut height, color);
-        let rgb = unpack(color, |i| height[i].is_finite());
-        for v in &mut height {
-            *v = if v.is_finite() {
-                (*v - BOUNDS[2][0] as f32).max(0.0)
-            } else {
-                0.0
-            };
-        }
-        Heightmap {
-            rows,
-            cols,
-            height,
-            rgb,
-        }
-    })
+        draw_heightmap(mesh, cols, rows, height, color);
+        unpack(color, height, f32::is_finite, &mut map.rgb);
+    });
+    for v in height {
+        *v = if v.is_finite() {
+            (*v - BOUNDS[2][0] as f32).max(0.0)
+        } else {
+            0.0
+        };
+    }
 }
 
 /// Draws `mesh` from above into `height` (highest wins, up to the workspace's
@@ -621,7 +637,7 @@ fn draw_heightmap(mesh: &Mesh, cols: usize, rows: usize, height: &mut [f32], col
 
 /// What the policy sees before an action: the heightmap and colour map, and the
 /// three camera views when asked for.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq)]
 pub struct Observation {
     /// The fused top-down view.
     pub heightmap: Heightmap,
@@ -636,19 +652,37 @@ pub fn observe(
     joints: &Joints,
     with_cameras: bool,
 ) -> Observation {
+    let mut observation = Observation::default();
+    observe_into(model, poses, joints, with_cameras, &mut observation);
+    observation
+}
+
+/// [`observe`] into `observation`, reusing its images' buffers (a caller
+/// rendering one observation after another saves allocating and faulting in
+/// some 6 MB each time).
+pub fn observe_into(
+    model: &SceneModel,
+    poses: &PoseDict,
+    joints: &Joints,
+    with_cameras: bool,
+    observation: &mut Observation,
+) {
     let mesh = scene_mesh(model, poses, joints);
-    let cameras = if with_cameras {
-        ravens_cameras()
-            .iter()
-            .map(|c| (c.name, render_camera(&mesh, c)))
-            .collect()
+    if with_cameras {
+        let cameras = ravens_cameras();
+        observation.cameras.truncate(cameras.len());
+        for (k, camera) in cameras.iter().enumerate() {
+            if k == observation.cameras.len() {
+                observation.cameras.push((camera.name, Image::default()));
+            }
+            let (name, image) = &mut observation.cameras[k];
+            *name = camera.name;
+            render_camera_into(&mesh, camera, image);
+        }
     } else {
-        Vec::new()
-    };
-    Observation {
-        heightmap: render_heightmap(&mesh),
-        cameras,
+        observation.cameras.clear();
     }
+    render_heightmap_into(&mesh, &mut observation.heightmap);
 }
 
 impl Observation {
