@@ -200,6 +200,39 @@ fn block_on_table(x: f64, y: f64, size: f64) -> Mesh {
     mesh
 }
 
+/// Geometry through the near plane: a box around the left camera (seen from
+/// inside) and a rod through the front camera's near plane; triangles facing away
+/// can then be seen, so culling must stand down, and clipping is exercised.
+#[test]
+fn near_plane_crossings_match_the_reference() {
+    let [front, left, _] = render::ravens_cameras();
+    let mut mesh = block_on_table(0.5, 0.1, 0.04);
+    let around_left = Part {
+        origin: left.world_from_camera * Isometry3::translation(0.0, 0.0, 0.1),
+        shape: Shape::Box([0.5, 0.4, 0.3]),
+        color: [0.1, 0.6, 0.9],
+    };
+    let through_front = Part {
+        origin: front.world_from_camera * Isometry3::translation(0.05, 0.02, 0.1),
+        shape: Shape::Cylinder {
+            radius: 0.02,
+            length: 0.4,
+        },
+        color: [0.9, 0.8, 0.1],
+    };
+    for part in [&around_left, &through_front] {
+        mesh.add_part(&Isometry3::identity(), part);
+    }
+    compare_mesh("near-plane crossings", &mesh, &mesh);
+    // The box's inside fills the left view; the rod is in the front view.
+    let image = render::render_camera(&mesh, &left);
+    let blue = image.rgb.chunks_exact(3).filter(|c| c[2] > c[0]).count();
+    assert!(
+        blue > image.width * image.height / 2,
+        "{blue} pixels of the box"
+    );
+}
+
 /// Decodes a 16-bit grey PNG.
 fn decode_u16(bytes: &[u8]) -> (usize, usize, Vec<u16>) {
     let decoder = png::Decoder::new(std::io::Cursor::new(bytes));
