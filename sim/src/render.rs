@@ -599,8 +599,27 @@ pub fn render_heightmap_into(mesh: &Mesh, map: &mut Heightmap) {
 /// top) and `color`, a `cols` x `rows` grid.
 fn draw_heightmap(mesh: &Mesh, cols: usize, rows: usize, height: &mut [f32], color: &mut [u32]) {
     let top = BOUNDS[2][1];
+    // Seen from above, a closed surface's highest point is on a triangle facing
+    // up, so those facing down may be skipped - unless a closed part reaches
+    // through the top over the workspace (then its inside shows).
+    let through_top = mesh.triangles.iter().any(|t| {
+        let (lo, hi) = t
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
+                (lo.min(v.z), hi.max(v.z))
+            });
+        let over = |axis: usize| {
+            t.iter().any(|v| v[axis] >= BOUNDS[axis][0])
+                && t.iter().any(|v| v[axis] <= BOUNDS[axis][1])
+        };
+        lo <= top && hi > top && over(0) && over(1)
+    });
+    let cull = mesh.closed && !through_top;
     for (tri, rgb) in mesh.triangles.iter().zip(&mesh.colors) {
         if tri.iter().all(|v| v.z > top) {
+            continue;
+        }
+        if cull && (tri[1] - tri[0]).cross(&(tri[2] - tri[0])).z < 0.0 {
             continue;
         }
         let screen = tri.map(|v| {
