@@ -9,7 +9,7 @@
 //! image) - rounding decides which of two triangles owns a pixel centre on their
 //! common edge or silhouette, and ties between coincident surfaces. Where both
 //! renderers cover a pixel with the same colour, depths agree within 1 mm and on
-//! average within 0.01 mm (float rounding, f32 versus f64 arithmetic).
+//! average within 1 um (float rounding, f32 versus f64 arithmetic).
 
 mod reference;
 
@@ -27,8 +27,9 @@ use leap_sim::runner::Simulator;
 const MAX_DIFFERING: f64 = 0.005;
 /// Depth (cameras) or height (heightmap) closer than this is the same, metres.
 const DEPTH_TOLERANCE_M: f32 = 1e-3;
-/// Mean depth difference allowed over agreeing pixels, metres.
-const MEAN_DEPTH_TOLERANCE_M: f64 = 1e-5;
+/// Mean depth difference allowed over agreeing pixels, metres: f32 resolves
+/// 0.1 um at 1-2 m; a shift of a fifth of a pixel already averages 10 um.
+const MEAN_DEPTH_TOLERANCE_M: f64 = 1e-6;
 
 /// How two images of one view differ.
 #[derive(Debug)]
