@@ -4,8 +4,15 @@
 //! Transporter consumes ([`render_heightmap`]). PNG export for both (through
 //! [`crate::encode`]).
 //!
-//! Rasterising (rather than ray casting every pixel, ~150 ms a view) keeps three
-//! 640x480 views within a few milliseconds each.
+//! The rasteriser fills each triangle span by span (the pixel centres of a row
+//! inside its three edges), testing depth before writing colour, and skips
+//! triangles facing away from the view where the mesh's parts are closed; three
+//! 640x480 views take about 5 ms on one core, 1.5 ms a view, a third of it
+//! allocating and faulting in the fresh images ([`observe_into`] reuses them).
+//! `benches/render.rs` times it; `tests/render_reference.rs` compares its images
+//! with the rasteriser it replaced.
+
+use std::cell::RefCell;
 
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 
@@ -17,10 +24,15 @@ use leap_scene::pose::PoseDict;
 /// Triangles in world coordinates with one colour each.
 #[derive(Clone, Debug, Default)]
 pub struct Mesh {
-    /// Vertices, three per triangle.
+    /// Vertices, three per triangle; [`Mesh::add_part`] winds them counter-clockwise
+    /// seen from outside the part.
     pub triangles: Vec<[Point3<f64>; 3]>,
     /// Colour per triangle (already shaded).
     pub colors: Vec<[u8; 3]>,
+    /// Every triangle belongs to a closed surface wound counter-clockwise seen from
+    /// outside (as [`Mesh::add_part`] builds them), so that a camera outside them
+    /// may skip triangles facing away ([`scene_mesh`] sets it; `false` draws all).
+    pub closed: bool,
 }
 
 /// Light direction (towards the light), from above and in front of the robot.
@@ -64,9 +76,10 @@ impl Mesh {
                     [0, 2, 6, 4],
                     [1, 5, 7, 3],
                 ] {
+                    // The corners go round each face clockwise seen from outside.
                     let [a, b, c, d] = face.map(corner);
-                    self.push([a, b, c], part.color);
-                    self.push([a, c, d], part.color);
+                    self.push([a, c, b], part.color);
+                    self.push([a, d, c], part.color);
                 }
             }
             Shape::Cylinder { radius, length } => {
@@ -110,22 +123,47 @@ impl Mesh {
 /// The table colour.
 const TABLE: Rgb = [0.78, 0.76, 0.72];
 
+/// The table, x in [-0.5, 1.5] m, y in [-1, 1] m, top at z = 0, as a grid of
+/// 0.2 m tiles so that near-plane clipping stays local: the tiles' tops and
+/// bottoms and the grid's outer sides, a closed surface. The sides between two
+/// tiles are left out: they are inside the table, never seen, and for a camera
+/// they would be most of the rows to rasterise.
+fn table() -> Mesh {
+    static TABLE_MESH: std::sync::OnceLock<Mesh> = std::sync::OnceLock::new();
+    TABLE_MESH
+        .get_or_init(|| {
+            let mut tiles = Mesh::default();
+            for i in 0..10 {
+                for j in 0..10 {
+                    let x = -0.5 + 0.2 * i as f64;
+                    let y = -1.0 + 0.2 * j as f64;
+                    let tile = Part {
+                        origin: Isometry3::translation(x + 0.1, y + 0.1, -0.0005),
+                        shape: Shape::Box([0.2, 0.2, 0.001]),
+                        color: TABLE,
+                    };
+                    tiles.add_part(&Isometry3::identity(), &tile);
+                }
+            }
+            let inside = |v: f64, lo: f64, hi: f64| (v - lo).abs() > 1e-9 && (v - hi).abs() > 1e-9;
+            let mut table = Mesh::default();
+            for (tri, color) in tiles.triangles.iter().zip(&tiles.colors) {
+                let n = (tri[1] - tri[0]).cross(&(tri[2] - tri[0]));
+                let between = (n.x.abs() > n.y.abs().max(n.z.abs()) && inside(tri[0].x, -0.5, 1.5))
+                    || (n.y.abs() > n.x.abs().max(n.z.abs()) && inside(tri[0].y, -1.0, 1.0));
+                if !between {
+                    table.triangles.push(*tri);
+                    table.colors.push(*color);
+                }
+            }
+            table
+        })
+        .clone()
+}
+
 /// Triangles of the whole scene: table, fixed objects, entities and the arm at `joints`.
 pub fn scene_mesh(model: &SceneModel, poses: &PoseDict, joints: &Joints) -> Mesh {
-    let mut mesh = Mesh::default();
-    // The table as a grid of tiles, so near-plane clipping stays local.
-    for i in 0..10 {
-        for j in 0..10 {
-            let x = -0.5 + 0.2 * i as f64;
-            let y = -1.0 + 0.2 * j as f64;
-            let tile = Part {
-                origin: Isometry3::translation(x + 0.1, y + 0.1, -0.0005),
-                shape: Shape::Box([0.2, 0.2, 0.001]),
-                color: TABLE,
-            };
-            mesh.add_part(&Isometry3::identity(), &tile);
-        }
-    }
+    let mut mesh = table();
     for f in &model.fixed {
         if let Some(p) = poses.get(&f.name) {
             for part in &f.asset.body().visuals {
@@ -147,6 +185,7 @@ pub fn scene_mesh(model: &SceneModel, poses: &PoseDict, joints: &Joints) -> Mesh
             mesh.add_part(&world, part);
         }
     }
+    mesh.closed = true;
     mesh
 }
 
@@ -199,7 +238,7 @@ pub fn ravens_cameras() -> [Camera; 3] {
 }
 
 /// An RGB-D image.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq)]
 pub struct Image {
     /// Width, pixels.
     pub width: usize,
@@ -211,112 +250,305 @@ pub struct Image {
     pub depth: Vec<f32>,
 }
 
-/// Clips a camera-frame triangle against the near plane (Sutherland-Hodgman).
-fn clip_near(tri: [Vector3<f64>; 3], near: f64) -> Vec<Vector3<f64>> {
-    let mut out = Vec::with_capacity(4);
+/// Clips a camera-frame triangle against the near plane (Sutherland-Hodgman): the
+/// polygon (up to four corners) and its length.
+fn clip_near(tri: &[Vector3<f64>; 3], near: f64) -> ([Vector3<f64>; 4], usize) {
+    let mut out = [Vector3::zeros(); 4];
+    let mut n = 0;
     for i in 0..3 {
         let (a, b) = (tri[i], tri[(i + 1) % 3]);
         let (ina, inb) = (a.z >= near, b.z >= near);
         if ina {
-            out.push(a);
+            out[n] = a;
+            n += 1;
         }
         if ina != inb {
             let t = (near - a.z) / (b.z - a.z);
-            out.push(a + (b - a) * t);
+            out[n] = a + (b - a) * t;
+            n += 1;
         }
     }
-    out
+    (out, n)
 }
 
-/// Rasterises one screen-space triangle; `visit(index, weights)` gets covered pixels.
-fn raster(p: [[f64; 2]; 3], width: usize, height: usize, mut visit: impl FnMut(usize, [f64; 3])) {
-    let area =
-        (p[1][0] - p[0][0]) * (p[2][1] - p[0][1]) - (p[2][0] - p[0][0]) * (p[1][1] - p[0][1]);
-    if area.abs() < 1e-12 {
-        return;
-    }
-    let min_x = p
-        .iter()
-        .map(|v| v[0])
-        .fold(f64::INFINITY, f64::min)
-        .floor()
-        .max(0.0) as usize;
-    let max_x = (p
-        .iter()
-        .map(|v| v[0])
-        .fold(f64::NEG_INFINITY, f64::max)
-        .ceil() as isize)
-        .clamp(0, width as isize) as usize;
-    let min_y = p
-        .iter()
-        .map(|v| v[1])
-        .fold(f64::INFINITY, f64::min)
-        .floor()
-        .max(0.0) as usize;
-    let max_y = (p
-        .iter()
-        .map(|v| v[1])
-        .fold(f64::NEG_INFINITY, f64::max)
-        .ceil() as isize)
-        .clamp(0, height as isize) as usize;
-    let edge = |a: [f64; 2], b: [f64; 2], x: f64, y: f64| {
-        (b[0] - a[0]) * (y - a[1]) - (b[1] - a[1]) * (x - a[0])
-    };
-    for y in min_y..max_y {
-        let py = y as f64 + 0.5;
-        for x in min_x..max_x {
-            let px = x as f64 + 0.5;
-            let w0 = edge(p[1], p[2], px, py) / area;
-            let w1 = edge(p[2], p[0], px, py) / area;
-            let w2 = 1.0 - w0 - w1;
-            if w0 >= 0.0 && w1 >= 0.0 && w2 >= 0.0 {
-                visit(y * width + x, [w0, w1, w2]);
+/// A screen-space triangle set up for rasterising: its pixel rows and, per row,
+/// the span of pixel centres inside all three edges; an attribute (depth or
+/// height) that is affine in screen space, as a plane through its vertices.
+struct Setup {
+    p0: [f64; 2],
+    /// Per edge not parallel to x, the pixel-centre bound along x of a row at
+    /// `py`, `x = c0 + c1 py`, and whether it bounds from below.
+    bounds: [(f64, f64, bool); 3],
+    n_bounds: usize,
+    /// Per edge parallel to x: inside where `s (py - ay) >= 0`.
+    flats: [(f64, f64); 3],
+    n_flats: usize,
+    rows: [usize; 2],
+    cols: [usize; 2],
+    /// The attribute: `value(px, py) = v0 + ax (px - p0x) + ay (py - p0y)`.
+    plane: [f64; 3],
+}
+
+/// `ceil(v)` of a non-negative `v` without the libm call.
+#[inline]
+fn ceil_non_negative(v: f64) -> usize {
+    let t = v as usize;
+    t + usize::from((t as f64) < v)
+}
+
+impl Setup {
+    /// `None` when it is degenerate or covers no pixel centre of the `width` x `height` grid.
+    fn new(p: [[f64; 2]; 3], value: [f64; 3], width: usize, height: usize) -> Option<Setup> {
+        let area =
+            (p[1][0] - p[0][0]) * (p[2][1] - p[0][1]) - (p[2][0] - p[0][0]) * (p[1][1] - p[0][1]);
+        if area.abs() < 1e-12 {
+            return None;
+        }
+        let (lo_x, hi_x) = (
+            p[0][0].min(p[1][0]).min(p[2][0]),
+            p[0][0].max(p[1][0]).max(p[2][0]),
+        );
+        let (lo_y, hi_y) = (
+            p[0][1].min(p[1][1]).min(p[2][1]),
+            p[0][1].max(p[1][1]).max(p[2][1]),
+        );
+        // The same bounding box as a per-pixel loop, in whole pixels.
+        let clamp = |v: f64, n: usize| v.clamp(0.0, n as f64) as usize;
+        let cols = [clamp(lo_x.floor(), width), clamp(hi_x.ceil(), width)];
+        let rows = [clamp(lo_y.floor(), height), clamp(hi_y.ceil(), height)];
+        if cols[0] >= cols[1] || rows[0] >= rows[1] {
+            return None;
+        }
+        let s = area.signum();
+        let mut setup = Setup {
+            p0: p[0],
+            bounds: [(0.0, 0.0, false); 3],
+            n_bounds: 0,
+            flats: [(0.0, 0.0); 3],
+            n_flats: 0,
+            rows,
+            cols,
+            plane: [0.0; 3],
+        };
+        for (a, b) in [(p[1], p[2]), (p[2], p[0]), (p[0], p[1])] {
+            // Inside: s ((bx - ax) (py - ay) - (by - ay) (px - ax)) >= 0.
+            let (dx, dy) = (s * (b[0] - a[0]), s * (b[1] - a[1]));
+            if dy == 0.0 {
+                setup.flats[setup.n_flats] = (dx, a[1]);
+                setup.n_flats += 1;
+            } else {
+                // px = ax + dx / dy (py - ay), pixel x = px - 0.5; from below when dy < 0.
+                let c1 = dx / dy;
+                setup.bounds[setup.n_bounds] = (a[0] - c1 * a[1] - 0.5, c1, dy < 0.0);
+                setup.n_bounds += 1;
             }
         }
+        let (d1, d2) = (
+            [value[1] - value[0], p[1][0] - p[0][0], p[1][1] - p[0][1]],
+            [value[2] - value[0], p[2][0] - p[0][0], p[2][1] - p[0][1]],
+        );
+        setup.plane = [
+            value[0],
+            (d1[0] * d2[2] - d2[0] * d1[2]) / area,
+            (d2[0] * d1[1] - d1[0] * d2[1]) / area,
+        ];
+        Some(setup)
+    }
+
+    /// Pixel centres `x0..x1` of row `y` inside the triangle (empty: `x0 >= x1`).
+    #[inline]
+    fn span(&self, y: usize) -> (usize, usize) {
+        let py = y as f64 + 0.5;
+        for &(dx, ay) in &self.flats[..self.n_flats] {
+            if dx * (py - ay) < 0.0 {
+                return (0, 0);
+            }
+        }
+        // Bounds on pixel x, both inclusive.
+        let (mut lo, mut hi) = (self.cols[0] as f64, self.cols[1] as f64 - 1.0);
+        for &(c0, c1, below) in &self.bounds[..self.n_bounds] {
+            let x = c0 + c1 * py;
+            if below {
+                lo = lo.max(x);
+            } else {
+                hi = hi.min(x);
+            }
+        }
+        if hi < lo {
+            return (0, 0);
+        }
+        // Both are within [0, width) here: casts truncate, i.e. floor.
+        (ceil_non_negative(lo), hi as usize + 1)
+    }
+
+    /// The attribute at the centre of pixel (`x`, `y`) and its step per pixel along x.
+    #[inline]
+    fn value(&self, x: usize, y: usize) -> (f64, f64) {
+        let [v0, ax, ay] = self.plane;
+        (
+            v0 + ax * (x as f64 + 0.5 - self.p0[0]) + ay * (y as f64 + 0.5 - self.p0[1]),
+            ax,
+        )
+    }
+}
+
+/// A colour packed into a pixel word.
+fn pack(c: [u8; 3]) -> u32 {
+    u32::from_le_bytes([c[0], c[1], c[2], 0])
+}
+
+thread_local! {
+    /// Packed colour per pixel, kept between renders on a thread (fresh pages
+    /// cost more than the drawing): read only where the depth buffer says a
+    /// triangle was drawn, so it is never cleared.
+    static COLORS: RefCell<Vec<u32>> = const { RefCell::new(Vec::new()) };
+}
+
+/// Runs `f` with the thread's colour buffer of `n` pixels (stale contents).
+fn with_colors<R>(n: usize, f: impl FnOnce(&mut [u32]) -> R) -> R {
+    COLORS.with_borrow_mut(|colors| {
+        if colors.len() < n {
+            colors.resize(n, 0);
+        }
+        f(&mut colors[..n])
+    })
+}
+
+/// Packed colours to RGB bytes in `rgb`, black where `drawn(value)` is false.
+fn unpack(colors: &[u32], values: &[f32], drawn: impl Fn(f32) -> bool, rgb: &mut [u8]) {
+    assert!(values.len() == colors.len() && rgb.len() == colors.len() * 3);
+    let word = |c: u32, v: f32| if drawn(v) { c & 0xff_ffff } else { 0 };
+    // Four pixels into twelve bytes at a time.
+    let mut out = rgb.chunks_exact_mut(12);
+    let (mut c, mut v) = (colors.chunks_exact(4), values.chunks_exact(4));
+    for ((out, c), v) in (&mut out).zip(&mut c).zip(&mut v) {
+        let (a, b) = (word(c[0], v[0]), word(c[1], v[1]));
+        let (c, d) = (word(c[2], v[2]), word(c[3], v[3]));
+        out[..4].copy_from_slice(&(a | b << 24).to_le_bytes());
+        out[4..8].copy_from_slice(&(b >> 8 | c << 16).to_le_bytes());
+        out[8..].copy_from_slice(&(c >> 16 | d << 8).to_le_bytes());
+    }
+    let rest = out.into_remainder().chunks_exact_mut(3);
+    for ((out, &c), &v) in rest.zip(c.remainder()).zip(v.remainder()) {
+        out.copy_from_slice(&word(c, v).to_le_bytes()[..3]);
     }
 }
 
 /// Renders a perspective RGB-D view.
+///
+/// Each triangle is transformed once, clipped against the near plane, and filled
+/// span by span (pixel centres inside all three edges, no per-pixel edge tests);
+/// the depth test on `1/z`, affine in screen space, comes before the colour is
+/// written. For a [`Mesh::closed`] mesh, triangles facing away from the camera are
+/// skipped unless some triangle crosses the near plane (then the camera could see
+/// into a clipped part, so every triangle is drawn).
 pub fn render_camera(mesh: &Mesh, camera: &Camera) -> Image {
+    let mut image = Image::default();
+    render_camera_into(mesh, camera, &mut image);
+    image
+}
+
+/// [`render_camera`] into `image`, reusing its buffers: fresh pages cost about as
+/// much as drawing them, so a caller rendering many frames may keep one.
+pub fn render_camera_into(mesh: &Mesh, camera: &Camera, image: &mut Image) {
     let (w, h) = (camera.width, camera.height);
-    let mut rgb = vec![0u8; w * h * 3];
-    let mut depth = vec![f32::INFINITY; w * h];
-    let camera_from_world = camera.world_from_camera.inverse();
-    for (tri, color) in mesh.triangles.iter().zip(&mesh.colors) {
-        let c = tri.map(|v| (camera_from_world * v).coords);
-        if c.iter().all(|v| v.z < camera.z_range[0]) || c.iter().all(|v| v.z > camera.z_range[1]) {
+    let [near, far] = camera.z_range;
+    let camera_from_world = camera.world_from_camera.inverse().to_homogeneous();
+    let rotation = camera_from_world.fixed_view::<3, 3>(0, 0).into_owned();
+    let shift = Vector3::new(
+        camera_from_world[(0, 3)],
+        camera_from_world[(1, 3)],
+        camera_from_world[(2, 3)],
+    );
+    let to_camera = |v: &Point3<f64>| rotation * v.coords + shift;
+    let depth_axis = rotation.row(2).transpose();
+    let crosses_near = mesh.triangles.iter().any(|t| {
+        let behind = t
+            .iter()
+            .filter(|v| depth_axis.dot(&v.coords) + shift.z < near)
+            .count();
+        behind > 0 && behind < 3
+    });
+    let cull = mesh.closed && !crosses_near;
+
+    // Per pixel: 1/z of the nearest surface (0: none) and its packed colour.
+    image.width = w;
+    image.height = h;
+    let inv_depth = &mut image.depth;
+    inv_depth.clear();
+    inv_depth.resize(w * h, 0.0);
+    // Every byte is written below.
+    image.rgb.resize(w * h * 3, 0);
+    with_colors(w * h, |color| {
+        draw_camera(mesh, camera, to_camera, cull, inv_depth, color);
+        unpack(color, inv_depth, |v| v > 0.0, &mut image.rgb);
+    });
+    let far = far as f32;
+    for v in inv_depth {
+        let z = 1.0 / *v;
+        *v = if *v > 0.0 && z <= far { z } else { 0.0 };
+    }
+}
+
+/// Draws the triangles of `mesh`, taken to the camera frame by `to_camera`, into
+/// `inv_depth` (1/z, nearest wins) and `color`.
+fn draw_camera(
+    mesh: &Mesh,
+    camera: &Camera,
+    to_camera: impl Fn(&Point3<f64>) -> Vector3<f64>,
+    cull: bool,
+    inv_depth: &mut [f32],
+    color: &mut [u32],
+) {
+    let (w, h) = (camera.width, camera.height);
+    let [near, far] = camera.z_range;
+    let project = |v: &Vector3<f64>| {
+        [
+            camera.fx * v.x / v.z + camera.cx,
+            camera.fy * v.y / v.z + camera.cy,
+        ]
+    };
+    for (tri, rgb) in mesh.triangles.iter().zip(&mesh.colors) {
+        let c = &tri.map(|v| to_camera(&v));
+        if c.iter().all(|v| v.z < near) || c.iter().all(|v| v.z > far) {
             continue;
         }
-        let poly = clip_near(c, camera.z_range[0]);
-        for k in 1..poly.len().saturating_sub(1) {
+        // Wound counter-clockwise seen from outside: the camera (the origin) is
+        // behind the plane when the normal points away from it.
+        if cull && (c[1] - c[0]).cross(&(c[2] - c[0])).dot(&c[0]) > 0.0 {
+            continue;
+        }
+        let packed = pack(*rgb);
+        let (poly, n) = if c.iter().all(|v| v.z >= near) {
+            ([c[0], c[1], c[2], Vector3::zeros()], 3)
+        } else {
+            clip_near(c, near)
+        };
+        for k in 1..n.saturating_sub(1) {
             let verts = [poly[0], poly[k], poly[k + 1]];
-            let screen = verts.map(|v| {
-                [
-                    camera.fx * v.x / v.z + camera.cx,
-                    camera.fy * v.y / v.z + camera.cy,
-                ]
-            });
-            let inv_z = verts.map(|v| 1.0 / v.z);
-            raster(screen, w, h, |i, b| {
-                // Perspective-correct depth: 1/z is linear in screen space.
-                let z = (1.0 / (b[0] * inv_z[0] + b[1] * inv_z[1] + b[2] * inv_z[2])) as f32;
-                if z < depth[i] {
-                    depth[i] = z;
-                    rgb[i * 3..i * 3 + 3].copy_from_slice(color);
+            let Some(t) = Setup::new(verts.map(|v| project(&v)), verts.map(|v| 1.0 / v.z), w, h)
+            else {
+                continue;
+            };
+            for y in t.rows[0]..t.rows[1] {
+                let (x0, x1) = t.span(y);
+                if x0 >= x1 {
+                    continue;
                 }
-            });
+                let (v0, step) = t.value(x0, y);
+                let (v0, step) = (v0 as f32, step as f32);
+                let row = y * w;
+                let depths = &mut inv_depth[row + x0..row + x1];
+                let colors = &mut color[row + x0..row + x1];
+                // Branch-free so that it vectorises; spans are at most `w` < 2^24 long.
+                for (k, (d, c)) in depths.iter_mut().zip(colors.iter_mut()).enumerate() {
+                    let v = v0 + step * (k as i32) as f32;
+                    let nearer = v > *d;
+                    *d = if nearer { v } else { *d };
+                    *c = if nearer { packed } else { *c };
+                }
+            }
         }
-    }
-    for d in &mut depth {
-        if !d.is_finite() || f64::from(*d) > camera.z_range[1] {
-            *d = 0.0;
-        }
-    }
-    Image {
-        width: w,
-        height: h,
-        rgb,
-        depth,
     }
 }
 
@@ -326,7 +558,7 @@ pub const BOUNDS: [[f64; 2]; 3] = [[0.25, 0.75], [-0.5, 0.5], [0.0, 0.28]];
 pub const PIXEL_M: f64 = 0.003125;
 
 /// A top-down heightmap and colour map: 320 rows (y) x 160 columns (x).
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq)]
 pub struct Heightmap {
     /// Rows (along y).
     pub rows: usize,
@@ -341,12 +573,60 @@ pub struct Heightmap {
 /// Renders the orthographic top-down heightmap: highest point wins; geometry above
 /// the workspace's z range (the arm at home) is left out, as Ravens does.
 pub fn render_heightmap(mesh: &Mesh) -> Heightmap {
+    let mut map = Heightmap::default();
+    render_heightmap_into(mesh, &mut map);
+    map
+}
+
+/// [`render_heightmap`] into `map`, reusing its buffers.
+pub fn render_heightmap_into(mesh: &Mesh, map: &mut Heightmap) {
     let cols = ((BOUNDS[0][1] - BOUNDS[0][0]) / PIXEL_M).round() as usize;
     let rows = ((BOUNDS[1][1] - BOUNDS[1][0]) / PIXEL_M).round() as usize;
-    let mut height = vec![f32::NEG_INFINITY; rows * cols];
-    let mut rgb = vec![0u8; rows * cols * 3];
-    for (tri, color) in mesh.triangles.iter().zip(&mesh.colors) {
-        if tri.iter().all(|v| v.z > BOUNDS[2][1]) {
+    map.rows = rows;
+    map.cols = cols;
+    let height = &mut map.height;
+    height.clear();
+    height.resize(rows * cols, f32::NEG_INFINITY);
+    // Every byte is written below.
+    map.rgb.resize(rows * cols * 3, 0);
+    with_colors(rows * cols, |color| {
+        draw_heightmap(mesh, cols, rows, height, color);
+        unpack(color, height, f32::is_finite, &mut map.rgb);
+    });
+    for v in height {
+        *v = if v.is_finite() {
+            (*v - BOUNDS[2][0] as f32).max(0.0)
+        } else {
+            0.0
+        };
+    }
+}
+
+/// Draws `mesh` from above into `height` (highest wins, up to the workspace's
+/// top) and `color`, a `cols` x `rows` grid.
+fn draw_heightmap(mesh: &Mesh, cols: usize, rows: usize, height: &mut [f32], color: &mut [u32]) {
+    let top = BOUNDS[2][1];
+    // Seen from above, a closed surface's highest point is on a triangle facing
+    // up, so those facing down may be skipped - unless a closed part reaches
+    // through the top over the workspace (then its inside shows).
+    let through_top = mesh.triangles.iter().any(|t| {
+        let (lo, hi) = t
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
+                (lo.min(v.z), hi.max(v.z))
+            });
+        let over = |axis: usize| {
+            t.iter().any(|v| v[axis] >= BOUNDS[axis][0])
+                && t.iter().any(|v| v[axis] <= BOUNDS[axis][1])
+        };
+        lo <= top && hi > top && over(0) && over(1)
+    });
+    let cull = mesh.closed && !through_top;
+    for (tri, rgb) in mesh.triangles.iter().zip(&mesh.colors) {
+        if tri.iter().all(|v| v.z > top) {
+            continue;
+        }
+        if cull && (tri[1] - tri[0]).cross(&(tri[2] - tri[0])).z < 0.0 {
             continue;
         }
         let screen = tri.map(|v| {
@@ -355,33 +635,35 @@ pub fn render_heightmap(mesh: &Mesh) -> Heightmap {
                 (v.y - BOUNDS[1][0]) / PIXEL_M,
             ]
         });
-        let z = tri.map(|v| v.z);
-        raster(screen, cols, rows, |i, b| {
-            let h = b[0] * z[0] + b[1] * z[1] + b[2] * z[2];
-            if h <= BOUNDS[2][1] && h as f32 > height[i] {
-                height[i] = h as f32;
-                rgb[i * 3..i * 3 + 3].copy_from_slice(color);
-            }
-        });
-    }
-    for v in &mut height {
-        *v = if v.is_finite() {
-            (*v - BOUNDS[2][0] as f32).max(0.0)
-        } else {
-            0.0
+        let Some(t) = Setup::new(screen, tri.map(|v| v.z), cols, rows) else {
+            continue;
         };
-    }
-    Heightmap {
-        rows,
-        cols,
-        height,
-        rgb,
+        let packed = pack(*rgb);
+        // Below the top everywhere: no per-pixel test against it.
+        let below = tri.iter().all(|v| v.z <= top);
+        for y in t.rows[0]..t.rows[1] {
+            let (x0, x1) = t.span(y);
+            if x0 >= x1 {
+                continue;
+            }
+            let (v0, step) = t.value(x0, y);
+            let row = y * cols;
+            let heights = &mut height[row + x0..row + x1];
+            let colors = &mut color[row + x0..row + x1];
+            for (k, (d, c)) in heights.iter_mut().zip(colors.iter_mut()).enumerate() {
+                let v = v0 + step * f64::from(k as i32);
+                if (below || v <= top) && v as f32 > *d {
+                    *d = v as f32;
+                    *c = packed;
+                }
+            }
+        }
     }
 }
 
 /// What the policy sees before an action: the heightmap and colour map, and the
 /// three camera views when asked for.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq)]
 pub struct Observation {
     /// The fused top-down view.
     pub heightmap: Heightmap,
@@ -396,19 +678,37 @@ pub fn observe(
     joints: &Joints,
     with_cameras: bool,
 ) -> Observation {
+    let mut observation = Observation::default();
+    observe_into(model, poses, joints, with_cameras, &mut observation);
+    observation
+}
+
+/// [`observe`] into `observation`, reusing its images' buffers (a caller
+/// rendering one observation after another saves allocating and faulting in
+/// some 6 MB each time).
+pub fn observe_into(
+    model: &SceneModel,
+    poses: &PoseDict,
+    joints: &Joints,
+    with_cameras: bool,
+    observation: &mut Observation,
+) {
     let mesh = scene_mesh(model, poses, joints);
-    let cameras = if with_cameras {
-        ravens_cameras()
-            .iter()
-            .map(|c| (c.name, render_camera(&mesh, c)))
-            .collect()
+    if with_cameras {
+        let cameras = ravens_cameras();
+        observation.cameras.truncate(cameras.len());
+        for (k, camera) in cameras.iter().enumerate() {
+            if k == observation.cameras.len() {
+                observation.cameras.push((camera.name, Image::default()));
+            }
+            let (name, image) = &mut observation.cameras[k];
+            *name = camera.name;
+            render_camera_into(&mesh, camera, image);
+        }
     } else {
-        Vec::new()
-    };
-    Observation {
-        heightmap: render_heightmap(&mesh),
-        cameras,
+        observation.cameras.clear();
     }
+    render_heightmap_into(&mesh, &mut observation.heightmap);
 }
 
 impl Observation {
@@ -500,6 +800,51 @@ mod tests {
         let d = image.depth[v * 640 + u];
         assert!((f64::from(d) - p.z).abs() < 0.01, "depth {d} vs {}", p.z);
         assert_eq!(image.rgb[(v * 640 + u) * 3 + 1], 0, "the block is red");
+    }
+
+    /// Back-face culling relies on it: every primitive is closed and wound
+    /// counter-clockwise seen from outside, whatever its pose.
+    #[test]
+    fn parts_are_wound_outwards() {
+        let pose = Isometry3::from_parts(
+            Translation3::new(0.3, -0.2, 0.1),
+            UnitQuaternion::from_euler_angles(0.4, -1.1, 2.0),
+        );
+        for shape in [
+            Shape::Box([0.05, 0.02, 0.3]),
+            Shape::Cylinder {
+                radius: 0.03,
+                length: 0.1,
+            },
+            Shape::Sphere(0.04),
+        ] {
+            let part = Part {
+                origin: Isometry3::translation(0.01, 0.02, -0.03),
+                shape,
+                color: [0.5, 0.5, 0.5],
+            };
+            let mut mesh = Mesh::default();
+            mesh.add_part(&pose, &part);
+            let centre = pose * part.origin * Point3::origin();
+            let mut edges = std::collections::BTreeMap::new();
+            for t in &mesh.triangles {
+                let n = (t[1] - t[0]).cross(&(t[2] - t[0]));
+                if n.norm() < 1e-12 {
+                    continue;
+                }
+                let mid = (t[0].coords + t[1].coords + t[2].coords) / 3.0;
+                assert!(n.dot(&(mid - centre.coords)) > 0.0, "{shape:?} inward");
+                // Closed: every directed edge has its reverse in another triangle.
+                for k in 0..3 {
+                    let key = |a: &Point3<f64>, b: &Point3<f64>| {
+                        format!("{:.9?} {:.9?}", a.coords.as_slice(), b.coords.as_slice())
+                    };
+                    *edges.entry(key(&t[k], &t[(k + 1) % 3])).or_insert(0) += 1;
+                    *edges.entry(key(&t[(k + 1) % 3], &t[k])).or_insert(0) -= 1;
+                }
+            }
+            assert!(edges.values().all(|&v| v == 0), "{shape:?} not closed");
+        }
     }
 
     #[test]
