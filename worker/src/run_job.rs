@@ -181,6 +181,9 @@ fn demos(
     };
     let mut report = empty_report(job);
     let mut rows = Vec::with_capacity(count as usize);
+    // One observation's buffers for the whole shard: fresh 6 MB images per demo
+    // cost about a third of the rendering.
+    let mut observation = render::Observation::default();
     for (k, t) in (first..first + count).enumerate() {
         let transition = &sim.machine.transitions[t as usize];
         let op = &sim.machine.operations[transition.operation.0 as usize];
@@ -192,12 +195,13 @@ fn demos(
                 .spawn_random_placement(seed.wrapping_mul(1_000_003).wrapping_add(u64::from(t)))?,
         };
         let world = sim.world(&dict);
-        let observation = profile::time(Stage::Render, || {
-            render::observe(
+        profile::time(Stage::Render, || {
+            render::observe_into(
                 &sim.model,
                 &world.poses(&sim.model),
                 &world.joints,
                 ctx.spec.cameras,
+                &mut observation,
             )
         });
         let outcome = if random {
