@@ -3,11 +3,14 @@
 //! `leap_sim::profile` on (the split per stage, stage 1's walks apart), then the
 //! same build through `coordinator submit --workers 1` (planning, process
 //! start-up, Zenoh, journal and metadata included). The whole build's cost per
-//! demo is compared with the in-process simulation cost per demo (rebuild,
-//! settle, render, execute, classify: what `cargo bench -p leap-sim --bench
-//! transition` measures). Run in release: `cargo bench --bench build_profile`
+//! demo is compared with the same jobs run in process (`/in-proc`: what the
+//! protocol, planning and bookkeeping add) and with the simulation alone
+//! (`/sim`: rebuild, settle, render, execute, classify, what `cargo bench -p
+//! leap-sim --bench transition` measures; stage 1's walks and encoding come
+//! on top of it). Run in release: `cargo bench --bench build_profile`
 //! (docs/BENCHMARKS.md keeps the figures). `LEAP_BENCH_SEEDS` (default 4) sets
-//! the demos per transition.
+//! the demos per transition, `LEAP_BENCH_TASKS` (default `hanoi,river,chess`)
+//! the job files.
 
 // Shared with the distribution benchmark, which uses the rest of it.
 #[allow(dead_code)]
@@ -61,8 +64,12 @@ fn main() {
     for s in Stage::ALL {
         print!(" {:>8}", s.name());
     }
-    println!(" {:>9} {:>9} {:>6}", "sim", "submit", "ratio");
-    for task in ["hanoi", "river", "chess"] {
+    println!(
+        " {:>8} {:>8} {:>8} {:>9} {:>9}",
+        "sim", "in-proc", "submit", "/in-proc", "/sim"
+    );
+    let tasks = std::env::var("LEAP_BENCH_TASKS").unwrap_or_else(|_| "hanoi,river,chess".into());
+    for task in tasks.split(',') {
         for cameras in [false, true] {
             let sets = vec![
                 format!("dataset.demos_per_transition={seeds}"),
@@ -108,10 +115,13 @@ fn main() {
             for d in split {
                 print!(" {:>8.2}", ms(d));
             }
+            let in_process = stage1 + split.iter().sum::<Duration>();
             println!(
-                " {:>9.2} {:>9.2} {:>5.2}x",
+                " {:>8.2} {:>8.2} {:>8.2} {:>8.2}x {:>8.2}x",
                 ms(simulation),
+                ms(in_process),
                 ms(whole),
+                whole.as_secs_f64() / in_process.as_secs_f64(),
                 whole.as_secs_f64() / simulation.as_secs_f64()
             );
         }
