@@ -122,19 +122,19 @@ fn covering_walk(
     let mut paths = Vec::new();
     let mut path = fresh();
     let mut at = initial;
+    // The (state, transition) steps to the next unvisited state, reused.
+    let mut route: Vec<(u32, u32)> = Vec::new();
     while remaining > 0 {
-        let onward = |s: u32, visited: &[bool]| {
-            successors[s as usize]
-                .iter()
-                .filter(|&&(x, _)| x != s && !visited[x as usize])
-                .count()
-        };
         let step = successors[at as usize]
             .iter()
             .filter(|&&(next, _)| !visited[next as usize])
-            .min_by_key(|&&(next, t)| (onward(next, &visited), next, t));
-        let route = if let Some(&(next, t)) = step {
-            vec![(next, t)]
+            .min_by_key(|&&(next, t)| {
+                let onward = unvisited_onward(successors, next, |x| visited[x as usize]);
+                (onward, next, t)
+            });
+        route.clear();
+        if let Some(&(next, t)) = step {
+            route.push((next, t));
         } else {
             search += 1;
             queue.clear();
@@ -162,7 +162,6 @@ fn covering_walk(
                 at = initial;
                 continue;
             };
-            let mut route = Vec::new();
             let mut s = target;
             while s != at {
                 let (from, t) = via[s as usize];
@@ -170,9 +169,8 @@ fn covering_walk(
                 s = from;
             }
             route.reverse();
-            route
-        };
-        for (next, t) in route {
+        }
+        for &(next, t) in &route {
             path.states.push(StateId(next));
             path.transitions.push(TransitionId(t));
             at = next;
@@ -184,6 +182,19 @@ fn covering_walk(
         paths.push(path);
     }
     paths
+}
+
+/// How many successors of `s` other than itself are not yet visited: the
+/// Warnsdorff key both searches order their next steps by.
+fn unvisited_onward(
+    successors: &[Vec<(u32, u32)>],
+    s: u32,
+    visited: impl Fn(u32) -> bool,
+) -> usize {
+    successors[s as usize]
+        .iter()
+        .filter(|&&(x, _)| x != s && !visited(x))
+        .count()
 }
 
 /// Depth-first search for a path through `target` states; returns it and the steps used.
@@ -210,10 +221,7 @@ fn single_path(
             .iter()
             .filter(|(next, _)| !is_visited(v, *next))
             .map(|&(next, t)| {
-                let onward = successors[next as usize]
-                    .iter()
-                    .filter(|(x, _)| *x != next && !is_visited(v, *x))
-                    .count();
+                let onward = unvisited_onward(successors, next, |x| is_visited(v, x));
                 (onward, next, t)
             })
             .collect();
