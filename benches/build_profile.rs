@@ -16,43 +16,11 @@
 #[allow(dead_code)]
 mod support;
 
-use std::path::Path;
 use std::time::{Duration, Instant};
 
 use leap_common::job::JobFile;
 use leap_sim::profile::Stage;
 use leap_sim::runner::Simulator;
-
-fn repo() -> &'static Path {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-}
-
-fn submit(task: &str, sets: &[String], dir: &Path) -> Duration {
-    let started = Instant::now();
-    let mut cmd = std::process::Command::new(env!("CARGO_BIN_EXE_coordinator"));
-    cmd.args([
-        "submit",
-        &format!("jobs/{task}.toml"),
-        "--json",
-        "--workers",
-        "1",
-    ]);
-    for s in sets {
-        cmd.args(["--set", s]);
-    }
-    let out = cmd
-        .arg("--out")
-        .arg(dir)
-        .current_dir(repo())
-        .output()
-        .expect("coordinator runs");
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    started.elapsed()
-}
 
 fn main() {
     let seeds: u32 = std::env::var("LEAP_BENCH_SEEDS")
@@ -75,8 +43,8 @@ fn main() {
                 format!("dataset.demos_per_transition={seeds}"),
                 format!("dataset.cameras={cameras}"),
             ];
-            let job =
-                JobFile::load(&repo().join(format!("jobs/{task}.toml")), &sets).expect("job file");
+            let job = JobFile::load(&support::repo().join(format!("jobs/{task}.toml")), &sets)
+                .expect("job file");
             let identity = job.identity().expect("identity");
             let sim = Simulator::new(&job).expect("simulator");
             let jobs = leap_coordinator::build::expand::expand(
@@ -106,7 +74,14 @@ fn main() {
             .map(|&s| split[s as usize])
             .sum();
             let out = tempfile::tempdir().expect("temp dir");
-            let whole = submit(task, &sets, &out.path().join(task));
+            let started = Instant::now();
+            support::submit(
+                &format!("jobs/{task}.toml"),
+                1,
+                &sets,
+                &out.path().join(task),
+            );
+            let whole = started.elapsed();
             print!(
                 "{task:<6} {:<5} {demos:>5} {:>7.2}",
                 if cameras { "3" } else { "none" },

@@ -12,35 +12,13 @@
 
 mod support;
 
-use std::path::Path;
 use std::time::{Duration, Instant};
 
 use leap_common::job::JobFile;
 use leap_sim::runner::Simulator;
-use support::thread_build;
+use support::{repo, submit, thread_build};
 
 const ROUNDS: usize = 3;
-
-fn repo() -> &'static Path {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-}
-
-fn protocol_build(workers: usize, dir: &Path) -> serde_json::Value {
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_coordinator"))
-        .args(["submit", "jobs/river.toml", "--json", "--workers"])
-        .arg(workers.to_string())
-        .arg("--out")
-        .arg(dir)
-        .current_dir(repo())
-        .output()
-        .expect("coordinator runs");
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    serde_json::from_slice(&out.stdout).expect("JSON")
-}
 
 fn median(mut v: Vec<Duration>) -> Duration {
     v.sort();
@@ -78,7 +56,7 @@ fn main() {
                 .map(|_| {
                     let dir = tempfile::tempdir().expect("temp dir");
                     let started = Instant::now();
-                    let s = protocol_build(workers, &dir.path().join("river"));
+                    let s = submit("jobs/river.toml", workers, &[], &dir.path().join("river"));
                     assert_eq!(s["demos"], demos);
                     started.elapsed()
                 })

@@ -13,6 +13,33 @@ use leap_sim::profile;
 use leap_sim::runner::Simulator;
 use leap_worker::run_job::{JobContext, run_job};
 
+/// The repository root (job files are named relative to it).
+pub fn repo() -> &'static Path {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// `coordinator submit JOB --json --workers N [--set S]... --out DIR`; its JSON summary.
+pub fn submit(job: &str, workers: usize, sets: &[String], dir: &Path) -> serde_json::Value {
+    let mut cmd = std::process::Command::new(env!("CARGO_BIN_EXE_coordinator"));
+    cmd.args(["submit", job, "--json", "--workers"])
+        .arg(workers.to_string());
+    for s in sets {
+        cmd.args(["--set", s]);
+    }
+    let out = cmd
+        .arg("--out")
+        .arg(dir)
+        .current_dir(repo())
+        .output()
+        .expect("coordinator runs");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).expect("JSON")
+}
+
 /// Outputs of finished jobs by path, the inputs of later ones.
 pub type Outputs = Mutex<HashMap<String, Arc<Vec<u8>>>>;
 
