@@ -20,20 +20,30 @@ pub struct Identity {
     pub model: String,
     /// What determines a job's output besides the job's own fields (seed,
     /// transitions, shard): the basis of every job id. It leaves out the seed
-    /// range and the shard size, which each job's fields carry.
+    /// range and the shard size, which each job's fields carry, and the
+    /// operations' goal templates, which a demo job's id hashes only for the
+    /// transitions it records (`leap_common::jobs::Job::new`'s `content`); it
+    /// adds [`OUTPUT_VERSION`], so a simulator that writes other bytes never
+    /// reuses an older version's shards.
     pub jobs: String,
     /// Asset files (relative to the assets folder) -> SHA-256 of their bytes.
     pub assets: BTreeMap<String, String>,
 }
 
 /// Keys that guard resources or tell where files are; they never change an output byte.
-const NOT_OUTPUT: [&[&str]; 5] = [
+const NOT_OUTPUT: [&[&str]; 6] = [
+    &["schedule"],
     &["plan", "max_candidates"],
     &["plan", "max_states"],
     &["plan", "max_transitions"],
     &["dataset", "max_failed_fraction"],
     &["scene", "assets"],
 ];
+
+/// The version of what jobs write (simulator, renderer, shard format): part of
+/// every job id. Bump it with any change that alters an output byte, so that
+/// incremental builds do not reuse shards the new code would write differently.
+pub const OUTPUT_VERSION: &str = concat!("leap-output-2/", env!("CARGO_PKG_VERSION"));
 
 /// Keys a job's own fields already carry.
 const PER_JOB: [&[&str]; 3] = [
@@ -72,7 +82,17 @@ impl Identity {
         for key in PER_JOB {
             remove(&mut model, key);
         }
-        let jobs = digest(&["leap-jobs-v1", &model.to_string(), &listing]);
+        // Goals reach a shard only through the transitions it records, which
+        // the demo job's id hashes itself; the description reaches none.
+        if let Some(ops) = model.get_mut("operations").and_then(|o| o.as_array_mut()) {
+            for op in ops {
+                if let Some(op) = op.as_object_mut() {
+                    op.remove("goal");
+                }
+            }
+        }
+        remove(&mut model, &["task", "description"]);
+        let jobs = digest(&["leap-jobs-v2", OUTPUT_VERSION, &model.to_string(), &listing]);
         Ok(Identity {
             build,
             model: model_only,
@@ -183,6 +203,15 @@ mod tests {
             .expect("identity")
     }
 
+    /// The first `goal = "..."` line of a job file, and a reworded one.
+    fn first_goal_retold(text: &str) -> (String, String) {
+        let line = text
+            .lines()
+            .find(|l| l.trim_start().starts_with("goal"))
+            .expect("a goal template");
+        (line.to_string(), line.replacen('"', "\"please, ", 1))
+    }
+
     #[test]
     fn comments_and_guards_do_not_count_but_outputs_do() {
         let base = river(&[], None);
@@ -196,6 +225,12 @@ mod tests {
         assert_eq!(seeds.jobs, base.jobs, "job ids carry their own seed");
         let cameras = river(&["dataset.cameras=true"], None);
         assert_ne!(cameras.jobs, base.jobs);
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../jobs/river.toml");
+        let text = std::fs::read_to_string(path).expect("river");
+        let (goal, retold) = first_goal_retold(&text);
+        let regoaled = river(&[], Some(&text.replacen(&goal, &retold, 1)));
+        assert_ne!(regoaled.build, base.build, "the dataset changes");
+        assert_eq!(regoaled.jobs, base.jobs, "demo ids hash their own goals");
         assert!(base.assets.contains_key(ARM_ASSET));
         assert!(base.assets.keys().any(|a| a.starts_with("river/")));
     }

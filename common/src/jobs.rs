@@ -4,8 +4,10 @@
 //! stores the pose dictionary of every state; stage 2 ([`JobKind::Demos`]) records
 //! the demonstrations of a run of transitions for one seed into one shard and
 //! depends on the stage-1 job of its seed. A [`JobId`] is derived from everything
-//! that determines the job's output (the job file's [`Identity::jobs`] basis and
-//! the job's own fields), so the same inputs always give the same id.
+//! that determines the job's output (the job file's [`Identity::jobs`] basis, the
+//! job's own fields, its inputs' ids and the content it records, such as the
+//! goals of its transitions), so the same inputs always give the same id and an
+//! incremental build reruns only the jobs whose id changed.
 //!
 //! [`Identity::jobs`]: crate::identity::Identity::jobs
 
@@ -71,13 +73,27 @@ pub struct Job {
 }
 
 impl Job {
-    /// A job of `kind` for a job file whose identity has job basis `basis`.
-    pub fn new(basis: &str, kind: JobKind, inputs: Vec<JobId>, output: String) -> Job {
+    /// A job of `kind` for a job file whose identity has job basis `basis`;
+    /// `content` is what else determines its output that the basis leaves out
+    /// (a demo job: the goal and task index of each transition it records).
+    pub fn new(
+        basis: &str,
+        kind: JobKind,
+        inputs: Vec<JobId>,
+        output: String,
+        content: &str,
+    ) -> Job {
         let mut h = Sha256::new();
-        h.update(b"leap-job-v2\n");
+        h.update(b"leap-job-v3\n");
         h.update(basis.as_bytes());
         // The kind's JSON is canonical: fixed field order, integers only.
         h.update(serde_json::to_vec(&kind).unwrap_or_default());
+        for input in &inputs {
+            h.update(b"\ninput ");
+            h.update(input.0.as_bytes());
+        }
+        h.update(b"\ncontent ");
+        h.update(content.as_bytes());
         let digest = h.finalize();
         let id = digest.iter().take(8).map(|b| format!("{b:02x}")).collect();
         Job {
@@ -100,13 +116,26 @@ mod tests {
 
     #[test]
     fn ids_are_stable_and_depend_on_inputs() {
-        let a = Job::new("h", JobKind::StateConfigs { seed: 1 }, vec![], "x".into());
-        let b = Job::new("h", JobKind::StateConfigs { seed: 1 }, vec![], "y".into());
-        let c = Job::new("h", JobKind::StateConfigs { seed: 2 }, vec![], "x".into());
-        let d = Job::new("g", JobKind::StateConfigs { seed: 1 }, vec![], "x".into());
+        let job = |basis, seed, output: &str, content| {
+            Job::new(
+                basis,
+                JobKind::StateConfigs { seed },
+                vec![],
+                output.into(),
+                content,
+            )
+        };
+        let a = job("h", 1, "x", "");
+        let b = job("h", 1, "y", "");
+        let c = job("h", 2, "x", "");
+        let d = job("g", 1, "x", "");
+        let e = job("h", 1, "x", "goal");
         assert_eq!(a.id, b.id);
         assert_ne!(a.id, c.id);
         assert_ne!(a.id, d.id);
+        assert_ne!(a.id, e.id);
+        let f = Job::new("h", a.kind.clone(), vec![c.id.clone()], "x".into(), "");
+        assert_ne!(a.id, f.id, "inputs count");
         assert_eq!(a.id.0.len(), 16);
     }
 
@@ -123,6 +152,7 @@ mod tests {
             },
             vec![JobId("00ff".into())],
             "data/chunk-000/file-007.parquet".into(),
+            "",
         );
         let text = serde_json::to_string(&job).expect("serializes");
         assert_eq!(serde_json::from_str::<Job>(&text).expect("parses"), job);

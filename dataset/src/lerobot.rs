@@ -14,12 +14,18 @@ use serde_json::{Value, json};
 
 use crate::DatasetError;
 
-/// LeRobot tasks in task-index order: every transition's goal, sorted, unique.
+/// LeRobot tasks in task-index order: every transition's goal, once, in the
+/// order transitions first name it.
 pub fn tasks(smsl: &leap_common::smsl::Smsl) -> Vec<String> {
-    let mut goals: Vec<String> = smsl.transitions.iter().map(|t| t.goal.clone()).collect();
-    goals.sort();
-    goals.dedup();
-    goals
+    // First-appearance order, not sorted: rewording one operation's goals
+    // leaves every other goal's index (a shard's `task_index`) where it was, so
+    // an incremental build reruns only the shards that hold the reworded ones.
+    let mut seen = std::collections::HashSet::new();
+    smsl.transitions
+        .iter()
+        .filter(|t| seen.insert(t.goal.as_str()))
+        .map(|t| t.goal.clone())
+        .collect()
 }
 use crate::schema::lerobot_features;
 use crate::stats::Moments;

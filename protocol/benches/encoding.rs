@@ -25,6 +25,7 @@ fn batch() -> ClaimReply {
                 },
                 vec![leap_common::jobs::JobId("00ff00ff00ff00ff".into())],
                 format!("data/chunk-000/file-{k:03}.parquet"),
+                "",
             );
             Assignment {
                 attempt: (7u64 << 32) | u64::from(k),

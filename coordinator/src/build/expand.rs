@@ -39,6 +39,22 @@ pub fn check_size(job: &JobFile, smsl: &Smsl) -> Result<(), leap_common::job::Jo
 pub fn expand(basis: &str, smsl: &Smsl, spec: &DatasetSpec) -> Vec<Job> {
     let job_hash = basis;
     let transitions = smsl.transitions.len() as u32;
+    // What a shard records of each transition that the basis leaves out: its
+    // goal and that goal's task index. A reworded goal changes only the ids of
+    // the shards that hold it.
+    let task_index: std::collections::HashMap<String, usize> = leap_dataset::lerobot::tasks(smsl)
+        .into_iter()
+        .enumerate()
+        .map(|(i, g)| (g, i))
+        .collect();
+    let content = |first: u32, count: u32| {
+        let recorded: Vec<(&str, usize)> = smsl.transitions
+            [first as usize..(first + count) as usize]
+            .iter()
+            .map(|t| (t.goal.as_str(), task_index[&t.goal]))
+            .collect();
+        serde_json::to_string(&recorded).unwrap_or_default()
+    };
     let chunk = spec.transitions_per_shard.max(1);
     let shards_per_seed = transitions.div_ceil(chunk);
     let mut stage1 = Vec::new();
@@ -51,6 +67,7 @@ pub fn expand(basis: &str, smsl: &Smsl, spec: &DatasetSpec) -> Vec<Job> {
                 JobKind::StateConfigs { seed },
                 Vec::new(),
                 state_config_path(seed),
+                "",
             );
             let id = job.id.clone();
             stage1.push(job);
@@ -74,6 +91,7 @@ pub fn expand(basis: &str, smsl: &Smsl, spec: &DatasetSpec) -> Vec<Job> {
                 kind,
                 inputs.clone(),
                 data_path(u64::from(file_index)),
+                &content(first, count),
             ));
         }
     }
@@ -135,5 +153,97 @@ mod tests {
             jobs,
             "expansion is deterministic"
         );
+    }
+
+    fn river_jobs(text: Option<&str>, overrides: &[&str]) -> (Smsl, Vec<Job>) {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../jobs/river.toml");
+        let text = text.map_or_else(
+            || std::fs::read_to_string(&path).expect("river"),
+            str::to_string,
+        );
+        let overrides: Vec<String> = overrides.iter().map(|s| s.to_string()).collect();
+        let job = JobFile::parse(&path, &text, &overrides).expect("parses");
+        let identity = job.identity().expect("identity");
+        let smsl = leap_common::smsl::plan(&job.compile().expect("compiles")).expect("plans");
+        let jobs = expand(&identity.jobs, &smsl, &job.spec.dataset);
+        (smsl, jobs)
+    }
+
+    #[test]
+    fn more_seeds_keep_every_old_id_and_a_reworded_goal_changes_only_its_shards() {
+        // One transition a shard, so that shards without a landing exist.
+        let small = ["dataset.transitions_per_shard=1"];
+        let (smsl, base) = river_jobs(None, &[small[0], "dataset.demos_per_transition=2"]);
+        let (_, more) = river_jobs(None, &[small[0], "dataset.demos_per_transition=3"]);
+        let ids = |jobs: &[Job]| -> std::collections::BTreeSet<_> {
+            jobs.iter().map(|j| j.id.clone()).collect()
+        };
+        assert!(ids(&base).is_subset(&ids(&more)), "old jobs are reused");
+        assert_eq!(
+            more.len() - base.len(),
+            base.len() / 2,
+            "one seed's jobs are new"
+        );
+
+        // Two operation blocks, then the second one's goal reworded.
+        let two = two_operation_blocks(None);
+        let (smsl, base) = river_jobs(Some(&two), &[small[0], "dataset.demos_per_transition=2"]);
+        let reworded = two_operation_blocks(Some("carry the {entity} off the boat to the {to}"));
+        let (resmsl, regoaled) = river_jobs(
+            Some(&reworded),
+            &[small[0], "dataset.demos_per_transition=2"],
+        );
+        let landing: std::collections::BTreeSet<_> = smsl
+            .operations
+            .iter()
+            .filter(|o| o.name.starts_with("land_"))
+            .map(|o| o.id)
+            .collect();
+        assert!(!landing.is_empty());
+        let mut changed = 0;
+        for (old, new) in base.iter().zip(&regoaled) {
+            let holds = match old.kind {
+                JobKind::Demos { first, count, .. } => smsl.transitions
+                    [first as usize..(first + count) as usize]
+                    .iter()
+                    .any(|t| landing.contains(&t.operation)),
+                _ => false,
+            };
+            assert_eq!(old.id != new.id, holds, "{:?}", old.kind);
+            changed += usize::from(holds);
+        }
+        assert!(
+            changed > 0 && changed < base.len() - 2,
+            "{changed} of {}",
+            base.len()
+        );
+        assert_eq!(smsl.transitions.len(), resmsl.transitions.len());
+    }
+
+    /// River with its one operation block split in two (onto the boat, off
+    /// it); `landing` rewords the second block's goal.
+    pub fn two_operation_blocks(landing: Option<&str>) -> String {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../jobs/river.toml");
+        let text = std::fs::read_to_string(path).expect("river");
+        let start = text.find("[[operations]]").expect("operations");
+        let end = start + text[start..].find("\n[dataset]").expect("dataset");
+        let landing = landing.unwrap_or("move the {entity} from the boat to the {to}");
+        let blocks = format!(
+            r#"[[operations]]
+name = "board_{{entity}}_from_{{from}}"
+from = ["red_land", "green_land"]
+to = ["boat"]
+only = "adjacent(from, to)"
+goal = "move the {{entity}} from the {{from}} onto the boat"
+
+[[operations]]
+name = "land_{{entity}}_on_{{to}}"
+from = ["boat"]
+to = ["red_land", "green_land"]
+only = "adjacent(from, to)"
+goal = "{landing}"
+"#
+        );
+        format!("{}{blocks}{}", &text[..start], &text[end..])
     }
 }
