@@ -169,6 +169,9 @@ pub enum ClaimReply {
     Finished,
     /// The coordinator does not know this worker (it restarted): say hello again.
     Unknown,
+    /// Another build needs this worker more (a service sharing its workers):
+    /// say hello again, whatever `--stay` says.
+    Moved,
 }
 
 /// One finished attempt.

@@ -80,6 +80,8 @@ enum Ended {
     Stopped,
     /// The coordinator forgot this worker (it restarted): say hello again.
     Forgotten,
+    /// A service moved this worker to another build: say hello again.
+    Moved,
 }
 
 async fn serve(options: &ServeOptions) -> anyhow::Result<()> {
@@ -113,6 +115,7 @@ async fn serve(options: &ServeOptions) -> anyhow::Result<()> {
                 }
                 Ended::Stopped => return Ok(()),
                 Ended::Forgotten => tracing::warn!("the coordinator restarted; saying hello again"),
+                Ended::Moved => tracing::info!("moved to another build; saying hello again"),
             }
         }
     }
@@ -343,11 +346,12 @@ async fn work(
     let mut outbox: Vec<JobResult> = Vec::new();
     let mut claim: Option<tokio::task::JoinHandle<anyhow::Result<Option<ClaimReply>>>> = None;
     let (mut stopping, mut finished, mut forgotten) = (*stop.borrow() > 0, false, false);
+    let mut moved = false;
     let mut give_up_at: Option<Instant> = None;
     loop {
         // Ask for work while slots are free; one claim at a time, as a long poll.
         let free = options.slots.saturating_sub(running.len());
-        if claim.is_none() && free > 0 && !stopping && !finished && !forgotten {
+        if claim.is_none() && free > 0 && !stopping && !finished && !forgotten && !moved {
             let message = codec::encode(&Claim {
                 worker: me,
                 max: free as u32,
@@ -378,6 +382,9 @@ async fn work(
             if forgotten {
                 return Ok(Ended::Forgotten);
             }
+            if moved {
+                return Ok(Ended::Moved);
+            }
         }
         tokio::select! {
             reply = async {
@@ -397,6 +404,7 @@ async fn work(
                     Ok(Some(ClaimReply::Nothing)) | Ok(None) => {}
                     Ok(Some(ClaimReply::Finished)) => finished = true,
                     Ok(Some(ClaimReply::Unknown)) => forgotten = true,
+                    Ok(Some(ClaimReply::Moved)) => moved = true,
                     Err(e) => {
                         tracing::warn!("claim failed: {e:#}");
                         tokio::time::sleep(Duration::from_millis(200)).await;

@@ -191,6 +191,11 @@ impl Dispatcher {
         self.workers.len()
     }
 
+    /// Slots of the workers connected now (a service shares workers by them).
+    pub fn slots(&self) -> u64 {
+        self.workers.values().map(|w| u64::from(w.slots)).sum()
+    }
+
     /// Whether an id could be this run's (ids of an earlier run have another epoch).
     pub fn is_this_run(&self, id: u64) -> bool {
         id & !0xffff_ffff == self.epoch
@@ -468,7 +473,13 @@ mod tests {
     use leap_common::jobs::JobKind;
 
     fn jobs() -> Vec<Job> {
-        let stage1 = Job::new("b", JobKind::StateConfigs { seed: 0 }, vec![], "s".into());
+        let stage1 = Job::new(
+            "b",
+            JobKind::StateConfigs { seed: 0 },
+            vec![],
+            "s".into(),
+            "",
+        );
         let demos = |first| {
             Job::new(
                 "b",
@@ -481,6 +492,7 @@ mod tests {
                 },
                 vec![stage1.id.clone()],
                 format!("d{first}"),
+                "",
             )
         };
         vec![stage1.clone(), demos(0), demos(1)]

@@ -120,6 +120,16 @@ impl Journal {
     }
 }
 
+impl crate::build::server::JobTable for Journal {
+    fn append(&mut self, batch: &[(Job, JobReport)]) -> anyhow::Result<()> {
+        let lines: Vec<(JobId, JobReport)> = batch
+            .iter()
+            .map(|(j, r)| (j.id.clone(), r.clone()))
+            .collect();
+        Journal::append(self, &lines)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

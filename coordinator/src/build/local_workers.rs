@@ -37,8 +37,9 @@ fn local_endpoint(options: &ServeOptions) -> Option<String> {
 }
 
 impl LocalWorkers {
-    /// Starts `options.local_workers` processes.
-    pub fn start(options: &ServeOptions, build: &str) -> anyhow::Result<LocalWorkers> {
+    /// Starts `options.local_workers` processes, serving only `build` if given,
+    /// else every build of a long-lived service, one after another (`--stay`).
+    pub fn start(options: &ServeOptions, build: Option<&str>) -> anyhow::Result<LocalWorkers> {
         let mut workers = LocalWorkers {
             slots: Vec::new(),
             command: Vec::new(),
@@ -54,11 +55,13 @@ impl LocalWorkers {
             endpoint,
             "--slots".into(),
             options.local_slots.to_string(),
-            "--build".into(),
-            build.to_string(),
             "--exit-with-parent".into(),
             std::process::id().to_string(),
         ];
+        match build {
+            Some(b) => workers.command.extend(["--build".into(), b.to_string()]),
+            None => workers.command.push("--stay".into()),
+        }
         for k in 0..options.local_workers {
             let name = format!("local-{k}");
             let child = workers.spawn(&name)?;

@@ -49,6 +49,20 @@ impl Progress {
         p
     }
 
+    /// Counts like [`Progress::new`] but draws and prints nothing (a service's
+    /// builds, whose progress `coordinator status` shows).
+    pub fn hidden(seeds: u64, total: u64, unit: &'static str) -> Progress {
+        Progress {
+            bar: ProgressBar::with_draw_target(Some(total), ProgressDrawTarget::hidden()),
+            plain: false,
+            unit,
+            seeds: (0, seeds),
+            units: (0, total),
+            workers: 0,
+            failed: 0,
+        }
+    }
+
     /// The bar shows stage 1 until its seeds are done, then stage 2.
     fn restyle(&self) {
         if self.plain {

@@ -1,10 +1,16 @@
-//! The coordinator's side of the protocol: a Zenoh peer that answers workers
-//! (hello, claim, done, renew, release, input), watches their liveliness
-//! tokens, and commits their outputs. One event loop owns the [`Dispatcher`],
-//! so no lock guards the build's state; a committer thread checks, writes and
-//! journals outputs in batches.
+//! The coordinator's side of the protocol: a [`Hub`] of builds on one Zenoh
+//! session. Each build declares its queryables (claim, done, renew, release,
+//! input) and watches its workers' liveliness tokens; every query and token
+//! change lands in one channel, so one event loop owns every build's
+//! [`Dispatcher`] and no lock guards their state. A committer thread per build
+//! checks, writes and records outputs in batches.
+//!
+//! `coordinator submit` serves one build on a hub ([`serve`]); the long-lived
+//! `coordinator serve` keeps many on one, sharing its workers between them:
+//! a hello goes to the build with the fewest slots for its priority, and a
+//! worker that holds nothing moves to a build that needs it more.
 
-use std::collections::{HashMap, HashSet};
+use std::collections::{BTreeMap, HashMap, HashSet, VecDeque};
 use std::path::{Path, PathBuf};
 use std::sync::mpsc as std_mpsc;
 use std::time::{Duration, Instant};
@@ -19,17 +25,16 @@ use leap_protocol::messages::{
 };
 use leap_protocol::session::{self, Role};
 use tokio::sync::mpsc;
-use zenoh::query::Query;
+use zenoh::query::{Query, Queryable};
 use zenoh::sample::SampleKind;
 
 use crate::build::dispatch::{Dispatcher, JobFailure, Policy};
-use crate::build::journal::Journal;
 use crate::build::local_workers::LocalWorkers;
 use crate::build::progress::Progress;
 
 /// What the server serves.
 pub struct BuildPlan {
-    /// The build's short id ([`keys::build_id`]).
+    /// The build's id in keys ([`keys::build_id`], or a service's `<task>-v<N>`).
     pub build: String,
     /// The job file's name, for workers' messages.
     pub job_name: String,
@@ -47,6 +52,15 @@ pub struct BuildPlan {
     pub units: Vec<u64>,
     /// What progress counts (`demos`).
     pub unit: &'static str,
+    /// Share of a service's workers against other builds (1 = normal).
+    pub priority: u32,
+}
+
+/// Where committed jobs are recorded, after their outputs are durable: the
+/// dataset folder's journal, or a service's store.
+pub trait JobTable: Send + 'static {
+    /// Records a batch of committed jobs, durably, before it returns.
+    fn append(&mut self, batch: &[(Job, JobReport)]) -> anyhow::Result<()>;
 }
 
 /// How to serve.
@@ -78,21 +92,90 @@ pub struct Served {
     pub workers_seen: u64,
     /// From the first job handed out to the last one committed.
     pub busy: Duration,
+    /// Why outputs could not be committed (a full disk), if that stopped it.
+    pub fatal: Option<String>,
 }
 
-/// Runs the build's jobs on whoever connects, until each is committed or failed.
+/// Runs one build's jobs on whoever connects, until each is committed or failed.
 pub fn serve(
     plan: BuildPlan,
     options: &ServeOptions,
     dir: &Path,
-    journal: Journal,
+    table: impl JobTable,
 ) -> anyhow::Result<Served> {
-    let runtime = tokio::runtime::Builder::new_multi_thread()
+    let runtime = runtime()?;
+    runtime.block_on(async {
+        let session = session::open(Role::Coordinator, &options.listen, &options.connect)
+            .await
+            .context("cannot open the coordinator's Zenoh session")?;
+        let result = serve_one(&session, plan, options, dir, Box::new(table)).await;
+        let _ = session.close().await;
+        result
+    })
+}
+
+/// The tokio runtime a coordinator runs on (Zenoh needs a multi-thread one).
+pub fn runtime() -> anyhow::Result<tokio::runtime::Runtime> {
+    tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
         .build()
-        .context("cannot start the async runtime")?;
-    runtime.block_on(Server::run(plan, options, dir, journal))
+        .context("cannot start the async runtime")
+}
+
+async fn serve_one(
+    session: &zenoh::Session,
+    plan: BuildPlan,
+    options: &ServeOptions,
+    dir: &Path,
+    table: Box<dyn JobTable>,
+) -> anyhow::Result<Served> {
+    let build = plan.build.clone();
+    let mut hub = Hub::open(session, options.policy, false).await?;
+    let open = hub.add(session, plan, dir, table, true).await?;
+    if open == 0 {
+        return hub.take(&build).context("the build vanished");
+    }
+    let mut local = LocalWorkers::start(options, Some(&build))?;
+    let endpoints = options
+        .listen
+        .iter()
+        .chain(&options.connect)
+        .cloned()
+        .collect::<Vec<_>>()
+        .join(", ");
+    // One line a script (or a test) can wait for: the build is being served.
+    eprintln!(
+        "serving build {build}: {open} jobs to run, {} local workers, endpoints {endpoints}",
+        options.local_workers,
+    );
+    if options.local_workers == 0 {
+        tracing::warn!(
+            "waiting for workers: start `worker --connect ENDPOINT` on any machine ({endpoints})"
+        );
+    }
+    let mut served = None;
+    let mut finished_at: Option<Instant> = None;
+    loop {
+        let event = hub.next_event().await;
+        let tick = event.is_tick();
+        hub.handle(event).await;
+        if tick {
+            local.supervise(served.is_some())?;
+        }
+        if served.is_none() && hub.ended().contains(&build) {
+            served = hub.take(&build);
+        }
+        if served.is_some() {
+            let at = *finished_at.get_or_insert_with(Instant::now);
+            // Local workers learn it from their next claim and exit; give them a moment.
+            if local.all_exited() || at.elapsed() > Duration::from_secs(3) {
+                break;
+            }
+        }
+    }
+    local.stop();
+    served.context("the build vanished")
 }
 
 /// A result on its way to durable storage.
@@ -123,8 +206,103 @@ struct Waiter {
     until: Instant,
 }
 
-struct Server {
+/// The requests of a build's workers.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Kind {
+    Claim,
+    Done,
+    Renew,
+    Release,
+    Input,
+}
+
+impl Kind {
+    const ALL: [Kind; 5] = [
+        Kind::Claim,
+        Kind::Done,
+        Kind::Renew,
+        Kind::Release,
+        Kind::Input,
+    ];
+
+    fn key(self) -> &'static str {
+        match self {
+            Kind::Claim => "claim",
+            Kind::Done => "done",
+            Kind::Renew => "renew",
+            Kind::Release => "release",
+            Kind::Input => "input",
+        }
+    }
+}
+
+/// What reaches the hub's loop.
+enum Incoming {
+    Hello(Query),
+    Request {
+        build: String,
+        kind: Kind,
+        query: Query,
+    },
+    /// A worker's liveliness token vanished.
+    Gone {
+        build: String,
+        worker: u64,
+    },
+}
+
+/// One step of the hub's loop: a worker's message, a committer's result, or
+/// time passing (leases expire, progress redraws).
+pub struct HubEvent(Step);
+
+enum Step {
+    Incoming(Incoming),
+    Committed(String, Committed),
+    Tick,
+}
+
+impl HubEvent {
+    /// Whether it is the periodic tick (when a host does its own periodic work).
+    pub fn is_tick(&self) -> bool {
+        matches!(self.0, Step::Tick)
+    }
+}
+
+/// The Zenoh declarations of one build; dropping them undeclares them.
+struct Registration {
+    _queryables: Vec<Queryable<()>>,
+    _tokens: zenoh::pubsub::Subscriber<()>,
+}
+
+/// A worker as the hub knows it, across builds (what `status` shows).
+#[derive(Clone, Debug)]
+pub struct WorkerSeen {
+    /// Its name.
+    pub name: String,
+    /// Its host.
+    pub host: String,
+    /// Its slots.
+    pub slots: u32,
+    /// The build it serves and its id there.
+    pub serving: Option<(String, u64)>,
+    /// Jobs it finished.
+    pub jobs_done: u64,
+    /// Demos it recorded.
+    pub demos_done: u64,
+    /// Milliseconds since the Unix epoch.
+    pub first_seen_ms: u64,
+    /// Its last message.
+    pub last_seen_ms: u64,
+    /// Since when it is connected, and the demos it recorded since.
+    pub connected: Option<(Instant, u64)>,
+    /// Whether the store lags behind this record.
+    pub dirty: bool,
+}
+
+/// One build being served.
+struct BuildRun {
     plan: BuildPlan,
+    seq: u64,
     dispatcher: Dispatcher,
     waiters: Vec<Waiter>,
     /// Outputs of committed jobs: id -> (path, SHA-256); what inputs may be fetched.
@@ -138,25 +316,118 @@ struct Server {
     workers_seen: u64,
     progress: Progress,
     dir: PathBuf,
-    lease_ms: u64,
     first_assignment: Option<Instant>,
     last_commit: Option<Instant>,
+    commit_tx: Option<std_mpsc::Sender<CommitRequest>>,
+    committer: Option<std::thread::JoinHandle<()>>,
+    registration: Registration,
+    /// Demos committed, with when (the rate `status` shows).
+    recent: VecDeque<(Instant, u64)>,
+    units_done: u64,
+    fatal: Option<String>,
+    cancelled: bool,
 }
 
-impl Server {
-    async fn run(
-        plan: BuildPlan,
-        options: &ServeOptions,
-        dir: &Path,
-        journal: Journal,
-    ) -> anyhow::Result<Served> {
-        let done: Vec<bool> = plan.done.iter().map(Option::is_some).collect();
+/// Counters of a build being served.
+#[derive(Clone, Debug, Default)]
+pub struct BuildCounters {
+    /// Jobs in all.
+    pub jobs: u64,
+    /// Jobs committed (this run or before).
+    pub jobs_done: u64,
+    /// Jobs committed by this run.
+    pub jobs_run: u64,
+    /// Demos in all.
+    pub units: u64,
+    /// Demos committed.
+    pub units_done: u64,
+    /// Demos per second over the last 30 s.
+    pub rate: f64,
+    /// Workers serving it now.
+    pub workers: u32,
+    /// Jobs failed for good.
+    pub failures: Vec<(Job, JobFailure)>,
+}
+
+/// Builds on one session.
+pub struct Hub {
+    builds: BTreeMap<String, BuildRun>,
+    /// Builds that ended, still answering their workers for a while.
+    retired: BTreeMap<String, (Instant, Registration)>,
+    incoming_tx: mpsc::UnboundedSender<Incoming>,
+    incoming_rx: mpsc::UnboundedReceiver<Incoming>,
+    committed_tx: mpsc::UnboundedSender<(String, Committed)>,
+    committed_rx: mpsc::UnboundedReceiver<(String, Committed)>,
+    _hello: Queryable<()>,
+    policy: Policy,
+    epoch: u32,
+    /// A service: finished builds send their workers on (`Moved`), not home.
+    long_lived: bool,
+    next_seq: u64,
+    tick: tokio::time::Interval,
+    /// Workers by (name, host).
+    pub roster: BTreeMap<(String, String), WorkerSeen>,
+}
+
+/// How long an ended build keeps answering its workers.
+const RETIRED_FOR: Duration = Duration::from_secs(120);
+
+impl Hub {
+    /// A hub on `session`, answering hellos.
+    pub async fn open(
+        session: &zenoh::Session,
+        policy: Policy,
+        long_lived: bool,
+    ) -> anyhow::Result<Hub> {
+        let (incoming_tx, incoming_rx) = mpsc::unbounded_channel();
+        let (committed_tx, committed_rx) = mpsc::unbounded_channel();
+        let tx = incoming_tx.clone();
+        let hello = session
+            .declare_queryable(keys::HELLO)
+            .callback(move |q| {
+                let _ = tx.send(Incoming::Hello(q));
+            })
+            .await
+            .map_err(|e| anyhow::anyhow!("cannot declare {}: {e}", keys::HELLO))?;
         let epoch = (std::process::id() ^ (Instant::now().elapsed().as_nanos() as u32))
             .wrapping_mul(2_654_435_761)
             ^ std::time::SystemTime::now()
                 .duration_since(std::time::UNIX_EPOCH)
                 .map_or(0, |d| d.subsec_nanos());
-        let dispatcher = Dispatcher::new(plan.jobs.clone(), &done, options.policy, epoch);
+        Ok(Hub {
+            builds: BTreeMap::new(),
+            retired: BTreeMap::new(),
+            incoming_tx,
+            incoming_rx,
+            committed_tx,
+            committed_rx,
+            _hello: hello,
+            policy,
+            epoch,
+            long_lived,
+            next_seq: 0,
+            tick: tokio::time::interval(Duration::from_millis(50)),
+            roster: BTreeMap::new(),
+        })
+    }
+
+    /// Starts serving a build whose outputs go to `dir` and are recorded in
+    /// `table`; `progress` draws its bar. Returns the jobs left to run.
+    pub async fn add(
+        &mut self,
+        session: &zenoh::Session,
+        plan: BuildPlan,
+        dir: &Path,
+        table: Box<dyn JobTable>,
+        progress: bool,
+    ) -> anyhow::Result<usize> {
+        let build = plan.build.clone();
+        if self.builds.contains_key(&build) {
+            bail!("build {build} is already being served");
+        }
+        self.retired.remove(&build);
+        let done: Vec<bool> = plan.done.iter().map(Option::is_some).collect();
+        let dispatcher = Dispatcher::new(plan.jobs.clone(), &done, self.policy, self.epoch);
         let mut outputs = HashMap::new();
         for (j, r) in plan.jobs.iter().zip(&plan.done) {
             if let Some(r) = r
@@ -176,12 +447,35 @@ impl Server {
                 .map(|((_, u), _)| if stage1 { 1 } else { *u })
                 .sum::<u64>()
         };
-        let progress = Progress::new(pending(true), pending(false), plan.unit);
-        let output_paths = outputs.values().map(|(p, _)| p.clone()).collect();
-        let mut server = Server {
-            output_paths,
+        let progress = if progress {
+            Progress::new(pending(true), pending(false), plan.unit)
+        } else {
+            Progress::hidden(pending(true), pending(false), plan.unit)
+        };
+        let units_done = plan
+            .units
+            .iter()
+            .zip(&done)
+            .filter(|(_, d)| **d)
+            .map(|(u, _)| *u)
+            .sum();
+        let (commit_tx, commit_rx) = std_mpsc::channel::<CommitRequest>();
+        let committer = {
+            let (dir, build, results) =
+                (dir.to_path_buf(), build.clone(), self.committed_tx.clone());
+            std::thread::Builder::new()
+                .name("leap-committer".into())
+                .spawn(move || commit_loop(&build, &dir, table, &commit_rx, &results))
+                .context("cannot start the committer thread")?
+        };
+        let registration = self.register(session, &build).await?;
+        let open = dispatcher.open();
+        self.next_seq += 1;
+        let run = BuildRun {
+            output_paths: outputs.values().map(|(p, _)| p.clone()).collect(),
             reports: plan.done.clone(),
             plan,
+            seq: self.next_seq,
             dispatcher,
             waiters: Vec::new(),
             outputs,
@@ -191,160 +485,476 @@ impl Server {
             workers_seen: 0,
             progress,
             dir: dir.to_path_buf(),
-            lease_ms: options.policy.lease.as_millis() as u64,
             first_assignment: None,
             last_commit: None,
+            commit_tx: Some(commit_tx),
+            committer: Some(committer),
+            registration,
+            recent: VecDeque::new(),
+            units_done,
+            fatal: None,
+            cancelled: false,
         };
-        if server.dispatcher.finished() {
-            return Ok(server.into_served());
-        }
-        let session = session::open(Role::Coordinator, &options.listen, &options.connect)
-            .await
-            .context("cannot open the coordinator's Zenoh session")?;
-        let result = server.event_loop(&session, options, journal).await;
-        server.progress.finish();
-        let _ = session.close().await;
-        result.map(|()| server.into_served())
+        self.builds.insert(build, run);
+        Ok(open)
     }
 
-    fn into_served(self) -> Served {
-        Served {
-            reports: self.reports,
-            failures: self.failures,
-            jobs_run: self.jobs_run,
-            workers_seen: self.workers_seen,
-            busy: match (self.first_assignment, self.last_commit) {
-                (Some(a), Some(b)) => b.saturating_duration_since(a),
-                _ => Duration::ZERO,
-            },
-        }
-    }
-
-    async fn event_loop(
-        &mut self,
+    async fn register(
+        &self,
         session: &zenoh::Session,
-        options: &ServeOptions,
-        journal: Journal,
-    ) -> anyhow::Result<()> {
-        let build = self.plan.build.clone();
-        let queryable = |key: String| async move {
-            session
+        build: &str,
+    ) -> anyhow::Result<Registration> {
+        let mut queryables = Vec::new();
+        for kind in Kind::ALL {
+            let key = keys::build_key(build, kind.key());
+            let (tx, b) = (self.incoming_tx.clone(), build.to_string());
+            let q = session
                 .declare_queryable(key.clone())
+                .callback(move |query| {
+                    let _ = tx.send(Incoming::Request {
+                        build: b.clone(),
+                        kind,
+                        query,
+                    });
+                })
                 .await
-                .map_err(|e| anyhow::anyhow!("cannot declare {key}: {e}"))
-        };
-        let hello = queryable(keys::HELLO.to_string()).await?;
-        let claim = queryable(keys::build_key(&build, "claim")).await?;
-        let done = queryable(keys::build_key(&build, "done")).await?;
-        let renew = queryable(keys::build_key(&build, "renew")).await?;
-        let release = queryable(keys::build_key(&build, "release")).await?;
-        let input = queryable(keys::build_key(&build, "input")).await?;
-        let liveliness = session
+                .map_err(|e| anyhow::anyhow!("cannot declare {key}: {e}"))?;
+            queryables.push(q);
+        }
+        let (tx, b) = (self.incoming_tx.clone(), build.to_string());
+        let tokens = session
             .liveliness()
-            .declare_subscriber(keys::worker_tokens(&build))
+            .declare_subscriber(keys::worker_tokens(build))
+            .callback(move |sample| {
+                if sample.kind() == SampleKind::Delete
+                    && let Some(worker) = keys::worker_of_token(sample.key_expr().as_str())
+                {
+                    let _ = tx.send(Incoming::Gone {
+                        build: b.clone(),
+                        worker,
+                    });
+                }
+            })
             .await
             .map_err(|e| anyhow::anyhow!("cannot watch worker tokens: {e}"))?;
-
-        let (commit_tx, commit_rx) = std_mpsc::channel::<CommitRequest>();
-        let (committed_tx, mut committed_rx) = mpsc::unbounded_channel::<Committed>();
-        let committer = {
-            let dir = self.dir.clone();
-            std::thread::Builder::new()
-                .name("leap-committer".into())
-                .spawn(move || commit_loop(&dir, journal, &commit_rx, &committed_tx))
-                .context("cannot start the committer thread")?
-        };
-        let mut local = LocalWorkers::start(options, &build)?;
-        let endpoints = options
-            .listen
-            .iter()
-            .chain(&options.connect)
-            .cloned()
-            .collect::<Vec<_>>()
-            .join(", ");
-        // One line a script (or a test) can wait for: the build is being served.
-        eprintln!(
-            "serving build {build}: {} jobs to run, {} local workers, endpoints {endpoints}",
-            self.dispatcher.open(),
-            options.local_workers,
-        );
-        if options.local_workers == 0 {
-            tracing::warn!(
-                "waiting for workers: start `worker --connect ENDPOINT` on any machine ({endpoints})"
-            );
-        }
-        let mut tick = tokio::time::interval(Duration::from_millis(50));
-        let mut finished_at: Option<Instant> = None;
-        loop {
-            tokio::select! {
-                Ok(q) = hello.recv_async() => self.on_hello(q).await,
-                Ok(q) = claim.recv_async() => self.on_claim(q).await,
-                Ok(q) = done.recv_async() => self.on_done(q, &commit_tx).await,
-                Ok(q) = renew.recv_async() => self.on_renew(q, false).await,
-                Ok(q) = release.recv_async() => self.on_renew(q, true).await,
-                Ok(q) = input.recv_async() => self.on_input(q).await,
-                Ok(sample) = liveliness.recv_async() => {
-                    if sample.kind() == SampleKind::Delete
-                        && let Some(w) = keys::worker_of_token(sample.key_expr().as_str())
-                    {
-                        let name = self.dispatcher.worker(w).map(|i| i.name.clone());
-                        if let Some(name) = name {
-                            if self.dispatcher.finished() {
-                                tracing::debug!(worker = %name, "worker left");
-                            } else {
-                                tracing::warn!(worker = %name, "worker gone (its liveliness token vanished)");
-                            }
-                        }
-                        let failed = self.dispatcher.remove_worker(w, "died while running it", Instant::now());
-                        self.record_failures(failed);
-                    }
-                }
-                Some(c) = committed_rx.recv() => {
-                    self.on_committed(c)?;
-                    while let Ok(more) = committed_rx.try_recv() {
-                        self.on_committed(more)?;
-                    }
-                }
-                _ = tick.tick() => {
-                    let now = Instant::now();
-                    let failed = self.dispatcher.expire(now);
-                    self.record_failures(failed);
-                    local.supervise(self.dispatcher.finished())?;
-                    self.progress.set_workers(self.dispatcher.workers(), self.failures.len());
-                }
-            }
-            self.serve_waiters().await;
-            if self.dispatcher.finished() && self.in_commit == 0 {
-                let at = *finished_at.get_or_insert_with(Instant::now);
-                self.finish_waiters().await;
-                // Local workers learn it from their next claim and exit; give them a moment.
-                if local.all_exited() || at.elapsed() > Duration::from_secs(3) {
-                    break;
-                }
-            }
-        }
-        local.stop();
-        drop(commit_tx);
-        let _ = committer.join();
-        Ok(())
+        Ok(Registration {
+            _queryables: queryables,
+            _tokens: tokens,
+        })
     }
 
+    /// Builds being served, by id.
+    pub fn builds(&self) -> impl Iterator<Item = &str> {
+        self.builds.keys().map(String::as_str)
+    }
+
+    /// Builds that are over (every job done or failed and committed, a fatal
+    /// commit error, or cancelled): [`Hub::take`] them.
+    pub fn ended(&self) -> Vec<String> {
+        self.builds
+            .iter()
+            .filter(|(_, b)| {
+                b.cancelled || b.fatal.is_some() || (b.dispatcher.finished() && b.in_commit == 0)
+            })
+            .map(|(id, _)| id.clone())
+            .collect()
+    }
+
+    /// Marks a build cancelled: it ends at the next [`Hub::ended`].
+    pub fn cancel(&mut self, build: &str) -> bool {
+        match self.builds.get_mut(build) {
+            Some(b) => {
+                b.cancelled = true;
+                true
+            }
+            None => false,
+        }
+    }
+
+    /// A build's counters.
+    pub fn counters(&self, build: &str) -> Option<BuildCounters> {
+        let b = self.builds.get(build)?;
+        let now = Instant::now();
+        let window = Duration::from_secs(30);
+        let recent: u64 = b
+            .recent
+            .iter()
+            .filter(|(t, _)| now.duration_since(*t) <= window)
+            .map(|(_, u)| *u)
+            .sum();
+        let span = b
+            .recent
+            .iter()
+            .find(|(t, _)| now.duration_since(*t) <= window)
+            .map_or(0.0, |(t, _)| now.duration_since(*t).as_secs_f64().max(1.0));
+        Some(BuildCounters {
+            jobs: b.plan.jobs.len() as u64,
+            jobs_done: b.reports.iter().filter(|r| r.is_some()).count() as u64,
+            jobs_run: b.jobs_run,
+            units: b.plan.units.iter().sum(),
+            units_done: b.units_done,
+            rate: if span > 0.0 {
+                recent as f64 / span
+            } else {
+                0.0
+            },
+            workers: b.dispatcher.workers() as u32,
+            failures: b.failures.clone(),
+        })
+    }
+
+    /// The number of attempts a worker of `build` holds.
+    pub fn held(&self, build: &str, worker: u64) -> usize {
+        self.builds
+            .get(build)
+            .and_then(|b| b.dispatcher.worker(worker))
+            .map_or(0, |w| w.held.len())
+    }
+
+    /// Stops serving a build: its remaining claims are told the build is over,
+    /// its committer is joined, and its outcome returned.
+    pub fn take(&mut self, build: &str) -> Option<Served> {
+        let mut b = self.builds.remove(build)?;
+        let reply = self.over_reply();
+        for w in std::mem::take(&mut b.waiters) {
+            let bytes = codec::encode(&reply);
+            tokio::spawn(async move { respond(&w.query, bytes).await });
+        }
+        drop(b.commit_tx.take());
+        if let Some(c) = b.committer.take() {
+            let _ = c.join();
+        }
+        b.progress.finish();
+        for w in self.roster.values_mut() {
+            if w.serving.as_ref().is_some_and(|(id, _)| id == build) {
+                w.serving = None;
+                w.dirty = true;
+            }
+        }
+        self.retired
+            .insert(build.to_string(), (Instant::now(), b.registration));
+        Some(Served {
+            reports: b.reports,
+            failures: b.failures,
+            jobs_run: b.jobs_run,
+            workers_seen: b.workers_seen,
+            busy: match (b.first_assignment, b.last_commit) {
+                (Some(a), Some(z)) => z.saturating_duration_since(a),
+                _ => Duration::ZERO,
+            },
+            fatal: b.fatal,
+        })
+    }
+
+    /// What a worker of an ended build hears when it claims.
+    fn over_reply(&self) -> ClaimReply {
+        if self.long_lived {
+            ClaimReply::Moved
+        } else {
+            ClaimReply::Finished
+        }
+    }
+
+    /// Waits for the next thing to handle.
+    pub async fn next_event(&mut self) -> HubEvent {
+        HubEvent(tokio::select! {
+            Some(i) = self.incoming_rx.recv() => Step::Incoming(i),
+            Some((build, c)) = self.committed_rx.recv() => Step::Committed(build, c),
+            _ = self.tick.tick() => Step::Tick,
+        })
+    }
+
+    /// Handles one event, then answers the claims that can be answered.
+    pub async fn handle(&mut self, event: HubEvent) {
+        match event.0 {
+            Step::Incoming(i) => self.on_incoming(i).await,
+            Step::Committed(build, c) => {
+                self.on_committed(&build, c);
+                while let Ok((build, more)) = self.committed_rx.try_recv() {
+                    self.on_committed(&build, more);
+                }
+            }
+            Step::Tick => {
+                let now = Instant::now();
+                for b in self.builds.values_mut() {
+                    let failed = b.dispatcher.expire(now);
+                    b.record_failures(failed);
+                    b.progress
+                        .set_workers(b.dispatcher.workers(), b.failures.len());
+                }
+                self.retired.retain(|_, (at, _)| at.elapsed() < RETIRED_FOR);
+            }
+        }
+        for b in self.builds.values_mut() {
+            b.serve_waiters().await;
+        }
+    }
+
+    async fn on_incoming(&mut self, incoming: Incoming) {
+        match incoming {
+            Incoming::Hello(q) => self.on_hello(q).await,
+            Incoming::Gone { build, worker } => {
+                let Some(b) = self.builds.get_mut(&build) else {
+                    return;
+                };
+                let name = b.dispatcher.worker(worker).map(|i| i.name.clone());
+                if let Some(name) = name {
+                    if b.dispatcher.finished() {
+                        tracing::debug!(worker = %name, "worker left");
+                    } else {
+                        tracing::warn!(worker = %name, build = %build, "worker gone (its liveliness token vanished)");
+                    }
+                }
+                let failed =
+                    b.dispatcher
+                        .remove_worker(worker, "died while running it", Instant::now());
+                b.record_failures(failed);
+                for w in self.roster.values_mut() {
+                    if w.serving.as_ref() == Some(&(build.clone(), worker)) {
+                        w.serving = None;
+                        w.connected = None;
+                        w.dirty = true;
+                    }
+                }
+            }
+            Incoming::Request { build, kind, query } => {
+                if !self.builds.contains_key(&build) {
+                    return self.on_retired(kind, query).await;
+                }
+                if kind == Kind::Claim && self.should_move(&build, &query) {
+                    return respond(&query, codec::encode(&ClaimReply::Moved)).await;
+                }
+                let over = self.over_reply();
+                let Some(b) = self.builds.get_mut(&build) else {
+                    return;
+                };
+                match kind {
+                    Kind::Claim => b.on_claim(query, over).await,
+                    Kind::Done => {
+                        let credited = b.on_done(query).await;
+                        for (worker, units) in credited {
+                            if let Some(w) = self
+                                .roster
+                                .values_mut()
+                                .find(|w| w.serving.as_ref() == Some(&(build.clone(), worker)))
+                            {
+                                w.jobs_done += 1;
+                                w.demos_done += units;
+                                w.last_seen_ms = now_ms();
+                                if let Some((_, d)) = w.connected.as_mut() {
+                                    *d += units;
+                                }
+                                w.dirty = true;
+                            }
+                        }
+                    }
+                    Kind::Renew => b.on_renew(query, false).await,
+                    Kind::Release => b.on_renew(query, true).await,
+                    Kind::Input => b.on_input(query).await,
+                }
+            }
+        }
+    }
+
+    /// A worker of an ended build: its claims hear that it is over, its
+    /// results are dropped, its leases are unknown (so it says hello again).
+    async fn on_retired(&self, kind: Kind, q: Query) {
+        let bytes = match kind {
+            Kind::Claim => codec::encode(&self.over_reply()),
+            Kind::Done => match decode::<Done>(&q, "done") {
+                Ok(d) => codec::encode(&DoneReply {
+                    accepted: Vec::new(),
+                    dropped: d
+                        .results
+                        .iter()
+                        .map(|r| (r.attempt, "the build is over".to_string()))
+                        .collect(),
+                }),
+                Err(reply) => reply,
+            },
+            Kind::Renew | Kind::Release => codec::encode(&RenewReply {
+                lost: Vec::new(),
+                known: false,
+            }),
+            Kind::Input => codec::encode(&FetchReply::Missing("the build is over".into())),
+        };
+        respond(&q, bytes).await;
+    }
+
+    /// Whether a claiming worker that holds nothing should serve another
+    /// build: one with ready jobs whose share of slots (per priority) would
+    /// still be below this build's after the move.
+    fn should_move(&mut self, build: &str, q: &Query) -> bool {
+        if self.builds.len() < 2 {
+            return false;
+        }
+        let Ok(claim) = peek::<Claim>(q) else {
+            return false;
+        };
+        let Some(b) = self.builds.get(build) else {
+            return false;
+        };
+        let Some(info) = b.dispatcher.worker(claim.worker) else {
+            return false;
+        };
+        if !info.held.is_empty() {
+            return false;
+        }
+        let slots = f64::from(info.slots.max(1));
+        let here_after = (b.dispatcher.slots() as f64 - slots) / f64::from(b.plan.priority.max(1));
+        let now = Instant::now();
+        let better = self.builds.iter_mut().any(|(id, other)| {
+            id != build && !other.cancelled && other.dispatcher.has_ready(now) && {
+                let p = f64::from(other.plan.priority.max(1));
+                let there_after = (other.dispatcher.slots() as f64 + slots) / p;
+                there_after <= here_after
+            }
+        });
+        if better {
+            let now = Instant::now();
+            if let Some(b) = self.builds.get_mut(build) {
+                let name = b.dispatcher.worker(claim.worker).map(|w| w.name.clone());
+                b.dispatcher.remove_worker(claim.worker, "moved", now);
+                tracing::info!(worker = ?name, from = %build, "worker moved to a build that needs it more");
+            }
+            for w in self.roster.values_mut() {
+                if w.serving.as_ref() == Some(&(build.to_string(), claim.worker)) {
+                    w.serving = None;
+                    w.dirty = true;
+                }
+            }
+        }
+        better
+    }
+
+    async fn on_hello(&mut self, q: Query) {
+        let hello = match decode::<Hello>(&q, "hello") {
+            Ok(h) => h,
+            Err(reply) => return respond(&q, reply).await,
+        };
+        let refuse = |why: String| {
+            tracing::warn!(worker = %hello.name, host = %hello.host, "refused: {why}");
+            codec::encode(&HelloReply::Refused(why))
+        };
+        if hello.leap_version != leap_protocol::LEAP_VERSION {
+            tracing::warn!(worker = %hello.name, "runs leap {} (this coordinator {}); same protocol, so it may serve", hello.leap_version, leap_protocol::LEAP_VERSION);
+        }
+        let cameras = hello.capabilities.iter().any(|c| c == capability::CAMERAS);
+        let mut reasons = Vec::new();
+        let mut best: Option<(f64, u64, String)> = None;
+        let now = Instant::now();
+        for (id, b) in self.builds.iter_mut() {
+            if b.cancelled || b.dispatcher.finished() {
+                continue;
+            }
+            if let Some(pin) = &hello.build
+                && pin != id
+            {
+                reasons.push(format!(
+                    "the worker serves build {pin}, this coordinator runs build {id}"
+                ));
+                continue;
+            }
+            if b.plan.needs_cameras && !cameras {
+                reasons.push(format!(
+                    "build {id} records camera views; the worker cannot render them"
+                ));
+                continue;
+            }
+            // Builds with jobs ready first, then the fewest slots per priority, then the oldest.
+            let ready = if b.dispatcher.has_ready(now) {
+                0.0
+            } else {
+                1e9
+            };
+            let share = ready + b.dispatcher.slots() as f64 / f64::from(b.plan.priority.max(1));
+            if best
+                .as_ref()
+                .is_none_or(|(s, seq, _)| (share, b.seq) < (*s, *seq))
+            {
+                best = Some((share, b.seq, id.clone()));
+            }
+        }
+        let Some((_, _, build)) = best else {
+            if reasons.is_empty() {
+                // Nothing to serve yet: no answer, so a patient worker asks again.
+                return;
+            }
+            return respond(&q, refuse(reasons.join("; "))).await;
+        };
+        let lease_ms = self.policy.lease.as_millis() as u64;
+        let Some(b) = self.builds.get_mut(&build) else {
+            return;
+        };
+        let id = b
+            .dispatcher
+            .add_worker(&hello.name, &hello.host, hello.slots);
+        b.workers_seen += 1;
+        tracing::info!(worker = %hello.name, host = %hello.host, pid = hello.pid, slots = hello.slots, build = %build, "worker joined");
+        b.progress
+            .set_workers(b.dispatcher.workers(), b.failures.len());
+        let welcome = HelloReply::Welcome(Welcome {
+            build: build.clone(),
+            worker: id,
+            job_name: b.plan.job_name.clone(),
+            job_text: b.plan.job_text.clone(),
+            assets: b.plan.assets.clone(),
+            lease_ms,
+        });
+        let key = (hello.name.clone(), hello.host.clone());
+        let now_ms = now_ms();
+        let seen = self.roster.entry(key).or_insert_with(|| WorkerSeen {
+            name: hello.name.clone(),
+            host: hello.host.clone(),
+            slots: hello.slots,
+            serving: None,
+            jobs_done: 0,
+            demos_done: 0,
+            first_seen_ms: now_ms,
+            last_seen_ms: now_ms,
+            connected: None,
+            dirty: true,
+        });
+        seen.slots = hello.slots;
+        seen.serving = Some((build, id));
+        seen.last_seen_ms = now_ms;
+        seen.connected.get_or_insert((Instant::now(), 0));
+        seen.dirty = true;
+        respond(&q, codec::encode(&welcome)).await;
+    }
+
+    fn on_committed(&mut self, build: &str, c: Committed) {
+        if let Some(b) = self.builds.get_mut(build) {
+            b.on_committed(c);
+        }
+    }
+}
+
+/// Milliseconds since the Unix epoch.
+fn now_ms() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_millis() as u64)
+}
+
+impl BuildRun {
     fn record_failures(&mut self, failed: Vec<JobFailure>) {
         for f in failed {
             let job = self.plan.jobs[f.job].clone();
-            tracing::error!(job = %job.id, output = %job.output, tries = f.tries, "job failed for good: {}", f.error);
+            tracing::error!(build = %self.plan.build, job = %job.id, output = %job.output, tries = f.tries, "job failed for good: {}", f.error);
             self.failures.push((job, f));
         }
         self.progress
             .set_workers(self.dispatcher.workers(), self.failures.len());
     }
 
-    fn on_committed(&mut self, c: Committed) -> anyhow::Result<()> {
+    fn on_committed(&mut self, c: Committed) {
         match c {
             Committed::Done { index, report } => {
                 self.in_commit -= 1;
                 self.jobs_run += 1;
-                self.last_commit = Some(Instant::now());
+                let now = Instant::now();
+                self.last_commit = Some(now);
                 let job = &self.plan.jobs[index];
                 if let Some((sha, _)) = report.expected_output() {
                     self.outputs
@@ -357,6 +967,15 @@ impl Server {
                 } else {
                     self.progress.add(self.plan.units[index]);
                 }
+                self.units_done += self.plan.units[index];
+                self.recent.push_back((now, self.plan.units[index]));
+                while self
+                    .recent
+                    .front()
+                    .is_some_and(|(t, _)| now.duration_since(*t) > Duration::from_secs(60))
+                {
+                    self.recent.pop_front();
+                }
                 self.reports[index] = Some(*report);
                 self.dispatcher.committed(index);
             }
@@ -368,55 +987,14 @@ impl Server {
                 let failed = self.dispatcher.fail(attempt, &why, Instant::now());
                 self.record_failures(failed);
             }
-            Committed::Fatal(e) => bail!("cannot commit outputs: {e}"),
+            Committed::Fatal(e) => {
+                tracing::error!(build = %self.plan.build, "cannot commit outputs: {e}");
+                self.fatal = Some(format!("cannot commit outputs: {e}"));
+            }
         }
-        Ok(())
     }
 
-    async fn on_hello(&mut self, q: Query) {
-        let hello = match decode::<Hello>(&q, "hello") {
-            Ok(h) => h,
-            Err(reply) => return respond(&q, reply).await,
-        };
-        let refuse = |why: String| {
-            tracing::warn!(worker = %hello.name, host = %hello.host, "refused: {why}");
-            codec::encode(&HelloReply::Refused(why))
-        };
-        if let Some(b) = &hello.build
-            && *b != self.plan.build
-        {
-            let why = format!(
-                "the worker serves build {b}, this coordinator runs build {}",
-                self.plan.build
-            );
-            return respond(&q, refuse(why)).await;
-        }
-        if self.plan.needs_cameras && !hello.capabilities.iter().any(|c| c == capability::CAMERAS) {
-            let why = "the build records camera views; the worker cannot render them".to_string();
-            return respond(&q, refuse(why)).await;
-        }
-        if hello.leap_version != leap_protocol::LEAP_VERSION {
-            tracing::warn!(worker = %hello.name, "runs leap {} (this coordinator {}); same protocol, so it may serve", hello.leap_version, leap_protocol::LEAP_VERSION);
-        }
-        let id = self
-            .dispatcher
-            .add_worker(&hello.name, &hello.host, hello.slots);
-        self.workers_seen += 1;
-        tracing::info!(worker = %hello.name, host = %hello.host, pid = hello.pid, slots = hello.slots, "worker joined");
-        self.progress
-            .set_workers(self.dispatcher.workers(), self.failures.len());
-        let welcome = HelloReply::Welcome(Welcome {
-            build: self.plan.build.clone(),
-            worker: id,
-            job_name: self.plan.job_name.clone(),
-            job_text: self.plan.job_text.clone(),
-            assets: self.plan.assets.clone(),
-            lease_ms: self.lease_ms,
-        });
-        respond(&q, codec::encode(&welcome)).await;
-    }
-
-    async fn on_claim(&mut self, q: Query) {
+    async fn on_claim(&mut self, q: Query, over: ClaimReply) {
         let claim = match decode::<Claim>(&q, "claim") {
             Ok(c) => c,
             Err(reply) => return respond(&q, reply).await,
@@ -424,8 +1002,8 @@ impl Server {
         if self.dispatcher.worker(claim.worker).is_none() {
             return respond(&q, codec::encode(&ClaimReply::Unknown)).await;
         }
-        if self.dispatcher.finished() {
-            return respond(&q, codec::encode(&ClaimReply::Finished)).await;
+        if self.dispatcher.finished() || self.cancelled || self.fatal.is_some() {
+            return respond(&q, codec::encode(&over)).await;
         }
         let wait = Duration::from_millis(claim.wait_ms.min(5_000));
         self.waiters.push(Waiter {
@@ -435,7 +1013,6 @@ impl Server {
             until: Instant::now() + wait,
         });
     }
-
     /// Answers held claims that can get jobs now, or whose wait is over.
     async fn serve_waiters(&mut self) {
         if self.waiters.is_empty() {
@@ -477,17 +1054,16 @@ impl Server {
         }
     }
 
-    async fn finish_waiters(&mut self) {
-        for w in std::mem::take(&mut self.waiters) {
-            respond(&w.query, codec::encode(&ClaimReply::Finished)).await;
-        }
-    }
-
-    async fn on_done(&mut self, q: Query, commit: &std_mpsc::Sender<CommitRequest>) {
+    /// Takes results for commit; returns (worker, demos) of each accepted one.
+    async fn on_done(&mut self, q: Query) -> Vec<(u64, u64)> {
         let done = match decode::<Done>(&q, "done") {
             Ok(d) => d,
-            Err(reply) => return respond(&q, reply).await,
+            Err(reply) => {
+                respond(&q, reply).await;
+                return Vec::new();
+            }
         };
+        let mut credited = Vec::new();
         let worker = self.dispatcher.worker(done.worker).map_or_else(
             || format!("unknown worker {}", done.worker),
             |w| w.name.clone(),
@@ -503,13 +1079,20 @@ impl Server {
                     Ok(index) => {
                         self.in_commit += 1;
                         reply.accepted.push(r.attempt);
+                        credited.push((done.worker, self.plan.units[index]));
                         let job = self.plan.jobs[index].clone();
-                        if commit
-                            .send(CommitRequest {
-                                index,
-                                attempt: r.attempt,
-                                job,
-                                output,
+                        if self
+                            .commit_tx
+                            .as_ref()
+                            .context("the committer is stopped")
+                            .and_then(|c| {
+                                c.send(CommitRequest {
+                                    index,
+                                    attempt: r.attempt,
+                                    job,
+                                    output,
+                                })
+                                .context("the committer is gone")
                             })
                             .is_err()
                         {
@@ -533,6 +1116,7 @@ impl Server {
             }
         }
         respond(&q, codec::encode(&reply)).await;
+        credited
     }
 
     async fn on_renew(&mut self, q: Query, release: bool) {
@@ -570,6 +1154,15 @@ impl Server {
     }
 }
 
+/// Decodes a request without answering it (to look before routing).
+fn peek<T: serde::de::DeserializeOwned>(q: &Query) -> Result<T, DecodeError> {
+    let bytes = q
+        .payload()
+        .map(|p| p.to_bytes().into_owned())
+        .unwrap_or_default();
+    codec::decode::<T>(&bytes)
+}
+
 /// Decodes a request, or builds the refusal to send back (logged).
 fn decode<T: serde::de::DeserializeOwned>(q: &Query, what: &str) -> Result<T, Vec<u8>> {
     let bytes = q
@@ -596,11 +1189,15 @@ async fn respond(q: &Query, bytes: Vec<u8>) {
 
 /// Checks, writes and journals outputs, a batch at a time, off the event loop.
 fn commit_loop(
+    build: &str,
     dir: &Path,
-    mut journal: Journal,
+    mut table: Box<dyn JobTable>,
     requests: &std_mpsc::Receiver<CommitRequest>,
-    results: &mpsc::UnboundedSender<Committed>,
+    results: &mpsc::UnboundedSender<(String, Committed)>,
 ) {
+    let send = |c: Committed| {
+        let _ = results.send((build.to_string(), c));
+    };
     while let Ok(first) = requests.recv() {
         let mut batch = vec![first];
         while batch.len() < 512 {
@@ -613,7 +1210,7 @@ fn commit_loop(
         let mut done = Vec::new();
         for r in batch {
             if let Err(why) = check(&r) {
-                let _ = results.send(Committed::Rejected {
+                send(Committed::Rejected {
                     attempt: r.attempt,
                     why,
                 });
@@ -624,22 +1221,22 @@ fn commit_loop(
             if !r.output.bytes.is_empty() || r.output.report.expected_output().is_some() {
                 let path = dir.join(&r.job.output);
                 if let Err(e) = leap_dataset::atomic::write(&path, &r.output.bytes) {
-                    let _ = results.send(Committed::Fatal(format!(
+                    send(Committed::Fatal(format!(
                         "cannot write {}: {e}",
                         path.display()
                     )));
                     return;
                 }
             }
-            records.push((r.job.id.clone(), r.output.report.clone()));
+            records.push((r.job.clone(), r.output.report.clone()));
             done.push((r.index, r.output.report));
         }
-        if let Err(e) = journal.append(&records) {
-            let _ = results.send(Committed::Fatal(format!("{e:#}")));
+        if let Err(e) = table.append(&records) {
+            send(Committed::Fatal(format!("{e:#}")));
             return;
         }
         for (index, report) in done {
-            let _ = results.send(Committed::Done {
+            send(Committed::Done {
                 index,
                 report: Box::new(report),
             });

@@ -46,6 +46,7 @@ pub fn run(args: &BenchDispatchArgs) -> anyhow::Result<()> {
                 JobKind::Noop { index },
                 Vec::new(),
                 String::new(),
+                "",
             )
         })
         .collect();
@@ -60,6 +61,7 @@ pub fn run(args: &BenchDispatchArgs) -> anyhow::Result<()> {
         needs_cameras: false,
         done: vec![None; n],
         jobs,
+        priority: 1,
     };
     let cluster = ClusterArgs {
         listen: Vec::new(),

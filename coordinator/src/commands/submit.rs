@@ -113,9 +113,16 @@ pub fn run(args: &SubmitArgs) -> anyhow::Result<()> {
             needs_cameras: spec.cameras,
             jobs: jobs.clone(),
             done,
+            priority: 1,
         };
         let options = serve_options(&args.cluster, local_workers)?;
         let served = server::serve(plan, &options, &out, journal)?;
+        if let Some(fatal) = served.fatal {
+            bail!(
+                "{fatal}; what is committed stays in {}: run the same submit again to go on",
+                out.display()
+            );
+        }
         jobs_run = served.jobs_run;
         workers_seen = served.workers_seen;
         if !served.failures.is_empty() {
