@@ -76,6 +76,24 @@ pub struct JobSpec {
     pub dataset: DatasetSpec,
     /// Scene geometry for the simulator (needed by `worker`, not by the planner).
     pub scene: Option<SceneSpec>,
+    /// When a long-lived `coordinator serve` rebuilds the dataset.
+    pub schedule: Option<ScheduleSpec>,
+}
+
+/// `[schedule]`: a cron expression (5 fields, or 6 with seconds first) read in
+/// a time zone. `coordinator schedule add` checks both.
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct ScheduleSpec {
+    /// E.g. `0 2 * * *` (02:00 every day).
+    pub cron: String,
+    /// An IANA zone name, e.g. `UTC` or `Europe/Berlin`.
+    #[serde(default = "utc")]
+    pub timezone: String,
+}
+
+fn utc() -> String {
+    "UTC".into()
 }
 
 /// `[scene]`: how symbolic positions map to geometry.

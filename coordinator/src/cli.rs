@@ -28,6 +28,118 @@ pub enum Command {
     Verify(VerifyArgs),
     /// Measure the protocol: no-op jobs through real worker processes.
     BenchDispatch(BenchDispatchArgs),
+    /// Run a long-lived coordinator service: builds from anywhere, schedules, versions.
+    Serve(ServeArgs),
+    /// Show a service's builds, workers and schedules.
+    Status(StatusArgs),
+    /// Cancel a service's preparing or running build.
+    Cancel(BuildArgs),
+    /// Show a build's events: failures, reuse, workers, its end.
+    Logs(BuildArgs),
+    /// Manage a service's schedules (`[schedule]` in a job file).
+    #[command(subcommand)]
+    Schedule(ScheduleCommand),
+}
+
+/// `coordinator serve`.
+#[derive(Debug, Args)]
+pub struct ServeArgs {
+    /// Folder of the durable state (SQLite store); created if missing.
+    #[arg(long, value_name = "DIR")]
+    pub state: PathBuf,
+    /// Where dataset versions go: DATA/<task>/v<N>/ and DATA/<task>/latest.
+    #[arg(long, value_name = "DIR", default_value = "datasets")]
+    pub data: PathBuf,
+    /// Local worker processes (default: one per core when listening on
+    /// loopback only, none when listening beyond it).
+    #[arg(long)]
+    pub workers: Option<usize>,
+    /// Endpoints, leases and attempts (default --listen: tcp/127.0.0.1:7447).
+    #[command(flatten)]
+    pub cluster: ClusterArgs,
+}
+
+/// Where a service is.
+#[derive(Debug, Args)]
+pub struct ToArgs {
+    /// The service's endpoint.
+    #[arg(long, value_name = "ENDPOINT", default_value = crate::service::client::DEFAULT_SERVICE)]
+    pub to: String,
+}
+
+/// `coordinator status`.
+#[derive(Debug, Args)]
+pub struct StatusArgs {
+    /// One build (e.g. river-v3); default all.
+    pub build: Option<String>,
+    /// The service.
+    #[command(flatten)]
+    pub to: ToArgs,
+    /// Print one JSON object on stdout instead of text.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `coordinator cancel` and `coordinator logs`.
+#[derive(Debug, Args)]
+pub struct BuildArgs {
+    /// The build, e.g. river-v3.
+    pub build: String,
+    /// The service.
+    #[command(flatten)]
+    pub to: ToArgs,
+    /// Print JSON on stdout instead of text.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `coordinator schedule ...`.
+#[derive(Debug, Subcommand)]
+pub enum ScheduleCommand {
+    /// Build a job file at the times its [schedule] gives (replaces a schedule of the same task).
+    Add(ScheduleAddArgs),
+    /// List the schedules with their next times.
+    List(ScheduleListArgs),
+    /// Remove a schedule (by task name).
+    Remove(ScheduleRemoveArgs),
+}
+
+/// `coordinator schedule add`.
+#[derive(Debug, Args)]
+pub struct ScheduleAddArgs {
+    /// The job file and overrides.
+    #[command(flatten)]
+    pub job: JobArgs,
+    /// Share of the workers its builds get (1 = normal).
+    #[arg(long, default_value_t = 1)]
+    pub priority: u32,
+    /// The service.
+    #[command(flatten)]
+    pub to: ToArgs,
+    /// Print JSON on stdout instead of text.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `coordinator schedule list`.
+#[derive(Debug, Args)]
+pub struct ScheduleListArgs {
+    /// The service.
+    #[command(flatten)]
+    pub to: ToArgs,
+    /// Print JSON on stdout instead of text.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `coordinator schedule remove`.
+#[derive(Debug, Args)]
+pub struct ScheduleRemoveArgs {
+    /// The schedule's name (its task's).
+    pub name: String,
+    /// The service.
+    #[command(flatten)]
+    pub to: ToArgs,
 }
 
 /// `coordinator bench-dispatch`.
@@ -48,7 +160,7 @@ pub struct BenchDispatchArgs {
 }
 
 /// Where the coordinator meets its workers, and how it treats their jobs.
-#[derive(Debug, Args)]
+#[derive(Clone, Debug, Args)]
 pub struct ClusterArgs {
     /// Also accept workers here, e.g. tcp/0.0.0.0:7447 (repeatable; default: a
     /// free loopback port for the local workers only).
@@ -100,6 +212,16 @@ pub struct SubmitArgs {
     /// Endpoints, leases and attempts.
     #[command(flatten)]
     pub cluster: ClusterArgs,
+    /// Send the build to a long-lived `coordinator serve` at this endpoint
+    /// instead of building here; prints the build id.
+    #[arg(long, value_name = "ENDPOINT")]
+    pub to: Option<String>,
+    /// With --to: follow the build to its end and exit with its status.
+    #[arg(long, requires = "to")]
+    pub wait: bool,
+    /// With --to: the build's share of the workers (1 = normal, 2 = twice).
+    #[arg(long, default_value_t = 1, requires = "to")]
+    pub priority: u32,
     /// Print one JSON summary object on stdout instead of text.
     #[arg(long)]
     pub json: bool,
@@ -146,10 +268,16 @@ pub struct PlanArgs {
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Plan(args) => commands::plan::run(&args),
+        Command::Submit(args) if args.to.is_some() => commands::remote::submit(&args),
         Command::Submit(args) => commands::submit::run(&args),
         Command::Inspect(args) => commands::inspect::run(&args),
         Command::Verify(args) => commands::verify::run(&args),
         Command::BenchDispatch(args) => commands::bench_dispatch::run(&args),
+        Command::Serve(args) => commands::serve::run(&args),
+        Command::Status(args) => commands::remote::status(&args),
+        Command::Cancel(args) => commands::remote::cancel(&args),
+        Command::Logs(args) => commands::remote::logs(&args),
+        Command::Schedule(cmd) => commands::remote::schedule(&cmd),
     }
 }
 

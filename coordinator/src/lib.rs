@@ -15,3 +15,4 @@ macro_rules! say {
 
 pub mod cli;
 pub mod commands;
+pub mod service;

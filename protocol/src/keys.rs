@@ -8,6 +8,23 @@
 /// Where workers say hello.
 pub const HELLO: &str = "leap/hello";
 
+/// Where clients send a long-lived service its requests ([`crate::control`]).
+pub const CONTROL: &str = "leap/service/control";
+
+/// Every build key of `kind` (`claim`, `done`, ...): what a service with several
+/// builds declares once, reading the build from each query's key.
+pub fn any_build_key(kind: &str) -> String {
+    format!("leap/build/*/{kind}")
+}
+
+/// The key expression matching every worker token of every build.
+pub const ALL_WORKER_TOKENS: &str = "leap/build/*/worker/*";
+
+/// The build id inside a build key (`leap/build/<id>/...`).
+pub fn build_of_key(key: &str) -> Option<&str> {
+    key.strip_prefix("leap/build/")?.split('/').next()
+}
+
 /// The short id of a build in keys and messages: the first 16 hex digits of its
 /// identity (`leap_common::identity::Identity::build`).
 pub fn build_id(identity_build: &str) -> String {
@@ -44,5 +61,11 @@ mod tests {
         assert_eq!(key, "leap/build/abcd/worker/42");
         assert_eq!(worker_of_token(&key), Some(42));
         assert_eq!(build_id(&"f".repeat(64)).len(), 16);
+        assert_eq!(
+            build_of_key(&build_key("river-v3", "claim")),
+            Some("river-v3")
+        );
+        assert_eq!(build_of_key(&key), Some("abcd"));
+        assert_eq!(build_of_key("leap/hello"), None);
     }
 }

@@ -1,7 +1,9 @@
-//! One module per subcommand.
+//! One module per subcommand (`remote`: the clients of a `serve`).
 
 pub mod bench_dispatch;
 pub mod inspect;
 pub mod plan;
+pub mod remote;
+pub mod serve;
 pub mod submit;
 pub mod verify;

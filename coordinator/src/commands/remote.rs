@@ -1,0 +1,303 @@
+//! The clients of a long-lived `coordinator serve`: `submit --to`, `status`,
+//! `cancel`, `logs` and `schedule`. The job file is read and checked here
+//! first, so a broken one is refused with its real path and line before
+//! anything is sent, and the service checks it again.
+
+use std::time::Duration;
+
+use anyhow::{Context, bail};
+use leap_common::job::JobFile;
+use leap_protocol::control::{BuildStatus, Control, ControlReply, ServiceStatus, Submission};
+use leap_protocol::messages::Asset;
+
+use crate::cli::{BuildArgs, JobArgs, ScheduleCommand, StatusArgs, SubmitArgs};
+use crate::service::client::request;
+use crate::service::prepare;
+use crate::service::schedule::Schedule;
+
+/// Reads and checks a job file and its assets into a submission.
+fn submission(job: &JobArgs, priority: u32) -> anyhow::Result<(Submission, JobFile)> {
+    let file = JobFile::load(&job.job, &job.overrides)?;
+    let assets: Vec<Asset> = leap_common::identity::read_assets(&file)?
+        .into_iter()
+        .map(|(path, bytes)| Asset { path, bytes })
+        .collect();
+    let checked = prepare::check_job(file.clone(), &assets)?;
+    Schedule::of_job(&checked.job)?;
+    let job_name = job
+        .job
+        .file_name()
+        .map_or_else(|| "job.toml".into(), |n| n.to_string_lossy().into_owned());
+    Ok((
+        Submission {
+            job_name,
+            job_text: file.text.clone(),
+            assets,
+            priority: priority.max(1),
+        },
+        file,
+    ))
+}
+
+/// `coordinator submit JOB --to ENDPOINT [--wait]`.
+pub fn submit(args: &SubmitArgs) -> anyhow::Result<()> {
+    let to = args.to.as_deref().context("--to is missing")?;
+    let (s, _) = submission(&args.job, args.priority)?;
+    let (build, dir) = match request(to, &Control::Submit(s))? {
+        ControlReply::Submitted { build, dir } => (build, dir),
+        other => bail!("an unexpected answer from the service: {other:?}"),
+    };
+    if !args.wait {
+        if args.json {
+            crate::say!("{}", serde_json::json!({ "build": build, "dir": dir }))?;
+        } else {
+            crate::say!("{build}")?;
+            eprintln!(
+                "submitted {build} -> {dir}; follow it with `coordinator status {build} --to {to}`"
+            );
+        }
+        return Ok(());
+    }
+    let mut last = String::new();
+    loop {
+        let b = one_build(to, &build)?;
+        let line = format!(
+            "{}: {} {}/{} demos, {}/{} jobs ({} reused), {:.1} demos/s",
+            b.id, b.state, b.demos_done, b.demos, b.jobs_done, b.jobs, b.jobs_reused, b.demos_per_s
+        );
+        if line != last {
+            eprintln!("{line}");
+            last = line;
+        }
+        if matches!(b.state.as_str(), "done" | "failed" | "cancelled") {
+            if args.json {
+                crate::say!("{}", serde_json::to_string(&b)?)?;
+            } else {
+                crate::say!("{build}: {} -> {}", b.state, b.dir)?;
+            }
+            return match b.state.as_str() {
+                "done" => Ok(()),
+                state => bail!(
+                    "build {build} {state}: {}; `coordinator logs {build} --to {to}` has the details",
+                    b.error.as_deref().unwrap_or("cancelled")
+                ),
+            };
+        }
+        std::thread::sleep(Duration::from_millis(500));
+    }
+}
+
+fn one_build(to: &str, build: &str) -> anyhow::Result<BuildStatus> {
+    match request(
+        to,
+        &Control::Status {
+            build: Some(build.to_string()),
+        },
+    )? {
+        ControlReply::Status(s) => s
+            .builds
+            .into_iter()
+            .next()
+            .with_context(|| format!("the service lost build {build}")),
+        other => bail!("an unexpected answer from the service: {other:?}"),
+    }
+}
+
+/// `coordinator status [BUILD]`.
+pub fn status(args: &StatusArgs) -> anyhow::Result<()> {
+    let status = match request(
+        &args.to.to,
+        &Control::Status {
+            build: args.build.clone(),
+        },
+    )? {
+        ControlReply::Status(s) => s,
+        other => bail!("an unexpected answer from the service: {other:?}"),
+    };
+    if args.json {
+        crate::say!("{}", serde_json::to_string_pretty(&status)?)?;
+    } else {
+        print_status(&status)?;
+    }
+    Ok(())
+}
+
+fn print_status(s: &ServiceStatus) -> std::io::Result<()> {
+    crate::say!("builds:")?;
+    if s.builds.is_empty() {
+        crate::say!("  none yet")?;
+    }
+    for b in &s.builds {
+        let eta = b
+            .eta_s
+            .map_or_else(String::new, |e| format!(", eta {e:.0} s"));
+        crate::say!(
+            "  {:<20} {:<10} {:>7}/{:<7} demos  {:>5}/{:<5} jobs ({} reused)  {:.1} demos/s{eta}  {} workers  {}",
+            b.id,
+            b.state,
+            b.demos_done,
+            b.demos,
+            b.jobs_done,
+            b.jobs,
+            b.jobs_reused,
+            b.demos_per_s,
+            b.workers,
+            b.dir
+        )?;
+        for f in &b.failures {
+            crate::say!(
+                "      failed: job {} ({}) after {} tries: {}",
+                f.job,
+                f.output,
+                f.tries,
+                f.error
+            )?;
+        }
+        if let Some(e) = &b.error {
+            crate::say!("      {e}")?;
+        }
+    }
+    crate::say!("workers:")?;
+    if s.workers.is_empty() {
+        crate::say!("  none seen")?;
+    }
+    for w in &s.workers {
+        crate::say!(
+            "  {:<16} {:<16} {} slots  {:<12} {} running  {} jobs  {} demos  {:.1} demos/s  {}",
+            w.name,
+            w.host,
+            w.slots,
+            w.build.as_deref().unwrap_or("-"),
+            w.running,
+            w.jobs_done,
+            w.demos_done,
+            w.demos_per_s,
+            if w.connected { "connected" } else { "gone" }
+        )?;
+    }
+    if !s.schedules.is_empty() {
+        crate::say!("schedules:")?;
+        for sc in &s.schedules {
+            crate::say!(
+                "  {:<16} {:<16} {}  next {}",
+                sc.name,
+                sc.cron,
+                sc.timezone,
+                when(sc.next_ms)
+            )?;
+        }
+    }
+    Ok(())
+}
+
+/// A time as UTC text.
+fn when(ms: Option<u64>) -> String {
+    ms.and_then(|ms| chrono::DateTime::from_timestamp_millis(ms as i64))
+        .map_or_else(
+            || "-".into(),
+            |t| t.format("%Y-%m-%d %H:%M:%S UTC").to_string(),
+        )
+}
+
+/// `coordinator cancel BUILD`.
+pub fn cancel(args: &BuildArgs) -> anyhow::Result<()> {
+    match request(
+        &args.to.to,
+        &Control::Cancel {
+            build: args.build.clone(),
+        },
+    )? {
+        ControlReply::Cancelled { build } => {
+            crate::say!("cancelled {build}")?;
+            Ok(())
+        }
+        other => bail!("an unexpected answer from the service: {other:?}"),
+    }
+}
+
+/// `coordinator logs BUILD`.
+pub fn logs(args: &BuildArgs) -> anyhow::Result<()> {
+    let events = match request(
+        &args.to.to,
+        &Control::Logs {
+            build: args.build.clone(),
+        },
+    )? {
+        ControlReply::Logs(e) => e,
+        other => bail!("an unexpected answer from the service: {other:?}"),
+    };
+    if args.json {
+        crate::say!("{}", serde_json::to_string_pretty(&events)?)?;
+    } else {
+        for e in &events {
+            crate::say!("{}  {:<12} {}", when(Some(e.at_ms)), e.kind, e.message)?;
+        }
+    }
+    Ok(())
+}
+
+/// `coordinator schedule add|list|remove`.
+pub fn schedule(cmd: &ScheduleCommand) -> anyhow::Result<()> {
+    match cmd {
+        ScheduleCommand::Add(args) => {
+            let (s, file) = submission(&args.job, args.priority)?;
+            if file.spec.schedule.is_none() {
+                bail!(
+                    "{} has no [schedule] section; add one, e.g.\n[schedule]\ncron = \"0 2 * * *\"\ntimezone = \"UTC\"",
+                    args.job.job.display()
+                );
+            }
+            match request(&args.to.to, &Control::ScheduleAdd(s))? {
+                ControlReply::ScheduleAdded(sc) => {
+                    if args.json {
+                        crate::say!("{}", serde_json::to_string(&sc)?)?;
+                    } else {
+                        crate::say!(
+                            "scheduled {} ({} {}), next {}",
+                            sc.name,
+                            sc.cron,
+                            sc.timezone,
+                            when(sc.next_ms)
+                        )?;
+                    }
+                    Ok(())
+                }
+                other => bail!("an unexpected answer from the service: {other:?}"),
+            }
+        }
+        ScheduleCommand::List(args) => match request(&args.to.to, &Control::ScheduleList)? {
+            ControlReply::Schedules(list) => {
+                if args.json {
+                    crate::say!("{}", serde_json::to_string_pretty(&list)?)?;
+                } else if list.is_empty() {
+                    crate::say!("no schedules")?;
+                } else {
+                    for sc in &list {
+                        crate::say!(
+                            "{:<16} {:<16} {:<14} next {}  last {}",
+                            sc.name,
+                            sc.cron,
+                            sc.timezone,
+                            when(sc.next_ms),
+                            when(sc.last_fired_ms)
+                        )?;
+                    }
+                }
+                Ok(())
+            }
+            other => bail!("an unexpected answer from the service: {other:?}"),
+        },
+        ScheduleCommand::Remove(args) => match request(
+            &args.to.to,
+            &Control::ScheduleRemove {
+                name: args.name.clone(),
+            },
+        )? {
+            ControlReply::ScheduleRemoved { name } => {
+                crate::say!("removed schedule {name}")?;
+                Ok(())
+            }
+            other => bail!("an unexpected answer from the service: {other:?}"),
+        },
+    }
+}

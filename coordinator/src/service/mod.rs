@@ -1,0 +1,671 @@
+//! `coordinator serve`: a long-lived coordinator. It keeps its state in a
+//! durable store ([`store`], SQLite), takes builds from clients over Zenoh
+//! (the control plane of `leap_protocol::control`), prepares each off the
+//! event loop ([`prepare`]: a new dataset version, reusing every unchanged
+//! shard of earlier ones), serves all of them on one [`Hub`] that shares the
+//! connected workers, finalizes each into `DATA/<task>/v<N>/` and only then
+//! points `DATA/<task>/latest` at it. Schedules ([`schedule`]) start builds at
+//! their times. A SIGKILL loses nothing: at start every unfinished build is
+//! prepared again from the store and resumes.
+
+pub mod client;
+pub mod prepare;
+pub mod schedule;
+pub mod status;
+pub mod store;
+
+use std::collections::{BTreeMap, HashSet};
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, bail};
+use leap_protocol::codec;
+use leap_protocol::control::{Control, ControlReply, Submission};
+use leap_protocol::keys;
+use leap_protocol::messages::{Asset, JobReport};
+use leap_protocol::session::{self, Role};
+use tokio::sync::mpsc;
+use zenoh::query::Query;
+
+use crate::build::finalize;
+use crate::build::local_workers::LocalWorkers;
+use crate::build::server::{Hub, JobTable, ServeOptions, Served};
+use crate::service::prepare::Prepared;
+use crate::service::schedule::Schedule;
+use crate::service::store::{BuildRow, JobRow, ScheduleRow, Store, WorkerRow, now_ms};
+
+/// How the service runs.
+pub struct ServiceOptions {
+    /// Endpoints, policy and local workers.
+    pub serve: ServeOptions,
+    /// The store's folder.
+    pub state: PathBuf,
+    /// Where dataset versions go.
+    pub data: PathBuf,
+}
+
+/// A committed job goes into the store, in the committer's batch transaction.
+struct StoreTable {
+    store: Store,
+    build: String,
+}
+
+impl JobTable for StoreTable {
+    fn append(&mut self, batch: &[(leap_common::jobs::Job, JobReport)]) -> anyhow::Result<()> {
+        let rows: Vec<JobRow> = batch
+            .iter()
+            .map(|(j, r)| JobRow {
+                job: j.id.clone(),
+                output: j.output.clone(),
+                report: r.clone(),
+                reused: false,
+            })
+            .collect();
+        self.store.append_jobs(&self.build, &rows)
+    }
+}
+
+/// A preparation's outcome, back on the loop.
+struct PrepareDone {
+    build: String,
+    result: anyhow::Result<Prepared>,
+}
+
+/// What the loop keeps besides the hub.
+struct Service {
+    store: Store,
+    data: PathBuf,
+    /// Builds being prepared (a cancel marks them so their result is dropped).
+    preparing: HashSet<String>,
+    cancelled: HashSet<String>,
+    /// Prepared builds on the hub: what finalizing needs.
+    serving: BTreeMap<String, Prepared>,
+    prepared_tx: mpsc::UnboundedSender<PrepareDone>,
+    schedules: BTreeMap<String, (Schedule, Option<u64>)>,
+    /// The last build each schedule started.
+    scheduled: BTreeMap<String, String>,
+    last_worker_flush: Instant,
+}
+
+/// Runs the service until SIGTERM or SIGINT.
+pub fn run(options: ServiceOptions) -> anyhow::Result<()> {
+    let store = Store::open(&options.state)?;
+    let _lock = lock(&options.state)?;
+    std::fs::create_dir_all(&options.data)
+        .with_context(|| format!("cannot create --data {}", options.data.display()))?;
+    let runtime = crate::build::server::runtime()?;
+    runtime.block_on(serve(options, store))
+}
+
+/// One service per state folder.
+fn lock(state: &Path) -> anyhow::Result<std::fs::File> {
+    let path = state.join("lock");
+    let file = std::fs::OpenOptions::new()
+        .create(true)
+        .truncate(false)
+        .write(true)
+        .open(&path)
+        .with_context(|| format!("cannot open {}", path.display()))?;
+    match file.try_lock() {
+        Ok(()) => Ok(file),
+        Err(std::fs::TryLockError::WouldBlock) => bail!(
+            "another `coordinator serve` uses --state {}; stop it or give another folder",
+            state.display()
+        ),
+        Err(std::fs::TryLockError::Error(e)) => {
+            Err(e).with_context(|| format!("cannot lock {}", path.display()))
+        }
+    }
+}
+
+async fn serve(options: ServiceOptions, store: Store) -> anyhow::Result<()> {
+    let o = &options.serve;
+    let session = session::open(Role::Coordinator, &o.listen, &o.connect)
+        .await
+        .context("cannot open the coordinator's Zenoh session")?;
+    let mut hub = Hub::open(&session, o.policy, true).await?;
+    let (control_tx, mut control_rx) = mpsc::unbounded_channel::<Query>();
+    let _control = session
+        .declare_queryable(keys::CONTROL)
+        .callback(move |q| {
+            let _ = control_tx.send(q);
+        })
+        .await
+        .map_err(|e| anyhow::anyhow!("cannot declare {}: {e}", keys::CONTROL))?;
+    let (prepared_tx, mut prepared_rx) = mpsc::unbounded_channel::<PrepareDone>();
+    let mut service = Service {
+        store,
+        data: options.data.clone(),
+        preparing: HashSet::new(),
+        cancelled: HashSet::new(),
+        serving: BTreeMap::new(),
+        prepared_tx,
+        schedules: BTreeMap::new(),
+        scheduled: BTreeMap::new(),
+        last_worker_flush: Instant::now(),
+    };
+    service.resume()?;
+    service.load_schedules()?;
+    let mut local = LocalWorkers::start(o, None)?;
+    let endpoints = o
+        .listen
+        .iter()
+        .chain(&o.connect)
+        .cloned()
+        .collect::<Vec<_>>()
+        .join(", ");
+    // One line a script (or a test) can wait for.
+    eprintln!(
+        "serving: endpoints {endpoints}, {} local workers, state {}, data {}",
+        o.local_workers,
+        options.state.display(),
+        options.data.display()
+    );
+    let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
+        .context("cannot watch SIGTERM")?;
+    loop {
+        tokio::select! {
+            event = hub.next_event() => {
+                let tick = event.is_tick();
+                hub.handle(event).await;
+                if tick {
+                    local.supervise(false)?;
+                    service.on_tick(&mut hub)?;
+                }
+            }
+            Some(q) = control_rx.recv() => {
+                let reply = service.on_control(&hub, &q);
+                respond(&q, codec::encode(&reply)).await;
+            }
+            Some(done) = prepared_rx.recv() => service.on_prepared(&session, &mut hub, done).await?,
+            _ = term.recv() => break,
+            _ = tokio::signal::ctrl_c() => break,
+        }
+    }
+    tracing::info!("stopping; unfinished builds resume at the next start");
+    local.stop();
+    let _ = session.close().await;
+    Ok(())
+}
+
+async fn respond(q: &Query, bytes: Vec<u8>) {
+    if let Err(e) = q.reply(q.key_expr().clone(), bytes).await {
+        tracing::debug!("cannot answer on {}: {e}", q.key_expr());
+    }
+}
+
+impl Service {
+    /// Prepares again every build a previous run left unfinished.
+    fn resume(&mut self) -> anyhow::Result<()> {
+        for b in self.store.builds()? {
+            if matches!(b.state.as_str(), "preparing" | "running") {
+                tracing::info!(build = %b.id, "resuming");
+                self.store
+                    .event(Some(&b.id), "resumed", "the service restarted; resuming")?;
+                let assets = self.store.build_assets(&b.id)?;
+                self.start_preparing(&b, assets)?;
+            }
+        }
+        Ok(())
+    }
+
+    fn load_schedules(&mut self) -> anyhow::Result<()> {
+        let now = now_ms();
+        for row in self.store.schedules()? {
+            match Schedule::parse(&row.cron, &row.timezone) {
+                Ok(s) => {
+                    let since = row.last_fired_ms.unwrap_or(row.created_ms);
+                    let next = s.next_after(since);
+                    if next.is_some_and(|n| n <= now) {
+                        // Missed while the service was down: it runs once, now.
+                        tracing::info!(schedule = %row.name, "a run was missed while the service was down; starting it now");
+                    }
+                    self.schedules.insert(row.name.clone(), (s, next));
+                }
+                Err(e) => tracing::error!(schedule = %row.name, "ignored: {e}"),
+            }
+        }
+        Ok(())
+    }
+
+    /// Starts a preparation on a blocking thread; its result comes back as a [`PrepareDone`].
+    fn start_preparing(&mut self, b: &BuildRow, assets: Vec<Asset>) -> anyhow::Result<()> {
+        self.preparing.insert(b.id.clone());
+        let mut store = self.store.reopen()?;
+        let tx = self.prepared_tx.clone();
+        let b = b.clone();
+        tokio::task::spawn_blocking(move || {
+            let result = prepare::prepare(
+                &mut store,
+                &b.id,
+                &b.dir,
+                &b.job_name,
+                &b.job_text,
+                assets,
+                b.priority,
+            );
+            let _ = tx.send(PrepareDone {
+                build: b.id.clone(),
+                result,
+            });
+        });
+        Ok(())
+    }
+
+    /// A new build of a submission: checked first (a refusal creates nothing),
+    /// then recorded and prepared.
+    fn submit(&mut self, s: &Submission, origin: &str) -> Result<(String, PathBuf), String> {
+        let checked =
+            prepare::check(&s.job_name, &s.job_text, &s.assets).map_err(|e| format!("{e:#}"))?;
+        let task = checked.smsl.task.clone();
+        let version = self
+            .next_version(&task)
+            .map_err(|e| format!("cannot number the version: {e:#}"))?;
+        let id = format!("{task}-v{version}");
+        let dir = self.data.join(&task).join(format!("v{version}"));
+        let row = BuildRow {
+            id: id.clone(),
+            seq: 0,
+            task,
+            version,
+            job_name: s.job_name.clone(),
+            job_text: s.job_text.clone(),
+            priority: s.priority.max(1),
+            origin: origin.to_string(),
+            state: "preparing".into(),
+            dir: dir.clone(),
+            submitted_ms: now_ms(),
+            finished_ms: None,
+            jobs: 0,
+            demos: 0,
+            error: None,
+        };
+        let fail = |e: anyhow::Error| format!("cannot record the build: {e:#}");
+        self.store.insert_build(&row, &s.assets).map_err(fail)?;
+        self.store
+            .event(
+                Some(&id),
+                "submitted",
+                &format!("{} ({origin})", s.job_name),
+            )
+            .map_err(fail)?;
+        self.start_preparing(&row, s.assets.clone()).map_err(fail)?;
+        Ok((id, dir))
+    }
+
+    /// One more than any version of `task` in the store or on disk.
+    fn next_version(&self, task: &str) -> anyhow::Result<u32> {
+        let mut v = self.store.next_version(task)?;
+        let dir = self.data.join(task);
+        if let Ok(entries) = std::fs::read_dir(&dir) {
+            for e in entries.flatten() {
+                if let Some(n) = e
+                    .file_name()
+                    .to_str()
+                    .and_then(|n| n.strip_prefix('v'))
+                    .and_then(|n| n.parse::<u32>().ok())
+                {
+                    v = v.max(n + 1);
+                }
+            }
+        }
+        Ok(v)
+    }
+
+    async fn on_prepared(
+        &mut self,
+        session: &zenoh::Session,
+        hub: &mut Hub,
+        done: PrepareDone,
+    ) -> anyhow::Result<()> {
+        let build = done.build;
+        self.preparing.remove(&build);
+        if self.cancelled.remove(&build) {
+            return Ok(());
+        }
+        let prepared = match done.result {
+            Ok(p) => p,
+            Err(e) => {
+                let why = format!("{e:#}");
+                tracing::error!(build = %build, "cannot prepare: {why}");
+                self.store.set_build_state(&build, "failed", Some(&why))?;
+                self.store.event(Some(&build), "failed", &why)?;
+                return Ok(());
+            }
+        };
+        let jobs = prepared.plan.jobs.len() as u64;
+        self.store.set_build_size(&build, jobs, prepared.demos)?;
+        if prepared.reused > 0 {
+            self.store.event(
+                Some(&build),
+                "reused",
+                &format!(
+                    "{} of {jobs} jobs reused from earlier versions (hard links)",
+                    prepared.reused
+                ),
+            )?;
+        }
+        self.store.set_build_state(&build, "running", None)?;
+        let table = StoreTable {
+            store: self.store.reopen()?,
+            build: build.clone(),
+        };
+        let plan = crate::build::server::BuildPlan {
+            build: prepared.plan.build.clone(),
+            job_name: prepared.plan.job_name.clone(),
+            job_text: prepared.plan.job_text.clone(),
+            assets: prepared.plan.assets.clone(),
+            jobs: prepared.plan.jobs.clone(),
+            done: prepared.plan.done.clone(),
+            needs_cameras: prepared.plan.needs_cameras,
+            units: prepared.plan.units.clone(),
+            unit: prepared.plan.unit,
+            priority: prepared.plan.priority,
+        };
+        let open = hub
+            .add(session, plan, &prepared.dir, Box::new(table), false)
+            .await?;
+        tracing::info!(build = %build, jobs, to_run = open, reused = prepared.reused, "serving");
+        self.serving.insert(build, prepared);
+        Ok(())
+    }
+
+    fn on_tick(&mut self, hub: &mut Hub) -> anyhow::Result<()> {
+        for build in hub.ended() {
+            let Some(served) = hub.take(&build) else {
+                continue;
+            };
+            let Some(prepared) = self.serving.remove(&build) else {
+                continue;
+            };
+            self.end(&build, prepared, served)?;
+        }
+        self.fire_schedules()?;
+        if self.last_worker_flush.elapsed() > Duration::from_secs(1) {
+            self.last_worker_flush = Instant::now();
+            let dirty: Vec<WorkerRow> = hub
+                .roster
+                .values_mut()
+                .filter_map(|w| std::mem::take(&mut w.dirty).then_some(&*w))
+                .map(|w| WorkerRow {
+                    name: w.name.clone(),
+                    host: w.host.clone(),
+                    slots: w.slots,
+                    first_seen_ms: w.first_seen_ms,
+                    last_seen_ms: w.last_seen_ms,
+                    jobs_done: w.jobs_done,
+                    demos_done: w.demos_done,
+                })
+                .collect();
+            if !dirty.is_empty() {
+                self.store.put_workers(&dirty)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// A build left the hub: cancelled, failed, or finalized and made `latest`.
+    fn end(&mut self, build: &str, prepared: Prepared, served: Served) -> anyhow::Result<()> {
+        if self.cancelled.remove(build) {
+            self.store.set_build_state(build, "cancelled", None)?;
+            self.store.event(
+                Some(build),
+                "cancelled",
+                "cancelled; its version never becomes latest",
+            )?;
+            return Ok(());
+        }
+        if let Some(fatal) = served.fatal {
+            self.store.set_build_state(build, "failed", Some(&fatal))?;
+            self.store.event(Some(build), "failed", &fatal)?;
+            return Ok(());
+        }
+        if !served.failures.is_empty() {
+            let lines: Vec<String> = served
+                .failures
+                .iter()
+                .map(|(j, f)| {
+                    format!(
+                        "job {} ({}) after {} tries: {}",
+                        j.id, j.output, f.tries, f.error
+                    )
+                })
+                .collect();
+            for l in &lines {
+                self.store.event(Some(build), "job-failed", l)?;
+            }
+            let why = format!(
+                "{} of {} jobs failed; submit again to retry them (the others are reused)",
+                lines.len(),
+                prepared.plan.jobs.len()
+            );
+            self.store.set_build_state(build, "failed", Some(&why))?;
+            self.store.event(Some(build), "failed", &why)?;
+            return Ok(());
+        }
+        let reports: Vec<JobReport> = served.reports.into_iter().flatten().collect();
+        let result = finalize::finalize(
+            &prepared.dir,
+            &prepared.checked.job,
+            &prepared.checked.identity.build,
+            &prepared.checked.smsl,
+            &prepared.plan.jobs,
+            &reports,
+        );
+        let manifest = match result {
+            Ok(m) => m,
+            Err(e) => {
+                let why = format!("cannot finalize: {e:#}");
+                self.store.set_build_state(build, "failed", Some(&why))?;
+                self.store.event(Some(build), "failed", &why)?;
+                return Ok(());
+            }
+        };
+        let spec = &prepared.checked.job.spec.dataset;
+        let c = &manifest.counts;
+        if c.failed as f64 > spec.max_failed_fraction * c.demos as f64 {
+            let why = format!(
+                "{} of {} demos failed, more than dataset.max_failed_fraction = {}; the version is kept but not made latest",
+                c.failed, c.demos, spec.max_failed_fraction
+            );
+            self.store.set_build_state(build, "failed", Some(&why))?;
+            self.store.event(Some(build), "failed", &why)?;
+            return Ok(());
+        }
+        self.store.set_build_state(build, "done", None)?;
+        let task = &manifest.task;
+        // `latest` names the newest complete version, whichever finished last.
+        if let Some((_, version)) = self.store.latest_done(task)? {
+            point_latest(&self.data.join(task), version)?;
+        }
+        self.store.event(
+            Some(build),
+            "done",
+            &format!(
+                "{} demos ({} failed) in {} shards, {} jobs run -> {}",
+                c.demos,
+                c.failed,
+                c.shards,
+                served.jobs_run,
+                prepared.dir.display()
+            ),
+        )?;
+        tracing::info!(build = %build, demos = c.demos, jobs_run = served.jobs_run, "done");
+        Ok(())
+    }
+
+    fn fire_schedules(&mut self) -> anyhow::Result<()> {
+        let now = now_ms();
+        let due: Vec<(String, u64)> = self
+            .schedules
+            .iter()
+            .filter_map(|(name, (_, next))| next.filter(|n| *n <= now).map(|n| (name.clone(), n)))
+            .collect();
+        for (name, at) in due {
+            // One build of a schedule at a time: a time that comes while the
+            // last one still runs waits for it, then runs once.
+            if self
+                .scheduled
+                .get(&name)
+                .is_some_and(|b| self.preparing.contains(b) || self.serving.contains_key(b))
+            {
+                continue;
+            }
+            let Some(row) = self.store.schedules()?.into_iter().find(|r| r.name == name) else {
+                self.schedules.remove(&name);
+                continue;
+            };
+            let assets = self.store.schedule_assets(&name)?;
+            let submission = Submission {
+                job_name: row.job_name.clone(),
+                job_text: row.job_text.clone(),
+                assets,
+                priority: row.priority,
+            };
+            self.store.schedule_fired(&name, at)?;
+            match self.submit(&submission, &format!("schedule {name}")) {
+                Ok((id, _)) => {
+                    tracing::info!(schedule = %name, build = %id, "schedule fired");
+                    self.scheduled.insert(name.clone(), id);
+                }
+                Err(e) => {
+                    tracing::error!(schedule = %name, "cannot start its build: {e}");
+                    self.store
+                        .event(None, "schedule-failed", &format!("{name}: {e}"))?;
+                }
+            }
+            // The next time after now: runs missed meanwhile are not run twice.
+            if let Some((s, next)) = self.schedules.get_mut(&name) {
+                *next = s.next_after(now.max(at));
+            }
+        }
+        Ok(())
+    }
+
+    fn on_control(&mut self, hub: &Hub, q: &Query) -> ControlReply {
+        let bytes = q
+            .payload()
+            .map(|p| p.to_bytes().into_owned())
+            .unwrap_or_default();
+        let control = match codec::decode::<Control>(&bytes) {
+            Ok(c) => c,
+            Err(e) => return ControlReply::Refused(format!("{e}")),
+        };
+        let result = match control {
+            Control::Submit(s) => {
+                self.submit(&s, "submit")
+                    .map(|(build, dir)| ControlReply::Submitted {
+                        build,
+                        dir: dir.display().to_string(),
+                    })
+            }
+            Control::Status { build } => {
+                status::status(&self.store, hub, &self.schedules, build.as_deref())
+                    .map(ControlReply::Status)
+            }
+            Control::Cancel { build } => self.cancel(hub, &build),
+            Control::Logs { build } => self.logs(&build),
+            Control::ScheduleAdd(s) => self.schedule_add(&s),
+            Control::ScheduleList => {
+                status::schedules(&self.store, &self.schedules).map(ControlReply::Schedules)
+            }
+            Control::ScheduleRemove { name } => match self.store.remove_schedule(&name) {
+                Ok(true) => {
+                    self.schedules.remove(&name);
+                    Ok(ControlReply::ScheduleRemoved { name })
+                }
+                Ok(false) => Err(format!(
+                    "no schedule named {name}; `coordinator schedule list` shows them"
+                )),
+                Err(e) => Err(format!("{e:#}")),
+            },
+        };
+        result.unwrap_or_else(ControlReply::Refused)
+    }
+
+    fn known(&self, build: &str) -> Result<BuildRow, String> {
+        let builds = self.store.builds().map_err(|e| format!("{e:#}"))?;
+        builds.into_iter().find(|b| b.id == build).ok_or_else(|| {
+            format!("no build {build} on this service; `coordinator status` lists them")
+        })
+    }
+
+    fn cancel(&mut self, hub: &Hub, build: &str) -> Result<ControlReply, String> {
+        let row = self.known(build)?;
+        if !matches!(row.state.as_str(), "preparing" | "running") {
+            return Err(format!(
+                "build {build} is {} already; only a preparing or running build can be cancelled",
+                row.state
+            ));
+        }
+        self.cancelled.insert(build.to_string());
+        if self.preparing.contains(build) || !hub.builds().any(|b| b == build) {
+            // Not on the hub yet: recorded now, its preparation is dropped on arrival.
+            let fail = |e: anyhow::Error| format!("{e:#}");
+            self.store
+                .set_build_state(build, "cancelled", None)
+                .map_err(fail)?;
+            self.store
+                .event(Some(build), "cancelled", "cancelled before it was served")
+                .map_err(fail)?;
+        }
+        Ok(ControlReply::Cancelled {
+            build: build.to_string(),
+        })
+    }
+
+    fn logs(&self, build: &str) -> Result<ControlReply, String> {
+        self.known(build)?;
+        self.store
+            .events(build)
+            .map(ControlReply::Logs)
+            .map_err(|e| format!("{e:#}"))
+    }
+
+    fn schedule_add(&mut self, s: &Submission) -> Result<ControlReply, String> {
+        let checked =
+            prepare::check(&s.job_name, &s.job_text, &s.assets).map_err(|e| format!("{e:#}"))?;
+        let schedule = Schedule::of_job(&checked.job)
+            .map_err(|e| e.to_string())?
+            .ok_or_else(|| {
+                format!(
+                    "{} has no [schedule] section; add one, e.g.\n[schedule]\ncron = \"0 2 * * *\"\ntimezone = \"UTC\"",
+                    s.job_name
+                )
+            })?;
+        let name = checked.smsl.task.clone();
+        let now = now_ms();
+        let row = ScheduleRow {
+            name: name.clone(),
+            cron: schedule.expression.clone(),
+            timezone: schedule.zone.name().to_string(),
+            job_name: s.job_name.clone(),
+            job_text: s.job_text.clone(),
+            priority: s.priority.max(1),
+            created_ms: now,
+            last_fired_ms: None,
+        };
+        self.store
+            .put_schedule(&row, &s.assets)
+            .map_err(|e| format!("{e:#}"))?;
+        let next = schedule.next_after(now);
+        self.schedules.insert(name, (schedule, next));
+        status::schedules(&self.store, &self.schedules)
+            .map_err(|e| e.to_string())?
+            .into_iter()
+            .find(|x| x.name == row.name)
+            .map(ControlReply::ScheduleAdded)
+            .ok_or_else(|| "the schedule vanished".to_string())
+    }
+}
+
+/// Points `TASK_DIR/latest` at `v<version>` atomically (a new link renamed over it).
+fn point_latest(task_dir: &Path, version: u32) -> anyhow::Result<()> {
+    let link = task_dir.join("latest");
+    let tmp = task_dir.join(format!(".latest.leap-tmp-{}", std::process::id()));
+    let _ = std::fs::remove_file(&tmp);
+    std::os::unix::fs::symlink(format!("v{version}"), &tmp)
+        .with_context(|| format!("cannot make {}", tmp.display()))?;
+    std::fs::rename(&tmp, &link).with_context(|| format!("cannot move {}", link.display()))?;
+    Ok(())
+}

@@ -1,0 +1,160 @@
+//! What `coordinator status` shows (and `/api/status` serves): the store's
+//! history of builds and workers, with the live counters of what the hub
+//! serves now.
+
+use std::collections::BTreeMap;
+
+use leap_protocol::control::{
+    BuildStatus, JobFailureStatus, ScheduleStatus, ServiceStatus, WorkerStatus,
+};
+
+use crate::build::server::Hub;
+use crate::service::schedule::Schedule;
+use crate::service::store::Store;
+
+fn text(e: anyhow::Error) -> String {
+    format!("{e:#}")
+}
+
+/// The service's status; one build only when `only` names it.
+pub fn status(
+    store: &Store,
+    hub: &Hub,
+    schedules: &BTreeMap<String, (Schedule, Option<u64>)>,
+    only: Option<&str>,
+) -> Result<ServiceStatus, String> {
+    let mut builds = Vec::new();
+    for row in store.builds().map_err(text)?.into_iter().rev() {
+        if only.is_some_and(|b| b != row.id) {
+            continue;
+        }
+        let (reused, run) = store.job_counts(&row.id).map_err(text)?;
+        let mut b = BuildStatus {
+            id: row.id.clone(),
+            task: row.task.clone(),
+            version: row.version,
+            state: row.state.clone(),
+            priority: row.priority,
+            origin: row.origin.clone(),
+            dir: row.dir.display().to_string(),
+            submitted_ms: row.submitted_ms,
+            finished_ms: row.finished_ms,
+            jobs: row.jobs,
+            jobs_done: reused + run,
+            jobs_reused: reused,
+            jobs_run: run,
+            demos: row.demos,
+            demos_done: if row.state == "done" { row.demos } else { 0 },
+            demos_per_s: 0.0,
+            eta_s: None,
+            workers: 0,
+            failures: Vec::new(),
+            error: row.error.clone(),
+        };
+        if let Some(c) = hub.counters(&row.id) {
+            b.jobs_done = c.jobs_done;
+            b.demos_done = c.units_done;
+            b.demos_per_s = c.rate;
+            b.eta_s = (c.rate > 0.0).then(|| c.units.saturating_sub(c.units_done) as f64 / c.rate);
+            b.workers = c.workers;
+            b.failures = c
+                .failures
+                .iter()
+                .map(|(j, f)| JobFailureStatus {
+                    job: j.id.to_string(),
+                    output: j.output.clone(),
+                    tries: f.tries,
+                    error: f.error.clone(),
+                })
+                .collect();
+        }
+        builds.push(b);
+    }
+    if let Some(b) = only
+        && builds.is_empty()
+    {
+        return Err(format!(
+            "no build {b} on this service; `coordinator status` lists them"
+        ));
+    }
+    let mut workers: Vec<WorkerStatus> = Vec::new();
+    let live = &hub.roster;
+    for row in store.workers().map_err(text)? {
+        let key = (row.name.clone(), row.host.clone());
+        let w = live.get(&key);
+        let serving = w.and_then(|w| w.serving.clone());
+        workers.push(WorkerStatus {
+            name: row.name,
+            host: row.host,
+            slots: w.map_or(row.slots, |w| w.slots),
+            running: serving
+                .as_ref()
+                .map_or(0, |(b, id)| hub.held(b, *id) as u32),
+            build: serving.map(|(b, _)| b),
+            jobs_done: w.map_or(row.jobs_done, |w| w.jobs_done),
+            demos_done: w.map_or(row.demos_done, |w| w.demos_done),
+            demos_per_s: w.and_then(|w| w.connected).map_or(0.0, |(since, demos)| {
+                demos as f64 / since.elapsed().as_secs_f64().max(1.0)
+            }),
+            last_seen_ms: w.map_or(row.last_seen_ms, |w| w.last_seen_ms),
+            connected: w.is_some_and(|w| w.connected.is_some()),
+        });
+    }
+    // Workers that joined since the last flush to the store.
+    for ((name, host), w) in live {
+        if !workers.iter().any(|x| &x.name == name && &x.host == host) {
+            workers.push(WorkerStatus {
+                name: name.clone(),
+                host: host.clone(),
+                slots: w.slots,
+                running: w
+                    .serving
+                    .as_ref()
+                    .map_or(0, |(b, id)| hub.held(b, *id) as u32),
+                build: w.serving.as_ref().map(|(b, _)| b.clone()),
+                jobs_done: w.jobs_done,
+                demos_done: w.demos_done,
+                demos_per_s: 0.0,
+                last_seen_ms: w.last_seen_ms,
+                connected: w.connected.is_some(),
+            });
+        }
+    }
+    workers.sort_by(|a, b| {
+        b.connected
+            .cmp(&a.connected)
+            .then_with(|| (&a.name, &a.host).cmp(&(&b.name, &b.host)))
+    });
+    Ok(ServiceStatus {
+        builds,
+        workers,
+        schedules: schedules_of(store, schedules)?,
+    })
+}
+
+/// Every schedule with its next time.
+pub fn schedules(
+    store: &Store,
+    schedules: &BTreeMap<String, (Schedule, Option<u64>)>,
+) -> Result<Vec<ScheduleStatus>, String> {
+    schedules_of(store, schedules)
+}
+
+fn schedules_of(
+    store: &Store,
+    live: &BTreeMap<String, (Schedule, Option<u64>)>,
+) -> Result<Vec<ScheduleStatus>, String> {
+    Ok(store
+        .schedules()
+        .map_err(text)?
+        .into_iter()
+        .map(|r| ScheduleStatus {
+            next_ms: live.get(&r.name).and_then(|(_, n)| *n),
+            name: r.name,
+            cron: r.cron,
+            timezone: r.timezone,
+            job_name: r.job_name,
+            last_fired_ms: r.last_fired_ms,
+        })
+        .collect())
+}

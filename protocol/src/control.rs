@@ -1,0 +1,233 @@
+//! The service's control plane: what `coordinator submit --to`, `status`,
+//! `cancel`, `logs` and `schedule` send to a long-lived `coordinator serve`
+//! (key [`crate::keys::CONTROL`]). One request, one reply, like the worker
+//! messages, and through the same versioned codec.
+
+use serde::{Deserialize, Serialize};
+
+use crate::messages::Asset;
+
+/// A job file on its way to the service: it needs no shared filesystem.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Submission {
+    /// The job file's name, for messages (e.g. `river.toml`).
+    pub job_name: String,
+    /// The effective job file text (after `--set` overrides).
+    pub job_text: String,
+    /// Every asset the scene names.
+    pub assets: Vec<Asset>,
+    /// Share of the workers against other builds (1 = normal; 2 = twice).
+    pub priority: u32,
+}
+
+/// A request to the service.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub enum Control {
+    /// Start a build of this job file (a new dataset version).
+    Submit(Submission),
+    /// Builds, workers, schedules; one build only when named.
+    Status {
+        /// A build id (`river-v3`), or all.
+        build: Option<String>,
+    },
+    /// Stop a queued or running build; its version never becomes `latest`.
+    Cancel {
+        /// The build id.
+        build: String,
+    },
+    /// A build's events: failures, workers, versions.
+    Logs {
+        /// The build id.
+        build: String,
+    },
+    /// Build this job file at the times its `[schedule]` gives.
+    ScheduleAdd(Submission),
+    /// The schedules.
+    ScheduleList,
+    /// Forget a schedule (by task name).
+    ScheduleRemove {
+        /// Its name.
+        name: String,
+    },
+}
+
+/// The service's answer.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub enum ControlReply {
+    /// The build was accepted.
+    Submitted {
+        /// Its id, e.g. `river-v3`.
+        build: String,
+        /// Its dataset version's folder on the service's machine.
+        dir: String,
+    },
+    /// What `status` shows.
+    Status(ServiceStatus),
+    /// The build was cancelled.
+    Cancelled {
+        /// Its id.
+        build: String,
+    },
+    /// A build's events, oldest first.
+    Logs(Vec<Event>),
+    /// The schedule was added (or replaced).
+    ScheduleAdded(ScheduleStatus),
+    /// Every schedule.
+    Schedules(Vec<ScheduleStatus>),
+    /// The schedule was removed.
+    ScheduleRemoved {
+        /// Its name.
+        name: String,
+    },
+    /// Refused: why, and what to do.
+    Refused(String),
+}
+
+/// The service at one moment: what `status --json` prints and `/api/status` serves.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct ServiceStatus {
+    /// Builds, newest first.
+    pub builds: Vec<BuildStatus>,
+    /// Workers seen, connected ones first.
+    pub workers: Vec<WorkerStatus>,
+    /// Schedules by name.
+    pub schedules: Vec<ScheduleStatus>,
+}
+
+/// One build.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct BuildStatus {
+    /// `<task>-v<version>`.
+    pub id: String,
+    /// The task.
+    pub task: String,
+    /// Its dataset version number.
+    pub version: u32,
+    /// `preparing`, `running`, `done`, `failed` or `cancelled`.
+    pub state: String,
+    /// Its share of the workers.
+    pub priority: u32,
+    /// `submit` or `schedule <name>`.
+    pub origin: String,
+    /// Its version's folder.
+    pub dir: String,
+    /// Milliseconds since the Unix epoch.
+    pub submitted_ms: u64,
+    /// When it finished, if it has.
+    pub finished_ms: Option<u64>,
+    /// Jobs in all.
+    pub jobs: u64,
+    /// Jobs committed (run or reused).
+    pub jobs_done: u64,
+    /// Jobs whose output an earlier version already had (no job ran).
+    pub jobs_reused: u64,
+    /// Jobs that ran and were committed by this build.
+    pub jobs_run: u64,
+    /// Demos in all.
+    pub demos: u64,
+    /// Demos committed.
+    pub demos_done: u64,
+    /// Demos per second over the last while (running builds).
+    pub demos_per_s: f64,
+    /// Seconds left at that rate.
+    pub eta_s: Option<f64>,
+    /// Workers serving it now.
+    pub workers: u32,
+    /// Jobs that failed for good, with why.
+    pub failures: Vec<JobFailureStatus>,
+    /// Why the build failed, if it did.
+    pub error: Option<String>,
+}
+
+/// A job that failed for good.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct JobFailureStatus {
+    /// The job id.
+    pub job: String,
+    /// Its output file.
+    pub output: String,
+    /// Tries made.
+    pub tries: u32,
+    /// The last error.
+    pub error: String,
+}
+
+/// One worker the service has seen.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct WorkerStatus {
+    /// Its name.
+    pub name: String,
+    /// Its host.
+    pub host: String,
+    /// Jobs it runs at once.
+    pub slots: u32,
+    /// The build it serves now.
+    pub build: Option<String>,
+    /// Jobs it holds now.
+    pub running: u32,
+    /// Jobs it finished (all builds, since it was first seen).
+    pub jobs_done: u64,
+    /// Demos it recorded.
+    pub demos_done: u64,
+    /// Its demos per second while connected.
+    pub demos_per_s: f64,
+    /// Milliseconds since the Unix epoch.
+    pub last_seen_ms: u64,
+    /// Whether its liveliness token is up.
+    pub connected: bool,
+}
+
+/// One schedule.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ScheduleStatus {
+    /// Its name (the task's).
+    pub name: String,
+    /// The cron expression.
+    pub cron: String,
+    /// The time zone it is read in.
+    pub timezone: String,
+    /// The job file's name.
+    pub job_name: String,
+    /// When it fires next, ms since the Unix epoch.
+    pub next_ms: Option<u64>,
+    /// When it last fired.
+    pub last_fired_ms: Option<u64>,
+}
+
+/// Something that happened to a build.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Event {
+    /// Milliseconds since the Unix epoch.
+    pub at_ms: u64,
+    /// `submitted`, `reused`, `worker`, `job-failed`, `failed`, `done`, ...
+    pub kind: String,
+    /// What happened, in words.
+    pub message: String,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::codec;
+
+    #[test]
+    fn control_messages_round_trip() {
+        let request = Control::Submit(Submission {
+            job_name: "river.toml".into(),
+            job_text: "[task]\nname = \"river\"\n".into(),
+            assets: vec![Asset {
+                path: "ur5.urdf".into(),
+                bytes: vec![0, 1, 2],
+            }],
+            priority: 2,
+        });
+        let bytes = codec::encode(&request);
+        assert_eq!(codec::decode::<Control>(&bytes).expect("decodes"), request);
+        let reply = ControlReply::Status(ServiceStatus::default());
+        let bytes = codec::encode(&reply);
+        assert_eq!(
+            codec::decode::<ControlReply>(&bytes).expect("decodes"),
+            reply
+        );
+    }
+}

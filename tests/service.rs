@@ -1,0 +1,479 @@
+//! The long-lived coordinator service end to end: `coordinator serve` with its
+//! SQLite store and local worker processes on real Zenoh (loopback), driven by
+//! `submit --to`, `status --json`, `cancel`, `logs` and `schedule` from other
+//! processes, as a user's laptop would.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+use nix::sys::signal::Signal;
+
+mod support;
+use support::{Watched, assert_same_files, coordinator, files, free_port, repo, submit, summary};
+
+const LONG: Duration = Duration::from_secs(300);
+
+fn path(p: &Path) -> &str {
+    p.to_str().expect("utf-8")
+}
+
+/// A running `coordinator serve` and where it keeps things.
+struct Service {
+    process: Watched,
+    to: String,
+    state: PathBuf,
+    data: PathBuf,
+}
+
+impl Service {
+    fn start(dir: &Path, port: u16, workers: usize) -> Service {
+        let to = format!("tcp/127.0.0.1:{port}");
+        let (state, data) = (dir.join("state"), dir.join("data"));
+        let mut cmd = Command::new(env!("CARGO_BIN_EXE_coordinator"));
+        cmd.args(["serve", "--listen", &to, "--state", path(&state), "--data"])
+            .arg(&data)
+            .args(["--workers", &workers.to_string()])
+            .current_dir(repo());
+        let process = Watched::spawn(&mut cmd);
+        process.wait_for("serving:", Duration::from_secs(60));
+        Service {
+            process,
+            to,
+            state,
+            data,
+        }
+    }
+
+    /// `coordinator ARGS --to THIS`, which must succeed; its stdout.
+    fn ask(&self, args: &[&str]) -> String {
+        let mut all = args.to_vec();
+        all.extend(["--to", &self.to]);
+        let out = coordinator(&all);
+        assert!(
+            out.status.success(),
+            "coordinator {all:?} failed:\n{}\nservice:\n{}",
+            String::from_utf8_lossy(&out.stderr),
+            self.process.stderr()
+        );
+        String::from_utf8(out.stdout).expect("utf-8")
+    }
+
+    /// `coordinator ARGS --to THIS`, which must fail; its stderr.
+    fn refused(&self, args: &[&str]) -> String {
+        let mut all = args.to_vec();
+        all.extend(["--to", &self.to]);
+        let out = coordinator(&all);
+        assert!(!out.status.success(), "coordinator {all:?} succeeded");
+        String::from_utf8(out.stderr).expect("utf-8")
+    }
+
+    fn submit(&self, job: &str, extra: &[&str]) -> String {
+        let mut args = vec!["submit", job];
+        args.extend(extra);
+        self.ask(&args).trim().to_string()
+    }
+
+    fn status(&self) -> serde_json::Value {
+        serde_json::from_str(&self.ask(&["status", "--json"])).expect("status JSON")
+    }
+
+    fn build(&self, id: &str) -> serde_json::Value {
+        let s = self.status();
+        s["builds"]
+            .as_array()
+            .expect("builds")
+            .iter()
+            .find(|b| b["id"] == id)
+            .cloned()
+            .unwrap_or_else(|| panic!("no build {id} in {s}"))
+    }
+
+    /// Polls until every named build has ended; their last status.
+    fn wait_all(&self, ids: &[&str]) -> Vec<serde_json::Value> {
+        let deadline = Instant::now() + LONG;
+        loop {
+            let builds: Vec<serde_json::Value> = ids.iter().map(|id| self.build(id)).collect();
+            if builds.iter().all(|b| {
+                ["done", "failed", "cancelled"].contains(&b["state"].as_str().unwrap_or(""))
+            }) {
+                return builds;
+            }
+            assert!(
+                Instant::now() < deadline,
+                "builds {ids:?} still running: {builds:?}\n{}",
+                self.process.stderr()
+            );
+            std::thread::sleep(Duration::from_millis(200));
+        }
+    }
+}
+
+/// River, two seeds, ten transitions a shard: 2 stage-1 jobs and 20 shards.
+const RIVER: &[&str] = &[
+    "--set",
+    "dataset.demos_per_transition=2",
+    "--set",
+    "dataset.transitions_per_shard=10",
+];
+
+fn ended_ok(b: &serde_json::Value) {
+    assert_eq!(b["state"], "done", "{b}");
+}
+
+#[test]
+fn builds_submitted_from_elsewhere_share_the_workers_and_equal_the_embedded_build() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let service = Service::start(dir.path(), free_port(), 2);
+    let river = service.submit("jobs/river.toml", RIVER);
+    let hanoi = service.submit(
+        "jobs/hanoi.toml",
+        &[
+            "--set",
+            "dataset.demos_per_transition=2",
+            "--set",
+            "dataset.transitions_per_shard=8",
+        ],
+    );
+    assert_eq!((river.as_str(), hanoi.as_str()), ("river-v1", "hanoi-v1"));
+    // Both builds are served at once: some snapshot shows each with a worker.
+    let deadline = Instant::now() + LONG;
+    let mut shared = false;
+    loop {
+        let s = service.status();
+        let builds = s["builds"].as_array().expect("builds").clone();
+        let serving = |id: &str| {
+            builds.iter().any(|b| {
+                b["id"] == id && b["state"] == "running" && b["workers"].as_u64() >= Some(1)
+            })
+        };
+        shared |= serving(&river) && serving(&hanoi);
+        if builds
+            .iter()
+            .all(|b| b["state"] == "done" || b["state"] == "failed")
+        {
+            break;
+        }
+        assert!(Instant::now() < deadline, "still running: {s}");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    assert!(shared, "the two builds never ran side by side");
+    for b in service.wait_all(&[&river, &hanoi]) {
+        ended_ok(&b);
+        assert_eq!(b["jobs_run"], b["jobs"], "a first version runs every job");
+    }
+    let s = service.status();
+    let workers = s["workers"].as_array().expect("workers");
+    assert_eq!(workers.len(), 2, "{s}");
+    assert!(
+        workers.iter().all(|w| w["jobs_done"].as_u64() > Some(0)),
+        "{s}"
+    );
+
+    // The version equals what the embedded default builds from the same file.
+    let embedded = dir.path().join("embedded");
+    let mut args = RIVER.to_vec();
+    args.extend(["--workers", "2"]);
+    summary(&submit("jobs/river.toml", &embedded, &args));
+    let version = service.data.join("river/v1");
+    assert_same_files(&version, &embedded);
+    let latest = std::fs::read_link(service.data.join("river/latest")).expect("latest");
+    assert_eq!(latest, Path::new("v1"));
+}
+
+#[test]
+fn a_killed_service_resumes_its_build_and_keeps_its_history() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let port = free_port();
+    let service = Service::start(dir.path(), port, 1);
+    let first = service.submit(
+        "jobs/river.toml",
+        &["--set", "dataset.demos_per_transition=1"],
+    );
+    ended_ok(&service.wait_all(&[&first])[0]);
+    let second = service.submit("jobs/river.toml", RIVER);
+    // Kill it once some, not all, of the second build's jobs are committed.
+    let deadline = Instant::now() + LONG;
+    loop {
+        let b = service.build(&second);
+        let done = b["jobs_done"].as_u64().unwrap_or(0);
+        if b["state"] == "running" && done > b["jobs_reused"].as_u64().unwrap_or(0) + 2 {
+            break;
+        }
+        assert_ne!(
+            b["state"], "done",
+            "the build ended before it could be killed"
+        );
+        assert!(Instant::now() < deadline, "no progress: {b}");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    service.process.signal(Signal::SIGKILL);
+    let (state, data) = (service.state.clone(), service.data.clone());
+    drop(service);
+    // `latest` still names the complete first version.
+    assert_eq!(
+        std::fs::read_link(data.join("river/latest")).expect("latest"),
+        Path::new("v1")
+    );
+    assert!(!data.join("river/v2/manifest.json").exists());
+
+    let service = Service::start(dir.path(), port, 1);
+    assert_eq!((service.state.clone(), service.data.clone()), (state, data));
+    let b = &service.wait_all(&[&second])[0];
+    ended_ok(b);
+    // Nothing lost or run twice: every job is committed once, run or reused.
+    assert_eq!(b["jobs_done"], b["jobs"], "{b}");
+    assert_eq!(
+        b["jobs_run"].as_u64().unwrap_or(0) + b["jobs_reused"].as_u64().unwrap_or(0),
+        b["jobs"].as_u64().unwrap_or(0),
+        "{b}"
+    );
+    let history = service.build(&first);
+    ended_ok(&history);
+    let logs = service.ask(&["logs", &second]);
+    assert!(logs.contains("resumed"), "{logs}");
+    let embedded = dir.path().join("embedded");
+    summary(&submit("jobs/river.toml", &embedded, RIVER));
+    assert_same_files(&service.data.join("river/v2"), &embedded);
+    assert_eq!(
+        std::fs::read_link(service.data.join("river/latest")).expect("latest"),
+        Path::new("v2")
+    );
+}
+
+/// A copy of river.toml with `extra` appended, beside a link to the assets.
+fn river_with(dir: &Path, name: &str, text: &str) -> PathBuf {
+    let jobs = dir.join("jobs");
+    std::fs::create_dir_all(&jobs).expect("mkdir");
+    let assets = dir.join("assets");
+    if !assets.exists() {
+        std::os::unix::fs::symlink(repo().join("assets"), &assets).expect("link");
+    }
+    let file = jobs.join(name);
+    std::fs::write(&file, text).expect("write");
+    file
+}
+
+fn river_text() -> String {
+    std::fs::read_to_string(repo().join("jobs/river.toml")).expect("river")
+}
+
+#[test]
+fn a_schedule_fires_twice_and_its_second_version_runs_nothing() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let service = Service::start(dir.path(), free_port(), 2);
+    let text = format!(
+        "{}\n[schedule]\ncron = \"*/2 * * * * *\"\ntimezone = \"UTC\"\n",
+        river_text()
+    );
+    let job = river_with(dir.path(), "nightly.toml", &text);
+    let mut args = vec!["schedule", "add", path(&job)];
+    args.extend(RIVER);
+    let added = service.ask(&args);
+    assert!(added.contains("scheduled river"), "{added}");
+    let listed = service.ask(&["schedule", "list"]);
+    assert!(listed.contains("*/2 * * * * *"), "{listed}");
+    // Two versions, one after the other.
+    let deadline = Instant::now() + LONG;
+    while service.status()["builds"].as_array().map_or(0, |b| b.len()) < 2 {
+        assert!(Instant::now() < deadline, "{}", service.process.stderr());
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    service.ask(&["schedule", "remove", "river"]);
+    let builds = service.wait_all(&["river-v1", "river-v2"]);
+    let (first, second) = (&builds[0], &builds[1]);
+    ended_ok(first);
+    ended_ok(second);
+    assert_eq!(second["origin"], "schedule river");
+    assert_eq!(
+        second["jobs_run"], 0,
+        "an unchanged rebuild runs no job: {second}"
+    );
+    assert_eq!(second["jobs_reused"], second["jobs"]);
+    let took = |b: &serde_json::Value| {
+        (b["finished_ms"].as_u64().expect("finished")
+            - b["submitted_ms"].as_u64().expect("submitted")) as f64
+    };
+    let ratio = took(second) / took(first);
+    assert!(
+        ratio < 0.5,
+        "the unchanged rebuild took {ratio:.2} of the first's time"
+    );
+    assert_same_files(
+        &service.data.join("river/v1"),
+        &service.data.join("river/v2"),
+    );
+    assert_eq!(
+        std::fs::read_link(service.data.join("river/latest")).expect("latest"),
+        Path::new("v2")
+    );
+    assert!(service.ask(&["schedule", "list"]).contains("no schedules"));
+}
+
+/// River with its operation block split in two; `landing` words the second's goal.
+fn two_blocks(landing: &str) -> String {
+    let text = river_text();
+    let start = text.find("[[operations]]").expect("operations");
+    let end = start + text[start..].find("\n[dataset]").expect("dataset");
+    let blocks = format!(
+        r#"[[operations]]
+name = "board_{{entity}}_from_{{from}}"
+from = ["red_land", "green_land"]
+to = ["boat"]
+only = "adjacent(from, to)"
+goal = "move the {{entity}} from the {{from}} onto the boat"
+
+[[operations]]
+name = "land_{{entity}}_on_{{to}}"
+from = ["boat"]
+to = ["red_land", "green_land"]
+only = "adjacent(from, to)"
+goal = "{landing}"
+"#
+    );
+    format!("{}{blocks}{}", &text[..start], &text[end..])
+}
+
+#[test]
+fn more_seeds_run_only_the_new_jobs_and_a_reworded_goal_only_its_shards() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let service = Service::start(dir.path(), free_port(), 2);
+    let v1 = service.submit("jobs/river.toml", RIVER);
+    let v1 = &service.wait_all(&[&v1])[0];
+    ended_ok(v1);
+    let three = [
+        "--set",
+        "dataset.demos_per_transition=3",
+        "--set",
+        "dataset.transitions_per_shard=10",
+    ];
+    let v2 = service.submit("jobs/river.toml", &three);
+    let v2 = &service.wait_all(&[&v2])[0];
+    ended_ok(v2);
+    let per_seed = v1["jobs"].as_u64().expect("jobs") / 2;
+    assert_eq!(v2["jobs"].as_u64(), Some(3 * per_seed));
+    assert_eq!(
+        v2["jobs_run"].as_u64(),
+        Some(per_seed),
+        "only the new seed runs: {v2}"
+    );
+
+    let before = river_with(
+        dir.path(),
+        "two.toml",
+        &two_blocks("move the {entity} from the boat to the {to}"),
+    );
+    let mut args = vec![path(&before)];
+    args.extend(RIVER);
+    let v3 = service.submit(args[0], &args[1..]);
+    ended_ok(&service.wait_all(&[&v3])[0]);
+    let after = river_with(
+        dir.path(),
+        "two-reworded.toml",
+        &two_blocks("carry the {entity} off the boat to the {to}"),
+    );
+    let mut args = vec![path(&after)];
+    args.extend(RIVER);
+    let v4 = service.submit(args[0], &args[1..]);
+    let v4 = &service.wait_all(&[&v4])[0];
+    ended_ok(v4);
+    // The shards holding a landing transition, from the plan itself.
+    let job = leap_common::job::JobFile::load(
+        &after,
+        &RIVER
+            .iter()
+            .skip(1)
+            .step_by(2)
+            .map(|s| s.to_string())
+            .collect::<Vec<_>>(),
+    )
+    .expect("loads");
+    let smsl = leap_common::smsl::plan(&job.compile().expect("compiles")).expect("plans");
+    let landing: Vec<bool> = smsl
+        .transitions
+        .iter()
+        .map(|t| {
+            smsl.operations[t.operation.0 as usize]
+                .name
+                .starts_with("land_")
+        })
+        .collect();
+    let holding = landing.iter().filter(|l| **l).count() as u64;
+    assert!(holding > 0 && holding < landing.len() as u64);
+    assert_eq!(
+        v4["jobs_run"].as_u64(),
+        Some(2 * holding),
+        "two seeds' shards with landings: {v4}"
+    );
+    // The rows that changed say so.
+    let old = files(&service.data.join("river/v3"));
+    let new = files(&service.data.join("river/v4"));
+    let changed = old
+        .iter()
+        .filter(|(k, v)| k.starts_with("data/") && new.get(*k) != Some(v))
+        .count() as u64;
+    assert_eq!(changed, 2 * holding);
+}
+
+#[test]
+fn bad_requests_are_refused_clearly_and_create_nothing() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let service = Service::start(dir.path(), free_port(), 1);
+    let broken = river_with(
+        dir.path(),
+        "broken.toml",
+        &river_text().replacen("[dataset]", "[dataset]\ndemos_per_transition = \"many\"", 1),
+    );
+    let why = service.refused(&["submit", path(&broken)]);
+    assert!(
+        why.contains("broken.toml:") && why.contains("demos_per_transition"),
+        "{why}"
+    );
+    assert!(
+        service.status()["builds"]
+            .as_array()
+            .expect("builds")
+            .is_empty()
+    );
+    assert!(!service.data.join("river").exists(), "nothing is created");
+
+    let why = service.refused(&["status", "river-v9"]);
+    assert!(why.contains("no build river-v9"), "{why}");
+    let why = service.refused(&["logs", "river-v9"]);
+    assert!(why.contains("no build river-v9"), "{why}");
+
+    let id = service.submit(
+        "jobs/river.toml",
+        &["--set", "dataset.demos_per_transition=1"],
+    );
+    ended_ok(&service.wait_all(&[&id])[0]);
+    let why = service.refused(&["cancel", &id]);
+    assert!(why.contains("is done already"), "{why}");
+
+    let bad_cron = river_with(
+        dir.path(),
+        "cron.toml",
+        &format!("{}\n[schedule]\ncron = \"0 25 * * *\"\n", river_text()),
+    );
+    let why = service.refused(&["schedule", "add", path(&bad_cron)]);
+    let line = river_text().lines().count() + 3;
+    assert!(
+        why.contains(&format!("cron.toml:{line}")) && why.contains("does not parse"),
+        "{why}"
+    );
+    let no_schedule = service.refused(&["schedule", "add", "jobs/river.toml"]);
+    assert!(
+        no_schedule.contains("no [schedule] section"),
+        "{no_schedule}"
+    );
+
+    // A running build can be cancelled; it never becomes latest.
+    let running = service.submit("jobs/river.toml", RIVER);
+    service.ask(&["cancel", &running]);
+    let b = &service.wait_all(&[&running])[0];
+    assert_eq!(b["state"], "cancelled");
+    assert_eq!(
+        std::fs::read_link(service.data.join("river/latest")).expect("latest"),
+        Path::new("v1")
+    );
+}
