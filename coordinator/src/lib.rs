@@ -3,6 +3,7 @@
 //! only parses flags and calls [`cli::run`].
 
 pub mod build;
+pub mod graph;
 /// `println!` that returns an `io::Result` instead of panicking when stdout is
 /// closed early (`coordinator inspect DIR | head`).
 #[macro_export]
