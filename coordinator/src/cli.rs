@@ -137,6 +137,10 @@ pub struct PlanArgs {
     /// Write the SMSL state machine as JSON to this file.
     #[arg(long, value_name = "FILE")]
     pub out: Option<PathBuf>,
+    /// Draw the state machine as SVG to this file (states in layers by distance
+    /// from the initial state; at most 400 are drawn).
+    #[arg(long, value_name = "FILE")]
+    pub svg: Option<PathBuf>,
     /// Print one JSON summary object on stdout instead of text.
     #[arg(long)]
     pub json: bool,
@@ -179,6 +183,27 @@ mod tests {
         assert_eq!(args.out, Some(PathBuf::from("s.json")));
         assert!(args.json);
         assert_eq!(args.job.overrides.len(), 2);
+        assert_eq!(args.svg, None);
+    }
+
+    #[test]
+    fn plan_svg_flag_parses() {
+        let cli = Cli::try_parse_from([
+            "coordinator",
+            "plan",
+            "jobs/river.toml",
+            "--svg",
+            "river.svg",
+            "--out",
+            "s.json",
+        ])
+        .expect("parses");
+        let Command::Plan(args) = cli.command else {
+            panic!("not plan")
+        };
+        assert_eq!(args.svg, Some(PathBuf::from("river.svg")));
+        assert_eq!(args.out, Some(PathBuf::from("s.json")));
+        assert!(Cli::try_parse_from(["coordinator", "plan", "jobs/river.toml", "--svg"]).is_err());
     }
 
     #[test]

@@ -8,12 +8,20 @@ use leap_common::smsl::{self, Smsl};
 use serde_json::json;
 
 use crate::cli::PlanArgs;
+use crate::graph::{self, EdgeStatus};
 
-/// Loads, compiles and plans the job; writes `--out` only when everything succeeded.
+/// Loads, compiles and plans the job; writes `--out` and `--svg` only when
+/// everything succeeded.
 pub fn run(args: &PlanArgs) -> anyhow::Result<()> {
     let started = Instant::now();
     if let Some(out) = &args.out {
-        refuse_overwriting_the_job(out, &args.job.job)?;
+        refuse_overwriting_the_job(&OUT, out, &args.job.job)?;
+    }
+    if let Some(svg) = &args.svg {
+        refuse_overwriting_the_job(&SVG, svg, &args.job.job)?;
+        if let Some(out) = &args.out {
+            refuse_one_file_for_both(out, svg)?;
+        }
     }
     let job = JobFile::load(&args.job.job, &args.job.overrides)?;
     let task = job.compile()?;
@@ -25,6 +33,12 @@ pub fn run(args: &PlanArgs) -> anyhow::Result<()> {
         leap_dataset::atomic::write(out, &bytes)
             .with_context(|| format!("cannot write {}", out.display()))?;
     }
+    if let Some(svg) = &args.svg {
+        // Nothing is recorded at plan time: every transition is still pending.
+        let picture = graph::svg(&machine, &|_| EdgeStatus::Pending);
+        leap_dataset::atomic::write(svg, picture.as_bytes())
+            .with_context(|| format!("cannot write {}", svg.display()))?;
+    }
     report_unreachable(&machine);
     if args.json {
         crate::say!("{}", summary(&machine, seconds, args))?;
@@ -34,25 +48,71 @@ pub fn run(args: &PlanArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// `--out` names where the SMSL JSON goes; never over the job file it was read from.
-fn refuse_overwriting_the_job(out: &std::path::Path, job: &std::path::Path) -> anyhow::Result<()> {
-    use std::os::unix::fs::MetadataExt;
-    if let (Ok(a), Ok(b)) = (std::fs::metadata(out), std::fs::metadata(job))
-        && (a.dev(), a.ino()) == (b.dev(), b.ino())
-    {
+/// A flag of `plan` that names an output file, for its messages.
+struct Output {
+    flag: &'static str,
+    what: &'static str,
+    example: &'static str,
+}
+
+const OUT: Output = Output {
+    flag: "--out",
+    what: "the SMSL JSON",
+    example: "smsl.json",
+};
+
+const SVG: Output = Output {
+    flag: "--svg",
+    what: "the SVG drawing",
+    example: "smsl.svg",
+};
+
+/// An output flag names where a file goes; never over the job file it was read
+/// from, and never a folder.
+fn refuse_overwriting_the_job(
+    output: &Output,
+    out: &std::path::Path,
+    job: &std::path::Path,
+) -> anyhow::Result<()> {
+    let Output {
+        flag,
+        what,
+        example,
+    } = output;
+    if same_file(out, job) {
         anyhow::bail!(
-            "--out {} is the job file itself; writing the SMSL JSON there would destroy it: pass another file, e.g. --out smsl.json",
+            "{flag} {} is the job file itself; writing {what} there would destroy it: pass another file, e.g. {flag} {example}",
             out.display()
         );
     }
     if out.is_dir() {
         anyhow::bail!(
-            "--out {} is a folder; pass a file name, e.g. --out {}/smsl.json",
+            "{flag} {} is a folder; pass a file name, e.g. {flag} {}/{example}",
             out.display(),
             out.display()
         );
     }
     Ok(())
+}
+
+/// `--out` and `--svg` on one file would leave only the one written last.
+fn refuse_one_file_for_both(out: &std::path::Path, svg: &std::path::Path) -> anyhow::Result<()> {
+    if out == svg || same_file(out, svg) {
+        anyhow::bail!(
+            "--out and --svg both name {}; the SVG would replace the SMSL JSON: pass two files, e.g. --out smsl.json --svg smsl.svg",
+            svg.display()
+        );
+    }
+    Ok(())
+}
+
+/// Whether both paths exist and are one file (hard links and symlinks included).
+fn same_file(a: &std::path::Path, b: &std::path::Path) -> bool {
+    use std::os::unix::fs::MetadataExt;
+    matches!(
+        (std::fs::metadata(a), std::fs::metadata(b)),
+        (Ok(a), Ok(b)) if (a.dev(), a.ino()) == (b.dev(), b.ino())
+    )
 }
 
 fn summary(m: &Smsl, seconds: f64, args: &PlanArgs) -> serde_json::Value {
@@ -69,6 +129,7 @@ fn summary(m: &Smsl, seconds: f64, args: &PlanArgs) -> serde_json::Value {
         "unreachable_states": m.coverage.unreachable_states.len(),
         "seconds": seconds,
         "out": args.out,
+        "svg": args.svg,
     })
 }
 
@@ -93,8 +154,8 @@ fn print_text(m: &Smsl, seconds: f64, args: &PlanArgs) -> std::io::Result<()> {
         m.coverage.covered_states,
         m.coverage.unreachable_states.len()
     )?;
-    if let Some(out) = &args.out {
-        crate::say!("wrote {}", out.display())?;
+    for written in [&args.out, &args.svg].into_iter().flatten() {
+        crate::say!("wrote {}", written.display())?;
     }
     Ok(())
 }
@@ -121,4 +182,69 @@ fn report_unreachable(m: &Smsl) {
         m.states.len(),
         names.join("; ")
     );
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::cli::JobArgs;
+
+    fn river_args(svg: &std::path::Path) -> PlanArgs {
+        PlanArgs {
+            job: JobArgs {
+                job: std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../jobs/river.toml"),
+                overrides: Vec::new(),
+            },
+            out: None,
+            svg: Some(svg.to_path_buf()),
+            json: true,
+        }
+    }
+
+    #[test]
+    fn plan_svg_writes_the_drawing_all_pending() {
+        let dir = tempfile::tempdir().expect("temp dir");
+        let svg = dir.path().join("nested/river.svg");
+        run(&river_args(&svg)).expect("plans");
+        let text = std::fs::read_to_string(&svg).expect("written");
+        assert_eq!(text.matches("class=\"state").count(), 40);
+        assert_eq!(text.matches("class=\"edge pending\"").count(), 92);
+        assert!(text.contains("class=\"legend-item pending\" data-count=\"92\""));
+        assert!(text.contains("class=\"legend-item done\" data-count=\"0\""));
+    }
+
+    #[test]
+    fn plan_svg_never_writes_over_its_job_file() {
+        let dir = tempfile::tempdir().expect("temp dir");
+        let job = dir.path().join("river.toml");
+        let source = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../jobs/river.toml");
+        std::fs::copy(&source, &job).expect("copy");
+        let before = std::fs::read(&job).expect("read");
+        let mut args = river_args(&job);
+        args.job.job = job.clone();
+        let refused = run(&args).expect_err("refused").to_string();
+        assert!(refused.contains("is the job file itself"), "{refused}");
+        assert_eq!(std::fs::read(&job).expect("read"), before, "intact");
+    }
+
+    #[test]
+    fn svg_is_refused_over_the_job_file_a_folder_or_the_json() {
+        let dir = tempfile::tempdir().expect("temp dir");
+        let job = dir.path().join("river.toml");
+        std::fs::write(&job, "[task]\n").expect("write");
+        let message = |r: anyhow::Result<()>| r.expect_err("refused").to_string();
+        let refused = message(refuse_overwriting_the_job(&SVG, &job, &job));
+        assert!(refused.contains("--svg") && refused.contains("is the job file itself"));
+        // The same file under another name.
+        let alias = dir.path().join(".").join("river.toml");
+        let refused = message(refuse_overwriting_the_job(&SVG, &alias, &job));
+        assert!(refused.contains("is the job file itself"), "{refused}");
+        let refused = message(refuse_overwriting_the_job(&SVG, dir.path(), &job));
+        assert!(refused.contains("--svg") && refused.contains("is a folder"));
+        let svg = dir.path().join("river.svg");
+        refuse_overwriting_the_job(&SVG, &svg, &job).expect("a new file is fine");
+        let refused = message(refuse_one_file_for_both(&svg, &svg));
+        assert!(refused.contains("--out and --svg both name"), "{refused}");
+        refuse_one_file_for_both(&dir.path().join("smsl.json"), &svg).expect("two files");
+    }
 }
