@@ -20,6 +20,11 @@ echo "== cargo clippy --all-targets -D warnings"
 cargo clippy --workspace --all-targets --quiet -- -D warnings
 echo "== dependency rules"
 scripts/check-deps.sh
+# The status page's end-to-end test loads it in headless Chromium (Debian's package).
+echo "== chromium (for the status page test)"
+if ! command -v chromium >/dev/null; then
+    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null
+fi
 echo "== cargo test --workspace"
 cargo test --workspace
 # The binaries `cargo test` just built (for tests/); building them again with

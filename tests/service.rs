@@ -28,12 +28,17 @@ struct Service {
 
 impl Service {
     fn start(dir: &Path, port: u16, workers: usize) -> Service {
+        Service::start_with(dir, port, workers, &[])
+    }
+
+    fn start_with(dir: &Path, port: u16, workers: usize, extra: &[&str]) -> Service {
         let to = format!("tcp/127.0.0.1:{port}");
         let (state, data) = (dir.join("state"), dir.join("data"));
         let mut cmd = Command::new(env!("CARGO_BIN_EXE_coordinator"));
         cmd.args(["serve", "--listen", &to, "--state", path(&state), "--data"])
             .arg(&data)
             .args(["--workers", &workers.to_string()])
+            .args(extra)
             .current_dir(repo());
         let process = Watched::spawn(&mut cmd);
         process.wait_for("serving:", Duration::from_secs(60));
@@ -358,13 +363,20 @@ fn more_seeds_run_only_the_new_jobs_and_a_reworded_goal_only_its_shards() {
         "only the new seed runs: {v2}"
     );
 
+    // One transition a shard, so that shards without a landing exist.
+    let one = [
+        "--set",
+        "dataset.demos_per_transition=2",
+        "--set",
+        "dataset.transitions_per_shard=1",
+    ];
     let before = river_with(
         dir.path(),
         "two.toml",
         &two_blocks("move the {entity} from the boat to the {to}"),
     );
     let mut args = vec![path(&before)];
-    args.extend(RIVER);
+    args.extend(one);
     let v3 = service.submit(args[0], &args[1..]);
     ended_ok(&service.wait_all(&[&v3])[0]);
     let after = river_with(
@@ -373,21 +385,12 @@ fn more_seeds_run_only_the_new_jobs_and_a_reworded_goal_only_its_shards() {
         &two_blocks("carry the {entity} off the boat to the {to}"),
     );
     let mut args = vec![path(&after)];
-    args.extend(RIVER);
+    args.extend(one);
     let v4 = service.submit(args[0], &args[1..]);
     let v4 = &service.wait_all(&[&v4])[0];
     ended_ok(v4);
     // The shards holding a landing transition, from the plan itself.
-    let job = leap_common::job::JobFile::load(
-        &after,
-        &RIVER
-            .iter()
-            .skip(1)
-            .step_by(2)
-            .map(|s| s.to_string())
-            .collect::<Vec<_>>(),
-    )
-    .expect("loads");
+    let job = leap_common::job::JobFile::load(&after, &[]).expect("loads");
     let smsl = leap_common::smsl::plan(&job.compile().expect("compiles")).expect("plans");
     let landing: Vec<bool> = smsl
         .transitions
@@ -422,11 +425,19 @@ fn bad_requests_are_refused_clearly_and_create_nothing() {
     let broken = river_with(
         dir.path(),
         "broken.toml",
-        &river_text().replacen("[dataset]", "[dataset]\ndemos_per_transition = \"many\"", 1),
+        &river_text().replacen(
+            "demos_per_transition = 10",
+            "demos_per_transition = \"many\"",
+            1,
+        ),
     );
     let why = service.refused(&["submit", path(&broken)]);
+    let line = 1 + river_text()
+        .lines()
+        .position(|l| l.starts_with("demos_per_transition"))
+        .expect("the line");
     assert!(
-        why.contains("broken.toml:") && why.contains("demos_per_transition"),
+        why.contains(&format!("broken.toml:{line}:")) && why.contains("expected u32"),
         "{why}"
     );
     assert!(
@@ -476,4 +487,119 @@ fn bad_requests_are_refused_clearly_and_create_nothing() {
         std::fs::read_link(service.data.join("river/latest")).expect("latest"),
         Path::new("v1")
     );
+}
+
+/// Headless Chromium on a closed network, as root (background networking off,
+/// or its connections fail many at a time).
+const CHROMIUM: [&str; 8] = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+];
+
+/// What headless Chromium renders of `url`: the DOM after load, and a screenshot.
+fn chromium(url: &str, dir: &Path, shot: &str) -> String {
+    let profile = tempfile::tempdir().expect("profile");
+    let out = Command::new("chromium")
+        .args(CHROMIUM)
+        .arg("--window-size=1280,1000")
+        .arg(format!("--user-data-dir={}", profile.path().display()))
+        .arg(format!("--screenshot={}", dir.join(shot).display()))
+        .arg(url)
+        .output()
+        .expect("chromium runs (scripts/test.sh installs Debian's chromium)");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let png = std::fs::read(dir.join(shot)).expect("a screenshot");
+    assert!(
+        png.starts_with(b"\x89PNG") && png.len() > 10_000,
+        "an empty screenshot"
+    );
+    let out = Command::new("chromium")
+        .args(CHROMIUM)
+        .arg("--dump-dom")
+        .arg(format!("--user-data-dir={}", profile.path().display()))
+        .arg(url)
+        .output()
+        .expect("chromium runs");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout).expect("utf-8")
+}
+
+#[test]
+fn the_status_page_shows_builds_workers_and_the_machine_in_a_browser() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let http = free_port();
+    let addr = format!("127.0.0.1:{http}");
+    let service = Service::start_with(dir.path(), free_port(), 2, &["--http", &addr]);
+    let id = service.submit(
+        "jobs/river.toml",
+        &["--set", "dataset.demos_per_transition=1"],
+    );
+    ended_ok(&service.wait_all(&[&id])[0]);
+    // The page refreshes from the loop twice a second.
+    let deadline = Instant::now() + Duration::from_secs(30);
+    let dom = loop {
+        let dom = chromium(&format!("http://{addr}/"), dir.path(), "index.png");
+        if dom.contains(r#"class="state done""#) || Instant::now() > deadline {
+            break dom;
+        }
+        std::thread::sleep(Duration::from_millis(500));
+    };
+    assert!(dom.contains("<h1>leap builds</h1>"), "{dom}");
+    assert!(dom.contains(r#"data-build="river-v1""#), "{dom}");
+    assert!(dom.contains(r#"class="state done">done</td>"#), "{dom}");
+    assert!(dom.contains("92/92 demos"), "{dom}");
+    assert!(dom.contains("/build/river-v1/manifest.json"), "{dom}");
+    assert_eq!(dom.matches(r#"<tr class="worker">"#).count(), 2, "{dom}");
+
+    let page = chromium(
+        &format!("http://{addr}/build/river-v1"),
+        dir.path(),
+        "build.png",
+    );
+    let smsl: serde_json::Value = serde_json::from_slice(
+        &std::fs::read(service.data.join("river/v1/smsl.json")).expect("smsl"),
+    )
+    .expect("json");
+    let states = smsl["states"].as_array().expect("states").len();
+    let transitions = smsl["transitions"].as_array().expect("transitions").len();
+    assert_eq!(
+        page.matches(r#"class="state"#).count() - 1,
+        states,
+        "one node per state (and the row's state cell)"
+    );
+    assert_eq!(
+        page.matches(r#"class="edge done""#).count(),
+        transitions,
+        "every transition drawn done"
+    );
+    // The API serves what `status --json` prints.
+    let api: serde_json::Value = serde_json::from_str(
+        &chromium(&format!("http://{addr}/api/status"), dir.path(), "api.png")
+            .split("<pre")
+            .nth(1)
+            .and_then(|p| p.split_once('>'))
+            .map(|(_, rest)| rest.split("</pre>").next().unwrap_or("").to_string())
+            .expect("the JSON in a <pre>")
+            .replace("&quot;", "\"")
+            .replace("&gt;", ">")
+            .replace("&lt;", "<")
+            .replace("&amp;", "&"),
+    )
+    .expect("status JSON");
+    assert_eq!(api["builds"][0]["id"], "river-v1");
+    assert_eq!(api["builds"][0]["state"], "done");
 }

@@ -54,6 +54,9 @@ pub struct ServeArgs {
     /// loopback only, none when listening beyond it).
     #[arg(long)]
     pub workers: Option<usize>,
+    /// Serve a read-only status page (and /api/status) here, e.g. 127.0.0.1:8080.
+    #[arg(long, value_name = "ADDR")]
+    pub http: Option<String>,
     /// Endpoints, leases and attempts (default --listen: tcp/127.0.0.1:7447).
     #[command(flatten)]
     pub cluster: ClusterArgs,
@@ -154,6 +157,10 @@ pub struct BenchDispatchArgs {
     /// Slots per worker (jobs claimed per request).
     #[arg(long, default_value_t = 64)]
     pub slots: usize,
+    /// Record committed jobs in a service's SQLite store (what `serve` does)
+    /// instead of the dataset folder's journal (what `submit` does).
+    #[arg(long)]
+    pub store: bool,
     /// Print one JSON object on stdout instead of text.
     #[arg(long)]
     pub json: bool,

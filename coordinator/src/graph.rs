@@ -481,7 +481,7 @@ fn toward(from: (f64, f64), to: (f64, f64), distance: f64) -> (f64, f64) {
 /// Text escaped for XML content and attribute values. Characters XML 1.0 does
 /// not allow at all (control characters) become U+FFFD, so that a strange state
 /// name cannot make the whole file unreadable.
-struct Xml<'a>(&'a str);
+pub struct Xml<'a>(pub &'a str);
 
 impl fmt::Display for Xml<'_> {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {

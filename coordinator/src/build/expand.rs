@@ -173,7 +173,7 @@ mod tests {
     fn more_seeds_keep_every_old_id_and_a_reworded_goal_changes_only_its_shards() {
         // One transition a shard, so that shards without a landing exist.
         let small = ["dataset.transitions_per_shard=1"];
-        let (smsl, base) = river_jobs(None, &[small[0], "dataset.demos_per_transition=2"]);
+        let (_, base) = river_jobs(None, &[small[0], "dataset.demos_per_transition=2"]);
         let (_, more) = river_jobs(None, &[small[0], "dataset.demos_per_transition=3"]);
         let ids = |jobs: &[Job]| -> std::collections::BTreeSet<_> {
             jobs.iter().map(|j| j.id.clone()).collect()

@@ -71,21 +71,36 @@ pub fn run(args: &BenchDispatchArgs) -> anyhow::Result<()> {
     };
     let mut options = crate::commands::submit::serve_options(&cluster, args.workers)?;
     options.local_slots = args.slots;
-    let served = server::serve(plan, &options, dir.path(), journal)?;
+    // The service records jobs in its SQLite store instead of the folder's journal.
+    let served = if args.store {
+        let store = crate::service::store::Store::open(&dir.path().join("state"))?;
+        let table = crate::service::StoreTable::new(store, "dispatch-bench-v1");
+        server::serve(plan, &options, dir.path(), table)?
+    } else {
+        server::serve(plan, &options, dir.path(), journal)?
+    };
     let seconds = served.busy.as_secs_f64();
     let rate = served.jobs_run as f64 / seconds.max(1e-9);
     if args.json {
         crate::say!(
             "{}",
             json!({"jobs": served.jobs_run, "workers": args.workers, "slots": args.slots,
-                   "seconds": seconds, "jobs_per_second": rate})
+                   "store": if args.store { "sqlite" } else { "journal" },
+                   "seconds": seconds, "jobs_per_second": rate,
+                   "us_per_job": 1e6 / rate.max(1e-9)})
         )?;
     } else {
         crate::say!(
-            "dispatch: {} no-op jobs through {} worker processes ({} slots each) in {seconds:.3} s: {rate:.0} jobs/s",
+            "dispatch: {} no-op jobs through {} worker processes ({} slots each), recorded in the {}, in {seconds:.3} s: {rate:.0} jobs/s ({:.1} us a job)",
             served.jobs_run,
             args.workers,
-            args.slots
+            args.slots,
+            if args.store {
+                "service's SQLite store"
+            } else {
+                "folder journal"
+            },
+            1e6 / rate.max(1e-9)
         )?;
     }
     Ok(())

@@ -146,7 +146,7 @@ fn samples(dir: &std::path::Path, m: &Manifest) -> anyhow::Result<Vec<(Vec<u8>, 
 }
 
 /// Tiles colour maps in a grid with each goal written underneath (8x8 bitmap font).
-fn contact_sheet(dir: &std::path::Path, m: &Manifest) -> anyhow::Result<Vec<u8>> {
+pub fn contact_sheet(dir: &std::path::Path, m: &Manifest) -> anyhow::Result<Vec<u8>> {
     let samples = samples(dir, m)?;
     if samples.is_empty() {
         bail!("the dataset has no demos to show");

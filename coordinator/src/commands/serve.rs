@@ -35,5 +35,6 @@ pub fn run(args: &ServeArgs) -> anyhow::Result<()> {
         serve,
         state: args.state.clone(),
         data: args.data.clone(),
+        http: args.http.clone(),
     })
 }

@@ -9,6 +9,7 @@
 //! prepared again from the store and resumes.
 
 pub mod client;
+pub mod http;
 pub mod prepare;
 pub mod schedule;
 pub mod status;
@@ -42,12 +43,24 @@ pub struct ServiceOptions {
     pub state: PathBuf,
     /// Where dataset versions go.
     pub data: PathBuf,
+    /// Serve the status page here (`127.0.0.1:8080`).
+    pub http: Option<String>,
 }
 
 /// A committed job goes into the store, in the committer's batch transaction.
-struct StoreTable {
+pub struct StoreTable {
     store: Store,
     build: String,
+}
+
+impl StoreTable {
+    /// Records `build`'s committed jobs through `store`.
+    pub fn new(store: Store, build: &str) -> StoreTable {
+        StoreTable {
+            store,
+            build: build.to_string(),
+        }
+    }
 }
 
 impl JobTable for StoreTable {
@@ -85,6 +98,9 @@ struct Service {
     /// The last build each schedule started.
     scheduled: BTreeMap<String, String>,
     last_worker_flush: Instant,
+    /// What the status page shows, if one is served.
+    page: Option<http::Shared>,
+    last_page: Instant,
 }
 
 /// Runs the service until SIGTERM or SIGINT.
@@ -143,7 +159,15 @@ async fn serve(options: ServiceOptions, store: Store) -> anyhow::Result<()> {
         schedules: BTreeMap::new(),
         scheduled: BTreeMap::new(),
         last_worker_flush: Instant::now(),
+        page: None,
+        last_page: Instant::now(),
     };
+    if let Some(addr) = &options.http {
+        let shared = http::Shared::default();
+        let bound = http::start(addr, shared.clone())?;
+        eprintln!("status page on http://{bound}/");
+        service.page = Some(shared);
+    }
     service.resume()?;
     service.load_schedules()?;
     let mut local = LocalWorkers::start(o, None)?;
@@ -346,10 +370,7 @@ impl Service {
             )?;
         }
         self.store.set_build_state(&build, "running", None)?;
-        let table = StoreTable {
-            store: self.store.reopen()?,
-            build: build.clone(),
-        };
+        let table = StoreTable::new(self.store.reopen()?, &build);
         let plan = crate::build::server::BuildPlan {
             build: prepared.plan.build.clone(),
             job_name: prepared.plan.job_name.clone(),
@@ -381,6 +402,23 @@ impl Service {
             self.end(&build, prepared, served)?;
         }
         self.fire_schedules()?;
+        if let Some(page) = &self.page
+            && self.last_page.elapsed() > Duration::from_millis(500)
+        {
+            self.last_page = Instant::now();
+            if let Ok(status) = status::status(&self.store, hub, &self.schedules, None) {
+                let transitions = hub
+                    .builds()
+                    .filter_map(|b| hub.transitions(b).map(|t| (b.to_string(), t)))
+                    .collect();
+                if let Ok(mut data) = page.lock() {
+                    *data = http::PageData {
+                        status,
+                        transitions,
+                    };
+                }
+            }
+        }
         if self.last_worker_flush.elapsed() > Duration::from_secs(1) {
             self.last_worker_flush = Instant::now();
             let dirty: Vec<WorkerRow> = hub

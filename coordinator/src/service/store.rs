@@ -671,7 +671,7 @@ mod tests {
         assert!(builds[0].finished_ms.is_some());
         assert_eq!(
             store.build_assets("river-v1").expect("assets"),
-            [asset.clone()]
+            std::slice::from_ref(&asset)
         );
         assert_eq!(store.jobs_of("river-v1").expect("jobs").len(), 1);
         assert_eq!(store.job_counts("river-v1").expect("counts"), (0, 1));
