@@ -176,6 +176,32 @@ fn a_stopped_worker_loses_its_lease_and_its_late_result_is_dropped() {
 }
 
 #[test]
+fn a_worker_whose_coordinator_vanishes_stops_asking_and_exits() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let port = free_port();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let mut coordinator = listening_coordinator(&dir.path().join("out"), port, &[]);
+    coordinator.wait_for("serving build", LONG);
+    std::fs::create_dir_all(dir.path().join("w")).expect("worker folder");
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_worker"));
+    cmd.args(["--connect", &endpoint, "--slots", "1", "--name", "w"])
+        .args(["--connect-timeout", "2"])
+        .current_dir(dir.path().join("w"))
+        .env("RUST_LOG", "info");
+    let mut worker = Watched::spawn(&mut cmd);
+    worker.wait_for("serving build", LONG);
+    coordinator.signal(Signal::SIGKILL);
+    let _ = coordinator.finish(LONG);
+    // No busy loop of unanswered claims for ever: after a while the worker
+    // says hello again, finds no coordinator, and exits with why.
+    let (status, _) = worker.finish(Duration::from_secs(120));
+    assert!(!status.success());
+    let log = worker.stderr();
+    assert!(log.contains("no answer to claims"), "{log}");
+    assert!(log.contains("no coordinator answered hello"), "{log}");
+}
+
+#[test]
 fn a_killed_coordinator_resumes_without_redoing_anything() {
     let dir = tempfile::tempdir().expect("temp dir");
     let out = dir.path().join("out");

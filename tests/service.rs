@@ -163,6 +163,14 @@ fn builds_submitted_from_elsewhere_share_the_workers_and_equal_the_embedded_buil
         std::thread::sleep(Duration::from_millis(100));
     }
     assert!(shared, "the two builds never ran side by side");
+    // Their logs say which workers served them.
+    for id in [&river, &hanoi] {
+        let logs = service.ask(&["logs", id]);
+        assert!(
+            logs.contains("worker local-") && logs.contains("joined"),
+            "{logs}"
+        );
+    }
     for b in service.wait_all(&[&river, &hanoi]) {
         ended_ok(&b);
         assert_eq!(b["jobs_run"], b["jobs"], "a first version runs every job");

@@ -47,6 +47,8 @@ pub struct ServeOptions {
 
 /// How long a claim may wait at the coordinator for a job to become ready.
 const CLAIM_WAIT: Duration = Duration::from_millis(1000);
+/// How long claims may go unanswered before the worker says hello again.
+const SILENCE: Duration = Duration::from_secs(30);
 /// A request's reply must come within this (a claim's wait comes on top).
 const REQUEST_TIMEOUT: Duration = Duration::from_secs(10);
 
@@ -347,6 +349,9 @@ async fn work(
     let mut claim: Option<tokio::task::JoinHandle<anyhow::Result<Option<ClaimReply>>>> = None;
     let (mut stopping, mut finished, mut forgotten) = (*stop.borrow() > 0, false, false);
     let mut moved = false;
+    // Claims nobody answers: the build's coordinator is gone (or dropped the
+    // build). After a while, say hello again instead of asking for ever.
+    let mut silent_since: Option<Instant> = None;
     let mut give_up_at: Option<Instant> = None;
     loop {
         // Ask for work while slots are free; one claim at a time, as a long poll.
@@ -396,12 +401,24 @@ async fn work(
                 claim = None;
                 match reply.context("the claim task")? {
                     Ok(Some(ClaimReply::Jobs(assignments))) => {
+                        silent_since = None;
                         for a in assignments {
                             running.insert(a.attempt);
                             start(session.clone(), build_id.clone(), me, a, build.clone(), cache.clone(), done_tx.clone());
                         }
                     }
-                    Ok(Some(ClaimReply::Nothing)) | Ok(None) => {}
+                    Ok(Some(ClaimReply::Nothing)) => silent_since = None,
+                    Ok(None) => {
+                        let since = *silent_since.get_or_insert_with(Instant::now);
+                        if since.elapsed() > SILENCE {
+                            tracing::warn!("no answer to claims for {SILENCE:.0?}; saying hello again");
+                            forgotten = true;
+                            // Results nobody takes are dropped after a grace; their jobs run elsewhere.
+                            give_up_at.get_or_insert(Instant::now() + DELIVERY_GRACE);
+                        } else {
+                            tokio::time::sleep(Duration::from_millis(200)).await;
+                        }
+                    }
                     Ok(Some(ClaimReply::Finished)) => finished = true,
                     Ok(Some(ClaimReply::Unknown)) => forgotten = true,
                     Ok(Some(ClaimReply::Moved)) => moved = true,
@@ -435,6 +452,8 @@ async fn work(
                     Err(e) => tracing::warn!("lease renewal failed: {e:#}"),
                 }
             }
+            // Results that found no taker: try again a little later.
+            _ = tokio::time::sleep(Duration::from_millis(500)), if !outbox.is_empty() => {}
             Ok(()) = stop.changed() => {
                 stopping = true;
                 give_up_at.get_or_insert(Instant::now() + DELIVERY_GRACE);

@@ -326,6 +326,8 @@ struct BuildRun {
     units_done: u64,
     fatal: Option<String>,
     cancelled: bool,
+    /// What happened, for a service's logs: (kind, message), oldest first.
+    events: Vec<(String, String)>,
 }
 
 /// Counters of a build being served.
@@ -494,6 +496,7 @@ impl Hub {
             units_done,
             fatal: None,
             cancelled: false,
+            events: Vec::new(),
         };
         self.builds.insert(build, run);
         Ok(open)
@@ -541,6 +544,21 @@ impl Hub {
             _queryables: queryables,
             _tokens: tokens,
         })
+    }
+
+    /// Takes what happened to each build since the last call: (build, kind,
+    /// message), for a service's logs (failed attempts, workers joining,
+    /// leaving and moving, jobs failing for good).
+    pub fn drain_events(&mut self) -> Vec<(String, String, String)> {
+        let mut out = Vec::new();
+        for (id, b) in &mut self.builds {
+            out.extend(
+                b.events
+                    .drain(..)
+                    .map(|(kind, message)| (id.clone(), kind, message)),
+            );
+        }
+        out
     }
 
     /// Builds being served, by id.
@@ -742,6 +760,12 @@ impl Hub {
                     return;
                 };
                 let name = b.dispatcher.worker(worker).map(|i| i.name.clone());
+                if let Some(name) = &name {
+                    b.events.push((
+                        "worker".into(),
+                        format!("worker {name} gone (its liveliness token vanished)"),
+                    ));
+                }
                 if let Some(name) = name {
                     if b.dispatcher.finished() {
                         tracing::debug!(worker = %name, "worker left");
@@ -844,21 +868,27 @@ impl Hub {
         if !info.held.is_empty() {
             return false;
         }
-        let slots = f64::from(info.slots.max(1));
-        let here_after = (b.dispatcher.slots() as f64 - slots) / f64::from(b.plan.priority.max(1));
+        let slots = u64::from(info.slots.max(1));
+        let here = (b.dispatcher.slots(), b.plan.priority);
         let now = Instant::now();
         let better = self.builds.iter_mut().any(|(id, other)| {
-            id != build && !other.cancelled && other.dispatcher.has_ready(now) && {
-                let p = f64::from(other.plan.priority.max(1));
-                let there_after = (other.dispatcher.slots() as f64 + slots) / p;
-                there_after <= here_after
-            }
+            id != build
+                && !other.cancelled
+                && other.dispatcher.has_ready(now)
+                && worth_moving(slots, here, (other.dispatcher.slots(), other.plan.priority))
         });
         if better {
             let now = Instant::now();
             if let Some(b) = self.builds.get_mut(build) {
                 let name = b.dispatcher.worker(claim.worker).map(|w| w.name.clone());
                 b.dispatcher.remove_worker(claim.worker, "moved", now);
+                b.events.push((
+                    "worker".into(),
+                    format!(
+                        "worker {} moved to a build that needs it more",
+                        name.as_deref().unwrap_or("?")
+                    ),
+                ));
                 tracing::info!(worker = ?name, from = %build, "worker moved to a build that needs it more");
             }
             for w in self.roster.values_mut() {
@@ -911,12 +941,12 @@ impl Hub {
             } else {
                 1e9
             };
-            let share = ready + b.dispatcher.slots() as f64 / f64::from(b.plan.priority.max(1));
+            let score = ready + share(b.dispatcher.slots(), b.plan.priority);
             if best
                 .as_ref()
-                .is_none_or(|(s, seq, _)| (share, b.seq) < (*s, *seq))
+                .is_none_or(|(s, seq, _)| (score, b.seq) < (*s, *seq))
             {
-                best = Some((share, b.seq, id.clone()));
+                best = Some((score, b.seq, id.clone()));
             }
         }
         let Some((_, _, build)) = best else {
@@ -934,6 +964,13 @@ impl Hub {
             .dispatcher
             .add_worker(&hello.name, &hello.host, hello.slots);
         b.workers_seen += 1;
+        b.events.push((
+            "worker".into(),
+            format!(
+                "worker {} on {} joined ({} slots)",
+                hello.name, hello.host, hello.slots
+            ),
+        ));
         tracing::info!(worker = %hello.name, host = %hello.host, pid = hello.pid, slots = hello.slots, build = %build, "worker joined");
         b.progress
             .set_workers(b.dispatcher.workers(), b.failures.len());
@@ -974,6 +1011,18 @@ impl Hub {
     }
 }
 
+/// A build's share of the workers: its slots per unit of priority.
+fn share(slots: u64, priority: u32) -> f64 {
+    slots as f64 / f64::from(priority.max(1))
+}
+
+/// Whether a worker of `slots` should leave a build of (slots, priority)
+/// `here` for one `there`: only if `there` would still have no larger share
+/// than `here` after the move, so workers never bounce between two builds.
+fn worth_moving(slots: u64, here: (u64, u32), there: (u64, u32)) -> bool {
+    share(there.0 + slots, there.1) <= share(here.0.saturating_sub(slots), here.1)
+}
+
 /// Milliseconds since the Unix epoch.
 fn now_ms() -> u64 {
     std::time::SystemTime::now()
@@ -986,6 +1035,13 @@ impl BuildRun {
         for f in failed {
             let job = self.plan.jobs[f.job].clone();
             tracing::error!(build = %self.plan.build, job = %job.id, output = %job.output, tries = f.tries, "job failed for good: {}", f.error);
+            self.events.push((
+                "job-failed".into(),
+                format!(
+                    "job {} ({}) failed for good after {} tries: {}",
+                    job.id, job.output, f.tries, f.error
+                ),
+            ));
             self.failures.push((job, f));
         }
         self.progress
@@ -1026,7 +1082,12 @@ impl BuildRun {
             Committed::Rejected { attempt, why } => {
                 self.in_commit -= 1;
                 if let Some(i) = self.dispatcher.job_of(attempt) {
-                    tracing::warn!(job = %self.plan.jobs[i].id, "output refused, the job runs again: {why}");
+                    let job = &self.plan.jobs[i];
+                    tracing::warn!(job = %job.id, "output refused, the job runs again: {why}");
+                    self.events.push((
+                        "attempt-failed".into(),
+                        format!("job {} ({}): output refused: {why}", job.id, job.output),
+                    ));
                 }
                 let failed = self.dispatcher.fail(attempt, &why, Instant::now());
                 self.record_failures(failed);
@@ -1152,7 +1213,15 @@ impl BuildRun {
                 },
                 Err(error) => {
                     if let Some(i) = self.dispatcher.job_of(r.attempt) {
-                        tracing::warn!(worker = %worker, job = %self.plan.jobs[i].id, "job failed on the worker: {error}");
+                        let job = &self.plan.jobs[i];
+                        tracing::warn!(worker = %worker, job = %job.id, "job failed on the worker: {error}");
+                        self.events.push((
+                            "attempt-failed".into(),
+                            format!(
+                                "job {} ({}) failed on {worker}: {error}",
+                                job.id, job.output
+                            ),
+                        ));
                     }
                     let failed = self.dispatcher.fail(r.attempt, &error, now);
                     self.record_failures(failed);
@@ -1313,4 +1382,44 @@ fn check(r: &CommitRequest) -> Result<(), String> {
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Where hellos go when each picks the build of least share (oldest on a tie).
+    fn arrive(workers: usize, priorities: &[u32]) -> Vec<u64> {
+        let mut slots = vec![0u64; priorities.len()];
+        for _ in 0..workers {
+            let best = (0..priorities.len())
+                .min_by(|&a, &b| {
+                    share(slots[a], priorities[a])
+                        .total_cmp(&share(slots[b], priorities[b]))
+                        .then(a.cmp(&b))
+                })
+                .expect("a build");
+            slots[best] += 1;
+        }
+        slots
+    }
+
+    #[test]
+    fn workers_are_shared_by_priority() {
+        assert_eq!(arrive(4, &[1, 1]), [2, 2]);
+        assert_eq!(arrive(3, &[2, 1]), [2, 1]);
+        assert_eq!(arrive(6, &[1, 2]), [2, 4]);
+    }
+
+    #[test]
+    fn an_idle_worker_moves_only_where_it_is_needed_more() {
+        // Both workers on the first build, a second arrives: one moves, not two.
+        assert!(worth_moving(1, (2, 1), (0, 1)));
+        assert!(!worth_moving(1, (1, 1), (1, 1)));
+        // A lone worker stays: moving would only swap which build waits.
+        assert!(!worth_moving(1, (1, 1), (0, 1)));
+        // Priority 3 against 1 with four workers: the high one keeps three.
+        assert!(worth_moving(1, (4, 3), (0, 1)));
+        assert!(!worth_moving(1, (3, 3), (1, 1)));
+    }
 }

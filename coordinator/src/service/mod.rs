@@ -392,6 +392,9 @@ impl Service {
     }
 
     fn on_tick(&mut self, hub: &mut Hub) -> anyhow::Result<()> {
+        for (build, kind, message) in hub.drain_events() {
+            self.store.event(Some(&build), &kind, &message)?;
+        }
         for build in hub.ended() {
             let Some(served) = hub.take(&build) else {
                 continue;
@@ -469,9 +472,6 @@ impl Service {
                     )
                 })
                 .collect();
-            for l in &lines {
-                self.store.event(Some(build), "job-failed", l)?;
-            }
             let why = format!(
                 "{} of {} jobs failed; submit again to retry them (the others are reused)",
                 lines.len(),
