@@ -1,6 +1,8 @@
 # leap workers as a Kubernetes Deployment: scale with `kubectl scale`.
 # The coordinator listens on a Service (here `leap-coordinator:7447`), e.g. a pod
-# running `coordinator submit JOB.toml --listen tcp/0.0.0.0:7447 --workers 0`, or a
+# running `coordinator serve --listen tcp/0.0.0.0:7447 --state /state` (the
+# long-lived service: its builds come from `coordinator submit JOB.toml --to ...`),
+# or `coordinator submit JOB.toml --listen tcp/0.0.0.0:7447 --workers 0`, or a
 # zenohd router both sides connect to. Workers need no volume: the job file and
 # assets come over the network. `--stay` keeps a worker serving the next build;
 # on scale-down Kubernetes sends SIGTERM, and the worker finishes its jobs within

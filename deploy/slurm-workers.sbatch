@@ -6,6 +6,8 @@
 #   LEAP_COORDINATOR=tcp/login-node:7447 sbatch --array=0-15 deploy/slurm-workers.sbatch
 # Workers need no shared filesystem: the job file and assets come over the network.
 # They exit when the build is finished; a worker that dies only re-queues its job.
+# For a long-lived `coordinator serve`, add --stay so a worker serves build after
+# build (the service moves workers between builds as they need them).
 #SBATCH --job-name=leap-workers
 #SBATCH --cpus-per-task=8
 #SBATCH --mem=8G

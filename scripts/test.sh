@@ -35,6 +35,15 @@ export LEAP_BIN_DIR="$CARGO_TARGET_DIR/debug"
 echo "== LeRobot v3.0 reader (lerobot 0.6.1)"
 lerobot_python="$(scripts/python-env.sh lerobot)"
 HF_HUB_OFFLINE=1 "$lerobot_python" -m pytest -q -p no:cacheprovider tests/lerobot
+# The Table II pipeline end to end at its smoke-test scale (builds, trainings,
+# evaluations, the report), written to a temporary folder, not docs/.
+echo "== scripts/table2.sh hanoi --scale tiny"
+table2="$(mktemp -d)"
+LEAP_TABLE2_DIR="$table2/work" LEAP_RESULTS="$table2/RESULTS.md" scripts/table2.sh hanoi --scale tiny >/dev/null
+grep -q "| hanoi | state-aware (SMSL) |" "$table2/RESULTS.md"
+grep -q "| hanoi, whole puzzles solved | random placement |" "$table2/RESULTS.md"
+test -s "$table2/results/table2-hanoi-tiny.svg"
+rm -rf "$table2"
 echo "== python checks (pyarrow, pandas, HF datasets, LeRobot fields, trainer checkpoints)"
 python="$(scripts/python-env.sh)"
 "$python" -m pytest -q -p no:cacheprovider tests/python

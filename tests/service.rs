@@ -486,14 +486,50 @@ fn bad_requests_are_refused_clearly_and_create_nothing() {
         "{no_schedule}"
     );
 
-    // A running build can be cancelled; it never becomes latest.
-    let running = service.submit("jobs/river.toml", RIVER);
+    // A build can be cancelled while it prepares, and while it runs; neither
+    // becomes latest, and the workers go on to the next build.
+    let preparing = service.submit("jobs/river.toml", RIVER);
+    service.ask(&["cancel", &preparing]);
+    assert_eq!(service.wait_all(&[&preparing])[0]["state"], "cancelled");
+    let running = service.submit(
+        "jobs/river.toml",
+        &[
+            "--set",
+            "dataset.demos_per_transition=6",
+            "--set",
+            "dataset.transitions_per_shard=4",
+        ],
+    );
+    let deadline = Instant::now() + LONG;
+    loop {
+        let b = service.build(&running);
+        if b["state"] == "running" && b["jobs_run"].as_u64() > Some(0) {
+            break;
+        }
+        assert_ne!(
+            b["state"], "done",
+            "the build ended before it could be cancelled"
+        );
+        assert!(Instant::now() < deadline, "no progress: {b}");
+        std::thread::sleep(Duration::from_millis(50));
+    }
     service.ask(&["cancel", &running]);
     let b = &service.wait_all(&[&running])[0];
     assert_eq!(b["state"], "cancelled");
+    assert!(b["jobs_done"].as_u64() < b["jobs"].as_u64(), "{b}");
     assert_eq!(
         std::fs::read_link(service.data.join("river/latest")).expect("latest"),
-        Path::new("v1")
+        Path::new("v1"),
+        "a cancelled version never becomes latest"
+    );
+    let after = service.submit(
+        "jobs/river.toml",
+        &["--set", "dataset.demos_per_transition=1"],
+    );
+    ended_ok(&service.wait_all(&[&after])[0]);
+    assert_eq!(
+        std::fs::read_link(service.data.join("river/latest")).expect("latest"),
+        Path::new(&format!("v{}", after.trim_start_matches("river-v")))
     );
 }
 

@@ -93,6 +93,10 @@ pub struct EvalFlags {
     /// Write a bar chart of success per operation to this PNG.
     #[arg(long, value_name = "FILE.png")]
     pub plot: Option<PathBuf>,
+    /// Also roll the policy out over N whole puzzles (the shortest solution from
+    /// the initial state to the farthest state, each step from the last one's scene).
+    #[arg(long, default_value_t = 0, value_name = "N")]
+    pub rollouts: u32,
     /// Device and threads.
     #[command(flatten)]
     pub device: DeviceFlags,
@@ -134,6 +138,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             overrides: f.overrides,
             episodes: f.episodes,
             seed: f.seed,
+            rollouts: f.rollouts,
             policy: f.policy,
             json: f.json,
             plot: f.plot,

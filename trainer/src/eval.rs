@@ -56,6 +56,8 @@ pub struct EvalArgs {
     pub json: bool,
     /// Write the per-operation bar chart.
     pub plot: Option<PathBuf>,
+    /// Whole puzzles to roll out after the per-operation episodes.
+    pub rollouts: u32,
     /// Where the model runs.
     pub device: Device,
 }
@@ -185,6 +187,93 @@ struct Score {
     failures: BTreeMap<String, u32>,
 }
 
+/// The whole puzzle: the planner's shortest solution from the initial state to
+/// the reachable state farthest from it (the first such in state order; for
+/// Hanoi, every ring on another stand; for River, everyone across).
+pub fn puzzle(machine: &leap_common::smsl::Smsl) -> Vec<TransitionId> {
+    let n = machine.states.len();
+    let start = machine.initial_state.0 as usize;
+    let mut parent: Vec<Option<(usize, TransitionId)>> = vec![None; n];
+    let mut distance = vec![usize::MAX; n];
+    let mut outgoing: Vec<Vec<&leap_common::smsl::SmslTransition>> = vec![Vec::new(); n];
+    for t in &machine.transitions {
+        outgoing[t.from.0 as usize].push(t);
+    }
+    distance[start] = 0;
+    let mut queue = std::collections::VecDeque::from([start]);
+    while let Some(s) = queue.pop_front() {
+        for t in &outgoing[s] {
+            let to = t.to.0 as usize;
+            if distance[to] == usize::MAX {
+                distance[to] = distance[s] + 1;
+                parent[to] = Some((s, t.id));
+                queue.push_back(to);
+            }
+        }
+    }
+    let far = (0..n)
+        .filter(|&s| distance[s] != usize::MAX)
+        .max_by_key(|&s| (distance[s], std::cmp::Reverse(s)))
+        .unwrap_or(start);
+    let mut path = Vec::new();
+    let mut at = far;
+    while let Some((from, t)) = parent[at] {
+        path.push(t);
+        at = from;
+    }
+    path.reverse();
+    path
+}
+
+/// How the whole-puzzle rollouts went.
+struct Rollouts {
+    puzzles: u32,
+    solved: u32,
+    steps: usize,
+    done_steps: u64,
+    target: String,
+}
+
+/// Rolls the policy out over whole puzzles: each step from the scene the
+/// previous one left; a puzzle counts as solved only if every step succeeds.
+fn roll_out(
+    sim: &Simulator,
+    policy: &mut Policy,
+    count: u32,
+    first_seed: u64,
+    device: Device,
+) -> anyhow::Result<Rollouts> {
+    let path = puzzle(&sim.machine);
+    let target = path
+        .last()
+        .map(|t| sim.machine.transitions[t.0 as usize].to)
+        .unwrap_or(sim.machine.initial_state);
+    let mut out = Rollouts {
+        puzzles: count,
+        solved: 0,
+        steps: path.len(),
+        done_steps: 0,
+        target: sim.machine.states[target.0 as usize].name.clone(),
+    };
+    for r in 0..u64::from(count) {
+        let mut dict = sim.spawn(sim.machine.initial_state, first_seed + r)?;
+        let mut all = true;
+        for &t in &path {
+            let world = sim.world(&dict);
+            let action = policy.act(sim, t, &world, device)?;
+            let outcome = sim.execute_action(t, world, &action)?;
+            if !outcome.success {
+                all = false;
+                break;
+            }
+            out.done_steps += 1;
+            dict = outcome.poses;
+        }
+        out.solved += u32::from(all);
+    }
+    Ok(out)
+}
+
 /// Evaluates and prints the scores.
 pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
     anyhow::ensure!(args.episodes > 0, "--episodes must be at least 1");
@@ -217,7 +306,7 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
         .seed
         .unwrap_or_else(|| 1_000_000 + seen.iter().copied().max().unwrap_or(0).max(0) as u64);
     let ops = sim.machine.operations.len() as u64;
-    let last = first + ops * u64::from(args.episodes);
+    let last = first + ops * u64::from(args.episodes) + u64::from(args.rollouts);
     if let Some(s) = seen
         .iter()
         .find(|&&s| s >= 0 && (first..last).contains(&(s as u64)))
@@ -268,6 +357,18 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
         }
         scores.push((op.name.clone(), score));
     }
+    let rollouts = if args.rollouts > 0 {
+        let first_rollout = first + ops * u64::from(args.episodes);
+        Some(roll_out(
+            &sim,
+            &mut policy,
+            args.rollouts,
+            first_rollout,
+            args.device,
+        )?)
+    } else {
+        None
+    };
     let rated: Vec<(String, f64)> = scores
         .iter()
         .filter(|(_, s)| s.episodes > 0)
@@ -292,10 +393,15 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
                 (n.clone(), json!({"success_rate": rate, "episodes": s.episodes, "successes": s.successes, "failures": s.failures}))
             })
             .collect();
+        let rolled = rollouts.as_ref().map(|r| {
+            json!({"puzzles": r.puzzles, "solved": r.solved,
+                   "solved_fraction": f64::from(r.solved) / f64::from(r.puzzles.max(1)),
+                   "steps_per_puzzle": r.steps, "steps_done": r.done_steps, "target": r.target})
+        });
         println!(
             "{}",
             json!({"task": sim.machine.task, "policy": policy_name, "episodes_per_operation": args.episodes,
-                   "first_seed": first, "mean_success": mean, "per_operation": per})
+                   "first_seed": first, "mean_success": mean, "per_operation": per, "rollouts": rolled})
         );
     } else {
         println!(
@@ -307,6 +413,39 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
         for (n, s) in &scores {
             println!("  {n:<40} {:>3}/{:<3}", s.successes, s.episodes);
         }
+        if let Some(r) = &rollouts {
+            println!(
+                "whole puzzles ({} steps to {}): {}/{} solved, {} of {} steps done",
+                r.steps,
+                r.target,
+                r.solved,
+                r.puzzles,
+                r.done_steps,
+                u64::from(r.puzzles) * r.steps as u64
+            );
+        }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_hanoi_puzzle_is_the_shortest_solution_to_the_farthest_state() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../jobs/hanoi.toml");
+        let job = JobFile::load(&path, &[]).expect("hanoi");
+        let machine = leap_common::smsl::plan(&job.compile().expect("compiles")).expect("plans");
+        let steps = puzzle(&machine);
+        // Three rings: 2^3 - 1 moves, one transition after another.
+        assert_eq!(steps.len(), 7);
+        let mut at = machine.initial_state;
+        for t in &steps {
+            let t = &machine.transitions[t.0 as usize];
+            assert_eq!(t.from, at);
+            at = t.to;
+        }
+        assert_ne!(at, machine.initial_state);
+    }
 }

@@ -136,9 +136,18 @@ fn the_expert_scores_one_and_random_picks_about_zero() {
             "expert",
             "--episodes",
             "3",
+            "--rollouts",
+            "2",
             "--json",
         ]));
         assert_eq!(expert["mean_success"], 1.0, "{job}: {expert}");
+        // Whole puzzles, each step from the scene the last one left: the expert solves them.
+        let rolled = &expert["rollouts"];
+        assert_eq!(rolled["solved"], 2, "{job}: {rolled}");
+        assert!(
+            rolled["steps_per_puzzle"].as_u64() > Some(1),
+            "{job}: {rolled}"
+        );
         let random = json(&trainer(&[
             "eval",
             "--job",
@@ -147,8 +156,11 @@ fn the_expert_scores_one_and_random_picks_about_zero() {
             "random",
             "--episodes",
             "3",
+            "--rollouts",
+            "2",
             "--json",
         ]));
+        assert_eq!(random["rollouts"]["solved"], 0, "{job}: {random}");
         assert!(
             random["mean_success"].as_f64().expect("a score") <= 0.1,
             "{job}: {random}"

@@ -198,7 +198,7 @@ async fn serve(options: ServiceOptions, store: Store) -> anyhow::Result<()> {
                 }
             }
             Some(q) = control_rx.recv() => {
-                let reply = service.on_control(&hub, &q);
+                let reply = service.on_control(&mut hub, &q);
                 respond(&q, codec::encode(&reply)).await;
             }
             Some(done) = prepared_rx.recv() => service.on_prepared(&session, &mut hub, done).await?,
@@ -580,7 +580,7 @@ impl Service {
         Ok(())
     }
 
-    fn on_control(&mut self, hub: &Hub, q: &Query) -> ControlReply {
+    fn on_control(&mut self, hub: &mut Hub, q: &Query) -> ControlReply {
         let bytes = q
             .payload()
             .map(|p| p.to_bytes().into_owned())
@@ -628,7 +628,7 @@ impl Service {
         })
     }
 
-    fn cancel(&mut self, hub: &Hub, build: &str) -> Result<ControlReply, String> {
+    fn cancel(&mut self, hub: &mut Hub, build: &str) -> Result<ControlReply, String> {
         let row = self.known(build)?;
         if !matches!(row.state.as_str(), "preparing" | "running") {
             return Err(format!(
@@ -637,7 +637,9 @@ impl Service {
             ));
         }
         self.cancelled.insert(build.to_string());
-        if self.preparing.contains(build) || !hub.builds().any(|b| b == build) {
+        // On the hub: it ends at the next tick (its workers move on, late
+        // results are dropped) and `end` records it.
+        if !hub.cancel(build) {
             // Not on the hub yet: recorded now, its preparation is dropped on arrival.
             let fail = |e: anyhow::Error| format!("{e:#}");
             self.store

@@ -1,0 +1,85 @@
+#!/usr/bin/env bash
+# Reproduces the paper's Table II with our own stack: for TASK, a state-aware
+# (SMSL) dataset and a random-placement dataset with the same number of demos
+# per operation, the same model trained on each for the same steps, both
+# evaluated closed-loop on the same held-out seeds in the same reachable
+# states. Writes the table and a plot into docs/RESULTS.md / docs/results/.
+#
+# Usage: scripts/table2.sh TASK [--scale small|paper]   (TASK: hanoi, river, chess)
+#   small: what a 2-core CPU machine finishes (a few seeds, a short training);
+#   paper: 200, 500 and 1000 demos per operation and a longer training (a GPU);
+#   tiny: a smoke test of the whole pipeline in a few minutes (numbers mean nothing;
+#   the test command runs it with LEAP_RESULTS pointing elsewhere).
+# Work files go to $LEAP_TABLE2_DIR (default $HOME/.cache/leap/table2); the
+# report to $LEAP_RESULTS (default docs/RESULTS.md, its chart beside it in results/).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$HOME/.cache/leap/target}"
+
+task="${1:?usage: scripts/table2.sh TASK [--scale small|paper]}"
+shift
+scale=small
+while [ $# -gt 0 ]; do
+  case "$1" in
+    --scale) scale="${2:?--scale needs small or paper}"; shift 2 ;;
+    *) echo "unknown argument $1" >&2; exit 2 ;;
+  esac
+done
+job="jobs/$task.toml"
+[ -f "$job" ] || { echo "no job file $job" >&2; exit 2; }
+case "$scale" in
+  # Seeds (demos per transition) per column; training steps; episodes per
+# operation; whole puzzles rolled out (the row the paper does not have).
+  tiny) per_op="" seeds="2" steps=10 episodes=1 rollouts=1 model_sets="--set model.width=4 --set model.depth=2" ;;
+  small) per_op="" seeds="3 8" steps=800 episodes=10 rollouts=10 model_sets="" ;;
+  paper) per_op="200 500 1000" seeds="" steps=20000 episodes=50 rollouts=50 model_sets="--set model.scale=1 --set model.width=32 --set model.rotations=36 --set model.crop=64" ;;
+  *) echo "--scale is tiny, small or paper, not $scale" >&2; exit 2 ;;
+esac
+
+. scripts/torch-env.sh
+# LEAP_BIN_DIR: binaries already built (the test command passes its debug ones).
+if [ -n "${LEAP_BIN_DIR:-}" ]; then
+  bin="$LEAP_BIN_DIR"
+else
+  cargo build --release --quiet --bin coordinator --bin worker
+  cargo build --release --quiet -p leap-trainer --bin trainer
+  bin="$CARGO_TARGET_DIR/release"
+fi
+work="${LEAP_TABLE2_DIR:-$HOME/.cache/leap/table2}/$task-$scale"
+mkdir -p "$work"
+
+# Paper scale names demos per operation; a seed gives one demo per transition,
+# so the seeds per column follow from the machine's transitions per operation.
+if [ -n "$per_op" ]; then
+  plan="$("$bin/coordinator" plan "$job" --json)"
+  seeds="$(python3 -c '
+import json, math, sys
+p = json.loads(sys.argv[1])
+per = p["transitions"] / p["operations"]
+print(" ".join(str(math.ceil(int(n) / per)) for n in sys.argv[2].split()))
+' "$plan" "$per_op")"
+fi
+
+eval_seed=100000   # far beyond every training seed, the same for both methods
+results="$work/results.jsonl"
+: > "$results"
+for n in $seeds; do
+  for mode in smsl random-placement; do
+    data="$work/data-$mode-$n"
+    model="$work/model-$mode-$n"
+    echo "== $task $mode, $n demos per transition" >&2
+    build="$("$bin/coordinator" submit "$job" --out "$data" --json \
+      --set "dataset.mode=\"$mode\"" --set "dataset.demos_per_transition=$n")"
+    # shellcheck disable=SC2086
+    train="$("$bin/trainer" train --dataset "$data" --out "$model" --steps "$steps" --json $model_sets)"
+    evaluation="$("$bin/trainer" eval --job "$job" --model "$model" --episodes "$episodes" \
+      --rollouts "$rollouts" --seed "$eval_seed" --json --plot "$work/eval-$mode-$n.png")"
+    python3 -c '
+import json, sys
+print(json.dumps({"seeds": int(sys.argv[1]), "mode": sys.argv[2], "build": json.loads(sys.argv[3]),
+                  "train": json.loads(sys.argv[4]), "eval": json.loads(sys.argv[5])}))
+' "$n" "$mode" "$build" "$train" "$evaluation" >> "$results"
+  done
+done
+python3 scripts/table2_report.py "$task" "$scale" "$results" "$steps" "$episodes" "$eval_seed" \
+  "${LEAP_RESULTS:-docs/RESULTS.md}" "$model_sets"
