@@ -5,7 +5,8 @@
 # evaluated closed-loop on the same held-out seeds in the same reachable
 # states. Writes the table and a plot into docs/RESULTS.md / docs/results/.
 #
-# Usage: scripts/table2.sh TASK [--scale small|paper]   (TASK: hanoi, river, chess)
+# Usage: scripts/table2.sh TASK [--scale tiny|small|paper] [--seeds "N ..."]
+#   (TASK: hanoi, river, chess; --seeds: only these demos-per-transition columns)
 #   small: what a 2-core CPU machine finishes (a few seeds, a short training);
 #   paper: 200, 500 and 1000 demos per operation and a longer training (a GPU);
 #   tiny: a smoke test of the whole pipeline in a few minutes (numbers mean nothing;
@@ -19,9 +20,11 @@ export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$HOME/.cache/leap/target}"
 task="${1:?usage: scripts/table2.sh TASK [--scale small|paper]}"
 shift
 scale=small
+only_seeds=""
 while [ $# -gt 0 ]; do
   case "$1" in
     --scale) scale="${2:?--scale needs small or paper}"; shift 2 ;;
+    --seeds) only_seeds="${2:?--seeds needs a list, e.g. \"3 8\"}"; shift 2 ;;
     *) echo "unknown argument $1" >&2; exit 2 ;;
   esac
 done
@@ -59,6 +62,9 @@ per = p["transitions"] / p["operations"]
 print(" ".join(str(math.ceil(int(n) / per)) for n in sys.argv[2].split()))
 ' "$plan" "$per_op")"
 fi
+
+# --seeds: only these columns (e.g. when time allows only some).
+if [ -n "$only_seeds" ]; then seeds="$only_seeds"; per_op=""; fi
 
 eval_seed=100000   # far beyond every training seed, the same for both methods
 results="$work/results.jsonl"

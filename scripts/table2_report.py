@@ -82,7 +82,7 @@ section = "\n".join(lines)
 
 # The chart: grouped bars, one group per column, one bar per method.
 os.makedirs(os.path.join(out_dir, "results"), exist_ok=True)
-w, h, pad = 120 * max(1, len(columns)) + 80, 260, 40
+w, h, pad = max(120 * max(1, len(columns)) + 80, 420), 260, 40
 bars = []
 colours = {"smsl": "#3a7", "random-placement": "#c63"}
 for gi, n in enumerate(columns):

@@ -522,11 +522,18 @@ fn bad_requests_are_refused_clearly_and_create_nothing() {
         Path::new("v1"),
         "a cancelled version never becomes latest"
     );
-    let after = service.submit(
+    // `submit --wait` follows a build to its end and exits with its status.
+    let waited = service.ask(&[
+        "submit",
         "jobs/river.toml",
-        &["--set", "dataset.demos_per_transition=1"],
-    );
-    ended_ok(&service.wait_all(&[&after])[0]);
+        "--set",
+        "dataset.demos_per_transition=1",
+        "--wait",
+        "--json",
+    ]);
+    let waited: serde_json::Value = serde_json::from_str(&waited).expect("the build's JSON");
+    ended_ok(&waited);
+    let after = waited["id"].as_str().expect("an id").to_string();
     assert_eq!(
         std::fs::read_link(service.data.join("river/latest")).expect("latest"),
         Path::new(&format!("v{}", after.trim_start_matches("river-v")))

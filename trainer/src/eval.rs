@@ -189,7 +189,8 @@ struct Score {
 
 /// The whole puzzle: the planner's shortest solution from the initial state to
 /// the reachable state farthest from it (the first such in state order; for
-/// Hanoi, every ring on another stand; for River, everyone across).
+/// Hanoi, every ring on another stand). A job file names no goal state, so the
+/// farthest one stands for "the whole puzzle".
 pub fn puzzle(machine: &leap_common::smsl::Smsl) -> Vec<TransitionId> {
     let n = machine.states.len();
     let start = machine.initial_state.0 as usize;
