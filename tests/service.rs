@@ -9,6 +9,8 @@ use std::time::{Duration, Instant};
 
 use nix::sys::signal::Signal;
 
+#[path = "support/river.rs"]
+mod river;
 mod support;
 use support::{Watched, assert_same_files, coordinator, files, free_port, repo, submit, summary};
 
@@ -325,26 +327,7 @@ fn a_schedule_fires_twice_and_its_second_version_runs_nothing() {
 
 /// River with its operation block split in two; `landing` words the second's goal.
 fn two_blocks(landing: &str) -> String {
-    let text = river_text();
-    let start = text.find("[[operations]]").expect("operations");
-    let end = start + text[start..].find("\n[dataset]").expect("dataset");
-    let blocks = format!(
-        r#"[[operations]]
-name = "board_{{entity}}_from_{{from}}"
-from = ["red_land", "green_land"]
-to = ["boat"]
-only = "adjacent(from, to)"
-goal = "move the {{entity}} from the {{from}} onto the boat"
-
-[[operations]]
-name = "land_{{entity}}_on_{{to}}"
-from = ["boat"]
-to = ["red_land", "green_land"]
-only = "adjacent(from, to)"
-goal = "{landing}"
-"#
-    );
-    format!("{}{blocks}{}", &text[..start], &text[end..])
+    river::two_operation_blocks(&river_text(), landing)
 }
 
 #[test]
@@ -378,11 +361,7 @@ fn more_seeds_run_only_the_new_jobs_and_a_reworded_goal_only_its_shards() {
         "--set",
         "dataset.transitions_per_shard=1",
     ];
-    let before = river_with(
-        dir.path(),
-        "two.toml",
-        &two_blocks("move the {entity} from the boat to the {to}"),
-    );
+    let before = river_with(dir.path(), "two.toml", &two_blocks(river::LANDING));
     let mut args = vec![path(&before)];
     args.extend(one);
     let v3 = service.submit(args[0], &args[1..]);

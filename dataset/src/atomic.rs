@@ -46,6 +46,15 @@ pub fn write(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
     result
 }
 
+/// [`write`]s `bytes` to `path` unless it already holds exactly them (a
+/// resumed build leaves its unchanged files, and their times, alone).
+pub fn write_if_changed(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    if std::fs::read(path).ok().as_deref() == Some(bytes) {
+        return Ok(());
+    }
+    write(path, bytes)
+}
+
 #[cfg(test)]
 mod tests {
     #[test]

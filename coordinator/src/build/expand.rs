@@ -99,8 +99,14 @@ pub fn expand(basis: &str, smsl: &Smsl, spec: &DatasetSpec) -> Vec<Job> {
     stage1
 }
 
+// The river variant the service's end-to-end test shares with these tests.
+#[cfg(test)]
+#[path = "../../../tests/support/river.rs"]
+mod river;
+
 #[cfg(test)]
 mod tests {
+    use super::river;
     use super::*;
     use leap_common::job::JobFile;
     use std::path::Path;
@@ -220,30 +226,10 @@ mod tests {
         assert_eq!(smsl.transitions.len(), resmsl.transitions.len());
     }
 
-    /// River with its one operation block split in two (onto the boat, off
-    /// it); `landing` rewords the second block's goal.
-    pub fn two_operation_blocks(landing: Option<&str>) -> String {
+    /// River with its operation block split in two; `landing` words the second's goal.
+    fn two_operation_blocks(landing: Option<&str>) -> String {
         let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../jobs/river.toml");
         let text = std::fs::read_to_string(path).expect("river");
-        let start = text.find("[[operations]]").expect("operations");
-        let end = start + text[start..].find("\n[dataset]").expect("dataset");
-        let landing = landing.unwrap_or("move the {entity} from the boat to the {to}");
-        let blocks = format!(
-            r#"[[operations]]
-name = "board_{{entity}}_from_{{from}}"
-from = ["red_land", "green_land"]
-to = ["boat"]
-only = "adjacent(from, to)"
-goal = "move the {{entity}} from the {{from}} onto the boat"
-
-[[operations]]
-name = "land_{{entity}}_on_{{to}}"
-from = ["boat"]
-to = ["red_land", "green_land"]
-only = "adjacent(from, to)"
-goal = "{landing}"
-"#
-        );
-        format!("{}{blocks}{}", &text[..start], &text[end..])
+        river::two_operation_blocks(&text, landing.unwrap_or(river::LANDING))
     }
 }

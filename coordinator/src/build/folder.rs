@@ -132,19 +132,26 @@ fn write(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
 fn lock(out: &Path) -> anyhow::Result<File> {
     let dir = out.join(".leap");
     std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    let path = dir.join("lock");
+    lock_file(&dir.join("lock"), || {
+        format!(
+            "another `coordinator submit` is building {}; wait for it or use another --out",
+            out.display()
+        )
+    })
+}
+
+/// Takes an exclusive lock on `path` (created if missing), held until the file
+/// closes, even on SIGKILL; `busy` says who else holds it.
+pub fn lock_file(path: &Path, busy: impl FnOnce() -> String) -> anyhow::Result<File> {
     let file = std::fs::OpenOptions::new()
         .create(true)
         .truncate(false)
         .write(true)
-        .open(&path)
+        .open(path)
         .with_context(|| format!("cannot open {}", path.display()))?;
     match file.try_lock() {
         Ok(()) => Ok(file),
-        Err(std::fs::TryLockError::WouldBlock) => bail!(
-            "another `coordinator submit` is building {}; wait for it or use another --out",
-            out.display()
-        ),
+        Err(std::fs::TryLockError::WouldBlock) => bail!("{}", busy()),
         Err(std::fs::TryLockError::Error(e)) => {
             Err(e).with_context(|| format!("cannot lock {}", path.display()))
         }

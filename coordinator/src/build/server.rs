@@ -82,6 +82,8 @@ pub struct ServeOptions {
 
 /// How the build went.
 pub struct Served {
+    /// The build's jobs (what `reports` and `failures` refer to).
+    pub jobs: Vec<Job>,
     /// Reports of every committed job, by job index (`None`: not committed).
     pub reports: Vec<Option<JobReport>>,
     /// Jobs that failed for good.
@@ -696,6 +698,7 @@ impl Hub {
         self.retired
             .insert(build.to_string(), (Instant::now(), b.registration));
         Some(Served {
+            jobs: b.plan.jobs,
             reports: b.reports,
             failures: b.failures,
             jobs_run: b.jobs_run,

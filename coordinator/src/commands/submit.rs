@@ -47,12 +47,9 @@ pub fn run(args: &SubmitArgs) -> anyhow::Result<()> {
 
     let claim = folder::claim(&out, &job, &identity)?;
     folder::remove_stale_temporaries(&out, &claim)?;
-    let smsl_bytes = serde_json::to_vec(&smsl)?;
     let smsl_path = out.join("smsl.json");
-    if std::fs::read(&smsl_path).ok().as_deref() != Some(smsl_bytes.as_slice()) {
-        leap_dataset::atomic::write(&smsl_path, &smsl_bytes)
-            .with_context(|| format!("cannot write {}", smsl_path.display()))?;
-    }
+    leap_dataset::atomic::write_if_changed(&smsl_path, &serde_json::to_vec(&smsl)?)
+        .with_context(|| format!("cannot write {}", smsl_path.display()))?;
 
     let journal = Journal::open(&out)?;
     // A job counts as done only if its recorded output is still intact.

@@ -19,7 +19,7 @@ use std::collections::{BTreeMap, HashSet};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use anyhow::{Context, bail};
+use anyhow::Context;
 use leap_protocol::codec;
 use leap_protocol::control::{Control, ControlReply, Submission};
 use leap_protocol::keys;
@@ -78,6 +78,12 @@ impl JobTable for StoreTable {
     }
 }
 
+/// A build on the hub: its checked job file and its version's folder.
+struct Serving {
+    checked: prepare::Checked,
+    dir: PathBuf,
+}
+
 /// A preparation's outcome, back on the loop.
 struct PrepareDone {
     build: String,
@@ -91,8 +97,8 @@ struct Service {
     /// Builds being prepared (a cancel marks them so their result is dropped).
     preparing: HashSet<String>,
     cancelled: HashSet<String>,
-    /// Prepared builds on the hub: what finalizing needs.
-    serving: BTreeMap<String, Prepared>,
+    /// Builds on the hub: what finalizing needs besides what the hub returns.
+    serving: BTreeMap<String, Serving>,
     prepared_tx: mpsc::UnboundedSender<PrepareDone>,
     schedules: BTreeMap<String, (Schedule, Option<u64>)>,
     /// The last build each schedule started.
@@ -106,32 +112,17 @@ struct Service {
 /// Runs the service until SIGTERM or SIGINT.
 pub fn run(options: ServiceOptions) -> anyhow::Result<()> {
     let store = Store::open(&options.state)?;
-    let _lock = lock(&options.state)?;
+    // One service per state folder.
+    let _lock = crate::build::folder::lock_file(&options.state.join("lock"), || {
+        format!(
+            "another `coordinator serve` uses --state {}; stop it or give another folder",
+            options.state.display()
+        )
+    })?;
     std::fs::create_dir_all(&options.data)
         .with_context(|| format!("cannot create --data {}", options.data.display()))?;
     let runtime = crate::build::server::runtime()?;
     runtime.block_on(serve(options, store))
-}
-
-/// One service per state folder.
-fn lock(state: &Path) -> anyhow::Result<std::fs::File> {
-    let path = state.join("lock");
-    let file = std::fs::OpenOptions::new()
-        .create(true)
-        .truncate(false)
-        .write(true)
-        .open(&path)
-        .with_context(|| format!("cannot open {}", path.display()))?;
-    match file.try_lock() {
-        Ok(()) => Ok(file),
-        Err(std::fs::TryLockError::WouldBlock) => bail!(
-            "another `coordinator serve` uses --state {}; stop it or give another folder",
-            state.display()
-        ),
-        Err(std::fs::TryLockError::Error(e)) => {
-            Err(e).with_context(|| format!("cannot lock {}", path.display()))
-        }
-    }
 }
 
 async fn serve(options: ServiceOptions, store: Store) -> anyhow::Result<()> {
@@ -210,6 +201,41 @@ async fn serve(options: ServiceOptions, store: Store) -> anyhow::Result<()> {
     local.stop();
     let _ = session.close().await;
     Ok(())
+}
+
+/// Finalizes an ended build's version, or says why it failed (the failed
+/// jobs themselves are already in its events).
+fn finish(serving: &Serving, served: Served) -> Result<leap_dataset::manifest::Manifest, String> {
+    if let Some(fatal) = served.fatal {
+        return Err(fatal);
+    }
+    if !served.failures.is_empty() {
+        return Err(format!(
+            "{} of {} jobs failed; submit again to retry them (the others are reused)",
+            served.failures.len(),
+            served.jobs.len()
+        ));
+    }
+    let reports: Vec<JobReport> = served.reports.into_iter().flatten().collect();
+    let checked = &serving.checked;
+    let manifest = finalize::finalize(
+        &serving.dir,
+        &checked.job,
+        &checked.identity.build,
+        &checked.smsl,
+        &served.jobs,
+        &reports,
+    )
+    .map_err(|e| format!("cannot finalize: {e:#}"))?;
+    let spec = &checked.job.spec.dataset;
+    let c = &manifest.counts;
+    if c.failed as f64 > spec.max_failed_fraction * c.demos as f64 {
+        return Err(format!(
+            "{} of {} demos failed, more than dataset.max_failed_fraction = {}; the version is kept but not made latest",
+            c.failed, c.demos, spec.max_failed_fraction
+        ));
+    }
+    Ok(manifest)
 }
 
 async fn respond(q: &Query, bytes: Vec<u8>) {
@@ -371,23 +397,23 @@ impl Service {
         }
         self.store.set_build_state(&build, "running", None)?;
         let table = StoreTable::new(self.store.reopen()?, &build);
-        let plan = crate::build::server::BuildPlan {
-            build: prepared.plan.build.clone(),
-            job_name: prepared.plan.job_name.clone(),
-            job_text: prepared.plan.job_text.clone(),
-            assets: prepared.plan.assets.clone(),
-            jobs: prepared.plan.jobs.clone(),
-            done: prepared.plan.done.clone(),
-            needs_cameras: prepared.plan.needs_cameras,
-            units: prepared.plan.units.clone(),
-            unit: prepared.plan.unit,
-            priority: prepared.plan.priority,
-        };
         let open = hub
-            .add(session, plan, &prepared.dir, Box::new(table), false)
+            .add(
+                session,
+                prepared.plan,
+                &prepared.dir,
+                Box::new(table),
+                false,
+            )
             .await?;
         tracing::info!(build = %build, jobs, to_run = open, reused = prepared.reused, "serving");
-        self.serving.insert(build, prepared);
+        self.serving.insert(
+            build,
+            Serving {
+                checked: prepared.checked,
+                dir: prepared.dir,
+            },
+        );
         Ok(())
     }
 
@@ -399,10 +425,10 @@ impl Service {
             let Some(served) = hub.take(&build) else {
                 continue;
             };
-            let Some(prepared) = self.serving.remove(&build) else {
+            let Some(serving) = self.serving.remove(&build) else {
                 continue;
             };
-            self.end(&build, prepared, served)?;
+            self.end(&build, serving, served)?;
         }
         self.fire_schedules()?;
         if let Some(page) = &self.page
@@ -446,7 +472,7 @@ impl Service {
     }
 
     /// A build left the hub: cancelled, failed, or finalized and made `latest`.
-    fn end(&mut self, build: &str, prepared: Prepared, served: Served) -> anyhow::Result<()> {
+    fn end(&mut self, build: &str, serving: Serving, served: Served) -> anyhow::Result<()> {
         if self.cancelled.remove(build) {
             self.store.set_build_state(build, "cancelled", None)?;
             self.store.event(
@@ -456,79 +482,34 @@ impl Service {
             )?;
             return Ok(());
         }
-        if let Some(fatal) = served.fatal {
-            self.store.set_build_state(build, "failed", Some(&fatal))?;
-            self.store.event(Some(build), "failed", &fatal)?;
-            return Ok(());
-        }
-        if !served.failures.is_empty() {
-            let lines: Vec<String> = served
-                .failures
-                .iter()
-                .map(|(j, f)| {
-                    format!(
-                        "job {} ({}) after {} tries: {}",
-                        j.id, j.output, f.tries, f.error
-                    )
-                })
-                .collect();
-            let why = format!(
-                "{} of {} jobs failed; submit again to retry them (the others are reused)",
-                lines.len(),
-                prepared.plan.jobs.len()
-            );
-            self.store.set_build_state(build, "failed", Some(&why))?;
-            self.store.event(Some(build), "failed", &why)?;
-            return Ok(());
-        }
-        let reports: Vec<JobReport> = served.reports.into_iter().flatten().collect();
-        let result = finalize::finalize(
-            &prepared.dir,
-            &prepared.checked.job,
-            &prepared.checked.identity.build,
-            &prepared.checked.smsl,
-            &prepared.plan.jobs,
-            &reports,
-        );
-        let manifest = match result {
+        let jobs_run = served.jobs_run;
+        let manifest = match finish(&serving, served) {
             Ok(m) => m,
-            Err(e) => {
-                let why = format!("cannot finalize: {e:#}");
+            Err(why) => {
                 self.store.set_build_state(build, "failed", Some(&why))?;
                 self.store.event(Some(build), "failed", &why)?;
                 return Ok(());
             }
         };
-        let spec = &prepared.checked.job.spec.dataset;
-        let c = &manifest.counts;
-        if c.failed as f64 > spec.max_failed_fraction * c.demos as f64 {
-            let why = format!(
-                "{} of {} demos failed, more than dataset.max_failed_fraction = {}; the version is kept but not made latest",
-                c.failed, c.demos, spec.max_failed_fraction
-            );
-            self.store.set_build_state(build, "failed", Some(&why))?;
-            self.store.event(Some(build), "failed", &why)?;
-            return Ok(());
-        }
         self.store.set_build_state(build, "done", None)?;
         let task = &manifest.task;
         // `latest` names the newest complete version, whichever finished last.
         if let Some((_, version)) = self.store.latest_done(task)? {
             point_latest(&self.data.join(task), version)?;
         }
+        let c = &manifest.counts;
         self.store.event(
             Some(build),
             "done",
             &format!(
-                "{} demos ({} failed) in {} shards, {} jobs run -> {}",
+                "{} demos ({} failed) in {} shards, {jobs_run} jobs run -> {}",
                 c.demos,
                 c.failed,
                 c.shards,
-                served.jobs_run,
-                prepared.dir.display()
+                serving.dir.display()
             ),
         )?;
-        tracing::info!(build = %build, demos = c.demos, jobs_run = served.jobs_run, "done");
+        tracing::info!(build = %build, demos = c.demos, jobs_run, "done");
         Ok(())
     }
 

@@ -203,9 +203,6 @@ fn link(from: &Path, to: &Path) -> anyhow::Result<bool> {
 }
 
 fn write_if_changed(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
-    if std::fs::read(path).ok().as_deref() != Some(bytes) {
-        leap_dataset::atomic::write(path, bytes)
-            .with_context(|| format!("cannot write {}", path.display()))?;
-    }
-    Ok(())
+    leap_dataset::atomic::write_if_changed(path, bytes)
+        .with_context(|| format!("cannot write {}", path.display()))
 }

@@ -20,15 +20,16 @@ fn text(e: anyhow::Error) -> String {
 pub fn status(
     store: &Store,
     hub: &Hub,
-    schedules: &BTreeMap<String, (Schedule, Option<u64>)>,
+    next_times: &BTreeMap<String, (Schedule, Option<u64>)>,
     only: Option<&str>,
 ) -> Result<ServiceStatus, String> {
     let mut builds = Vec::new();
+    let counts = store.job_counts().map_err(text)?;
     for row in store.builds().map_err(text)?.into_iter().rev() {
         if only.is_some_and(|b| b != row.id) {
             continue;
         }
-        let (reused, run) = store.job_counts(&row.id).map_err(text)?;
+        let (reused, run) = counts.get(&row.id).copied().unwrap_or((0, 0));
         let mut b = BuildStatus {
             id: row.id.clone(),
             task: row.task.clone(),
@@ -128,19 +129,12 @@ pub fn status(
     Ok(ServiceStatus {
         builds,
         workers,
-        schedules: schedules_of(store, schedules)?,
+        schedules: schedules(store, next_times)?,
     })
 }
 
 /// Every schedule with its next time.
 pub fn schedules(
-    store: &Store,
-    schedules: &BTreeMap<String, (Schedule, Option<u64>)>,
-) -> Result<Vec<ScheduleStatus>, String> {
-    schedules_of(store, schedules)
-}
-
-fn schedules_of(
     store: &Store,
     live: &BTreeMap<String, (Schedule, Option<u64>)>,
 ) -> Result<Vec<ScheduleStatus>, String> {

@@ -404,13 +404,19 @@ impl Store {
         Ok(out)
     }
 
-    /// (reused, run) jobs of a build.
-    pub fn job_counts(&self, build: &str) -> anyhow::Result<(u64, u64)> {
-        Ok(self.conn.query_row(
-            "SELECT COALESCE(SUM(reused), 0), COALESCE(SUM(1 - reused), 0) FROM jobs WHERE build = ?1",
-            params![build],
-            |r| Ok((r.get::<_, i64>(0)? as u64, r.get::<_, i64>(1)? as u64)),
-        )?)
+    /// (reused, run) jobs of every build that committed any, in one query
+    /// (`status` and the page ask for all builds at once, twice a second).
+    pub fn job_counts(&self) -> anyhow::Result<HashMap<String, (u64, u64)>> {
+        let mut stmt = self.conn.prepare_cached(
+            "SELECT build, SUM(reused), SUM(1 - reused) FROM jobs GROUP BY build",
+        )?;
+        let rows = stmt.query_map([], |r| {
+            Ok((
+                r.get::<_, String>(0)?,
+                (r.get::<_, i64>(1)? as u64, r.get::<_, i64>(2)? as u64),
+            ))
+        })?;
+        Ok(rows.collect::<Result<_, _>>()?)
     }
 
     /// Records an event (of a build, or of the service when `build` is `None`).
@@ -674,7 +680,7 @@ mod tests {
             std::slice::from_ref(&asset)
         );
         assert_eq!(store.jobs_of("river-v1").expect("jobs").len(), 1);
-        assert_eq!(store.job_counts("river-v1").expect("counts"), (0, 1));
+        assert_eq!(store.job_counts().expect("counts")["river-v1"], (0, 1));
         let found = store
             .outputs_of(&JobId("j1".into()), "river-v2")
             .expect("outputs");
