@@ -31,8 +31,10 @@ pub struct Identity {
 }
 
 /// Keys that guard resources or tell where files are; they never change an output byte.
-const NOT_OUTPUT: [&[&str]; 6] = [
+const NOT_OUTPUT: [&[&str]; 7] = [
     &["schedule"],
+    // Training reads the dataset; it never changes it.
+    &["train"],
     &["plan", "max_candidates"],
     &["plan", "max_states"],
     &["plan", "max_transitions"],

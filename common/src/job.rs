@@ -78,6 +78,8 @@ pub struct JobSpec {
     pub scene: Option<SceneSpec>,
     /// When a long-lived `coordinator serve` rebuilds the dataset.
     pub schedule: Option<ScheduleSpec>,
+    /// Training and evaluation as steps of the build.
+    pub train: Option<crate::training::TrainSpec>,
 }
 
 /// `[schedule]`: a cron expression (5 fields, or 6 with seconds first) read in

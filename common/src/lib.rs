@@ -17,4 +17,5 @@ pub mod jobs;
 pub mod smsl;
 pub mod task;
 pub mod template;
+pub mod training;
 pub mod validate;

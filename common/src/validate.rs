@@ -18,6 +18,24 @@ pub(crate) fn job(job: &JobFile) -> Result<(), JobError> {
     if let Some(scene) = &job.spec.scene {
         scene_numbers(job, scene)?;
     }
+    if let Some(train) = &job.spec.train {
+        // The trainer's own rules, so a bad setting is refused before any demo runs.
+        train.configs().map_err(|e| {
+            job.error_at_key("train", format!("{e}; see docs/job-format.md, [train]"))
+        })?;
+        require(
+            job,
+            train.episodes > 0,
+            "train.episodes",
+            "train.episodes is 0: give the evaluation episodes per operation (1 or more)".into(),
+        )?;
+        require(
+            job,
+            job.spec.scene.is_some(),
+            "train",
+            "[train] needs a [scene]: the policy is evaluated in the simulator".into(),
+        )?;
+    }
     Ok(())
 }
 

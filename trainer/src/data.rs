@@ -24,10 +24,10 @@ use rand_chacha::rand_core::{Rng, SeedableRng};
 use crate::config::{ModelConfig, TrainConfig};
 use crate::vocab::Vocabulary;
 
-/// Heightmap rows (along y) and columns (along x), and metres per pixel.
-pub const ROWS: usize = 320;
-/// Heightmap columns.
-pub const COLS: usize = 160;
+/// Heightmap rows at full resolution.
+pub const ROWS: usize = leap_common::training::HEIGHTMAP_ROWS;
+/// Its columns.
+pub const COLS: usize = leap_common::training::HEIGHTMAP_COLS;
 /// Metres per heightmap pixel.
 pub const PIXEL_M: f64 = leap_sim::render::PIXEL_M;
 const X0: f64 = leap_sim::render::BOUNDS[0][0];
