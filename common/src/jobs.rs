@@ -51,6 +51,21 @@ pub enum JobKind {
         /// Global episode index of the first demo.
         first_episode: u64,
     },
+    /// Train the job file's `[train]` policy on the committed dataset (a worker
+    /// with the `train` capability). Output: [`MODEL_WEIGHTS`], plus
+    /// [`MODEL_CONFIG`] and [`MODEL_STATE`].
+    Train {
+        /// Optimiser steps.
+        steps: u64,
+    },
+    /// Score the trained policy closed-loop in the simulator. Output:
+    /// [`EVAL_JSON`], plus [`EVAL_PLOT`].
+    Eval {
+        /// Episodes per operation.
+        episodes: u32,
+        /// Whole puzzles rolled out.
+        rollouts: u32,
+    },
     /// Does nothing and outputs nothing: measures and checks the protocol itself
     /// (`coordinator bench-dispatch`).
     Noop {
@@ -104,6 +119,17 @@ impl Job {
         }
     }
 }
+
+/// The trained weights, in the dataset folder (a train job's output).
+pub const MODEL_WEIGHTS: &str = "model/model.safetensors";
+/// The model's `config.json` (sizes, vocabulary, seeds trained on).
+pub const MODEL_CONFIG: &str = "model/config.json";
+/// The training history (losses per checkpoint).
+pub const MODEL_STATE: &str = "model/state.json";
+/// The evaluation's JSON (an eval job's output).
+pub const EVAL_JSON: &str = "model/eval.json";
+/// Its bar chart of success per operation.
+pub const EVAL_PLOT: &str = "model/eval.png";
 
 /// Where stage 1 of `seed` stores its state dictionary (`states/seed-NNNNNN.json`).
 pub fn state_config_path(seed: u64) -> String {

@@ -56,7 +56,7 @@ fn results() -> Done {
         worker: 1,
         results: vec![JobResult {
             attempt: 1,
-            outcome: Ok(JobOutput { report, bytes }),
+            outcome: Ok(JobOutput::new(report, bytes)),
         }],
     }
 }

@@ -16,7 +16,7 @@ pub mod messages;
 pub mod session;
 
 /// The protocol version; both sides refuse a peer of another one, saying why.
-pub const PROTOCOL_VERSION: u32 = 2;
+pub const PROTOCOL_VERSION: u32 = 3;
 
 /// This build of leap (`CARGO_PKG_VERSION`), reported in hellos.
 pub const LEAP_VERSION: &str = env!("CARGO_PKG_VERSION");

@@ -7,7 +7,7 @@
 //! | [`Done`] (`done`)        | [`DoneReply`]          | finished jobs: outputs and reports, or errors |
 //! | [`Renew`] (`renew`)      | [`RenewReply`]         | extend the leases of the jobs a worker holds |
 //! | [`Release`] (`release`)  | [`RenewReply`]         | hand jobs back unstarted (a worker stopping) |
-//! | [`Fetch`] (`input`)      | [`FetchReply`]         | a job's input file (a seed's stage-1 state configurations) |
+//! | [`Fetch`] (`input`)      | [`FetchReply`]         | a job's input file (a seed's stage-1 state configurations, a dataset to train on, a model to evaluate) |
 
 use std::collections::BTreeMap;
 
@@ -35,6 +35,32 @@ pub struct JobReport {
     pub demos_per_operation: BTreeMap<String, u64>,
     /// (episode index, goal) of every demo, in row order.
     pub episodes: Vec<(i64, String)>,
+    /// Files of a train or eval job: the first is the job's output, the
+    /// others travel in [`JobOutput::extra`].
+    #[serde(default)]
+    pub files: Vec<FileReport>,
+}
+
+/// A file a job wrote, as its report vouches for it.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct FileReport {
+    /// Path inside the dataset folder.
+    pub path: String,
+    /// SHA-256, hex.
+    pub sha256: String,
+    /// Size.
+    pub bytes: u64,
+}
+
+impl FileReport {
+    /// The report of `bytes` written at `path`.
+    pub fn of(path: &str, bytes: &[u8]) -> FileReport {
+        FileReport {
+            path: path.to_string(),
+            sha256: leap_dataset::shard::sha256_hex(bytes),
+            bytes: bytes.len() as u64,
+        }
+    }
 }
 
 impl JobReport {
@@ -48,15 +74,17 @@ impl JobReport {
             stats: BTreeMap::new(),
             demos_per_operation: BTreeMap::new(),
             episodes: Vec::new(),
+            files: Vec::new(),
         }
     }
 
     /// The SHA-256 and size the output must have, if the job has an output file.
     pub fn expected_output(&self) -> Option<(&str, Option<u64>)> {
-        match (&self.shard, &self.state_config) {
-            (Some(s), _) => Some((&s.sha256, Some(s.bytes))),
-            (None, Some(a)) => Some((&a.sha256, None)),
-            (None, None) => None,
+        match (&self.shard, &self.state_config, self.files.first()) {
+            (Some(s), _, _) => Some((&s.sha256, Some(s.bytes))),
+            (None, Some(a), _) => Some((&a.sha256, None)),
+            (None, None, Some(f)) => Some((&f.sha256, Some(f.bytes))),
+            (None, None, None) => None,
         }
     }
 }
@@ -69,6 +97,20 @@ pub struct JobOutput {
     /// The bytes of the output file (`Job::output`); empty for a no-op job.
     #[serde(with = "serde_bytes")]
     pub bytes: Vec<u8>,
+    /// The other files its report lists (`JobReport::files[1..]`), in order.
+    #[serde(default)]
+    pub extra: Vec<Asset>,
+}
+
+impl JobOutput {
+    /// An output without extra files.
+    pub fn new(report: JobReport, bytes: Vec<u8>) -> JobOutput {
+        JobOutput {
+            report,
+            bytes,
+            extra: Vec::new(),
+        }
+    }
 }
 
 /// What a worker can run.
@@ -77,6 +119,8 @@ pub mod capability {
     pub const SIM: &str = "sim";
     /// Also the three RGB-D camera views.
     pub const CAMERAS: &str = "sim+cameras";
+    /// Train and evaluate policies (`worker --train`, which drives `trainer`).
+    pub const TRAIN: &str = "train";
 }
 
 /// A worker introduces itself (key `leap/hello`).

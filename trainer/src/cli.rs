@@ -15,6 +15,10 @@ pub struct Cli {
     /// What to do.
     #[command(subcommand)]
     pub command: Command,
+    /// Exit when standard input closes: a `worker --train` that runs this
+    /// process holds a pipe to it, so a killed worker leaves no trainer behind.
+    #[arg(long, global = true, hide = true)]
+    pub exit_on_stdin_close: bool,
 }
 
 /// The subcommands.
@@ -112,6 +116,9 @@ fn device(flags: &DeviceFlags) -> anyhow::Result<tch::Device> {
 
 /// Runs a parsed command line.
 pub fn run(cli: Cli) -> anyhow::Result<()> {
+    if cli.exit_on_stdin_close {
+        exit_when_stdin_closes();
+    }
     match cli.command {
         Command::Train(f) => {
             let (mut model, mut train) = (ModelConfig::default(), TrainConfig::default());
@@ -144,5 +151,22 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             plot: f.plot,
             device: device(&f.device)?,
         }),
+    }
+}
+
+/// Exits (status 143, as a SIGTERM would) once standard input reaches its end.
+fn exit_when_stdin_closes() {
+    let watch = std::thread::Builder::new()
+        .name("stdin-watch".into())
+        .spawn(|| {
+            use std::io::Read;
+            let mut sink = [0u8; 64];
+            let mut stdin = std::io::stdin();
+            while matches!(stdin.read(&mut sink), Ok(n) if n > 0) {}
+            eprintln!("trainer: the worker that started this process is gone; exiting");
+            std::process::exit(143);
+        });
+    if let Err(e) = watch {
+        eprintln!("trainer: cannot watch standard input ({e}); it will not exit with its worker");
     }
 }

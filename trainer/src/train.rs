@@ -244,7 +244,7 @@ pub fn split_seeds(demos: &[data::Demo], fraction: f64) -> (Vec<i64>, Vec<i64>) 
 
 /// Trains (or resumes) and writes the model folder.
 pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
-    args.model.check()?;
+    args.model.check().map_err(anyhow::Error::msg)?;
     anyhow::ensure!(
         args.train.batch > 0 && args.train.steps > 0,
         "train.batch and train.steps must be above 0"
@@ -322,6 +322,10 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
     if args.resume && files.checkpoint().exists() {
         state.step = adam.load(&files.checkpoint())?;
         state.history.retain(|h| h.0 <= state.step);
+        eprintln!(
+            "resuming from the checkpoint at step {} of {}",
+            state.step, train_cfg.steps
+        );
     } else if args.resume {
         // Killed before its first checkpoint: start over from the same seed.
         state = State::default();
@@ -374,10 +378,11 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
                 t.double_value(&[]),
                 val.map_or(String::new(), |v| format!(", validation {v:.4}"))
             );
-            bar.suspend(|| eprintln!("{line}"));
             state.history.push((state.step, train_loss, val));
             (recent, recent_n) = (0.0, 0);
             save(&vs, &adam, &state, &files)?;
+            // Printed once the checkpoint is durable: a kill after it resumes here.
+            bar.suspend(|| eprintln!("{line}"));
         }
     }
     bar.finish_and_clear();

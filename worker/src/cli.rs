@@ -45,6 +45,17 @@ pub struct ServeArgs {
     /// After a build finishes, wait for the next one instead of exiting.
     #[arg(long)]
     pub stay: bool,
+    /// Offer only the `train` capability: run a build's train and eval jobs
+    /// through the `trainer` program (one at a time unless --slots says more).
+    #[arg(long)]
+    pub train: bool,
+    /// The `trainer` program (default: LEAP_TRAINER, else beside this program).
+    #[arg(long, value_name = "PATH", requires = "train")]
+    pub trainer: Option<PathBuf>,
+    /// Work folder of training jobs: fetched datasets and checkpoints, kept so
+    /// that a job run again here resumes (default: ~/.cache/leap/train).
+    #[arg(long, value_name = "DIR", requires = "train")]
+    pub train_dir: Option<PathBuf>,
     /// Exit when process PID (the coordinator that started this worker) exits.
     #[arg(long, value_name = "PID", hide = true)]
     pub exit_with_parent: Option<i32>,
@@ -147,9 +158,15 @@ fn serve(args: &ServeArgs) -> anyhow::Result<()> {
     if let Some(parent) = args.exit_with_parent {
         crate::serve::exit_with_parent(parent)?;
     }
-    let slots = args
-        .slots
-        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    // Training uses every core itself: one job at a time by default.
+    let slots = args.slots.unwrap_or_else(|| {
+        if args.train {
+            1
+        } else {
+            std::thread::available_parallelism().map_or(1, |n| n.get())
+        }
+    });
+    let trainer = args.train.then(|| trainer(args)).transpose()?;
     if slots == 0 {
         anyhow::bail!("--slots 0 would run nothing; give 1 or more");
     }
@@ -166,7 +183,35 @@ fn serve(args: &ServeArgs) -> anyhow::Result<()> {
         build: args.build.clone(),
         connect_timeout: std::time::Duration::from_secs(args.connect_timeout),
         stay: args.stay,
+        trainer,
     })
+}
+
+/// The trainer a `--train` worker drives, and its work folder.
+fn trainer(args: &ServeArgs) -> anyhow::Result<crate::train_job::Trainer> {
+    let program = match (&args.trainer, std::env::var_os("LEAP_TRAINER")) {
+        (Some(p), _) => p.clone(),
+        (None, Some(p)) => PathBuf::from(p),
+        (None, None) => std::env::current_exe()
+            .map_err(|e| anyhow::anyhow!("cannot locate this program: {e}"))?
+            .with_file_name("trainer"),
+    };
+    if !program.exists() {
+        anyhow::bail!(
+            "the trainer {} does not exist: build it (cargo build -p leap-trainer), or give --trainer PATH",
+            program.display()
+        );
+    }
+    let dir = match &args.train_dir {
+        Some(d) => d.clone(),
+        None => {
+            let home = std::env::var_os("HOME")
+                .map(PathBuf::from)
+                .ok_or_else(|| anyhow::anyhow!("HOME is not set: give --train-dir DIR"))?;
+            home.join(".cache/leap/train")
+        }
+    };
+    Ok(crate::train_job::Trainer { program, dir })
 }
 
 #[cfg(test)]

@@ -17,3 +17,4 @@ pub mod cli;
 pub mod commands;
 pub mod run_job;
 pub mod serve;
+pub mod train_job;

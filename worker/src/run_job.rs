@@ -6,7 +6,7 @@
 
 use std::collections::BTreeMap;
 
-use anyhow::Context;
+use anyhow::{Context, bail};
 use leap_common::ids::{StateId, TransitionId};
 use leap_common::job::{DatasetMode, DatasetSpec};
 pub use leap_common::jobs::state_config_path;
@@ -79,10 +79,10 @@ pub fn run_job(ctx: &JobContext<'_>, job: &Job, inputs: Inputs<'_>) -> anyhow::R
             ..
         } => demos(ctx, job, inputs, seed, first, count, first_episode),
         // The protocol's own test job: no work, no output.
-        JobKind::Noop { .. } => Ok(JobOutput {
-            report: empty_report(job),
-            bytes: Vec::new(),
-        }),
+        JobKind::Noop { .. } => Ok(JobOutput::new(empty_report(job), Vec::new())),
+        JobKind::Train { .. } | JobKind::Eval { .. } => {
+            bail!("a training job reached a simulation worker; start one with `worker --train`")
+        }
     }
 }
 
@@ -150,7 +150,7 @@ fn state_configs(ctx: &JobContext<'_>, job: &Job, seed: u64) -> anyhow::Result<J
         path: job.output.clone(),
         sha256: sha256_hex(&bytes),
     });
-    Ok(JobOutput { report, bytes })
+    Ok(JobOutput::new(report, bytes))
 }
 
 fn pose7(p: &leap_sim::pose::Pose) -> [f32; 7] {
@@ -320,5 +320,5 @@ fn demos(
         bytes: bytes.len() as u64,
         sha256: sha256_hex(&bytes),
     });
-    Ok(JobOutput { report, bytes })
+    Ok(JobOutput::new(report, bytes))
 }

@@ -27,6 +27,7 @@ use leap_sim::runner::Simulator;
 use tokio::sync::mpsc;
 
 use crate::run_job::{JobContext, run_job};
+use crate::train_job::{BuildFiles, Trainer};
 
 /// How to serve.
 #[derive(Clone, Debug)]
@@ -43,6 +44,9 @@ pub struct ServeOptions {
     pub connect_timeout: Duration,
     /// After a build finishes, wait for the next one instead of exiting.
     pub stay: bool,
+    /// Offer the `train` capability (and only it): train and eval jobs run
+    /// through this trainer.
+    pub trainer: Option<Trainer>,
 }
 
 /// How long a claim may wait at the coordinator for a job to become ready.
@@ -193,7 +197,10 @@ async fn hello(
         host: host_name(),
         pid: std::process::id(),
         slots: options.slots as u32,
-        capabilities: vec![capability::SIM.into(), capability::CAMERAS.into()],
+        capabilities: match options.trainer {
+            Some(_) => vec![capability::TRAIN.into()],
+            None => vec![capability::SIM.into(), capability::CAMERAS.into()],
+        },
         build: options.build.clone(),
     };
     let payload = codec::encode(&message);
@@ -288,11 +295,21 @@ impl Faults {
 
 /// The worker's side of one build.
 struct Build {
-    /// `None` for a job file without a scene: only no-op jobs can run.
+    /// `None` for a job file without a scene (only no-op jobs can run), and on
+    /// a training worker.
     sim: Option<Simulator>,
     spec: leap_common::job::DatasetSpec,
     tasks: Vec<String>,
     faults: Faults,
+    /// On a training worker: the trainer, the job file's `[train]` and what
+    /// an evaluation needs of the build.
+    training: Option<Training>,
+}
+
+struct Training {
+    trainer: Trainer,
+    spec: leap_common::training::TrainSpec,
+    welcome: Welcome,
 }
 
 /// Fetched inputs by (path, SHA-256); a few seeds' stage-1 files at a time.
@@ -316,11 +333,20 @@ async fn work(
             .map(|a| (a.path.clone(), a.bytes.clone()))
             .collect(),
     );
+    let training = match &options.trainer {
+        Some(trainer) => Some(Training {
+            trainer: trainer.clone(),
+            spec: job.spec.train.clone().unwrap_or_default(),
+            welcome: welcome.clone(),
+        }),
+        None => None,
+    };
     let build = tokio::task::spawn_blocking(move || -> anyhow::Result<Build> {
-        // A job file without a scene (the dispatch benchmark's) runs no-op jobs only.
+        // A job file without a scene (the dispatch benchmark's) runs no-op jobs
+        // only; a training worker simulates only through the trainer.
         let sim = match job.spec.scene {
-            Some(_) => Some(Simulator::with_assets(&job, &assets)?),
-            None => None,
+            Some(_) if training.is_none() => Some(Simulator::with_assets(&job, &assets)?),
+            _ => None,
         };
         let tasks = sim
             .as_ref()
@@ -330,6 +356,7 @@ async fn work(
             sim,
             tasks,
             faults: Faults::from_env(),
+            training,
         })
     })
     .await??;
@@ -553,13 +580,33 @@ fn run_assignment(
         std::process::abort();
     }
     if let leap_common::jobs::JobKind::Noop { .. } = a.job.kind {
-        return Ok(leap_protocol::messages::JobOutput {
-            report: leap_protocol::messages::JobReport::empty(&a.job.id),
-            bytes: Vec::new(),
-        });
+        return Ok(leap_protocol::messages::JobOutput::new(
+            leap_protocol::messages::JobReport::empty(&a.job.id),
+            Vec::new(),
+        ));
+    }
+    if let leap_common::jobs::JobKind::Train { .. } | leap_common::jobs::JobKind::Eval { .. } =
+        a.job.kind
+    {
+        let Some(t) = &build.training else {
+            bail!("a training job reached a simulation worker; start one with `worker --train`");
+        };
+        let files = BuildFiles {
+            build: &t.welcome.build,
+            job_name: &t.welcome.job_name,
+            job_text: &t.welcome.job_text,
+            assets: &t.welcome.assets,
+            spec: &t.spec,
+        };
+        return match a.job.kind {
+            leap_common::jobs::JobKind::Train { .. } => t.trainer.train(&files, &a.job, inputs),
+            _ => t.trainer.eval(&files, &a.job, inputs),
+        };
     }
     let Some(sim) = &build.sim else {
-        bail!("the job file has no [scene]; this worker can run no-op jobs only");
+        bail!(
+            "this worker cannot simulate: the job file has no [scene], or it is a training worker"
+        );
     };
     let on_demo = || {};
     let ctx = JobContext {

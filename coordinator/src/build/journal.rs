@@ -84,11 +84,14 @@ impl Journal {
     /// The report of a finished job whose output is still intact, if any.
     pub fn done(&self, dataset: &Path, job: &Job) -> Option<JobReport> {
         let report = self.reports.get(&job.id)?;
+        let intact = |path: &str, sha: &str| {
+            std::fs::read(dataset.join(path)).is_ok_and(|bytes| sha256_hex(&bytes) == sha)
+        };
+        // A train or eval job's other files count too.
+        let extras = report.files.iter().skip(1);
+        let extras_intact = extras.clone().all(|f| intact(&f.path, &f.sha256));
         match report.expected_output() {
-            Some((sha, _)) => {
-                let output = std::fs::read(dataset.join(&job.output)).ok()?;
-                (sha256_hex(&output) == sha).then(|| report.clone())
-            }
+            Some((sha, _)) => (intact(&job.output, sha) && extras_intact).then(|| report.clone()),
             None => Some(report.clone()),
         }
     }

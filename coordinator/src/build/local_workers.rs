@@ -58,6 +58,7 @@ impl LocalWorkers {
             "--exit-with-parent".into(),
             std::process::id().to_string(),
         ];
+        workers.command.extend(options.local_args.iter().cloned());
         match build {
             Some(b) => workers.command.extend(["--build".into(), b.to_string()]),
             None => workers.command.push("--stay".into()),

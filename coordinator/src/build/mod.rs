@@ -12,3 +12,4 @@ pub mod journal;
 pub mod local_workers;
 pub mod progress;
 pub mod server;
+pub mod training;

@@ -54,6 +54,26 @@ pub struct BuildPlan {
     pub unit: &'static str,
     /// Share of a service's workers against other builds (1 = normal).
     pub priority: u32,
+    /// Files of the dataset folder a train job reads: (path, SHA-256). They are
+    /// fetchable by this build's workers and listed as every train job's inputs.
+    pub train_inputs: Vec<(String, String)>,
+}
+
+impl BuildPlan {
+    /// The capability a worker needs to serve this build.
+    pub fn capability(&self) -> &'static str {
+        let trains = self
+            .jobs
+            .iter()
+            .any(|j| matches!(j.kind, JobKind::Train { .. } | JobKind::Eval { .. }));
+        if trains {
+            capability::TRAIN
+        } else if self.needs_cameras {
+            capability::CAMERAS
+        } else {
+            capability::SIM
+        }
+    }
 }
 
 /// Where committed jobs are recorded, after their outputs are durable: the
@@ -78,6 +98,9 @@ pub struct ServeOptions {
     pub local_slots: usize,
     /// The `worker` executable.
     pub worker_bin: PathBuf,
+    /// Further flags of local workers (`--train --train-dir DIR` for the
+    /// training step).
+    pub local_args: Vec<String>,
 }
 
 /// How the build went.
@@ -307,8 +330,8 @@ struct BuildRun {
     seq: u64,
     dispatcher: Dispatcher,
     waiters: Vec<Waiter>,
-    /// Outputs of committed jobs: id -> (path, SHA-256); what inputs may be fetched.
-    outputs: HashMap<JobId, (String, String)>,
+    /// Files of committed jobs: id -> [(path, SHA-256)]; what inputs may be fetched.
+    outputs: HashMap<JobId, Vec<(String, String)>>,
     /// Their paths.
     output_paths: HashSet<String>,
     reports: Vec<Option<JobReport>>,
@@ -434,10 +457,8 @@ impl Hub {
         let dispatcher = Dispatcher::new(plan.jobs.clone(), &done, self.policy, self.epoch);
         let mut outputs = HashMap::new();
         for (j, r) in plan.jobs.iter().zip(&plan.done) {
-            if let Some(r) = r
-                && let Some((sha, _)) = r.expected_output()
-            {
-                outputs.insert(j.id.clone(), (j.output.clone(), sha.to_string()));
+            if let Some(r) = r {
+                outputs.insert(j.id.clone(), files_of(j, r));
             }
         }
         let pending = |stage1: bool| {
@@ -476,7 +497,12 @@ impl Hub {
         let open = dispatcher.open();
         self.next_seq += 1;
         let run = BuildRun {
-            output_paths: outputs.values().map(|(p, _)| p.clone()).collect(),
+            output_paths: outputs
+                .values()
+                .flatten()
+                .chain(&plan.train_inputs)
+                .map(|(p, _)| p.clone())
+                .collect(),
             reports: plan.done.clone(),
             plan,
             seq: self.next_seq,
@@ -916,7 +942,7 @@ impl Hub {
         if hello.leap_version != leap_protocol::LEAP_VERSION {
             tracing::warn!(worker = %hello.name, "runs leap {} (this coordinator {}); same protocol, so it may serve", hello.leap_version, leap_protocol::LEAP_VERSION);
         }
-        let cameras = hello.capabilities.iter().any(|c| c == capability::CAMERAS);
+        let can = |c: &str| hello.capabilities.iter().any(|h| h == c);
         let mut reasons = Vec::new();
         let mut best: Option<(f64, u64, String)> = None;
         let now = Instant::now();
@@ -932,10 +958,15 @@ impl Hub {
                 ));
                 continue;
             }
-            if b.plan.needs_cameras && !cameras {
-                reasons.push(format!(
-                    "build {id} records camera views; the worker cannot render them"
-                ));
+            let needs = b.plan.capability();
+            if !can(needs) {
+                // A training worker waits for the training step, and a simulation
+                // worker for a build it can run: no answer, so it asks again.
+                if needs == capability::CAMERAS && can(capability::SIM) {
+                    reasons.push(format!(
+                        "build {id} records camera views; the worker cannot render them"
+                    ));
+                }
                 continue;
             }
             // Builds with jobs ready first, then the fewest slots per priority, then the oldest.
@@ -1059,11 +1090,10 @@ impl BuildRun {
                 let now = Instant::now();
                 self.last_commit = Some(now);
                 let job = &self.plan.jobs[index];
-                if let Some((sha, _)) = report.expected_output() {
-                    self.outputs
-                        .insert(job.id.clone(), (job.output.clone(), sha.to_string()));
-                    self.output_paths.insert(job.output.clone());
-                }
+                let files = files_of(job, &report);
+                self.output_paths
+                    .extend(files.iter().map(|(p, _)| p.clone()));
+                self.outputs.insert(job.id.clone(), files);
                 tracing::debug!(job = %job.id, output = %job.output, "committed");
                 if matches!(job.kind, JobKind::StateConfigs { .. }) {
                     self.progress.seed_done();
@@ -1144,8 +1174,13 @@ impl BuildRun {
                             .job
                             .inputs
                             .iter()
-                            .filter_map(|id| self.outputs.get(id).cloned())
+                            .filter_map(|id| self.outputs.get(id))
+                            .flatten()
+                            .cloned()
                             .collect();
+                        if matches!(a.job.kind, JobKind::Train { .. }) {
+                            a.inputs.extend(self.plan.train_inputs.iter().cloned());
+                        }
                         a
                     })
                     .collect();
@@ -1335,13 +1370,22 @@ fn commit_loop(
             // A write that fails (a full disk) stops the build: nothing is recorded
             // for it, so a later run starts it again.
             if !r.output.bytes.is_empty() || r.output.report.expected_output().is_some() {
-                let path = dir.join(&r.job.output);
-                if let Err(e) = leap_dataset::atomic::write(&path, &r.output.bytes) {
-                    send(Committed::Fatal(format!(
-                        "cannot write {}: {e}",
-                        path.display()
-                    )));
-                    return;
+                // The extra files first: the job's output is what marks it written.
+                let files = r
+                    .output
+                    .extra
+                    .iter()
+                    .map(|a| (a.path.as_str(), &a.bytes))
+                    .chain([(r.job.output.as_str(), &r.output.bytes)]);
+                for (file, bytes) in files {
+                    let path = dir.join(file);
+                    if let Err(e) = leap_dataset::atomic::write(&path, bytes) {
+                        send(Committed::Fatal(format!(
+                            "cannot write {}: {e}",
+                            path.display()
+                        )));
+                        return;
+                    }
                 }
             }
             records.push((r.job.clone(), r.output.report.clone()));
@@ -1384,7 +1428,66 @@ fn check(r: &CommitRequest) -> Result<(), String> {
             }
         }
     }
+    check_extra(r)
+}
+
+/// A train or eval job's other files: each one its report lists, with the
+/// bytes it vouches for, inside the model folder.
+fn check_extra(r: &CommitRequest) -> Result<(), String> {
+    let listed = r.output.report.files.get(1..).unwrap_or_default();
+    if listed.len() != r.output.extra.len() {
+        return Err(format!(
+            "the report lists {} extra files, {} arrived",
+            listed.len(),
+            r.output.extra.len()
+        ));
+    }
+    if let Some(first) = r.output.report.files.first()
+        && first.path != r.job.output
+    {
+        return Err(format!(
+            "the report's first file is {}, the job's output {}",
+            first.path, r.job.output
+        ));
+    }
+    for (want, got) in listed.iter().zip(&r.output.extra) {
+        let inside = got.path.starts_with("model/")
+            && std::path::Path::new(&got.path)
+                .components()
+                .all(|c| matches!(c, std::path::Component::Normal(_)));
+        if !inside || want.path != got.path {
+            return Err(format!(
+                "an extra file at {} (listed: {}); only files in model/ are taken",
+                got.path, want.path
+            ));
+        }
+        if want.bytes != got.bytes.len() as u64
+            || leap_dataset::shard::sha256_hex(&got.bytes) != want.sha256
+        {
+            return Err(format!(
+                "{} differs from its report (truncated or damaged)",
+                got.path
+            ));
+        }
+    }
     Ok(())
+}
+
+/// The files a committed job wrote, as (path, SHA-256): its output, then any
+/// extra files its report lists.
+fn files_of(job: &Job, report: &JobReport) -> Vec<(String, String)> {
+    let mut out = Vec::new();
+    if let Some((sha, _)) = report.expected_output() {
+        out.push((job.output.clone(), sha.to_string()));
+    }
+    out.extend(
+        report
+            .files
+            .iter()
+            .skip(1)
+            .map(|f| (f.path.clone(), f.sha256.clone())),
+    );
+    out
 }
 
 #[cfg(test)]

@@ -59,6 +59,7 @@ pub fn run(args: &BenchDispatchArgs) -> anyhow::Result<()> {
         units: vec![1; n],
         unit: "jobs",
         needs_cameras: false,
+        train_inputs: Vec::new(),
         done: vec![None; n],
         jobs,
         priority: 1,

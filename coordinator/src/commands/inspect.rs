@@ -46,13 +46,14 @@ pub fn run(args: &InspectArgs) -> anyhow::Result<()> {
     for f in &m.failures {
         *failures_by_op.entry(f.operation.as_str()).or_default() += 1;
     }
+    let model = trained_model(&args.dir)?;
     if args.json {
         crate::say!(
             "{}",
             json!({
                 "task": m.task, "mode": m.mode, "demos": c.demos, "failed": c.failed, "shards": c.shards,
                 "bytes": c.bytes, "bytes_per_demo": per_demo, "demos_per_operation": m.demos_per_operation,
-                "failures_per_operation": failures_by_op,
+                "failures_per_operation": failures_by_op, "model": model,
             })
         )?;
     } else {
@@ -87,6 +88,9 @@ pub fn run(args: &InspectArgs) -> anyhow::Result<()> {
                 f.reason
             )?;
         }
+        if let Some(model) = &model {
+            say_model(model)?;
+        }
     }
     if let Some(path) = &args.contact_sheet {
         let sheet = contact_sheet(&args.dir, &m)?;
@@ -95,6 +99,58 @@ pub fn run(args: &InspectArgs) -> anyhow::Result<()> {
         if !args.json {
             crate::say!("wrote contact sheet {}", path.display())?;
         }
+    }
+    Ok(())
+}
+
+/// The model the build's training step left (`[train]`): its evaluation and
+/// training history, if there is one.
+fn trained_model(dir: &std::path::Path) -> anyhow::Result<Option<serde_json::Value>> {
+    let read = |rel: &str| -> anyhow::Result<Option<serde_json::Value>> {
+        let path = dir.join(rel);
+        match std::fs::read(&path) {
+            Ok(bytes) => Ok(Some(serde_json::from_slice(&bytes).with_context(|| {
+                format!(
+                    "{} is damaged; run the build's submit again to redo its training step",
+                    path.display()
+                )
+            })?)),
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
+            Err(e) => Err(e).with_context(|| format!("cannot read {}", path.display())),
+        }
+    };
+    let Some(eval) = read(leap_common::jobs::EVAL_JSON)? else {
+        return Ok(None);
+    };
+    let state = read(leap_common::jobs::MODEL_STATE)?;
+    Ok(Some(json!({
+        "weights": leap_common::jobs::MODEL_WEIGHTS,
+        "plot": leap_common::jobs::EVAL_PLOT,
+        "steps": state.as_ref().and_then(|s| s.get("step")).cloned(),
+        "history": state.as_ref().and_then(|s| s.get("history")).cloned(),
+        "eval": eval,
+    })))
+}
+
+fn say_model(model: &serde_json::Value) -> std::io::Result<()> {
+    let eval = &model["eval"];
+    let mean = eval["mean_success"]
+        .as_f64()
+        .map_or("-".into(), |m| format!("{m:.3}"));
+    crate::say!(
+        "model ({} steps): mean success {mean}, {} episodes per operation ({}, {})",
+        model["steps"],
+        eval["episodes_per_operation"],
+        model["weights"].as_str().unwrap_or_default(),
+        model["plot"].as_str().unwrap_or_default()
+    )?;
+    if let Some(ops) = eval["per_operation"].as_object() {
+        for (op, r) in ops {
+            crate::say!("  {op:<40} {}/{}", r["successes"], r["episodes"])?;
+        }
+    }
+    if let Some(r) = eval.get("rollouts").filter(|r| !r.is_null()) {
+        crate::say!("  whole puzzles solved: {}/{}", r["solved"], r["puzzles"])?;
     }
     Ok(())
 }

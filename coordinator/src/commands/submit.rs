@@ -21,7 +21,7 @@ use serde_json::json;
 use crate::build::dispatch::Policy;
 use crate::build::journal::Journal;
 use crate::build::server::{self, BuildPlan, ServeOptions};
-use crate::build::{expand, finalize, folder};
+use crate::build::{expand, finalize, folder, training};
 use crate::cli::{ClusterArgs, SubmitArgs};
 
 /// Builds (or resumes, or repairs) the dataset.
@@ -89,25 +89,28 @@ pub fn run(args: &SubmitArgs) -> anyhow::Result<()> {
         }
         let plan = BuildPlan {
             build: keys::build_id(&identity.build),
-            job_name: args
-                .job
-                .job
-                .file_name()
-                .map_or_else(|| "job.toml".into(), |n| n.to_string_lossy().into_owned()),
+            job_name: job_name(args),
             job_text: job.text.clone(),
             assets: assets
-                .into_iter()
-                .map(|(path, bytes)| Asset { path, bytes })
+                .iter()
+                .map(|(path, bytes)| Asset {
+                    path: path.clone(),
+                    bytes: bytes.clone(),
+                })
                 .collect(),
             units: jobs
                 .iter()
                 .map(|j| match j.kind {
                     JobKind::Demos { count, .. } => u64::from(count),
-                    JobKind::StateConfigs { .. } | JobKind::Noop { .. } => 0,
+                    JobKind::StateConfigs { .. }
+                    | JobKind::Noop { .. }
+                    | JobKind::Train { .. }
+                    | JobKind::Eval { .. } => 0,
                 })
                 .collect(),
             unit: "demos",
             needs_cameras: spec.cameras,
+            train_inputs: Vec::new(),
             jobs: jobs.clone(),
             done,
             priority: 1,
@@ -149,11 +152,31 @@ pub fn run(args: &SubmitArgs) -> anyhow::Result<()> {
             .collect::<anyhow::Result<Vec<_>>>()?;
         finalize::finalize(&out, &job, &identity.build, &smsl, &jobs, &reports)?
     };
+    let c = &manifest.counts;
+    let too_many_failed = c.failed as f64 > spec.max_failed_fraction * c.demos as f64;
+    // Training reads the committed dataset; not one that failed its own bar.
+    let trained = match &job.spec.train {
+        Some(train) if !too_many_failed => {
+            let step = training::Step {
+                build: &keys::build_id(&identity.build),
+                job_name: job_name(args),
+                job_text: &job.text,
+                assets: assets
+                    .into_iter()
+                    .map(|(path, bytes)| Asset { path, bytes })
+                    .collect(),
+                basis: &identity.jobs,
+                spec: train,
+            };
+            // A fresh loopback port for the step's session, unless one was given.
+            let options = serve_options(&args.cluster, local_workers)?;
+            Some(training::run(step, &out, &manifest, &options)?)
+        }
+        _ => None,
+    };
     drop(claim);
 
     let seconds = started.elapsed().as_secs_f64();
-    let c = &manifest.counts;
-    let too_many_failed = c.failed as f64 > spec.max_failed_fraction * c.demos as f64;
     if args.json {
         crate::say!(
             "{}",
@@ -171,6 +194,12 @@ pub fn run(args: &SubmitArgs) -> anyhow::Result<()> {
                 "jobs": jobs.len(),
                 "jobs_run": jobs_run,
                 "workers_seen": workers_seen,
+                "train": trained.as_ref().map(|t| json!({
+                    "model": out.join(leap_common::jobs::MODEL_WEIGHTS),
+                    "mean_success": t.eval.get("mean_success"),
+                    "per_operation": t.eval.get("per_operation"),
+                    "jobs_run": t.jobs_run,
+                })),
             })
         )?;
     } else {
@@ -188,6 +217,21 @@ pub fn run(args: &SubmitArgs) -> anyhow::Result<()> {
             c.bytes as f64 / 1e6,
             out.display()
         )?;
+        if let Some(t) = &trained {
+            crate::say!(
+                "{}: trained and evaluated: mean success {} over {} operations -> {}",
+                manifest.task,
+                t.eval
+                    .get("mean_success")
+                    .and_then(serde_json::Value::as_f64)
+                    .map_or("-".into(), |m| format!("{m:.3}")),
+                t.eval
+                    .get("per_operation")
+                    .and_then(serde_json::Value::as_object)
+                    .map_or(0, serde_json::Map::len),
+                out.join("model").display()
+            )?;
+        }
     }
     if too_many_failed {
         bail!(
@@ -196,6 +240,14 @@ pub fn run(args: &SubmitArgs) -> anyhow::Result<()> {
         );
     }
     Ok(())
+}
+
+/// The job file's name, for workers' messages.
+fn job_name(args: &SubmitArgs) -> String {
+    args.job
+        .job
+        .file_name()
+        .map_or_else(|| "job.toml".into(), |n| n.to_string_lossy().into_owned())
 }
 
 /// `--workers`, checked against the endpoints: zero local workers needs a way
@@ -249,6 +301,7 @@ pub fn serve_options(cluster: &ClusterArgs, local_workers: usize) -> anyhow::Res
         local_workers,
         local_slots: 1,
         worker_bin: worker_program()?,
+        local_args: Vec::new(),
     })
 }
 

@@ -143,6 +143,7 @@ pub fn prepare(
         units,
         unit: "demos",
         needs_cameras: spec.cameras,
+        train_inputs: Vec::new(),
         jobs,
         done,
         priority,
@@ -160,7 +161,10 @@ pub fn prepare(
 pub fn units_of(job: &Job) -> u64 {
     match job.kind {
         JobKind::Demos { count, .. } => u64::from(count),
-        JobKind::StateConfigs { .. } | JobKind::Noop { .. } => 0,
+        JobKind::StateConfigs { .. }
+        | JobKind::Noop { .. }
+        | JobKind::Train { .. }
+        | JobKind::Eval { .. } => 0,
     }
 }
 

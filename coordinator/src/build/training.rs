@@ -1,0 +1,165 @@
+//! Training as a step of a build (`[train]` in the job file): once the dataset
+//! is committed and finalized, a `train` job and then an `eval` job run on a
+//! worker with the `train` capability (`worker --train`, which drives the
+//! `trainer` program). The step is a build of its own on the same protocol,
+//! recorded in the same folder journal, so a killed coordinator resumes it and
+//! an unchanged dataset and `[train]` section train nothing again.
+
+use std::path::Path;
+
+use anyhow::{Context, bail};
+use leap_common::jobs::{EVAL_JSON, Job, JobKind, MODEL_WEIGHTS};
+use leap_common::training::TrainSpec;
+use leap_dataset::manifest::Manifest;
+use leap_dataset::shard::sha256_hex;
+use leap_protocol::messages::Asset;
+use serde::Serialize;
+
+use crate::build::journal::Journal;
+use crate::build::server::{self, BuildPlan, ServeOptions};
+
+/// The two jobs of the training step. A train job's id hashes what the model
+/// depends on: the jobs basis, the `[train]` section and the bytes of the
+/// dataset it reads (shards and plan), so an unchanged dataset and section
+/// reuse the model, and a changed goal or seed trains again.
+pub fn jobs(basis: &str, spec: &TrainSpec, manifest: &Manifest) -> Vec<Job> {
+    #[derive(Serialize)]
+    struct TrainContent<'a> {
+        set: &'a std::collections::BTreeMap<String, serde_json::Value>,
+        batch: usize,
+        data: Vec<&'a str>,
+    }
+    let data = manifest
+        .shards
+        .iter()
+        .map(|s| s.sha256.as_str())
+        .chain(manifest.plan_files.iter().map(|a| a.sha256.as_str()))
+        .collect();
+    let content = serde_json::to_string(&TrainContent {
+        set: &spec.set,
+        batch: spec.batch,
+        data,
+    })
+    .unwrap_or_default();
+    let train = Job::new(
+        basis,
+        JobKind::Train { steps: spec.steps },
+        Vec::new(),
+        MODEL_WEIGHTS.into(),
+        &content,
+    );
+    let eval = Job::new(
+        basis,
+        JobKind::Eval {
+            episodes: spec.episodes,
+            rollouts: spec.rollouts,
+        },
+        vec![train.id.clone()],
+        EVAL_JSON.into(),
+        "",
+    );
+    vec![train, eval]
+}
+
+/// The dataset files a train job reads, with their SHA-256: the manifest, the
+/// plan files and every shard.
+pub fn inputs(dir: &Path, manifest: &Manifest) -> anyhow::Result<Vec<(String, String)>> {
+    let path = dir.join("manifest.json");
+    let bytes = std::fs::read(&path).with_context(|| format!("cannot read {}", path.display()))?;
+    let mut out = vec![("manifest.json".to_string(), sha256_hex(&bytes))];
+    out.extend(
+        manifest
+            .plan_files
+            .iter()
+            .map(|a| (a.path.clone(), a.sha256.clone())),
+    );
+    out.extend(
+        manifest
+            .shards
+            .iter()
+            .map(|s| (s.path.clone(), s.sha256.clone())),
+    );
+    Ok(out)
+}
+
+/// What the step gave.
+pub struct Trained {
+    /// The evaluation's JSON (`model/eval.json`).
+    pub eval: serde_json::Value,
+    /// Jobs run now (0: the model and its evaluation were up to date).
+    pub jobs_run: u64,
+}
+
+/// What the training step needs of the build.
+pub struct Step<'a> {
+    /// The dataset build's id (the step is `<id>-train`).
+    pub build: &'a str,
+    /// The job file's name and effective text.
+    pub job_name: String,
+    /// Its effective text.
+    pub job_text: &'a str,
+    /// The scene's assets (an evaluation simulates).
+    pub assets: Vec<Asset>,
+    /// The jobs basis of the identity.
+    pub basis: &'a str,
+    /// `[train]`.
+    pub spec: &'a TrainSpec,
+}
+
+/// Runs the training step on the committed dataset in `dir`.
+pub fn run(
+    step: Step<'_>,
+    dir: &Path,
+    manifest: &Manifest,
+    options: &ServeOptions,
+) -> anyhow::Result<Trained> {
+    let jobs = jobs(step.basis, step.spec, manifest);
+    let journal = Journal::open(dir)?;
+    let done: Vec<_> = jobs.iter().map(|j| journal.done(dir, j)).collect();
+    let mut jobs_run = 0;
+    if done.iter().any(Option::is_none) {
+        let work = dir.join(".leap/train");
+        let mut options = options.clone();
+        // One local trainer: training takes every core itself.
+        options.local_workers = options.local_workers.min(1);
+        options.local_args = vec![
+            "--train".into(),
+            "--train-dir".into(),
+            work.display().to_string(),
+        ];
+        let plan = BuildPlan {
+            build: format!("{}-train", step.build),
+            job_name: step.job_name,
+            job_text: step.job_text.to_string(),
+            assets: step.assets,
+            units: vec![0; jobs.len()],
+            unit: "jobs",
+            needs_cameras: false,
+            train_inputs: inputs(dir, manifest)?,
+            jobs: jobs.clone(),
+            done,
+            priority: 1,
+        };
+        let served = server::serve(plan, &options, dir, journal)?;
+        if let Some(fatal) = served.fatal {
+            bail!("{fatal}; run the same submit again to go on");
+        }
+        if let Some((job, f)) = served.failures.first() {
+            bail!(
+                "the training step failed: job {} ({}) after {} tries: {}\nthe dataset in {} is complete; run the same submit again to retry training",
+                job.id,
+                job.output,
+                f.tries,
+                f.error,
+                dir.display()
+            );
+        }
+        jobs_run = served.jobs_run;
+    }
+    let path = dir.join(EVAL_JSON);
+    let eval = serde_json::from_slice(
+        &std::fs::read(&path).with_context(|| format!("cannot read {}", path.display()))?,
+    )
+    .with_context(|| format!("{} is not the evaluation's JSON", path.display()))?;
+    Ok(Trained { eval, jobs_run })
+}

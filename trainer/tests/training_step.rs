@@ -1,0 +1,195 @@
+//! `[train]` in a job file: `coordinator submit` builds the dataset, then hands
+//! a train job and an eval job to a local `worker --train`, which runs this
+//! trainer. A trainer killed mid-training costs one attempt: the next one
+//! resumes from its last checkpoint. Real processes, real Zenoh on loopback.
+
+use std::io::{BufRead, BufReader};
+use std::path::Path;
+use std::process::{Command, Stdio};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+mod support;
+use support::{bin, path, repo};
+
+/// Hanoi with a `[train]` section: a few steps, a checkpoint every 5.
+fn job_with_training(dir: &Path) -> std::path::PathBuf {
+    let mut text = std::fs::read_to_string(repo().join("jobs/hanoi.toml")).expect("hanoi");
+    text.push_str(
+        r#"
+[train]
+steps = 30
+batch = 4
+episodes = 1
+rollouts = 1
+
+[train.set]
+"train.every" = 5
+"train.warmup" = 2
+"#,
+    );
+    let job = dir.join("hanoi-train.toml");
+    std::fs::write(&job, text).expect("job file");
+    job
+}
+
+fn submit(job: &Path, out: &Path, extra: &[&str]) -> Command {
+    let assets = format!("scene.assets=\"{}\"", path(&repo().join("assets")));
+    let mut c = Command::new(bin("coordinator"));
+    c.args(["submit", path(job), "--out", path(out), "--workers", "2"])
+        .args(["--set", &assets, "--set", "dataset.demos_per_transition=2"])
+        .args(extra)
+        .current_dir(repo());
+    c
+}
+
+/// The pid of the trainer process training into `out`, if one runs.
+fn trainer_of(out: &Path) -> Option<i32> {
+    let needle = path(out);
+    for entry in std::fs::read_dir("/proc").ok()?.flatten() {
+        let Ok(pid) = entry.file_name().to_string_lossy().parse::<i32>() else {
+            continue;
+        };
+        let Ok(cmdline) = std::fs::read(entry.path().join("cmdline")) else {
+            continue;
+        };
+        let args: Vec<String> = cmdline
+            .split(|b| *b == 0)
+            .map(|a| String::from_utf8_lossy(a).into_owned())
+            .collect();
+        let is_trainer = args.first().is_some_and(|a| a.ends_with("/trainer"));
+        if is_trainer
+            && args.get(1).is_some_and(|a| a == "train")
+            && args.iter().any(|a| a.contains(needle))
+        {
+            return Some(pid);
+        }
+    }
+    None
+}
+
+#[test]
+fn a_train_section_trains_and_evaluates_and_a_killed_trainer_resumes() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let job = job_with_training(dir.path());
+    let out = dir.path().join("hanoi");
+    let mut child = submit(&job, &out, &[])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("coordinator starts");
+    let (tx, rx) = mpsc::channel::<String>();
+    let stderr = child.stderr.take().expect("stderr");
+    std::thread::Builder::new()
+        .name("stderr".into())
+        .spawn(move || {
+            for line in BufReader::new(stderr).lines().map_while(Result::ok) {
+                if tx.send(line).is_err() {
+                    return;
+                }
+            }
+        })
+        .expect("reader thread");
+    let mut lines = Vec::new();
+    // Wait for the second checkpoint, then kill the trainer that wrote it.
+    let deadline = Instant::now() + Duration::from_secs(900);
+    loop {
+        let line = rx
+            .recv_timeout(deadline.saturating_duration_since(Instant::now()))
+            .unwrap_or_else(|_| panic!("no checkpoint at step 10; stderr:\n{}", lines.join("\n")));
+        let checkpoint = line.starts_with("step 10:");
+        lines.push(line);
+        if checkpoint {
+            break;
+        }
+    }
+    let pid = trainer_of(&out).expect("a trainer process trains into the folder");
+    nix::sys::signal::kill(
+        nix::unistd::Pid::from_raw(pid),
+        nix::sys::signal::Signal::SIGKILL,
+    )
+    .expect("kill the trainer");
+    let output = child.wait_with_output().expect("coordinator ends");
+    lines.extend(rx.try_iter());
+    let log = lines.join("\n");
+    assert!(output.status.success(), "stderr:\n{log}");
+    assert!(
+        log.contains("the trainer was killed by signal 9"),
+        "the killed attempt is reported:\n{log}"
+    );
+    let resumed: Vec<u64> = lines
+        .iter()
+        .filter_map(|l| l.strip_prefix("resuming from the checkpoint at step "))
+        .filter_map(|rest| rest.split(' ').next()?.parse().ok())
+        .collect();
+    assert!(
+        resumed.len() == 1 && resumed[0] >= 10,
+        "the second attempt resumes from a checkpoint at step 10 or later: {resumed:?}\n{log}"
+    );
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    assert!(
+        stdout.contains("trained and evaluated: mean success"),
+        "{stdout}"
+    );
+
+    let read = |rel: &str| -> serde_json::Value {
+        serde_json::from_slice(&std::fs::read(out.join(rel)).expect(rel)).expect("JSON")
+    };
+    let state = read("model/state.json");
+    assert_eq!(state["step"], 30, "trained to the end: {state}");
+    let eval = read("model/eval.json");
+    let mean = eval["mean_success"].as_f64().expect("mean_success");
+    assert!((0.0..=1.0).contains(&mean), "{eval}");
+    assert_eq!(eval["per_operation"].as_object().map(|o| o.len()), Some(9));
+    assert_eq!(eval["rollouts"]["puzzles"], 1);
+    let plot = std::fs::read(out.join("model/eval.png")).expect("plot");
+    assert!(plot.starts_with(b"\x89PNG"), "the bar chart is a PNG");
+
+    // Recorded with the build: a second submit runs nothing, inspect shows it.
+    let again = submit(&job, &out, &["--json"])
+        .output()
+        .expect("submit again");
+    assert!(
+        again.status.success(),
+        "{}",
+        String::from_utf8_lossy(&again.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&again.stdout).expect("JSON");
+    assert_eq!(v["jobs_run"], 0);
+    assert_eq!(v["train"]["jobs_run"], 0, "{v}");
+    assert_eq!(v["train"]["mean_success"], eval["mean_success"]);
+    let inspect = Command::new(bin("coordinator"))
+        .args(["inspect", path(&out), "--json"])
+        .output()
+        .expect("inspect");
+    let v: serde_json::Value = serde_json::from_slice(&inspect.stdout).expect("JSON");
+    assert_eq!(v["model"]["eval"]["mean_success"], eval["mean_success"]);
+    assert_eq!(v["model"]["steps"], 30);
+    let text = Command::new(bin("coordinator"))
+        .args(["inspect", path(&out)])
+        .output()
+        .expect("inspect");
+    let text = String::from_utf8_lossy(&text.stdout);
+    assert!(text.contains("model (30 steps): mean success"), "{text}");
+}
+
+#[test]
+fn bad_train_sections_are_refused_before_any_demo_runs() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let job = job_with_training(dir.path());
+    for (setting, expected) in [
+        ("train.set.x=1", "needs a table"),
+        ("train.episodes=0", "train.episodes is 0"),
+        ("train.steps=0", "must be above 0"),
+        ("train.nope=1", "unknown field"),
+    ] {
+        let out = dir.path().join("refused");
+        let o = submit(&job, &out, &["--set", setting])
+            .output()
+            .expect("submit");
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success(), "{setting} is refused");
+        assert!(err.contains(expected), "{setting}: {err}");
+        assert!(!out.exists(), "{setting}: nothing is written");
+    }
+}

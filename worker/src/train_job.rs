@@ -1,0 +1,237 @@
+//! Train and eval jobs on a `worker --train`: the dataset (or the model) comes
+//! over the protocol into a work folder, the `trainer` program does the work in
+//! a child process, and the files it wrote go back as the job's output.
+//!
+//! The worker drives the trainer as a program rather than linking it: libtorch
+//! stays out of the worker, and a crash in training is a failed attempt, not a
+//! dead worker. Each job has its own work folder (`DIR/<build>/<job id>/`),
+//! kept after an attempt fails, so the next attempt on this machine resumes
+//! from the trainer's last checkpoint instead of starting over.
+
+use std::collections::HashMap;
+use std::io::Read;
+use std::path::{Component, Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::sync::Arc;
+
+use anyhow::{Context, bail};
+use leap_common::jobs::{EVAL_JSON, EVAL_PLOT, Job, MODEL_CONFIG, MODEL_STATE, MODEL_WEIGHTS};
+use leap_common::training::TrainSpec;
+use leap_protocol::messages::{Asset, FileReport, JobOutput, JobReport};
+
+/// Where a training worker runs the trainer.
+#[derive(Clone, Debug)]
+pub struct Trainer {
+    /// The `trainer` program.
+    pub program: PathBuf,
+    /// The work folder: datasets fetched, checkpoints, models.
+    pub dir: PathBuf,
+}
+
+/// The build a job belongs to, as the worker received it.
+pub struct BuildFiles<'a> {
+    /// The build's id.
+    pub build: &'a str,
+    /// The job file's name.
+    pub job_name: &'a str,
+    /// Its effective text.
+    pub job_text: &'a str,
+    /// The scene's assets.
+    pub assets: &'a [Asset],
+    /// `[train]`.
+    pub spec: &'a TrainSpec,
+}
+
+/// Inputs by path inside the dataset folder.
+pub type Inputs = HashMap<String, Arc<Vec<u8>>>;
+
+impl Trainer {
+    fn work(&self, build: &str, job: &Job) -> anyhow::Result<PathBuf> {
+        let dir = self.dir.join(build).join(&job.id.0);
+        std::fs::create_dir_all(&dir)
+            .with_context(|| format!("cannot create the work folder {}", dir.display()))?;
+        Ok(dir)
+    }
+
+    /// Trains on the fetched dataset, resuming from this folder's checkpoint.
+    pub fn train(
+        &self,
+        b: &BuildFiles<'_>,
+        job: &Job,
+        inputs: &Inputs,
+    ) -> anyhow::Result<JobOutput> {
+        let work = self.work(b.build, job)?;
+        let dataset = work.join("dataset");
+        for (path, bytes) in inputs {
+            write_inside(&dataset, path, bytes)?;
+        }
+        let model = work.join("model");
+        let mut args: Vec<String> = vec![
+            "train".into(),
+            "--dataset".into(),
+            dataset.display().to_string(),
+            "--out".into(),
+            model.display().to_string(),
+            "--steps".into(),
+            b.spec.steps.to_string(),
+            "--batch".into(),
+            b.spec.batch.to_string(),
+        ];
+        for s in b.spec.settings() {
+            args.extend(["--set".into(), s]);
+        }
+        // A folder with a config is a training begun by an earlier attempt.
+        if model.join("config.json").exists() {
+            args.push("--resume".into());
+        }
+        self.run(&args)?;
+        output(
+            job,
+            &[
+                (MODEL_WEIGHTS, model.join("model.safetensors")),
+                (MODEL_CONFIG, model.join("config.json")),
+                (MODEL_STATE, model.join("state.json")),
+            ],
+        )
+    }
+
+    /// Scores the fetched model closed-loop in the simulator.
+    pub fn eval(
+        &self,
+        b: &BuildFiles<'_>,
+        job: &Job,
+        inputs: &Inputs,
+    ) -> anyhow::Result<JobOutput> {
+        let leap_common::jobs::JobKind::Eval { episodes, rollouts } = job.kind else {
+            bail!("not an eval job");
+        };
+        let work = self.work(b.build, job)?;
+        for (path, bytes) in inputs {
+            write_inside(&work, path, bytes)?;
+        }
+        let assets = work.join("assets");
+        for a in b.assets {
+            write_inside(&assets, &a.path, &a.bytes)?;
+        }
+        let name = Path::new(b.job_name)
+            .file_name()
+            .map_or_else(|| "job.toml".into(), |n| n.to_string_lossy().into_owned());
+        let job_file = work.join(name);
+        leap_dataset::atomic::write_if_changed(&job_file, b.job_text.as_bytes())
+            .with_context(|| format!("cannot write {}", job_file.display()))?;
+        let assets_toml = serde_json::to_string(&assets.display().to_string())?;
+        let json = work.join(EVAL_JSON);
+        let plot = work.join(EVAL_PLOT);
+        let args: Vec<String> = vec![
+            "eval".into(),
+            "--model".into(),
+            work.join("model").display().to_string(),
+            "--job".into(),
+            job_file.display().to_string(),
+            "--set".into(),
+            format!("scene.assets={assets_toml}"),
+            "--episodes".into(),
+            episodes.to_string(),
+            "--rollouts".into(),
+            rollouts.to_string(),
+            "--plot".into(),
+            plot.display().to_string(),
+            "--json".into(),
+        ];
+        let stdout = self.run(&args)?;
+        leap_dataset::atomic::write(&json, &stdout)
+            .with_context(|| format!("cannot write {}", json.display()))?;
+        output(job, &[(EVAL_JSON, json), (EVAL_PLOT, plot)])
+    }
+
+    /// Runs the trainer; its stdout. Its stderr (progress, losses) is this
+    /// worker's. It exits when this process does: its stdin is a pipe that
+    /// closes with us (`--exit-on-stdin-close`).
+    fn run(&self, args: &[String]) -> anyhow::Result<Vec<u8>> {
+        let mut child = Command::new(&self.program)
+            .args(args)
+            .arg("--exit-on-stdin-close")
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .with_context(|| {
+                format!(
+                    "cannot start the trainer {} (give --trainer, or set LEAP_TRAINER)",
+                    self.program.display()
+                )
+            })?;
+        tracing::info!(pid = child.id(), "trainer {}", args[0]);
+        let mut stdout = Vec::new();
+        if let Some(mut out) = child.stdout.take() {
+            out.read_to_end(&mut stdout)
+                .context("cannot read the trainer's output")?;
+        }
+        let status = child.wait().context("cannot wait for the trainer")?;
+        if !status.success() {
+            use std::os::unix::process::ExitStatusExt;
+            match status.signal() {
+                Some(sig) => bail!("the trainer was killed by signal {sig}"),
+                None => bail!("the trainer failed ({status}); its errors are in this worker's log"),
+            }
+        }
+        Ok(stdout)
+    }
+}
+
+/// The job's output (the first file) and its extra files, with their report.
+fn output(job: &Job, files: &[(&str, PathBuf)]) -> anyhow::Result<JobOutput> {
+    let mut report = JobReport::empty(&job.id);
+    let mut contents = Vec::new();
+    for (path, local) in files {
+        let bytes = std::fs::read(local)
+            .with_context(|| format!("the trainer wrote no {}", local.display()))?;
+        report.files.push(FileReport::of(path, &bytes));
+        contents.push(Asset {
+            path: path.to_string(),
+            bytes,
+        });
+    }
+    let mut contents = contents.into_iter();
+    let main = contents.next().context("a job with no file")?;
+    debug_assert_eq!(main.path, job.output);
+    Ok(JobOutput {
+        report,
+        bytes: main.bytes,
+        extra: contents.collect(),
+    })
+}
+
+/// Writes `bytes` at the relative `path` under `root`, refusing paths that leave it.
+fn write_inside(root: &Path, path: &str, bytes: &[u8]) -> anyhow::Result<()> {
+    let rel = Path::new(path);
+    if !rel.components().all(|c| matches!(c, Component::Normal(_))) {
+        bail!("the coordinator sent a file at {path}, outside the work folder");
+    }
+    let full = root.join(rel);
+    if let Some(parent) = full.parent() {
+        std::fs::create_dir_all(parent)
+            .with_context(|| format!("cannot create {}", parent.display()))?;
+    }
+    leap_dataset::atomic::write_if_changed(&full, bytes)
+        .with_context(|| format!("cannot write {}", full.display()))?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn inputs_cannot_leave_the_work_folder() {
+        let dir = tempfile::tempdir().expect("temp dir");
+        write_inside(dir.path(), "data/a.parquet", b"x").expect("inside");
+        assert_eq!(
+            std::fs::read(dir.path().join("data/a.parquet")).expect("written"),
+            b"x"
+        );
+        for bad in ["../x", "/etc/x", "a/../../x", ""] {
+            assert!(write_inside(dir.path(), bad, b"x").is_err(), "{bad}");
+        }
+    }
+}
