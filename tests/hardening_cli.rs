@@ -437,6 +437,33 @@ fn set_errors_name_the_flag() {
             "{setting}: {msg}"
         );
     }
+    // Beside a valid flag, before or after it, the mistaken one is named.
+    for (setting, fragment) in [
+        ("a.b.c.d=1", "unknown field `a`"),
+        ("foo.bar=1", "unknown field `foo`"),
+        ("dataset.nope.x=1", "unknown field `nope`"),
+        ("dataset.seed=-1", "invalid value"),
+    ] {
+        let other = if setting.starts_with("dataset.seed") {
+            "task.description=x"
+        } else {
+            "dataset.seed=3"
+        };
+        for (first, second) in [(setting, other), (other, setting)] {
+            let msg = refused(&coordinator(&[
+                "plan",
+                "jobs/river.toml",
+                "--set",
+                first,
+                "--set",
+                second,
+            ]));
+            assert!(
+                msg.starts_with(&format!("error: --set {setting}: ")) && msg.contains(fragment),
+                "--set {first} --set {second}: {msg}"
+            );
+        }
+    }
 }
 
 #[test]

@@ -5,6 +5,7 @@
 //! resolves names and compiles the constraint expressions into a [`Task`].
 
 use std::collections::BTreeMap;
+use std::ops::Range;
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
@@ -475,30 +476,122 @@ fn locate(
             column,
             message,
         },
-        None => {
-            let written = text.lines().nth(line - 1).unwrap_or("");
-            JobError::Override {
-                setting: override_behind(overrides, written),
-                message,
-            }
-        }
+        None => JobError::Override {
+            setting: override_behind(overrides, text, offset),
+            message,
+        },
     }
 }
 
-/// Which `--set` flag wrote `line` of the effective text: the last one whose
-/// key's final part appears on it.
-fn override_behind(overrides: &[String], line: &str) -> String {
-    let last_part = |s: &String| {
-        let key = s.split_once('=').map_or(s.as_str(), |(k, _)| k).trim();
-        key.rsplit('.').next().unwrap_or(key).to_string()
-    };
+/// Which `--set` flag wrote byte `offset` of the effective text `text`.
+///
+/// Each flag's key path is looked up in `text` itself, so the answer does not
+/// depend on what the lines look like: the flag whose key and value hold
+/// `offset` (the last such, as later flags overwrite earlier ones), else the one
+/// whose key and value are on its line, else the first whose key path passes
+/// through `offset` or its line (the flag that created a table such as `[a.b]`
+/// for `a.b.c=1`). Only when none does is the flag guessed from the line's text.
+fn override_behind(overrides: &[String], text: &str, offset: usize) -> String {
+    let offset = offset.min(text.len());
+    let line_start = text
+        .get(..offset)
+        .and_then(|t| t.rfind('\n'))
+        .map_or(0, |i| i + 1);
+    let line_end = text
+        .get(offset..)
+        .and_then(|t| t.find('\n'))
+        .map_or(text.len(), |i| offset + i);
+    let holds = |r: &Range<usize>| r.start <= offset && offset < r.end.max(r.start + 1);
+    let on_line = |r: &Range<usize>| r.start <= line_end && r.end > line_start;
+    if let Ok(doc) = toml_edit::Document::parse(text) {
+        let written: Vec<Written> = overrides
+            .iter()
+            .map(|setting| Written::by(doc.as_table(), setting))
+            .collect();
+        let leaf = |test: &dyn Fn(&Range<usize>) -> bool| {
+            written
+                .iter()
+                .rposition(|w| w.leaf.as_ref().is_some_and(test))
+        };
+        let path = |test: &dyn Fn(&Range<usize>) -> bool| {
+            written.iter().position(|w| w.path.iter().any(test))
+        };
+        let found = leaf(&holds)
+            .or_else(|| leaf(&on_line))
+            .or_else(|| path(&holds))
+            .or_else(|| path(&on_line));
+        if let Some(i) = found {
+            return overrides[i].clone();
+        }
+    }
+    // Not found in the text (it did not parse, or the key is not there): the
+    // last flag whose key's final part appears on the line.
+    let line = text.get(line_start..line_end).unwrap_or("");
     overrides
         .iter()
         .rev()
-        .find(|s| line.contains(&last_part(s)))
+        .find(|s| line.contains(key_of(s).rsplit('.').next().unwrap_or_default()))
         .or(overrides.last())
         .cloned()
         .unwrap_or_default()
+}
+
+/// The key of a `key=value` setting.
+fn key_of(setting: &str) -> &str {
+    setting.split_once('=').map_or(setting, |(k, _)| k).trim()
+}
+
+/// Where one `--set` flag's writing is in the effective text, as byte ranges.
+struct Written {
+    /// Its last key and the value it set.
+    leaf: Option<Range<usize>>,
+    /// The keys and table headers along its key path before that.
+    path: Vec<Range<usize>>,
+}
+
+impl Written {
+    fn by(root: &toml_edit::Table, setting: &str) -> Written {
+        let parts: Vec<&str> = key_of(setting).split('.').collect();
+        let mut written = Written {
+            leaf: None,
+            path: Vec::new(),
+        };
+        written.walk(root, &parts);
+        written
+    }
+
+    /// Follows `parts` the way `set_in_table` does.
+    fn walk(&mut self, table: &dyn toml_edit::TableLike, parts: &[&str]) {
+        let Some((first, rest)) = parts.split_first() else {
+            return;
+        };
+        let Some((key, item)) = table.get_key_value(first) else {
+            return;
+        };
+        if rest.is_empty() {
+            let start = key.span().or_else(|| item.span()).map(|s| s.start);
+            let end = item.span().or_else(|| key.span()).map(|s| s.end);
+            self.leaf = start.zip(end).map(|(s, e)| s..e.max(s));
+            return;
+        }
+        self.path.extend(key.span());
+        if let toml_edit::Item::ArrayOfTables(array) = item {
+            // Not the array's span: that covers every one of its tables.
+            let entry = rest.split_first().and_then(|(index, rest)| {
+                let entry = array.get(index.parse::<usize>().ok()?)?;
+                Some((entry, rest))
+            });
+            if let Some((entry, rest)) = entry {
+                self.path.extend(entry.span());
+                self.walk(entry, rest);
+            }
+        } else if let Some(child) = item.as_table_like() {
+            if let toml_edit::Item::Table(t) = item {
+                self.path.extend(t.span()); // its `[header]`
+            }
+            self.walk(child, rest);
+        }
+    }
 }
 
 fn invalid(path: &Path, text: &str, offset: usize, message: String) -> JobError {

@@ -49,6 +49,8 @@ fn set_errors_name_the_flag_not_the_file() {
     let cases = [
         ("nope=1", "unknown field `nope`"),
         ("a.b.c.d=1", "unknown field `a`"),
+        ("foo.bar=1", "unknown field `foo`"),
+        ("dataset.nope.x=1", "unknown field `nope`"),
         (
             "operations.0=1",
             "`operations.0` is a table; set one of its keys",
@@ -70,6 +72,47 @@ fn set_errors_name_the_flag_not_the_file() {
         assert!(
             msg.contains(fragment),
             "{setting}: {msg:?} lacks {fragment:?}"
+        );
+    }
+    // Beside a valid flag, before or after it, the mistaken flag is named.
+    for (setting, fragment) in cases {
+        let other = if setting.starts_with("dataset.seed") {
+            "task.description=x"
+        } else {
+            "dataset.seed=3"
+        };
+        for flags in [[setting, other], [other, setting]] {
+            let msg = load_error(&text, &flags);
+            assert!(
+                msg.starts_with(&format!("--set {setting}: ")) && msg.contains(fragment),
+                "{flags:?}: {msg:?} does not name {setting}"
+            );
+        }
+    }
+    // Two mistaken flags: whichever the message reports, it names that one.
+    for (first, first_fragment) in cases {
+        for (second, second_fragment) in cases {
+            let msg = load_error(&text, &[first, second]);
+            let names = |setting: &str, fragment: &str| {
+                msg.starts_with(&format!("--set {setting}: ")) && msg.contains(fragment)
+            };
+            assert!(
+                names(first, first_fragment) || names(second, second_fragment),
+                "[{first}, {second}]: {msg:?} names the wrong flag"
+            );
+        }
+    }
+    // Two flags that write the same line: the one whose value is wrong.
+    let bad = "scene.tolerance.position_m=-1";
+    for flags in [
+        [bad, "scene.tolerance.yaw_deg=2.0"],
+        ["scene.tolerance.yaw_deg=2.0", bad],
+    ] {
+        let msg = load_error(&text, &flags);
+        assert!(
+            msg.starts_with(&format!("--set {bad}: "))
+                && msg.contains("tolerance.position_m is -1"),
+            "{flags:?}: {msg:?}"
         );
     }
     // With an unrelated flag, a mistake in the file still names the file's line.
