@@ -306,11 +306,11 @@ impl Task {
                                 return Err(at(
                                     by.span(),
                                     format!(
-                                        "`order_by = \"{}\"` needs a different value for every entity, but `{}` and `{}` both have {:?}; give them distinct values or use a free stack",
+                                        "`order_by = \"{}\"` needs a different value for every entity, but `{}` and `{}` both have {}; give them distinct values or use a free stack",
                                         by.get_ref(),
                                         entity_names[a],
                                         entity_names[b],
-                                        values[a]
+                                        plain(values[a])
                                     ),
                                 ));
                             }
@@ -642,6 +642,16 @@ impl Occupancy {
             }),
             bindings,
         }
+    }
+}
+
+/// A numeric attribute value as the job file writes it (`0.03`, `7`), for messages.
+fn plain(value: Value) -> String {
+    match value {
+        Value::Int(i) => i.to_string(),
+        Value::Float(f) => f.to_string(),
+        Value::Bool(b) => b.to_string(),
+        Value::Entity(i) | Value::Position(i) => i.to_string(),
     }
 }
 

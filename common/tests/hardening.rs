@@ -351,8 +351,12 @@ fn equal_order_by_values_are_named() {
     assert_ne!(tied, text);
     let job = JobFile::parse(Path::new("hanoi.toml"), &tied, &[]).expect("loads");
     let msg = job.compile().expect_err("ties").to_string();
+    // The value as the file writes it, not as Rust debug-prints it (`Float(0.03)`).
     assert!(
-        msg.contains("needs a different value for every entity") && msg.contains("both have"),
+        msg.contains(
+            "`order_by = \"radius\"` needs a different value for every entity, but `gray` \
+             and `yellow` both have 0.03; give them distinct values or use a free stack"
+        ),
         "{msg}"
     );
 }
