@@ -161,6 +161,59 @@ fn mutate(text: &str, kind: u8, at: usize, len: usize, insert: &str) -> String {
     }
 }
 
+/// Where a constraint expression is in a job file.
+enum Expression {
+    /// `only` or `requires` of the operation at this index.
+    Operation(usize, &'static str),
+    /// A `[constraints.state]` or `[constraints.transition]` entry.
+    Constraint(&'static str, String),
+}
+
+/// Replaces (`how` % 3 == 0) or extends (`(old) && snippet`, `snippet || (old)`)
+/// the `which`-th constraint expression of `text` with `snippet`. The file stays
+/// valid TOML, so the snippet reaches the expression compiler; `None` if the file
+/// has no expression or does not parse.
+fn mutate_expression(text: &str, which: usize, how: u8, snippet: &str) -> Option<String> {
+    let mut doc: toml_edit::DocumentMut = text.parse().ok()?;
+    let mut found = Vec::new();
+    if let Some(operations) = doc.get("operations").and_then(|o| o.as_array_of_tables()) {
+        for (i, operation) in operations.iter().enumerate() {
+            for key in ["only", "requires"] {
+                if operation.get(key).is_some_and(|v| v.is_str()) {
+                    found.push(Expression::Operation(i, key));
+                }
+            }
+        }
+    }
+    for kind in ["state", "transition"] {
+        let table = doc
+            .get("constraints")
+            .and_then(|c| c.get(kind))
+            .and_then(|t| t.as_table_like());
+        for (name, value) in table.into_iter().flat_map(|t| t.iter()) {
+            if value.is_str() {
+                found.push(Expression::Constraint(kind, name.to_string()));
+            }
+        }
+    }
+    if found.is_empty() {
+        return None;
+    }
+    let item = match &found[which % found.len()] {
+        Expression::Operation(i, key) => {
+            &mut doc["operations"].as_array_of_tables_mut()?.get_mut(*i)?[*key]
+        }
+        Expression::Constraint(kind, name) => &mut doc["constraints"][*kind][name.as_str()],
+    };
+    let old = item.as_str()?.to_string();
+    *item = toml_edit::value(match how % 3 {
+        0 => snippet.to_string(),
+        1 => format!("({old}) && {snippet}"),
+        _ => format!("{snippet} || ({old})"),
+    });
+    Some(doc.to_string())
+}
+
 /// Generated expressions far past any hand-written one: they must be refused, not overflow the stack.
 static LONG_AND: std::sync::LazyLock<String> =
     std::sync::LazyLock::new(|| vec!["count(boat) <= 2"; 12_000].join(" && "));
@@ -184,11 +237,38 @@ proptest! {
             LONG_AND.as_str(), LONG_NOT.as_str(), "[dataset]\nseed = 9223372036854775807",
             "requires = \"top(to) == entity\"", "[plan]\nmax_candidates = 10",
         ]),
+        // Half the cases rewrite one expression instead, so that long and
+        // overflowing expressions reach the compiler and the evaluator.
+        expression in prop::option::weighted(0.5, (
+            any::<usize>(),
+            any::<u8>(),
+            prop::sample::select(vec![
+                LONG_AND.as_str(), LONG_NOT.as_str(),
+                "9223372036854775807 * 2 > 0", "-9223372036854775807 - 2 < 0",
+                "abs(-9223372036854775807 - 1) > 0", "count(to) + 9223372036854775807 > 0",
+            ]),
+        )),
     ) {
         let name = ["hanoi.toml", "river.toml", "chess.toml", "blocks.toml"][file];
         let text = std::fs::read_to_string(
             Path::new(env!("CARGO_MANIFEST_DIR")).join("../jobs").join(name),
         ).expect("shipped job");
+        let rewritten = expression.and_then(|(which, how, snippet)| {
+            Some((mutate_expression(&text, which, how, snippet)?, snippet))
+        });
+        if let Some((mutated, snippet)) = rewritten {
+            // Only an expression changed: the file loads, and the compiler sees it.
+            let job = JobFile::parse(Path::new(name), &mutated, &[]);
+            prop_assert!(job.is_ok(), "{name}: {:?}", job.err().map(|e| e.to_string()));
+            let compiled = job.expect("loads").compile();
+            if snippet.len() > 1000 {
+                let msg = compiled.as_ref().err().map(|e| e.to_string()).unwrap_or_default();
+                prop_assert!(msg.contains("operators, at most"), "{name}: {msg:?}");
+            } else if let Ok(task) = compiled {
+                let _ = smsl::plan(&task);
+            }
+            return Ok(());
+        }
         let mutated = mutate(&text, kind, at, len, insert);
         // Ok or Err are both fine; a panic fails the property.
         if let Ok(job) = JobFile::parse(Path::new(name), &mutated, &[])
