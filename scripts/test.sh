@@ -32,6 +32,8 @@ cargo test --workspace
 export LEAP_BIN_DIR="$CARGO_TARGET_DIR/debug"
 # The LeRobot reader needs Python 3.12 (pyenv provides it on these machines,
 # selected or not); without one this step fails rather than passing unseen.
+echo "== scripts/python-env.sh finds Python 3.12 behind a failing pyenv shim"
+tests/scripts/python312_finder.sh
 echo "== LeRobot v3.0 reader (lerobot 0.6.1)"
 lerobot_python="$(scripts/python-env.sh lerobot)"
 HF_HUB_OFFLINE=1 "$lerobot_python" -m pytest -q -p no:cacheprovider tests/lerobot
