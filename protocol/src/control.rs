@@ -137,6 +137,9 @@ pub struct BuildStatus {
     pub failures: Vec<JobFailureStatus>,
     /// Why the build failed, if it did.
     pub error: Option<String>,
+    /// The mean success of the version's trained policy (`[train]`), once evaluated.
+    #[serde(default)]
+    pub mean_success: Option<f64>,
 }
 
 /// A job that failed for good.

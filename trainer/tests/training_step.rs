@@ -193,3 +193,151 @@ fn bad_train_sections_are_refused_before_any_demo_runs() {
         assert!(!out.exists(), "{setting}: nothing is written");
     }
 }
+
+/// A free loopback port.
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .map(|a| a.port())
+        .expect("a free port")
+}
+
+/// A child process killed when the test ends, however it ends.
+struct Killed(std::process::Child);
+
+impl Drop for Killed {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// `coordinator serve` whose stderr lines arrive on a channel.
+fn service(state: &Path, data: &Path, to: &str) -> (Killed, mpsc::Receiver<String>) {
+    let mut child = Command::new(bin("coordinator"))
+        .args([
+            "serve",
+            "--listen",
+            to,
+            "--state",
+            path(state),
+            "--data",
+            path(data),
+        ])
+        .args(["--workers", "2"])
+        .current_dir(repo())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("service starts");
+    let (tx, rx) = mpsc::channel::<String>();
+    let stderr = child.stderr.take().expect("stderr");
+    std::thread::Builder::new()
+        .name("service-stderr".into())
+        .spawn(move || {
+            for line in BufReader::new(stderr).lines().map_while(Result::ok) {
+                if tx.send(line).is_err() {
+                    return;
+                }
+            }
+        })
+        .expect("reader thread");
+    (Killed(child), rx)
+}
+
+/// Reads lines until one starts with `prefix`; every line read.
+fn wait_line(rx: &mpsc::Receiver<String>, prefix: &str, seen: &mut Vec<String>) {
+    let deadline = Instant::now() + Duration::from_secs(900);
+    loop {
+        let line = rx
+            .recv_timeout(deadline.saturating_duration_since(Instant::now()))
+            .unwrap_or_else(|_| panic!("no line `{prefix}...`; stderr:\n{}", seen.join("\n")));
+        let found = line.starts_with(prefix);
+        seen.push(line);
+        if found {
+            return;
+        }
+    }
+}
+
+#[test]
+fn a_service_trains_each_version_and_resumes_training_after_a_kill() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let job = job_with_training(dir.path());
+    let (state, data) = (dir.path().join("state"), dir.path().join("data"));
+    let to = format!("tcp/127.0.0.1:{}", free_port());
+    let (first, rx) = service(&state, &data, &to);
+    let mut seen = Vec::new();
+    wait_line(&rx, "serving:", &mut seen);
+    let assets = format!("scene.assets=\"{}\"", path(&repo().join("assets")));
+    let client = |args: &[&str]| {
+        let o = Command::new(bin("coordinator"))
+            .args(args)
+            .args(["--to", &to])
+            .current_dir(repo())
+            .output()
+            .expect("client runs");
+        assert!(
+            o.status.success(),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        String::from_utf8(o.stdout).expect("utf-8")
+    };
+    let build = client(&[
+        "submit",
+        path(&job),
+        "--set",
+        &assets,
+        "--set",
+        "dataset.demos_per_transition=2",
+    ])
+    .trim()
+    .to_string();
+    // Killed once the training step has a checkpoint: the restarted service
+    // reuses the dataset and resumes the step.
+    wait_line(&rx, "step 10:", &mut seen);
+    let status: serde_json::Value =
+        serde_json::from_str(&client(&["status", "--json"])).expect("status");
+    assert_eq!(status["builds"][0]["state"], "training", "{status}");
+    drop(first);
+    let (second, rx) = service(&state, &data, &to);
+    let deadline = Instant::now() + Duration::from_secs(900);
+    let b = loop {
+        let s: serde_json::Value =
+            serde_json::from_str(&client(&["status", "--json"])).expect("status");
+        let b = s["builds"][0].clone();
+        if ["done", "failed", "cancelled"].contains(&b["state"].as_str().unwrap_or("")) {
+            break b;
+        }
+        assert!(Instant::now() < deadline, "still {b}");
+        std::thread::sleep(Duration::from_millis(300));
+    };
+    seen.extend(rx.try_iter());
+    let log = seen.join("\n");
+    assert_eq!(b["state"], "done", "{b}\n{log}");
+    assert_eq!(b["id"], build.as_str());
+    let mean = b["mean_success"]
+        .as_f64()
+        .expect("status shows the mean success");
+    assert!((0.0..=1.0).contains(&mean));
+    let resumed: Vec<u64> = log
+        .lines()
+        .filter_map(|l| l.strip_prefix("resuming from the checkpoint at step "))
+        .filter_map(|rest| rest.split(' ').next()?.parse().ok())
+        .collect();
+    assert!(
+        resumed.len() == 1 && resumed[0] >= 10,
+        "the step resumed from its checkpoint at step 10 or later: {resumed:?}\n{log}"
+    );
+    let latest = data.join("hanoi/latest/model/eval.json");
+    let eval: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&latest).expect("latest has the model"))
+            .expect("JSON");
+    assert_eq!(eval["mean_success"].as_f64(), Some(mean));
+    let logs = client(&["logs", &build]);
+    assert!(
+        logs.contains("trained and evaluated: mean success"),
+        "{logs}"
+    );
+    drop(second);
+}

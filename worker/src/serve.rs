@@ -6,7 +6,9 @@
 //! result back, batched. Leases are renewed while jobs run. On SIGTERM (or
 //! SIGINT) it stops claiming, finishes what runs, reports it and exits; on a
 //! second one it hands back what it holds (the coordinator re-queues it without
-//! counting a try) and exits at once.
+//! counting a try) and exits at once. A training worker (`--train`) hands back
+//! at the first: its trainer resumes from the last checkpoint wherever the job
+//! runs next on this machine.
 
 use std::collections::{HashMap, HashSet};
 use std::path::Path;
@@ -484,7 +486,9 @@ async fn work(
             Ok(()) = stop.changed() => {
                 stopping = true;
                 give_up_at.get_or_insert(Instant::now() + DELIVERY_GRACE);
-                if *stop.borrow() >= 2 {
+                // Training runs for long and resumes from its checkpoint: a
+                // training worker hands its job back at the first signal.
+                if *stop.borrow() >= 2 || options.trainer.is_some() {
                     let attempts: Vec<u64> = running.iter().copied().collect();
                     tracing::warn!("handing back {} jobs and leaving", attempts.len());
                     let message = codec::encode(&Renew { worker: me, attempts });

@@ -84,16 +84,7 @@ impl Journal {
     /// The report of a finished job whose output is still intact, if any.
     pub fn done(&self, dataset: &Path, job: &Job) -> Option<JobReport> {
         let report = self.reports.get(&job.id)?;
-        let intact = |path: &str, sha: &str| {
-            std::fs::read(dataset.join(path)).is_ok_and(|bytes| sha256_hex(&bytes) == sha)
-        };
-        // A train or eval job's other files count too.
-        let extras = report.files.iter().skip(1);
-        let extras_intact = extras.clone().all(|f| intact(&f.path, &f.sha256));
-        match report.expected_output() {
-            Some((sha, _)) => (intact(&job.output, sha) && extras_intact).then(|| report.clone()),
-            None => Some(report.clone()),
-        }
+        intact(dataset, job, report).then(|| report.clone())
     }
 
     /// Records finished jobs (whose outputs are already durable), synced once.
@@ -120,6 +111,23 @@ impl Journal {
             self.reports.insert(job.clone(), report.clone());
         }
         Ok(())
+    }
+}
+
+/// Whether every file `report` vouches for is in `dataset` with its SHA-256:
+/// the job's output, and a train or eval job's other files.
+pub fn intact(dataset: &Path, job: &Job, report: &JobReport) -> bool {
+    let same = |path: &str, sha: &str| {
+        std::fs::read(dataset.join(path)).is_ok_and(|bytes| sha256_hex(&bytes) == sha)
+    };
+    let extras = report
+        .files
+        .iter()
+        .skip(1)
+        .all(|f| same(&f.path, &f.sha256));
+    match report.expected_output() {
+        Some((sha, _)) => same(&job.output, sha) && extras,
+        None => true,
     }
 }
 

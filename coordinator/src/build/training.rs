@@ -12,10 +12,10 @@ use leap_common::jobs::{EVAL_JSON, Job, JobKind, MODEL_WEIGHTS};
 use leap_common::training::TrainSpec;
 use leap_dataset::manifest::Manifest;
 use leap_dataset::shard::sha256_hex;
-use leap_protocol::messages::Asset;
+use leap_protocol::messages::{Asset, JobReport};
 use serde::Serialize;
 
-use crate::build::journal::Journal;
+use crate::build::journal::{Journal, intact};
 use crate::build::server::{self, BuildPlan, ServeOptions};
 
 /// The two jobs of the training step. A train job's id hashes what the model
@@ -92,9 +92,9 @@ pub struct Trained {
 
 /// What the training step needs of the build.
 pub struct Step<'a> {
-    /// The dataset build's id (the step is `<id>-train`).
+    /// The dataset build's id (the step is [`step_id`] of it).
     pub build: &'a str,
-    /// The job file's name and effective text.
+    /// The job file's name.
     pub job_name: String,
     /// Its effective text.
     pub job_text: &'a str,
@@ -106,60 +106,112 @@ pub struct Step<'a> {
     pub spec: &'a TrainSpec,
 }
 
-/// Runs the training step on the committed dataset in `dir`.
+/// The id of a build's training step on the protocol (and in a service's store).
+pub fn step_id(build: &str) -> String {
+    format!("{build}-train")
+}
+
+/// The step as a build to serve; `done(job)` is the report of a job already
+/// committed, whose files are checked here before it counts.
+pub fn plan(
+    step: Step<'_>,
+    dir: &Path,
+    manifest: &Manifest,
+    done: impl Fn(&Job) -> Option<JobReport>,
+) -> anyhow::Result<BuildPlan> {
+    let jobs = jobs(step.basis, step.spec, manifest);
+    let done = jobs
+        .iter()
+        .map(|j| done(j).filter(|r| intact(dir, j, r)))
+        .collect();
+    Ok(BuildPlan {
+        build: step_id(step.build),
+        job_name: step.job_name,
+        job_text: step.job_text.to_string(),
+        assets: step.assets,
+        units: vec![0; jobs.len()],
+        unit: "jobs",
+        needs_cameras: false,
+        train_inputs: inputs(dir, manifest)?,
+        jobs,
+        done,
+        priority: 1,
+    })
+}
+
+/// The `trainer` program a local `worker --train` would run (`LEAP_TRAINER`,
+/// else beside the worker program), if it exists.
+pub fn local_trainer(worker_bin: &Path) -> Option<std::path::PathBuf> {
+    let program = std::env::var_os("LEAP_TRAINER")
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(|| worker_bin.with_file_name("trainer"));
+    program.exists().then_some(program)
+}
+
+/// Flags of a local `worker --train` whose work folder is `work`.
+pub fn local_trainer_args(work: &Path) -> Vec<String> {
+    vec![
+        "--train".into(),
+        "--train-dir".into(),
+        work.display().to_string(),
+    ]
+}
+
+/// The evaluation a finished step left in `dir`.
+pub fn evaluation(dir: &Path) -> anyhow::Result<serde_json::Value> {
+    let path = dir.join(EVAL_JSON);
+    serde_json::from_slice(
+        &std::fs::read(&path).with_context(|| format!("cannot read {}", path.display()))?,
+    )
+    .with_context(|| format!("{} is not the evaluation's JSON", path.display()))
+}
+
+/// Runs the training step of `coordinator submit` on the committed dataset in
+/// `dir`, recorded in its journal.
 pub fn run(
     step: Step<'_>,
     dir: &Path,
     manifest: &Manifest,
     options: &ServeOptions,
 ) -> anyhow::Result<Trained> {
-    let jobs = jobs(step.basis, step.spec, manifest);
     let journal = Journal::open(dir)?;
-    let done: Vec<_> = jobs.iter().map(|j| journal.done(dir, j)).collect();
+    let plan = plan(step, dir, manifest, |j| journal.done(dir, j))?;
     let mut jobs_run = 0;
-    if done.iter().any(Option::is_none) {
-        let work = dir.join(".leap/train");
+    if plan.done.iter().any(Option::is_none) {
+        if options.local_workers > 0 && local_trainer(&options.worker_bin).is_none() {
+            bail!(
+                "[train] needs the trainer program beside {} (build it: cargo build -p leap-trainer), or LEAP_TRAINER set to it; the dataset in {} is complete",
+                options.worker_bin.display(),
+                dir.display()
+            );
+        }
         let mut options = options.clone();
         // One local trainer: training takes every core itself.
         options.local_workers = options.local_workers.min(1);
-        options.local_args = vec![
-            "--train".into(),
-            "--train-dir".into(),
-            work.display().to_string(),
-        ];
-        let plan = BuildPlan {
-            build: format!("{}-train", step.build),
-            job_name: step.job_name,
-            job_text: step.job_text.to_string(),
-            assets: step.assets,
-            units: vec![0; jobs.len()],
-            unit: "jobs",
-            needs_cameras: false,
-            train_inputs: inputs(dir, manifest)?,
-            jobs: jobs.clone(),
-            done,
-            priority: 1,
-        };
+        options.local_args = local_trainer_args(&dir.join(".leap/train"));
         let served = server::serve(plan, &options, dir, journal)?;
         if let Some(fatal) = served.fatal {
             bail!("{fatal}; run the same submit again to go on");
         }
-        if let Some((job, f)) = served.failures.first() {
+        if let Some(why) = failure(&served) {
             bail!(
-                "the training step failed: job {} ({}) after {} tries: {}\nthe dataset in {} is complete; run the same submit again to retry training",
-                job.id,
-                job.output,
-                f.tries,
-                f.error,
+                "{why}\nthe dataset in {} is complete; run the same submit again to retry training",
                 dir.display()
             );
         }
         jobs_run = served.jobs_run;
     }
-    let path = dir.join(EVAL_JSON);
-    let eval = serde_json::from_slice(
-        &std::fs::read(&path).with_context(|| format!("cannot read {}", path.display()))?,
-    )
-    .with_context(|| format!("{} is not the evaluation's JSON", path.display()))?;
-    Ok(Trained { eval, jobs_run })
+    Ok(Trained {
+        eval: evaluation(dir)?,
+        jobs_run,
+    })
+}
+
+/// Why a served step failed, naming the job and its error.
+pub fn failure(served: &server::Served) -> Option<String> {
+    let (job, f) = served.failures.first()?;
+    Some(format!(
+        "the training step failed: job {} ({}) after {} tries: {}",
+        job.id, job.output, f.tries, f.error
+    ))
 }

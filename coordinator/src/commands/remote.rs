@@ -74,6 +74,9 @@ pub fn submit(args: &SubmitArgs) -> anyhow::Result<()> {
                 crate::say!("{}", serde_json::to_string(&b)?)?;
             } else {
                 crate::say!("{build}: {} -> {}", b.state, b.dir)?;
+                if let Some(m) = b.mean_success {
+                    crate::say!("{build}: trained policy: mean success {m:.3}")?;
+                }
             }
             return match b.state.as_str() {
                 "done" => Ok(()),
@@ -151,6 +154,12 @@ fn print_status(s: &ServiceStatus) -> std::io::Result<()> {
                 f.output,
                 f.tries,
                 f.error
+            )?;
+        }
+        if let Some(m) = b.mean_success {
+            crate::say!(
+                "      trained policy: mean success {m:.3} ({}/model)",
+                b.dir
             )?;
         }
         if let Some(e) = &b.error {

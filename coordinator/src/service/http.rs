@@ -248,6 +248,12 @@ fn build_page(b: &BuildStatus, data: &PageData) -> String {
     if let Some(e) = &b.error {
         let _ = write!(body, r#"<p class="failed">{}</p>"#, Xml(e));
     }
+    if let Some(m) = b.mean_success {
+        let _ = write!(
+            body,
+            "<p>Trained policy: mean success {m:.3} (<code>model/eval.json</code>)</p>"
+        );
+    }
     let _ = write!(
         body,
         "<p>Version folder: <code>{}</code>; origin: {}</p><h2>State machine</h2>",

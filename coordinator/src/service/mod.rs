@@ -28,9 +28,9 @@ use leap_protocol::session::{self, Role};
 use tokio::sync::mpsc;
 use zenoh::query::Query;
 
-use crate::build::finalize;
 use crate::build::local_workers::LocalWorkers;
 use crate::build::server::{Hub, JobTable, ServeOptions, Served};
+use crate::build::{finalize, training};
 use crate::service::prepare::Prepared;
 use crate::service::schedule::Schedule;
 use crate::service::store::{BuildRow, JobRow, ScheduleRow, Store, WorkerRow, now_ms};
@@ -82,6 +82,11 @@ impl JobTable for StoreTable {
 struct Serving {
     checked: prepare::Checked,
     dir: PathBuf,
+    /// The version (the store's build id); on the hub, a training step goes
+    /// by [`training::step_id`] of it.
+    version: String,
+    /// Whether this is the version's training step (`[train]`).
+    training: bool,
 }
 
 /// A preparation's outcome, back on the loop.
@@ -107,6 +112,8 @@ struct Service {
     /// What the status page shows, if one is served.
     page: Option<http::Shared>,
     last_page: Instant,
+    /// Versions whose dataset is committed and whose `[train]` step is to start.
+    to_train: Vec<(Serving, leap_dataset::manifest::Manifest)>,
 }
 
 /// Runs the service until SIGTERM or SIGINT.
@@ -152,6 +159,7 @@ async fn serve(options: ServiceOptions, store: Store) -> anyhow::Result<()> {
         last_worker_flush: Instant::now(),
         page: None,
         last_page: Instant::now(),
+        to_train: Vec::new(),
     };
     if let Some(addr) = &options.http {
         let shared = http::Shared::default();
@@ -162,6 +170,23 @@ async fn serve(options: ServiceOptions, store: Store) -> anyhow::Result<()> {
     service.resume()?;
     service.load_schedules()?;
     let mut local = LocalWorkers::start(o, None)?;
+    // One local training worker for `[train]` steps, waiting between them.
+    let mut trainer = {
+        let mut t = o.clone();
+        t.local_workers = o.local_workers.min(1);
+        if t.local_workers > 0 && training::local_trainer(&o.worker_bin).is_none() {
+            tracing::warn!(
+                "no trainer program beside {}: [train] steps wait for a `worker --train` to connect",
+                o.worker_bin.display()
+            );
+            t.local_workers = 0;
+        }
+        t.local_args = training::local_trainer_args(&options.data.join(".train"));
+        // Patient: a service may go days without a training step.
+        t.local_args
+            .extend(["--connect-timeout".into(), "31536000".into()]);
+        LocalWorkers::start(&t, None)?
+    };
     let endpoints = o
         .listen
         .iter()
@@ -185,7 +210,9 @@ async fn serve(options: ServiceOptions, store: Store) -> anyhow::Result<()> {
                 hub.handle(event).await;
                 if tick {
                     local.supervise(false)?;
+                    trainer.supervise(false)?;
                     service.on_tick(&mut hub)?;
+                    service.start_training(&session, &mut hub).await?;
                 }
             }
             Some(q) = control_rx.recv() => {
@@ -199,6 +226,7 @@ async fn serve(options: ServiceOptions, store: Store) -> anyhow::Result<()> {
     }
     tracing::info!("stopping; unfinished builds resume at the next start");
     local.stop();
+    trainer.stop();
     let _ = session.close().await;
     Ok(())
 }
@@ -248,7 +276,9 @@ impl Service {
     /// Prepares again every build a previous run left unfinished.
     fn resume(&mut self) -> anyhow::Result<()> {
         for b in self.store.builds()? {
-            if matches!(b.state.as_str(), "preparing" | "running") {
+            // A training step starts again from its dataset: every job of
+            // that is reused, then the step resumes where it was.
+            if matches!(b.state.as_str(), "preparing" | "running" | "training") {
                 tracing::info!(build = %b.id, "resuming");
                 self.store
                     .event(Some(&b.id), "resumed", "the service restarted; resuming")?;
@@ -408,12 +438,69 @@ impl Service {
             .await?;
         tracing::info!(build = %build, jobs, to_run = open, reused = prepared.reused, "serving");
         self.serving.insert(
-            build,
+            build.clone(),
             Serving {
                 checked: prepared.checked,
                 dir: prepared.dir,
+                version: build,
+                training: false,
             },
         );
+        Ok(())
+    }
+
+    /// Puts the training steps of versions whose datasets are committed on the hub.
+    async fn start_training(
+        &mut self,
+        session: &zenoh::Session,
+        hub: &mut Hub,
+    ) -> anyhow::Result<()> {
+        for (serving, manifest) in std::mem::take(&mut self.to_train) {
+            let version = serving.version.clone();
+            let Some(spec) = serving.checked.job.spec.train.clone() else {
+                continue;
+            };
+            if self.cancelled.remove(&version) {
+                // Cancelled between its dataset and its step: already recorded.
+                continue;
+            }
+            let step_id = training::step_id(&version);
+            let done = self.store.jobs_of(&step_id)?;
+            let checked = &serving.checked;
+            let plan = training::plan(
+                training::Step {
+                    build: &version,
+                    job_name: checked.job.path.display().to_string(),
+                    job_text: &checked.job.text,
+                    assets: self.store.build_assets(&version)?,
+                    basis: &checked.identity.jobs,
+                    spec: &spec,
+                },
+                &serving.dir,
+                &manifest,
+                |j| done.get(&j.id).map(|row| row.report.clone()),
+            );
+            let plan = match plan {
+                Ok(p) => p,
+                Err(e) => {
+                    let why = format!("cannot start the training step: {e:#}");
+                    self.store.set_build_state(&version, "failed", Some(&why))?;
+                    self.store.event(Some(&version), "failed", &why)?;
+                    continue;
+                }
+            };
+            let table = StoreTable::new(self.store.reopen()?, &step_id);
+            hub.add(session, plan, &serving.dir, Box::new(table), false)
+                .await?;
+            tracing::info!(build = %version, "training step");
+            self.serving.insert(
+                step_id,
+                Serving {
+                    training: true,
+                    ..serving
+                },
+            );
+        }
         Ok(())
     }
 
@@ -471,8 +558,10 @@ impl Service {
         Ok(())
     }
 
-    /// A build left the hub: cancelled, failed, or finalized and made `latest`.
-    fn end(&mut self, build: &str, serving: Serving, served: Served) -> anyhow::Result<()> {
+    /// A build left the hub: cancelled, failed, or finalized and made `latest`
+    /// (after its training step, if it has `[train]`).
+    fn end(&mut self, _on_hub: &str, serving: Serving, served: Served) -> anyhow::Result<()> {
+        let build = serving.version.as_str();
         if self.cancelled.remove(build) {
             self.store.set_build_state(build, "cancelled", None)?;
             self.store.event(
@@ -483,6 +572,9 @@ impl Service {
             return Ok(());
         }
         let jobs_run = served.jobs_run;
+        if serving.training {
+            return self.trained(build, &serving, &served);
+        }
         let manifest = match finish(&serving, served) {
             Ok(m) => m,
             Err(why) => {
@@ -491,13 +583,21 @@ impl Service {
                 return Ok(());
             }
         };
-        self.store.set_build_state(build, "done", None)?;
-        let task = &manifest.task;
-        // `latest` names the newest complete version, whichever finished last.
-        if let Some((_, version)) = self.store.latest_done(task)? {
-            point_latest(&self.data.join(task), version)?;
-        }
         let c = &manifest.counts;
+        if serving.checked.job.spec.train.is_some() {
+            self.store.set_build_state(build, "training", None)?;
+            self.store.event(
+                Some(build),
+                "training",
+                &format!(
+                    "dataset committed ({} demos, {jobs_run} jobs run); training and evaluating on a worker with the train capability",
+                    c.demos
+                ),
+            )?;
+            self.to_train.push((serving, manifest));
+            return Ok(());
+        }
+        self.complete(build, &manifest.task)?;
         self.store.event(
             Some(build),
             "done",
@@ -513,6 +613,54 @@ impl Service {
         Ok(())
     }
 
+    /// Whether a version is being prepared, built or trained.
+    fn in_flight(&self, version: &str) -> bool {
+        self.preparing.contains(version)
+            || self.serving.values().any(|s| s.version == version)
+            || self.to_train.iter().any(|(s, _)| s.version == version)
+    }
+
+    /// A version is done: `latest` names the newest complete one, whichever
+    /// finished last.
+    fn complete(&mut self, build: &str, task: &str) -> anyhow::Result<()> {
+        self.store.set_build_state(build, "done", None)?;
+        if let Some((_, version)) = self.store.latest_done(task)? {
+            point_latest(&self.data.join(task), version)?;
+        }
+        Ok(())
+    }
+
+    /// A training step left the hub.
+    fn trained(&mut self, build: &str, serving: &Serving, served: &Served) -> anyhow::Result<()> {
+        let why = served.fatal.clone().or_else(|| {
+            training::failure(served).map(|w| format!("{w}; submit again to retry it"))
+        });
+        let eval = match why {
+            Some(why) => Err(why),
+            None => training::evaluation(&serving.dir).map_err(|e| format!("{e:#}")),
+        };
+        match eval {
+            Err(why) => {
+                self.store.set_build_state(build, "failed", Some(&why))?;
+                self.store.event(Some(build), "failed", &why)?;
+            }
+            Ok(eval) => {
+                self.complete(build, &serving.checked.smsl.task)?;
+                self.store.event(
+                    Some(build),
+                    "done",
+                    &format!(
+                        "trained and evaluated: mean success {} ({} jobs run) -> {}",
+                        eval["mean_success"],
+                        served.jobs_run,
+                        serving.dir.join("model").display()
+                    ),
+                )?;
+            }
+        }
+        Ok(())
+    }
+
     fn fire_schedules(&mut self) -> anyhow::Result<()> {
         let now = now_ms();
         let due: Vec<(String, u64)> = self
@@ -523,11 +671,7 @@ impl Service {
         for (name, at) in due {
             // One build of a schedule at a time: a time that comes while the
             // last one still runs waits for it, then runs once.
-            if self
-                .scheduled
-                .get(&name)
-                .is_some_and(|b| self.preparing.contains(b) || self.serving.contains_key(b))
-            {
+            if self.scheduled.get(&name).is_some_and(|b| self.in_flight(b)) {
                 continue;
             }
             let Some(row) = self.store.schedules()?.into_iter().find(|r| r.name == name) else {
@@ -611,16 +755,16 @@ impl Service {
 
     fn cancel(&mut self, hub: &mut Hub, build: &str) -> Result<ControlReply, String> {
         let row = self.known(build)?;
-        if !matches!(row.state.as_str(), "preparing" | "running") {
+        if !matches!(row.state.as_str(), "preparing" | "running" | "training") {
             return Err(format!(
-                "build {build} is {} already; only a preparing or running build can be cancelled",
+                "build {build} is {} already; only a preparing, running or training build can be cancelled",
                 row.state
             ));
         }
         self.cancelled.insert(build.to_string());
         // On the hub: it ends at the next tick (its workers move on, late
         // results are dropped) and `end` records it.
-        if !hub.cancel(build) {
+        if !hub.cancel(build) && !hub.cancel(&training::step_id(build)) {
             // Not on the hub yet: recorded now, its preparation is dropped on arrival.
             let fail = |e: anyhow::Error| format!("{e:#}");
             self.store

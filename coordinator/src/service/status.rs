@@ -51,6 +51,7 @@ pub fn status(
             workers: 0,
             failures: Vec::new(),
             error: row.error.clone(),
+            mean_success: evaluated(&row.dir),
         };
         if let Some(c) = hub.counters(&row.id) {
             b.jobs_done = c.jobs_done;
@@ -151,4 +152,11 @@ pub fn schedules(
             last_fired_ms: r.last_fired_ms,
         })
         .collect())
+}
+
+/// The mean success a version's training step recorded, if it has one.
+fn evaluated(dir: &std::path::Path) -> Option<f64> {
+    let bytes = std::fs::read(dir.join(leap_common::jobs::EVAL_JSON)).ok()?;
+    let eval: serde_json::Value = serde_json::from_slice(&bytes).ok()?;
+    eval.get("mean_success")?.as_f64()
 }
