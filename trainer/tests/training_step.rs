@@ -78,31 +78,10 @@ fn a_train_section_trains_and_evaluates_and_a_killed_trainer_resumes() {
         .stderr(Stdio::piped())
         .spawn()
         .expect("coordinator starts");
-    let (tx, rx) = mpsc::channel::<String>();
-    let stderr = child.stderr.take().expect("stderr");
-    std::thread::Builder::new()
-        .name("stderr".into())
-        .spawn(move || {
-            for line in BufReader::new(stderr).lines().map_while(Result::ok) {
-                if tx.send(line).is_err() {
-                    return;
-                }
-            }
-        })
-        .expect("reader thread");
+    let rx = stderr_lines(&mut child);
     let mut lines = Vec::new();
     // Wait for the second checkpoint, then kill the trainer that wrote it.
-    let deadline = Instant::now() + Duration::from_secs(900);
-    loop {
-        let line = rx
-            .recv_timeout(deadline.saturating_duration_since(Instant::now()))
-            .unwrap_or_else(|_| panic!("no checkpoint at step 10; stderr:\n{}", lines.join("\n")));
-        let checkpoint = line.starts_with("step 10:");
-        lines.push(line);
-        if checkpoint {
-            break;
-        }
-    }
+    wait_line(&rx, "step 10:", &mut lines);
     let pid = trainer_of(&out).expect("a trainer process trains into the folder");
     nix::sys::signal::kill(
         nix::unistd::Pid::from_raw(pid),
@@ -229,10 +208,16 @@ fn service(state: &Path, data: &Path, to: &str) -> (Killed, mpsc::Receiver<Strin
         .stderr(Stdio::piped())
         .spawn()
         .expect("service starts");
+    let rx = stderr_lines(&mut child);
+    (Killed(child), rx)
+}
+
+/// The lines a child writes to its (piped) stderr, as they come.
+fn stderr_lines(child: &mut std::process::Child) -> mpsc::Receiver<String> {
     let (tx, rx) = mpsc::channel::<String>();
-    let stderr = child.stderr.take().expect("stderr");
+    let stderr = child.stderr.take().expect("stderr is piped");
     std::thread::Builder::new()
-        .name("service-stderr".into())
+        .name("stderr".into())
         .spawn(move || {
             for line in BufReader::new(stderr).lines().map_while(Result::ok) {
                 if tx.send(line).is_err() {
@@ -241,7 +226,7 @@ fn service(state: &Path, data: &Path, to: &str) -> (Killed, mpsc::Receiver<Strin
             }
         })
         .expect("reader thread");
-    (Killed(child), rx)
+    rx
 }
 
 /// Reads lines until one starts with `prefix`; every line read.
