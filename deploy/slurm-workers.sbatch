@@ -13,11 +13,13 @@
 #SBATCH --mem=8G
 #SBATCH --time=04:00:00
 #SBATCH --output=leap-worker-%A_%a.log
-#SBATCH --signal=TERM@120
+#SBATCH --signal=B:TERM@120
 set -euo pipefail
 : "${LEAP_COORDINATOR:?set LEAP_COORDINATOR=tcp/HOST:7447}"
-# Slurm sends SIGTERM 120 s before the time limit: the worker finishes its jobs
-# and leaves; a second SIGTERM hands them back at once.
+# Slurm sends SIGTERM 120 s before the time limit (`B:` sends it to this batch
+# shell, which `exec` made the worker; without it only job steps get it): the
+# worker finishes its jobs and leaves; a second SIGTERM hands them back at once.
+# For training workers add --train (they hand their job back at the first).
 exec worker --connect "$LEAP_COORDINATOR" \
   --slots "${SLURM_CPUS_PER_TASK:-1}" \
   --name "slurm-${SLURM_ARRAY_JOB_ID:-0}-${SLURM_ARRAY_TASK_ID:-0}" \

@@ -159,6 +159,16 @@ fn foreign_messages_are_refused_and_the_build_goes_on() {
     let expected = format!("the worker speaks leap protocol {}", PROTOCOL_VERSION + 1);
     assert!(why.contains(&expected), "{why}");
     coordinator.wait_for(&expected, LIMIT);
+    // A worker of another leap version on this protocol: refused, it could
+    // write other bytes under the same job ids.
+    let reply = rt.block_on(ask(port, keys::HELLO, codec::encode(&hello())));
+    let why = match codec::decode::<HelloReply>(&reply) {
+        Ok(HelloReply::Refused(why)) => why,
+        other => panic!("not refused: {other:?}"),
+    };
+    let expected = "the worker runs leap 0.0.0-test";
+    assert!(why.contains(expected), "{why}");
+    coordinator.wait_for(expected, LIMIT);
     // Junk on a job key: logged, answered with a refusal, nothing else happens.
     let reply = rt.block_on(ask(
         port,

@@ -540,9 +540,11 @@ fn start(
     cache: InputCache,
     done: mpsc::UnboundedSender<JobResult>,
 ) {
+    // The job's lines name the worker too: its span's parent is the worker's.
+    let worker_span = tracing::Span::current();
     tokio::spawn(async move {
         let attempt = a.attempt;
-        let span = tracing::info_span!("job", job = %a.job.id, output = %a.job.output, try_number = a.try_number);
+        let span = tracing::info_span!(parent: &worker_span, "job", job = %a.job.id, output = %a.job.output, try_number = a.try_number);
         span.in_scope(|| tracing::info!("running"));
         let started = Instant::now();
         let outcome = async {

@@ -939,8 +939,15 @@ impl Hub {
             tracing::warn!(worker = %hello.name, host = %hello.host, "refused: {why}");
             codec::encode(&HelloReply::Refused(why))
         };
+        // Job ids hash the output version: another leap could write other
+        // bytes under the same id.
         if hello.leap_version != leap_protocol::LEAP_VERSION {
-            tracing::warn!(worker = %hello.name, "runs leap {} (this coordinator {}); same protocol, so it may serve", hello.leap_version, leap_protocol::LEAP_VERSION);
+            let why = format!(
+                "the worker runs leap {}, this coordinator {}: outputs must come from the same version; install the same leap on both",
+                hello.leap_version,
+                leap_protocol::LEAP_VERSION
+            );
+            return respond(&q, refuse(why)).await;
         }
         let can = |c: &str| hello.capabilities.iter().any(|h| h == c);
         let mut reasons = Vec::new();
