@@ -30,6 +30,13 @@ cargo test --workspace
 # The binaries `cargo test` just built (for tests/); building them again with
 # `cargo build` would resolve other features and recompile arrow and parquet.
 export LEAP_BIN_DIR="$CARGO_TARGET_DIR/debug"
+# The root package declares both binaries, so cargo hands the coordinator's
+# link the worker's crates too: check that none of the simulator is linked in.
+echo "== the coordinator program links no simulator"
+if nm -C "$LEAP_BIN_DIR/coordinator" | grep -q -e ' rapier3d::' -e ' leap_sim::'; then
+    echo "the coordinator program links rapier3d or leap-sim" >&2
+    exit 1
+fi
 # The LeRobot reader needs Python 3.12 (pyenv provides it on these machines,
 # selected or not); without one this step fails rather than passing unseen.
 echo "== scripts/python-env.sh finds Python 3.12 behind a failing pyenv shim"

@@ -14,6 +14,12 @@ use nix::sys::signal::Signal;
 mod support;
 use support::{Watched, assert_same_files, files, free_port, repo, submit, summary};
 
+// The thread executor the benchmarks keep: the build's jobs on threads of this
+// process through `run_job`, the bytes the protocol build must equal.
+#[path = "../benches/support/mod.rs"]
+#[allow(dead_code)]
+mod threads;
+
 /// River, two seeds, 30 transitions a shard: 2 stage-1 jobs and 8 shards.
 const SMALL: &[&str] = &[
     "--set",
@@ -108,10 +114,31 @@ fn one_or_three_workers_give_the_thread_builds_bytes() {
     assert_eq!(b["workers_seen"], 3);
     assert_same_files(&one, &three);
     assert_same_files(&one, reference());
-    // The SHA-256 of each file, kept in tests/golden: first the thread
-    // executor's build, before workers were processes; since, the bytes of this
-    // build wherever the output changed on purpose (PNG settings): `LEAP_BLESS=1`
-    // rewrites it, and the diff goes in the commit that explains why.
+    // The same jobs on threads of this process: every output byte-identical.
+    let thread = dir.path().join("thread");
+    let overrides: Vec<String> = SMALL
+        .chunks(2)
+        .map(|pair| pair[1].to_string())
+        .collect();
+    let job = leap_common::job::JobFile::load(&repo().join("jobs/river.toml"), &overrides)
+        .expect("river");
+    let identity = leap_common::identity::Identity::of(&job).expect("identity");
+    let smsl = leap_common::smsl::plan(&job.compile().expect("compiles")).expect("plans");
+    let jobs = leap_coordinator::build::expand::expand(&identity.jobs, &smsl, &job.spec.dataset);
+    let sim = leap_sim::runner::Simulator::new(&job).expect("simulator");
+    threads::thread_build(&sim, &job, &jobs, 2, &thread);
+    let outputs = files(&thread);
+    assert_eq!(outputs.len(), jobs.len(), "one output per job");
+    let built = files(&one);
+    for (name, bytes) in &outputs {
+        assert!(
+            built.get(name) == Some(bytes),
+            "{name} differs between the thread build and the protocol build"
+        );
+    }
+    // The SHA-256 of each file, kept in tests/golden, so a change of any output
+    // byte is seen in review: `LEAP_BLESS=1` rewrites it, and the diff goes in
+    // the commit that explains why.
     let golden_path = repo().join("tests/golden/river-thread-build.sha256");
     let ours: Vec<String> = files(&one)
         .into_iter()
