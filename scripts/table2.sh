@@ -69,22 +69,34 @@ if [ -n "$only_seeds" ]; then seeds="$only_seeds"; per_op=""; fi
 eval_seed=100000   # far beyond every training seed, the same for both methods
 results="$work/results.jsonl"
 : > "$results"
+# Each cell (method x column) is kept in its own file once done, and a killed
+# training resumes from its checkpoint: a run that stopped goes on where it was.
 for n in $seeds; do
   for mode in smsl random-placement; do
     data="$work/data-$mode-$n"
     model="$work/model-$mode-$n"
+    cell="$work/cell-$mode-$n-$steps.json"
+    if [ -s "$cell" ]; then
+      echo "== $task $mode, $n demos per transition: done before ($cell)" >&2
+      cat "$cell" >> "$results"
+      continue
+    fi
     echo "== $task $mode, $n demos per transition" >&2
     build="$("$bin/coordinator" submit "$job" --out "$data" --json \
       --set "dataset.mode=\"$mode\"" --set "dataset.demos_per_transition=$n")"
+    resume=""
+    [ -f "$model/config.json" ] && resume="--resume"
     # shellcheck disable=SC2086
-    train="$("$bin/trainer" train --dataset "$data" --out "$model" --steps "$steps" --json $model_sets)"
+    train="$("$bin/trainer" train --dataset "$data" --out "$model" --steps "$steps" --json $resume $model_sets)"
     evaluation="$("$bin/trainer" eval --job "$job" --model "$model" --episodes "$episodes" \
       --rollouts "$rollouts" --seed "$eval_seed" --json --plot "$work/eval-$mode-$n.png")"
     python3 -c '
 import json, sys
 print(json.dumps({"seeds": int(sys.argv[1]), "mode": sys.argv[2], "build": json.loads(sys.argv[3]),
                   "train": json.loads(sys.argv[4]), "eval": json.loads(sys.argv[5])}))
-' "$n" "$mode" "$build" "$train" "$evaluation" >> "$results"
+' "$n" "$mode" "$build" "$train" "$evaluation" > "$cell.tmp"
+    mv "$cell.tmp" "$cell"
+    cat "$cell" >> "$results"
   done
 done
 python3 scripts/table2_report.py "$task" "$scale" "$results" "$steps" "$episodes" "$eval_seed" \
