@@ -116,10 +116,7 @@ fn one_or_three_workers_give_the_thread_builds_bytes() {
     assert_same_files(&one, reference());
     // The same jobs on threads of this process: every output byte-identical.
     let thread = dir.path().join("thread");
-    let overrides: Vec<String> = SMALL
-        .chunks(2)
-        .map(|pair| pair[1].to_string())
-        .collect();
+    let overrides: Vec<String> = SMALL.chunks(2).map(|pair| pair[1].to_string()).collect();
     let job = leap_common::job::JobFile::load(&repo().join("jobs/river.toml"), &overrides)
         .expect("river");
     let identity = leap_common::identity::Identity::of(&job).expect("identity");

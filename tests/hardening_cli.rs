@@ -467,6 +467,56 @@ fn set_errors_name_the_flag() {
 }
 
 #[test]
+fn impossible_numbers_and_names_are_refused_by_submit() {
+    let dir = tempdir();
+    for (setting, fragment) in [
+        // Parquet stores seeds as int64: the last seed must fit.
+        (
+            "dataset.seed=9223372036854775807",
+            "seeds run from 9223372036854775807 to 9223372036854775808",
+        ),
+        ("dataset.demos_per_transition=0", "would be empty"),
+        ("dataset.transitions_per_shard=0", "at least 1"),
+    ] {
+        let out = dir.path().join("refused");
+        let msg = refused(&submit(
+            "jobs/river.toml",
+            &out,
+            &["--set", "dataset.demos_per_transition=2", "--set", setting],
+        ));
+        assert!(
+            msg.contains(&format!("--set {setting}")) && msg.contains(fragment),
+            "{setting}: {msg}"
+        );
+        assert!(!out.exists(), "{setting}: nothing is written");
+    }
+    // Names: ASCII letters, digits and `_`, and the message says so.
+    let text = std::fs::read_to_string(repo().join("jobs/river.toml"))
+        .expect("river")
+        .replace("\"wolf\"", "\"w\u{f6}lf\"");
+    let job = dir.path().join("river.toml");
+    std::fs::write(&job, text).expect("job file");
+    let msg = refused(&coordinator(&["plan", job.to_str().expect("utf-8")]));
+    assert!(msg.contains("use ASCII letters"), "{msg}");
+}
+
+#[test]
+fn worker_warnings_carry_no_colour_codes_off_a_terminal() {
+    // A worker with nobody to connect to warns while it retries.
+    let out = Command::new(env!("CARGO_BIN_EXE_worker"))
+        .args(["--connect", "tcp/127.0.0.1:9", "--connect-timeout", "1"])
+        .output()
+        .expect("worker runs");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(
+        stderr.contains("WARN") && stderr.contains("error:"),
+        "it warns, then fails: {stderr}"
+    );
+    assert!(!stderr.contains('\u{1b}'), "ANSI codes: {stderr:?}");
+}
+
+#[test]
 fn output_paths_are_named_in_errors() {
     let dir = tempdir();
     let file = dir.path().join("a-file");

@@ -590,4 +590,94 @@ mod tests {
         assert!(d.claim(v, 2, now + Duration::from_secs(1)).len() == 2);
         assert!(d.accept(held[0].attempt).is_err());
     }
+
+    /// Two seeds: a stage-1 job and a demo job each.
+    fn two_seeds() -> Vec<Job> {
+        let mut out = Vec::new();
+        for seed in [0, 1] {
+            let stage1 = Job::new(
+                "b",
+                JobKind::StateConfigs { seed },
+                vec![],
+                format!("s{seed}"),
+                "",
+            );
+            let demos = Job::new(
+                "b",
+                JobKind::Demos {
+                    seed,
+                    first: 0,
+                    count: 1,
+                    file_index: seed as u32,
+                    first_episode: seed,
+                },
+                vec![stage1.id.clone()],
+                format!("d{seed}"),
+                "",
+            );
+            out.extend([stage1, demos]);
+        }
+        out
+    }
+
+    #[test]
+    fn a_seeds_demos_start_while_another_seed_walks() {
+        let now = Instant::now();
+        let mut d = Dispatcher::new(two_seeds(), &[false; 4], policy(), 1);
+        let w = d.add_worker("w", "h", 1);
+        let (first, second) = (d.claim(w, 1, now), d.claim(w, 1, now));
+        assert_eq!(first[0].job.output, "s0");
+        assert_eq!(second[0].job.output, "s1");
+        let i = d.accept(first[0].attempt).expect("current");
+        d.committed(i);
+        // Seed 1 still walks; seed 0's demos are ready already.
+        let next = d.claim(w, 4, now);
+        assert_eq!(next.len(), 1);
+        assert_eq!(next[0].job.output, "d0");
+    }
+
+    #[test]
+    fn a_failed_try_waits_out_a_doubling_backoff() {
+        let now = Instant::now();
+        let mut d = Dispatcher::new(jobs()[..1].to_vec(), &[false], policy(), 1);
+        let w = d.add_worker("w", "h", 1);
+        let a = d.claim(w, 1, now)[0].attempt;
+        d.fail(a, "boom", now);
+        let ms = Duration::from_millis;
+        assert!(
+            d.claim(w, 1, now + ms(99)).is_empty(),
+            "100 ms after the first"
+        );
+        let b = d.claim(w, 1, now + ms(100));
+        assert_eq!(b[0].try_number, 2);
+        let then = now + ms(100);
+        d.fail(b[0].attempt, "boom", then);
+        assert!(
+            d.claim(w, 1, then + ms(199)).is_empty(),
+            "200 ms after the second"
+        );
+        assert_eq!(d.claim(w, 1, then + ms(200))[0].try_number, 3);
+    }
+
+    #[test]
+    fn renewals_keep_a_long_job_past_its_first_lease() {
+        let now = Instant::now();
+        let mut d = Dispatcher::new(jobs()[..1].to_vec(), &[false], policy(), 1);
+        let w = d.add_worker("w", "h", 1);
+        let a = d.claim(w, 1, now)[0].attempt;
+        // Renewed every few seconds, it outlives its 10 s lease many times over.
+        let mut at = now;
+        for _ in 0..10 {
+            at += Duration::from_secs(4);
+            assert!(d.renew(w, &[a], at).is_empty(), "still held");
+            assert!(d.expire(at).is_empty());
+        }
+        assert!(d.accept(a).is_ok(), "its result is taken after 40 s");
+        // Without renewals the same lease runs out.
+        let mut d = Dispatcher::new(jobs()[..1].to_vec(), &[false], policy(), 1);
+        let w = d.add_worker("w", "h", 1);
+        let a = d.claim(w, 1, now)[0].attempt;
+        d.expire(now + Duration::from_secs(11));
+        assert!(d.accept(a).is_err());
+    }
 }

@@ -57,8 +57,9 @@ pub fn run(args: &SubmitArgs) -> anyhow::Result<()> {
     let pending = done.iter().filter(|d| d.is_none()).count();
     let existing = match Manifest::read(&out) {
         Ok(m) => m,
-        Err(e @ leap_dataset::DatasetError::Corrupt { .. }) => {
-            tracing::warn!("{e}; rebuilding it");
+        Err(leap_dataset::DatasetError::Corrupt { path, reason, .. }) => {
+            // Its advice is to run submit, which is what this is.
+            tracing::warn!("{path} is corrupt ({reason}); rebuilding it");
             None
         }
         Err(e) => return Err(e.into()),
