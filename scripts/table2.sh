@@ -38,6 +38,12 @@ case "$scale" in
   paper) per_op="200 500 1000" seeds="" steps=20000 episodes=50 rollouts=50 model_sets="--set model.scale=1 --set model.width=32 --set model.rotations=36 --set model.crop=64" ;;
   *) echo "--scale is tiny, small or paper, not $scale" >&2; exit 2 ;;
 esac
+# Hanoi's rings are symmetric: a place needs no turn, and the default model has
+# one rotation. River's tokens and Chess's pieces must land within 15 degrees
+# of their target yaw: at small scale, 12 rotations (30-degree bins).
+if [ "$scale" = small ] && [ "$task" != hanoi ]; then
+  model_sets="$model_sets --set model.rotations=12"
+fi
 
 . scripts/torch-env.sh
 # LEAP_BIN_DIR: binaries already built (the test command passes its debug ones).
@@ -74,8 +80,10 @@ results="$work/results.jsonl"
 for n in $seeds; do
   for mode in smsl random-placement; do
     data="$work/data-$mode-$n"
-    model="$work/model-$mode-$n"
-    cell="$work/cell-$mode-$n-$steps.json"
+    # A cell and its model folder are named by what they were trained with.
+    tag="$(printf '%s' "$steps $model_sets" | sha256sum | cut -c1-8)"
+    model="$work/model-$mode-$n-$tag"
+    cell="$work/cell-$mode-$n-$tag.json"
     if [ -s "$cell" ]; then
       echo "== $task $mode, $n demos per transition: done before ($cell)" >&2
       cat "$cell" >> "$results"
@@ -89,7 +97,7 @@ for n in $seeds; do
     # shellcheck disable=SC2086
     train="$("$bin/trainer" train --dataset "$data" --out "$model" --steps "$steps" --json $resume $model_sets)"
     evaluation="$("$bin/trainer" eval --job "$job" --model "$model" --episodes "$episodes" \
-      --rollouts "$rollouts" --seed "$eval_seed" --json --plot "$work/eval-$mode-$n.png")"
+      --rollouts "$rollouts" --seed "$eval_seed" --json --plot "$work/eval-$mode-$n-$tag.png")"
     python3 -c '
 import json, sys
 print(json.dumps({"seeds": int(sys.argv[1]), "mode": sys.argv[2], "build": json.loads(sys.argv[3]),
