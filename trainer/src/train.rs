@@ -250,6 +250,7 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
         "train.batch and train.steps must be above 0"
     );
     let dataset: Dataset = data::load(&args.dataset)?;
+    warn_if_it_cannot_turn(&args.dataset, &args.model);
     let files = ModelFiles::new(&args.out);
     let (saved, mut state) = if args.resume {
         let saved = files.read_config()?;
@@ -405,6 +406,35 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
         );
     }
     Ok(())
+}
+
+/// One rotation means every place keeps the pick's yaw: right for symmetric
+/// entities only. Says so when the dataset's job file has others.
+fn warn_if_it_cannot_turn(dataset: &Path, model: &ModelConfig) {
+    if model.rotations > 1 {
+        return;
+    }
+    let Ok(job) = leap_common::job::JobFile::load(&dataset.join("job.toml"), &[]) else {
+        return;
+    };
+    let turned: Vec<&String> = job
+        .spec
+        .scene
+        .iter()
+        .flat_map(|s| s.entities.iter())
+        .filter(|(_, e)| !e.symmetric)
+        .map(|(name, _)| name)
+        .collect();
+    if !turned.is_empty() {
+        eprintln!(
+            "warning: model.rotations is 1, so no place can turn, but {} must land within the task's yaw tolerance; give --set model.rotations=12 or more",
+            turned
+                .iter()
+                .map(|n| format!("`{n}`"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+    }
 }
 
 fn progress(total: u64, at: u64) -> ProgressBar {

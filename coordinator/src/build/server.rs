@@ -156,6 +156,7 @@ async fn serve_one(
     table: Box<dyn JobTable>,
 ) -> anyhow::Result<Served> {
     let build = plan.build.clone();
+    let capability = plan.capability();
     let mut hub = Hub::open(session, options.policy, false).await?;
     let open = hub.add(session, plan, dir, table, true).await?;
     if open == 0 {
@@ -175,8 +176,13 @@ async fn serve_one(
         options.local_workers,
     );
     if options.local_workers == 0 {
+        let flags = if capability == capability::TRAIN {
+            " --train"
+        } else {
+            ""
+        };
         tracing::warn!(
-            "waiting for workers: start `worker --connect ENDPOINT` on any machine ({endpoints})"
+            "waiting for workers: start `worker --connect ENDPOINT{flags}` on any machine ({endpoints})"
         );
     }
     let mut served = None;
