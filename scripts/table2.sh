@@ -38,10 +38,10 @@ case "$scale" in
   paper) per_op="200 500 1000" seeds="" steps=20000 episodes=50 rollouts=50 model_sets="--set model.scale=1 --set model.width=32 --set model.rotations=36 --set model.crop=64" ;;
   *) echo "--scale is tiny, small or paper, not $scale" >&2; exit 2 ;;
 esac
-# Hanoi's rings are symmetric: a place needs no turn, and the default model has
-# one rotation. River's tokens and Chess's pieces must land within 15 degrees
+# Hanoi's rings and River's tokens are symmetric: a place needs no turn, and
+# the default model has one rotation. Chess's stars must land within 15 degrees
 # of their target yaw: at small scale, 12 rotations (30-degree bins).
-if [ "$scale" = small ] && [ "$task" != hanoi ]; then
+if [ "$scale" = small ] && [ "$task" = chess ]; then
   model_sets="$model_sets --set model.rotations=12"
 fi
 
