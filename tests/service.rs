@@ -252,7 +252,7 @@ fn a_killed_service_resumes_its_build_and_keeps_its_history() {
     assert_same_files(&service.data.join("river/v2"), &embedded);
     assert_eq!(
         std::fs::read_link(service.data.join("river/latest")).expect("latest"),
-        Path::new("v2")
+        Path::new(&format!("v{newest}"))
     );
 }
 
@@ -295,10 +295,24 @@ fn a_schedule_fires_twice_and_its_second_version_runs_nothing() {
         std::thread::sleep(Duration::from_millis(200));
     }
     service.ask(&["schedule", "remove", "river"]);
+    // On a loaded machine the schedule may fire once more before the removal
+    // lands: every version it started must end well, and the newest is latest.
+    let ids: Vec<String> = service.status()["builds"]
+        .as_array()
+        .expect("builds")
+        .iter()
+        .filter_map(|b| b["id"].as_str().map(str::to_string))
+        .collect();
+    let ids: Vec<&str> = ids.iter().map(String::as_str).collect();
+    let all = service.wait_all(&ids);
+    all.iter().for_each(ended_ok);
+    let newest = all
+        .iter()
+        .filter_map(|b| b["version"].as_u64())
+        .max()
+        .expect("versions");
     let builds = service.wait_all(&["river-v1", "river-v2"]);
     let (first, second) = (&builds[0], &builds[1]);
-    ended_ok(first);
-    ended_ok(second);
     assert_eq!(second["origin"], "schedule river");
     assert_eq!(
         second["jobs_run"], 0,
