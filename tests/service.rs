@@ -252,7 +252,7 @@ fn a_killed_service_resumes_its_build_and_keeps_its_history() {
     assert_same_files(&service.data.join("river/v2"), &embedded);
     assert_eq!(
         std::fs::read_link(service.data.join("river/latest")).expect("latest"),
-        Path::new(&format!("v{newest}"))
+        Path::new("v2")
     );
 }
 
@@ -334,7 +334,7 @@ fn a_schedule_fires_twice_and_its_second_version_runs_nothing() {
     );
     assert_eq!(
         std::fs::read_link(service.data.join("river/latest")).expect("latest"),
-        Path::new("v2")
+        Path::new(&format!("v{newest}"))
     );
     assert!(service.ask(&["schedule", "list"]).contains("no schedules"));
 }
