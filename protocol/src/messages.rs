@@ -78,6 +78,22 @@ impl JobReport {
         }
     }
 
+    /// The files this report vouches for, as (path, SHA-256): the job's output
+    /// (written at `output`), then the extra files of a train or eval job.
+    pub fn written(&self, output: &str) -> Vec<(String, String)> {
+        let mut out = Vec::new();
+        if let Some((sha, _)) = self.expected_output() {
+            out.push((output.to_string(), sha.to_string()));
+        }
+        out.extend(
+            self.files
+                .iter()
+                .skip(1)
+                .map(|f| (f.path.clone(), f.sha256.clone())),
+        );
+        out
+    }
+
     /// The SHA-256 and size the output must have, if the job has an output file.
     pub fn expected_output(&self) -> Option<(&str, Option<u64>)> {
         match (&self.shard, &self.state_config, self.files.first()) {
@@ -121,6 +137,11 @@ pub mod capability {
     pub const CAMERAS: &str = "sim+cameras";
     /// Train and evaluate policies (`worker --train`, which drives `trainer`).
     pub const TRAIN: &str = "train";
+
+    /// What a worker needs to build a dataset of `spec`.
+    pub fn of_dataset(spec: &leap_common::job::DatasetSpec) -> &'static str {
+        if spec.cameras { CAMERAS } else { SIM }
+    }
 }
 
 /// A worker introduces itself (key `leap/hello`).

@@ -96,11 +96,7 @@ fn a_train_section_trains_and_evaluates_and_a_killed_trainer_resumes() {
         log.contains("the trainer was killed by signal 9"),
         "the killed attempt is reported:\n{log}"
     );
-    let resumed: Vec<u64> = lines
-        .iter()
-        .filter_map(|l| l.strip_prefix("resuming from the checkpoint at step "))
-        .filter_map(|rest| rest.split(' ').next()?.parse().ok())
-        .collect();
+    let resumed = resumed_steps(&log);
     assert!(
         resumed.len() == 1 && resumed[0] >= 10,
         "the second attempt resumes from a checkpoint at step 10 or later: {resumed:?}\n{log}"
@@ -212,6 +208,14 @@ fn service(state: &Path, data: &Path, to: &str) -> (Killed, mpsc::Receiver<Strin
     (Killed(child), rx)
 }
 
+/// The steps the trainer said it resumed from, in `log`'s order.
+fn resumed_steps(log: &str) -> Vec<u64> {
+    log.lines()
+        .filter_map(|l| l.strip_prefix("resuming from the checkpoint at step "))
+        .filter_map(|rest| rest.split(' ').next()?.parse().ok())
+        .collect()
+}
+
 /// The lines a child writes to its (piped) stderr, as they come.
 fn stderr_lines(child: &mut std::process::Child) -> mpsc::Receiver<String> {
     let (tx, rx) = mpsc::channel::<String>();
@@ -305,11 +309,7 @@ fn a_service_trains_each_version_and_resumes_training_after_a_kill() {
         .as_f64()
         .expect("status shows the mean success");
     assert!((0.0..=1.0).contains(&mean));
-    let resumed: Vec<u64> = log
-        .lines()
-        .filter_map(|l| l.strip_prefix("resuming from the checkpoint at step "))
-        .filter_map(|rest| rest.split(' ').next()?.parse().ok())
-        .collect();
+    let resumed = resumed_steps(&log);
     assert!(
         resumed.len() == 1 && resumed[0] >= 10,
         "the step resumed from its checkpoint at step 10 or later: {resumed:?}\n{log}"

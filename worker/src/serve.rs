@@ -17,6 +17,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
 use leap_common::job::JobFile;
+use leap_common::jobs::JobKind;
 use leap_protocol::codec::{self, DecodeError};
 use leap_protocol::keys;
 use leap_protocol::messages::{
@@ -29,7 +30,7 @@ use leap_sim::runner::Simulator;
 use tokio::sync::mpsc;
 
 use crate::run_job::{JobContext, run_job};
-use crate::train_job::{BuildFiles, Trainer};
+use crate::train_job::Trainer;
 
 /// How to serve.
 #[derive(Clone, Debug)]
@@ -585,29 +586,19 @@ fn run_assignment(
         eprintln!("LEAP_FAULT_ABORT_JOB: aborting on {}", a.job.output);
         std::process::abort();
     }
-    if let leap_common::jobs::JobKind::Noop { .. } = a.job.kind {
+    if let JobKind::Noop { .. } = a.job.kind {
         return Ok(leap_protocol::messages::JobOutput::new(
             leap_protocol::messages::JobReport::empty(&a.job.id),
             Vec::new(),
         ));
     }
-    if let leap_common::jobs::JobKind::Train { .. } | leap_common::jobs::JobKind::Eval { .. } =
-        a.job.kind
-    {
-        let Some(t) = &build.training else {
-            bail!("a training job reached a simulation worker; start one with `worker --train`");
-        };
-        let files = BuildFiles {
-            build: &t.welcome.build,
-            job_name: &t.welcome.job_name,
-            job_text: &t.welcome.job_text,
-            assets: &t.welcome.assets,
-            spec: &t.spec,
-        };
-        return match a.job.kind {
-            leap_common::jobs::JobKind::Train { .. } => t.trainer.train(&files, &a.job, inputs),
-            _ => t.trainer.eval(&files, &a.job, inputs),
-        };
+    // Training jobs go to the trainer; on a simulation worker `run_job` refuses them.
+    if let Some(t) = &build.training {
+        match a.job.kind {
+            JobKind::Train { .. } => return t.trainer.train(&t.welcome, &t.spec, &a.job, inputs),
+            JobKind::Eval { .. } => return t.trainer.eval(&t.welcome, &a.job, inputs),
+            _ => {}
+        }
     }
     let Some(sim) = &build.sim else {
         bail!(

@@ -17,7 +17,7 @@ use std::sync::Arc;
 use anyhow::{Context, bail};
 use leap_common::jobs::{EVAL_JSON, EVAL_PLOT, Job, MODEL_CONFIG, MODEL_STATE, MODEL_WEIGHTS};
 use leap_common::training::TrainSpec;
-use leap_protocol::messages::{Asset, FileReport, JobOutput, JobReport};
+use leap_protocol::messages::{Asset, FileReport, JobOutput, JobReport, Welcome};
 
 /// Where a training worker runs the trainer.
 #[derive(Clone, Debug)]
@@ -26,20 +26,6 @@ pub struct Trainer {
     pub program: PathBuf,
     /// The work folder: datasets fetched, checkpoints, models.
     pub dir: PathBuf,
-}
-
-/// The build a job belongs to, as the worker received it.
-pub struct BuildFiles<'a> {
-    /// The build's id.
-    pub build: &'a str,
-    /// The job file's name.
-    pub job_name: &'a str,
-    /// Its effective text.
-    pub job_text: &'a str,
-    /// The scene's assets.
-    pub assets: &'a [Asset],
-    /// `[train]`.
-    pub spec: &'a TrainSpec,
 }
 
 /// Inputs by path inside the dataset folder.
@@ -53,14 +39,16 @@ impl Trainer {
         Ok(dir)
     }
 
-    /// Trains on the fetched dataset, resuming from this folder's checkpoint.
+    /// Trains on the fetched dataset as `spec` says, resuming from this
+    /// folder's checkpoint.
     pub fn train(
         &self,
-        b: &BuildFiles<'_>,
+        build: &Welcome,
+        spec: &TrainSpec,
         job: &Job,
         inputs: &Inputs,
     ) -> anyhow::Result<JobOutput> {
-        let work = self.work(b.build, job)?;
+        let work = self.work(&build.build, job)?;
         let dataset = work.join("dataset");
         for (path, bytes) in inputs {
             write_inside(&dataset, path, bytes)?;
@@ -73,11 +61,11 @@ impl Trainer {
             "--out".into(),
             model.display().to_string(),
             "--steps".into(),
-            b.spec.steps.to_string(),
+            spec.steps.to_string(),
             "--batch".into(),
-            b.spec.batch.to_string(),
+            spec.batch.to_string(),
         ];
-        for s in b.spec.settings() {
+        for s in spec.settings() {
             args.extend(["--set".into(), s]);
         }
         // A folder with a config is a training begun by an earlier attempt.
@@ -95,29 +83,25 @@ impl Trainer {
         )
     }
 
-    /// Scores the fetched model closed-loop in the simulator.
-    pub fn eval(
-        &self,
-        b: &BuildFiles<'_>,
-        job: &Job,
-        inputs: &Inputs,
-    ) -> anyhow::Result<JobOutput> {
+    /// Scores the fetched model closed-loop in the simulator, in the scene of
+    /// the build's job file and assets.
+    pub fn eval(&self, build: &Welcome, job: &Job, inputs: &Inputs) -> anyhow::Result<JobOutput> {
         let leap_common::jobs::JobKind::Eval { episodes, rollouts } = job.kind else {
             bail!("not an eval job");
         };
-        let work = self.work(b.build, job)?;
+        let work = self.work(&build.build, job)?;
         for (path, bytes) in inputs {
             write_inside(&work, path, bytes)?;
         }
         let assets = work.join("assets");
-        for a in b.assets {
+        for a in &build.assets {
             write_inside(&assets, &a.path, &a.bytes)?;
         }
-        let name = Path::new(b.job_name)
+        let name = Path::new(&build.job_name)
             .file_name()
             .map_or_else(|| "job.toml".into(), |n| n.to_string_lossy().into_owned());
         let job_file = work.join(name);
-        leap_dataset::atomic::write_if_changed(&job_file, b.job_text.as_bytes())
+        leap_dataset::atomic::write_if_changed(&job_file, build.job_text.as_bytes())
             .with_context(|| format!("cannot write {}", job_file.display()))?;
         let assets_toml = serde_json::to_string(&assets.display().to_string())?;
         let json = work.join(EVAL_JSON);

@@ -117,18 +117,9 @@ impl Journal {
 /// Whether every file `report` vouches for is in `dataset` with its SHA-256:
 /// the job's output, and a train or eval job's other files.
 pub fn intact(dataset: &Path, job: &Job, report: &JobReport) -> bool {
-    let same = |path: &str, sha: &str| {
-        std::fs::read(dataset.join(path)).is_ok_and(|bytes| sha256_hex(&bytes) == sha)
-    };
-    let extras = report
-        .files
-        .iter()
-        .skip(1)
-        .all(|f| same(&f.path, &f.sha256));
-    match report.expected_output() {
-        Some((sha, _)) => same(&job.output, sha) && extras,
-        None => true,
-    }
+    report.written(&job.output).iter().all(|(path, sha)| {
+        std::fs::read(dataset.join(path)).is_ok_and(|bytes| sha256_hex(&bytes) == *sha)
+    })
 }
 
 impl crate::build::server::JobTable for Journal {

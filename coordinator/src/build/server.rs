@@ -46,8 +46,8 @@ pub struct BuildPlan {
     pub jobs: Vec<Job>,
     /// Reports of jobs already committed (a resume), by job index.
     pub done: Vec<Option<JobReport>>,
-    /// Whether workers must render cameras.
-    pub needs_cameras: bool,
+    /// What a worker must offer to serve it ([`capability`]).
+    pub capability: &'static str,
     /// Progress units (demos) per job.
     pub units: Vec<u64>,
     /// What progress counts (`demos`).
@@ -57,23 +57,6 @@ pub struct BuildPlan {
     /// Files of the dataset folder a train job reads: (path, SHA-256). They are
     /// fetchable by this build's workers and listed as every train job's inputs.
     pub train_inputs: Vec<(String, String)>,
-}
-
-impl BuildPlan {
-    /// The capability a worker needs to serve this build.
-    pub fn capability(&self) -> &'static str {
-        let trains = self
-            .jobs
-            .iter()
-            .any(|j| matches!(j.kind, JobKind::Train { .. } | JobKind::Eval { .. }));
-        if trains {
-            capability::TRAIN
-        } else if self.needs_cameras {
-            capability::CAMERAS
-        } else {
-            capability::SIM
-        }
-    }
 }
 
 /// Where committed jobs are recorded, after their outputs are durable: the
@@ -156,7 +139,7 @@ async fn serve_one(
     table: Box<dyn JobTable>,
 ) -> anyhow::Result<Served> {
     let build = plan.build.clone();
-    let capability = plan.capability();
+    let capability = plan.capability;
     let mut hub = Hub::open(session, options.policy, false).await?;
     let open = hub.add(session, plan, dir, table, true).await?;
     if open == 0 {
@@ -464,7 +447,7 @@ impl Hub {
         let mut outputs = HashMap::new();
         for (j, r) in plan.jobs.iter().zip(&plan.done) {
             if let Some(r) = r {
-                outputs.insert(j.id.clone(), files_of(j, r));
+                outputs.insert(j.id.clone(), r.written(&j.output));
             }
         }
         let pending = |stage1: bool| {
@@ -971,7 +954,7 @@ impl Hub {
                 ));
                 continue;
             }
-            let needs = b.plan.capability();
+            let needs = b.plan.capability;
             if !can(needs) {
                 // A training worker waits for the training step, and a simulation
                 // worker for a build it can run: no answer, so it asks again.
@@ -1103,7 +1086,7 @@ impl BuildRun {
                 let now = Instant::now();
                 self.last_commit = Some(now);
                 let job = &self.plan.jobs[index];
-                let files = files_of(job, &report);
+                let files = report.written(&job.output);
                 self.output_paths
                     .extend(files.iter().map(|(p, _)| p.clone()));
                 self.outputs.insert(job.id.clone(), files);
@@ -1484,23 +1467,6 @@ fn check_extra(r: &CommitRequest) -> Result<(), String> {
         }
     }
     Ok(())
-}
-
-/// The files a committed job wrote, as (path, SHA-256): its output, then any
-/// extra files its report lists.
-fn files_of(job: &Job, report: &JobReport) -> Vec<(String, String)> {
-    let mut out = Vec::new();
-    if let Some((sha, _)) = report.expected_output() {
-        out.push((job.output.clone(), sha.to_string()));
-    }
-    out.extend(
-        report
-            .files
-            .iter()
-            .skip(1)
-            .map(|f| (f.path.clone(), f.sha256.clone())),
-    );
-    out
 }
 
 #[cfg(test)]

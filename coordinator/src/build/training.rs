@@ -131,7 +131,7 @@ pub fn plan(
         assets: step.assets,
         units: vec![0; jobs.len()],
         unit: "jobs",
-        needs_cameras: false,
+        capability: leap_protocol::messages::capability::TRAIN,
         train_inputs: inputs(dir, manifest)?,
         jobs,
         done,
@@ -139,22 +139,31 @@ pub fn plan(
     })
 }
 
-/// The `trainer` program a local `worker --train` would run (`LEAP_TRAINER`,
-/// else beside the worker program), if it exists.
-pub fn local_trainer(worker_bin: &Path) -> Option<std::path::PathBuf> {
+/// `options` for a training step's local workers: at most one `worker --train`
+/// (training takes every core), with its work folder `work`, running the
+/// `trainer` program (`LEAP_TRAINER`, else beside the worker program). When
+/// that program is missing, no local worker, and the path looked for.
+pub fn local_trainer(
+    options: &ServeOptions,
+    work: &Path,
+) -> (ServeOptions, Option<std::path::PathBuf>) {
     let program = std::env::var_os("LEAP_TRAINER")
         .map(std::path::PathBuf::from)
-        .unwrap_or_else(|| worker_bin.with_file_name("trainer"));
-    program.exists().then_some(program)
-}
-
-/// Flags of a local `worker --train` whose work folder is `work`.
-pub fn local_trainer_args(work: &Path) -> Vec<String> {
-    vec![
+        .unwrap_or_else(|| options.worker_bin.with_file_name("trainer"));
+    let mut trainer = options.clone();
+    trainer.local_workers = options.local_workers.min(1);
+    if trainer.local_workers > 0 && !program.exists() {
+        trainer.local_workers = 0;
+        return (trainer, Some(program));
+    }
+    trainer.local_args = vec![
         "--train".into(),
+        "--trainer".into(),
+        program.display().to_string(),
         "--train-dir".into(),
         work.display().to_string(),
-    ]
+    ];
+    (trainer, None)
 }
 
 /// The evaluation a finished step left in `dir`.
@@ -178,17 +187,14 @@ pub fn run(
     let plan = plan(step, dir, manifest, |j| journal.done(dir, j))?;
     let mut jobs_run = 0;
     if plan.done.iter().any(Option::is_none) {
-        if options.local_workers > 0 && local_trainer(&options.worker_bin).is_none() {
+        let (options, missing) = local_trainer(options, &dir.join(".leap/train"));
+        if let Some(program) = missing {
             bail!(
-                "[train] needs the trainer program beside {} (build it: cargo build -p leap-trainer), or LEAP_TRAINER set to it; the dataset in {} is complete",
-                options.worker_bin.display(),
+                "[train] needs the trainer program {} (build it: cargo build -p leap-trainer), or LEAP_TRAINER set to it; the dataset in {} is complete",
+                program.display(),
                 dir.display()
             );
         }
-        let mut options = options.clone();
-        // One local trainer: training takes every core itself.
-        options.local_workers = options.local_workers.min(1);
-        options.local_args = local_trainer_args(&dir.join(".leap/train"));
         let served = server::serve(plan, &options, dir, journal)?;
         if let Some(fatal) = served.fatal {
             bail!("{fatal}; run the same submit again to go on");

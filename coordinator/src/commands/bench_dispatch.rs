@@ -58,7 +58,7 @@ pub fn run(args: &BenchDispatchArgs) -> anyhow::Result<()> {
         assets: Vec::new(),
         units: vec![1; n],
         unit: "jobs",
-        needs_cameras: false,
+        capability: leap_protocol::messages::capability::SIM,
         train_inputs: Vec::new(),
         done: vec![None; n],
         jobs,

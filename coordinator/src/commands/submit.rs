@@ -45,6 +45,7 @@ pub fn run(args: &SubmitArgs) -> anyhow::Result<()> {
         .clone()
         .unwrap_or_else(|| Path::new("datasets").join(&smsl.task));
 
+    let build_id = keys::build_id(&identity.build);
     let claim = folder::claim(&out, &job, &identity)?;
     folder::remove_stale_temporaries(&out, &claim)?;
     let smsl_path = out.join("smsl.json");
@@ -89,7 +90,7 @@ pub fn run(args: &SubmitArgs) -> anyhow::Result<()> {
             })?;
         }
         let plan = BuildPlan {
-            build: keys::build_id(&identity.build),
+            build: build_id.clone(),
             job_name: job_name(args),
             job_text: job.text.clone(),
             assets: assets
@@ -110,7 +111,7 @@ pub fn run(args: &SubmitArgs) -> anyhow::Result<()> {
                 })
                 .collect(),
             unit: "demos",
-            needs_cameras: spec.cameras,
+            capability: leap_protocol::messages::capability::of_dataset(spec),
             train_inputs: Vec::new(),
             jobs: jobs.clone(),
             done,
@@ -159,7 +160,7 @@ pub fn run(args: &SubmitArgs) -> anyhow::Result<()> {
     let trained = match &job.spec.train {
         Some(train) if !too_many_failed => {
             let step = training::Step {
-                build: &keys::build_id(&identity.build),
+                build: &build_id,
                 job_name: job_name(args),
                 job_text: &job.text,
                 assets: assets

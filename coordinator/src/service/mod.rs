@@ -172,16 +172,13 @@ async fn serve(options: ServiceOptions, store: Store) -> anyhow::Result<()> {
     let mut local = LocalWorkers::start(o, None)?;
     // One local training worker for `[train]` steps, waiting between them.
     let mut trainer = {
-        let mut t = o.clone();
-        t.local_workers = o.local_workers.min(1);
-        if t.local_workers > 0 && training::local_trainer(&o.worker_bin).is_none() {
+        let (mut t, missing) = training::local_trainer(o, &options.data.join(".train"));
+        if let Some(program) = missing {
             tracing::warn!(
-                "no trainer program beside {}: [train] steps wait for a `worker --train` to connect",
-                o.worker_bin.display()
+                "no trainer program {}: [train] steps wait for a `worker --train` to connect",
+                program.display()
             );
-            t.local_workers = 0;
         }
-        t.local_args = training::local_trainer_args(&options.data.join(".train"));
         // Patient: a service may go days without a training step.
         t.local_args
             .extend(["--connect-timeout".into(), "31536000".into()]);
@@ -515,7 +512,7 @@ impl Service {
             let Some(serving) = self.serving.remove(&build) else {
                 continue;
             };
-            self.end(&build, serving, served)?;
+            self.end(serving, served)?;
         }
         self.fire_schedules()?;
         if let Some(page) = &self.page
@@ -560,7 +557,7 @@ impl Service {
 
     /// A build left the hub: cancelled, failed, or finalized and made `latest`
     /// (after its training step, if it has `[train]`).
-    fn end(&mut self, _on_hub: &str, serving: Serving, served: Served) -> anyhow::Result<()> {
+    fn end(&mut self, serving: Serving, served: Served) -> anyhow::Result<()> {
         let build = serving.version.as_str();
         if self.cancelled.remove(build) {
             self.store.set_build_state(build, "cancelled", None)?;

@@ -142,7 +142,7 @@ pub fn prepare(
         assets,
         units,
         unit: "demos",
-        needs_cameras: spec.cameras,
+        capability: leap_protocol::messages::capability::of_dataset(spec),
         train_inputs: Vec::new(),
         jobs,
         done,
