@@ -7,7 +7,11 @@
 //! protocol, planning and bookkeeping add) and with the simulation alone
 //! (`/sim`: rebuild, settle, render, execute, classify, what `cargo bench -p
 //! leap-sim --bench transition` measures; stage 1's walks and encoding come
-//! on top of it). Run in release: `cargo bench --bench build_profile`
+//! on top of it). `in-proc` sums the stages' times over both threads of a
+//! shard job (simulation, and encoding beside it), so it is CPU time per demo
+//! and `submit`, wall time, falls below it where encoding overlaps
+//! simulation. Per task, a last line gives the build with cameras against the
+//! one without, in wall time and in CPU time. Run in release: `cargo bench --bench build_profile`
 //! (docs/BENCHMARKS.md keeps the figures). `LEAP_BENCH_SEEDS` (default 4) sets
 //! the demos per transition, `LEAP_BENCH_TASKS` (default `hanoi,river,chess`)
 //! the job files.
@@ -38,6 +42,8 @@ fn main() {
     );
     let tasks = std::env::var("LEAP_BENCH_TASKS").unwrap_or_else(|_| "hanoi,river,chess".into());
     for task in tasks.split(',') {
+        // (wall, CPU) per demo without and with cameras.
+        let mut costs = Vec::new();
         for cameras in [false, true] {
             let sets = vec![
                 format!("dataset.demos_per_transition={seeds}"),
@@ -99,6 +105,12 @@ fn main() {
                 whole.as_secs_f64() / in_process.as_secs_f64(),
                 whole.as_secs_f64() / simulation.as_secs_f64()
             );
+            costs.push((whole.as_secs_f64(), in_process.as_secs_f64()));
         }
+        println!(
+            "{task}: with cameras / without: submit {:.2}x (wall), in-proc {:.2}x (CPU)",
+            costs[1].0 / costs[0].0,
+            costs[1].1 / costs[0].1
+        );
     }
 }

@@ -4,6 +4,78 @@
 use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
 
+/// Values per block of the image kernels: whole pixels of 1 or 3 channels, so
+/// slot `i` of a block always holds channel `i % channels`.
+const BLOCK: usize = 48;
+
+/// Exact moments of one slot of a block, over a whole image.
+#[derive(Clone, Copy, Debug)]
+pub struct SlotMoments {
+    sum: u64,
+    sum_sq: u64,
+    lo: u32,
+    hi: u32,
+}
+
+/// An integer image sample with a vectorisable moments kernel.
+pub trait Sample: Copy {
+    /// Per slot of [`BLOCK`], the exact sum, sum of squares, min and max.
+    fn moments(values: &[Self]) -> [SlotMoments; BLOCK];
+}
+
+// Sums of a chunk of blocks in the narrowest integer that cannot overflow
+// (`$acc`: u32 for 8-bit squares up to 4096 blocks), flushed into u64.
+macro_rules! sample_kernel {
+    ($t:ty, $acc:ty, $chunk_blocks:expr) => {
+        impl Sample for $t {
+            fn moments(values: &[$t]) -> [SlotMoments; BLOCK] {
+                let mut out = [SlotMoments {
+                    sum: 0,
+                    sum_sq: 0,
+                    lo: u32::MAX,
+                    hi: 0,
+                }; BLOCK];
+                let mut lo = [<$t>::MAX; BLOCK];
+                let mut hi = [<$t>::MIN; BLOCK];
+                for chunk in values.chunks(BLOCK * $chunk_blocks) {
+                    let mut sum = [0 as $acc; BLOCK];
+                    let mut sq = [0 as $acc; BLOCK];
+                    let mut blocks = chunk.chunks_exact(BLOCK);
+                    for block in &mut blocks {
+                        for i in 0..BLOCK {
+                            let v = block[i];
+                            sum[i] += v as $acc;
+                            sq[i] += v as $acc * v as $acc;
+                            lo[i] = lo[i].min(v);
+                            hi[i] = hi[i].max(v);
+                        }
+                    }
+                    for (i, &v) in blocks.remainder().iter().enumerate() {
+                        sum[i] += v as $acc;
+                        sq[i] += v as $acc * v as $acc;
+                        lo[i] = lo[i].min(v);
+                        hi[i] = hi[i].max(v);
+                    }
+                    for i in 0..BLOCK {
+                        out[i].sum += sum[i] as u64;
+                        out[i].sum_sq += sq[i] as u64;
+                    }
+                }
+                // Slot i holds a value once the image has more than i of them.
+                for i in 0..BLOCK.min(values.len()) {
+                    out[i].lo = u32::from(lo[i]);
+                    out[i].hi = u32::from(hi[i]);
+                }
+                out
+            }
+        }
+    };
+}
+
+sample_kernel!(u8, u32, 4096);
+// u64 squares of 16-bit values overflow only past 2^32 blocks: one chunk.
+sample_kernel!(u16, u64, usize::MAX / BLOCK);
+
 /// Running moments of a vector feature (one entry per channel or component).
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Moments {
@@ -44,67 +116,31 @@ impl Moments {
         self.frames += 1;
     }
 
-    /// Adds one image: interleaved channels, each value scaled by `scale`.
-    pub fn add_image<T: Copy + Into<f64>>(&mut self, pixels: &[T], channels: usize, scale: f64) {
-        match channels {
-            1 => return self.add_image_of::<T, 1>(pixels, scale),
-            3 => return self.add_image_of::<T, 3>(pixels, scale),
-            _ => {}
-        }
+    /// Adds one image of integer samples (8-bit colour, 16-bit millimetres):
+    /// `channels` interleaved (1 or 3), each value times `scale`.
+    ///
+    /// The moments are exact integer sums per image, widened once: a camera
+    /// view's 900k values cost a fraction of a millisecond (the sums vectorise),
+    /// and the result depends on nothing but the samples. The samples are the
+    /// ones the PNGs store, so the statistics describe the decoded dataset.
+    pub fn add_image<T: Sample>(&mut self, pixels: &[T], channels: usize, scale: f64) {
+        assert!(
+            channels > 0 && BLOCK.is_multiple_of(channels),
+            "images have 1 or 3 channels, not {channels}"
+        );
         self.ensure(channels);
-        for px in pixels.chunks_exact(channels) {
-            for (c, &v) in px.iter().enumerate() {
-                let v = v.into() * scale;
-                self.sum[c] += v;
-                self.sum_sq[c] += v * v;
-                self.min[c] = self.min[c].min(v);
-                self.max[c] = self.max[c].max(v);
+        let slots = T::moments(pixels);
+        for (slot, s) in slots.iter().enumerate() {
+            if s.lo > s.hi {
+                continue; // a slot the image never reached
             }
+            let c = slot % channels;
+            self.sum[c] += s.sum as f64 * scale;
+            self.sum_sq[c] += s.sum_sq as f64 * scale * scale;
+            self.min[c] = self.min[c].min(f64::from(s.lo) * scale);
+            self.max[c] = self.max[c].max(f64::from(s.hi) * scale);
         }
-        self.count += (pixels.len() / channels.max(1)) as u64;
-        self.frames += 1;
-    }
-
-    /// [`Moments::add_image`] for `N` channels, in registers and in four
-    /// independent lanes (folded in a fixed order, so results do not depend on
-    /// anything but the pixels): a camera view's 900k values cost a fraction
-    /// of a millisecond instead of the 3 ms of one dependent chain.
-    fn add_image_of<T: Copy + Into<f64>, const N: usize>(&mut self, pixels: &[T], scale: f64) {
-        const LANES: usize = 4;
-        self.ensure(N);
-        let mut sum = [[0.0f64; N]; LANES];
-        let mut sq = [[0.0f64; N]; LANES];
-        let mut lo = [[f64::INFINITY; N]; LANES];
-        let mut hi = [[f64::NEG_INFINITY; N]; LANES];
-        let mut add = |lane: usize, c: usize, v: T| {
-            let v = v.into() * scale;
-            sum[lane][c] += v;
-            sq[lane][c] += v * v;
-            lo[lane][c] = lo[lane][c].min(v);
-            hi[lane][c] = hi[lane][c].max(v);
-        };
-        let mut blocks = pixels.chunks_exact(N * LANES);
-        for block in &mut blocks {
-            for lane in 0..LANES {
-                for c in 0..N {
-                    add(lane, c, block[lane * N + c]);
-                }
-            }
-        }
-        for px in blocks.remainder().chunks_exact(N) {
-            for (c, &v) in px.iter().enumerate() {
-                add(0, c, v);
-            }
-        }
-        for lane in 0..LANES {
-            for c in 0..N {
-                self.sum[c] += sum[lane][c];
-                self.sum_sq[c] += sq[lane][c];
-                self.min[c] = self.min[c].min(lo[lane][c]);
-                self.max[c] = self.max[c].max(hi[lane][c]);
-            }
-        }
-        self.count += (pixels.len() / N) as u64;
+        self.count += (pixels.len() / channels) as u64;
         self.frames += 1;
     }
 
@@ -173,22 +209,20 @@ mod tests {
         assert_eq!(j["min"][0], 1.0);
     }
 
-    /// The lane-parallel image path gives a one-pass sum's moments, with pixel
-    /// counts that do not fill the last block of lanes.
+    /// The integer image path gives a plain one-pass sum's moments, with
+    /// pixel counts that do not fill the last block.
     #[test]
     fn image_moments_match_a_plain_pass() {
-        for (channels, pixels) in [(1usize, 1001usize), (3, 999), (3, 4), (2, 7)] {
-            let values: Vec<f32> = (0..channels * pixels)
-                .map(|i| ((i * 7919) % 1000) as f32 * 0.37 - 11.0)
+        for (channels, pixels) in [(1usize, 1001usize), (3, 999), (3, 4), (1, 7)] {
+            let values: Vec<u16> = (0..channels * pixels)
+                .map(|i| ((i * 7919) % 65536) as u16)
                 .collect();
             let mut fast = Moments::default();
             fast.add_image(&values, channels, 0.5);
-            let mut n = vec![0u64; channels];
             let (mut sum, mut sq) = (vec![0.0f64; channels], vec![0.0f64; channels]);
             let (mut lo, mut hi) = (vec![f64::MAX; channels], vec![f64::MIN; channels]);
             for (i, &v) in values.iter().enumerate() {
                 let (c, v) = (i % channels, f64::from(v) * 0.5);
-                n[c] += 1;
                 sum[c] += v;
                 sq[c] += v * v;
                 lo[c] = lo[c].min(v);
@@ -201,5 +235,9 @@ mod tests {
                 assert_eq!((fast.min[c], fast.max[c]), (lo[c], hi[c]), "channel {c}");
             }
         }
+        let mut rgb = Moments::default();
+        rgb.add_image(&[0u8, 128, 255, 255, 128, 0], 3, 1.0 / 255.0);
+        assert_eq!(rgb.max, vec![1.0, 128.0 / 255.0, 1.0]);
+        assert_eq!(rgb.sum[1], 2.0 * 128.0 / 255.0);
     }
 }

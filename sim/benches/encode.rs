@@ -85,7 +85,9 @@ fn main() {
         for (label, c) in [
             ("zlib 6", Setting::DEFAULT),
             ("zlib 1", Setting::LEVEL1),
-            ("fdeflate", Setting::FDEFLATE),
+            ("fdeflate", Setting::FDEFLATE_ADAPTIVE),
+            ("fdefl paeth", Setting::FDEFLATE_PAETH),
+            ("fdefl sub", Setting::FDEFLATE_SUB),
             ("stored", Setting::NONE),
         ] {
             let (mut secs, mut bytes) = (0.0, 0usize);

@@ -1,10 +1,11 @@
 //! PNG encoding of rendered images, the dominant cost of a build with cameras at
 //! the png crate's default settings (zlib level 6, adaptive filters).
 //!
-//! Images are written with fdeflate's PNG-tuned DEFLATE and adaptive row filters
-//! ([`SETTING`]): on our observations about 3x faster than the default (zlib
-//! level 6) for files 1.8x larger, and as small as zlib's fastest level, which
-//! is slower (`cargo bench -p leap-sim --bench encode`; figures in
+//! Images are written with fdeflate's PNG-tuned DEFLATE and the Paeth row filter
+//! ([`SETTING`]): on our observations about 6x faster than the default (zlib
+//! level 6) for files 1.9x larger, as small as zlib's fastest level, which is
+//! slower, and as small as adaptive filters, which try all five filters on
+//! every row (`cargo bench -p leap-sim --bench encode`; figures in
 //! docs/BENCHMARKS.md). Decoders see ordinary PNGs.
 
 pub use png::{DeflateCompression, Filter};
@@ -26,9 +27,20 @@ impl Setting {
         filter: Filter::Adaptive,
     };
     /// fdeflate's PNG-tuned coder with adaptive filters.
-    pub const FDEFLATE: Setting = Setting {
+    pub const FDEFLATE_ADAPTIVE: Setting = Setting {
         deflate: DeflateCompression::FdeflateUltraFast,
         filter: Filter::Adaptive,
+    };
+    /// fdeflate's PNG-tuned coder with the Paeth filter on every row: as small
+    /// as adaptive filters on our images, without trying five filters a row.
+    pub const FDEFLATE_PAETH: Setting = Setting {
+        deflate: DeflateCompression::FdeflateUltraFast,
+        filter: Filter::Paeth,
+    };
+    /// fdeflate with the Sub filter: the cheapest filter, larger files.
+    pub const FDEFLATE_SUB: Setting = Setting {
+        deflate: DeflateCompression::FdeflateUltraFast,
+        filter: Filter::Sub,
     };
     /// zlib's fastest level with adaptive filters.
     pub const LEVEL1: Setting = Setting {
@@ -43,7 +55,7 @@ impl Setting {
 }
 
 /// The setting every image of a dataset is written with.
-pub const SETTING: Setting = Setting::FDEFLATE;
+pub const SETTING: Setting = Setting::FDEFLATE_PAETH;
 
 /// Encodes 8-bit RGB as PNG.
 pub fn png_rgb(width: usize, height: usize, rgb: &[u8]) -> Vec<u8> {
@@ -60,12 +72,21 @@ pub fn png_rgb(width: usize, height: usize, rgb: &[u8]) -> Vec<u8> {
 /// Encodes metres as a 16-bit grey PNG in units of `unit_m` (both depth and
 /// heights: 1 mm, LeRobot's "mm" depth unit).
 pub fn png_depth(width: usize, height: usize, metres: &[f32], unit_m: f64) -> Vec<u8> {
+    png_units(width, height, &units(metres, unit_m))
+}
+
+/// Encodes 16-bit samples (from [`units`]) as a grey PNG.
+pub fn png_units(width: usize, height: usize, samples: &[u16]) -> Vec<u8> {
+    let mut data = vec![0u8; samples.len() * 2];
+    for (out, v) in data.chunks_exact_mut(2).zip(samples) {
+        out.copy_from_slice(&v.to_be_bytes());
+    }
     encode(
         width,
         height,
         png::ColorType::Grayscale,
         png::BitDepth::Sixteen,
-        &depth_units(metres, unit_m),
+        &data,
         SETTING,
     )
 }
@@ -82,17 +103,27 @@ pub fn png_grey(width: usize, height: usize, grey: &[u8]) -> Vec<u8> {
     )
 }
 
-/// Metres as big-endian 16-bit integers in units of `unit_m`, clamped.
-pub fn depth_units(metres: &[f32], unit_m: f64) -> Vec<u8> {
+/// Metres as whole units of `unit_m`, rounded and clamped to 16 bits: the
+/// samples a depth PNG stores.
+pub fn units(metres: &[f32], unit_m: f64) -> Vec<u16> {
     // One multiplication per sample into a buffer sized up front: the loop
     // vectorises (a division and a push per sample cost 2 ms a view).
+    // Adding a half and truncating rounds as `round` does for the values kept
+    // (negatives clamp to 0 either way) without a libm call per sample.
     let per_metre = 1.0 / unit_m;
-    let mut data = vec![0u8; metres.len() * 2];
-    for (out, &m) in data.chunks_exact_mut(2).zip(metres) {
-        let v = (f64::from(m) * per_metre).round().clamp(0.0, 65535.0) as u16;
-        out.copy_from_slice(&v.to_be_bytes());
+    let mut data = vec![0u16; metres.len()];
+    for (out, &m) in data.iter_mut().zip(metres) {
+        *out = (f64::from(m) * per_metre + 0.5).clamp(0.0, 65535.0) as u16;
     }
     data
+}
+
+/// [`units`] as big-endian bytes, a 16-bit PNG's sample layout.
+pub fn depth_units(metres: &[f32], unit_m: f64) -> Vec<u8> {
+    units(metres, unit_m)
+        .iter()
+        .flat_map(|v| v.to_be_bytes())
+        .collect()
 }
 
 /// Encodes raw samples with an explicit setting (benchmarks compare them).
@@ -150,5 +181,20 @@ mod tests {
             .collect();
         assert_eq!(mm[100], (100.0f32 * 0.0007 * 1000.0).round() as u16);
         assert_eq!(back, depth_units(&metres, 1e-3));
+    }
+
+    /// Units round to the nearest whole unit and clamp to 16 bits, as
+    /// `f64::round` would.
+    #[test]
+    fn units_round_and_clamp() {
+        let metres: Vec<f32> = (0..200_000)
+            .map(|i| (i as f32 * 0.000_371).rem_euclid(3.0) - 0.01)
+            .chain([f32::NAN, -1.0, 0.0004999, 0.0005, 70.0, 65.535])
+            .collect();
+        let expected: Vec<u16> = metres
+            .iter()
+            .map(|&m| (f64::from(m) * 1e3).round().clamp(0.0, 65535.0) as u16)
+            .collect();
+        assert_eq!(units(&metres, 1e-3), expected);
     }
 }

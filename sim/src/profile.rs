@@ -86,6 +86,20 @@ pub fn time<T>(stage: Stage, f: impl FnOnce() -> T) -> T {
     out
 }
 
+/// Whether timing is on for this thread (a helper thread inherits it).
+pub fn enabled() -> bool {
+    ON.with(Cell::get)
+}
+
+/// Adds another thread's totals (from [`take`]) to this thread's.
+pub fn add(totals: [Duration; 7]) {
+    TOTALS.with(|t| {
+        for (mine, theirs) in t.borrow_mut().iter_mut().zip(totals) {
+            *mine += theirs;
+        }
+    });
+}
+
 /// This thread's totals per stage since the last call, in [`Stage::ALL`] order.
 pub fn take() -> [Duration; 7] {
     TOTALS.with(|t| std::mem::take(&mut *t.borrow_mut()))

@@ -5,6 +5,7 @@
 //! from the caller, fetched from the coordinator.
 
 use std::collections::BTreeMap;
+use std::sync::mpsc;
 
 use anyhow::{Context, bail};
 use leap_common::ids::{StateId, TransitionId};
@@ -14,7 +15,9 @@ use leap_common::jobs::{Job, JobKind};
 use leap_dataset::manifest::{Artifact, Failure};
 use leap_dataset::schema::{ACTION_LEN, CameraImages, DemoRow};
 use leap_dataset::shard::{ShardInfo, ShardWriter, sha256_hex};
+use leap_dataset::stats::Moments;
 pub use leap_protocol::messages::{JobOutput, JobReport};
+use leap_sim::encode;
 use leap_sim::pose::PoseDict;
 use leap_sim::profile::{self, Stage};
 use leap_sim::render;
@@ -159,7 +162,21 @@ fn pose7(p: &leap_sim::pose::Pose) -> [f32; 7] {
     [x, y, z, qx, qy, qz, qw].map(|v| v as f32)
 }
 
+/// The statistics of one feature, created on first use.
+fn feature<'a>(stats: &'a mut BTreeMap<String, Moments>, name: &str) -> &'a mut Moments {
+    if !stats.contains_key(name) {
+        stats.insert(name.to_string(), Moments::default());
+    }
+    stats.get_mut(name).expect("just inserted")
+}
+
 /// Stage 2: one shard of demos.
+///
+/// Simulation and encoding run as a pipeline of two threads: demo k's PNGs and
+/// statistics are made while demo k+1 simulates, with two observation buffers
+/// passed back and forth (fresh 6 MB images per demo cost about a third of the
+/// rendering). Rows and statistics come in the demos' order, so the bytes are
+/// those of one thread.
 fn demos(
     ctx: &JobContext<'_>,
     job: &Job,
@@ -169,7 +186,6 @@ fn demos(
     count: u32,
     first_episode: u64,
 ) -> anyhow::Result<JobOutput> {
-    let sim = ctx.sim;
     let random = ctx.spec.mode == DatasetMode::RandomPlacement;
     let configs: Option<StateConfigs> = if random {
         None
@@ -180,137 +196,59 @@ fn demos(
         Some(serde_json::from_slice(&bytes).with_context(|| format!("{path} is corrupt"))?)
     };
     let mut report = empty_report(job);
-    let mut rows = Vec::with_capacity(count as usize);
-    // One observation's buffers for the whole shard: fresh 6 MB images per demo
-    // cost about a third of the rendering.
-    let mut observation = render::Observation::default();
-    for (k, t) in (first..first + count).enumerate() {
-        let transition = &sim.machine.transitions[t as usize];
-        let op = &sim.machine.operations[transition.operation.0 as usize];
-        let dict = match &configs {
-            Some(c) => c.states[transition.from.0 as usize].poses.clone(),
-            // A fresh random scene per (seed, transition), as GenSim resets per demo.
-            None => sim
-                .model
-                .spawn_random_placement(seed.wrapping_mul(1_000_003).wrapping_add(u64::from(t)))?,
-        };
-        let world = sim.world(&dict);
-        profile::time(Stage::Render, || {
-            render::observe_into(
-                &sim.model,
-                &world.poses(&sim.model),
-                &world.joints,
-                ctx.spec.cameras,
-                &mut observation,
-            )
-        });
-        let outcome = if random {
-            sim.execute_operation(TransitionId(t), world)?
-        } else {
-            sim.execute(TransitionId(t), world)?
-        };
-        let episode = (first_episode + k as u64) as i64;
-        let goal = transition.goal.clone();
-        let task_index = ctx.tasks.iter().position(|g| *g == goal).unwrap_or(0) as i64;
-        let mut action = [0f32; ACTION_LEN];
-        action[..7].copy_from_slice(&pose7(&outcome.pick));
-        action[7..].copy_from_slice(&pose7(&outcome.place));
-
-        let h = &observation.heightmap;
-        // PNGs and the feature statistics LeRobot's meta/stats.json needs.
-        let (cameras, colormap_png, heightmap_png) = profile::time(Stage::Encode, || {
-            report
-                .stats
-                .entry("observation.image".into())
-                .or_default()
-                .add_image(&h.rgb, 3, 1.0 / 255.0);
-            report
-                .stats
-                .entry("observation.heightmap".into())
-                .or_default()
-                .add_image(&h.height, 1, 1000.0);
-            report
-                .stats
-                .entry("action".into())
-                .or_default()
-                .add_vector(&action.map(f64::from));
-            let mut cameras = Vec::new();
-            for (name, image) in &observation.cameras {
-                report
-                    .stats
-                    .entry(format!("observation.images.{name}"))
-                    .or_default()
-                    .add_image(&image.rgb, 3, 1.0 / 255.0);
-                report
-                    .stats
-                    .entry(format!("observation.depth.{name}"))
-                    .or_default()
-                    .add_image(&image.depth, 1, 1000.0);
-                cameras.push(CameraImages {
-                    name: name.to_string(),
-                    rgb_png: render::png_rgb(image.width, image.height, &image.rgb),
-                    depth_png: render::png_depth(image.width, image.height, &image.depth, 1e-3),
-                });
-            }
-            (
-                cameras,
-                render::png_rgb(h.cols, h.rows, &h.rgb),
-                render::png_depth(h.cols, h.rows, &h.height, 1e-3),
-            )
-        });
-        if !outcome.success {
-            report.failures.push(Failure {
-                episode_index: episode,
-                transition: if random { -1 } else { i64::from(t) },
-                operation: op.name.clone(),
-                seed: seed as i64,
-                reason: outcome.failure.clone().unwrap_or_default(),
-            });
-        }
-        *report
-            .demos_per_operation
-            .entry(op.name.clone())
-            .or_default() += 1;
-        report.episodes.push((episode, goal.clone()));
-        let state_name = |s: StateId| sim.machine.states[s.0 as usize].name.clone();
-        rows.push(DemoRow {
-            episode_index: episode,
-            task_index,
-            goal,
-            colormap_png,
-            heightmap_png,
-            cameras,
-            action,
-            transition: if random { -1 } else { i64::from(t) },
-            operation_id: i64::from(op.id.0),
-            operation: op.name.clone(),
-            from_state: if random {
-                -1
-            } else {
-                i64::from(transition.from.0)
-            },
-            to_state: if random {
-                -1
-            } else {
-                i64::from(transition.to.0)
-            },
-            from_name: if random {
-                "random placement".into()
-            } else {
-                state_name(transition.from)
-            },
-            to_name: if random {
-                String::new()
-            } else {
-                state_name(transition.to)
-            },
-            seed: seed as i64,
-            success: outcome.success,
-            failure: outcome.failure.unwrap_or_default(),
-            sim_steps: outcome.sim_steps as i64,
-        });
-        (ctx.on_demo)();
+    let (to_encode, encode_queue) = mpsc::channel::<(render::Observation, DemoRow)>();
+    let (give_back, free) = mpsc::channel::<render::Observation>();
+    for _ in 0..2 {
+        give_back
+            .send(render::Observation::default())
+            .expect("the receiver is held here");
     }
+    let profiled = profile::enabled();
+    let rows = std::thread::scope(|scope| -> anyhow::Result<Vec<DemoRow>> {
+        let encoder = std::thread::Builder::new()
+            .name("encode".into())
+            .spawn_scoped(scope, move || {
+                profile::enable(profiled);
+                let mut rows = Vec::with_capacity(count as usize);
+                let mut stats = BTreeMap::new();
+                for (observation, mut row) in encode_queue {
+                    profile::time(Stage::Encode, || {
+                        encode_demo(&observation, &mut row, &mut stats)
+                    });
+                    rows.push(row);
+                    // Refused only once the simulation has stopped: nothing to reuse.
+                    let _ = give_back.send(observation);
+                }
+                (rows, stats, profile::take())
+            })?;
+        let simulated = (|| -> anyhow::Result<()> {
+            for (k, t) in (first..first + count).enumerate() {
+                let mut observation = free.recv().context("the encoding thread stopped")?;
+                let row = simulate_demo(
+                    ctx,
+                    &configs,
+                    seed,
+                    t,
+                    first_episode + k as u64,
+                    &mut observation,
+                    &mut report,
+                )?;
+                to_encode
+                    .send((observation, row))
+                    .context("the encoding thread stopped")?;
+                (ctx.on_demo)();
+            }
+            Ok(())
+        })();
+        drop(to_encode);
+        let (rows, stats, times) = encoder
+            .join()
+            .map_err(|_| anyhow::anyhow!("the encoding thread panicked"))?;
+        profile::add(times);
+        simulated?;
+        report.stats = stats;
+        Ok(rows)
+    })?;
     let bytes = profile::time(Stage::Write, || {
         ShardWriter::new(ctx.spec.cameras).encode(&rows)
     })?;
@@ -321,4 +259,128 @@ fn demos(
         sha256: sha256_hex(&bytes),
     });
     Ok(JobOutput::new(report, bytes))
+}
+
+/// One demo of transition `t`: the scene rebuilt and observed into
+/// `observation`, the operation executed, its bookkeeping in `report`; the row
+/// it returns has no images yet ([`encode_demo`] adds them).
+fn simulate_demo(
+    ctx: &JobContext<'_>,
+    configs: &Option<StateConfigs>,
+    seed: u64,
+    t: u32,
+    episode: u64,
+    observation: &mut render::Observation,
+    report: &mut JobReport,
+) -> anyhow::Result<DemoRow> {
+    let sim = ctx.sim;
+    let random = configs.is_none();
+    let transition = &sim.machine.transitions[t as usize];
+    let op = &sim.machine.operations[transition.operation.0 as usize];
+    let dict = match configs {
+        Some(c) => c.states[transition.from.0 as usize].poses.clone(),
+        // A fresh random scene per (seed, transition), as GenSim resets per demo.
+        None => sim
+            .model
+            .spawn_random_placement(seed.wrapping_mul(1_000_003).wrapping_add(u64::from(t)))?,
+    };
+    let world = sim.world(&dict);
+    profile::time(Stage::Render, || {
+        render::observe_into(
+            &sim.model,
+            &world.poses(&sim.model),
+            &world.joints,
+            ctx.spec.cameras,
+            observation,
+        )
+    });
+    let outcome = if random {
+        sim.execute_operation(TransitionId(t), world)?
+    } else {
+        sim.execute(TransitionId(t), world)?
+    };
+    let episode = episode as i64;
+    let goal = transition.goal.clone();
+    let task_index = ctx.tasks.iter().position(|g| *g == goal).unwrap_or(0) as i64;
+    let mut action = [0f32; ACTION_LEN];
+    action[..7].copy_from_slice(&pose7(&outcome.pick));
+    action[7..].copy_from_slice(&pose7(&outcome.place));
+    if !outcome.success {
+        report.failures.push(Failure {
+            episode_index: episode,
+            transition: if random { -1 } else { i64::from(t) },
+            operation: op.name.clone(),
+            seed: seed as i64,
+            reason: outcome.failure.clone().unwrap_or_default(),
+        });
+    }
+    *report
+        .demos_per_operation
+        .entry(op.name.clone())
+        .or_default() += 1;
+    report.episodes.push((episode, goal.clone()));
+    let state_name = |s: StateId| sim.machine.states[s.0 as usize].name.clone();
+    Ok(DemoRow {
+        episode_index: episode,
+        task_index,
+        goal,
+        colormap_png: Vec::new(),
+        heightmap_png: Vec::new(),
+        cameras: Vec::new(),
+        action,
+        transition: if random { -1 } else { i64::from(t) },
+        operation_id: i64::from(op.id.0),
+        operation: op.name.clone(),
+        from_state: if random {
+            -1
+        } else {
+            i64::from(transition.from.0)
+        },
+        to_state: if random {
+            -1
+        } else {
+            i64::from(transition.to.0)
+        },
+        from_name: if random {
+            "random placement".into()
+        } else {
+            state_name(transition.from)
+        },
+        to_name: if random {
+            String::new()
+        } else {
+            state_name(transition.to)
+        },
+        seed: seed as i64,
+        success: outcome.success,
+        failure: outcome.failure.unwrap_or_default(),
+        sim_steps: outcome.sim_steps as i64,
+    })
+}
+
+/// A demo's PNGs into its row, and the feature statistics LeRobot's
+/// meta/stats.json needs, both of the samples the PNGs store (depths and
+/// heights in whole millimetres).
+fn encode_demo(
+    observation: &render::Observation,
+    row: &mut DemoRow,
+    stats: &mut BTreeMap<String, Moments>,
+) {
+    let h = &observation.heightmap;
+    let heights = encode::units(&h.height, 1e-3);
+    feature(stats, "observation.image").add_image(&h.rgb, 3, 1.0 / 255.0);
+    feature(stats, "observation.heightmap").add_image(&heights, 1, 1.0);
+    feature(stats, "action").add_vector(&row.action.map(f64::from));
+    for (name, image) in &observation.cameras {
+        let depth = encode::units(&image.depth, 1e-3);
+        feature(stats, &format!("observation.images.{name}")).add_image(&image.rgb, 3, 1.0 / 255.0);
+        feature(stats, &format!("observation.depth.{name}")).add_image(&depth, 1, 1.0);
+        row.cameras.push(CameraImages {
+            name: name.to_string(),
+            rgb_png: encode::png_rgb(image.width, image.height, &image.rgb),
+            depth_png: encode::png_units(image.width, image.height, &depth),
+        });
+    }
+    row.colormap_png = encode::png_rgb(h.cols, h.rows, &h.rgb);
+    row.heightmap_png = encode::png_units(h.cols, h.rows, &heights);
 }
