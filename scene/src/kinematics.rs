@@ -73,8 +73,12 @@ pub fn inverse(target: &Isometry3<f64>) -> Vec<Joints> {
     }
     let psi = p05.y.atan2(p05.x);
     let phi = (D[3] / r).acos();
+    // What depends on the target or on theta1 alone is computed once (the IK
+    // runs once per physics step of every motion).
+    let t60 = rigid_inverse(&t);
     for theta1 in [psi + phi + FRAC_PI_2, psi - phi + FRAC_PI_2] {
         let (s1, c1) = theta1.sin_cos();
+        let i01 = rigid_inverse(&dh(0, theta1));
         // theta5 from the flange position.
         let c5 = (t[(0, 3)] * s1 - t[(1, 3)] * c1 - D[3]) / D[5];
         if c5.abs() > 1.0 + 1e-9 {
@@ -84,7 +88,6 @@ pub fn inverse(target: &Isometry3<f64>) -> Vec<Joints> {
         for theta5 in [a5, -a5] {
             let s5 = theta5.sin();
             // theta6 from the inverse transform's x and y axes.
-            let t60 = t.try_inverse().unwrap_or_else(Matrix4::identity);
             let theta6 = if s5.abs() < 1e-9 {
                 0.0
             } else {
@@ -93,12 +96,9 @@ pub fn inverse(target: &Isometry3<f64>) -> Vec<Joints> {
                 y.atan2(x)
             };
             // Reduce to the planar 3-link problem between frames 1 and 4.
-            let t01 = dh(0, theta1);
             let t45 = dh(4, theta5);
             let t56 = dh(5, theta6);
-            let (Some(i01), Some(i46)) = (t01.try_inverse(), (t45 * t56).try_inverse()) else {
-                continue;
-            };
+            let i46 = rigid_inverse(&(t45 * t56));
             let t14 = i01 * t * i46;
             // Joints 2 and 3 turn about z1, so the planar problem lives in x1-y1.
             let (px, py) = (t14[(0, 3)], t14[(1, 3)]);
@@ -112,15 +112,25 @@ pub fn inverse(target: &Isometry3<f64>) -> Vec<Joints> {
                 let theta2 = py.atan2(px) - (A[2] * theta3.sin()).atan2(A[1] + A[2] * theta3.cos());
                 let t12 = dh(1, theta2);
                 let t23 = dh(2, theta3);
-                let Some(i13) = (t12 * t23).try_inverse() else {
-                    continue;
-                };
+                let i13 = rigid_inverse(&(t12 * t23));
                 let t34 = i13 * t14;
                 let theta4 = t34[(1, 0)].atan2(t34[(0, 0)]);
                 out.push([theta1, theta2, theta3, theta4, theta5, theta6].map(wrap));
             }
         }
     }
+    out
+}
+
+/// The inverse of a rigid transform (rotation and translation) as a matrix:
+/// the rotation transposed, the translation turned back. A general 4x4
+/// inverse per DH frame was a tenth of a demo's time.
+fn rigid_inverse(m: &Matrix4<f64>) -> Matrix4<f64> {
+    let r = m.fixed_view::<3, 3>(0, 0).transpose();
+    let t = -(r * m.fixed_view::<3, 1>(0, 3));
+    let mut out = Matrix4::identity();
+    out.fixed_view_mut::<3, 3>(0, 0).copy_from(&r);
+    out.fixed_view_mut::<3, 1>(0, 3).copy_from(&t);
     out
 }
 
@@ -214,6 +224,17 @@ mod tests {
                 distance(&nearest, &q) < 1e-5,
                 "nearest {nearest:?} vs {q:?}"
             );
+        }
+    }
+
+    #[test]
+    fn rigid_inverse_matches_the_general_inverse() {
+        let mut s = 11u64;
+        for _ in 0..100 {
+            let q: Joints = std::array::from_fn(|_| (lcg(&mut s) * 2.0 - 1.0) * PI);
+            let m = forward(&q).to_homogeneous();
+            let general = m.try_inverse().expect("invertible");
+            assert!((rigid_inverse(&m) - general).abs().max() < 1e-12);
         }
     }
 

@@ -152,26 +152,38 @@ pub fn execute(
             return fail(world, format!("{what}: {why}"), &pick, &place);
         }
     }
-    // 5. Down to just above whatever the destination holds up (a rod's top), let the
-    // carried entity stop swinging, correct the remaining x/y error, then descend
-    // slowly until the entity touches something.
+    // 5. Over whatever the destination holds up (a rod's top), down it at the
+    // free speed to just above the expected landing (an earlier touch ends it),
+    // then let the carried entity stop swinging and correct the remaining x/y
+    // error twice; then descend slowly until the entity touches something.
+    // Contact is only expected near the landing, so only there is it slow.
     let fixed_top = model.fixed[model.positions[to].fixed].asset.height()
         + world.layout[model.positions[to].fixed].translation.z;
     let clearance = (fixed_top - target.translation.z).max(0.0) + SLOW_ZONE_M;
     let mut goal = place;
-    for pass in 0..3 {
-        let speed = if pass == 0 {
-            FREE_SPEED_M
-        } else {
-            CONTACT_SPEED_M
-        };
-        let hover = Isometry3::translation(0.0, 0.0, clearance) * goal;
-        if let Motion::Stuck(why) = move_tip(world, &hover, speed, Contact::None, start) {
-            return fail(world, format!("placing: {why}"), &pick, &place);
-        }
+    let hover = Isometry3::translation(0.0, 0.0, clearance) * goal;
+    if let Motion::Stuck(why) = move_tip(world, &hover, FREE_SPEED_M, Contact::None, start) {
+        return fail(world, format!("placing: {why}"), &pick, &place);
+    }
+    hold(world, HOLD_STEPS);
+    let near = |goal: &Isometry3<f64>| Isometry3::translation(0.0, 0.0, SLOW_ZONE_M) * goal;
+    if let Motion::Stuck(why) = move_tip(world, &near(&goal), FREE_SPEED_M, Contact::Carried, start)
+    {
+        return fail(world, format!("placing: {why}"), &pick, &place);
+    }
+    for _ in 0..2 {
         hold(world, HOLD_STEPS);
         let error = target.translation.vector - world.entity_pose(entity).translation.vector;
         goal = Isometry3::translation(error.x, error.y, 0.0) * goal;
+        if let Motion::Stuck(why) = move_tip(
+            world,
+            &near(&goal),
+            CONTACT_SPEED_M,
+            Contact::Carried,
+            start,
+        ) {
+            return fail(world, format!("placing: {why}"), &pick, &place);
+        }
     }
     let landing = descend_carrying(world, &goal, start);
     if let Motion::Stuck(why) = landing {
@@ -335,12 +347,14 @@ pub(crate) fn descend(
     move_tip(world, &past, CONTACT_SPEED_M, contact, start)
 }
 
-/// What ends a motion early: the tip touching one entity, or any.
+/// What ends a motion early: the tip touching one entity, or any, or what
+/// the tip carries touching something.
 #[derive(Clone, Copy)]
 pub(crate) enum Contact {
     None,
     Entity(ColliderHandle),
     AnyEntity,
+    Carried,
 }
 
 impl Contact {
@@ -349,6 +363,7 @@ impl Contact {
             Contact::None => false,
             Contact::Entity(c) => touching(world, c),
             Contact::AnyEntity => touched_entity(world).is_some(),
+            Contact::Carried => carried(world).is_some_and(|h| carried_touches(world, h)),
         }
     }
 }

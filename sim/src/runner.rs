@@ -105,6 +105,9 @@ impl Simulator {
             World::build(&self.model, dict, self.model.home_joints())
         });
         profile::time(Stage::Settle, || world.settle(5, 300));
+        if world.at_rest() {
+            world.sleep_entities();
+        }
         world
     }
 

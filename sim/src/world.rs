@@ -235,6 +235,16 @@ impl World {
         })
     }
 
+    /// Puts every entity to sleep. A settled scene is at rest by our measure
+    /// (slower than 5 mm/s) well before rapier's own rule (drift under 0.1 mm
+    /// a step for 50 ms) puts it to sleep; until then every step solves its
+    /// contacts, a fifth of a Hanoi demo's time. A touch or a joint wakes them.
+    pub fn sleep_entities(&mut self) {
+        for &h in &self.entity_bodies {
+            self.physics.bodies[h].sleep();
+        }
+    }
+
     /// Steps until everything rests (at least `min` steps, at most `budget`); returns steps taken.
     pub fn settle(&mut self, min: u64, budget: u64) -> u64 {
         let start = self.steps;
