@@ -192,6 +192,7 @@ pub fn execute(
     // 6. Release and lift away; 7. let everything settle.
     let place = current_tip(world);
     release(world);
+    world.sleep_once_resting();
     let retreat = above(&current_tip(world));
     if let Motion::Stuck(why) = move_tip(world, &retreat, FREE_SPEED_M, Contact::None, start) {
         return fail(world, format!("retreating: {why}"), &pick, &place);

@@ -38,7 +38,13 @@ pub struct World {
     pub steps: u64,
     /// The entity held by suction and its joint.
     pub held: Option<(usize, ImpulseJointHandle)>,
+    /// Consecutive steps with every entity at rest, counted while
+    /// [`World::sleep_once_resting`] waits (`None`: not waiting).
+    resting_for: Option<u64>,
 }
+
+/// Steps at rest before a released scene is put to sleep.
+const RESTING_STEPS: u64 = 5;
 
 /// As the simulator's f32 pose (exact for poses read from it).
 pub fn to_rapier(iso: &Isometry3<f64>) -> rapier3d::math::Pose {
@@ -198,6 +204,7 @@ impl World {
             layout,
             steps: 0,
             held: None,
+            resting_for: None,
         }
     }
 
@@ -205,6 +212,23 @@ impl World {
     pub fn step(&mut self) {
         self.physics.step();
         self.steps += 1;
+        if let Some(resting) = self.resting_for {
+            let resting = if self.at_rest() { resting + 1 } else { 0 };
+            if resting >= RESTING_STEPS {
+                self.sleep_entities();
+                self.resting_for = None;
+            } else {
+                self.resting_for = Some(resting);
+            }
+        }
+    }
+
+    /// Puts the entities to sleep once they have all rested for a few steps
+    /// (what a released entity and the stack under it take while the arm
+    /// retreats; until rapier's rule sleeps them, 50 ms later, every step
+    /// solves the stack's contacts).
+    pub fn sleep_once_resting(&mut self) {
+        self.resting_for = Some(0);
     }
 
     /// World pose of entity `i`.
