@@ -11,8 +11,8 @@
 //! shard job (simulation, and encoding beside it), so it is CPU time per demo
 //! and `submit`, wall time, falls below it where encoding overlaps
 //! simulation. Per task, a last line gives the build with cameras against the
-//! one without, in wall time and in CPU time. Run in release: `cargo bench --bench build_profile`
-//! (docs/BENCHMARKS.md keeps the figures). `LEAP_BENCH_SEEDS` (default 4) sets
+//! one without, in wall time and in CPU time. Run in release: `cargo bench
+//! --bench build_profile` (docs/BENCHMARKS.md keeps the figures). `LEAP_BENCH_SEEDS` (default 4) sets
 //! the demos per transition, `LEAP_BENCH_TASKS` (default `hanoi,river,chess`)
 //! the job files.
 

@@ -77,16 +77,12 @@ pub fn png_depth(width: usize, height: usize, metres: &[f32], unit_m: f64) -> Ve
 
 /// Encodes 16-bit samples (from [`units`]) as a grey PNG.
 pub fn png_units(width: usize, height: usize, samples: &[u16]) -> Vec<u8> {
-    let mut data = vec![0u8; samples.len() * 2];
-    for (out, v) in data.chunks_exact_mut(2).zip(samples) {
-        out.copy_from_slice(&v.to_be_bytes());
-    }
     encode(
         width,
         height,
         png::ColorType::Grayscale,
         png::BitDepth::Sixteen,
-        &data,
+        &big_endian(samples),
         SETTING,
     )
 }
@@ -120,10 +116,16 @@ pub fn units(metres: &[f32], unit_m: f64) -> Vec<u16> {
 
 /// [`units`] as big-endian bytes, a 16-bit PNG's sample layout.
 pub fn depth_units(metres: &[f32], unit_m: f64) -> Vec<u8> {
-    units(metres, unit_m)
-        .iter()
-        .flat_map(|v| v.to_be_bytes())
-        .collect()
+    big_endian(&units(metres, unit_m))
+}
+
+/// 16-bit samples as big-endian bytes, into a buffer sized up front.
+fn big_endian(samples: &[u16]) -> Vec<u8> {
+    let mut data = vec![0u8; samples.len() * 2];
+    for (out, v) in data.chunks_exact_mut(2).zip(samples) {
+        out.copy_from_slice(&v.to_be_bytes());
+    }
+    data
 }
 
 /// Encodes raw samples with an explicit setting (benchmarks compare them).

@@ -381,13 +381,12 @@ pub(crate) fn touched_entity(world: &World) -> Option<usize> {
 /// something, at most 2 cm past `goal`.
 pub(crate) fn descend_carrying(world: &mut World, goal: &Isometry3<f64>, start: u64) -> Motion {
     let past = Isometry3::translation(0.0, 0.0, -0.02) * goal;
-    let held = carried(world);
     let mut commanded = current_tip(world);
     while commanded.translation.z > past.translation.z {
         if world.steps - start > STEP_BUDGET {
             return Motion::Stuck("step budget exhausted");
         }
-        if held.is_some_and(|h| carried_touches(world, h)) {
+        if Contact::Carried.made(world) {
             return Motion::Contact;
         }
         commanded = Isometry3::translation(0.0, 0.0, -CONTACT_SPEED_M) * commanded;

@@ -162,14 +162,6 @@ fn pose7(p: &leap_sim::pose::Pose) -> [f32; 7] {
     [x, y, z, qx, qy, qz, qw].map(|v| v as f32)
 }
 
-/// The statistics of one feature, created on first use.
-fn feature<'a>(stats: &'a mut BTreeMap<String, Moments>, name: &str) -> &'a mut Moments {
-    if !stats.contains_key(name) {
-        stats.insert(name.to_string(), Moments::default());
-    }
-    stats.get_mut(name).expect("just inserted")
-}
-
 /// Stage 2: one shard of demos.
 ///
 /// Simulation and encoding run as a pipeline of two threads: demo k's PNGs and
@@ -226,7 +218,7 @@ fn demos(
                 let mut observation = free.recv().context("the encoding thread stopped")?;
                 let row = simulate_demo(
                     ctx,
-                    &configs,
+                    configs.as_ref(),
                     seed,
                     t,
                     first_episode + k as u64,
@@ -266,7 +258,7 @@ fn demos(
 /// it returns has no images yet ([`encode_demo`] adds them).
 fn simulate_demo(
     ctx: &JobContext<'_>,
-    configs: &Option<StateConfigs>,
+    configs: Option<&StateConfigs>,
     seed: u64,
     t: u32,
     episode: u64,
@@ -368,13 +360,28 @@ fn encode_demo(
 ) {
     let h = &observation.heightmap;
     let heights = encode::units(&h.height, 1e-3);
-    feature(stats, "observation.image").add_image(&h.rgb, 3, 1.0 / 255.0);
-    feature(stats, "observation.heightmap").add_image(&heights, 1, 1.0);
-    feature(stats, "action").add_vector(&row.action.map(f64::from));
+    stats
+        .entry("observation.image".into())
+        .or_default()
+        .add_image(&h.rgb, 3, 1.0 / 255.0);
+    stats
+        .entry("observation.heightmap".into())
+        .or_default()
+        .add_image(&heights, 1, 1.0);
+    stats
+        .entry("action".into())
+        .or_default()
+        .add_vector(&row.action.map(f64::from));
     for (name, image) in &observation.cameras {
         let depth = encode::units(&image.depth, 1e-3);
-        feature(stats, &format!("observation.images.{name}")).add_image(&image.rgb, 3, 1.0 / 255.0);
-        feature(stats, &format!("observation.depth.{name}")).add_image(&depth, 1, 1.0);
+        stats
+            .entry(format!("observation.images.{name}"))
+            .or_default()
+            .add_image(&image.rgb, 3, 1.0 / 255.0);
+        stats
+            .entry(format!("observation.depth.{name}"))
+            .or_default()
+            .add_image(&depth, 1, 1.0);
         row.cameras.push(CameraImages {
             name: name.to_string(),
             rgb_png: encode::png_rgb(image.width, image.height, &image.rgb),
