@@ -13,6 +13,7 @@ use leap_sim::render;
 use leap_sim::runner::Simulator;
 use leap_trainer::config::{ModelConfig, TrainConfig};
 use leap_trainer::data::{self, Demo};
+use leap_trainer::memory;
 use leap_trainer::model::Transporter;
 use leap_trainer::train::Adam;
 use leap_trainer::vocab::Vocabulary;
@@ -43,12 +44,31 @@ fn tch_steps_per_second(c: &ModelConfig, batch: i64, vocab: i64) -> f64 {
     f64::from(STEPS) / started.elapsed().as_secs_f64()
 }
 
-fn pytorch_steps_per_second(c: &ModelConfig, batch: i64, vocab: i64, threads: i32) -> Option<f64> {
+/// glibc's environment names for the settings `memory::retain_freed_memory`
+/// makes in the trainer, so PyTorch can be measured with them too.
+fn retained_env() -> [(&'static str, String); 2] {
+    [
+        ("MALLOC_MMAP_THRESHOLD_", memory::MMAP_THRESHOLD.to_string()),
+        ("MALLOC_TRIM_THRESHOLD_", i32::MAX.to_string()),
+    ]
+}
+
+fn pytorch_steps_per_second(
+    c: &ModelConfig,
+    batch: i64,
+    vocab: i64,
+    threads: i32,
+    retained: bool,
+) -> Option<f64> {
     let python = std::env::var_os("VIRTUAL_ENV")
         .map(|v| Path::new(&v).join("bin/python"))
         .unwrap_or_else(|| "python3".into());
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("benches/transporter_pytorch.py");
-    let out = std::process::Command::new(python)
+    let mut command = std::process::Command::new(python);
+    if retained {
+        command.envs(retained_env());
+    }
+    let out = command
         .arg(script)
         .args([
             "--scale",
@@ -106,6 +126,8 @@ fn demos(n: u64) -> Vec<Demo> {
 }
 
 fn main() {
+    // As the trainer binary does.
+    let retained = memory::retain_freed_memory();
     let c = ModelConfig::default();
     let batch = 8;
     let vocab = 20;
@@ -126,16 +148,24 @@ fn main() {
     // Interleaved rounds, medians: this machine's speed drifts over a minute.
     // The ratio is taken per round (the two runs of a round see the same
     // machine) and its median reported.
+    // PyTorch runs twice a round: as it ships, and with the trainer's
+    // allocator settings (glibc reads them from the environment).
     let (mut tch_runs, mut py_runs, mut ratios) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut py_retained_runs, mut retained_ratios) = (Vec::new(), Vec::new());
     for _ in 0..ROUNDS {
         let ours = tch_steps_per_second(&c, batch, vocab);
         tch_runs.push(ours);
-        if let Some(py) = pytorch_steps_per_second(&c, batch, vocab, threads) {
+        let py = pytorch_steps_per_second(&c, batch, vocab, threads, false);
+        let py_retained = pytorch_steps_per_second(&c, batch, vocab, threads, true);
+        if let (Some(py), Some(py_retained)) = (py, py_retained) {
             py_runs.push(py);
             ratios.push(ours / py);
+            py_retained_runs.push(py_retained);
+            retained_ratios.push(ours / py_retained);
             println!(
-                "  round: tch {ours:.3}, PyTorch {py:.3} steps/s ({:.2}x)",
-                ours / py
+                "  round: tch {ours:.3}, PyTorch {py:.3} ({:.2}x), PyTorch with the trainer's allocator settings {py_retained:.3} steps/s ({:.2}x)",
+                ours / py,
+                ours / py_retained
             );
         }
     }
@@ -144,7 +174,10 @@ fn main() {
         v[v.len() / 2]
     };
     let ours = median(tch_runs);
-    println!("tch (this trainer)   {ours:.3} steps/s (median of {ROUNDS})");
+    println!(
+        "tch (this trainer)   {ours:.3} steps/s (median of {ROUNDS}; allocator settings {})",
+        if retained { "on" } else { "refused" }
+    );
     if py_runs.is_empty() {
         println!(
             "PyTorch (same model) not run: no python with torch (source scripts/torch-env.sh)"
@@ -155,6 +188,11 @@ fn main() {
             "PyTorch (same model) {:.3} steps/s (median of {n})  -> tch is {:.2}x PyTorch's speed (median of per-round ratios)",
             median(py_runs),
             median(ratios)
+        );
+        println!(
+            "PyTorch, same allocator settings {:.3} steps/s (median of {n})  -> tch is {:.2}x",
+            median(py_retained_runs),
+            median(retained_ratios)
         );
     }
     let demos = demos(64);

@@ -7,6 +7,7 @@ pub mod cli;
 pub mod config;
 pub mod data;
 pub mod eval;
+pub mod memory;
 pub mod model;
 pub mod plot;
 pub mod train;
