@@ -411,7 +411,7 @@ pub(crate) fn hold(world: &mut World, steps: u64) {
 }
 
 /// Contact closer than this counts as touching. Rapier also reports speculative
-/// contacts up to a centimetre away, which must not end a descent.
+/// contacts up to [`crate::world::PREDICTION_M`] away, which must not end a descent.
 const TOUCH_M: f32 = 0.0005;
 
 fn pair_touches(pair: &ContactPair) -> bool {

@@ -18,6 +18,14 @@ const TIP: Group = Group::GROUP_3;
 /// Physics rate, as in the Ravens scripts.
 pub const HZ: f32 = 480.0;
 
+/// How far apart two shapes start producing (speculative) contacts: one and a
+/// half steps of the fastest commanded tip motion, so nothing the arm moves
+/// can pass through a surface between two steps. Rapier's default, 2 cm, is
+/// sized for metre-scale bodies: around centimetre rings it put every ring box
+/// within reach of the boxes of the next ring but one, and the solver spent
+/// most of a Hanoi demo on contacts that never closed.
+pub const PREDICTION_M: f32 = 1.5 * crate::expert::FREE_SPEED_M as f32;
+
 /// A live rapier world of one scene.
 pub struct World {
     /// The rapier sets and pipelines.
@@ -126,6 +134,10 @@ impl World {
         // Recycled contacts keep stale distances while the tip creeps down a
         // millimetre a step; the suction test needs fresh ones.
         physics.integration_parameters.contact_recycling = false;
+        physics
+            .integration_parameters
+            .normalized_prediction_distance =
+            PREDICTION_M / physics.integration_parameters.length_unit;
         let static_groups = InteractionGroups::new(STATIC, ENTITIES, InteractionTestMode::And);
         let ground = physics.insert_body(RigidBodyBuilder::fixed());
         physics.insert_collider(
