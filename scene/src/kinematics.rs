@@ -63,29 +63,64 @@ fn to_isometry(m: &Matrix4<f64>) -> Isometry3<f64> {
 
 /// Every closed-form solution for a flange pose in the base frame (0 to 8).
 pub fn inverse(target: &Isometry3<f64>) -> Vec<Joints> {
+    struct All(Vec<Joints>);
+    impl Visit for All {
+        fn explore(&self, _: &[(usize, f64)]) -> bool {
+            true
+        }
+        fn solution(&mut self, q: Joints, _: usize) {
+            self.0.push(q);
+        }
+    }
+    let mut all = All(Vec::new());
+    solve(target, &mut all, |_| 1.0);
+    all.0
+}
+
+/// What [`solve`] reports to: whether a branch with some joints fixed is worth
+/// solving, and each solution with its position in [`inverse`]'s order.
+trait Visit {
+    fn explore(&self, fixed: &[(usize, f64)]) -> bool;
+    fn solution(&mut self, q: Joints, order: usize);
+}
+
+/// The closed-form solutions, each branch (shoulder, wrist, elbow) tried in
+/// the order `rank` gives its first joint (lower first) and skipped where
+/// `visit` declines it.
+fn solve(target: &Isometry3<f64>, visit: &mut impl Visit, rank: impl Fn(&[(usize, f64)]) -> f64) {
     let t = target.to_homogeneous();
-    let mut out = Vec::new();
+    // Two candidates, lower rank first; `i` keeps the unranked order.
+    let ordered = |j: usize, a: f64, b: f64| {
+        if rank(&[(j, b)]) < rank(&[(j, a)]) {
+            [(1, b), (0, a)]
+        } else {
+            [(0, a), (1, b)]
+        }
+    };
     // theta1: the wrist centre p05 lies d6 behind the flange.
     let p05 = t * nalgebra::Vector4::new(0.0, 0.0, -D[5], 1.0);
     let r = p05.x.hypot(p05.y);
     if r < D[3] {
-        return out;
+        return;
     }
     let psi = p05.y.atan2(p05.x);
     let phi = (D[3] / r).acos();
     // What depends on the target or on theta1 alone is computed once (the IK
     // runs once per physics step of every motion).
     let t60 = rigid_inverse(&t);
-    for theta1 in [psi + phi + FRAC_PI_2, psi - phi + FRAC_PI_2] {
+    for (i1, theta1) in ordered(0, psi + phi + FRAC_PI_2, psi - phi + FRAC_PI_2) {
+        if !visit.explore(&[(0, theta1)]) {
+            continue;
+        }
         let (s1, c1) = theta1.sin_cos();
-        let i01 = rigid_inverse(&dh(0, theta1));
         // theta5 from the flange position.
         let c5 = (t[(0, 3)] * s1 - t[(1, 3)] * c1 - D[3]) / D[5];
         if c5.abs() > 1.0 + 1e-9 {
             continue;
         }
+        let i01 = rigid_inverse(&dh(0, theta1));
         let a5 = c5.clamp(-1.0, 1.0).acos();
-        for theta5 in [a5, -a5] {
+        for (i5, theta5) in ordered(4, a5, -a5) {
             let s5 = theta5.sin();
             // theta6 from the inverse transform's x and y axes.
             let theta6 = if s5.abs() < 1e-9 {
@@ -95,6 +130,9 @@ pub fn inverse(target: &Isometry3<f64>) -> Vec<Joints> {
                 let x = (t60[(0, 0)] * s1 - t60[(0, 1)] * c1) / s5;
                 y.atan2(x)
             };
+            if !visit.explore(&[(0, theta1), (4, theta5), (5, theta6)]) {
+                continue;
+            }
             // Reduce to the planar 3-link problem between frames 1 and 4.
             let t45 = dh(4, theta5);
             let t56 = dh(5, theta6);
@@ -108,18 +146,29 @@ pub fn inverse(target: &Isometry3<f64>) -> Vec<Joints> {
                 continue;
             }
             let a3 = c3.clamp(-1.0, 1.0).acos();
-            for theta3 in [a3, -a3] {
+            for (i3, theta3) in ordered(2, a3, -a3) {
                 let theta2 = py.atan2(px) - (A[2] * theta3.sin()).atan2(A[1] + A[2] * theta3.cos());
+                if !visit.explore(&[
+                    (0, theta1),
+                    (4, theta5),
+                    (5, theta6),
+                    (1, theta2),
+                    (2, theta3),
+                ]) {
+                    continue;
+                }
                 let t12 = dh(1, theta2);
                 let t23 = dh(2, theta3);
                 let i13 = rigid_inverse(&(t12 * t23));
                 let t34 = i13 * t14;
                 let theta4 = t34[(1, 0)].atan2(t34[(0, 0)]);
-                out.push([theta1, theta2, theta3, theta4, theta5, theta6].map(wrap));
+                visit.solution(
+                    [theta1, theta2, theta3, theta4, theta5, theta6].map(wrap),
+                    i1 * 4 + i5 * 2 + i3,
+                );
             }
         }
     }
-    out
 }
 
 /// The inverse of a rigid transform (rotation and translation) as a matrix:
@@ -146,16 +195,56 @@ pub fn wrap(a: f64) -> f64 {
 }
 
 /// The solution nearest `current` (each joint taken at its closest 2*pi turn), if any.
+///
+/// The same answer as the nearest of [`inverse`]'s solutions (the first of
+/// those as near), found with less work: branches nearer `current` first, and
+/// a branch skipped once the joints it fixes are already farther than the best
+/// solution so far (the distance is the largest joint difference, so it can
+/// only grow as joints are added). Runs once per physics step of every motion.
 pub fn inverse_nearest(target: &Isometry3<f64>, current: &Joints) -> Option<Joints> {
-    inverse(target)
-        .into_iter()
-        .map(|mut q| {
-            for (j, c) in q.iter_mut().zip(current) {
+    struct Nearest<'a> {
+        current: &'a Joints,
+        best: Option<(f64, usize, Joints)>,
+    }
+    impl Visit for Nearest<'_> {
+        fn explore(&self, fixed: &[(usize, f64)]) -> bool {
+            self.best
+                .is_none_or(|(d, _, _)| partial_distance(fixed, self.current) <= d)
+        }
+        fn solution(&mut self, mut q: Joints, order: usize) {
+            for (j, c) in q.iter_mut().zip(self.current) {
                 *j = c + wrap(*j - c);
             }
-            q
+            let d = distance(&q, self.current);
+            if self
+                .best
+                .is_none_or(|(best, at, _)| (d, order) < (best, at))
+            {
+                self.best = Some((d, order, q));
+            }
+        }
+    }
+    let mut nearest = Nearest {
+        current,
+        best: None,
+    };
+    solve(target, &mut nearest, |fixed| {
+        partial_distance(fixed, current)
+    });
+    nearest.best.map(|(_, _, q)| q)
+}
+
+/// The largest difference of the joints fixed so far from `current`, computed
+/// exactly as [`distance`] will compute it for the solution (wrapped, at its
+/// closest turn), so that a skipped branch can never have been the nearest.
+fn partial_distance(fixed: &[(usize, f64)], current: &Joints) -> f64 {
+    fixed
+        .iter()
+        .map(|&(j, theta)| {
+            let c = current[j];
+            (c + wrap(wrap(theta) - c) - c).abs()
         })
-        .min_by(|a, b| distance(a, current).total_cmp(&distance(b, current)))
+        .fold(0.0, f64::max)
 }
 
 /// Largest absolute joint difference.
@@ -223,6 +312,42 @@ mod tests {
             assert!(
                 distance(&nearest, &q) < 1e-5,
                 "nearest {nearest:?} vs {q:?}"
+            );
+        }
+    }
+
+    /// The pruned search gives, bit for bit, the nearest of every solution.
+    #[test]
+    fn nearest_is_the_exhaustive_nearest() {
+        let exhaustive = |pose: &Isometry3<f64>, current: &Joints| {
+            inverse(pose)
+                .into_iter()
+                .map(|mut q| {
+                    for (j, c) in q.iter_mut().zip(current) {
+                        *j = c + wrap(*j - c);
+                    }
+                    q
+                })
+                .min_by(|a, b| distance(a, current).total_cmp(&distance(b, current)))
+        };
+        let mut s = 3u64;
+        for i in 0..4000 {
+            let q: Joints = std::array::from_fn(|_| (lcg(&mut s) * 2.0 - 1.0) * PI);
+            let pose = forward(&q);
+            // Near the pose's own joints (as in a motion), and anywhere.
+            let current: Joints = if i % 2 == 0 {
+                std::array::from_fn(|j| {
+                    q[j] + (lcg(&mut s) - 0.5) * 0.2 + 2.0 * PI * (j % 2) as f64
+                })
+            } else {
+                std::array::from_fn(|_| (lcg(&mut s) * 2.0 - 1.0) * 4.0)
+            };
+            let pruned = inverse_nearest(&pose, &current);
+            let all = exhaustive(&pose, &current);
+            assert_eq!(
+                pruned.map(|q| q.map(f64::to_bits)),
+                all.map(|q| q.map(f64::to_bits)),
+                "pose of {q:?} from {current:?}"
             );
         }
     }

@@ -1,7 +1,8 @@
 //! Transition-demo benchmark: rebuild the scene from a stored pose dictionary,
 //! render the observation, execute the operation with the expert, verify - one
 //! core. Targets: <= 50 ms with the heightmap alone, <= 250 ms with the three
-//! RGB-D cameras. Run: `cargo bench -p leap-sim --bench transition`.
+//! RGB-D cameras. Run: `cargo bench -p leap-sim --bench transition`
+//! (`LEAP_BENCH_TASKS=river` for one task, `LEAP_BENCH_TRANSITIONS=N` for fewer demos).
 
 use std::path::Path;
 use std::time::Instant;
@@ -19,7 +20,9 @@ fn main() {
         "{:<7} {:<9} {:>5} {:>10} {:>10} {:>10} {:>10} {:>8}",
         "task", "views", "demos", "rebuild", "render", "execute", "total", "success"
     );
-    for name in ["hanoi", "river", "chess"] {
+    // LEAP_BENCH_TASKS=river,chess runs a subset.
+    let tasks = std::env::var("LEAP_BENCH_TASKS").unwrap_or_else(|_| "hanoi,river,chess".into());
+    for name in tasks.split(',') {
         let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("../jobs/{name}.toml"));
         let sim = Simulator::new(&JobFile::load(&path, &[]).expect("job")).expect("simulator");
         // Stored configurations, as stage 1 of a build leaves them.
