@@ -200,7 +200,7 @@ fn builds_submitted_from_elsewhere_share_the_workers_and_equal_the_embedded_buil
 fn a_killed_service_resumes_its_build_and_keeps_its_history() {
     let dir = tempfile::tempdir().expect("temp dir");
     let port = free_port();
-    let service = Service::start(dir.path(), port, 1);
+    let mut service = Service::start(dir.path(), port, 1);
     let first = service.submit(
         "jobs/river.toml",
         &["--set", "dataset.demos_per_transition=1"],
@@ -223,6 +223,9 @@ fn a_killed_service_resumes_its_build_and_keeps_its_history() {
         std::thread::sleep(Duration::from_millis(50));
     }
     service.process.signal(Signal::SIGKILL);
+    // The state folder's lock goes with the process: restart only once it is
+    // reaped, or the new service can find the folder still locked.
+    let _ = service.process.finish(LONG);
     let (state, data) = (service.state.clone(), service.data.clone());
     drop(service);
     // `latest` still names the complete first version.
