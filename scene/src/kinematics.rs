@@ -65,38 +65,52 @@ fn to_isometry(m: &Matrix4<f64>) -> Isometry3<f64> {
 pub fn inverse(target: &Isometry3<f64>) -> Vec<Joints> {
     struct All(Vec<Joints>);
     impl Visit for All {
-        fn explore(&self, _: &[(usize, f64)]) -> bool {
-            true
+        fn at_least(&self, _: &[(usize, f64)]) -> f64 {
+            0.0
+        }
+        fn bound(&self) -> f64 {
+            f64::INFINITY
         }
         fn solution(&mut self, q: Joints, _: usize) {
             self.0.push(q);
         }
     }
     let mut all = All(Vec::new());
-    solve(target, &mut all, |_| 1.0);
+    solve(target, &mut all);
     all.0
 }
 
-/// What [`solve`] reports to: whether a branch with some joints fixed is worth
-/// solving, and each solution with its position in [`inverse`]'s order.
+/// What [`solve`] reports to and asks.
 trait Visit {
-    fn explore(&self, fixed: &[(usize, f64)]) -> bool;
+    /// The least distance of any solution with these joints fixed: branches
+    /// are tried lowest first.
+    fn at_least(&self, fixed: &[(usize, f64)]) -> f64;
+    /// Branches whose least distance is above this are skipped.
+    fn bound(&self) -> f64;
+    /// A solution, with its position in [`inverse`]'s order.
     fn solution(&mut self, q: Joints, order: usize);
-}
 
-/// The closed-form solutions, each branch (shoulder, wrist, elbow) tried in
-/// the order `rank` gives its first joint (lower first) and skipped where
-/// `visit` declines it.
-fn solve(target: &Isometry3<f64>, visit: &mut impl Visit, rank: impl Fn(&[(usize, f64)]) -> f64) {
-    let t = target.to_homogeneous();
-    // Two candidates, lower rank first; `i` keeps the unranked order.
-    let ordered = |j: usize, a: f64, b: f64| {
-        if rank(&[(j, b)]) < rank(&[(j, a)]) {
+    /// Whether a branch with these joints fixed is worth solving.
+    fn explore(&self, fixed: &[(usize, f64)]) -> bool {
+        self.at_least(fixed) <= self.bound()
+    }
+
+    /// Two candidates for joint `j`, nearer first, each with its index in the
+    /// unranked order.
+    fn nearer_first(&self, j: usize, a: f64, b: f64) -> [(usize, f64); 2] {
+        if self.at_least(&[(j, b)]) < self.at_least(&[(j, a)]) {
             [(1, b), (0, a)]
         } else {
             [(0, a), (1, b)]
         }
-    };
+    }
+}
+
+/// The closed-form solutions, each branch (shoulder, wrist, elbow) tried in
+/// the order of `visit`'s least distance for its first joint, and skipped
+/// where that distance exceeds `visit`'s bound.
+fn solve(target: &Isometry3<f64>, visit: &mut impl Visit) {
+    let t = target.to_homogeneous();
     // theta1: the wrist centre p05 lies d6 behind the flange.
     let p05 = t * nalgebra::Vector4::new(0.0, 0.0, -D[5], 1.0);
     let r = p05.x.hypot(p05.y);
@@ -108,7 +122,7 @@ fn solve(target: &Isometry3<f64>, visit: &mut impl Visit, rank: impl Fn(&[(usize
     // What depends on the target or on theta1 alone is computed once (the IK
     // runs once per physics step of every motion).
     let t60 = rigid_inverse(&t);
-    for (i1, theta1) in ordered(0, psi + phi + FRAC_PI_2, psi - phi + FRAC_PI_2) {
+    for (i1, theta1) in visit.nearer_first(0, psi + phi + FRAC_PI_2, psi - phi + FRAC_PI_2) {
         if !visit.explore(&[(0, theta1)]) {
             continue;
         }
@@ -120,7 +134,7 @@ fn solve(target: &Isometry3<f64>, visit: &mut impl Visit, rank: impl Fn(&[(usize
         }
         let i01 = rigid_inverse(&dh(0, theta1));
         let a5 = c5.clamp(-1.0, 1.0).acos();
-        for (i5, theta5) in ordered(4, a5, -a5) {
+        for (i5, theta5) in visit.nearer_first(4, a5, -a5) {
             let s5 = theta5.sin();
             // theta6 from the inverse transform's x and y axes.
             let theta6 = if s5.abs() < 1e-9 {
@@ -146,7 +160,7 @@ fn solve(target: &Isometry3<f64>, visit: &mut impl Visit, rank: impl Fn(&[(usize
                 continue;
             }
             let a3 = c3.clamp(-1.0, 1.0).acos();
-            for (i3, theta3) in ordered(2, a3, -a3) {
+            for (i3, theta3) in visit.nearer_first(2, a3, -a3) {
                 let theta2 = py.atan2(px) - (A[2] * theta3.sin()).atan2(A[1] + A[2] * theta3.cos());
                 if !visit.explore(&[
                     (0, theta1),
@@ -207,9 +221,11 @@ pub fn inverse_nearest(target: &Isometry3<f64>, current: &Joints) -> Option<Join
         best: Option<(f64, usize, Joints)>,
     }
     impl Visit for Nearest<'_> {
-        fn explore(&self, fixed: &[(usize, f64)]) -> bool {
-            self.best
-                .is_none_or(|(d, _, _)| partial_distance(fixed, self.current) <= d)
+        fn at_least(&self, fixed: &[(usize, f64)]) -> f64 {
+            partial_distance(fixed, self.current)
+        }
+        fn bound(&self) -> f64 {
+            self.best.map_or(f64::INFINITY, |(d, _, _)| d)
         }
         fn solution(&mut self, mut q: Joints, order: usize) {
             for (j, c) in q.iter_mut().zip(self.current) {
@@ -228,9 +244,7 @@ pub fn inverse_nearest(target: &Isometry3<f64>, current: &Joints) -> Option<Join
         current,
         best: None,
     };
-    solve(target, &mut nearest, |fixed| {
-        partial_distance(fixed, current)
-    });
+    solve(target, &mut nearest);
     nearest.best.map(|(_, _, q)| q)
 }
 

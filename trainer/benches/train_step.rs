@@ -49,7 +49,7 @@ fn tch_steps_per_second(c: &ModelConfig, batch: i64, vocab: i64) -> f64 {
 fn retained_env() -> [(&'static str, String); 2] {
     [
         ("MALLOC_MMAP_THRESHOLD_", memory::MMAP_THRESHOLD.to_string()),
-        ("MALLOC_TRIM_THRESHOLD_", i32::MAX.to_string()),
+        ("MALLOC_TRIM_THRESHOLD_", memory::TRIM_THRESHOLD.to_string()),
     ]
 }
 

@@ -13,6 +13,9 @@
 /// upper limit for the setting on 64-bit systems.
 pub const MMAP_THRESHOLD: i32 = 32 << 20;
 
+/// Free heap above this stays in the process: never trimmed in practice.
+pub const TRIM_THRESHOLD: i32 = i32::MAX;
+
 /// Keeps freed tensor memory in the process for the next step (see the module
 /// docs). Call once, early in `main`, before tensors exist; process-wide.
 /// Returns whether the C library took the settings (only glibc has them).
@@ -24,7 +27,7 @@ pub fn retain_freed_memory() -> bool {
         // allocator's own lock; it touches no memory the caller owns.
         unsafe {
             libc::mallopt(libc::M_MMAP_THRESHOLD, MMAP_THRESHOLD) == 1
-                && libc::mallopt(libc::M_TRIM_THRESHOLD, i32::MAX) == 1
+                && libc::mallopt(libc::M_TRIM_THRESHOLD, TRIM_THRESHOLD) == 1
         }
     }
     #[cfg(not(all(target_os = "linux", target_env = "gnu")))]
