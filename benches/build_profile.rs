@@ -51,7 +51,7 @@ fn main() {
             ];
             let job = JobFile::load(&support::repo().join(format!("jobs/{task}.toml")), &sets)
                 .expect("job file");
-            let identity = job.identity().expect("identity");
+            let identity = leap_sim::assets::identity(&job).expect("identity");
             let sim = Simulator::new(&job).expect("simulator");
             let jobs = leap_coordinator::build::expand::expand(
                 &identity.jobs,

@@ -28,7 +28,7 @@ fn median(mut v: Vec<Duration>) -> Duration {
 fn main() {
     let path = repo().join("jobs/river.toml");
     let job = JobFile::load(&path, &[]).expect("river");
-    let identity = job.identity().expect("identity");
+    let identity = leap_sim::assets::identity(&job).expect("identity");
     let sim = Simulator::new(&job).expect("simulator");
     let jobs = {
         let smsl = &sim.machine;

@@ -119,7 +119,7 @@ fn one_or_three_workers_give_the_thread_builds_bytes() {
     let overrides: Vec<String> = SMALL.chunks(2).map(|pair| pair[1].to_string()).collect();
     let job = leap_common::job::JobFile::load(&repo().join("jobs/river.toml"), &overrides)
         .expect("river");
-    let identity = leap_common::identity::Identity::of(&job).expect("identity");
+    let identity = leap_sim::assets::identity(&job).expect("identity");
     let smsl = leap_common::smsl::plan(&job.compile().expect("compiles")).expect("plans");
     let jobs = leap_coordinator::build::expand::expand(&identity.jobs, &smsl, &job.spec.dataset);
     let sim = leap_sim::runner::Simulator::new(&job).expect("simulator");

@@ -55,13 +55,9 @@ const PER_JOB: [&[&str]; 3] = [
 ];
 
 impl Identity {
-    /// Hashes the model and reads every asset the scene names.
-    pub fn of(job: &JobFile) -> Result<Identity, JobError> {
-        Identity::of_assets(job, &read_assets(job)?)
-    }
-
-    /// Hashes the model and the given asset bytes (as read by [`read_assets`]),
-    /// so what is hashed is what is sent to workers.
+    /// Hashes the model and the given asset bytes (every file loading the
+    /// scene reads: URDFs, their meshes and materials, as `leap_scene`'s
+    /// `read_assets` gathers them), so what is hashed is what is sent to workers.
     pub fn of_assets(
         job: &JobFile,
         assets: &BTreeMap<String, Vec<u8>>,
@@ -104,7 +100,8 @@ impl Identity {
     }
 }
 
-/// The asset files a job's scene reads: fixed objects, entities and the arm.
+/// The URDFs a job's scene names: fixed objects, entities and the arm (the
+/// files they name in turn are found by loading them).
 pub fn asset_files(job: &JobFile) -> Vec<(String, PathBuf)> {
     let Some(scene) = &job.spec.scene else {
         return Vec::new();
@@ -128,23 +125,8 @@ pub fn asset_files(job: &JobFile) -> Vec<(String, PathBuf)> {
         .collect()
 }
 
-/// The bytes of every asset the scene names, by path inside the assets folder.
-pub fn read_assets(job: &JobFile) -> Result<BTreeMap<String, Vec<u8>>, JobError> {
-    let mut out = BTreeMap::new();
-    for (name, path) in asset_files(job) {
-        let bytes = std::fs::read(&path).map_err(|e| {
-            job.error_at_key(
-                &asset_key(job, &name),
-                format!("cannot read asset {}: {e}", path.display()),
-            )
-        })?;
-        out.insert(name, bytes);
-    }
-    Ok(out)
-}
-
 /// The job-file key that names asset `name`, for messages.
-fn asset_key(job: &JobFile, name: &str) -> String {
+pub fn asset_key(job: &JobFile, name: &str) -> String {
     let Some(scene) = &job.spec.scene else {
         return "scene".into();
     };
@@ -199,10 +181,13 @@ mod tests {
             str::to_string,
         );
         let overrides: Vec<String> = overrides.iter().map(|s| s.to_string()).collect();
-        JobFile::parse(&path, &text, &overrides)
-            .expect("parses")
-            .identity()
-            .expect("identity")
+        let job = JobFile::parse(&path, &text, &overrides).expect("parses");
+        // River's URDFs are primitives: they are all its assets.
+        let assets = asset_files(&job)
+            .into_iter()
+            .map(|(name, path)| (name, std::fs::read(path).expect("asset")))
+            .collect();
+        Identity::of_assets(&job, &assets).expect("identity")
     }
 
     /// The first `goal = "..."` line of a job file, and a reworded one.

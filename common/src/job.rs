@@ -12,7 +12,6 @@ use serde::{Deserialize, Serialize};
 use thiserror::Error;
 use toml::Spanned;
 
-use crate::identity::Identity;
 use crate::task::Task;
 
 /// Why a job file was rejected. Every message says where and what to do.
@@ -117,6 +116,12 @@ pub struct SceneSpec {
     pub entities: BTreeMap<String, EntityAssetSpec>,
     /// Position name -> where on which fixed object it is.
     pub positions: BTreeMap<String, SlotSpec>,
+    /// `package://NAME/...` in a URDF -> a folder inside the assets folder.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub packages: BTreeMap<String, String>,
+    /// The most triangles one mesh file may have (default 200,000).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_mesh_triangles: Option<u64>,
 }
 
 /// The arm every scene loads, inside the assets folder.
@@ -164,10 +169,15 @@ pub struct FixedSpec {
     pub name: String,
     /// URDF file inside the assets folder.
     pub asset: String,
-    /// Radius of the disc the object occupies on the table, for collision-free spawning.
-    pub footprint_m: f64,
+    /// Radius of the disc the object occupies on the table, for collision-free
+    /// spawning (default: the farthest point of its geometry from its frame's axis).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub footprint_m: Option<f64>,
     /// Yaw range, radians (default: any yaw).
     pub yaw: Option<[f64; 2]>,
+    /// How its meshes collide (default: the triangle mesh itself).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub collision: Option<CollisionSpec>,
 }
 
 /// `[scene.entities.NAME]`
@@ -179,6 +189,44 @@ pub struct EntityAssetSpec {
     /// Whether yaw is irrelevant (rings): then yaw is neither changed nor checked.
     #[serde(default)]
     pub symmetric: bool,
+    /// How its meshes collide (default: convex hull where convex, else a decomposition).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub collision: Option<CollisionSpec>,
+}
+
+/// How a mesh collides: `collision = { shape = "decomposition", resolution = 64 }`.
+#[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct CollisionSpec {
+    /// The collider of a mesh part.
+    #[serde(default)]
+    pub shape: ColliderKind,
+    /// Decomposition: voxels along the mesh's longest side (VHACD's resolution, default 64).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub resolution: Option<u32>,
+    /// Decomposition: the concavity each convex piece may keep, as a fraction of
+    /// the mesh's size (VHACD's concavity, default 0.01).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub concavity: Option<f64>,
+    /// Decomposition: the most convex pieces (default 32).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_hulls: Option<u32>,
+}
+
+/// What a mesh part collides as.
+#[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum ColliderKind {
+    /// A moving entity: its convex hull where the mesh is convex, else a convex
+    /// decomposition; a fixed object: the triangle mesh itself.
+    #[default]
+    Auto,
+    /// The convex hull of the mesh's vertices.
+    Hull,
+    /// A convex decomposition (VHACD), computed once per mesh and cached.
+    Decomposition,
+    /// The triangle mesh itself (fixed objects only: moving triangle meshes tunnel).
+    Trimesh,
 }
 
 /// `[scene.positions.NAME]`
@@ -418,12 +466,6 @@ impl JobFile {
         };
         crate::validate::job(&job)?;
         Ok(job)
-    }
-
-    /// The identity of the job's output: a SHA-256 over the model (not the text, so
-    /// comments and layout do not count) and the content of every asset it names.
-    pub fn identity(&self) -> Result<Identity, JobError> {
-        Identity::of(self)
     }
 
     /// Resolves names, checks types and the initial state, and compiles the task.

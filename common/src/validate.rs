@@ -2,7 +2,7 @@
 //! refusal names the line of the key (or the `--set` flag that wrote it) and
 //! what to write instead, before anything is planned, simulated or written.
 
-use crate::job::{JobError, JobFile, SceneSpec};
+use crate::job::{ColliderKind, CollisionSpec, JobError, JobFile, SceneSpec};
 
 /// The table the simulator spawns on and renders: Ravens' heightmap workspace,
 /// `[x, y]` ranges in metres.
@@ -105,6 +105,60 @@ fn require(job: &JobFile, ok: bool, key: &str, message: String) -> Result<(), Jo
     }
 }
 
+/// A footprint radius `r` of fixed object `i` that fits a spawn area `width` across.
+pub fn footprint_fits(
+    job: &JobFile,
+    i: usize,
+    name: &str,
+    r: f64,
+    width: f64,
+) -> Result<(), JobError> {
+    require(
+        job,
+        r.is_finite() && r > 0.0,
+        &format!("scene.fixed.{i}.footprint_m"),
+        format!("footprint_m of `{name}` is {r}; give a radius in metres above 0"),
+    )?;
+    require(
+        job,
+        2.0 * r <= width + 1e-12,
+        &format!("scene.fixed.{i}.footprint_m"),
+        format!(
+            "`{name}` has a footprint {r:.3} m across its centre, but [scene.spawn] is only {width:.3} m wide: it would stand off the spawn area; shrink the footprint or widen [scene.spawn]"
+        ),
+    )
+}
+
+fn collision_numbers(job: &JobFile, key: &str, c: &CollisionSpec) -> Result<(), JobError> {
+    if let Some(r) = c.resolution {
+        require(
+            job,
+            (8..=512).contains(&r),
+            &format!("{key}.resolution"),
+            format!("resolution is {r}; give 8 to 512 voxels (64 is VHACD's default)"),
+        )?;
+    }
+    if let Some(v) = c.concavity {
+        require(
+            job,
+            v.is_finite() && v > 0.0 && v <= 1.0,
+            &format!("{key}.concavity"),
+            format!(
+                "concavity is {v}; give a fraction of the mesh's size above 0 and at most 1 (0.01 is VHACD's default)"
+            ),
+        )?;
+    }
+    if let Some(n) = c.max_hulls {
+        require(
+            job,
+            (1..=1024).contains(&n),
+            &format!("{key}.max_hulls"),
+            format!("max_hulls is {n}; give 1 to 1024"),
+        )?;
+    }
+    Ok(())
+}
+
 fn scene_numbers(job: &JobFile, scene: &SceneSpec) -> Result<(), JobError> {
     let t = scene.tolerance;
     require(
@@ -142,25 +196,13 @@ fn scene_numbers(job: &JobFile, scene: &SceneSpec) -> Result<(), JobError> {
     }
     let width = (scene.spawn.x[1] - scene.spawn.x[0]).min(scene.spawn.y[1] - scene.spawn.y[0]);
     for (i, f) in scene.fixed.iter().enumerate() {
-        let r = f.footprint_m;
-        require(
-            job,
-            r.is_finite() && r > 0.0,
-            &format!("scene.fixed.{i}.footprint_m"),
-            format!(
-                "footprint_m of `{}` is {r}; give a radius in metres above 0",
-                f.name
-            ),
-        )?;
-        require(
-            job,
-            2.0 * r <= width + 1e-12,
-            &format!("scene.fixed.{i}.footprint_m"),
-            format!(
-                "`{}` has a footprint {r} m across its centre, but [scene.spawn] is only {width:.3} m wide: it would stand off the spawn area; shrink the footprint or widen [scene.spawn]",
-                f.name
-            ),
-        )?;
+        // Without one, the scene model derives it from the geometry and checks it there.
+        if let Some(r) = f.footprint_m {
+            footprint_fits(job, i, &f.name, r, width)?;
+        }
+        if let Some(c) = &f.collision {
+            collision_numbers(job, &format!("scene.fixed.{i}.collision"), c)?;
+        }
         if let Some([lo, hi]) = f.yaw {
             require(
                 job,
@@ -172,6 +214,28 @@ fn scene_numbers(job: &JobFile, scene: &SceneSpec) -> Result<(), JobError> {
                 ),
             )?;
         }
+    }
+    for (name, e) in &scene.entities {
+        if let Some(c) = &e.collision {
+            let key = format!("scene.entities.{name}.collision");
+            collision_numbers(job, &key, c)?;
+            require(
+                job,
+                c.shape != ColliderKind::Trimesh,
+                &key,
+                format!(
+                    "entity `{name}` cannot collide as a triangle mesh (a moving triangle mesh passes through others); use \"hull\" or \"decomposition\""
+                ),
+            )?;
+        }
+    }
+    if let Some(n) = scene.max_mesh_triangles {
+        require(
+            job,
+            (1..=20_000_000).contains(&n),
+            "scene.max_mesh_triangles",
+            format!("max_mesh_triangles is {n}; give 1 to 20000000"),
+        )?;
     }
     for (name, slot) in &scene.positions {
         for (k, point) in slot.slots.iter().enumerate() {

@@ -9,3 +9,4 @@ pub mod classify;
 pub mod kinematics;
 pub mod model;
 pub mod pose;
+pub mod surface;

@@ -6,16 +6,18 @@
 //! Entity `i` of the task is always entity `i` of the model and body `i` of a
 //! world: the paper's persistent entity -> object-id dictionary.
 
-use leap_common::job::{JobFile, SceneSpec, ToleranceSpec};
+use leap_common::job::{CollisionSpec, JobFile, SceneSpec, ToleranceSpec};
 use leap_common::task::{Layout, Task};
 use nalgebra::{Isometry3, Vector3};
 use rand_chacha::ChaCha8Rng;
 use rand_chacha::rand_core::{Rng, SeedableRng};
 use thiserror::Error;
 
+use crate::assets::source::LoadOptions;
 use crate::assets::{self, Asset, AssetSource};
 use crate::kinematics::{self, Joints};
 use crate::pose::{Pose, PoseDict, at_yaw};
+use crate::surface::Surface;
 
 /// Why a scene could not be set up.
 #[derive(Debug, Error)]
@@ -57,6 +59,10 @@ pub struct FixedModel {
     pub footprint_m: f64,
     /// Yaw range, radians.
     pub yaw: [f64; 2],
+    /// Its lowest and highest points (it stands with its lowest on the table).
+    pub surface: Surface,
+    /// How its meshes collide.
+    pub collision: CollisionSpec,
 }
 
 /// An entity (ring, token, piece).
@@ -66,12 +72,16 @@ pub struct EntityModel {
     pub name: String,
     /// Geometry.
     pub asset: Asset,
-    /// Stacking height, metres.
+    /// Stacking height (top less bottom), metres.
     pub height_m: f64,
+    /// Lowest point above its frame: it rests with this point on what is below.
+    pub bottom_m: f64,
     /// Suction point in the entity frame.
     pub grasp: Vector3<f64>,
     /// Yaw irrelevant (rings).
     pub symmetric: bool,
+    /// How its meshes collide.
+    pub collision: CollisionSpec,
 }
 
 /// Where a symbolic position is.
@@ -155,12 +165,24 @@ impl SceneModel {
             .as_ref()
             .ok_or_else(|| SceneError::NoScene(path.clone()))?;
         let invalid = |key: &str, message: String| SceneError::Job(job.error_at_key(key, message));
+        let options = LoadOptions::of_job(job);
         // An asset error names the URDF; the job file's line names who asked for it.
-        let load =
-            |file: &str, key: &str| source.load(file).map_err(|e| invalid(key, e.to_string()));
-        // A body the scene places must have something to collide with.
+        let load = |file: &str, key: &str| {
+            source
+                .load(file, &options)
+                .map_err(|e| invalid(key, e.to_string()))
+        };
+        // A body the scene places must be rigid and have something to collide with.
         let load_object = |file: &str, key: &str| {
             let asset = load(file, key)?;
+            if let Some(joint) = &asset.movable_joint {
+                return Err(invalid(
+                    key,
+                    format!(
+                        "{file}: joint `{joint}` moves; an object is rigid (its links on fixed joints only)"
+                    ),
+                ));
+            }
             if asset.body().collisions.is_empty() {
                 return Err(invalid(
                     key,
@@ -172,18 +194,36 @@ impl SceneModel {
             Ok(asset)
         };
 
+        let width = (spec.spawn.x[1] - spec.spawn.x[0]).min(spec.spawn.y[1] - spec.spawn.y[0]);
         let fixed = spec
             .fixed
             .iter()
             .enumerate()
             .map(|(i, f)| {
+                let asset = load_object(&f.asset, &format!("scene.fixed.{i}.asset"))?;
+                let surface = Surface::of(asset.body());
+                let footprint_m = match f.footprint_m {
+                    Some(r) => r,
+                    None => {
+                        leap_common::validate::footprint_fits(
+                            job,
+                            i,
+                            &f.name,
+                            surface.footprint,
+                            width,
+                        )?;
+                        surface.footprint
+                    }
+                };
                 Ok(FixedModel {
                     name: f.name.clone(),
-                    asset: load_object(&f.asset, &format!("scene.fixed.{i}.asset"))?,
-                    footprint_m: f.footprint_m,
+                    asset,
+                    footprint_m,
                     yaw: f
                         .yaw
                         .unwrap_or([-std::f64::consts::PI, std::f64::consts::PI]),
+                    surface,
+                    collision: f.collision.unwrap_or_default(),
                 })
             })
             .collect::<Result<Vec<_>, SceneError>>()?;
@@ -235,12 +275,15 @@ impl SceneModel {
                         ),
                     ));
                 }
+                let surface = Surface::of(asset.body());
                 Ok(EntityModel {
                     name: e.name.clone(),
-                    height_m: asset.height(),
-                    grasp: asset.grasp_point(),
+                    height_m: surface.height(),
+                    bottom_m: surface.bottom,
+                    grasp: surface.grasp,
                     asset,
                     symmetric: s.symmetric,
+                    collision: s.collision.unwrap_or_default(),
                 })
             })
             .collect::<Result<Vec<_>, SceneError>>()?;
@@ -323,8 +366,9 @@ impl SceneModel {
                         (self.spawn[1][1] - r).max(self.spawn[1][0] + r),
                     );
                     let yaw = uniform(f.yaw[0], f.yaw[1]);
-                    let p = Vector3::new(x, y, 0.0);
-                    if placed.iter().all(|(q, rq)| (p - q).norm() >= r + rq) {
+                    // Its lowest point on the table (0 for leap's own assets).
+                    let p = Vector3::new(x, y, 0.0 - f.surface.bottom);
+                    if placed.iter().all(|(q, rq)| (p - q).xy().norm() >= r + rq) {
                         found = Some((p, yaw));
                         break;
                     }
@@ -388,8 +432,9 @@ impl SceneModel {
                 }
                 let slot = self.slot(layout, p, slot_index);
                 let entity = &self.entities[usize::from(e)];
-                // A hair of clearance so stacked bodies start apart, not interpenetrating.
-                let pose = slot * Isometry3::translation(0.0, 0.0, z + 0.0005);
+                // A hair of clearance so stacked bodies start apart, not
+                // interpenetrating; the entity's lowest point on what is below.
+                let pose = slot * Isometry3::translation(0.0, 0.0, z + 0.0005 - entity.bottom_m);
                 z += entity.height_m;
                 dict.insert(entity.name.clone(), Pose::from_isometry(&pose).quantized());
             }
@@ -430,7 +475,7 @@ impl SceneModel {
                 let p = Vector3::new(
                     uniform(self.spawn[0][0], self.spawn[0][1]),
                     uniform(self.spawn[1][0], self.spawn[1][1]),
-                    0.0005,
+                    0.0005 - e.bottom_m,
                 );
                 if taken.iter().all(|(q, r)| (p - q).xy().norm() >= r + radius) {
                     found = Some(p);

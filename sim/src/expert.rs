@@ -92,8 +92,9 @@ pub fn execute(
     let slot = model.slot(&world.layout, to, slot_index);
     let slot_yaw = Pose::from_isometry(&slot).yaw();
     let target_yaw = if e.symmetric { entity_yaw } else { slot_yaw };
+    // The frame lands where the entity's lowest point rests on what is below.
     let target = at_yaw(
-        slot.translation.vector + Vector3::new(0.0, 0.0, below),
+        slot.translation.vector + Vector3::new(0.0, 0.0, below - e.bottom_m),
         target_yaw,
     );
 
@@ -157,7 +158,7 @@ pub fn execute(
     // then let the carried entity stop swinging and correct the remaining x/y
     // error twice; then descend slowly until the entity touches something.
     // Contact is only expected near the landing, so only there is it slow.
-    let fixed_top = model.fixed[model.positions[to].fixed].asset.height()
+    let fixed_top = model.fixed[model.positions[to].fixed].surface.top
         + world.layout[model.positions[to].fixed].translation.z;
     let clearance = (fixed_top - target.translation.z).max(0.0) + SLOW_ZONE_M;
     let mut goal = place;

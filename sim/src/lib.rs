@@ -5,7 +5,9 @@
 //! re-exported here. No Zenoh, no Parquet, no tch: the worker and the evaluation
 //! both build on it.
 
-pub use leap_scene::{assets, classify, kinematics, model, pose};
+pub use leap_scene::{assets, classify, kinematics, model, pose, surface};
+
+pub mod collider;
 
 pub mod encode;
 pub mod expert;

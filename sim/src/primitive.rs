@@ -68,11 +68,11 @@ pub fn expert_action(
         .sum();
     // The surface seen from above at the place: whatever stands highest there.
     let fixed = model.positions[to].fixed;
-    let top = (model.fixed[fixed].asset.height() + world.layout[fixed].translation.z)
+    let top = (model.fixed[fixed].surface.top + world.layout[fixed].translation.z)
         .max(slot.translation.z + below);
     // The tip lands where the grasp point will be with the entity on its target.
     let target = at_yaw(
-        slot.translation.vector + Vector3::new(0.0, 0.0, below),
+        slot.translation.vector + Vector3::new(0.0, 0.0, below - e.bottom_m),
         target_yaw,
     );
     let place = target * nalgebra::Point3::from(e.grasp);
@@ -134,7 +134,8 @@ pub fn execute_action(
     attach(world, held);
     let pick = current_tip(world);
     // 3. Lift, 4. above the place, turned to the place yaw.
-    let grasp_height = model.entities[held].grasp.z;
+    // The grasp point's height above the entity's lowest point.
+    let grasp_height = model.entities[held].grasp.z - model.entities[held].bottom_m;
     let place_tip = at(
         [action.place[0], action.place[1], grasp_height],
         action.place_yaw,

@@ -29,9 +29,12 @@ pub struct Mesh {
     pub triangles: Vec<[Point3<f64>; 3]>,
     /// Colour per triangle (already shaded).
     pub colors: Vec<[u8; 3]>,
-    /// Every triangle belongs to a closed surface wound counter-clockwise seen from
-    /// outside (as [`Mesh::add_part`] builds them), so that a camera outside them
-    /// may skip triangles facing away ([`scene_mesh`] sets it; `false` draws all).
+    /// Per triangle, whether it belongs to a closed surface wound
+    /// counter-clockwise seen from outside (every primitive, and a mesh that
+    /// is closed), so that a camera outside it may skip it when it faces away.
+    /// A triangle without an entry is drawn from both sides.
+    pub cullable: Vec<bool>,
+    /// Whether back faces may be skipped at all ([`scene_mesh`] sets it; `false` draws all).
     pub closed: bool,
 }
 
@@ -42,6 +45,10 @@ fn light() -> Vector3<f64> {
 
 impl Mesh {
     fn push(&mut self, tri: [Point3<f64>; 3], color: Rgb) {
+        self.push_with(tri, color, true);
+    }
+
+    fn push_with(&mut self, tri: [Point3<f64>; 3], color: Rgb, cullable: bool) {
         let n = (tri[1] - tri[0]).cross(&(tri[2] - tri[0]));
         let lambert = if n.norm() > 0.0 {
             n.normalize().dot(&light()).abs()
@@ -52,13 +59,19 @@ impl Mesh {
         let c = color.map(|v| (v * shade * 255.0).round().clamp(0.0, 255.0) as u8);
         self.triangles.push(tri);
         self.colors.push(c);
+        self.cullable.push(cullable);
+    }
+
+    /// Whether triangle `i` may be skipped when it faces away.
+    fn cullable(&self, i: usize) -> bool {
+        self.cullable.get(i).copied().unwrap_or(false)
     }
 
     /// Adds a primitive at `pose`.
     pub fn add_part(&mut self, pose: &Isometry3<f64>, part: &Part) {
         let frame = pose * part.origin;
         let at = |x: f64, y: f64, z: f64| frame * Point3::new(x, y, z);
-        match part.shape {
+        match &part.shape {
             Shape::Box(s) => {
                 let h = [s[0] / 2.0, s[1] / 2.0, s[2] / 2.0];
                 let corner = |i: usize| {
@@ -95,6 +108,17 @@ impl Mesh {
                     self.push([a0, b1, b0], part.color);
                     self.push([at(0.0, 0.0, h), b0, b1], part.color);
                     self.push([at(0.0, 0.0, -h), a1, a0], part.color);
+                }
+            }
+            Shape::Mesh(m) => {
+                let points: Vec<Point3<f64>> = m
+                    .vertices
+                    .iter()
+                    .map(|v| frame * Point3::from(*v))
+                    .collect();
+                for (k, t) in m.triangles.iter().enumerate() {
+                    let color = m.colors.as_ref().map_or(part.color, |c| c[k]);
+                    self.push_with(t.map(|i| points[i as usize]), color, m.closed);
                 }
             }
             Shape::Sphere(r) => {
@@ -154,6 +178,7 @@ fn table() -> Mesh {
                 if !between {
                     table.triangles.push(*tri);
                     table.colors.push(*color);
+                    table.cullable.push(true);
                 }
             }
             table
@@ -508,14 +533,14 @@ fn draw_camera(
             camera.fy * v.y / v.z + camera.cy,
         ]
     };
-    for (tri, rgb) in mesh.triangles.iter().zip(&mesh.colors) {
+    for (i, (tri, rgb)) in mesh.triangles.iter().zip(&mesh.colors).enumerate() {
         let c = &tri.map(|v| to_camera(&v));
         if c.iter().all(|v| v.z < near) || c.iter().all(|v| v.z > far) {
             continue;
         }
         // Wound counter-clockwise seen from outside: the camera (the origin) is
         // behind the plane when the normal points away from it.
-        if cull && (c[1] - c[0]).cross(&(c[2] - c[0])).dot(&c[0]) > 0.0 {
+        if cull && mesh.cullable(i) && (c[1] - c[0]).cross(&(c[2] - c[0])).dot(&c[0]) > 0.0 {
             continue;
         }
         let packed = pack(*rgb);
@@ -622,11 +647,11 @@ fn draw_heightmap(mesh: &Mesh, cols: usize, rows: usize, height: &mut [f32], col
         lo <= top && hi > top && over(0) && over(1)
     });
     let cull = mesh.closed && !through_top;
-    for (tri, rgb) in mesh.triangles.iter().zip(&mesh.colors) {
+    for (i, (tri, rgb)) in mesh.triangles.iter().zip(&mesh.colors).enumerate() {
         if tri.iter().all(|v| v.z > top) {
             continue;
         }
-        if cull && (tri[1] - tri[0]).cross(&(tri[2] - tri[0])).z < 0.0 {
+        if cull && mesh.cullable(i) && (tri[1] - tri[0]).cross(&(tri[2] - tri[0])).z < 0.0 {
             continue;
         }
         let screen = tri.map(|v| {
@@ -820,7 +845,7 @@ mod tests {
         ] {
             let part = Part {
                 origin: Isometry3::translation(0.01, 0.02, -0.03),
-                shape,
+                shape: shape.clone(),
                 color: [0.5, 0.5, 0.5],
             };
             let mut mesh = Mesh::default();

@@ -3,11 +3,11 @@
 //! Bodies are inserted in a fixed order (ground, fixed objects, entities in task
 //! order, the suction tip), so two rebuilds of one dictionary step bit-identically.
 
-use leap_scene::assets::{Asset, Shape};
+use crate::collider::{self, Role};
 use leap_scene::kinematics::{self, Joints};
 use leap_scene::model::SceneModel;
 use leap_scene::pose::{Pose, PoseDict};
-use nalgebra::{Isometry3, Vector3};
+use nalgebra::Isometry3;
 use rapier3d::prelude::*;
 
 /// Collision groups: entities collide with everything, the suction tip with entities only.
@@ -87,43 +87,6 @@ pub fn from_rapier(p: &rapier3d::math::Pose) -> Pose {
     }
 }
 
-/// Rapier shapes of an asset's collision parts (cylinders turned from y to z).
-fn collider_parts(asset: &Asset) -> Vec<(rapier3d::math::Pose, SharedShape)> {
-    let z_from_y = Isometry3::from_parts(
-        nalgebra::Translation3::identity(),
-        nalgebra::UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::FRAC_PI_2),
-    );
-    asset
-        .body()
-        .collisions
-        .iter()
-        .map(|p| match p.shape {
-            Shape::Box(s) => (
-                to_rapier(&p.origin),
-                SharedShape::cuboid(s[0] as f32 / 2.0, s[1] as f32 / 2.0, s[2] as f32 / 2.0),
-            ),
-            Shape::Cylinder { radius, length } => (
-                to_rapier(&(p.origin * z_from_y)),
-                SharedShape::cylinder(length as f32 / 2.0, radius as f32),
-            ),
-            Shape::Sphere(r) => (to_rapier(&p.origin), SharedShape::ball(r as f32)),
-        })
-        .collect()
-}
-
-fn volume(asset: &Asset) -> f64 {
-    asset
-        .body()
-        .collisions
-        .iter()
-        .map(|p| match p.shape {
-            Shape::Box(s) => s[0] * s[1] * s[2],
-            Shape::Cylinder { radius, length } => std::f64::consts::PI * radius * radius * length,
-            Shape::Sphere(r) => 4.0 / 3.0 * std::f64::consts::PI * r * r * r,
-        })
-        .sum()
-}
-
 impl World {
     /// Builds the world of a pose dictionary: ground, fixed objects, entities (in
     /// task order), and the arm at `joints`.
@@ -151,7 +114,7 @@ impl World {
         for (f, pose) in model.fixed.iter().zip(&layout) {
             let body = physics.insert_body(RigidBodyBuilder::fixed().pose(to_rapier(pose)));
             physics.insert_collider(
-                ColliderBuilder::compound(collider_parts(&f.asset))
+                ColliderBuilder::compound(collider::parts(&f.asset, Role::Fixed, &f.collision))
                     .collision_groups(static_groups)
                     .friction(0.8),
                 Some(body),
@@ -163,19 +126,29 @@ impl World {
             let pose = dict
                 .get(&e.name)
                 .map_or(Isometry3::identity(), Pose::isometry);
-            let body = physics.insert_body(
-                RigidBodyBuilder::dynamic()
-                    .pose(to_rapier(&pose))
-                    .linear_damping(0.5)
-                    .angular_damping(1.0)
-                    .ccd_enabled(false),
-            );
+            let mut builder = RigidBodyBuilder::dynamic()
+                .pose(to_rapier(&pose))
+                .linear_damping(0.5)
+                .angular_damping(1.0)
+                .ccd_enabled(false);
+            // A URDF that gives an inertia gets it (and its mass) as written;
+            // otherwise both follow from the collision shapes.
+            let given = e.asset.body().inertial;
+            if let Some(i) = given {
+                builder = builder.additional_mass_properties(mass_properties(&i));
+            }
+            let body = physics.insert_body(builder);
             // Resting entities fall asleep after 50 ms instead of rapier's 2 s: the
             // stacks a pick leaves behind then cost nothing while the arm works.
             physics.bodies[body].activation_mut().time_until_sleep = 0.05;
-            let density = (e.asset.body().mass.max(0.01) / volume(&e.asset).max(1e-9)) as f32;
+            let density = if given.is_some() {
+                0.0
+            } else {
+                let volume = collider::volume(&e.asset, Role::Dynamic, &e.collision);
+                (e.asset.body().mass.max(0.01) / volume.max(1e-9)) as f32
+            };
             let collider = physics.insert_collider(
-                ColliderBuilder::compound(collider_parts(&e.asset))
+                ColliderBuilder::compound(collider::parts(&e.asset, Role::Dynamic, &e.collision))
                     .density(density)
                     .friction(0.8)
                     .collision_groups(InteractionGroups::new(
@@ -294,10 +267,24 @@ impl World {
     }
 }
 
+/// A URDF `<inertial>` as rapier's mass properties.
+fn mass_properties(i: &leap_scene::assets::Inertial) -> MassProperties {
+    let [ixx, ixy, ixz, iyy, iyz, izz] = i.inertia.map(|v| v as f32);
+    let inertia = rapier3d::math::Matrix::from_cols(
+        Vector::new(ixx, ixy, ixz),
+        Vector::new(ixy, iyy, iyz),
+        Vector::new(ixz, iyz, izz),
+    );
+    let frame = to_rapier(&i.origin);
+    let local = MassProperties::with_inertia_matrix(Vector::ZERO, i.mass.max(0.01) as f32, inertia);
+    local.transform_by(&frame)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use leap_scene::pose::at_yaw;
+    use nalgebra::Vector3;
 
     #[test]
     fn rapier_round_trip_is_exact_and_matches_quantized() {

@@ -274,8 +274,8 @@ proptest! {
         if let Ok(a) = leap_sim::assets::parse(&mutated, path)
             && !a.links.is_empty()
         {
-            prop_assert!(a.height().is_finite());
-            let _ = a.grasp_point();
+            let s = leap_sim::surface::Surface::of(a.body());
+            prop_assert!(s.height().is_finite());
         }
     }
 }

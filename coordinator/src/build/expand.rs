@@ -169,7 +169,7 @@ mod tests {
         );
         let overrides: Vec<String> = overrides.iter().map(|s| s.to_string()).collect();
         let job = JobFile::parse(&path, &text, &overrides).expect("parses");
-        let identity = job.identity().expect("identity");
+        let identity = leap_scene::assets::identity(&job).expect("identity");
         let smsl = leap_common::smsl::plan(&job.compile().expect("compiles")).expect("plans");
         let jobs = expand(&identity.jobs, &smsl, &job.spec.dataset);
         (smsl, jobs)

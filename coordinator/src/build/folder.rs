@@ -115,7 +115,7 @@ pub fn claim(out: &Path, job: &JobFile, identity: &Identity) -> anyhow::Result<C
     let intact = std::fs::read_to_string(&job_copy)
         .ok()
         .and_then(|text| JobFile::parse(&job.path, &text, &[]).ok())
-        .and_then(|copy| copy.identity().ok())
+        .and_then(|copy| leap_scene::assets::identity(&copy).ok())
         .is_some_and(|i| i.build == identity.build);
     if !intact {
         write(&job_copy, job.text.as_bytes())?;

@@ -18,7 +18,7 @@ use crate::service::schedule::Schedule;
 /// Reads and checks a job file and its assets into a submission.
 fn submission(job: &JobArgs, priority: u32) -> anyhow::Result<(Submission, JobFile)> {
     let file = JobFile::load(&job.job, &job.overrides)?;
-    let assets: Vec<Asset> = leap_common::identity::read_assets(&file)?
+    let assets: Vec<Asset> = leap_scene::assets::read_assets(&file)?
         .into_iter()
         .map(|(path, bytes)| Asset { path, bytes })
         .collect();

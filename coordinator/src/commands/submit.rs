@@ -29,7 +29,7 @@ pub fn run(args: &SubmitArgs) -> anyhow::Result<()> {
     let started = Instant::now();
     let local_workers = local_workers(args)?;
     let job = JobFile::load(&args.job.job, &args.job.overrides)?;
-    let assets = leap_common::identity::read_assets(&job)?;
+    let assets = leap_scene::assets::read_assets(&job)?;
     let identity = leap_common::identity::Identity::of_assets(&job, &assets)?;
     let task = job.compile()?;
     let smsl = leap_common::smsl::plan(&task)

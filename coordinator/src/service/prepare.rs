@@ -46,16 +46,14 @@ pub fn check(job_name: &str, job_text: &str, assets: &[Asset]) -> anyhow::Result
 /// Plans and checks a loaded job file with the given assets.
 pub fn check_job(job: JobFile, assets: &[Asset]) -> anyhow::Result<Checked> {
     let job_name = job.path.display().to_string();
-    let bytes: BTreeMap<String, Vec<u8>> = assets
+    let sent: BTreeMap<String, Vec<u8>> = assets
         .iter()
         .map(|a| (a.path.clone(), a.bytes.clone()))
         .collect();
+    // What loading the scene reads of what was sent (a file it names but the
+    // submission lacks is refused here); nothing else counts.
+    let bytes = leap_scene::assets::read_assets_in(&job, &AssetSource::Memory(sent))?;
     let identity = Identity::of_assets(&job, &bytes)?;
-    for (name, _) in leap_common::identity::asset_files(&job) {
-        if !bytes.contains_key(&name) {
-            anyhow::bail!("the submission lacks asset {name} that the scene names");
-        }
-    }
     let task = job.compile()?;
     let smsl = leap_common::smsl::plan(&task).with_context(|| format!("planning {job_name}"))?;
     let model =

@@ -1,387 +1,17 @@
-//! The URDF assets: generated here (`worker assets --out assets/` writes them, a
-//! test keeps the committed copies in sync) and loaded with urdf-rs.
-//!
-//! Every object's frame sits at the centre of its bottom face, so stacking is a
-//! sum of heights. Shapes are URDF primitives (box, cylinder, sphere); a ring is a
-//! circle of box segments, which gives it a real hole that slides over a rod.
+//! The generated assets: the primitive URDFs of the three shipped puzzles and
+//! the arm (`worker assets --out assets/` writes them; a test keeps the
+//! committed copies in sync). Every generated object's frame sits at the centre
+//! of its bottom face, and a ring is a circle of box segments, which gives it a
+//! real hole that slides over a rod.
 
-use std::collections::BTreeMap;
 use std::f64::consts::PI;
 use std::fmt::Write as _;
 use std::path::Path;
 
-use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
-use thiserror::Error;
+use nalgebra::{Isometry3, UnitQuaternion, Vector3};
 
+use super::{Rgb, Shape};
 use crate::kinematics::{self, SUCTION_LENGTH_M};
-
-/// A colour, linear RGB in 0..1.
-pub type Rgb = [f64; 3];
-
-/// A URDF geometry primitive.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub enum Shape {
-    /// Full edge lengths, metres.
-    Box([f64; 3]),
-    /// Along the local z axis.
-    Cylinder {
-        /// Radius, metres.
-        radius: f64,
-        /// Length along z, metres.
-        length: f64,
-    },
-    /// A ball.
-    Sphere(f64),
-}
-
-/// A placed primitive of a link, with a colour for drawing.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Part {
-    /// Pose in the link frame.
-    pub origin: Isometry3<f64>,
-    /// The geometry.
-    pub shape: Shape,
-    /// The colour (visuals only; collisions are grey).
-    pub color: Rgb,
-}
-
-/// One link of an asset.
-#[derive(Clone, Debug, Default)]
-pub struct Link {
-    /// Link name.
-    pub name: String,
-    /// What is drawn.
-    pub visuals: Vec<Part>,
-    /// What collides.
-    pub collisions: Vec<Part>,
-    /// Mass in kilograms (0 for fixed objects).
-    pub mass: f64,
-}
-
-/// A joint between two links.
-#[derive(Clone, Debug)]
-pub struct Joint {
-    /// Index of the parent link.
-    pub parent: usize,
-    /// Index of the child link.
-    pub child: usize,
-    /// Child frame in the parent frame at zero angle.
-    pub origin: Isometry3<f64>,
-    /// Rotation axis (revolute joints) in the child frame; `None` for fixed joints.
-    pub axis: Option<Vector3<f64>>,
-}
-
-/// A loaded asset: its links (objects have one; the arm one per joint plus tool frames).
-#[derive(Clone, Debug)]
-pub struct Asset {
-    /// Links in file order.
-    pub links: Vec<Link>,
-    /// Joints in file order.
-    pub joints: Vec<Joint>,
-}
-
-impl Asset {
-    /// Pose of every link (relative to the first) for revolute angles `q`, taken in
-    /// the order the revolute joints appear.
-    pub fn link_poses(&self, q: &[f64]) -> Vec<Isometry3<f64>> {
-        let mut poses = vec![Isometry3::identity(); self.links.len()];
-        let mut k = 0;
-        for j in &self.joints {
-            let turn = match j.axis {
-                Some(axis) => {
-                    let angle = q.get(k).copied().unwrap_or(0.0);
-                    k += 1;
-                    UnitQuaternion::from_axis_angle(&nalgebra::Unit::new_normalize(axis), angle)
-                }
-                None => UnitQuaternion::identity(),
-            };
-            poses[j.child] = poses[j.parent] * j.origin * turn;
-        }
-        poses
-    }
-
-    /// The first link (the only one, for objects).
-    pub fn body(&self) -> &Link {
-        &self.links[0]
-    }
-
-    /// Top of the collision geometry above the frame (objects stand on z = 0).
-    pub fn height(&self) -> f64 {
-        self.body()
-            .collisions
-            .iter()
-            .map(|p| p.origin.translation.z + half_height(&p.shape))
-            .fold(0.0, f64::max)
-    }
-
-    /// The point a suction cup should touch: the top centre of the highest collision
-    /// part, nearest the frame's axis (on a ring, a point of its rim).
-    pub fn grasp_point(&self) -> Vector3<f64> {
-        let mut best: Option<(f64, f64, Vector3<f64>)> = None;
-        for p in &self.body().collisions {
-            let top = p.origin.translation.z + half_height(&p.shape);
-            let xy = p.origin.translation.vector.xy().norm();
-            let candidate = (
-                top,
-                xy,
-                Vector3::new(p.origin.translation.x, p.origin.translation.y, top),
-            );
-            best = match best {
-                Some(b) if b.0 > top + 1e-9 || ((b.0 - top).abs() <= 1e-9 && b.1 <= xy) => Some(b),
-                _ => Some(candidate),
-            };
-        }
-        best.map_or(Vector3::zeros(), |b| b.2)
-    }
-}
-
-/// Half the vertical extent of an upright part (object parts are turned about z only).
-fn half_height(shape: &Shape) -> f64 {
-    match shape {
-        Shape::Box(s) => s[2] / 2.0,
-        Shape::Cylinder { length, .. } => length / 2.0,
-        Shape::Sphere(r) => *r,
-    }
-}
-
-/// Why an asset could not be loaded.
-#[derive(Debug, Error)]
-pub enum AssetError {
-    /// The file is missing or unreadable.
-    #[error("{path}: cannot read the asset: {reason}")]
-    Io {
-        /// The file.
-        path: String,
-        /// Why.
-        reason: std::io::Error,
-    },
-    /// urdf-rs rejected it.
-    #[error("{path}: not a valid URDF: {reason}")]
-    Urdf {
-        /// The file.
-        path: String,
-        /// Why.
-        reason: String,
-    },
-    /// A geometry we do not draw or simulate.
-    #[error("{path}: link `{link}` uses a mesh; leap assets use box, cylinder and sphere only")]
-    Mesh {
-        /// The file.
-        path: String,
-        /// The link.
-        link: String,
-    },
-    /// A number that cannot describe a body (negative, zero or not finite).
-    #[error("{path}: link `{link}`: {message}")]
-    Geometry {
-        /// The file.
-        path: String,
-        /// The link.
-        link: String,
-        /// What is wrong.
-        message: String,
-    },
-}
-
-/// Where a scene's URDF files come from.
-#[derive(Clone, Debug)]
-pub enum AssetSource {
-    /// A folder on disk: the job file's `scene.assets`, relative to the job file.
-    Dir(std::path::PathBuf),
-    /// Files by their name inside the assets folder, e.g. as a coordinator sent them.
-    Memory(BTreeMap<String, Vec<u8>>),
-}
-
-impl AssetSource {
-    /// The assets folder a job file names.
-    pub fn of_job(job: &leap_common::job::JobFile) -> AssetSource {
-        let base = job.path.parent().unwrap_or(Path::new("."));
-        let folder = job
-            .spec
-            .scene
-            .as_ref()
-            .map_or("../assets", |s| s.assets.as_str());
-        AssetSource::Dir(base.join(folder))
-    }
-
-    /// Loads asset `name` (a path inside the assets folder).
-    pub fn load(&self, name: &str) -> Result<Asset, AssetError> {
-        match self {
-            AssetSource::Dir(dir) => load(&dir.join(name)),
-            AssetSource::Memory(files) => {
-                let bytes = files.get(name).ok_or_else(|| AssetError::Io {
-                    path: name.to_string(),
-                    reason: std::io::Error::new(
-                        std::io::ErrorKind::NotFound,
-                        "not among the assets the coordinator sent",
-                    ),
-                })?;
-                let text = std::str::from_utf8(bytes).map_err(|e| AssetError::Urdf {
-                    path: name.to_string(),
-                    reason: format!("not UTF-8 text: {e}"),
-                })?;
-                parse(text, name)
-            }
-        }
-    }
-}
-
-/// Reads a URDF file with urdf-rs.
-pub fn load(path: &Path) -> Result<Asset, AssetError> {
-    let text = std::fs::read_to_string(path).map_err(|reason| AssetError::Io {
-        path: path.display().to_string(),
-        reason,
-    })?;
-    parse(&text, &path.display().to_string())
-}
-
-/// Parses URDF text; `name` labels errors.
-pub fn parse(text: &str, name: &str) -> Result<Asset, AssetError> {
-    let robot = urdf_rs::read_from_string(text).map_err(|e| AssetError::Urdf {
-        path: name.to_string(),
-        reason: e.to_string(),
-    })?;
-    let materials: BTreeMap<String, Rgb> = robot
-        .materials
-        .iter()
-        .filter_map(|m| {
-            m.color
-                .as_ref()
-                .map(|c| (m.name.clone(), [c.rgba[0], c.rgba[1], c.rgba[2]]))
-        })
-        .collect();
-    if robot.links.is_empty() {
-        return Err(AssetError::Urdf {
-            path: name.to_string(),
-            reason: "it declares no <link>; an object needs one link with its collision shapes"
-                .into(),
-        });
-    }
-    let mut links = Vec::new();
-    for link in &robot.links {
-        let bad = |message: String| AssetError::Geometry {
-            path: name.to_string(),
-            link: link.name.clone(),
-            message,
-        };
-        let mass = link.inertial.mass.value;
-        if !(mass.is_finite() && mass >= 0.0) {
-            return Err(bad(format!("mass is {mass}; give kilograms, 0 or more")));
-        }
-        let mut out = Link {
-            name: link.name.clone(),
-            mass,
-            ..Link::default()
-        };
-        for v in &link.visual {
-            let color = v
-                .material
-                .as_ref()
-                .and_then(|m| {
-                    m.color
-                        .as_ref()
-                        .map(|c| [c.rgba[0], c.rgba[1], c.rgba[2]])
-                        .or_else(|| materials.get(&m.name).copied())
-                })
-                .unwrap_or([0.6, 0.6, 0.6]);
-            out.visuals.push(Part {
-                origin: pose(&v.origin).map_err(bad)?,
-                shape: shape(&v.geometry, name, &link.name)?,
-                color,
-            });
-        }
-        for c in &link.collision {
-            out.collisions.push(Part {
-                origin: pose(&c.origin).map_err(bad)?,
-                shape: shape(&c.geometry, name, &link.name)?,
-                color: [0.5, 0.5, 0.5],
-            });
-        }
-        links.push(out);
-    }
-    let index = |name: &str| robot.links.iter().position(|l| l.name == name);
-    let mut joints = Vec::new();
-    for j in &robot.joints {
-        let (Some(parent), Some(child)) = (index(&j.parent.link), index(&j.child.link)) else {
-            return Err(AssetError::Urdf {
-                path: name.to_string(),
-                reason: format!("joint `{}` names a missing link", j.name),
-            });
-        };
-        let axis = match j.joint_type {
-            urdf_rs::JointType::Fixed => None,
-            _ => Some(Vector3::new(j.axis.xyz[0], j.axis.xyz[1], j.axis.xyz[2])),
-        };
-        joints.push(Joint {
-            parent,
-            child,
-            origin: pose(&j.origin).map_err(|message| AssetError::Urdf {
-                path: name.to_string(),
-                reason: format!("joint `{}`: {message}", j.name),
-            })?,
-            axis,
-        });
-    }
-    Ok(Asset { links, joints })
-}
-
-fn pose(p: &urdf_rs::Pose) -> Result<Isometry3<f64>, String> {
-    if !p.xyz.iter().chain(p.rpy.iter()).all(|v| v.is_finite()) {
-        return Err(format!(
-            "origin xyz {:?} rpy {:?} is not finite",
-            *p.xyz, *p.rpy
-        ));
-    }
-    Ok(Isometry3::from_parts(
-        Translation3::new(p.xyz[0], p.xyz[1], p.xyz[2]),
-        UnitQuaternion::from_euler_angles(p.rpy[0], p.rpy[1], p.rpy[2]),
-    ))
-}
-
-/// Largest dimension a part may have, metres: everything stands on a 1 m table.
-const MAX_PART_M: f64 = 2.0;
-
-fn shape(g: &urdf_rs::Geometry, path: &str, link: &str) -> Result<Shape, AssetError> {
-    let (shape, dims): (Shape, Vec<f64>) = match g {
-        urdf_rs::Geometry::Box { size } => (Shape::Box([size[0], size[1], size[2]]), size.to_vec()),
-        urdf_rs::Geometry::Cylinder { radius, length } => (
-            Shape::Cylinder {
-                radius: *radius,
-                length: *length,
-            },
-            vec![*radius, *length],
-        ),
-        urdf_rs::Geometry::Sphere { radius } => (Shape::Sphere(*radius), vec![*radius]),
-        _ => {
-            return Err(AssetError::Mesh {
-                path: path.to_string(),
-                link: link.to_string(),
-            });
-        }
-    };
-    if dims
-        .iter()
-        .all(|d| d.is_finite() && *d > 0.0 && *d <= MAX_PART_M)
-    {
-        Ok(shape)
-    } else {
-        Err(AssetError::Geometry {
-            path: path.to_string(),
-            link: link.to_string(),
-            message: format!(
-                "a {} of size {dims:?}: every size must be above 0 and at most {MAX_PART_M} m",
-                match shape {
-                    Shape::Box(_) => "box",
-                    Shape::Cylinder { .. } => "cylinder",
-                    Shape::Sphere(_) => "sphere",
-                }
-            ),
-        })
-    }
-}
-
-// ---------------------------------------------------------------------------
-// Generation
 
 /// A link being written: parts as (xyz, rpy, shape, colour name).
 struct LinkText {
@@ -427,6 +57,7 @@ fn geometry_xml(shape: &Shape) -> String {
             format!("<cylinder radius=\"{radius}\" length=\"{length}\"/>")
         }
         Shape::Sphere(r) => format!("<sphere radius=\"{r}\"/>"),
+        Shape::Mesh(m) => format!("<mesh filename=\"{}\"/>", m.file),
     }
 }
 
@@ -453,7 +84,11 @@ fn link_xml(l: &LinkText) -> String {
     }
     let collisions: Vec<([f64; 3], [f64; 3], Shape)> = match &l.collision {
         Collision::None => Vec::new(),
-        Collision::Visuals => l.parts.iter().map(|(x, r, g, _)| (*x, *r, *g)).collect(),
+        Collision::Visuals => l
+            .parts
+            .iter()
+            .map(|(x, r, g, _)| (*x, *r, g.clone()))
+            .collect(),
         Collision::Parts(parts) => parts.clone(),
     };
     for (xyz, rpy, shape) in &collisions {
@@ -864,6 +499,8 @@ pub fn write_all(dir: &Path) -> std::io::Result<usize> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::assets::parse;
+    use crate::surface::Surface;
 
     fn repo_assets() -> std::path::PathBuf {
         Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets")
@@ -894,7 +531,9 @@ mod tests {
     #[test]
     fn rings_have_holes_and_stack_by_thickness() {
         let ring = parse(&ring(0.030, "gray"), "ring").expect("parses");
-        assert!((ring.height() - 0.01).abs() < 1e-12);
+        let surface = Surface::of(ring.body());
+        assert!((surface.height() - 0.01).abs() < 1e-12);
+        assert_eq!(surface.bottom, 0.0, "the frame sits at the bottom face");
         let inner = ring
             .body()
             .collisions
@@ -905,7 +544,7 @@ mod tests {
             inner > 0.006 + 0.005,
             "the hole clears a rod of radius 6 mm"
         );
-        let g = ring.grasp_point();
+        let g = surface.grasp;
         assert!(
             g.xy().norm() > 0.015 && (g.z - 0.01).abs() < 1e-12,
             "grasp on the rim: {g}"

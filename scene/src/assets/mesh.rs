@@ -1,0 +1,443 @@
+//! Mesh files a URDF's `<mesh>` names: Wavefront OBJ (with its MTL diffuse
+//! colours, per face), STL (binary and ASCII) and COLLADA `.dae` (its
+//! triangles, with the document's unit and node transforms), all read by
+//! mesh-loader and turned into one triangle list in metres.
+//!
+//! Everything that can make a mesh unusable is refused here, at load, with
+//! the file and what to do: a missing file, an unknown format, no triangles,
+//! coordinates that are not finite or larger than a table, more triangles than
+//! the job allows. A closed mesh is wound outwards (flipped if its volume comes
+//! out negative), so the renderer may skip its back faces.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use sha2::{Digest, Sha256};
+
+use super::Rgb;
+use super::source::{Files, LoadOptions, resolve};
+
+/// Triangles a mesh file may have unless the job file says otherwise
+/// (`[scene] max_mesh_triangles`).
+pub const DEFAULT_MAX_TRIANGLES: u64 = 200_000;
+
+/// Bytes a mesh file may have per triangle allowed: an ASCII STL takes about
+/// 250 a triangle, the most verbose of the three formats.
+const BYTES_PER_TRIANGLE: u64 = 400;
+
+/// Largest coordinate a mesh may have after scaling, metres: everything stands on a 1 m table.
+pub const MAX_COORDINATE_M: f64 = 2.0;
+
+/// A triangle mesh as a part's geometry.
+#[derive(Clone, Debug, PartialEq)]
+pub struct MeshShape {
+    /// The file, as a name inside the assets folder.
+    pub file: String,
+    /// Vertices in metres (the URDF's scale applied), in the part's frame.
+    pub vertices: Vec<[f64; 3]>,
+    /// Vertex indices, counter-clockwise seen from outside where `closed`.
+    pub triangles: Vec<[u32; 3]>,
+    /// Per triangle, the diffuse colour of its material in the file (`None`:
+    /// the file has no colours, or the URDF gives the part one).
+    pub colors: Option<Vec<Rgb>>,
+    /// Every edge is shared by exactly two triangles of opposite direction and
+    /// the volume is positive: a closed surface wound outwards.
+    pub closed: bool,
+    /// SHA-256 over the vertices and triangles: names the mesh's cached
+    /// collision shapes, whatever file or format it came from.
+    pub digest: String,
+}
+
+impl MeshShape {
+    /// The enclosed volume (cubic metres; meaningful where `closed`).
+    pub fn volume(&self) -> f64 {
+        signed_volume(&self.vertices, &self.triangles)
+    }
+
+    /// The same mesh without its own colours (the URDF's colour then applies).
+    pub fn uncoloured(&self) -> MeshShape {
+        MeshShape {
+            colors: None,
+            ..self.clone()
+        }
+    }
+}
+
+/// Loads mesh `name` (a name inside the assets folder) scaled by `scale`.
+/// Errors are messages about the file; the caller adds the URDF and its line.
+pub fn load(
+    files: &dyn Files,
+    name: &str,
+    scale: [f64; 3],
+    options: &LoadOptions,
+) -> Result<MeshShape, String> {
+    if !scale.iter().all(|s| s.is_finite() && *s != 0.0) {
+        return Err(format!(
+            "scale {scale:?} must be three finite numbers, none 0"
+        ));
+    }
+    let extension = Path::new(name)
+        .extension()
+        .map(|e| e.to_string_lossy().to_ascii_lowercase())
+        .unwrap_or_default();
+    if !matches!(extension.as_str(), "obj" | "stl" | "dae") {
+        return Err(format!(
+            "unknown mesh format `{}`: leap reads .obj (with .mtl), .stl and .dae; convert it to one of them",
+            if extension.is_empty() {
+                "(no extension)".to_string()
+            } else {
+                format!(".{extension}")
+            }
+        ));
+    }
+    let bytes = files.read(name).map_err(|e| match e.kind() {
+        std::io::ErrorKind::NotFound => format!(
+            "not found ({e}); put it at {name} inside the assets folder or fix the filename"
+        ),
+        _ => format!("cannot read it: {e}"),
+    })?;
+    let max_bytes = options.max_triangles.saturating_mul(BYTES_PER_TRIANGLE);
+    if bytes.len() as u64 > max_bytes {
+        return Err(format!(
+            "the file is {:.1} MB, more than a mesh of at most {} triangles takes; simplify it or raise [scene] max_mesh_triangles",
+            bytes.len() as f64 / 1e6,
+            options.max_triangles
+        ));
+    }
+    let scene = parse(files, name, &extension, &bytes)?;
+    let mut vertices = Vec::new();
+    let mut triangles = Vec::new();
+    let mut colors = Vec::new();
+    let mut any_color = false;
+    for (k, m) in scene.meshes.iter().enumerate() {
+        let diffuse = scene
+            .materials
+            .get(k)
+            .and_then(|mat| mat.color.diffuse)
+            .map(|c| [f64::from(c[0]), f64::from(c[1]), f64::from(c[2])]);
+        any_color |= diffuse.is_some();
+        let base = vertices.len();
+        for v in &m.vertices {
+            let p = [
+                f64::from(v[0]) * scale[0],
+                f64::from(v[1]) * scale[1],
+                f64::from(v[2]) * scale[2],
+            ];
+            if !p
+                .iter()
+                .all(|c| c.is_finite() && c.abs() <= MAX_COORDINATE_M)
+            {
+                return Err(format!(
+                    "a vertex at {:?} (file units) is {p:?} m after scale: coordinates must be finite and within {MAX_COORDINATE_M} m; check the scale (a millimetre mesh needs scale=\"0.001 0.001 0.001\")",
+                    *v
+                ));
+            }
+            vertices.push(p);
+        }
+        for f in &m.faces {
+            if f.iter().any(|&i| i as usize >= m.vertices.len()) {
+                return Err(format!(
+                    "a face names vertex {f:?} of {} vertices; the file is damaged",
+                    m.vertices.len()
+                ));
+            }
+            triangles.push(f.map(|i| i + base as u32));
+            colors.push(diffuse.unwrap_or([0.6, 0.6, 0.6]));
+        }
+        if triangles.len() as u64 > options.max_triangles {
+            break;
+        }
+    }
+    if triangles.is_empty() {
+        return Err(
+            "it has no triangles (leap reads triangle and polygon faces, not points or lines)"
+                .into(),
+        );
+    }
+    if triangles.len() as u64 > options.max_triangles {
+        return Err(format!(
+            "it has more than {} triangles; simplify it (e.g. a quadric decimation) or raise [scene] max_mesh_triangles",
+            options.max_triangles
+        ));
+    }
+    let closed = is_closed(&vertices, &triangles);
+    if closed && signed_volume(&vertices, &triangles) < 0.0 {
+        for t in &mut triangles {
+            t.swap(1, 2);
+        }
+    }
+    let closed = closed && signed_volume(&vertices, &triangles) > 0.0;
+    let digest = digest(&vertices, &triangles);
+    Ok(MeshShape {
+        file: name.to_string(),
+        vertices,
+        triangles,
+        colors: any_color.then_some(colors),
+        closed,
+        digest,
+    })
+}
+
+/// mesh-loader's parse of one file; an OBJ's `mtllib` is read through `files`
+/// (resolved like every other name, so it is hashed and shipped too).
+fn parse(
+    files: &dyn Files,
+    name: &str,
+    extension: &str,
+    bytes: &[u8],
+) -> Result<mesh_loader::Scene, String> {
+    let loader = mesh_loader::Loader::default();
+    let path = Path::new(name);
+    // A parser is no place for a panic to end a worker: a malformed file is an error.
+    let parsed = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| match extension {
+        // mesh-loader joins `mtllib` to the OBJ's folder itself.
+        "obj" => loader.load_obj_from_slice_with_reader(bytes, path, |mtl: &Path| {
+            let mtl = resolve("", &mtl.to_string_lossy(), &BTreeMap::new())
+                .map_err(std::io::Error::other)?;
+            files.read(&mtl)
+        }),
+        "stl" => loader.load_stl_from_slice(bytes, path),
+        _ => loader.load_collada_from_slice(bytes, path),
+    }));
+    match parsed {
+        Ok(Ok(scene)) => Ok(scene),
+        Ok(Err(e)) => Err(format!("not a readable .{extension} file: {e}")),
+        Err(_) => Err(format!(
+            "not a readable .{extension} file (its parser gave up on it)"
+        )),
+    }
+}
+
+/// Six times the signed volume enclosed, over 6 (divergence theorem).
+fn signed_volume(vertices: &[[f64; 3]], triangles: &[[u32; 3]]) -> f64 {
+    triangles
+        .iter()
+        .map(|t| {
+            let [a, b, c] = t.map(|i| vertices[i as usize]);
+            a[0] * (b[1] * c[2] - b[2] * c[1]) - a[1] * (b[0] * c[2] - b[2] * c[0])
+                + a[2] * (b[0] * c[1] - b[1] * c[0])
+        })
+        .sum::<f64>()
+        / 6.0
+}
+
+/// Whether every directed edge meets its reverse exactly once, vertices welded
+/// by position (an STL repeats each vertex per face).
+fn is_closed(vertices: &[[f64; 3]], triangles: &[[u32; 3]]) -> bool {
+    let mut ids: BTreeMap<[u64; 3], u32> = BTreeMap::new();
+    let welded: Vec<u32> = vertices
+        .iter()
+        .map(|v| {
+            let key = v.map(|c| (c + 0.0).to_bits());
+            let next = ids.len() as u32;
+            *ids.entry(key).or_insert(next)
+        })
+        .collect();
+    let mut edges: BTreeMap<(u32, u32), i32> = BTreeMap::new();
+    for t in triangles {
+        let w = t.map(|i| welded[i as usize]);
+        if w[0] == w[1] || w[1] == w[2] || w[0] == w[2] {
+            continue;
+        }
+        for k in 0..3 {
+            let (a, b) = (w[k], w[(k + 1) % 3]);
+            let count = edges.entry((a, b)).or_insert(0);
+            *count += 1;
+            if *count > 1 {
+                return false;
+            }
+        }
+    }
+    edges.keys().all(|&(a, b)| edges.get(&(b, a)) == Some(&1))
+}
+
+fn digest(vertices: &[[f64; 3]], triangles: &[[u32; 3]]) -> String {
+    let mut h = Sha256::new();
+    h.update(b"leap-mesh-v1");
+    for v in vertices {
+        for c in v {
+            h.update(c.to_le_bytes());
+        }
+    }
+    for t in triangles {
+        for i in t {
+            h.update(i.to_le_bytes());
+        }
+    }
+    h.finalize().iter().map(|b| format!("{b:02x}")).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::assets::AssetSource;
+
+    fn files(list: &[(&str, &[u8])]) -> AssetSource {
+        AssetSource::Memory(
+            list.iter()
+                .map(|(n, b)| (n.to_string(), b.to_vec()))
+                .collect(),
+        )
+    }
+
+    const CUBE_OBJ: &str = "mtllib cube.mtl\nv 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nv 0 0 1\nv 1 0 1\nv 1 1 1\nv 0 1 1\nusemtl red\nf 1 3 2\nf 1 4 3\nf 5 6 7\nf 5 7 8\nusemtl blue\nf 1 2 6\nf 1 6 5\nf 2 3 7\nf 2 7 6\nf 3 4 8\nf 3 8 7\nf 4 1 5\nf 4 5 8\n";
+    const CUBE_MTL: &str = "newmtl red\nKd 1 0 0\nnewmtl blue\nKd 0 0 1\n";
+
+    #[test]
+    fn an_obj_with_its_mtl_has_per_face_colours_and_is_closed() {
+        let src = files(&[
+            ("m/cube.obj", CUBE_OBJ.as_bytes()),
+            ("m/cube.mtl", CUBE_MTL.as_bytes()),
+        ]);
+        let m = load(&src, "m/cube.obj", [0.01; 3], &LoadOptions::default()).expect("loads");
+        assert_eq!(m.triangles.len(), 12);
+        let colors = m.colors.as_ref().expect("colours from the MTL");
+        assert_eq!(colors.iter().filter(|c| **c == [1.0, 0.0, 0.0]).count(), 4);
+        assert_eq!(colors.iter().filter(|c| **c == [0.0, 0.0, 1.0]).count(), 8);
+        assert!(m.closed);
+        assert!((m.volume() - 1e-6).abs() < 1e-12, "{}", m.volume());
+        // Without its MTL the faces are uncoloured, the geometry the same.
+        let bare = files(&[("m/cube.obj", CUBE_OBJ.as_bytes())]);
+        let b = load(&bare, "m/cube.obj", [0.01; 3], &LoadOptions::default()).expect("loads");
+        assert_eq!(b.digest, m.digest);
+    }
+
+    #[test]
+    fn an_inward_wound_closed_mesh_is_turned_outwards() {
+        let inward = CUBE_OBJ.replace("f 1 3 2", "f 1 2 3");
+        // One face flipped is no longer consistently wound: open, not closed.
+        let src = files(&[("c.obj", inward.as_bytes())]);
+        let m = load(&src, "c.obj", [0.01; 3], &LoadOptions::default()).expect("loads");
+        assert!(!m.closed);
+        // Every face flipped: closed, wound outwards after the load.
+        let mut all = String::new();
+        for line in CUBE_OBJ.lines() {
+            if let Some(f) = line.strip_prefix("f ") {
+                let v: Vec<&str> = f.split(' ').collect();
+                all.push_str(&format!("f {} {} {}\n", v[0], v[2], v[1]));
+            } else {
+                all.push_str(line);
+                all.push('\n');
+            }
+        }
+        let src = files(&[("c.obj", all.as_bytes())]);
+        let m = load(&src, "c.obj", [0.01; 3], &LoadOptions::default()).expect("loads");
+        assert!(m.closed && m.volume() > 0.0);
+    }
+
+    #[test]
+    fn the_limits_are_refused_with_what_to_do() {
+        let padded = format!("{CUBE_OBJ}{}", "# padding\n".repeat(100));
+        let src = files(&[
+            ("cube.obj", CUBE_OBJ.as_bytes()),
+            ("padded.obj", padded.as_bytes()),
+            ("empty.obj", b"v 0 0 0\nv 1 0 0\n"),
+            ("nan.obj", b"v nan 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n"),
+            ("m.ply", b"ply"),
+        ]);
+        let opts = LoadOptions::default();
+        let err = |name: &str, scale: [f64; 3], opts: &LoadOptions| {
+            load(&src, name, scale, opts).err().unwrap_or_default()
+        };
+        assert!(err("missing.obj", [1.0; 3], &opts).contains("not found"));
+        assert!(err("m.ply", [1.0; 3], &opts).contains("unknown mesh format `.ply`"));
+        assert!(err("empty.obj", [1.0; 3], &opts).contains("no triangles"));
+        assert!(err("nan.obj", [1.0; 3], &opts).contains("must be finite"));
+        assert!(err("cube.obj", [10.0; 3], &opts).contains("check the scale"));
+        assert!(err("cube.obj", [0.0; 3], &opts).contains("none 0"));
+        let small = LoadOptions {
+            max_triangles: 10,
+            ..LoadOptions::default()
+        };
+        assert!(err("cube.obj", [0.01; 3], &small).contains("more than 10 triangles"));
+        let tiny = LoadOptions {
+            max_triangles: 1,
+            ..LoadOptions::default()
+        };
+        assert!(err("padded.obj", [0.01; 3], &tiny).contains("MB, more than"));
+    }
+
+    #[test]
+    fn an_mtl_outside_the_assets_folder_is_not_read() {
+        let obj = CUBE_OBJ.replace("mtllib cube.mtl", "mtllib ../../secret.mtl");
+        let src = files(&[("a/cube.obj", obj.as_bytes())]);
+        let m = load(&src, "a/cube.obj", [0.01; 3], &LoadOptions::default()).expect("loads");
+        assert!(m.colors.is_none());
+    }
+
+    /// A binary STL and the same faces as ASCII give the same mesh.
+    #[test]
+    fn stl_reads_in_both_encodings() {
+        let tris: [[[f32; 3]; 3]; 4] = [
+            [[0.0, 0.0, 0.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]],
+            [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]],
+            [[0.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, 1.0, 0.0]],
+            [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
+        ];
+        let mut binary = vec![0u8; 80];
+        binary.extend_from_slice(&(tris.len() as u32).to_le_bytes());
+        let mut ascii = String::from("solid t\n");
+        for t in &tris {
+            binary.extend_from_slice(&[0u8; 12]);
+            ascii.push_str(" facet normal 0 0 0\n  outer loop\n");
+            for v in t {
+                for c in v {
+                    binary.extend_from_slice(&c.to_le_bytes());
+                }
+                ascii.push_str(&format!("   vertex {} {} {}\n", v[0], v[1], v[2]));
+            }
+            binary.extend_from_slice(&[0u8; 2]);
+            ascii.push_str("  endloop\n endfacet\n");
+        }
+        ascii.push_str("endsolid t\n");
+        let src = files(&[("b.stl", &binary), ("a.stl", ascii.as_bytes())]);
+        let b = load(&src, "b.stl", [0.02; 3], &LoadOptions::default()).expect("binary");
+        let a = load(&src, "a.stl", [0.02; 3], &LoadOptions::default()).expect("ascii");
+        assert_eq!(a.triangles.len(), 4);
+        assert_eq!(a.digest, b.digest);
+        assert!(a.closed, "a tetrahedron, welded by position, is closed");
+        assert!((a.volume() - 0.02f64.powi(3) / 6.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn collada_triangles_read_with_the_documents_unit() {
+        let dae = r##"<?xml version="1.0" encoding="utf-8"?>
+<COLLADA xmlns="http://www.collada.org/2005/11/COLLADASchema" version="1.4.1">
+  <asset><unit name="centimeter" meter="0.01"/><up_axis>Z_UP</up_axis></asset>
+  <library_geometries>
+    <geometry id="tri-mesh" name="tri">
+      <mesh>
+        <source id="tri-pos">
+          <float_array id="tri-pos-array" count="12">0 0 0 1 0 0 0 1 0 0 0 1</float_array>
+          <technique_common><accessor source="#tri-pos-array" count="4" stride="3">
+            <param name="X" type="float"/><param name="Y" type="float"/><param name="Z" type="float"/>
+          </accessor></technique_common>
+        </source>
+        <vertices id="tri-vtx"><input semantic="POSITION" source="#tri-pos"/></vertices>
+        <triangles count="4">
+          <input semantic="VERTEX" source="#tri-vtx" offset="0"/>
+          <p>0 2 1 0 1 3 0 3 2 1 2 3</p>
+        </triangles>
+      </mesh>
+    </geometry>
+  </library_geometries>
+  <library_visual_scenes>
+    <visual_scene id="Scene"><node id="n"><instance_geometry url="#tri-mesh"/></node></visual_scene>
+  </library_visual_scenes>
+  <scene><instance_visual_scene url="#Scene"/></scene>
+</COLLADA>"##;
+        let src = files(&[("t.dae", dae.as_bytes())]);
+        let m = load(&src, "t.dae", [1.0; 3], &LoadOptions::default()).expect("loads");
+        assert_eq!(m.triangles.len(), 4);
+        let max = m
+            .vertices
+            .iter()
+            .flat_map(|v| v.iter().copied())
+            .fold(0.0, f64::max);
+        assert!(
+            (max - 0.01).abs() < 1e-7,
+            "centimetres become metres: {max}"
+        );
+        assert!(m.closed);
+    }
+}

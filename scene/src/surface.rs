@@ -1,0 +1,451 @@
+//! Where an upright object's surfaces are, from its collision geometry: the
+//! lowest point (what rests on the table or on the entity below), the highest,
+//! the point a suction cup should touch, and the footprint used for spawning.
+//!
+//! Bodies of primitives are measured exactly. A body with a mesh is measured
+//! by casting rays straight down (parry) on a grid over it: the grasp point is
+//! on the highest surface, where the cup is farthest from any edge of it (the
+//! middle of a ring's rim, the centre of a lid), nearest the frame's axis on a
+//! tie. No bounding box stands in for a surface.
+
+use nalgebra::{Isometry3, Point3, Vector3};
+use parry3d::math::{Pose, Vector};
+use parry3d::query::Ray;
+use parry3d::shape::{Ball, Cuboid, Cylinder, Shape as ParryShape, TriMesh};
+
+use crate::assets::{Link, Part, Shape};
+
+/// What an object's geometry says about how it is handled.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Surface {
+    /// Lowest point of the collision geometry above the frame (metres; 0 for
+    /// leap's own assets, whose frame sits at the bottom face's centre).
+    pub bottom: f64,
+    /// Highest point of the collision geometry above the frame.
+    pub top: f64,
+    /// The suction point, in the object's frame.
+    pub grasp: Vector3<f64>,
+    /// Farthest point of the geometry (drawn or colliding) from the frame's z axis.
+    pub footprint: f64,
+}
+
+/// Grid spacing of the grasp search, metres (finer for small objects, see [`grid`]).
+const GRID_M: f64 = 0.0005;
+/// Grid points along a side at most: big meshes get a coarser grid.
+const GRID_MAX: usize = 256;
+/// How far below the highest point a surface still counts as the top.
+const FLAT_M: f64 = 0.001;
+
+impl Surface {
+    /// The surfaces of a rigid body (its collision parts; its visuals too for the footprint).
+    pub fn of(body: &Link) -> Surface {
+        let parts = &body.collisions;
+        let top = parts
+            .iter()
+            .map(|p| vertical_range(p)[1])
+            .fold(f64::NEG_INFINITY, f64::max);
+        let bottom = parts
+            .iter()
+            .map(|p| vertical_range(p)[0])
+            .fold(f64::INFINITY, f64::min);
+        let footprint = body
+            .collisions
+            .iter()
+            .chain(&body.visuals)
+            .map(reach)
+            .fold(0.0, f64::max);
+        let meshes = parts.iter().any(|p| matches!(p.shape, Shape::Mesh(_)));
+        let grasp = if meshes {
+            ray_cast_grasp(parts, top)
+        } else {
+            primitive_grasp(parts)
+        };
+        Surface {
+            bottom: if bottom.is_finite() { bottom } else { 0.0 },
+            top: if top.is_finite() { top } else { 0.0 },
+            grasp,
+            footprint,
+        }
+    }
+
+    /// Stacking height: top less bottom.
+    pub fn height(&self) -> f64 {
+        self.top - self.bottom
+    }
+}
+
+/// Lowest and highest z of a part in its link's frame (exact for primitives
+/// at any orientation; a mesh's vertices).
+fn vertical_range(p: &Part) -> [f64; 2] {
+    let r = p.origin.rotation.to_rotation_matrix();
+    let r = r.matrix();
+    let z = p.origin.translation.z;
+    // Upright (or upside down), a primitive's half height is half its size,
+    // exactly: leap's own assets stand so, and their numbers must not move.
+    let upright = (r[(2, 2)].abs() - 1.0).abs() < 1e-12;
+    let half = match &p.shape {
+        Shape::Box(s) if upright => s[2] / 2.0,
+        Shape::Box(s) => {
+            r[(2, 0)].abs() * s[0] / 2.0
+                + r[(2, 1)].abs() * s[1] / 2.0
+                + r[(2, 2)].abs() * s[2] / 2.0
+        }
+        Shape::Cylinder { length, .. } if upright => length / 2.0,
+        Shape::Cylinder { radius, length } => {
+            let az = r[(2, 2)];
+            az.abs() * length / 2.0 + radius * (1.0 - az * az).max(0.0).sqrt()
+        }
+        Shape::Sphere(radius) => *radius,
+        Shape::Mesh(m) => {
+            return m
+                .vertices
+                .iter()
+                .map(|v| (p.origin * Point3::from(*v)).z)
+                .fold([f64::INFINITY, f64::NEG_INFINITY], |[lo, hi], z| {
+                    [lo.min(z), hi.max(z)]
+                });
+        }
+    };
+    [z - half, z + half]
+}
+
+/// Farthest distance of a part from the frame's z axis (an upper bound for
+/// tilted primitives).
+fn reach(p: &Part) -> f64 {
+    let centre = p.origin.translation.vector.xy().norm();
+    match &p.shape {
+        Shape::Box(s) => {
+            let mut far: f64 = 0.0;
+            for i in 0..8 {
+                let c = Point3::new(
+                    if i & 1 == 0 { -s[0] } else { s[0] } / 2.0,
+                    if i & 2 == 0 { -s[1] } else { s[1] } / 2.0,
+                    if i & 4 == 0 { -s[2] } else { s[2] } / 2.0,
+                );
+                far = far.max((p.origin * c).coords.xy().norm());
+            }
+            far
+        }
+        Shape::Cylinder { radius, length } => centre + radius.hypot(length / 2.0),
+        Shape::Sphere(radius) => centre + radius,
+        Shape::Mesh(m) => m
+            .vertices
+            .iter()
+            .map(|v| (p.origin * Point3::from(*v)).coords.xy().norm())
+            .fold(0.0, f64::max),
+    }
+}
+
+/// Bodies of primitives: the top centre of the highest part, nearest the
+/// frame's axis on a tie (on a ring of boxes, the middle of a segment's top).
+fn primitive_grasp(parts: &[Part]) -> Vector3<f64> {
+    let mut best: Option<(f64, f64, Vector3<f64>)> = None;
+    for p in parts {
+        let top = vertical_range(p)[1];
+        let xy = p.origin.translation.vector.xy().norm();
+        let candidate = (
+            top,
+            xy,
+            Vector3::new(p.origin.translation.x, p.origin.translation.y, top),
+        );
+        best = match best {
+            Some(b) if b.0 > top + 1e-9 || ((b.0 - top).abs() <= 1e-9 && b.1 <= xy) => Some(b),
+            _ => Some(candidate),
+        };
+    }
+    best.map_or(Vector3::zeros(), |b| b.2)
+}
+
+/// A part as a parry shape at its pose (f32, as the simulator holds it).
+fn parry_part(p: &Part) -> Option<(Pose, Box<dyn ParryShape>)> {
+    let pose = |iso: &Isometry3<f64>| {
+        let t = iso.translation.vector;
+        let q = iso.rotation;
+        Pose::from_parts(
+            Vector::new(t.x as f32, t.y as f32, t.z as f32),
+            parry3d::math::Rot3::from_xyzw(q.i as f32, q.j as f32, q.k as f32, q.w as f32),
+        )
+    };
+    let z_from_y = Isometry3::from_parts(
+        nalgebra::Translation3::identity(),
+        nalgebra::UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::FRAC_PI_2),
+    );
+    Some(match &p.shape {
+        Shape::Box(s) => (
+            pose(&p.origin),
+            Box::new(Cuboid::new(Vector::new(
+                s[0] as f32 / 2.0,
+                s[1] as f32 / 2.0,
+                s[2] as f32 / 2.0,
+            ))),
+        ),
+        Shape::Cylinder { radius, length } => (
+            pose(&(p.origin * z_from_y)),
+            Box::new(Cylinder::new(*length as f32 / 2.0, *radius as f32)),
+        ),
+        Shape::Sphere(r) => (pose(&p.origin), Box::new(Ball::new(*r as f32))),
+        Shape::Mesh(m) => {
+            let vertices = m
+                .vertices
+                .iter()
+                .map(|v| Vector::new(v[0] as f32, v[1] as f32, v[2] as f32))
+                .collect();
+            (
+                pose(&p.origin),
+                Box::new(TriMesh::new(vertices, m.triangles.clone()).ok()?),
+            )
+        }
+    })
+}
+
+/// The grid the grasp search casts on: spacing and the index range per axis,
+/// with the frame's axis on a grid point.
+fn grid(parts: &[Part]) -> (f64, [[i64; 2]; 2]) {
+    let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+    for p in parts {
+        let r = reach(p);
+        let c = p.origin.translation.vector;
+        for k in 0..2 {
+            lo[k] = lo[k].min(c[k] - r);
+            hi[k] = hi[k].max(c[k] + r);
+        }
+    }
+    let side = (hi[0] - lo[0]).max(hi[1] - lo[1]).max(GRID_M);
+    let step = GRID_M.max(side / GRID_MAX as f64);
+    let range = |k: usize| [(lo[k] / step).floor() as i64, (hi[k] / step).ceil() as i64];
+    (step, [range(0), range(1)])
+}
+
+/// The grasp point by rays cast down on a grid: the point of the top surface
+/// farthest from its edges, nearest the axis on a tie.
+fn ray_cast_grasp(parts: &[Part], top: f64) -> Vector3<f64> {
+    let shapes: Vec<(Pose, Box<dyn ParryShape>)> = parts.iter().filter_map(parry_part).collect();
+    let (step, [xs, ys]) = grid(parts);
+    let (nx, ny) = ((xs[1] - xs[0] + 1) as usize, (ys[1] - ys[0] + 1) as usize);
+    let start = top as f32 + 0.01;
+    let mut height = vec![f64::NEG_INFINITY; nx * ny];
+    for (j, y) in (ys[0]..=ys[1]).enumerate() {
+        for (i, x) in (xs[0]..=xs[1]).enumerate() {
+            let ray = Ray::new(
+                Vector::new((x as f64 * step) as f32, (y as f64 * step) as f32, start),
+                Vector::new(0.0, 0.0, -1.0),
+            );
+            let hit = shapes
+                .iter()
+                .filter_map(|(pose, s)| s.cast_ray(pose, &ray, f32::MAX, true))
+                .fold(f32::INFINITY, f32::min);
+            if hit.is_finite() {
+                height[j * nx + i] = f64::from(start - hit);
+            }
+        }
+    }
+    let highest = height.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    if !highest.is_finite() {
+        return Vector3::new(0.0, 0.0, top);
+    }
+    let on_top: Vec<bool> = height.iter().map(|&h| h >= highest - FLAT_M).collect();
+    let clearance = distance_to_outside(&on_top, nx, ny);
+    let mut best: Option<(i64, i64, usize)> = None;
+    for j in 0..ny {
+        for i in 0..nx {
+            let k = j * nx + i;
+            if !on_top[k] {
+                continue;
+            }
+            let (x, y) = (xs[0] + i as i64, ys[0] + j as i64);
+            // Larger clearance first, then nearer the axis (squared grid units).
+            let score = (clearance[k], -(x * x + y * y));
+            if best.is_none_or(|(c, d, _)| score > (c, d)) {
+                best = Some((score.0, score.1, k));
+            }
+        }
+    }
+    let Some((_, _, k)) = best else {
+        return Vector3::new(0.0, 0.0, top);
+    };
+    let (i, j) = (k % nx, k / nx);
+    Vector3::new(
+        (xs[0] + i as i64) as f64 * step,
+        (ys[0] + j as i64) as f64 * step,
+        height[k],
+    )
+}
+
+/// Per cell, the squared distance (in cells) to the nearest cell outside the
+/// mask or beyond the grid (Felzenszwalb and Huttenlocher's exact transform,
+/// one pass per axis).
+fn distance_to_outside(inside: &[bool], nx: usize, ny: usize) -> Vec<i64> {
+    const FAR: i64 = i64::MAX / 4;
+    // Columns: distance along y to an outside cell, the grid's border counting as outside.
+    let mut column = vec![0i64; nx * ny];
+    for i in 0..nx {
+        let mut last: i64 = -1;
+        for j in 0..ny {
+            if !inside[j * nx + i] {
+                last = j as i64;
+            }
+            column[j * nx + i] = j as i64 - last;
+        }
+        let mut next = ny as i64;
+        for j in (0..ny).rev() {
+            if !inside[j * nx + i] {
+                next = j as i64;
+            }
+            let d = column[j * nx + i].min(next - j as i64);
+            column[j * nx + i] = d * d;
+        }
+    }
+    // Rows: the lower envelope of parabolas, with the border beyond both ends.
+    let mut out = vec![FAR; nx * ny];
+    let mut v = vec![0usize; nx];
+    let mut z = vec![0f64; nx + 1];
+    for j in 0..ny {
+        let f = |i: usize| column[j * nx + i] as f64;
+        let mut k = 0usize;
+        v[0] = 0;
+        z[0] = f64::NEG_INFINITY;
+        z[1] = f64::INFINITY;
+        for q in 1..nx {
+            let meet = |p: usize| {
+                ((f(q) + (q * q) as f64) - (f(p) + (p * p) as f64)) / (2.0 * (q as f64 - p as f64))
+            };
+            // z[0] is minus infinity, so k never passes below 0.
+            let mut s = meet(v[k]);
+            while s <= z[k] {
+                k -= 1;
+                s = meet(v[k]);
+            }
+            k += 1;
+            v[k] = q;
+            z[k] = s;
+            z[k + 1] = f64::INFINITY;
+        }
+        k = 0;
+        for q in 0..nx {
+            while z[k + 1] < q as f64 {
+                k += 1;
+            }
+            let p = v[k];
+            let d = (q as i64 - p as i64).pow(2) + column[j * nx + p];
+            // The grid's left and right borders are outside too.
+            let border = (q as i64 + 1).min(nx as i64 - q as i64).pow(2);
+            out[j * nx + q] = d.min(border);
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::assets::MeshShape;
+    use std::sync::Arc;
+
+    /// An annulus (inner 15 mm, outer 30 mm, 10 mm thick, centred on its
+    /// frame like Ravens' disks) as a closed triangle mesh.
+    fn annulus() -> MeshShape {
+        const N: u32 = 64;
+        let (r0, r1, h) = (0.015, 0.030, 0.005);
+        let mut vertices = Vec::new();
+        for k in 0..N {
+            let a = 2.0 * std::f64::consts::PI * f64::from(k) / f64::from(N);
+            let (c, s) = (a.cos(), a.sin());
+            vertices.extend([
+                [r0 * c, r0 * s, -h],
+                [r1 * c, r1 * s, -h],
+                [r0 * c, r0 * s, h],
+                [r1 * c, r1 * s, h],
+            ]);
+        }
+        let mut triangles = Vec::new();
+        for k in 0..N {
+            let a = |i: u32| 4 * k + i;
+            let b = |i: u32| 4 * ((k + 1) % N) + i;
+            // Top (outward +z), bottom (-z), outer wall, inner wall.
+            triangles.extend([
+                [a(2), a(3), b(3)],
+                [a(2), b(3), b(2)],
+                [a(0), b(1), a(1)],
+                [a(0), b(0), b(1)],
+                [a(1), b(1), b(3)],
+                [a(1), b(3), a(3)],
+                [a(0), a(2), b(2)],
+                [a(0), b(2), b(0)],
+            ]);
+        }
+        MeshShape {
+            file: "annulus.obj".into(),
+            vertices,
+            triangles,
+            colors: None,
+            closed: true,
+            digest: String::new(),
+        }
+    }
+
+    #[test]
+    fn a_rings_grasp_is_the_middle_of_its_rim_by_ray_casts() {
+        let body = Link {
+            collisions: vec![Part {
+                origin: Isometry3::identity(),
+                shape: Shape::Mesh(Arc::new(annulus())),
+                color: [0.5; 3],
+            }],
+            ..Link::default()
+        };
+        let s = Surface::of(&body);
+        assert!((s.bottom + 0.005).abs() < 1e-12 && (s.top - 0.005).abs() < 1e-12);
+        assert!((s.height() - 0.01).abs() < 1e-12);
+        let r = s.grasp.xy().norm();
+        assert!((r - 0.0225).abs() < 0.0008, "mid-rim, at {r}");
+        assert!((s.grasp.z - 0.005).abs() < 1e-5, "on top: {}", s.grasp.z);
+        assert!((s.footprint - 0.030).abs() < 1e-9);
+        assert!(annulus().volume() > 0.0);
+    }
+
+    #[test]
+    fn primitives_are_measured_exactly_at_any_turn() {
+        let lying = Part {
+            origin: Isometry3::from_parts(
+                nalgebra::Translation3::new(0.0, 0.0, 0.02),
+                nalgebra::UnitQuaternion::from_euler_angles(std::f64::consts::FRAC_PI_2, 0.0, 0.3),
+            ),
+            shape: Shape::Cylinder {
+                radius: 0.02,
+                length: 0.1,
+            },
+            color: [0.5; 3],
+        };
+        let s = Surface::of(&Link {
+            collisions: vec![lying],
+            ..Link::default()
+        });
+        assert!(
+            (s.bottom - 0.0).abs() < 1e-12 && (s.top - 0.04).abs() < 1e-12,
+            "{s:?}"
+        );
+    }
+
+    #[test]
+    fn the_distance_transform_is_exact() {
+        let (nx, ny) = (7, 5);
+        let inside: Vec<bool> = (0..nx * ny).map(|k| k != 2 * nx + 3).collect();
+        let d = distance_to_outside(&inside, nx, ny);
+        for j in 0..ny {
+            for i in 0..nx {
+                let brute = [(3i64, 2i64)]
+                    .iter()
+                    .map(|(x, y)| (i as i64 - x).pow(2) + (j as i64 - y).pow(2))
+                    .chain([
+                        (i as i64 + 1).pow(2),
+                        (nx as i64 - i as i64).pow(2),
+                        (j as i64 + 1).pow(2),
+                        (ny as i64 - j as i64).pow(2),
+                    ])
+                    .min()
+                    .unwrap_or(0);
+                assert_eq!(d[j * nx + i], brute, "({i}, {j})");
+            }
+        }
+    }
+}

@@ -1,0 +1,250 @@
+//! Rapier colliders of an object's collision parts.
+//!
+//! Primitives become rapier's cuboids, cylinders and balls. A mesh part of a
+//! moving entity becomes its convex hull where the mesh is convex (its volume
+//! within 1% of its hull's), else a convex decomposition (parry's VHACD); a
+//! fixed object's mesh is the triangle mesh itself. The job file may choose
+//! per asset (`collision = { shape = ..., resolution, concavity, max_hulls }`).
+//!
+//! A decomposition takes seconds, so it is computed once per mesh and set of
+//! parameters and kept on disk, named by a hash of both ([`cache_dir`]); the
+//! hulls are stored as the exact f32 points and faces VHACD returned, and the
+//! collider is always built from those, so a cached decomposition gives the
+//! same bytes as a fresh one and the cache is never part of a dataset. Shapes
+//! are also kept in memory per process, since a world is rebuilt per demo.
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::sync::{Arc, Mutex, OnceLock};
+
+use leap_common::job::{ColliderKind, CollisionSpec};
+use leap_scene::assets::{Asset, MeshShape, Shape};
+use nalgebra::{Isometry3, Vector3};
+use rapier3d::math::Vector;
+use rapier3d::parry::transformation::vhacd::{VHACD, VHACDParameters};
+use rapier3d::prelude::SharedShape;
+use sha2::{Digest, Sha256};
+
+use crate::world::to_rapier;
+
+/// Whether an object moves (an entity) or stands (a fixed object).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Role {
+    /// Picked, placed, pushed: needs convex pieces.
+    Dynamic,
+    /// Never moves: may be a triangle mesh.
+    Fixed,
+}
+
+/// VHACD settings where the job file gives none.
+pub const DEFAULT_RESOLUTION: u32 = 64;
+/// VHACD's concavity default (a fraction of the mesh's size).
+pub const DEFAULT_CONCAVITY: f64 = 0.01;
+/// The most convex pieces by default.
+pub const DEFAULT_MAX_HULLS: u32 = 32;
+
+/// A mesh is convex when its volume is within this fraction of its hull's.
+const CONVEX_WITHIN: f64 = 0.01;
+
+/// The collider shapes of `asset`'s collision parts, each at its pose in the body frame.
+pub fn parts(
+    asset: &Asset,
+    role: Role,
+    spec: &CollisionSpec,
+) -> Vec<(rapier3d::math::Pose, SharedShape)> {
+    let z_from_y = Isometry3::from_parts(
+        nalgebra::Translation3::identity(),
+        nalgebra::UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::FRAC_PI_2),
+    );
+    asset
+        .body()
+        .collisions
+        .iter()
+        .map(|p| match &p.shape {
+            Shape::Box(s) => (
+                to_rapier(&p.origin),
+                SharedShape::cuboid(s[0] as f32 / 2.0, s[1] as f32 / 2.0, s[2] as f32 / 2.0),
+            ),
+            Shape::Cylinder { radius, length } => (
+                to_rapier(&(p.origin * z_from_y)),
+                SharedShape::cylinder(*length as f32 / 2.0, *radius as f32),
+            ),
+            Shape::Sphere(r) => (to_rapier(&p.origin), SharedShape::ball(*r as f32)),
+            Shape::Mesh(m) => (to_rapier(&p.origin), mesh_shape(m, role, spec)),
+        })
+        .collect()
+}
+
+/// The volume the simulator gives mass to: primitives exactly (as leap always
+/// did), meshes as the volume of their collider.
+pub fn volume(asset: &Asset, role: Role, spec: &CollisionSpec) -> f64 {
+    let shapes = parts(asset, role, spec);
+    asset
+        .body()
+        .collisions
+        .iter()
+        .zip(&shapes)
+        .map(|(p, (_, shape))| match &p.shape {
+            Shape::Box(s) => s[0] * s[1] * s[2],
+            Shape::Cylinder { radius, length } => std::f64::consts::PI * radius * radius * length,
+            Shape::Sphere(r) => 4.0 / 3.0 * std::f64::consts::PI * r * r * r,
+            Shape::Mesh(_) => f64::from(shape.mass_properties(1.0).mass()),
+        })
+        .sum()
+}
+
+/// What a mesh collides as, after `auto` is decided.
+fn kind(mesh: &MeshShape, role: Role, spec: &CollisionSpec) -> ColliderKind {
+    match (spec.shape, role) {
+        (ColliderKind::Auto, Role::Fixed) => ColliderKind::Trimesh,
+        (ColliderKind::Auto, Role::Dynamic) => {
+            if is_convex(mesh) {
+                ColliderKind::Hull
+            } else {
+                ColliderKind::Decomposition
+            }
+        }
+        (ColliderKind::Trimesh, Role::Dynamic) => ColliderKind::Decomposition,
+        (k, _) => k,
+    }
+}
+
+fn points(mesh: &MeshShape) -> Vec<Vector> {
+    mesh.vertices
+        .iter()
+        .map(|v| Vector::new(v[0] as f32, v[1] as f32, v[2] as f32))
+        .collect()
+}
+
+/// Closed, with a volume within 1% of its convex hull's.
+fn is_convex(mesh: &MeshShape) -> bool {
+    if !mesh.closed {
+        return false;
+    }
+    let Some(hull) = SharedShape::convex_hull(&points(mesh)) else {
+        return false;
+    };
+    let hull_volume = f64::from(hull.mass_properties(1.0).mass());
+    hull_volume > 0.0 && mesh.volume() >= (1.0 - CONVEX_WITHIN) * hull_volume
+}
+
+fn params(spec: &CollisionSpec) -> VHACDParameters {
+    VHACDParameters {
+        resolution: spec.resolution.unwrap_or(DEFAULT_RESOLUTION),
+        concavity: spec.concavity.unwrap_or(DEFAULT_CONCAVITY) as f32,
+        max_convex_hulls: spec.max_hulls.unwrap_or(DEFAULT_MAX_HULLS),
+        ..VHACDParameters::default()
+    }
+}
+
+/// The collider of a mesh part, from the process's memory when it was built before.
+fn mesh_shape(mesh: &MeshShape, role: Role, spec: &CollisionSpec) -> SharedShape {
+    static MEMO: OnceLock<Mutex<BTreeMap<String, SharedShape>>> = OnceLock::new();
+    let kind = kind(mesh, role, spec);
+    let p = params(spec);
+    let key = match kind {
+        ColliderKind::Decomposition => decomposition_key(mesh, &p),
+        k => format!("{}/{k:?}", mesh.digest),
+    };
+    let memo = MEMO.get_or_init(|| Mutex::new(BTreeMap::new()));
+    if let Some(shape) = memo.lock().ok().and_then(|m| m.get(&key).cloned()) {
+        return shape;
+    }
+    let shape = match kind {
+        ColliderKind::Hull | ColliderKind::Auto => SharedShape::convex_hull(&points(mesh))
+            .unwrap_or_else(|| decomposed(&decomposition(mesh, &p, &key))),
+        ColliderKind::Trimesh => SharedShape::trimesh(points(mesh), mesh.triangles.clone())
+            .unwrap_or_else(|_| decomposed(&decomposition(mesh, &p, &key))),
+        ColliderKind::Decomposition => decomposed(&decomposition(mesh, &p, &key)),
+    };
+    if let Ok(mut m) = memo.lock() {
+        m.insert(key, shape.clone());
+    }
+    shape
+}
+
+/// Convex pieces: points and faces of each hull, as VHACD gave them.
+pub type Hulls = Vec<(Vec<[f32; 3]>, Vec<[u32; 3]>)>;
+
+/// One compound of convex meshes, built the same way from fresh or cached hulls.
+fn decomposed(hulls: &Hulls) -> SharedShape {
+    let pieces: Vec<(rapier3d::math::Pose, SharedShape)> = hulls
+        .iter()
+        .filter_map(|(points, faces)| {
+            let points = points
+                .iter()
+                .map(|p| Vector::new(p[0], p[1], p[2]))
+                .collect();
+            SharedShape::convex_mesh(points, faces).map(|s| (rapier3d::math::Pose::IDENTITY, s))
+        })
+        .collect();
+    if pieces.is_empty() {
+        // Nothing usable came back: a ball where the mesh is keeps the body simulable.
+        return SharedShape::ball(0.001);
+    }
+    SharedShape::compound(pieces)
+}
+
+/// The name of a mesh's decomposition with parameters `p`.
+fn decomposition_key(mesh: &MeshShape, p: &VHACDParameters) -> String {
+    let mut h = Sha256::new();
+    h.update(b"leap-vhacd-v1\n");
+    h.update(mesh.digest.as_bytes());
+    h.update(format!(
+        "\n{} {} {}\n",
+        p.resolution,
+        p.concavity.to_bits(),
+        p.max_convex_hulls
+    ));
+    h.finalize().iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// Where decompositions are kept: `$LEAP_CACHE_DIR`, else `$XDG_CACHE_HOME/leap`,
+/// else `~/.cache/leap`; `None` where none can be named.
+pub fn cache_dir() -> Option<PathBuf> {
+    let base = std::env::var_os("LEAP_CACHE_DIR")
+        .map(PathBuf::from)
+        .or_else(|| std::env::var_os("XDG_CACHE_HOME").map(|d| PathBuf::from(d).join("leap")))
+        .or_else(|| std::env::var_os("HOME").map(|d| PathBuf::from(d).join(".cache/leap")))?;
+    Some(base.join("decompositions"))
+}
+
+/// The decomposition of `mesh`: read from the cache, else computed and stored.
+pub fn decomposition(mesh: &MeshShape, p: &VHACDParameters, key: &str) -> Arc<Hulls> {
+    let file = cache_dir().map(|d| d.join(format!("{key}.json")));
+    if let Some(hulls) = file.as_ref().and_then(|f| read_cached(f, key)) {
+        return Arc::new(hulls);
+    }
+    let points = points(mesh);
+    let decomposition = VHACD::decompose(p, &points, &mesh.triangles, false);
+    let hulls: Hulls = decomposition
+        .compute_exact_convex_hulls(&points, &mesh.triangles)
+        .into_iter()
+        .map(|(points, faces)| (points.iter().map(|v| [v.x, v.y, v.z]).collect(), faces))
+        .collect();
+    if let Some(file) = &file {
+        // A cache that cannot be written costs time, never a result.
+        let _ = write_cached(file, key, &hulls);
+    }
+    Arc::new(hulls)
+}
+
+/// The file: its key, then the hulls as JSON (f32 round-trips exactly).
+fn read_cached(file: &std::path::Path, key: &str) -> Option<Hulls> {
+    let text = std::fs::read_to_string(file).ok()?;
+    let (first, rest) = text.split_once('\n')?;
+    if first != key {
+        return None;
+    }
+    serde_json::from_str(rest).ok()
+}
+
+fn write_cached(file: &std::path::Path, key: &str, hulls: &Hulls) -> std::io::Result<()> {
+    let dir = file.parent().unwrap_or(std::path::Path::new("."));
+    std::fs::create_dir_all(dir)?;
+    let text = format!("{key}\n{}", serde_json::to_string(hulls)?);
+    // Written whole, then renamed: a reader never sees half a file.
+    let tmp = dir.join(format!(".{key}.{}.tmp", std::process::id()));
+    std::fs::write(&tmp, text)?;
+    std::fs::rename(&tmp, file)
+}
