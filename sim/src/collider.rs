@@ -25,7 +25,7 @@ use rapier3d::parry::transformation::vhacd::{VHACD, VHACDParameters};
 use rapier3d::prelude::SharedShape;
 use sha2::{Digest, Sha256};
 
-use crate::world::to_rapier;
+use crate::world::{scaled, to_rapier};
 
 /// Whether an object moves (an entity) or stands (a fixed object).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -46,12 +46,47 @@ pub const DEFAULT_MAX_HULLS: u32 = 32;
 /// A mesh is convex when its volume is within this fraction of its hull's.
 const CONVEX_WITHIN: f64 = 0.01;
 
-/// The collider shapes of `asset`'s collision parts, each at its pose in the body frame.
-pub fn parts(
+/// An object's colliders in its body frame: convex pieces, one compound
+/// collider of them all, and triangle meshes, each its own collider (rapier
+/// nests no composite shape in a compound).
+#[derive(Clone, Default)]
+pub struct Colliders {
+    /// Primitives, hulls and decomposition pieces, at their poses.
+    pub convex: Vec<(rapier3d::math::Pose, SharedShape)>,
+    /// Triangle meshes, at their poses.
+    pub meshes: Vec<(rapier3d::math::Pose, SharedShape)>,
+}
+
+/// The colliders of `asset`'s collision parts, in physics units of `scale`
+/// per metre (see [`crate::world::MESH_SCALE`]).
+pub fn colliders(asset: &Asset, role: Role, spec: &CollisionSpec, scale: f32) -> Colliders {
+    let mut out = Colliders::default();
+    for (pose, kind) in parts(asset, role, spec, scale) {
+        match kind {
+            PartKind::Convex(shape) => out.convex.push((pose, shape)),
+            PartKind::Pieces(pieces) => {
+                out.convex.extend(pieces.iter().map(|s| (pose, s.clone())));
+            }
+            PartKind::Mesh(shape) => out.meshes.push((pose, shape)),
+        }
+    }
+    out
+}
+
+/// What one collision part became.
+#[derive(Clone)]
+enum PartKind {
+    Convex(SharedShape),
+    Pieces(Arc<Vec<SharedShape>>),
+    Mesh(SharedShape),
+}
+
+fn parts(
     asset: &Asset,
     role: Role,
     spec: &CollisionSpec,
-) -> Vec<(rapier3d::math::Pose, SharedShape)> {
+    scale: f32,
+) -> Vec<(rapier3d::math::Pose, PartKind)> {
     let z_from_y = Isometry3::from_parts(
         nalgebra::Translation3::identity(),
         nalgebra::UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::FRAC_PI_2),
@@ -62,15 +97,28 @@ pub fn parts(
         .iter()
         .map(|p| match &p.shape {
             Shape::Box(s) => (
-                to_rapier(&p.origin),
-                SharedShape::cuboid(s[0] as f32 / 2.0, s[1] as f32 / 2.0, s[2] as f32 / 2.0),
+                scaled(to_rapier(&p.origin), scale),
+                PartKind::Convex(SharedShape::cuboid(
+                    s[0] as f32 / 2.0 * scale,
+                    s[1] as f32 / 2.0 * scale,
+                    s[2] as f32 / 2.0 * scale,
+                )),
             ),
             Shape::Cylinder { radius, length } => (
-                to_rapier(&(p.origin * z_from_y)),
-                SharedShape::cylinder(*length as f32 / 2.0, *radius as f32),
+                scaled(to_rapier(&(p.origin * z_from_y)), scale),
+                PartKind::Convex(SharedShape::cylinder(
+                    *length as f32 / 2.0 * scale,
+                    *radius as f32 * scale,
+                )),
             ),
-            Shape::Sphere(r) => (to_rapier(&p.origin), SharedShape::ball(*r as f32)),
-            Shape::Mesh(m) => (to_rapier(&p.origin), mesh_shape(m, role, spec)),
+            Shape::Sphere(r) => (
+                scaled(to_rapier(&p.origin), scale),
+                PartKind::Convex(SharedShape::ball(*r as f32 * scale)),
+            ),
+            Shape::Mesh(m) => (
+                scaled(to_rapier(&p.origin), scale),
+                mesh_shape(m, role, spec, scale),
+            ),
         })
         .collect()
 }
@@ -78,17 +126,25 @@ pub fn parts(
 /// The volume the simulator gives mass to: primitives exactly (as leap always
 /// did), meshes as the volume of their collider.
 pub fn volume(asset: &Asset, role: Role, spec: &CollisionSpec) -> f64 {
-    let shapes = parts(asset, role, spec);
+    let shapes = parts(asset, role, spec, 1.0);
     asset
         .body()
         .collisions
         .iter()
         .zip(&shapes)
-        .map(|(p, (_, shape))| match &p.shape {
-            Shape::Box(s) => s[0] * s[1] * s[2],
-            Shape::Cylinder { radius, length } => std::f64::consts::PI * radius * radius * length,
-            Shape::Sphere(r) => 4.0 / 3.0 * std::f64::consts::PI * r * r * r,
-            Shape::Mesh(_) => f64::from(shape.mass_properties(1.0).mass()),
+        .map(|(p, (_, kind))| match (&p.shape, kind) {
+            (Shape::Box(s), _) => s[0] * s[1] * s[2],
+            (Shape::Cylinder { radius, length }, _) => {
+                std::f64::consts::PI * radius * radius * length
+            }
+            (Shape::Sphere(r), _) => 4.0 / 3.0 * std::f64::consts::PI * r * r * r,
+            (Shape::Mesh(_), PartKind::Convex(s) | PartKind::Mesh(s)) => {
+                f64::from(s.mass_properties(1.0).mass())
+            }
+            (Shape::Mesh(_), PartKind::Pieces(pieces)) => pieces
+                .iter()
+                .map(|s| f64::from(s.mass_properties(1.0).mass()))
+                .sum(),
         })
         .sum()
 }
@@ -109,10 +165,10 @@ fn kind(mesh: &MeshShape, role: Role, spec: &CollisionSpec) -> ColliderKind {
     }
 }
 
-fn points(mesh: &MeshShape) -> Vec<Vector> {
+fn points(mesh: &MeshShape, scale: f32) -> Vec<Vector> {
     mesh.vertices
         .iter()
-        .map(|v| Vector::new(v[0] as f32, v[1] as f32, v[2] as f32))
+        .map(|v| Vector::new(v[0] as f32, v[1] as f32, v[2] as f32) * scale)
         .collect()
 }
 
@@ -121,7 +177,7 @@ fn is_convex(mesh: &MeshShape) -> bool {
     if !mesh.closed {
         return false;
     }
-    let Some(hull) = SharedShape::convex_hull(&points(mesh)) else {
+    let Some(hull) = SharedShape::convex_hull(&points(mesh, 1.0)) else {
         return false;
     };
     let hull_volume = f64::from(hull.mass_properties(1.0).mass());
@@ -138,27 +194,30 @@ fn params(spec: &CollisionSpec) -> VHACDParameters {
 }
 
 /// The collider of a mesh part, from the process's memory when it was built before.
-fn mesh_shape(mesh: &MeshShape, role: Role, spec: &CollisionSpec) -> SharedShape {
-    static MEMO: OnceLock<Mutex<BTreeMap<String, SharedShape>>> = OnceLock::new();
+fn mesh_shape(mesh: &MeshShape, role: Role, spec: &CollisionSpec, scale: f32) -> PartKind {
+    static MEMO: OnceLock<Mutex<BTreeMap<String, PartKind>>> = OnceLock::new();
     let kind = kind(mesh, role, spec);
     let p = params(spec);
     let key = match kind {
         ColliderKind::Decomposition => decomposition_key(mesh, &p),
         k => format!("{}/{k:?}", mesh.digest),
     };
+    let memo_key = format!("{key}@{}", scale.to_bits());
     let memo = MEMO.get_or_init(|| Mutex::new(BTreeMap::new()));
-    if let Some(shape) = memo.lock().ok().and_then(|m| m.get(&key).cloned()) {
+    if let Some(shape) = memo.lock().ok().and_then(|m| m.get(&memo_key).cloned()) {
         return shape;
     }
+    let pieces = || PartKind::Pieces(Arc::new(decomposed(&decomposition(mesh, &p, &key), scale)));
     let shape = match kind {
-        ColliderKind::Hull | ColliderKind::Auto => SharedShape::convex_hull(&points(mesh))
-            .unwrap_or_else(|| decomposed(&decomposition(mesh, &p, &key))),
-        ColliderKind::Trimesh => SharedShape::trimesh(points(mesh), mesh.triangles.clone())
-            .unwrap_or_else(|_| decomposed(&decomposition(mesh, &p, &key))),
-        ColliderKind::Decomposition => decomposed(&decomposition(mesh, &p, &key)),
+        ColliderKind::Hull | ColliderKind::Auto => {
+            SharedShape::convex_hull(&points(mesh, scale)).map_or_else(pieces, PartKind::Convex)
+        }
+        ColliderKind::Trimesh => SharedShape::trimesh(points(mesh, scale), mesh.triangles.clone())
+            .map_or_else(|_| pieces(), PartKind::Mesh),
+        ColliderKind::Decomposition => pieces(),
     };
     if let Ok(mut m) = memo.lock() {
-        m.insert(key, shape.clone());
+        m.insert(memo_key, shape.clone());
     }
     shape
 }
@@ -166,23 +225,23 @@ fn mesh_shape(mesh: &MeshShape, role: Role, spec: &CollisionSpec) -> SharedShape
 /// Convex pieces: points and faces of each hull, as VHACD gave them.
 pub type Hulls = Vec<(Vec<[f32; 3]>, Vec<[u32; 3]>)>;
 
-/// One compound of convex meshes, built the same way from fresh or cached hulls.
-fn decomposed(hulls: &Hulls) -> SharedShape {
-    let pieces: Vec<(rapier3d::math::Pose, SharedShape)> = hulls
+/// Convex meshes, built the same way from fresh or cached hulls.
+fn decomposed(hulls: &Hulls, scale: f32) -> Vec<SharedShape> {
+    let pieces: Vec<SharedShape> = hulls
         .iter()
         .filter_map(|(points, faces)| {
-            let points = points
+            let points: Vec<Vector> = points
                 .iter()
-                .map(|p| Vector::new(p[0], p[1], p[2]))
+                .map(|p| Vector::new(p[0], p[1], p[2]) * scale)
                 .collect();
-            SharedShape::convex_mesh(points, faces).map(|s| (rapier3d::math::Pose::IDENTITY, s))
+            SharedShape::convex_mesh(points, faces)
         })
         .collect();
     if pieces.is_empty() {
         // Nothing usable came back: a ball where the mesh is keeps the body simulable.
-        return SharedShape::ball(0.001);
+        return vec![SharedShape::ball(0.001)];
     }
-    SharedShape::compound(pieces)
+    pieces
 }
 
 /// The name of a mesh's decomposition with parameters `p`.
@@ -215,8 +274,9 @@ pub fn decomposition(mesh: &MeshShape, p: &VHACDParameters, key: &str) -> Arc<Hu
     if let Some(hulls) = file.as_ref().and_then(|f| read_cached(f, key)) {
         return Arc::new(hulls);
     }
-    let points = points(mesh);
-    let decomposition = VHACD::decompose(p, &points, &mesh.triangles, false);
+    let points = points(mesh, 1.0);
+    // Exact hulls (of the mesh's own points) need the voxel-to-triangle map.
+    let decomposition = VHACD::decompose(p, &points, &mesh.triangles, true);
     let hulls: Hulls = decomposition
         .compute_exact_convex_hulls(&points, &mesh.triangles)
         .into_iter()

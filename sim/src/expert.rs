@@ -15,7 +15,7 @@ use leap_scene::model::SceneModel;
 use leap_scene::pose::{Pose, PoseDict, at_yaw};
 
 use crate::profile::{self, Stage};
-use crate::world::{World, pose_to_rapier};
+use crate::world::World;
 
 /// Joint position control: the most a joint moves in one step.
 pub const MAX_JOINT_STEP_RAD: f64 = 0.04;
@@ -311,8 +311,8 @@ pub(crate) fn move_tip(
                 *j += d;
                 reached &= (target - *j).abs() < 1e-9;
             }
-            let tip = pose_to_rapier(&Pose::from_isometry(&current_tip(world)));
-            world.physics.bodies[world.tip].set_next_kinematic_position(tip);
+            let tip = current_tip(world);
+            world.set_tip_target(&tip);
             world.step();
             if contact.made(world) {
                 return Motion::Contact;
@@ -404,9 +404,9 @@ pub(crate) fn descend_carrying(world: &mut World, goal: &Isometry3<f64>, start: 
 
 /// Keeps the arm still for `steps` physics steps.
 pub(crate) fn hold(world: &mut World, steps: u64) {
-    let tip = pose_to_rapier(&Pose::from_isometry(&current_tip(world)));
+    let tip = current_tip(world);
     for _ in 0..steps {
-        world.physics.bodies[world.tip].set_next_kinematic_position(tip);
+        world.set_tip_target(&tip);
         world.step();
     }
 }
@@ -415,10 +415,11 @@ pub(crate) fn hold(world: &mut World, steps: u64) {
 /// contacts up to [`crate::world::PREDICTION_M`] away, which must not end a descent.
 const TOUCH_M: f32 = 0.0005;
 
-fn pair_touches(pair: &ContactPair) -> bool {
+/// Whether two colliders touch, in a world of `scale` physics units per metre.
+fn pair_touches(pair: &ContactPair, scale: f32) -> bool {
     pair.manifolds()
         .iter()
-        .any(|m| m.points.iter().any(|c| c.dist <= TOUCH_M))
+        .any(|m| m.points.iter().any(|c| c.dist <= TOUCH_M * scale))
 }
 
 fn touching(world: &World, collider: ColliderHandle) -> bool {
@@ -426,7 +427,7 @@ fn touching(world: &World, collider: ColliderHandle) -> bool {
         .physics
         .narrow_phase
         .contact_pair(world.tip_collider, collider)
-        .is_some_and(pair_touches)
+        .is_some_and(|p| pair_touches(p, world.scale))
 }
 
 fn carried(world: &World) -> Option<ColliderHandle> {
@@ -444,7 +445,7 @@ fn carried_touches(world: &World, held: ColliderHandle) -> bool {
             } else {
                 p.collider1
             };
-            other != world.tip_collider && pair_touches(p)
+            other != world.tip_collider && pair_touches(p, world.scale)
         })
 }
 

@@ -49,6 +49,41 @@ pub struct World {
     /// Consecutive steps with every entity at rest, counted while
     /// [`World::sleep_once_resting`] waits (`None`: not waiting).
     resting_for: Option<u64>,
+    /// Physics units per metre (see [`physics_scale`]).
+    pub scale: f32,
+}
+
+/// Physics units per metre of a scene with meshes. parry's GJK takes support
+/// points closer than about 1.1 mm for one (its tolerance is on squared
+/// lengths, sized for metre-scale bodies), so contacts between convex
+/// polyhedra a few millimetres apart come out with wrong normals: measured, 7%
+/// of the disk pairs of Ravens' Hanoi and 40% of box-shaped polyhedra 0.1-3 mm
+/// apart, none at ten times the size. A scene with meshes is therefore
+/// simulated in decimetres; one of primitives (box-box contacts are exact) in
+/// metres, as it always was, so its bytes do not change.
+pub const MESH_SCALE: f32 = 10.0;
+
+/// The physics units per metre of a scene: [`MESH_SCALE`] if a fixed object
+/// or an entity collides with a mesh, else 1.
+pub fn physics_scale(model: &SceneModel) -> f32 {
+    let meshes = |a: &leap_scene::assets::Asset| {
+        a.body()
+            .collisions
+            .iter()
+            .any(|p| matches!(p.shape, leap_scene::assets::Shape::Mesh(_)))
+    };
+    if model.fixed.iter().any(|f| meshes(&f.asset))
+        || model.entities.iter().any(|e| meshes(&e.asset))
+    {
+        MESH_SCALE
+    } else {
+        1.0
+    }
+}
+
+/// A pose in metres as a pose in physics units (exact where `scale` is 1).
+pub fn scaled(p: rapier3d::math::Pose, scale: f32) -> rapier3d::math::Pose {
+    rapier3d::math::Pose::from_parts(p.translation * scale, p.rotation)
 }
 
 /// Steps at rest before a released scene is put to sleep.
@@ -91,34 +126,52 @@ impl World {
     /// Builds the world of a pose dictionary: ground, fixed objects, entities (in
     /// task order), and the arm at `joints`.
     pub fn build(model: &SceneModel, dict: &PoseDict, joints: Joints) -> World {
+        let s = physics_scale(model);
+        let at = |iso: &Isometry3<f64>| scaled(to_rapier(iso), s);
         let mut physics = PhysicsWorld::new();
-        physics.gravity = rapier3d::math::Vector::new(0.0, 0.0, -9.81);
+        physics.gravity = rapier3d::math::Vector::new(0.0, 0.0, -9.81 * s);
         physics.integration_parameters.dt = 1.0 / HZ;
         // Recycled contacts keep stale distances while the tip creeps down a
         // millimetre a step; the suction test needs fresh ones.
         physics.integration_parameters.contact_recycling = false;
+        if s != 1.0 {
+            // Rapier's own length tolerances (sleep, allowed error) follow.
+            physics.integration_parameters.length_unit = s;
+        }
+        // Normalised by the length unit: PREDICTION_M metres at any scale.
         physics
             .integration_parameters
-            .normalized_prediction_distance =
-            PREDICTION_M / physics.integration_parameters.length_unit;
+            .normalized_prediction_distance = PREDICTION_M;
         let static_groups = InteractionGroups::new(STATIC, ENTITIES, InteractionTestMode::And);
         let ground = physics.insert_body(RigidBodyBuilder::fixed());
         physics.insert_collider(
-            ColliderBuilder::cuboid(2.0, 2.0, 0.05)
-                .translation(rapier3d::math::Vector::new(0.0, 0.0, -0.05))
+            ColliderBuilder::cuboid(2.0 * s, 2.0 * s, 0.05 * s)
+                .translation(rapier3d::math::Vector::new(0.0, 0.0, -0.05 * s))
                 .collision_groups(static_groups)
                 .friction(0.8),
             Some(ground),
         );
         let layout = model.layout_of(dict);
         for (f, pose) in model.fixed.iter().zip(&layout) {
-            let body = physics.insert_body(RigidBodyBuilder::fixed().pose(to_rapier(pose)));
-            physics.insert_collider(
-                ColliderBuilder::compound(collider::parts(&f.asset, Role::Fixed, &f.collision))
-                    .collision_groups(static_groups)
-                    .friction(0.8),
-                Some(body),
-            );
+            let body = physics.insert_body(RigidBodyBuilder::fixed().pose(at(pose)));
+            let colliders = collider::colliders(&f.asset, Role::Fixed, &f.collision, s);
+            if !colliders.convex.is_empty() {
+                physics.insert_collider(
+                    ColliderBuilder::compound(colliders.convex)
+                        .collision_groups(static_groups)
+                        .friction(0.8),
+                    Some(body),
+                );
+            }
+            for (at, mesh) in colliders.meshes {
+                physics.insert_collider(
+                    ColliderBuilder::new(mesh)
+                        .position(at)
+                        .collision_groups(static_groups)
+                        .friction(0.8),
+                    Some(body),
+                );
+            }
         }
         let mut entity_bodies = Vec::new();
         let mut entity_colliders = Vec::new();
@@ -127,7 +180,7 @@ impl World {
                 .get(&e.name)
                 .map_or(Isometry3::identity(), Pose::isometry);
             let mut builder = RigidBodyBuilder::dynamic()
-                .pose(to_rapier(&pose))
+                .pose(at(&pose))
                 .linear_damping(0.5)
                 .angular_damping(1.0)
                 .ccd_enabled(false);
@@ -135,7 +188,7 @@ impl World {
             // otherwise both follow from the collision shapes.
             let given = e.asset.body().inertial;
             if let Some(i) = given {
-                builder = builder.additional_mass_properties(mass_properties(&i));
+                builder = builder.additional_mass_properties(mass_properties(&i, s));
             }
             let body = physics.insert_body(builder);
             // Resting entities fall asleep after 50 ms instead of rapier's 2 s: the
@@ -145,33 +198,42 @@ impl World {
                 0.0
             } else {
                 let volume = collider::volume(&e.asset, Role::Dynamic, &e.collision);
-                (e.asset.body().mass.max(0.01) / volume.max(1e-9)) as f32
+                let density = (e.asset.body().mass.max(0.01) / volume.max(1e-9)) as f32;
+                // Per cubic physics unit (exact where the scale is 1).
+                if s == 1.0 {
+                    density
+                } else {
+                    density / (s * s * s)
+                }
             };
             let collider = physics.insert_collider(
-                ColliderBuilder::compound(collider::parts(&e.asset, Role::Dynamic, &e.collision))
-                    .density(density)
-                    .friction(0.8)
-                    .collision_groups(InteractionGroups::new(
-                        ENTITIES,
-                        ENTITIES | STATIC | TIP,
-                        InteractionTestMode::And,
-                    )),
+                // A moving body has convex pieces only (see `collider`).
+                ColliderBuilder::compound(
+                    collider::colliders(&e.asset, Role::Dynamic, &e.collision, s).convex,
+                )
+                .density(density)
+                .friction(0.8)
+                .collision_groups(InteractionGroups::new(
+                    ENTITIES,
+                    ENTITIES | STATIC | TIP,
+                    InteractionTestMode::And,
+                )),
                 Some(body),
             );
             entity_bodies.push(body);
             entity_colliders.push(collider);
         }
         let tip_pose = kinematics::world_tip(&joints);
-        let tip = physics
-            .insert_body(RigidBodyBuilder::kinematic_position_based().pose(to_rapier(&tip_pose)));
+        let tip =
+            physics.insert_body(RigidBodyBuilder::kinematic_position_based().pose(at(&tip_pose)));
         let tip_collider = physics.insert_collider(
-            ColliderBuilder::cylinder(0.002, 0.004)
+            ColliderBuilder::cylinder(0.002 * s, 0.004 * s)
                 .rotation(rapier3d::math::Vector::new(
                     std::f32::consts::FRAC_PI_2,
                     0.0,
                     0.0,
                 ))
-                .translation(rapier3d::math::Vector::new(0.0, 0.0, -0.002))
+                .translation(rapier3d::math::Vector::new(0.0, 0.0, -0.002 * s))
                 .collision_groups(InteractionGroups::new(
                     TIP,
                     ENTITIES,
@@ -190,6 +252,7 @@ impl World {
             steps: 0,
             held: None,
             resting_for: None,
+            scale: s,
         }
     }
 
@@ -218,7 +281,21 @@ impl World {
 
     /// World pose of entity `i`.
     pub fn entity_pose(&self, i: usize) -> Isometry3<f64> {
-        from_rapier(self.physics.bodies[self.entity_bodies[i]].position()).isometry()
+        self.pose_of(self.entity_bodies[i]).isometry()
+    }
+
+    /// A body's pose, in metres.
+    fn pose_of(&self, body: RigidBodyHandle) -> Pose {
+        from_rapier(&scaled(
+            *self.physics.bodies[body].position(),
+            1.0 / self.scale,
+        ))
+    }
+
+    /// Drives the kinematic suction tip to `tip` (world, metres) at the next step.
+    pub fn set_tip_target(&mut self, tip: &Isometry3<f64>) {
+        let target = scaled(to_rapier(tip), self.scale);
+        self.physics.bodies[self.tip].set_next_kinematic_position(target);
     }
 
     /// The current pose dictionary (fixed objects and entities).
@@ -228,10 +305,7 @@ impl World {
             dict.insert(f.name.clone(), from_rapier(&to_rapier(pose)));
         }
         for (e, &body) in model.entities.iter().zip(&self.entity_bodies) {
-            dict.insert(
-                e.name.clone(),
-                from_rapier(self.physics.bodies[body].position()),
-            );
+            dict.insert(e.name.clone(), self.pose_of(body));
         }
         dict
     }
@@ -240,7 +314,8 @@ impl World {
     pub fn at_rest(&self) -> bool {
         self.entity_bodies.iter().all(|&h| {
             let b = &self.physics.bodies[h];
-            b.is_sleeping() || (b.linvel().length() < 5e-3 && b.angvel().length() < 5e-2)
+            b.is_sleeping()
+                || (b.linvel().length() < 5e-3 * self.scale && b.angvel().length() < 5e-2)
         })
     }
 
@@ -268,14 +343,14 @@ impl World {
 }
 
 /// A URDF `<inertial>` as rapier's mass properties.
-fn mass_properties(i: &leap_scene::assets::Inertial) -> MassProperties {
-    let [ixx, ixy, ixz, iyy, iyz, izz] = i.inertia.map(|v| v as f32);
+fn mass_properties(i: &leap_scene::assets::Inertial, scale: f32) -> MassProperties {
+    let [ixx, ixy, ixz, iyy, iyz, izz] = i.inertia.map(|v| v as f32 * scale * scale);
     let inertia = rapier3d::math::Matrix::from_cols(
         Vector::new(ixx, ixy, ixz),
         Vector::new(ixy, iyy, iyz),
         Vector::new(ixz, iyz, izz),
     );
-    let frame = to_rapier(&i.origin);
+    let frame = scaled(to_rapier(&i.origin), scale);
     let local = MassProperties::with_inertia_matrix(Vector::ZERO, i.mass.max(0.01) as f32, inertia);
     local.transform_by(&frame)
 }

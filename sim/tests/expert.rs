@@ -76,6 +76,13 @@ fn hanoi_every_transition_succeeds() {
     check_rate("hanoi");
 }
 
+/// The paper's own scene: Ravens' mesh disks (convex decompositions) on its
+/// one-piece stand.
+#[test]
+fn hanoi_ravens_every_transition_succeeds() {
+    check_rate("hanoi-ravens");
+}
+
 #[test]
 fn river_every_transition_succeeds() {
     check_rate("river");

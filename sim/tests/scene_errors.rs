@@ -184,7 +184,7 @@ fn bad_urdf_geometry_is_named() {
             .map(|e| e.to_string())
             .unwrap_or_default();
         assert!(
-            msg.starts_with("thing.urdf: ") && msg.contains(fragment),
+            msg.starts_with("thing.urdf:") && msg.contains(fragment),
             "{msg:?} lacks {fragment:?}"
         );
     }
