@@ -36,6 +36,10 @@ pub struct Mesh {
     pub cullable: Vec<bool>,
     /// Whether back faces may be skipped at all ([`scene_mesh`] sets it; `false` draws all).
     pub closed: bool,
+    /// How many leading triangles are the table ([`scene_mesh`] puts it first):
+    /// the same in every scene, so a camera draws it once per thread and
+    /// starts each frame from a copy (0: draw everything).
+    pub background: usize,
 }
 
 /// Light direction (towards the light), from above and in front of the robot.
@@ -189,6 +193,7 @@ fn table() -> Mesh {
 /// Triangles of the whole scene: table, fixed objects, entities and the arm at `joints`.
 pub fn scene_mesh(model: &SceneModel, poses: &PoseDict, joints: &Joints) -> Mesh {
     let mut mesh = table();
+    mesh.background = mesh.triangles.len();
     for f in &model.fixed {
         if let Some(p) = poses.get(&f.name) {
             for part in &f.asset.body().visuals {
@@ -504,8 +509,19 @@ pub fn render_camera_into(mesh: &Mesh, camera: &Camera, image: &mut Image) {
     inv_depth.resize(w * h, 0.0);
     // Every byte is written below.
     image.rgb.resize(w * h * 3, 0);
+    let background = mesh.background.min(mesh.triangles.len());
     with_colors(w * h, |color| {
-        draw_camera(mesh, camera, to_camera, cull, inv_depth, color);
+        if cull && background > 0 {
+            // The table as this camera sees it, drawn as the loop below would
+            // have drawn it first: the same pixels, at the cost of a copy.
+            table_view(mesh, background, camera, &to_camera, |depth, colors| {
+                inv_depth.copy_from_slice(depth);
+                color.copy_from_slice(colors);
+            });
+            draw_camera(mesh, background, camera, &to_camera, cull, inv_depth, color);
+        } else {
+            draw_camera(mesh, 0, camera, &to_camera, cull, inv_depth, color);
+        }
         unpack(color, inv_depth, |v| v > 0.0, &mut image.rgb);
     });
     let far = far as f32;
@@ -515,12 +531,69 @@ pub fn render_camera_into(mesh: &Mesh, camera: &Camera, image: &mut Image) {
     }
 }
 
-/// Draws the triangles of `mesh`, taken to the camera frame by `to_camera`, into
-/// `inv_depth` (1/z, nearest wins) and `color`.
+thread_local! {
+    /// Per camera, the table's 1/z and packed colours (see [`table_view`]).
+    static TABLE_VIEWS: RefCell<Vec<(Vec<u64>, Vec<f32>, Vec<u32>)>> =
+        const { RefCell::new(Vec::new()) };
+}
+
+/// Runs `f` with the table (the first `background` triangles of `mesh`) as
+/// `camera` sees it with back faces skipped, drawn on this thread's first use.
+fn table_view(
+    mesh: &Mesh,
+    background: usize,
+    camera: &Camera,
+    to_camera: &impl Fn(&Point3<f64>) -> Vector3<f64>,
+    f: impl FnOnce(&[f32], &[u32]),
+) {
+    let pose = camera.world_from_camera;
+    let key: Vec<u64> = [
+        camera.fx,
+        camera.fy,
+        camera.cx,
+        camera.cy,
+        camera.z_range[0],
+        camera.z_range[1],
+        pose.translation.x,
+        pose.translation.y,
+        pose.translation.z,
+        pose.rotation.i,
+        pose.rotation.j,
+        pose.rotation.k,
+        pose.rotation.w,
+    ]
+    .iter()
+    .map(|v| v.to_bits())
+    .chain([camera.width as u64, camera.height as u64, background as u64])
+    .collect();
+    TABLE_VIEWS.with_borrow_mut(|views| {
+        let found = views.iter().position(|(k, _, _)| *k == key);
+        let index = found.unwrap_or_else(|| {
+            let n = camera.width * camera.height;
+            let (mut depth, mut colors) = (vec![0.0; n], vec![0u32; n]);
+            let table = Mesh {
+                triangles: mesh.triangles[..background].to_vec(),
+                colors: mesh.colors[..background].to_vec(),
+                cullable: mesh.cullable[..background.min(mesh.cullable.len())].to_vec(),
+                closed: true,
+                background: 0,
+            };
+            draw_camera(&table, 0, camera, to_camera, true, &mut depth, &mut colors);
+            views.push((key, depth, colors));
+            views.len() - 1
+        });
+        let (_, depth, colors) = &views[index];
+        f(depth, colors);
+    });
+}
+
+/// Draws the triangles of `mesh` from `first` on, taken to the camera frame by
+/// `to_camera`, into `inv_depth` (1/z, nearest wins) and `color`.
 fn draw_camera(
     mesh: &Mesh,
+    first: usize,
     camera: &Camera,
-    to_camera: impl Fn(&Point3<f64>) -> Vector3<f64>,
+    to_camera: &impl Fn(&Point3<f64>) -> Vector3<f64>,
     cull: bool,
     inv_depth: &mut [f32],
     color: &mut [u32],
@@ -533,7 +606,13 @@ fn draw_camera(
             camera.fy * v.y / v.z + camera.cy,
         ]
     };
-    for (i, (tri, rgb)) in mesh.triangles.iter().zip(&mesh.colors).enumerate() {
+    for (i, (tri, rgb)) in mesh
+        .triangles
+        .iter()
+        .zip(&mesh.colors)
+        .enumerate()
+        .skip(first)
+    {
         let c = &tri.map(|v| to_camera(&v));
         if c.iter().all(|v| v.z < near) || c.iter().all(|v| v.z > far) {
             continue;

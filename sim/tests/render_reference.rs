@@ -302,3 +302,34 @@ fn depth_pngs_are_in_millimetres() {
     assert_eq!(at(0.5, 0.1), 40, "the block's top, mm above the table");
     assert_eq!(at(0.4, -0.2), 0, "the table");
 }
+
+/// A camera starts from its cached view of the table: the same pixels, bit for
+/// bit, as drawing the table with everything else (every task, mesh assets too).
+#[test]
+fn the_cached_table_gives_the_same_pixels() {
+    for name in ["hanoi", "river", "chess", "hanoi-ravens"] {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("../jobs/{name}.toml"));
+        let sim = Simulator::new(&JobFile::load(&path, &[]).expect("job")).expect("simulator");
+        let t = &sim.machine.transitions[1];
+        let world = sim.world(&sim.spawn(t.from, 5).expect("spawn"));
+        let poses = world.poses(&sim.model);
+        let home = world.joints;
+        let low = reaching(&home, 0.5, 0.05, 0.06);
+        for joints in [home, low] {
+            let cached = render::scene_mesh(&sim.model, &poses, &joints);
+            assert!(cached.background > 0);
+            let plain = Mesh {
+                background: 0,
+                ..cached.clone()
+            };
+            for camera in render::ravens_cameras() {
+                // Twice: the first draws the cache, the second reads it.
+                for _ in 0..2 {
+                    let a = render::render_camera(&cached, &camera);
+                    let b = render::render_camera(&plain, &camera);
+                    assert!(a == b, "{name}: {} view differs", camera.name);
+                }
+            }
+        }
+    }
+}
