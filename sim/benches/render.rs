@@ -2,8 +2,12 @@
 //! River and Chess scenes, timed separately, the new renderer against the one it
 //! replaced (`tests/reference`), one core; and whole observations (scene mesh,
 //! three views, heightmap), fresh (`observe`) or into kept buffers (`observe_into`). Target: three 640x480 views <= 6 ms.
+//! `table` is the three views with the table drawn in every frame, as before
+//! each camera kept its view of it, and `3cams new` starts from that copy;
+//! both into kept images (the other columns allocate theirs).
 //! Run: `cargo bench -p leap-sim --bench render` (`LEAP_BENCH_SCENES`, default 8
-//! scenes a task; `LEAP_BENCH_REPEATS`, default 10 calls a scene, the fastest kept).
+//! scenes a task; `LEAP_BENCH_REPEATS`, default 10 calls a scene, the fastest
+//! kept; `LEAP_BENCH_TASKS`, default hanoi,river,chess,hanoi-ravens).
 
 use std::hint::black_box;
 use std::path::Path;
@@ -45,11 +49,12 @@ fn main() {
     let scenes = env("LEAP_BENCH_SCENES", 8);
     let repeats = env("LEAP_BENCH_REPEATS", 10);
     println!(
-        "{:<6} {:>9} {:>6} | {:>9} {:>9} {:>6} | {:>9} {:>9} {:>6} | {:>8} {:>8} {:>8}",
+        "{:<12} {:>9} {:>6} | {:>9} {:>9} {:>9} {:>6} | {:>9} {:>9} {:>6} | {:>8} {:>8} {:>8}",
         "task",
         "tris o/n",
         "scenes",
         "3cams old",
+        "table",
         "3cams new",
         "ratio",
         "hmap old",
@@ -60,7 +65,9 @@ fn main() {
         "reusing"
     );
     let cameras = render::ravens_cameras();
-    for name in ["hanoi", "river", "chess"] {
+    let tasks = std::env::var("LEAP_BENCH_TASKS")
+        .unwrap_or_else(|_| "hanoi,river,chess,hanoi-ravens".into());
+    for name in tasks.split(',') {
         let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("../jobs/{name}.toml"));
         let sim = Simulator::new(&JobFile::load(&path, &[]).expect("job")).expect("simulator");
         let inputs: Vec<_> = sim
@@ -89,9 +96,24 @@ fn main() {
         let cams_old = time(&old_meshes, repeats, |m| {
             black_box(cameras.each_ref().map(|c| reference::render_camera(m, c)));
         });
-        let cams_new = time(&meshes, repeats, |m| {
-            black_box(cameras.each_ref().map(|c| render::render_camera(m, c)));
-        });
+        let drawn: Vec<render::Mesh> = meshes
+            .iter()
+            .map(|m| render::Mesh {
+                background: 0,
+                ..m.clone()
+            })
+            .collect();
+        // Both into kept images (a build's shard job keeps its buffers), so
+        // that only the drawing differs.
+        let mut images: [render::Image; 3] = Default::default();
+        let mut into = |m: &render::Mesh| {
+            for (c, image) in cameras.iter().zip(images.iter_mut()) {
+                render::render_camera_into(m, c, image);
+            }
+            black_box(&images);
+        };
+        let cams_drawn = time(&drawn, repeats, &mut into);
+        let cams_new = time(&meshes, repeats, &mut into);
         let hmap_old = time(&old_meshes, repeats, |m| {
             black_box(reference::render_heightmap(m));
         });
@@ -110,11 +132,12 @@ fn main() {
         let tris =
             |m: &[render::Mesh]| m.iter().map(|m| m.triangles.len()).sum::<usize>() / m.len();
         println!(
-            "{:<6} {:>9} {:>6} | {:>6.2} ms {:>6.2} ms {:>5.1}x | {:>6.2} ms {:>6.2} ms {:>5.1}x | {:>5.2} ms {:>5.2} ms {:>5.2} ms",
+            "{:<12} {:>9} {:>6} | {:>6.2} ms {:>6.2} ms {:>6.2} ms {:>5.1}x | {:>6.2} ms {:>6.2} ms {:>5.1}x | {:>5.2} ms {:>5.2} ms {:>5.2} ms",
             name,
             format!("{}/{}", tris(&old_meshes), tris(&meshes)),
             meshes.len(),
             cams_old,
+            cams_drawn,
             cams_new,
             cams_old / cams_new,
             hmap_old,

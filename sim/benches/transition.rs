@@ -3,6 +3,9 @@
 //! core. Targets: <= 50 ms with the heightmap alone, <= 250 ms with the three
 //! RGB-D cameras. Run: `cargo bench -p leap-sim --bench transition`
 //! (`LEAP_BENCH_TASKS=river` for one task, `LEAP_BENCH_TRANSITIONS=N` for fewer demos).
+//! `setup` is loading the job, its assets and the first world (mesh colliders
+//! built, decompositions computed or read from `$LEAP_CACHE_DIR`): run twice
+//! with a fresh cache folder to see a cold and a warm cache.
 
 use std::path::Path;
 use std::time::Instant;
@@ -17,14 +20,18 @@ fn main() {
         .and_then(|v| v.parse().ok())
         .unwrap_or(60);
     println!(
-        "{:<7} {:<9} {:>5} {:>10} {:>10} {:>10} {:>10} {:>8}",
-        "task", "views", "demos", "rebuild", "render", "execute", "total", "success"
+        "{:<12} {:<9} {:>5} {:>10} {:>10} {:>10} {:>10} {:>8} {:>10}",
+        "task", "views", "demos", "rebuild", "render", "execute", "total", "success", "setup"
     );
     // LEAP_BENCH_TASKS=river,chess runs a subset.
     let tasks = std::env::var("LEAP_BENCH_TASKS").unwrap_or_else(|_| "hanoi,river,chess".into());
     for name in tasks.split(',') {
         let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("../jobs/{name}.toml"));
+        let setup_started = Instant::now();
         let sim = Simulator::new(&JobFile::load(&path, &[]).expect("job")).expect("simulator");
+        let first = sim.spawn(sim.machine.initial_state, 0).expect("spawn");
+        std::hint::black_box(sim.world(&first));
+        let setup = setup_started.elapsed().as_secs_f64();
         // Stored configurations, as stage 1 of a build leaves them.
         let demos: Vec<_> = sim
             .machine
@@ -55,7 +62,7 @@ fn main() {
             let n = demos.len() as f64;
             let ms = |s: f64| format!("{:.1} ms", s / n * 1e3);
             println!(
-                "{:<7} {:<9} {:>5} {:>10} {:>10} {:>10} {:>10} {:>5}/{}",
+                "{:<12} {:<9} {:>5} {:>10} {:>10} {:>10} {:>10} {:>5}/{:<2} {:>10}",
                 name,
                 if cameras { "hm+3 cams" } else { "heightmap" },
                 demos.len(),
@@ -64,7 +71,8 @@ fn main() {
                 ms(execute),
                 ms(started.elapsed().as_secs_f64()),
                 ok,
-                demos.len()
+                demos.len(),
+                format!("{:.0} ms", setup * 1e3),
             );
         }
     }

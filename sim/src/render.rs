@@ -510,31 +510,66 @@ pub fn render_camera_into(mesh: &Mesh, camera: &Camera, image: &mut Image) {
     // Every byte is written below.
     image.rgb.resize(w * h * 3, 0);
     let background = mesh.background.min(mesh.triangles.len());
-    with_colors(w * h, |color| {
-        if cull && background > 0 {
-            // The table as this camera sees it, drawn as the loop below would
-            // have drawn it first: the same pixels, at the cost of a copy.
-            table_view(mesh, background, camera, &to_camera, |depth, colors| {
-                inv_depth.copy_from_slice(depth);
-                color.copy_from_slice(colors);
+    let far = far as f32;
+    let depth_of = |v: f32| {
+        let z = 1.0 / v;
+        if v > 0.0 && z <= far { z } else { 0.0 }
+    };
+    if cull && background > 0 {
+        // The table as this camera sees it, drawn as a full pass would have
+        // drawn it first: only what the other triangles cover is redone.
+        with_colors(w * h, |color| {
+            table_view(mesh, background, camera, &to_camera, |table| {
+                inv_depth.copy_from_slice(&table.inv_depth);
+                color.copy_from_slice(&table.colors);
+                let mut dirty = vec![[usize::MAX, 0]; h];
+                draw_camera(
+                    mesh, background, camera, &to_camera, cull, inv_depth, color, &mut dirty,
+                );
+                image.rgb.copy_from_slice(&table.rgb);
+                for (y, &[x0, x1]) in dirty.iter().enumerate() {
+                    let row = &mut inv_depth[y * w..(y + 1) * w];
+                    let done = &table.depth[y * w..(y + 1) * w];
+                    if x0 >= x1 {
+                        row.copy_from_slice(done);
+                        continue;
+                    }
+                    // Outside what was drawn over, the row is the table's.
+                    row[..x0].copy_from_slice(&done[..x0]);
+                    row[x1..].copy_from_slice(&done[x1..]);
+                    for x in x0..x1 {
+                        let i = y * w + x;
+                        let v = row[x];
+                        let c = if v > 0.0 { color[i] } else { 0 };
+                        image.rgb[3 * i..3 * i + 3].copy_from_slice(&c.to_le_bytes()[..3]);
+                        row[x] = depth_of(v);
+                    }
+                }
             });
-            draw_camera(mesh, background, camera, &to_camera, cull, inv_depth, color);
-        } else {
-            draw_camera(mesh, 0, camera, &to_camera, cull, inv_depth, color);
-        }
+        });
+        return;
+    }
+    with_colors(w * h, |color| {
+        draw_camera(mesh, 0, camera, &to_camera, cull, inv_depth, color, &mut []);
         unpack(color, inv_depth, |v| v > 0.0, &mut image.rgb);
     });
-    let far = far as f32;
     for v in inv_depth {
-        let z = 1.0 / *v;
-        *v = if *v > 0.0 && z <= far { z } else { 0.0 };
+        *v = depth_of(*v);
     }
 }
 
 thread_local! {
-    /// Per camera, the table's 1/z and packed colours (see [`table_view`]).
-    static TABLE_VIEWS: RefCell<Vec<(Vec<u64>, Vec<f32>, Vec<u32>)>> =
-        const { RefCell::new(Vec::new()) };
+    /// Per camera, its view of the table (see [`table_view`]).
+    static TABLE_VIEWS: RefCell<Vec<(Vec<u64>, TableView)>> = const { RefCell::new(Vec::new()) };
+}
+
+/// The table as one camera sees it: what drawing it leaves in the buffers,
+/// and the image and depth that finishing it would give.
+struct TableView {
+    inv_depth: Vec<f32>,
+    colors: Vec<u32>,
+    rgb: Vec<u8>,
+    depth: Vec<f32>,
 }
 
 /// Runs `f` with the table (the first `background` triangles of `mesh`) as
@@ -544,7 +579,7 @@ fn table_view(
     background: usize,
     camera: &Camera,
     to_camera: &impl Fn(&Point3<f64>) -> Vector3<f64>,
-    f: impl FnOnce(&[f32], &[u32]),
+    f: impl FnOnce(&TableView),
 ) {
     let pose = camera.world_from_camera;
     let key: Vec<u64> = [
@@ -567,10 +602,10 @@ fn table_view(
     .chain([camera.width as u64, camera.height as u64, background as u64])
     .collect();
     TABLE_VIEWS.with_borrow_mut(|views| {
-        let found = views.iter().position(|(k, _, _)| *k == key);
+        let found = views.iter().position(|(k, _)| *k == key);
         let index = found.unwrap_or_else(|| {
             let n = camera.width * camera.height;
-            let (mut depth, mut colors) = (vec![0.0; n], vec![0u32; n]);
+            let (mut inv_depth, mut colors) = (vec![0.0; n], vec![0u32; n]);
             let table = Mesh {
                 triangles: mesh.triangles[..background].to_vec(),
                 colors: mesh.colors[..background].to_vec(),
@@ -578,17 +613,45 @@ fn table_view(
                 closed: true,
                 background: 0,
             };
-            draw_camera(&table, 0, camera, to_camera, true, &mut depth, &mut colors);
-            views.push((key, depth, colors));
+            draw_camera(
+                &table,
+                0,
+                camera,
+                to_camera,
+                true,
+                &mut inv_depth,
+                &mut colors,
+                &mut [],
+            );
+            let mut rgb = vec![0u8; 3 * n];
+            unpack(&colors, &inv_depth, |v| v > 0.0, &mut rgb);
+            let far = camera.z_range[1] as f32;
+            let depth = inv_depth
+                .iter()
+                .map(|&v| {
+                    let z = 1.0 / v;
+                    if v > 0.0 && z <= far { z } else { 0.0 }
+                })
+                .collect();
+            views.push((
+                key,
+                TableView {
+                    inv_depth,
+                    colors,
+                    rgb,
+                    depth,
+                },
+            ));
             views.len() - 1
         });
-        let (_, depth, colors) = &views[index];
-        f(depth, colors);
+        f(&views[index].1);
     });
 }
 
 /// Draws the triangles of `mesh` from `first` on, taken to the camera frame by
-/// `to_camera`, into `inv_depth` (1/z, nearest wins) and `color`.
+/// `to_camera`, into `inv_depth` (1/z, nearest wins) and `color`; widens
+/// `dirty[y]` (`[start, end)` of row `y`) to every span it fills.
+#[allow(clippy::too_many_arguments)]
 fn draw_camera(
     mesh: &Mesh,
     first: usize,
@@ -597,6 +660,7 @@ fn draw_camera(
     cull: bool,
     inv_depth: &mut [f32],
     color: &mut [u32],
+    dirty: &mut [[usize; 2]],
 ) {
     let (w, h) = (camera.width, camera.height);
     let [near, far] = camera.z_range;
@@ -638,6 +702,9 @@ fn draw_camera(
                 let (x0, x1) = t.span(y);
                 if x0 >= x1 {
                     continue;
+                }
+                if let Some(d) = dirty.get_mut(y) {
+                    *d = [d[0].min(x0), d[1].max(x1)];
                 }
                 let (v0, step) = t.value(x0, y);
                 let (v0, step) = (v0 as f32, step as f32);
