@@ -380,6 +380,7 @@ mod tests {
             colors: None,
             closed: true,
             digest: String::new(),
+            uvs: None,
         }
     }
 

@@ -16,6 +16,13 @@ use sha2::{Digest, Sha256};
 
 use super::Rgb;
 use super::source::{Files, LoadOptions, resolve};
+use super::texture::{self, Texture};
+
+/// Where triangle `t` is in texture coordinates.
+fn centroid(uvs: &[[f32; 2]], t: &[u32; 3]) -> [f32; 2] {
+    let [a, b, c] = t.map(|i| uvs[i as usize]);
+    [(a[0] + b[0] + c[0]) / 3.0, (a[1] + b[1] + c[1]) / 3.0]
+}
 
 /// Triangles a mesh file may have unless the job file says otherwise
 /// (`[scene] max_mesh_triangles`).
@@ -46,6 +53,8 @@ pub struct MeshShape {
     /// SHA-256 over the vertices and triangles: names the mesh's cached
     /// collision shapes, whatever file or format it came from.
     pub digest: String,
+    /// Texture coordinates per vertex, where the file gives them all.
+    pub uvs: Option<Vec<[f32; 2]>>,
 }
 
 impl MeshShape {
@@ -60,6 +69,21 @@ impl MeshShape {
             colors: None,
             ..self.clone()
         }
+    }
+
+    /// The same mesh coloured by `texture`, one texel per triangle (under its
+    /// centroid in texture coordinates); `None` without texture coordinates.
+    pub fn textured(&self, texture: &Texture) -> Option<MeshShape> {
+        let uvs = self.uvs.as_ref()?;
+        let colors = self
+            .triangles
+            .iter()
+            .map(|t| texture.sample(centroid(uvs, t)))
+            .collect();
+        Some(MeshShape {
+            colors: Some(colors),
+            ..self.clone()
+        })
     }
 }
 
@@ -104,18 +128,30 @@ pub fn load(
             options.max_triangles
         ));
     }
-    let scene = parse(files, name, &extension, &bytes)?;
+    let (scene, mtls) = parse(files, name, &extension, &bytes)?;
+    let maps = diffuse_maps(&mtls);
     let mut vertices = Vec::new();
     let mut triangles = Vec::new();
     let mut colors = Vec::new();
     let mut any_color = false;
+    let mut uvs: Option<Vec<[f32; 2]>> = Some(Vec::new());
     for (k, m) in scene.meshes.iter().enumerate() {
-        let diffuse = scene
-            .materials
-            .get(k)
+        let material = scene.materials.get(k);
+        let diffuse = material
             .and_then(|mat| mat.color.diffuse)
             .map(|c| [f64::from(c[0]), f64::from(c[1]), f64::from(c[2])]);
-        any_color |= diffuse.is_some();
+        // An MTL's map_Kd, where it and the coordinates are there (an MTL is
+        // optional: so are its textures).
+        let coords = (m.texcoords[0].len() == m.vertices.len()).then_some(&m.texcoords[0]);
+        let map = material
+            .and_then(|mat| maps.get(&mat.name))
+            .and_then(|p| texture::load(files, p).ok())
+            .filter(|_| coords.is_some());
+        any_color |= diffuse.is_some() || map.is_some();
+        match (&mut uvs, coords) {
+            (Some(all), Some(c)) => all.extend(c.iter().copied()),
+            (all, _) => *all = None,
+        }
         let base = vertices.len();
         for v in &m.vertices {
             let p = [
@@ -142,7 +178,10 @@ pub fn load(
                 ));
             }
             triangles.push(f.map(|i| i + base as u32));
-            colors.push(diffuse.unwrap_or([0.6, 0.6, 0.6]));
+            colors.push(match (&map, coords) {
+                (Some(t), Some(c)) => t.sample(centroid(c, f)),
+                _ => diffuse.unwrap_or([0.6, 0.6, 0.6]),
+            });
         }
         if triangles.len() as u64 > options.max_triangles {
             break;
@@ -175,32 +214,67 @@ pub fn load(
         colors: any_color.then_some(colors),
         closed,
         digest,
+        uvs,
     })
 }
 
+/// An MTL read: its name inside the assets folder and its text.
+type Mtl = (String, Vec<u8>);
+
+/// Material name -> its `map_Kd` texture (a name inside the assets folder,
+/// resolved against its MTL's folder). mesh-loader keeps a texture only where
+/// it exists on disk beside the working directory, so the MTLs are read here.
+fn diffuse_maps(mtls: &[Mtl]) -> BTreeMap<String, String> {
+    let mut maps = BTreeMap::new();
+    for (mtl, bytes) in mtls {
+        let text = String::from_utf8_lossy(bytes);
+        let mut current = None;
+        for line in text.lines() {
+            let mut words = line.split_whitespace();
+            match words.next() {
+                Some("newmtl") => current = words.next().map(str::to_string),
+                Some("map_Kd") => {
+                    // Options (`-s 1 1 1`, ...) come first; the file is last.
+                    if let (Some(material), Some(file)) = (&current, line.split_whitespace().last())
+                        && let Ok(file) = resolve(mtl, file, &BTreeMap::new())
+                    {
+                        maps.insert(material.clone(), file);
+                    }
+                }
+                _ => {}
+            }
+        }
+    }
+    maps
+}
+
 /// mesh-loader's parse of one file; an OBJ's `mtllib` is read through `files`
-/// (resolved like every other name, so it is hashed and shipped too).
+/// (resolved like every other name, so it is hashed and shipped too) and
+/// returned beside the scene.
 fn parse(
     files: &dyn Files,
     name: &str,
     extension: &str,
     bytes: &[u8],
-) -> Result<mesh_loader::Scene, String> {
+) -> Result<(mesh_loader::Scene, Vec<Mtl>), String> {
     let loader = mesh_loader::Loader::default();
     let path = Path::new(name);
+    let mtls = std::cell::RefCell::new(Vec::new());
     // A parser is no place for a panic to end a worker: a malformed file is an error.
     let parsed = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| match extension {
         // mesh-loader joins `mtllib` to the OBJ's folder itself.
         "obj" => loader.load_obj_from_slice_with_reader(bytes, path, |mtl: &Path| {
             let mtl = resolve("", &mtl.to_string_lossy(), &BTreeMap::new())
                 .map_err(std::io::Error::other)?;
-            files.read(&mtl)
+            let bytes = files.read(&mtl)?;
+            mtls.borrow_mut().push((mtl, bytes.clone()));
+            Ok(bytes)
         }),
         "stl" => loader.load_stl_from_slice(bytes, path),
         _ => loader.load_collada_from_slice(bytes, path),
     }));
     match parsed {
-        Ok(Ok(scene)) => Ok(scene),
+        Ok(Ok(scene)) => Ok((scene, mtls.into_inner())),
         Ok(Err(e)) => Err(format!("not a readable .{extension} file: {e}")),
         Err(_) => Err(format!(
             "not a readable .{extension} file (its parser gave up on it)"

@@ -16,6 +16,7 @@ use thiserror::Error;
 pub mod generate;
 pub mod mesh;
 pub mod source;
+pub mod texture;
 pub mod urdf;
 
 pub use generate::{CHESS_IMPASSABLE, chess_block, generate, write_all};

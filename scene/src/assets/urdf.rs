@@ -89,6 +89,15 @@ pub fn parse_with(
         .iter()
         .filter_map(|m| m.color.as_ref().map(|c| (m.name.clone(), rgb(c))))
         .collect();
+    let textures: BTreeMap<String, String> = robot
+        .materials
+        .iter()
+        .filter_map(|m| {
+            m.texture
+                .as_ref()
+                .map(|t| (m.name.clone(), t.filename.clone()))
+        })
+        .collect();
     if robot.links.is_empty() {
         return Err(AssetError::Urdf {
             path: name.to_string(),
@@ -153,6 +162,27 @@ pub fn parse_with(
                 && m.colors.is_some()
             {
                 shape = Shape::Mesh(Arc::new(m.uncoloured()));
+            }
+            // Its texture, where it gives one, colours a mesh face by face
+            // (a primitive, or a mesh without texture coordinates, keeps the colour).
+            let texture = v.material.as_ref().and_then(|m| {
+                m.texture
+                    .as_ref()
+                    .map(|t| t.filename.clone())
+                    .or_else(|| textures.get(&m.name).cloned())
+            });
+            if let (Some(file), Shape::Mesh(m)) = (&texture, &shape) {
+                let fail = |message: String| AssetError::Mesh {
+                    path: with_line(name, line),
+                    link: link.name.clone(),
+                    file: m.file.clone(),
+                    message,
+                };
+                let resolved = resolve(name, file, &options.packages).map_err(fail)?;
+                let image = super::texture::load(files, &resolved).map_err(fail)?;
+                if let Some(textured) = m.textured(&image) {
+                    shape = Shape::Mesh(Arc::new(textured));
+                }
             }
             out.visuals.push(Part {
                 origin: pose(&v.origin).map_err(|m| bad(line, m))?,
@@ -517,6 +547,72 @@ mod tests {
         assert!(m.closed);
         let far = m.vertices.iter().map(|v| v[0]).fold(0.0, f64::max);
         assert!((far - 0.01).abs() < 1e-12, "millimetres scaled: {far}");
+    }
+
+    /// A URDF `<texture>` colours a mesh face by face: the texel under each
+    /// triangle's centroid; an MTL's `map_Kd` does the same without the URDF.
+    #[test]
+    fn textures_become_per_triangle_colours() {
+        // Two triangles, one in the texture's top-left quarter (red), one in
+        // its bottom-right (white).
+        let obj = "mtllib m.mtl\nv 0 0 0\nv 1 0 0\nv 0 1 0\nv 1 1 0\nvt 0.1 0.9\nvt 0.3 0.9\nvt 0.1 0.6\nvt 0.9 0.1\nusemtl skin\nf 1/1 2/2 3/3\nf 2/4 4/4 3/4\n";
+        let png = super::super::texture::tests::quad_png();
+        let urdf = r#"<robot name="t"><link name="base">
+  <inertial><mass value="0.1"/><inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"/></inertial>
+  <visual><geometry><mesh filename="t.obj"/></geometry><material name="skin"><texture filename="skin.png"/></material></visual>
+</link></robot>"#;
+        let mut files: BTreeMap<String, Vec<u8>> = [("a/t.urdf", urdf), ("a/t.obj", obj)]
+            .iter()
+            .map(|(n, b)| (n.to_string(), b.as_bytes().to_vec()))
+            .collect();
+        files.insert("a/skin.png".into(), png.clone());
+        let a = load_asset(
+            &AssetSource::Memory(files.clone()),
+            "a/t.urdf",
+            &LoadOptions::default(),
+        )
+        .expect("loads");
+        let Shape::Mesh(m) = &a.body().visuals[0].shape else {
+            panic!("a mesh visual");
+        };
+        assert_eq!(m.colors, Some(vec![[1.0, 0.0, 0.0], [1.0, 1.0, 1.0]]));
+        // The MTL's map_Kd, no URDF material.
+        let bare = urdf.replace(
+            r#"<material name="skin"><texture filename="skin.png"/></material>"#,
+            "",
+        );
+        files.insert("a/t.urdf".into(), bare.into_bytes());
+        files.insert(
+            "a/m.mtl".into(),
+            b"newmtl skin\nKd 1 1 1\nmap_Kd skin.png\n".to_vec(),
+        );
+        let a = load_asset(
+            &AssetSource::Memory(files.clone()),
+            "a/t.urdf",
+            &LoadOptions::default(),
+        )
+        .expect("loads");
+        let Shape::Mesh(m) = &a.body().visuals[0].shape else {
+            panic!("a mesh visual");
+        };
+        assert_eq!(m.colors, Some(vec![[1.0, 0.0, 0.0], [1.0, 1.0, 1.0]]));
+        // A URDF texture that is not there is refused at its line.
+        files.insert(
+            "a/t.urdf".into(),
+            urdf.replace("skin.png", "gone.png").into_bytes(),
+        );
+        let e = load_asset(
+            &AssetSource::Memory(files),
+            "a/t.urdf",
+            &LoadOptions::default(),
+        )
+        .err()
+        .map(|e| e.to_string())
+        .unwrap_or_default();
+        assert!(
+            e.starts_with("a/t.urdf:3:") && e.contains("texture a/gone.png not found"),
+            "{e}"
+        );
     }
 
     #[test]
