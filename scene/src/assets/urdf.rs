@@ -566,16 +566,22 @@ mod tests {
             .map(|(n, b)| (n.to_string(), b.as_bytes().to_vec()))
             .collect();
         files.insert("a/skin.png".into(), png.clone());
-        let a = load_asset(
-            &AssetSource::Memory(files.clone()),
-            "a/t.urdf",
-            &LoadOptions::default(),
-        )
-        .expect("loads");
-        let Shape::Mesh(m) = &a.body().visuals[0].shape else {
-            panic!("a mesh visual");
+        let colours = |files: &BTreeMap<String, Vec<u8>>| {
+            let a = load_asset(
+                &AssetSource::Memory(files.clone()),
+                "a/t.urdf",
+                &LoadOptions::default(),
+            )
+            .expect("loads");
+            match &a.body().visuals[0].shape {
+                Shape::Mesh(m) => m.colors.clone(),
+                _ => None,
+            }
         };
-        assert_eq!(m.colors, Some(vec![[1.0, 0.0, 0.0], [1.0, 1.0, 1.0]]));
+        assert_eq!(
+            colours(&files),
+            Some(vec![[1.0, 0.0, 0.0], [1.0, 1.0, 1.0]])
+        );
         // The MTL's map_Kd, no URDF material.
         let bare = urdf.replace(
             r#"<material name="skin"><texture filename="skin.png"/></material>"#,
@@ -586,16 +592,10 @@ mod tests {
             "a/m.mtl".into(),
             b"newmtl skin\nKd 1 1 1\nmap_Kd skin.png\n".to_vec(),
         );
-        let a = load_asset(
-            &AssetSource::Memory(files.clone()),
-            "a/t.urdf",
-            &LoadOptions::default(),
-        )
-        .expect("loads");
-        let Shape::Mesh(m) = &a.body().visuals[0].shape else {
-            panic!("a mesh visual");
-        };
-        assert_eq!(m.colors, Some(vec![[1.0, 0.0, 0.0], [1.0, 1.0, 1.0]]));
+        assert_eq!(
+            colours(&files),
+            Some(vec![[1.0, 0.0, 0.0], [1.0, 1.0, 1.0]])
+        );
         // A URDF texture that is not there is refused at its line.
         files.insert(
             "a/t.urdf".into(),
