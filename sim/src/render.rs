@@ -537,12 +537,16 @@ pub fn render_camera_into(mesh: &Mesh, camera: &Camera, image: &mut Image) {
                     // Outside what was drawn over, the row is the table's.
                     row[..x0].copy_from_slice(&done[..x0]);
                     row[x1..].copy_from_slice(&done[x1..]);
-                    for x in x0..x1 {
-                        let i = y * w + x;
-                        let v = row[x];
-                        let c = if v > 0.0 { color[i] } else { 0 };
-                        image.rgb[3 * i..3 * i + 3].copy_from_slice(&c.to_le_bytes()[..3]);
-                        row[x] = depth_of(v);
+                    let colors = &color[y * w + x0..y * w + x1];
+                    let rgb = &mut image.rgb[3 * (y * w + x0)..3 * (y * w + x1)];
+                    for ((d, &c), out) in row[x0..x1]
+                        .iter_mut()
+                        .zip(colors)
+                        .zip(rgb.chunks_exact_mut(3))
+                    {
+                        let c = if *d > 0.0 { c } else { 0 };
+                        out.copy_from_slice(&c.to_le_bytes()[..3]);
+                        *d = depth_of(*d);
                     }
                 }
             });
