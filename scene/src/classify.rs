@@ -1,6 +1,6 @@
 //! The state classifier: reads the symbolic state back from geometry. An entity is
-//! at the position whose slot is nearest (within [`CAPTURE_M`]); a stack is ordered
-//! by height.
+//! at the position whose slot is nearest its frame's x and y (within
+//! [`CAPTURE_M`]); a stack is ordered by the height of each entity's lowest point.
 
 use crate::model::{CAPTURE_M, SceneModel};
 use crate::pose::PoseDict;
@@ -33,7 +33,8 @@ pub fn observe(model: &SceneModel, poses: &PoseDict) -> Option<Vec<Vec<u8>>> {
     for (i, e) in model.entities.iter().enumerate() {
         let at = poses.get(&e.name)?.isometry().translation.vector;
         let p = nearest_position(model, &layout, &at)?;
-        stacks[p].push((at.z, i as u8));
+        // Ordered by the lowest point, wherever each entity's frame sits.
+        stacks[p].push((at.z + e.bottom_m, i as u8));
     }
     Some(
         stacks
