@@ -172,11 +172,15 @@ fn thing_urdf(mesh: &str) -> String {
 
 const CUBE: &[u8] = b"v -10 -10 0\nv 10 -10 0\nv 10 10 0\nv -10 10 0\nv -10 -10 20\nv 10 -10 20\nv 10 10 20\nv -10 10 20\nf 1 3 2\nf 1 4 3\nf 5 6 7\nf 5 7 8\nf 1 2 6\nf 1 6 5\nf 2 3 7\nf 2 7 6\nf 3 4 8\nf 3 8 7\nf 4 1 5\nf 4 5 8\n";
 
+/// A mesh the URDF names, the files beside it, `[scene]` settings, and a
+/// fragment of the refusal.
+type Case<'a> = (&'a str, Vec<(&'a str, &'a [u8])>, &'a str, &'a str);
+
 #[test]
 fn unusable_meshes_are_refused_with_both_lines_and_nothing_is_written() {
     let nan = b"v nan 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n";
     let huge = b"v 0 0 0\nv 1e9 0 0\nv 0 1 0\nf 1 2 3\n";
-    let cases: Vec<(&str, Vec<(&str, &[u8])>, &str, &str)> = vec![
+    let cases: Vec<Case> = vec![
         ("gone.obj", vec![], "", "not found"),
         (
             "thing.ply",
