@@ -1,6 +1,10 @@
 //! PNG encoding benchmark: the images of real observations (the heightmap,
 //! colour map and three 640x480 RGB-D views of Hanoi, River and Chess scenes)
 //! encoded at each of the png crate's settings; time per observation and bytes.
+//! A second table takes the three camera views alone, RGB and depth apart,
+//! against the alternatives to a 16-bit depth PNG: the samples raw under zstd
+//! (what a `uint16` array column of a zstd Parquet shard would cost), and
+//! other row filters per kind of image.
 //! Run: `cargo bench -p leap-sim --bench encode`.
 
 use std::path::Path;
@@ -74,6 +78,81 @@ fn encode_all(obs: &Observation, compression: Setting) -> (f64, usize) {
     (started.elapsed().as_secs_f64(), bytes)
 }
 
+/// The three views of an observation: RGB as PNG at `rgb`, depth as a 16-bit
+/// PNG at `depth`, or (`None`) raw little-endian samples under zstd at `level`.
+fn encode_views(
+    obs: &Observation,
+    rgb: Setting,
+    depth: Option<Setting>,
+    level: i32,
+) -> (f64, usize) {
+    use png::{BitDepth, ColorType};
+    let started = Instant::now();
+    let mut bytes = 0;
+    for (_, image) in &obs.cameras {
+        let (w, h) = (image.width, image.height);
+        bytes += encode::encode(w, h, ColorType::Rgb, BitDepth::Eight, &image.rgb, rgb).len();
+        let units = encode::depth_units(&image.depth, 1e-3);
+        bytes += match depth {
+            Some(d) => {
+                encode::encode(w, h, ColorType::Grayscale, BitDepth::Sixteen, &units, d).len()
+            }
+            None => {
+                let raw: Vec<u8> = units.iter().flat_map(|u| u.to_le_bytes()).collect();
+                zstd::bulk::compress(&raw, level).expect("zstd").len()
+            }
+        };
+    }
+    (started.elapsed().as_secs_f64(), bytes)
+}
+
+fn views_table() {
+    let paeth = Setting::FDEFLATE_PAETH;
+    let with = |filter| Setting {
+        deflate: png::DeflateCompression::FdeflateUltraFast,
+        filter,
+    };
+    println!();
+    println!(
+        "{:<7} {:<34} {:>12} {:>12}",
+        "task", "three views: rgb / depth", "per demo", "bytes"
+    );
+    for name in ["hanoi", "river", "chess", "hanoi-ravens"] {
+        let obs = observations(name, 20);
+        for (label, rgb, depth, level) in [
+            ("png paeth / png paeth (used)", paeth, Some(paeth), 0),
+            ("png paeth / png up", paeth, Some(with(png::Filter::Up)), 0),
+            (
+                "png paeth / png sub",
+                paeth,
+                Some(with(png::Filter::Sub)),
+                0,
+            ),
+            (
+                "png sub / png up",
+                with(png::Filter::Sub),
+                Some(with(png::Filter::Up)),
+                0,
+            ),
+            ("png paeth / raw u16 + zstd 1", paeth, None, 1),
+            ("png paeth / raw u16 + zstd 3", paeth, None, 3),
+            ("png paeth / raw u16 + zstd -3", paeth, None, -3),
+        ] {
+            let (mut secs, mut bytes) = (0.0, 0usize);
+            for o in &obs {
+                let (s, b) = encode_views(o, rgb, depth, level);
+                secs += s;
+                bytes += b;
+            }
+            println!(
+                "{name:<7} {label:<34} {:>9.2} ms {:>9.0} kB",
+                secs / obs.len() as f64 * 1e3,
+                bytes as f64 / obs.len() as f64 / 1e3
+            );
+        }
+    }
+}
+
 fn main() {
     println!(
         "{:<7} {:<14} {:>12} {:>12} {:>10}",
@@ -115,4 +194,5 @@ fn main() {
             );
         }
     }
+    views_table();
 }
