@@ -22,7 +22,7 @@ use leap_scene::assets::{Asset, MeshShape, Shape};
 use nalgebra::{Isometry3, Vector3};
 use rapier3d::math::Vector;
 use rapier3d::parry::transformation::vhacd::{VHACD, VHACDParameters};
-use rapier3d::prelude::SharedShape;
+use rapier3d::prelude::{MassProperties, SharedShape};
 use sha2::{Digest, Sha256};
 
 use crate::world::{scaled, to_rapier};
@@ -71,6 +71,42 @@ pub fn colliders(asset: &Asset, role: Role, spec: &CollisionSpec, scale: f32) ->
         }
     }
     out
+}
+
+/// A moving object's compound collider and its mass properties at `density`
+/// (physics units), built once per process and asset: what
+/// `ColliderBuilder::compound(pieces).density(density)` builds for every world.
+pub fn entity_compound(
+    asset: &Asset,
+    spec: &CollisionSpec,
+    scale: f32,
+    density: f32,
+) -> (SharedShape, MassProperties) {
+    static MEMO: OnceLock<Mutex<BTreeMap<String, (SharedShape, MassProperties)>>> = OnceLock::new();
+    let mut key = format!("{spec:?} {} {}", scale.to_bits(), density.to_bits());
+    for p in &asset.body().collisions {
+        let shape = match &p.shape {
+            Shape::Mesh(m) => m.digest.clone(),
+            s => format!("{s:?}"),
+        };
+        key.push_str(&format!(" {:?} {shape}", p.origin));
+    }
+    let memo = MEMO.get_or_init(|| Mutex::new(BTreeMap::new()));
+    if let Some(found) = memo.lock().ok().and_then(|m| m.get(&key).cloned()) {
+        return found;
+    }
+    let shape = SharedShape::compound(colliders(asset, Role::Dynamic, spec, scale).convex);
+    // As rapier does for a density: none where it is 0 (a URDF inertia
+    // then gives the body its mass).
+    let mass = if density != 0.0 {
+        shape.mass_properties(density)
+    } else {
+        MassProperties::default()
+    };
+    if let Ok(mut m) = memo.lock() {
+        m.insert(key, (shape.clone(), mass));
+    }
+    (shape, mass)
 }
 
 /// What one collision part became.

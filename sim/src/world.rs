@@ -206,18 +206,26 @@ impl World {
                     density / (s * s * s)
                 }
             };
-            let collider = physics.insert_collider(
-                // A moving body has convex pieces only (see `collider`).
+            // A moving body has convex pieces only (see `collider`). In a mesh
+            // scene their compound and its mass properties are built once per
+            // process: the same values, without redoing them for every world.
+            let builder = if s == 1.0 {
                 ColliderBuilder::compound(
                     collider::colliders(&e.asset, Role::Dynamic, &e.collision, s).convex,
                 )
                 .density(density)
-                .friction(0.8)
-                .collision_groups(InteractionGroups::new(
-                    ENTITIES,
-                    ENTITIES | STATIC | TIP,
-                    InteractionTestMode::And,
-                )),
+            } else {
+                let (shape, mass) = collider::entity_compound(&e.asset, &e.collision, s, density);
+                ColliderBuilder::new(shape).mass_properties(mass)
+            };
+            let collider = physics.insert_collider(
+                builder
+                    .friction(0.8)
+                    .collision_groups(InteractionGroups::new(
+                        ENTITIES,
+                        ENTITIES | STATIC | TIP,
+                        InteractionTestMode::And,
+                    )),
                 Some(body),
             );
             entity_bodies.push(body);
