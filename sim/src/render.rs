@@ -482,7 +482,7 @@ pub fn render_camera(mesh: &Mesh, camera: &Camera) -> Image {
 /// much as drawing them, so a caller rendering many frames may keep one.
 pub fn render_camera_into(mesh: &Mesh, camera: &Camera, image: &mut Image) {
     let (w, h) = (camera.width, camera.height);
-    let [near, far] = camera.z_range;
+    let near = camera.z_range[0];
     let camera_from_world = camera.world_from_camera.inverse().to_homogeneous();
     let rotation = camera_from_world.fixed_view::<3, 3>(0, 0).into_owned();
     let shift = Vector3::new(
@@ -510,11 +510,7 @@ pub fn render_camera_into(mesh: &Mesh, camera: &Camera, image: &mut Image) {
     // Every byte is written below.
     image.rgb.resize(w * h * 3, 0);
     let background = mesh.background.min(mesh.triangles.len());
-    let far = far as f32;
-    let depth_of = |v: f32| {
-        let z = 1.0 / v;
-        if v > 0.0 && z <= far { z } else { 0.0 }
-    };
+    let depth_of = |v: f32| depth_from_inverse(v, camera);
     if cull && background > 0 {
         // The table as this camera sees it, drawn as a full pass would have
         // drawn it first: only what the other triangles cover is redone.
@@ -537,15 +533,14 @@ pub fn render_camera_into(mesh: &Mesh, camera: &Camera, image: &mut Image) {
                     // Outside what was drawn over, the row is the table's.
                     row[..x0].copy_from_slice(&done[..x0]);
                     row[x1..].copy_from_slice(&done[x1..]);
-                    let colors = &color[y * w + x0..y * w + x1];
-                    let rgb = &mut image.rgb[3 * (y * w + x0)..3 * (y * w + x1)];
-                    for ((d, &c), out) in row[x0..x1]
-                        .iter_mut()
-                        .zip(colors)
-                        .zip(rgb.chunks_exact_mut(3))
-                    {
-                        let c = if *d > 0.0 { c } else { 0 };
-                        out.copy_from_slice(&c.to_le_bytes()[..3]);
+                    let (i0, i1) = (y * w + x0, y * w + x1);
+                    unpack(
+                        &color[i0..i1],
+                        &row[x0..x1],
+                        |v| v > 0.0,
+                        &mut image.rgb[3 * i0..3 * i1],
+                    );
+                    for d in &mut row[x0..x1] {
                         *d = depth_of(*d);
                     }
                 }
@@ -559,6 +554,16 @@ pub fn render_camera_into(mesh: &Mesh, camera: &Camera, image: &mut Image) {
     });
     for v in inv_depth {
         *v = depth_of(*v);
+    }
+}
+
+/// Depth from the buffer's 1/z: 0 where nothing was drawn or beyond the far plane.
+fn depth_from_inverse(v: f32, camera: &Camera) -> f32 {
+    let z = 1.0 / v;
+    if v > 0.0 && z <= camera.z_range[1] as f32 {
+        z
+    } else {
+        0.0
     }
 }
 
@@ -629,13 +634,9 @@ fn table_view(
             );
             let mut rgb = vec![0u8; 3 * n];
             unpack(&colors, &inv_depth, |v| v > 0.0, &mut rgb);
-            let far = camera.z_range[1] as f32;
             let depth = inv_depth
                 .iter()
-                .map(|&v| {
-                    let z = 1.0 / v;
-                    if v > 0.0 && z <= far { z } else { 0.0 }
-                })
+                .map(|&v| depth_from_inverse(v, camera))
                 .collect();
             views.push((
                 key,
