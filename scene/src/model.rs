@@ -280,7 +280,7 @@ impl SceneModel {
                     name: e.name.clone(),
                     height_m: surface.height(),
                     bottom_m: surface.bottom,
-                    grasp: surface.grasp,
+                    grasp: surface.grasp(asset.body()),
                     asset,
                     symmetric: s.symmetric,
                     collision: s.collision.unwrap_or_default(),

@@ -19,6 +19,19 @@ pub struct Pose {
 }
 
 impl Pose {
+    /// As the f32 pose the simulator (parry, rapier) holds.
+    pub fn to_parry(&self) -> parry3d::math::Pose {
+        let [x, y, z, w] = self.quaternion.map(|v| v as f32);
+        parry3d::math::Pose::from_parts(
+            parry3d::math::Vector::new(
+                self.position[0] as f32,
+                self.position[1] as f32,
+                self.position[2] as f32,
+            ),
+            parry3d::math::Rot3::from_xyzw(x, y, z, w),
+        )
+    }
+
     /// From a nalgebra isometry.
     pub fn from_isometry(iso: &Isometry3<f64>) -> Pose {
         let q = iso.rotation.quaternion();

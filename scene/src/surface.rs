@@ -11,7 +11,7 @@
 use nalgebra::{Isometry3, Point3, Vector3};
 use parry3d::math::{Pose, Vector};
 use parry3d::query::Ray;
-use parry3d::shape::{Ball, Cuboid, Cylinder, Shape as ParryShape, TriMesh};
+use parry3d::shape::SharedShape;
 
 use crate::assets::{Link, Part, Shape};
 
@@ -23,8 +23,6 @@ pub struct Surface {
     pub bottom: f64,
     /// Highest point of the collision geometry above the frame.
     pub top: f64,
-    /// The suction point, in the object's frame.
-    pub grasp: Vector3<f64>,
     /// Farthest point of the geometry (drawn or colliding) from the frame's z axis.
     pub footprint: f64,
 }
@@ -39,32 +37,34 @@ const FLAT_M: f64 = 0.001;
 impl Surface {
     /// The surfaces of a rigid body (its collision parts; its visuals too for the footprint).
     pub fn of(body: &Link) -> Surface {
-        let parts = &body.collisions;
-        let top = parts
+        let [bottom, top] = body
+            .collisions
             .iter()
-            .map(|p| vertical_range(p)[1])
-            .fold(f64::NEG_INFINITY, f64::max);
-        let bottom = parts
-            .iter()
-            .map(|p| vertical_range(p)[0])
-            .fold(f64::INFINITY, f64::min);
+            .map(vertical_range)
+            .fold([f64::INFINITY, f64::NEG_INFINITY], |[lo, hi], [b, t]| {
+                [lo.min(b), hi.max(t)]
+            });
         let footprint = body
             .collisions
             .iter()
             .chain(&body.visuals)
             .map(reach)
             .fold(0.0, f64::max);
-        let meshes = parts.iter().any(|p| matches!(p.shape, Shape::Mesh(_)));
-        let grasp = if meshes {
-            ray_cast_grasp(parts, top)
-        } else {
-            primitive_grasp(parts)
-        };
         Surface {
             bottom: if bottom.is_finite() { bottom } else { 0.0 },
             top: if top.is_finite() { top } else { 0.0 },
-            grasp,
             footprint,
+        }
+    }
+
+    /// The suction point of `body` (the one this was measured on), in its
+    /// frame; only an entity needs it, and a mesh's takes a grid of rays.
+    pub fn grasp(&self, body: &Link) -> Vector3<f64> {
+        let parts = &body.collisions;
+        if parts.iter().any(|p| matches!(p.shape, Shape::Mesh(_))) {
+            ray_cast_grasp(parts, self.top)
+        } else {
+            primitive_grasp(parts)
         }
     }
 
@@ -156,46 +156,54 @@ fn primitive_grasp(parts: &[Part]) -> Vector3<f64> {
     best.map_or(Vector3::zeros(), |b| b.2)
 }
 
-/// A part as a parry shape at its pose (f32, as the simulator holds it).
-fn parry_part(p: &Part) -> Option<(Pose, Box<dyn ParryShape>)> {
-    let pose = |iso: &Isometry3<f64>| {
-        let t = iso.translation.vector;
-        let q = iso.rotation;
-        Pose::from_parts(
-            Vector::new(t.x as f32, t.y as f32, t.z as f32),
-            parry3d::math::Rot3::from_xyzw(q.i as f32, q.j as f32, q.k as f32, q.w as f32),
-        )
-    };
-    let z_from_y = Isometry3::from_parts(
-        nalgebra::Translation3::identity(),
-        nalgebra::UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::FRAC_PI_2),
-    );
-    Some(match &p.shape {
+/// A primitive as parry's shape in units of `scale` per metre (what the
+/// simulator collides with), and where it sits in its part's frame: parry's
+/// cylinders stand along y, a URDF's along z. `None` for a mesh.
+pub fn primitive_shape(part: &Part, scale: f32) -> Option<(Isometry3<f64>, SharedShape)> {
+    Some(match &part.shape {
         Shape::Box(s) => (
-            pose(&p.origin),
-            Box::new(Cuboid::new(Vector::new(
-                s[0] as f32 / 2.0,
-                s[1] as f32 / 2.0,
-                s[2] as f32 / 2.0,
-            ))),
+            part.origin,
+            SharedShape::cuboid(
+                s[0] as f32 / 2.0 * scale,
+                s[1] as f32 / 2.0 * scale,
+                s[2] as f32 / 2.0 * scale,
+            ),
         ),
-        Shape::Cylinder { radius, length } => (
-            pose(&(p.origin * z_from_y)),
-            Box::new(Cylinder::new(*length as f32 / 2.0, *radius as f32)),
-        ),
-        Shape::Sphere(r) => (pose(&p.origin), Box::new(Ball::new(*r as f32))),
-        Shape::Mesh(m) => {
-            let vertices = m
-                .vertices
-                .iter()
-                .map(|v| Vector::new(v[0] as f32, v[1] as f32, v[2] as f32))
-                .collect();
+        Shape::Cylinder { radius, length } => {
+            let z_from_y = Isometry3::from_parts(
+                nalgebra::Translation3::identity(),
+                nalgebra::UnitQuaternion::from_axis_angle(
+                    &Vector3::x_axis(),
+                    std::f64::consts::FRAC_PI_2,
+                ),
+            );
             (
-                pose(&p.origin),
-                Box::new(TriMesh::new(vertices, m.triangles.clone()).ok()?),
+                part.origin * z_from_y,
+                SharedShape::cylinder(*length as f32 / 2.0 * scale, *radius as f32 * scale),
             )
         }
+        Shape::Sphere(r) => (part.origin, SharedShape::ball(*r as f32 * scale)),
+        Shape::Mesh(_) => return None,
     })
+}
+
+/// A part as a parry shape at its pose (f32, as the simulator holds it; a
+/// mesh as its triangles).
+fn parry_part(p: &Part) -> Option<(Pose, SharedShape)> {
+    let pose = |iso: &Isometry3<f64>| crate::pose::Pose::from_isometry(iso).to_parry();
+    if let Some((at, shape)) = primitive_shape(p, 1.0) {
+        return Some((pose(&at), shape));
+    }
+    let Shape::Mesh(m) = &p.shape else {
+        return None;
+    };
+    let vertices = m
+        .vertices
+        .iter()
+        .map(|v| Vector::new(v[0] as f32, v[1] as f32, v[2] as f32))
+        .collect();
+    let mesh = SharedShape::trimesh(vertices, m.triangles.clone()).ok()?;
+    Some((pose(&p.origin), mesh))
 }
 
 /// The grid the grasp search casts on: spacing and the index range per axis,
@@ -219,7 +227,7 @@ fn grid(parts: &[Part]) -> (f64, [[i64; 2]; 2]) {
 /// The grasp point by rays cast down on a grid: the point of the top surface
 /// farthest from its edges, nearest the axis on a tie.
 fn ray_cast_grasp(parts: &[Part], top: f64) -> Vector3<f64> {
-    let shapes: Vec<(Pose, Box<dyn ParryShape>)> = parts.iter().filter_map(parry_part).collect();
+    let shapes: Vec<(Pose, SharedShape)> = parts.iter().filter_map(parry_part).collect();
     let (step, [xs, ys]) = grid(parts);
     let (nx, ny) = ((xs[1] - xs[0] + 1) as usize, (ys[1] - ys[0] + 1) as usize);
     let start = top as f32 + 0.01;
@@ -395,11 +403,12 @@ mod tests {
             ..Link::default()
         };
         let s = Surface::of(&body);
+        let grasp = s.grasp(&body);
         assert!((s.bottom + 0.005).abs() < 1e-12 && (s.top - 0.005).abs() < 1e-12);
         assert!((s.height() - 0.01).abs() < 1e-12);
-        let r = s.grasp.xy().norm();
+        let r = grasp.xy().norm();
         assert!((r - 0.0225).abs() < 0.0008, "mid-rim, at {r}");
-        assert!((s.grasp.z - 0.005).abs() < 1e-5, "on top: {}", s.grasp.z);
+        assert!((grasp.z - 0.005).abs() < 1e-5, "on top: {}", grasp.z);
         assert!((s.footprint - 0.030).abs() < 1e-9);
         assert!(annulus().volume() > 0.0);
     }

@@ -19,7 +19,7 @@ use std::sync::{Arc, Mutex, OnceLock};
 
 use leap_common::job::{ColliderKind, CollisionSpec};
 use leap_scene::assets::{Asset, MeshShape, Shape};
-use nalgebra::{Isometry3, Vector3};
+use leap_scene::surface;
 use rapier3d::math::Vector;
 use rapier3d::parry::transformation::vhacd::{VHACD, VHACDParameters};
 use rapier3d::prelude::{MassProperties, SharedShape};
@@ -73,17 +73,38 @@ pub fn colliders(asset: &Asset, role: Role, spec: &CollisionSpec, scale: f32) ->
     out
 }
 
-/// A moving object's compound collider and its mass properties at `density`
-/// (physics units), built once per process and asset: what
+/// The density (per cubic physics unit) that gives a moving object its
+/// mass over its collision volume; 0 where the URDF gives an inertia (the
+/// body then takes mass and inertia as written).
+pub fn entity_density(asset: &Asset, spec: &CollisionSpec, scale: f32) -> f32 {
+    if asset.body().inertial.is_some() {
+        return 0.0;
+    }
+    let volume = volume(asset, Role::Dynamic, spec);
+    let density = (asset.body().mass.max(0.01) / volume.max(1e-9)) as f32;
+    // Exact where the scale is 1.
+    if scale == 1.0 {
+        density
+    } else {
+        density / (scale * scale * scale)
+    }
+}
+
+/// A moving object's compound collider and its mass properties at its
+/// density ([`entity_density`]), built once per process and asset: what
 /// `ColliderBuilder::compound(pieces).density(density)` builds for every world.
 pub fn entity_compound(
     asset: &Asset,
     spec: &CollisionSpec,
     scale: f32,
-    density: f32,
 ) -> (SharedShape, MassProperties) {
     static MEMO: OnceLock<Mutex<BTreeMap<String, (SharedShape, MassProperties)>>> = OnceLock::new();
-    let mut key = format!("{spec:?} {} {}", scale.to_bits(), density.to_bits());
+    let mut key = format!(
+        "{spec:?} {} {} {:?}",
+        scale.to_bits(),
+        asset.body().mass.to_bits(),
+        asset.body().inertial
+    );
     for p in &asset.body().collisions {
         let shape = match &p.shape {
             Shape::Mesh(m) => m.digest.clone(),
@@ -96,6 +117,7 @@ pub fn entity_compound(
         return found;
     }
     let shape = SharedShape::compound(colliders(asset, Role::Dynamic, spec, scale).convex);
+    let density = entity_density(asset, spec, scale);
     // As rapier does for a density: none where it is 0 (a URDF inertia
     // then gives the body its mass).
     let mass = if density != 0.0 {
@@ -123,38 +145,17 @@ fn parts(
     spec: &CollisionSpec,
     scale: f32,
 ) -> Vec<(rapier3d::math::Pose, PartKind)> {
-    let z_from_y = Isometry3::from_parts(
-        nalgebra::Translation3::identity(),
-        nalgebra::UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::FRAC_PI_2),
-    );
     asset
         .body()
         .collisions
         .iter()
-        .map(|p| match &p.shape {
-            Shape::Box(s) => (
-                scaled(to_rapier(&p.origin), scale),
-                PartKind::Convex(SharedShape::cuboid(
-                    s[0] as f32 / 2.0 * scale,
-                    s[1] as f32 / 2.0 * scale,
-                    s[2] as f32 / 2.0 * scale,
-                )),
-            ),
-            Shape::Cylinder { radius, length } => (
-                scaled(to_rapier(&(p.origin * z_from_y)), scale),
-                PartKind::Convex(SharedShape::cylinder(
-                    *length as f32 / 2.0 * scale,
-                    *radius as f32 * scale,
-                )),
-            ),
-            Shape::Sphere(r) => (
-                scaled(to_rapier(&p.origin), scale),
-                PartKind::Convex(SharedShape::ball(*r as f32 * scale)),
-            ),
-            Shape::Mesh(m) => (
+        .filter_map(|p| match &p.shape {
+            Shape::Mesh(m) => Some((
                 scaled(to_rapier(&p.origin), scale),
                 mesh_shape(m, role, spec, scale),
-            ),
+            )),
+            _ => surface::primitive_shape(p, scale)
+                .map(|(at, shape)| (scaled(to_rapier(&at), scale), PartKind::Convex(shape))),
         })
         .collect()
 }
@@ -232,17 +233,15 @@ fn params(spec: &CollisionSpec) -> VHACDParameters {
 /// The collider of a mesh part, from the process's memory when it was built before.
 fn mesh_shape(mesh: &MeshShape, role: Role, spec: &CollisionSpec, scale: f32) -> PartKind {
     static MEMO: OnceLock<Mutex<BTreeMap<String, PartKind>>> = OnceLock::new();
-    let kind = kind(mesh, role, spec);
-    let p = params(spec);
-    let key = match kind {
-        ColliderKind::Decomposition => decomposition_key(mesh, &p),
-        k => format!("{}/{k:?}", mesh.digest),
-    };
-    let memo_key = format!("{key}@{}", scale.to_bits());
+    // Looked up before `auto` is decided: deciding takes the mesh's hull.
+    let memo_key = format!("{}/{role:?}/{spec:?}@{}", mesh.digest, scale.to_bits());
     let memo = MEMO.get_or_init(|| Mutex::new(BTreeMap::new()));
     if let Some(shape) = memo.lock().ok().and_then(|m| m.get(&memo_key).cloned()) {
         return shape;
     }
+    let kind = kind(mesh, role, spec);
+    let p = params(spec);
+    let key = decomposition_key(mesh, &p);
     let pieces = || PartKind::Pieces(Arc::new(decomposed(&decomposition(mesh, &p, &key), scale)));
     let shape = match kind {
         ColliderKind::Hull | ColliderKind::Auto => {
@@ -291,7 +290,7 @@ fn decomposition_key(mesh: &MeshShape, p: &VHACDParameters) -> String {
         p.concavity.to_bits(),
         p.max_convex_hulls
     ));
-    h.finalize().iter().map(|b| format!("{b:02x}")).collect()
+    leap_common::identity::hex(&h.finalize())
 }
 
 /// Where decompositions are kept: `$LEAP_CACHE_DIR`, else `$XDG_CACHE_HOME/leap`,

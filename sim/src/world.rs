@@ -96,15 +96,7 @@ pub fn to_rapier(iso: &Isometry3<f64>) -> rapier3d::math::Pose {
 
 /// A dictionary pose as rapier's f32 pose.
 pub fn pose_to_rapier(p: &Pose) -> rapier3d::math::Pose {
-    let [x, y, z, w] = p.quaternion.map(|v| v as f32);
-    rapier3d::math::Pose::from_parts(
-        rapier3d::math::Vector::new(
-            p.position[0] as f32,
-            p.position[1] as f32,
-            p.position[2] as f32,
-        ),
-        rapier3d::math::Rotation::from_xyzw(x, y, z, w),
-    )
+    p.to_parry()
 }
 
 /// Rapier's f32 pose widened to a dictionary pose.
@@ -194,18 +186,6 @@ impl World {
             // Resting entities fall asleep after 50 ms instead of rapier's 2 s: the
             // stacks a pick leaves behind then cost nothing while the arm works.
             physics.bodies[body].activation_mut().time_until_sleep = 0.05;
-            let density = if given.is_some() {
-                0.0
-            } else {
-                let volume = collider::volume(&e.asset, Role::Dynamic, &e.collision);
-                let density = (e.asset.body().mass.max(0.01) / volume.max(1e-9)) as f32;
-                // Per cubic physics unit (exact where the scale is 1).
-                if s == 1.0 {
-                    density
-                } else {
-                    density / (s * s * s)
-                }
-            };
             // A moving body has convex pieces only (see `collider`). In a mesh
             // scene their compound and its mass properties are built once per
             // process: the same values, without redoing them for every world.
@@ -213,9 +193,9 @@ impl World {
                 ColliderBuilder::compound(
                     collider::colliders(&e.asset, Role::Dynamic, &e.collision, s).convex,
                 )
-                .density(density)
+                .density(collider::entity_density(&e.asset, &e.collision, s))
             } else {
-                let (shape, mass) = collider::entity_compound(&e.asset, &e.collision, s, density);
+                let (shape, mass) = collider::entity_compound(&e.asset, &e.collision, s);
                 ColliderBuilder::new(shape).mass_properties(mass)
             };
             let collider = physics.insert_collider(

@@ -276,6 +276,7 @@ proptest! {
         {
             let s = leap_sim::surface::Surface::of(a.body());
             prop_assert!(s.height().is_finite());
+            let _ = s.grasp(a.body());
         }
     }
 }

@@ -544,7 +544,7 @@ mod tests {
             inner > 0.006 + 0.005,
             "the hole clears a rod of radius 6 mm"
         );
-        let g = surface.grasp;
+        let g = surface.grasp(ring.body());
         assert!(
             g.xy().norm() > 0.015 && (g.z - 0.01).abs() < 1e-12,
             "grasp on the rim: {g}"

@@ -338,7 +338,7 @@ fn digest(vertices: &[[f64; 3]], triangles: &[[u32; 3]]) -> String {
             h.update(i.to_le_bytes());
         }
     }
-    h.finalize().iter().map(|b| format!("{b:02x}")).collect()
+    leap_common::identity::hex(&h.finalize())
 }
 
 #[cfg(test)]
