@@ -26,6 +26,29 @@ use leap_common::job::JobFile;
 use leap_sim::profile::Stage;
 use leap_sim::runner::Simulator;
 
+/// Whose CPU time [`cpu`] reads.
+enum Who {
+    /// This process, every thread.
+    Myself,
+    /// Child processes waited for (a submit's coordinator and its workers).
+    Children,
+}
+
+/// User plus system CPU time so far: what a machine whose every core is busy
+/// pays, where stage times are wall time on their own thread.
+fn cpu(who: Who) -> Duration {
+    use nix::sys::resource::{UsageWho, getrusage};
+    let usage = getrusage(match who {
+        Who::Myself => UsageWho::RUSAGE_SELF,
+        Who::Children => UsageWho::RUSAGE_CHILDREN,
+    })
+    .expect("getrusage");
+    let micros = |t: nix::sys::time::TimeVal| {
+        Duration::from_secs(t.tv_sec() as u64) + Duration::from_micros(t.tv_usec() as u64)
+    };
+    micros(usage.user_time()) + micros(usage.system_time())
+}
+
 fn main() {
     let seeds: u32 = std::env::var("LEAP_BENCH_SEEDS")
         .ok()
@@ -37,8 +60,8 @@ fn main() {
         print!(" {:>8}", s.name());
     }
     println!(
-        " {:>8} {:>8} {:>8} {:>9} {:>9}",
-        "sim", "in-proc", "submit", "/in-proc", "/sim"
+        " {:>8} {:>8} {:>8} {:>8} {:>8} {:>9} {:>9}",
+        "sim", "in-proc", "proc-cpu", "submit", "sub-cpu", "/in-proc", "/sim"
     );
     let tasks = std::env::var("LEAP_BENCH_TASKS").unwrap_or_else(|_| "hanoi,river,chess".into());
     for task in tasks.split(',') {
@@ -63,11 +86,13 @@ fn main() {
             let outputs = support::Outputs::default();
             let walks = support::stage(&jobs, true);
             let shards = support::stage(&jobs, false);
+            let cpu_before = cpu(Who::Myself);
             let stage1: Duration =
                 support::run_stage(&sim, &job, &walks, 1, dir.path(), &outputs, true)
                     .iter()
                     .sum();
             let split = support::run_stage(&sim, &job, &shards, 1, dir.path(), &outputs, true);
+            let process_cpu = cpu(Who::Myself) - cpu_before;
             let ms = |d: Duration| d.as_secs_f64() * 1e3 / demos;
             let simulation: Duration = [
                 Stage::Rebuild,
@@ -81,6 +106,7 @@ fn main() {
             .sum();
             let out = tempfile::tempdir().expect("temp dir");
             let started = Instant::now();
+            let children_before = cpu(Who::Children);
             support::submit(
                 &format!("jobs/{task}.toml"),
                 1,
@@ -88,6 +114,7 @@ fn main() {
                 &out.path().join(task),
             );
             let whole = started.elapsed();
+            let submit_cpu = cpu(Who::Children) - children_before;
             print!(
                 "{task:<6} {:<5} {demos:>5} {:>7.2}",
                 if cameras { "3" } else { "none" },
@@ -98,19 +125,25 @@ fn main() {
             }
             let in_process = stage1 + split.iter().sum::<Duration>();
             println!(
-                " {:>8.2} {:>8.2} {:>8.2} {:>8.2}x {:>8.2}x",
+                " {:>8.2} {:>8.2} {:>8.2} {:>8.2} {:>8.2} {:>8.2}x {:>8.2}x",
                 ms(simulation),
                 ms(in_process),
+                ms(process_cpu),
                 ms(whole),
+                ms(submit_cpu),
                 whole.as_secs_f64() / in_process.as_secs_f64(),
                 whole.as_secs_f64() / simulation.as_secs_f64()
             );
-            costs.push((whole.as_secs_f64(), in_process.as_secs_f64()));
+            costs.push([whole, in_process, process_cpu, submit_cpu].map(|d| d.as_secs_f64()));
         }
+        let ratio = |i: usize| costs[1][i] / costs[0][i];
         println!(
-            "{task}: with cameras / without: submit {:.2}x (wall), in-proc {:.2}x (CPU)",
-            costs[1].0 / costs[0].0,
-            costs[1].1 / costs[0].1
+            "{task}: with cameras / without: submit {:.2}x (wall), {:.2}x (CPU of its processes); \
+             in-proc {:.2}x (stage times), {:.2}x (CPU of the process)",
+            ratio(0),
+            ratio(3),
+            ratio(1),
+            ratio(2)
         );
     }
 }

@@ -18,7 +18,11 @@ pub struct SlotMoments {
 }
 
 /// An integer image sample with a vectorisable moments kernel.
-pub trait Sample: Copy {
+pub trait Sample: Copy + Ord + Into<u32> {
+    /// The smallest value (zero: samples are unsigned).
+    const LOWEST: Self;
+    /// The largest value.
+    const HIGHEST: Self;
     /// Per slot of [`BLOCK`], the exact sum, sum of squares, min and max.
     fn moments(values: &[Self]) -> [SlotMoments; BLOCK];
 }
@@ -28,6 +32,8 @@ pub trait Sample: Copy {
 macro_rules! sample_kernel {
     ($t:ty, $acc:ty, $chunk_blocks:expr) => {
         impl Sample for $t {
+            const LOWEST: $t = <$t>::MIN;
+            const HIGHEST: $t = <$t>::MAX;
             fn moments(values: &[$t]) -> [SlotMoments; BLOCK] {
                 let mut out = [SlotMoments {
                     sum: 0,
@@ -129,7 +135,97 @@ impl Moments {
             "images have 1 or 3 channels, not {channels}"
         );
         self.ensure(channels);
-        let slots = T::moments(pixels);
+        self.fold(&T::moments(pixels), channels, scale);
+        self.count += (pixels.len() / channels) as u64;
+        self.frames += 1;
+    }
+
+    /// [`Moments::add_image`] of an image that is `backdrop` but for the
+    /// pixels `spans[y] = [start, end)` of each row `y`: the same result,
+    /// bit for bit, at the cost of those pixels (and a few operations a row).
+    pub fn add_image_over<T: Sample>(
+        &mut self,
+        pixels: &[T],
+        spans: &[[usize; 2]],
+        backdrop: &Backdrop<T>,
+        scale: f64,
+    ) {
+        let (c, w) = (backdrop.channels, backdrop.width);
+        assert!(
+            pixels.len() == backdrop.pixels.len() && spans.len() * w * c == pixels.len(),
+            "the image and its backdrop differ in size"
+        );
+        self.ensure(c);
+        let mut slots = backdrop.totals;
+        // Per channel, the extremes of the backdrop outside the spans, from
+        // its prefix and suffix extremes per row.
+        let mut lo = vec![u32::MAX; c];
+        let mut hi = vec![0u32; c];
+        // The spans' values gathered at their own slots (value index modulo
+        // BLOCK), gaps filled: one kernel pass over the image's values and
+        // one over the backdrop's, whatever the number of spans. Zeros in the
+        // gaps add nothing to a sum and lower no maximum; for the minima a
+        // third copy fills them with the highest value.
+        let dirty: usize = spans
+            .iter()
+            .map(|&[x0, x1]| x1.min(w).saturating_sub(x0))
+            .sum();
+        let room = dirty * c + spans.len() * BLOCK;
+        let (mut drawn, mut under, mut drawn_lo) = (
+            Vec::with_capacity(room),
+            Vec::with_capacity(room),
+            Vec::with_capacity(room),
+        );
+        for (y, &[x0, x1]) in spans.iter().enumerate() {
+            let x1 = x1.min(w);
+            let x0 = x0.min(x1);
+            let at = |x: usize| (y * (w + 1) + x) * c;
+            for ch in 0..c {
+                let outside_lo =
+                    backdrop.prefix_lo[at(x0) + ch].min(backdrop.suffix_lo[at(x1) + ch]);
+                let outside_hi =
+                    backdrop.prefix_hi[at(x0) + ch].max(backdrop.suffix_hi[at(x1) + ch]);
+                lo[ch] = lo[ch].min(outside_lo.into());
+                hi[ch] = hi[ch].max(outside_hi.into());
+            }
+            if x0 == x1 {
+                continue;
+            }
+            let (a, b) = ((y * w + x0) * c, (y * w + x1) * c);
+            let gap = (a + BLOCK - drawn.len() % BLOCK) % BLOCK;
+            drawn.resize(drawn.len() + gap, T::LOWEST);
+            under.resize(under.len() + gap, T::LOWEST);
+            drawn_lo.resize(drawn_lo.len() + gap, T::HIGHEST);
+            drawn.extend_from_slice(&pixels[a..b]);
+            under.extend_from_slice(&backdrop.pixels[a..b]);
+            drawn_lo.extend_from_slice(&pixels[a..b]);
+        }
+        if !drawn.is_empty() {
+            let (d, u, l) = (
+                T::moments(&drawn),
+                T::moments(&under),
+                T::moments(&drawn_lo),
+            );
+            for i in 0..BLOCK.min(drawn.len()) {
+                let slot = &mut slots[i];
+                // Exact integers: the backdrop's values there out, the image's in.
+                slot.sum = slot.sum + d[i].sum - u[i].sum;
+                slot.sum_sq = slot.sum_sq + d[i].sum_sq - u[i].sum_sq;
+                lo[i % c] = lo[i % c].min(l[i].lo);
+                hi[i % c] = hi[i % c].max(d[i].hi);
+            }
+        }
+        for (i, slot) in slots.iter_mut().enumerate() {
+            slot.lo = lo[i % c];
+            slot.hi = hi[i % c];
+        }
+        self.fold(&slots, c, scale);
+        self.count += (pixels.len() / c) as u64;
+        self.frames += 1;
+    }
+
+    /// Per-slot moments into the per-channel sums and extremes.
+    fn fold(&mut self, slots: &[SlotMoments; BLOCK], channels: usize, scale: f64) {
         for (slot, s) in slots.iter().enumerate() {
             if s.lo > s.hi {
                 continue; // a slot the image never reached
@@ -140,8 +236,6 @@ impl Moments {
             self.min[c] = self.min[c].min(f64::from(s.lo) * scale);
             self.max[c] = self.max[c].max(f64::from(s.hi) * scale);
         }
-        self.count += (pixels.len() / channels) as u64;
-        self.frames += 1;
     }
 
     /// Merges another accumulator into this one.
@@ -181,6 +275,67 @@ impl Moments {
             "std": shape(&std),
             "count": [self.frames],
         })
+    }
+}
+
+/// An image that most frames of a feature share (a camera's view of the bare
+/// table), prepared for [`Moments::add_image_over`].
+pub struct Backdrop<T> {
+    channels: usize,
+    width: usize,
+    pixels: Vec<T>,
+    totals: [SlotMoments; BLOCK],
+    // Per row `y` and pixel boundary `x` (`w + 1` of them), per channel: the
+    // extremes of the row's pixels before `x` and from `x` on.
+    prefix_lo: Vec<T>,
+    prefix_hi: Vec<T>,
+    suffix_lo: Vec<T>,
+    suffix_hi: Vec<T>,
+}
+
+impl<T: Sample> Backdrop<T> {
+    /// `pixels`: rows of `width` pixels of `channels` interleaved values.
+    pub fn new(pixels: &[T], width: usize, channels: usize) -> Backdrop<T> {
+        assert!(
+            channels > 0
+                && BLOCK.is_multiple_of(channels)
+                && width > 0
+                && pixels.len().is_multiple_of(width * channels)
+                && pixels.len() >= BLOCK,
+            "a backdrop is whole rows of 1 or 3 channels, at least {BLOCK} values"
+        );
+        let rows = pixels.len() / (width * channels);
+        let n = rows * (width + 1) * channels;
+        let (mut prefix_lo, mut prefix_hi) = (vec![T::HIGHEST; n], vec![T::LOWEST; n]);
+        let (mut suffix_lo, mut suffix_hi) = (vec![T::HIGHEST; n], vec![T::LOWEST; n]);
+        for y in 0..rows {
+            let row = &pixels[y * width * channels..(y + 1) * width * channels];
+            let at = |x: usize, ch: usize| (y * (width + 1) + x) * channels + ch;
+            for x in 0..width {
+                for ch in 0..channels {
+                    let v = row[x * channels + ch];
+                    prefix_lo[at(x + 1, ch)] = prefix_lo[at(x, ch)].min(v);
+                    prefix_hi[at(x + 1, ch)] = prefix_hi[at(x, ch)].max(v);
+                }
+            }
+            for x in (0..width).rev() {
+                for ch in 0..channels {
+                    let v = row[x * channels + ch];
+                    suffix_lo[at(x, ch)] = suffix_lo[at(x + 1, ch)].min(v);
+                    suffix_hi[at(x, ch)] = suffix_hi[at(x + 1, ch)].max(v);
+                }
+            }
+        }
+        Backdrop {
+            channels,
+            width,
+            pixels: pixels.to_vec(),
+            totals: T::moments(pixels),
+            prefix_lo,
+            prefix_hi,
+            suffix_lo,
+            suffix_hi,
+        }
     }
 }
 
@@ -239,5 +394,63 @@ mod tests {
         rgb.add_image(&[0u8, 128, 255, 255, 128, 0], 3, 1.0 / 255.0);
         assert_eq!(rgb.max, vec![1.0, 128.0 / 255.0, 1.0]);
         assert_eq!(rgb.sum[1], 2.0 * 128.0 / 255.0);
+    }
+
+    /// A frame given as a backdrop and the spans drawn over it has the
+    /// moments of the whole frame, bit for bit, whatever the spans.
+    #[test]
+    fn moments_over_a_backdrop_equal_the_whole_image() {
+        fn check<T: Sample + std::fmt::Debug>(
+            table: &[T],
+            frame: &[T],
+            w: usize,
+            c: usize,
+            spans: &[[usize; 2]],
+        ) {
+            let backdrop = Backdrop::new(table, w, c);
+            let mut whole = Moments::default();
+            let mut over = Moments::default();
+            for _ in 0..2 {
+                whole.add_image(frame, c, 0.25);
+                over.add_image_over(frame, spans, &backdrop, 0.25);
+            }
+            assert_eq!(whole, over, "spans {spans:?}");
+        }
+        let (w, h) = (37usize, 5usize);
+        for c in [1usize, 3] {
+            let table: Vec<u16> = (0..w * h * c)
+                .map(|i| ((i * 7919) % 60000) as u16 + 10)
+                .collect();
+            let table8: Vec<u8> = table.iter().map(|&v| (v % 200) as u8 + 20).collect();
+            for spans in [
+                vec![[0, 0]; h],
+                vec![[3, 9], [0, w], [10, 10], [36, 37], [20, 2]],
+                vec![[0, 1], [5, 30], [0, 0], [1, 36], [w, w]],
+            ] {
+                let (mut frame, mut frame8) = (table.clone(), table8.clone());
+                for (y, &[x0, x1]) in spans.iter().enumerate() {
+                    for x in x0..x1.max(x0) {
+                        for ch in 0..c {
+                            let i = (y * w + x) * c + ch;
+                            // New extremes and ordinary values alike.
+                            frame[i] = [0, 65535, 1234][(x + ch) % 3];
+                            frame8[i] = [0, 255, 77][(x + y) % 3];
+                        }
+                    }
+                }
+                check(&table, &frame, w, c, &spans);
+                check(&table8, &frame8, w, c, &spans);
+                // Only the table's extremes outside the spans count.
+                let mut hidden = table8.clone();
+                hidden[(w + 5) * c] = 0;
+                check(
+                    &hidden,
+                    &table8,
+                    w,
+                    c,
+                    &[[0, 0], [5, 6], [0, 0], [0, 0], [0, 0]],
+                );
+            }
+        }
     }
 }

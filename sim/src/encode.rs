@@ -7,6 +7,11 @@
 //! slower, and as small as adaptive filters, which try all five filters on
 //! every row (`cargo bench -p leap-sim --bench encode`; figures in
 //! docs/BENCHMARKS.md). Decoders see ordinary PNGs.
+//!
+//! A camera view is mostly its table view, the same in every demo: [`png_over`]
+//! writes the same file from the table's filtered rows ([`paeth_rows`], once)
+//! and refilters only what the scene drew, driving fdeflate row by row as the
+//! png crate does (the bytes are tested equal).
 
 pub use png::{DeflateCompression, Filter};
 
@@ -102,16 +107,22 @@ pub fn png_grey(width: usize, height: usize, grey: &[u8]) -> Vec<u8> {
 /// Metres as whole units of `unit_m`, rounded and clamped to 16 bits: the
 /// samples a depth PNG stores.
 pub fn units(metres: &[f32], unit_m: f64) -> Vec<u16> {
-    // One multiplication per sample into a buffer sized up front: the loop
-    // vectorises (a division and a push per sample cost 2 ms a view).
-    // Adding a half and truncating rounds as `round` does for the values kept
-    // (negatives clamp to 0 either way) without a libm call per sample.
-    let per_metre = 1.0 / unit_m;
     let mut data = vec![0u16; metres.len()];
-    for (out, &m) in data.iter_mut().zip(metres) {
+    units_into(metres, unit_m, &mut data);
+    data
+}
+
+/// [`units`] into `out` (as long as `metres`).
+pub fn units_into(metres: &[f32], unit_m: f64, out: &mut [u16]) {
+    // One multiplication per sample: the loop vectorises (a division and a
+    // push per sample cost 2 ms a view). Adding a half and truncating rounds
+    // as `round` does for the values kept (negatives clamp to 0 either way)
+    // without a libm call per sample.
+    assert_eq!(metres.len(), out.len());
+    let per_metre = 1.0 / unit_m;
+    for (out, &m) in out.iter_mut().zip(metres) {
         *out = (f64::from(m) * per_metre + 0.5).clamp(0.0, 65535.0) as u16;
     }
-    data
 }
 
 /// [`units`] as big-endian bytes, a 16-bit PNG's sample layout.
@@ -120,12 +131,193 @@ pub fn depth_units(metres: &[f32], unit_m: f64) -> Vec<u8> {
 }
 
 /// 16-bit samples as big-endian bytes, into a buffer sized up front.
-fn big_endian(samples: &[u16]) -> Vec<u8> {
+pub fn big_endian(samples: &[u16]) -> Vec<u8> {
     let mut data = vec![0u8; samples.len() * 2];
     for (out, v) in data.chunks_exact_mut(2).zip(samples) {
         out.copy_from_slice(&v.to_be_bytes());
     }
     data
+}
+
+/// [`png_rgb`] of an image drawn over one whose [`paeth_rows`] are
+/// `base_rows` in `spans` (see [`png_over`]).
+pub fn png_rgb_over(width: usize, rgb: &[u8], base_rows: &[u8], spans: &[[usize; 2]]) -> Vec<u8> {
+    png_over(
+        width,
+        png::ColorType::Rgb,
+        png::BitDepth::Eight,
+        rgb,
+        base_rows,
+        spans,
+    )
+}
+
+/// [`png_units`] of 16-bit samples, given as their [`big_endian`] bytes,
+/// drawn over others whose [`paeth_rows`] are `base_rows` in `spans` (see
+/// [`png_over`]).
+pub fn png_bytes_over(
+    width: usize,
+    samples_be: &[u8],
+    base_rows: &[u8],
+    spans: &[[usize; 2]],
+) -> Vec<u8> {
+    png_over(
+        width,
+        png::ColorType::Grayscale,
+        png::BitDepth::Sixteen,
+        samples_be,
+        base_rows,
+        spans,
+    )
+}
+
+/// Paeth-filtered rows of a raw image of `width` pixels of `bpp` bytes, each
+/// row led by its filter byte: what a PNG at [`SETTING`] compresses. The
+/// table's view is filtered once, and an image drawn over it refilters only
+/// what its spans touch ([`png_over`]).
+pub fn paeth_rows(width: usize, bpp: usize, data: &[u8]) -> Vec<u8> {
+    let row = width * bpp;
+    assert!(row > 0 && data.len().is_multiple_of(row));
+    let mut out = vec![0u8; data.len() / row * (row + 1)];
+    for (y, filtered) in out.chunks_exact_mut(row + 1).enumerate() {
+        filtered[0] = png::Filter::Paeth as u8;
+        let prev = y.checked_sub(1).map(|p| &data[p * row..y * row]);
+        paeth(
+            bpp,
+            prev,
+            &data[y * row..(y + 1) * row],
+            &mut filtered[1..],
+            0..row,
+        );
+    }
+    out
+}
+
+/// The Paeth filter (PNG specification, section 9.2) of bytes `range` of a
+/// row `cur` below `prev` (none for the first row) into `out`.
+fn paeth(
+    bpp: usize,
+    prev: Option<&[u8]>,
+    cur: &[u8],
+    out: &mut [u8],
+    range: std::ops::Range<usize>,
+) {
+    let zeros;
+    let prev = match prev {
+        Some(p) => p,
+        None => {
+            zeros = vec![0u8; cur.len()];
+            &zeros
+        }
+    };
+    let predict = |a: u8, b: u8, c: u8| {
+        let (a16, b16, c16) = (i16::from(a), i16::from(b), i16::from(c));
+        // |p - a|, |p - b|, |p - c| for p = a + b - c.
+        let (pa, pb, pc) = (
+            (b16 - c16).abs(),
+            (a16 - c16).abs(),
+            (a16 + b16 - 2 * c16).abs(),
+        );
+        if pa <= pb && pa <= pc {
+            a
+        } else if pb <= pc {
+            b
+        } else {
+            c
+        }
+    };
+    let (start, end) = (range.start, range.end);
+    // The first pixel has no left neighbour: a and c are 0.
+    for i in start..end.min(bpp) {
+        out[i] = cur[i].wrapping_sub(predict(0, prev[i], 0));
+    }
+    let from = start.max(bpp);
+    if from < end {
+        // No dependence between iterations: the loop vectorises.
+        let (left, up_left) = (&cur[from - bpp..end - bpp], &prev[from - bpp..end - bpp]);
+        for ((((o, &x), &b), &a), &c) in out[from..end]
+            .iter_mut()
+            .zip(&cur[from..end])
+            .zip(&prev[from..end])
+            .zip(left)
+            .zip(up_left)
+        {
+            *o = x.wrapping_sub(predict(a, b, c));
+        }
+    }
+}
+
+/// The PNG of `data` (rows of `width` pixels of `color` at `depth`) when it
+/// equals an image whose [`paeth_rows`] are `base_rows` but for the pixels
+/// `spans[y] = [start, end)` of each row `y`: the same bytes as encoding it
+/// whole at [`SETTING`], with only the touched pixels filtered again (a pixel's
+/// filtered value depends on it, its left neighbour and the two above them).
+pub fn png_over(
+    width: usize,
+    color: png::ColorType,
+    depth: png::BitDepth,
+    data: &[u8],
+    base_rows: &[u8],
+    spans: &[[usize; 2]],
+) -> Vec<u8> {
+    // The rows are written as the png crate writes them at this setting: one
+    // `write_data` per filtered row, stored blocks if those come out smaller.
+    const { assert!(matches!(SETTING.filter, Filter::Paeth)) };
+    let bpp = color.samples() * (depth as usize).div_ceil(8);
+    let row = width * bpp;
+    let height = spans.len();
+    assert!(data.len() == row * height && base_rows.len() == (row + 1) * height);
+    let mut compressor =
+        fdeflate::Compressor::new(std::io::Cursor::new(Vec::new())).expect("into memory");
+    let mut scratch = vec![0u8; row + 1];
+    for y in 0..height {
+        let base = &base_rows[y * (row + 1)..(y + 1) * (row + 1)];
+        let touched = |s: [usize; 2]| (s[0] < s[1]).then_some([s[0], (s[1] + 1).min(width)]);
+        let here = touched(spans[y]);
+        let above = y.checked_sub(1).and_then(|p| touched(spans[p]));
+        let span = match (here, above) {
+            (Some(a), Some(b)) => Some([a[0].min(b[0]), a[1].max(b[1])]),
+            (a, b) => a.or(b),
+        };
+        let Some([x0, x1]) = span else {
+            compressor.write_data(base).expect("into memory");
+            continue;
+        };
+        scratch.copy_from_slice(base);
+        let prev = y.checked_sub(1).map(|p| &data[p * row..y * row]);
+        paeth(
+            bpp,
+            prev,
+            &data[y * row..(y + 1) * row],
+            &mut scratch[1..],
+            x0 * bpp..x1 * bpp,
+        );
+        compressor.write_data(&scratch).expect("into memory");
+    }
+    let mut zlib = compressor.finish().expect("into memory").into_inner();
+    if zlib.len() > fdeflate::StoredOnlyCompressor::<()>::compressed_size((row + 1) * height) {
+        let mut stored = fdeflate::StoredOnlyCompressor::new(std::io::Cursor::new(Vec::new()))
+            .expect("into memory");
+        for line in data.chunks(row) {
+            stored.write_data(&[0]).expect("into memory");
+            stored.write_data(line).expect("into memory");
+        }
+        zlib = stored.finish().expect("into memory").into_inner();
+    }
+    let mut out = Vec::new();
+    {
+        let mut encoder = png::Encoder::new(&mut out, width as u32, height as u32);
+        encoder.set_color(color);
+        encoder.set_depth(depth);
+        encoder.set_deflate_compression(SETTING.deflate);
+        encoder.set_filter(SETTING.filter);
+        let mut writer = encoder.write_header().expect("PNG header into memory");
+        writer
+            .write_chunk(png::chunk::IDAT, &zlib)
+            .expect("PNG data into memory");
+        // Dropping the writer writes IEND.
+    }
+    out
 }
 
 /// Encodes raw samples with an explicit setting (benchmarks compare them).
@@ -198,5 +390,62 @@ mod tests {
             .map(|&m| (f64::from(m) * 1e3).round().clamp(0.0, 65535.0) as u16)
             .collect();
         assert_eq!(units(&metres, 1e-3), expected);
+    }
+
+    /// An image drawn over a base, encoded from the base's filtered rows and
+    /// its spans, is the same file, byte for byte, as encoding it whole.
+    #[test]
+    fn pngs_over_a_base_equal_whole_encodings() {
+        let (w, h) = (41usize, 9usize);
+        for (color, depth, bpp) in [
+            (png::ColorType::Rgb, png::BitDepth::Eight, 3usize),
+            (png::ColorType::Grayscale, png::BitDepth::Sixteen, 2),
+        ] {
+            // A smooth base (most of it compresses), a noisy patch on it.
+            let base: Vec<u8> = (0..w * h * bpp).map(|i| (i / bpp / 7) as u8).collect();
+            for spans in [
+                vec![[0, 0]; h],
+                vec![
+                    [0, 0],
+                    [3, 9],
+                    [0, w],
+                    [40, 41],
+                    [7, 7],
+                    [0, 1],
+                    [20, 30],
+                    [0, 0],
+                    [1, 2],
+                ],
+                vec![[0, w]; h],
+            ] {
+                let mut image = base.clone();
+                for (y, &[x0, x1]) in spans.iter().enumerate() {
+                    for i in (y * w + x0) * bpp..(y * w + x1.max(x0)) * bpp {
+                        image[i] = (i * 7919 % 251) as u8;
+                    }
+                }
+                let over = png_over(w, color, depth, &image, &paeth_rows(w, bpp, &base), &spans);
+                assert_eq!(
+                    over,
+                    encode(w, h, color, depth, &image, SETTING),
+                    "{spans:?}"
+                );
+                assert_eq!(decode(&over).1, image);
+            }
+        }
+        // Noise that does not compress falls back to stored blocks, as whole.
+        let noise: Vec<u8> = (0..w * h * 3)
+            .map(|i| (i * 2654435761usize >> 13) as u8)
+            .collect();
+        let spans = vec![[0, w]; h];
+        let over = png_over(
+            w,
+            png::ColorType::Rgb,
+            png::BitDepth::Eight,
+            &noise,
+            &paeth_rows(w, 3, &vec![0; w * h * 3]),
+            &spans,
+        );
+        assert_eq!(over, png_rgb(w, h, &noise));
     }
 }

@@ -13,6 +13,7 @@
 //! with the rasteriser it replaced.
 
 use std::cell::RefCell;
+use std::sync::Arc;
 
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 
@@ -268,7 +269,7 @@ pub fn ravens_cameras() -> [Camera; 3] {
 }
 
 /// An RGB-D image.
-#[derive(Clone, Debug, Default, PartialEq)]
+#[derive(Clone, Debug, Default)]
 pub struct Image {
     /// Width, pixels.
     pub width: usize,
@@ -277,6 +278,39 @@ pub struct Image {
     /// RGB, row-major.
     pub rgb: Vec<u8>,
     /// Depth along the optical axis, metres (0 where nothing was hit).
+    pub depth: Vec<f32>,
+    /// Where the image differs from its camera's view of the bare table, when
+    /// it was drawn over that view: encoders redo only those pixels. Whoever
+    /// changes `rgb` or `depth` must clear it.
+    pub over: Option<Overlay>,
+}
+
+/// Images are equal when their pixels are: [`Image::over`] only says how they
+/// were made.
+impl PartialEq for Image {
+    fn eq(&self, other: &Image) -> bool {
+        (self.width, self.height) == (other.width, other.height)
+            && self.rgb == other.rgb
+            && self.depth == other.depth
+    }
+}
+
+/// An image drawn over a camera's view of the bare table: which pixels may differ.
+#[derive(Clone, Debug)]
+pub struct Overlay {
+    /// The table alone, as this camera sees it (one per camera and thread).
+    pub table: Arc<TableImage>,
+    /// Per row, the pixels `[start, end)` drawn over the table (empty where
+    /// `start >= end`); every pixel outside them is the table's.
+    pub spans: Vec<[usize; 2]>,
+}
+
+/// The finished image of the bare table from one camera.
+#[derive(Debug)]
+pub struct TableImage {
+    /// RGB, row-major.
+    pub rgb: Vec<u8>,
+    /// Depth, metres.
     pub depth: Vec<f32>,
 }
 
@@ -504,55 +538,85 @@ pub fn render_camera_into(mesh: &Mesh, camera: &Camera, image: &mut Image) {
     // Per pixel: 1/z of the nearest surface (0: none) and its packed colour.
     image.width = w;
     image.height = h;
+    let background = mesh.background.min(mesh.triangles.len());
+    let depth_of = |v: f32| depth_from_inverse(v, camera);
+    if cull && background > 0 {
+        // The table as this camera sees it, drawn as a full pass would have
+        // drawn it first: only what the other triangles cover is redone, and
+        // only those pixels are written into the image and put back after.
+        table_view(mesh, background, camera, &to_camera, |table| {
+            let mut spans = vec![[usize::MAX, 0]; h];
+            draw_camera(
+                mesh,
+                background,
+                camera,
+                &to_camera,
+                cull,
+                &mut table.inv_depth,
+                &mut table.colors,
+                &mut spans,
+            );
+            for span in &mut spans {
+                if span[0] >= span[1] {
+                    *span = [0, 0];
+                }
+            }
+            let finished = &table.finished;
+            // The image is the table's view but for the spans of its last
+            // render over the same view: put those back, else copy it whole.
+            let previous = image.over.take().filter(|o| {
+                Arc::ptr_eq(&o.table, finished)
+                    && image.rgb.len() == 3 * w * h
+                    && image.depth.len() == w * h
+            });
+            match &previous {
+                Some(o) => {
+                    for (y, &[x0, x1]) in o.spans.iter().enumerate() {
+                        let (i0, i1) = (y * w + x0, y * w + x1);
+                        image.rgb[3 * i0..3 * i1].copy_from_slice(&finished.rgb[3 * i0..3 * i1]);
+                        image.depth[i0..i1].copy_from_slice(&finished.depth[i0..i1]);
+                    }
+                }
+                None => {
+                    image.rgb.clear();
+                    image.rgb.extend_from_slice(&finished.rgb);
+                    image.depth.clear();
+                    image.depth.extend_from_slice(&finished.depth);
+                }
+            }
+            for (y, &[x0, x1]) in spans.iter().enumerate() {
+                let (i0, i1) = (y * w + x0, y * w + x1);
+                unpack(
+                    &table.colors[i0..i1],
+                    &table.inv_depth[i0..i1],
+                    |v| v > 0.0,
+                    &mut image.rgb[3 * i0..3 * i1],
+                );
+                for (d, &v) in image.depth[i0..i1].iter_mut().zip(&table.inv_depth[i0..i1]) {
+                    *d = depth_of(v);
+                }
+                // The buffers go back to the table alone for the next render.
+                table.inv_depth[i0..i1].copy_from_slice(&table.bare_inv_depth[i0..i1]);
+                table.colors[i0..i1].copy_from_slice(&table.bare_colors[i0..i1]);
+            }
+            image.over = Some(Overlay {
+                table: Arc::clone(finished),
+                spans,
+            });
+        });
+        return;
+    }
+    image.over = None;
     let inv_depth = &mut image.depth;
     inv_depth.clear();
     inv_depth.resize(w * h, 0.0);
     // Every byte is written below.
     image.rgb.resize(w * h * 3, 0);
-    let background = mesh.background.min(mesh.triangles.len());
-    let depth_of = |v: f32| depth_from_inverse(v, camera);
-    if cull && background > 0 {
-        // The table as this camera sees it, drawn as a full pass would have
-        // drawn it first: only what the other triangles cover is redone.
-        with_colors(w * h, |color| {
-            table_view(mesh, background, camera, &to_camera, |table| {
-                inv_depth.copy_from_slice(&table.inv_depth);
-                color.copy_from_slice(&table.colors);
-                let mut dirty = vec![[usize::MAX, 0]; h];
-                draw_camera(
-                    mesh, background, camera, &to_camera, cull, inv_depth, color, &mut dirty,
-                );
-                image.rgb.copy_from_slice(&table.rgb);
-                for (y, &[x0, x1]) in dirty.iter().enumerate() {
-                    let row = &mut inv_depth[y * w..(y + 1) * w];
-                    let done = &table.depth[y * w..(y + 1) * w];
-                    if x0 >= x1 {
-                        row.copy_from_slice(done);
-                        continue;
-                    }
-                    // Outside what was drawn over, the row is the table's.
-                    row[..x0].copy_from_slice(&done[..x0]);
-                    row[x1..].copy_from_slice(&done[x1..]);
-                    let (i0, i1) = (y * w + x0, y * w + x1);
-                    unpack(
-                        &color[i0..i1],
-                        &row[x0..x1],
-                        |v| v > 0.0,
-                        &mut image.rgb[3 * i0..3 * i1],
-                    );
-                    for d in &mut row[x0..x1] {
-                        *d = depth_of(*d);
-                    }
-                }
-            });
-        });
-        return;
-    }
     with_colors(w * h, |color| {
         draw_camera(mesh, 0, camera, &to_camera, cull, inv_depth, color, &mut []);
         unpack(color, inv_depth, |v| v > 0.0, &mut image.rgb);
     });
-    for v in inv_depth {
+    for v in &mut image.depth {
         *v = depth_of(*v);
     }
 }
@@ -572,13 +636,15 @@ thread_local! {
     static TABLE_VIEWS: RefCell<Vec<(Vec<u64>, TableView)>> = const { RefCell::new(Vec::new()) };
 }
 
-/// The table as one camera sees it: what drawing it leaves in the buffers,
-/// and the image and depth that finishing it would give.
+/// The table as one camera sees it: what drawing it leaves in the buffers
+/// (kept bare, and a working copy that renders draw over and put back), and
+/// the image and depth that finishing it gives.
 struct TableView {
+    bare_inv_depth: Vec<f32>,
+    bare_colors: Vec<u32>,
     inv_depth: Vec<f32>,
     colors: Vec<u32>,
-    rgb: Vec<u8>,
-    depth: Vec<f32>,
+    finished: Arc<TableImage>,
 }
 
 /// Runs `f` with the table (the first `background` triangles of `mesh`) as
@@ -588,7 +654,7 @@ fn table_view(
     background: usize,
     camera: &Camera,
     to_camera: &impl Fn(&Point3<f64>) -> Vector3<f64>,
-    f: impl FnOnce(&TableView),
+    f: impl FnOnce(&mut TableView),
 ) {
     let pose = camera.world_from_camera;
     let key: Vec<u64> = [
@@ -641,15 +707,16 @@ fn table_view(
             views.push((
                 key,
                 TableView {
+                    bare_inv_depth: inv_depth.clone(),
+                    bare_colors: colors.clone(),
                     inv_depth,
                     colors,
-                    rgb,
-                    depth,
+                    finished: Arc::new(TableImage { rgb, depth }),
                 },
             ));
             views.len() - 1
         });
-        f(&views[index].1);
+        f(&mut views[index].1);
     });
 }
 

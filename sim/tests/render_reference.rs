@@ -333,3 +333,43 @@ fn the_cached_table_gives_the_same_pixels() {
         }
     }
 }
+
+/// An image rendered into again and again over the cached table (as a worker
+/// does) puts back only the pixels its last scene drew, so it must end up as a
+/// fresh render would; and outside its overlay's spans it is the bare table.
+#[test]
+fn an_image_drawn_into_again_matches_a_fresh_one() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../jobs/river.toml");
+    let sim = Simulator::new(&JobFile::load(&path, &[]).expect("job")).expect("simulator");
+    let camera = &render::ravens_cameras()[0];
+    let mut kept = render::Image::default();
+    let mut scenes = 0;
+    for t in sim.machine.transitions.iter().take(6) {
+        let world = sim.world(&sim.spawn(t.from, 3).expect("spawn"));
+        let poses = world.poses(&sim.model);
+        let home = world.joints;
+        for joints in [home, reaching(&home, 0.45, -0.1, 0.05)] {
+            let mesh = render::scene_mesh(&sim.model, &poses, &joints);
+            render::render_camera_into(&mesh, camera, &mut kept);
+            let plain = Mesh {
+                background: 0,
+                ..mesh.clone()
+            };
+            assert!(
+                kept == render::render_camera(&plain, camera),
+                "scene {scenes}"
+            );
+            let over = kept.over.as_ref().expect("drawn over the table");
+            let w = kept.width;
+            for (y, &[x0, x1]) in over.spans.iter().enumerate() {
+                for x in (0..x0).chain(x1.max(x0)..w) {
+                    let i = y * w + x;
+                    assert_eq!(kept.rgb[3 * i..3 * i + 3], over.table.rgb[3 * i..3 * i + 3]);
+                    assert_eq!(kept.depth[i].to_bits(), over.table.depth[i].to_bits());
+                }
+            }
+            scenes += 1;
+        }
+    }
+    assert_eq!(scenes, 12);
+}

@@ -13,6 +13,7 @@ macro_rules! say {
     }};
 }
 
+pub mod camera_encoding;
 pub mod cli;
 pub mod commands;
 pub mod run_job;

@@ -13,11 +13,13 @@ use leap_common::job::{DatasetMode, DatasetSpec};
 pub use leap_common::jobs::state_config_path;
 use leap_common::jobs::{Job, JobKind};
 use leap_dataset::manifest::{Artifact, Failure};
-use leap_dataset::schema::{ACTION_LEN, CameraImages, DemoRow};
+use leap_dataset::schema::{ACTION_LEN, DemoRow};
 use leap_dataset::shard::{ShardInfo, ShardWriter, sha256_hex};
 use leap_dataset::stats::Moments;
 pub use leap_protocol::messages::{JobOutput, JobReport};
 use leap_sim::encode;
+
+use crate::camera_encoding;
 use leap_sim::pose::PoseDict;
 use leap_sim::profile::{self, Stage};
 use leap_sim::render;
@@ -373,20 +375,20 @@ fn encode_demo(
         .or_default()
         .add_vector(&row.action.map(f64::from));
     for (name, image) in &observation.cameras {
-        let depth = encode::units(&image.depth, 1e-3);
-        stats
-            .entry(format!("observation.images.{name}"))
-            .or_default()
-            .add_image(&image.rgb, 3, 1.0 / 255.0);
-        stats
-            .entry(format!("observation.depth.{name}"))
-            .or_default()
-            .add_image(&depth, 1, 1.0);
-        row.cameras.push(CameraImages {
-            name: name.to_string(),
-            rgb_png: encode::png_rgb(image.width, image.height, &image.rgb),
-            depth_png: encode::png_units(image.width, image.height, &depth),
-        });
+        let mut rgb_stats = stats
+            .remove(&format!("observation.images.{name}"))
+            .unwrap_or_default();
+        let mut depth_stats = stats
+            .remove(&format!("observation.depth.{name}"))
+            .unwrap_or_default();
+        row.cameras.push(camera_encoding::encode_camera(
+            name,
+            image,
+            &mut rgb_stats,
+            &mut depth_stats,
+        ));
+        stats.insert(format!("observation.images.{name}"), rgb_stats);
+        stats.insert(format!("observation.depth.{name}"), depth_stats);
     }
     row.colormap_png = encode::png_rgb(h.cols, h.rows, &h.rgb);
     row.heightmap_png = encode::png_units(h.cols, h.rows, &heights);

@@ -167,6 +167,7 @@ pub fn render_camera(mesh: &Mesh, camera: &Camera) -> Image {
         height: h,
         rgb,
         depth,
+        over: None,
     }
 }
 

@@ -1,0 +1,133 @@
+//! A camera view into its row's PNGs and the feature statistics, at the cost
+//! of what the scene drew over the table.
+//!
+//! Every view of a build is its camera's view of the bare table with the
+//! scene drawn over some spans of rows (`render::Image::over`, about a tenth
+//! of the pixels). The table's view is prepared once per process (its depth in
+//! millimetres, its Paeth-filtered rows, its statistics backdrop); each image
+//! then converts, filters and sums only its spans. The bytes and statistics
+//! are those of encoding the whole image (tested against it below); only the
+//! DEFLATE pass still reads every row.
+
+use std::sync::{Arc, Mutex};
+
+use leap_dataset::schema::CameraImages;
+use leap_dataset::stats::{Backdrop, Moments};
+use leap_sim::encode;
+use leap_sim::render::{Image, TableImage};
+
+/// One camera's table view, prepared for the images drawn over it.
+struct Prepared {
+    table: Arc<TableImage>,
+    depth_mm: Vec<u16>,
+    depth_be: Vec<u8>,
+    rgb_rows: Vec<u8>,
+    depth_rows: Vec<u8>,
+    rgb_backdrop: Backdrop<u8>,
+    depth_backdrop: Backdrop<u16>,
+}
+
+/// Prepared table views, shared by a process's encoding threads.
+static PREPARED: Mutex<Vec<Arc<Prepared>>> = Mutex::new(Vec::new());
+
+fn prepared(table: &Arc<TableImage>, width: usize) -> Arc<Prepared> {
+    let mut cache = PREPARED.lock().unwrap_or_else(|e| e.into_inner());
+    if let Some(found) = cache.iter().find(|p| Arc::ptr_eq(&p.table, table)) {
+        return Arc::clone(found);
+    }
+    // A view no renderer holds any more (its thread ended) is not asked for again.
+    cache.retain(|p| Arc::strong_count(&p.table) > 1);
+    let depth_mm = encode::units(&table.depth, 1e-3);
+    let entry = Arc::new(Prepared {
+        table: Arc::clone(table),
+        rgb_rows: encode::paeth_rows(width, 3, &table.rgb),
+        depth_be: encode::big_endian(&depth_mm),
+        depth_rows: encode::paeth_rows(width, 2, &encode::big_endian(&depth_mm)),
+        rgb_backdrop: Backdrop::new(&table.rgb, width, 3),
+        depth_backdrop: Backdrop::new(&depth_mm, width, 1),
+        depth_mm,
+    });
+    cache.push(Arc::clone(&entry));
+    entry
+}
+
+/// The PNGs of camera `name`'s `image`, its colour and depth (in millimetres)
+/// added to `rgb_stats` and `depth_stats`.
+pub fn encode_camera(
+    name: &str,
+    image: &Image,
+    rgb_stats: &mut Moments,
+    depth_stats: &mut Moments,
+) -> CameraImages {
+    let (w, h) = (image.width, image.height);
+    let Some(over) = image.over.as_ref().filter(|o| o.spans.len() == h && w > 0) else {
+        let depth = encode::units(&image.depth, 1e-3);
+        rgb_stats.add_image(&image.rgb, 3, 1.0 / 255.0);
+        depth_stats.add_image(&depth, 1, 1.0);
+        return CameraImages {
+            name: name.to_string(),
+            rgb_png: encode::png_rgb(w, h, &image.rgb),
+            depth_png: encode::png_units(w, h, &depth),
+        };
+    };
+    let table = prepared(&over.table, w);
+    // The table's depth in millimetres (and as a PNG's bytes), the spans converted.
+    let (mut depth, mut depth_be) = (table.depth_mm.clone(), table.depth_be.clone());
+    for (y, &[x0, x1]) in over.spans.iter().enumerate() {
+        let (i0, i1) = (y * w + x0, y * w + x1.max(x0));
+        encode::units_into(&image.depth[i0..i1], 1e-3, &mut depth[i0..i1]);
+        for (out, v) in depth_be[2 * i0..2 * i1]
+            .chunks_exact_mut(2)
+            .zip(&depth[i0..i1])
+        {
+            out.copy_from_slice(&v.to_be_bytes());
+        }
+    }
+    rgb_stats.add_image_over(&image.rgb, &over.spans, &table.rgb_backdrop, 1.0 / 255.0);
+    depth_stats.add_image_over(&depth, &over.spans, &table.depth_backdrop, 1.0);
+    CameraImages {
+        name: name.to_string(),
+        rgb_png: encode::png_rgb_over(w, &image.rgb, &table.rgb_rows, &over.spans),
+        depth_png: encode::png_bytes_over(w, &depth_be, &table.depth_rows, &over.spans),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use leap_common::job::JobFile;
+    use leap_sim::render;
+    use leap_sim::runner::Simulator;
+
+    /// Views drawn over the table encode to the bytes and statistics of the
+    /// same views encoded whole (their overlay dropped), scene after scene.
+    #[test]
+    fn views_over_the_table_encode_as_whole_images() {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../jobs/hanoi.toml");
+        let sim = Simulator::new(&JobFile::load(&path, &[]).expect("job")).expect("simulator");
+        let mut observation = render::Observation::default();
+        let (mut fast, mut whole) = (
+            [Moments::default(), Moments::default()],
+            [Moments::default(), Moments::default()],
+        );
+        for t in sim.machine.transitions.iter().take(4) {
+            let world = sim.world(&sim.spawn(t.from, 1).expect("spawn"));
+            let poses = world.poses(&sim.model);
+            render::observe_into(&sim.model, &poses, &world.joints, true, &mut observation);
+            for (name, image) in &observation.cameras {
+                assert!(image.over.is_some(), "drawn over the table");
+                let [r, d] = &mut fast;
+                let a = encode_camera(name, image, r, d);
+                let plain = Image {
+                    over: None,
+                    ..image.clone()
+                };
+                let [r, d] = &mut whole;
+                let b = encode_camera(name, &plain, r, d);
+                assert_eq!(a, b, "{name}");
+            }
+        }
+        assert_eq!(fast, whole);
+        assert_eq!(fast[0].frames, 12);
+    }
+}
