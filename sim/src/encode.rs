@@ -420,8 +420,9 @@ mod tests {
             ] {
                 let mut image = base.clone();
                 for (y, &[x0, x1]) in spans.iter().enumerate() {
-                    for i in (y * w + x0) * bpp..(y * w + x1.max(x0)) * bpp {
-                        image[i] = (i * 7919 % 251) as u8;
+                    let (a, b) = ((y * w + x0) * bpp, (y * w + x1.max(x0)) * bpp);
+                    for (i, v) in image[a..b].iter_mut().enumerate() {
+                        *v = ((a + i) * 7919 % 251) as u8;
                     }
                 }
                 let over = png_over(w, color, depth, &image, &paeth_rows(w, bpp, &base), &spans);
@@ -435,7 +436,7 @@ mod tests {
         }
         // Noise that does not compress falls back to stored blocks, as whole.
         let noise: Vec<u8> = (0..w * h * 3)
-            .map(|i| (i * 2654435761usize >> 13) as u8)
+            .map(|i| ((i * 2654435761usize) >> 13) as u8)
             .collect();
         let spans = vec![[0, w]; h];
         let over = png_over(
