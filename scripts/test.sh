@@ -9,6 +9,17 @@ cd "$(dirname "$0")/.."
 # A shared target dir outside the clone, so CI and fresh clones reuse builds.
 export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$HOME/.cache/leap/target}"
 export CARGO_TERM_COLOR=never
+# Test binaries bake their checkout's path in (env!("CARGO_MANIFEST_DIR")), and
+# cargo reuses a binary built from another clone of the same sources: when the
+# shared target dir was last used by another checkout, mark our sources as
+# changed so that the workspace's crates (not the dependencies) are rebuilt here.
+mkdir -p "$CARGO_TARGET_DIR"
+checkout_mark="$CARGO_TARGET_DIR/.leap-checkout"
+if [ "$(cat "$checkout_mark" 2>/dev/null)" != "$PWD" ]; then
+    { git ls-files -z '*.rs' 2>/dev/null || find . -name '*.rs' -not -path './target/*' -print0; } |
+        xargs -0 touch
+    echo "$PWD" > "$checkout_mark"
+fi
 
 echo "== cargo fmt --check"
 cargo fmt --all -- --check
