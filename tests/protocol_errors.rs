@@ -172,7 +172,7 @@ fn foreign_messages_are_refused_and_the_build_goes_on() {
     // Junk on a job key: logged, answered with a refusal, nothing else happens.
     let reply = rt.block_on(ask(
         port,
-        &keys::build_key(&build, "claim"),
+        &keys::build_key(&build, keys::Request::Claim),
         b"junk".to_vec(),
     ));
     assert!(

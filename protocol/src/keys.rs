@@ -11,29 +11,53 @@ pub const HELLO: &str = "leap/hello";
 /// Where clients send a long-lived service its requests ([`crate::control`]).
 pub const CONTROL: &str = "leap/service/control";
 
-/// Every build key of `kind` (`claim`, `done`, ...): what a service with several
-/// builds declares once, reading the build from each query's key.
-pub fn any_build_key(kind: &str) -> String {
-    format!("leap/build/*/{kind}")
-}
-
-/// The key expression matching every worker token of every build.
-pub const ALL_WORKER_TOKENS: &str = "leap/build/*/worker/*";
-
-/// The build id inside a build key (`leap/build/<id>/...`).
-pub fn build_of_key(key: &str) -> Option<&str> {
-    key.strip_prefix("leap/build/")?.split('/').next()
-}
-
 /// The short id of a build in keys and messages: the first 16 hex digits of its
 /// identity (`leap_common::identity::Identity::build`).
 pub fn build_id(identity_build: &str) -> String {
     identity_build.chars().take(16).collect()
 }
 
-/// A build's key for requests of `kind` (`claim`, `done`, `renew`, `release`, `input`).
-pub fn build_key(build: &str, kind: &str) -> String {
-    format!("leap/build/{build}/{kind}")
+/// What a build's workers ask its coordinator: one queryable each, under
+/// the build's key. Both sides name requests through this type, never a string.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Request {
+    /// [`crate::messages::Claim`]: jobs to run.
+    Claim,
+    /// [`crate::messages::Done`]: a finished job's outputs.
+    Done,
+    /// [`crate::messages::Renew`]: the leases of running jobs.
+    Renew,
+    /// [`crate::messages::Renew`] too: jobs handed back unfinished.
+    Release,
+    /// [`crate::messages::Fetch`]: an earlier job's output, as an input.
+    Input,
+}
+
+impl Request {
+    /// Every request, in the order the coordinator declares them.
+    pub const ALL: [Request; 5] = [
+        Request::Claim,
+        Request::Done,
+        Request::Renew,
+        Request::Release,
+        Request::Input,
+    ];
+
+    /// The last part of its key.
+    pub fn name(self) -> &'static str {
+        match self {
+            Request::Claim => "claim",
+            Request::Done => "done",
+            Request::Renew => "renew",
+            Request::Release => "release",
+            Request::Input => "input",
+        }
+    }
+}
+
+/// A build's key for `request`.
+pub fn build_key(build: &str, request: Request) -> String {
+    format!("leap/build/{build}/{}", request.name())
 }
 
 /// The liveliness token of worker `worker` of `build`.
@@ -60,12 +84,19 @@ mod tests {
         let key = worker_token("abcd", 42);
         assert_eq!(key, "leap/build/abcd/worker/42");
         assert_eq!(worker_of_token(&key), Some(42));
+        assert_eq!(worker_tokens("abcd"), "leap/build/abcd/worker/*");
         assert_eq!(build_id(&"f".repeat(64)).len(), 16);
-        assert_eq!(
-            build_of_key(&build_key("river-v3", "claim")),
-            Some("river-v3")
-        );
-        assert_eq!(build_of_key(&key), Some("abcd"));
-        assert_eq!(build_of_key("leap/hello"), None);
+    }
+
+    /// Every request has its own key under the build's.
+    #[test]
+    fn requests_have_distinct_keys() {
+        let keys: std::collections::BTreeSet<String> = Request::ALL
+            .iter()
+            .map(|&r| build_key("river-v3", r))
+            .collect();
+        assert_eq!(keys.len(), Request::ALL.len());
+        assert!(keys.contains("leap/build/river-v3/claim"));
+        assert!(keys.iter().all(|k| k.starts_with("leap/build/river-v3/")));
     }
 }

@@ -15,6 +15,9 @@ pub mod keys;
 pub mod messages;
 pub mod session;
 
+#[cfg(test)]
+mod round_trip;
+
 /// The protocol version; both sides refuse a peer of another one, saying why.
 pub const PROTOCOL_VERSION: u32 = 3;
 

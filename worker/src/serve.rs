@@ -19,7 +19,7 @@ use anyhow::{Context, bail};
 use leap_common::job::JobFile;
 use leap_common::jobs::JobKind;
 use leap_protocol::codec::{self, DecodeError};
-use leap_protocol::keys;
+use leap_protocol::keys::{self, Request};
 use leap_protocol::messages::{
     Assignment, Claim, ClaimReply, Done, DoneReply, Fetch, FetchReply, Hello, HelloReply,
     JobResult, Renew, RenewReply, Welcome, capability,
@@ -392,7 +392,7 @@ async fn work(
                 max: free as u32,
                 wait_ms: CLAIM_WAIT.as_millis() as u64,
             });
-            let (session, key) = (session.clone(), keys::build_key(&build_id, "claim"));
+            let (session, key) = (session.clone(), keys::build_key(&build_id, Request::Claim));
             claim = Some(tokio::spawn(async move {
                 request::<ClaimReply>(&session, &key, message, CLAIM_WAIT + REQUEST_TIMEOUT).await
             }));
@@ -469,7 +469,7 @@ async fn work(
             }
             _ = renew_tick.tick(), if !running.is_empty() => {
                 let message = codec::encode(&Renew { worker: me, attempts: running.iter().copied().collect() });
-                match request::<RenewReply>(session, &keys::build_key(&build_id, "renew"), message, REQUEST_TIMEOUT).await {
+                match request::<RenewReply>(session, &keys::build_key(&build_id, Request::Renew), message, REQUEST_TIMEOUT).await {
                     Ok(Some(r)) => {
                         if !r.known {
                             forgotten = true;
@@ -493,7 +493,7 @@ async fn work(
                     let attempts: Vec<u64> = running.iter().copied().collect();
                     tracing::warn!("handing back {} jobs and leaving", attempts.len());
                     let message = codec::encode(&Renew { worker: me, attempts });
-                    let key = keys::build_key(&build_id, "release");
+                    let key = keys::build_key(&build_id, Request::Release);
                     let _ = request::<RenewReply>(session, &key, message, REQUEST_TIMEOUT).await;
                     return Ok(Ended::Stopped);
                 }
@@ -510,7 +510,7 @@ async fn send_results(session: &zenoh::Session, build: &str, me: u64, outbox: &m
     });
     match request::<DoneReply>(
         session,
-        &keys::build_key(build, "done"),
+        &keys::build_key(build, Request::Done),
         message.clone(),
         REQUEST_TIMEOUT,
     )
@@ -665,7 +665,7 @@ async fn fetch(
     });
     let bytes = match request::<FetchReply>(
         session,
-        &keys::build_key(build, "input"),
+        &keys::build_key(build, Request::Input),
         message,
         REQUEST_TIMEOUT,
     )

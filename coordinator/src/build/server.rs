@@ -18,7 +18,7 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, bail};
 use leap_common::jobs::{Job, JobId, JobKind};
 use leap_protocol::codec::{self, DecodeError};
-use leap_protocol::keys;
+use leap_protocol::keys::{self, Request};
 use leap_protocol::messages::{
     Asset, Claim, ClaimReply, Done, DoneReply, Fetch, FetchReply, Hello, HelloReply, JobOutput,
     JobReport, Renew, RenewReply, Welcome, capability,
@@ -220,42 +220,12 @@ struct Waiter {
     until: Instant,
 }
 
-/// The requests of a build's workers.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-enum Kind {
-    Claim,
-    Done,
-    Renew,
-    Release,
-    Input,
-}
-
-impl Kind {
-    const ALL: [Kind; 5] = [
-        Kind::Claim,
-        Kind::Done,
-        Kind::Renew,
-        Kind::Release,
-        Kind::Input,
-    ];
-
-    fn key(self) -> &'static str {
-        match self {
-            Kind::Claim => "claim",
-            Kind::Done => "done",
-            Kind::Renew => "renew",
-            Kind::Release => "release",
-            Kind::Input => "input",
-        }
-    }
-}
-
 /// What reaches the hub's loop.
 enum Incoming {
     Hello(Query),
     Request {
         build: String,
-        kind: Kind,
+        kind: Request,
         query: Query,
     },
     /// A worker's liveliness token vanished.
@@ -525,8 +495,8 @@ impl Hub {
         build: &str,
     ) -> anyhow::Result<Registration> {
         let mut queryables = Vec::new();
-        for kind in Kind::ALL {
-            let key = keys::build_key(build, kind.key());
+        for kind in Request::ALL {
+            let key = keys::build_key(build, kind);
             let (tx, b) = (self.incoming_tx.clone(), build.to_string());
             let q = session
                 .declare_queryable(key.clone())
@@ -807,7 +777,7 @@ impl Hub {
                 if !self.builds.contains_key(&build) {
                     return self.on_retired(kind, query).await;
                 }
-                if kind == Kind::Claim && self.should_move(&build, &query) {
+                if kind == Request::Claim && self.should_move(&build, &query) {
                     return respond(&query, codec::encode(&ClaimReply::Moved)).await;
                 }
                 let over = self.over_reply();
@@ -815,8 +785,8 @@ impl Hub {
                     return;
                 };
                 match kind {
-                    Kind::Claim => b.on_claim(query, over).await,
-                    Kind::Done => {
+                    Request::Claim => b.on_claim(query, over).await,
+                    Request::Done => {
                         let credited = b.on_done(query).await;
                         for (worker, units) in credited {
                             if let Some(w) = self
@@ -834,9 +804,9 @@ impl Hub {
                             }
                         }
                     }
-                    Kind::Renew => b.on_renew(query, false).await,
-                    Kind::Release => b.on_renew(query, true).await,
-                    Kind::Input => b.on_input(query).await,
+                    Request::Renew => b.on_renew(query, false).await,
+                    Request::Release => b.on_renew(query, true).await,
+                    Request::Input => b.on_input(query).await,
                 }
             }
         }
@@ -844,10 +814,10 @@ impl Hub {
 
     /// A worker of an ended build: its claims hear that it is over, its
     /// results are dropped, its leases are unknown (so it says hello again).
-    async fn on_retired(&self, kind: Kind, q: Query) {
+    async fn on_retired(&self, kind: Request, q: Query) {
         let bytes = match kind {
-            Kind::Claim => codec::encode(&self.over_reply()),
-            Kind::Done => match decode::<Done>(&q, "done") {
+            Request::Claim => codec::encode(&self.over_reply()),
+            Request::Done => match decode::<Done>(&q, "done") {
                 Ok(d) => codec::encode(&DoneReply {
                     accepted: Vec::new(),
                     dropped: d
@@ -858,11 +828,11 @@ impl Hub {
                 }),
                 Err(reply) => reply,
             },
-            Kind::Renew | Kind::Release => codec::encode(&RenewReply {
+            Request::Renew | Request::Release => codec::encode(&RenewReply {
                 lost: Vec::new(),
                 known: false,
             }),
-            Kind::Input => codec::encode(&FetchReply::Missing("the build is over".into())),
+            Request::Input => codec::encode(&FetchReply::Missing("the build is over".into())),
         };
         respond(&q, bytes).await;
     }
