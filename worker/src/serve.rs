@@ -81,16 +81,19 @@ pub fn run(options: &ServeOptions) -> anyhow::Result<()> {
     runtime.block_on(serve(options))
 }
 
-/// Why a build's work loop ended.
+/// Why a build's work loop ends. Once one is known the worker claims no more
+/// and leaves when its jobs are delivered; when several come up, the later
+/// variant wins (a stop signal over all).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
 enum Ended {
+    /// A service moved this worker to another build: say hello again.
+    Moved,
+    /// The coordinator forgot this worker (it restarted): say hello again.
+    Forgotten,
     /// The coordinator said the build is over.
     Finished,
     /// SIGTERM/SIGINT.
     Stopped,
-    /// The coordinator forgot this worker (it restarted): say hello again.
-    Forgotten,
-    /// A service moved this worker to another build: say hello again.
-    Moved,
 }
 
 async fn serve(options: &ServeOptions) -> anyhow::Result<()> {
@@ -377,8 +380,7 @@ async fn work(
     let mut running: HashSet<u64> = HashSet::new();
     let mut outbox: Vec<JobResult> = Vec::new();
     let mut claim: Option<tokio::task::JoinHandle<anyhow::Result<Option<ClaimReply>>>> = None;
-    let (mut stopping, mut finished, mut forgotten) = (*stop.borrow() > 0, false, false);
-    let mut moved = false;
+    let mut ending = (*stop.borrow() > 0).then_some(Ended::Stopped);
     // Claims nobody answers: the build's coordinator is gone (or dropped the
     // build). After a while, say hello again instead of asking for ever.
     let mut silent_since: Option<Instant> = None;
@@ -386,7 +388,7 @@ async fn work(
     loop {
         // Ask for work while slots are free; one claim at a time, as a long poll.
         let free = options.slots.saturating_sub(running.len());
-        if claim.is_none() && free > 0 && !stopping && !finished && !forgotten && !moved {
+        if claim.is_none() && free > 0 && ending.is_none() {
             let message = codec::encode(&Claim {
                 worker: me,
                 max: free as u32,
@@ -407,19 +409,12 @@ async fn work(
                 outbox.clear();
             }
         }
-        if running.is_empty() && outbox.is_empty() && claim.is_none() {
-            if stopping {
-                return Ok(Ended::Stopped);
-            }
-            if finished {
-                return Ok(Ended::Finished);
-            }
-            if forgotten {
-                return Ok(Ended::Forgotten);
-            }
-            if moved {
-                return Ok(Ended::Moved);
-            }
+        if running.is_empty()
+            && outbox.is_empty()
+            && claim.is_none()
+            && let Some(why) = ending
+        {
+            return Ok(why);
         }
         tokio::select! {
             reply = async {
@@ -442,16 +437,16 @@ async fn work(
                         let since = *silent_since.get_or_insert_with(Instant::now);
                         if since.elapsed() > SILENCE {
                             tracing::warn!("no answer to claims for {SILENCE:.0?}; saying hello again");
-                            forgotten = true;
+                            ending = ending.max(Some(Ended::Forgotten));
                             // Results nobody takes are dropped after a grace; their jobs run elsewhere.
                             give_up_at.get_or_insert(Instant::now() + DELIVERY_GRACE);
                         } else {
                             tokio::time::sleep(Duration::from_millis(200)).await;
                         }
                     }
-                    Ok(Some(ClaimReply::Finished)) => finished = true,
-                    Ok(Some(ClaimReply::Unknown)) => forgotten = true,
-                    Ok(Some(ClaimReply::Moved)) => moved = true,
+                    Ok(Some(ClaimReply::Finished)) => ending = ending.max(Some(Ended::Finished)),
+                    Ok(Some(ClaimReply::Unknown)) => ending = ending.max(Some(Ended::Forgotten)),
+                    Ok(Some(ClaimReply::Moved)) => ending = ending.max(Some(Ended::Moved)),
                     Err(e) => {
                         tracing::warn!("claim failed: {e:#}");
                         tokio::time::sleep(Duration::from_millis(200)).await;
@@ -472,7 +467,7 @@ async fn work(
                 match request::<RenewReply>(session, &keys::build_key(&build_id, Request::Renew), message, REQUEST_TIMEOUT).await {
                     Ok(Some(r)) => {
                         if !r.known {
-                            forgotten = true;
+                            ending = ending.max(Some(Ended::Forgotten));
                         }
                         for lost in r.lost {
                             tracing::warn!(attempt = lost, "lease lost: the job went to another worker; its result will be dropped");
@@ -485,7 +480,7 @@ async fn work(
             // Results that found no taker: try again a little later.
             _ = tokio::time::sleep(Duration::from_millis(500)), if !outbox.is_empty() => {}
             Ok(()) = stop.changed() => {
-                stopping = true;
+                ending = ending.max(Some(Ended::Stopped));
                 give_up_at.get_or_insert(Instant::now() + DELIVERY_GRACE);
                 // Training runs for long and resumes from its checkpoint: a
                 // training worker hands its job back at the first signal.
@@ -687,4 +682,28 @@ async fn fetch(
     }
     cache.insert(key, bytes.clone());
     Ok(bytes)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The order the work loop leaves in when several ends come up: a stop
+    /// signal first, then the build's end, then a coordinator that forgot
+    /// this worker, then a move.
+    #[test]
+    fn a_stop_outranks_every_other_end() {
+        let mut ending = None;
+        for why in [
+            Ended::Finished,
+            Ended::Moved,
+            Ended::Stopped,
+            Ended::Forgotten,
+        ] {
+            ending = ending.max(Some(why));
+        }
+        assert_eq!(ending, Some(Ended::Stopped));
+        assert!(Ended::Finished > Ended::Forgotten && Ended::Forgotten > Ended::Moved);
+        assert_eq!(None.max(Some(Ended::Moved)), Some(Ended::Moved));
+    }
 }

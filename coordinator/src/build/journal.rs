@@ -87,6 +87,11 @@ impl Journal {
         intact(dataset, job, report).then(|| report.clone())
     }
 
+    /// Every job recorded, with its last report (intact or not).
+    pub fn reports(&self) -> &HashMap<JobId, JobReport> {
+        &self.reports
+    }
+
     /// Records finished jobs (whose outputs are already durable), synced once.
     pub fn append(&mut self, batch: &[(JobId, JobReport)]) -> anyhow::Result<()> {
         if batch.is_empty() {
@@ -120,16 +125,6 @@ pub fn intact(dataset: &Path, job: &Job, report: &JobReport) -> bool {
     report.written(&job.output).iter().all(|(path, sha)| {
         std::fs::read(dataset.join(path)).is_ok_and(|bytes| sha256_hex(&bytes) == *sha)
     })
-}
-
-impl crate::build::server::JobTable for Journal {
-    fn append(&mut self, batch: &[(Job, JobReport)]) -> anyhow::Result<()> {
-        let lines: Vec<(JobId, JobReport)> = batch
-            .iter()
-            .map(|(j, r)| (j.id.clone(), r.clone()))
-            .collect();
-        Journal::append(self, &lines)
-    }
 }
 
 #[cfg(test)]

@@ -8,6 +8,7 @@ pub mod dispatch;
 pub mod expand;
 pub mod finalize;
 pub mod folder;
+pub mod job_table;
 pub mod journal;
 pub mod local_workers;
 pub mod progress;

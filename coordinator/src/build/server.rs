@@ -29,6 +29,7 @@ use zenoh::query::{Query, Queryable};
 use zenoh::sample::SampleKind;
 
 use crate::build::dispatch::{Dispatcher, JobFailure, Policy};
+use crate::build::job_table::JobTable;
 use crate::build::local_workers::LocalWorkers;
 use crate::build::progress::Progress;
 
@@ -57,13 +58,6 @@ pub struct BuildPlan {
     /// Files of the dataset folder a train job reads: (path, SHA-256). They are
     /// fetchable by this build's workers and listed as every train job's inputs.
     pub train_inputs: Vec<(String, String)>,
-}
-
-/// Where committed jobs are recorded, after their outputs are durable: the
-/// dataset folder's journal, or a service's store.
-pub trait JobTable: Send + 'static {
-    /// Records a batch of committed jobs, durably, before it returns.
-    fn append(&mut self, batch: &[(Job, JobReport)]) -> anyhow::Result<()>;
 }
 
 /// How to serve.

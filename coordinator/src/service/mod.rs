@@ -15,11 +15,12 @@ pub mod schedule;
 pub mod status;
 pub mod store;
 
-use std::collections::{BTreeMap, HashSet};
+use std::collections::{BTreeMap, HashMap, HashSet};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
+use leap_common::jobs::JobId;
 use leap_protocol::codec;
 use leap_protocol::control::{Control, ControlReply, Submission};
 use leap_protocol::keys;
@@ -28,8 +29,9 @@ use leap_protocol::session::{self, Role};
 use tokio::sync::mpsc;
 use zenoh::query::Query;
 
+use crate::build::job_table::JobTable;
 use crate::build::local_workers::LocalWorkers;
-use crate::build::server::{Hub, JobTable, ServeOptions, Served};
+use crate::build::server::{Hub, ServeOptions, Served};
 use crate::build::{finalize, training};
 use crate::service::prepare::Prepared;
 use crate::service::schedule::Schedule;
@@ -75,6 +77,15 @@ impl JobTable for StoreTable {
             })
             .collect();
         self.store.append_jobs(&self.build, &rows)
+    }
+
+    fn recorded(&self) -> anyhow::Result<HashMap<JobId, JobReport>> {
+        Ok(self
+            .store
+            .jobs_of(&self.build)?
+            .into_iter()
+            .map(|(id, row)| (id, row.report))
+            .collect())
     }
 }
 
