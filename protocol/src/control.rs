@@ -83,6 +83,68 @@ pub enum ControlReply {
     Refused(String),
 }
 
+/// Where a service's build is in its life. Stored, shown and printed as its
+/// lower-case name (`status --json` says `"state": "running"`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum BuildState {
+    /// Its job file is being checked and planned.
+    Preparing,
+    /// Its jobs are being built.
+    Running,
+    /// Its dataset is built; its `[train]` step runs.
+    Training,
+    /// Finished: its version is `latest` of its task.
+    Done,
+    /// Stopped by an error.
+    Failed,
+    /// Stopped by a user.
+    Cancelled,
+}
+
+impl BuildState {
+    /// Every state, in the order of a build's life.
+    pub const ALL: [BuildState; 6] = [
+        BuildState::Preparing,
+        BuildState::Running,
+        BuildState::Training,
+        BuildState::Done,
+        BuildState::Failed,
+        BuildState::Cancelled,
+    ];
+
+    /// Its lower-case name.
+    pub fn name(self) -> &'static str {
+        match self {
+            BuildState::Preparing => "preparing",
+            BuildState::Running => "running",
+            BuildState::Training => "training",
+            BuildState::Done => "done",
+            BuildState::Failed => "failed",
+            BuildState::Cancelled => "cancelled",
+        }
+    }
+
+    /// The state of a name (from [`BuildState::name`]).
+    pub fn parse(name: &str) -> Option<BuildState> {
+        BuildState::ALL.into_iter().find(|s| s.name() == name)
+    }
+
+    /// Whether it has ended (done, failed or cancelled) and will not change.
+    pub fn has_ended(self) -> bool {
+        matches!(
+            self,
+            BuildState::Done | BuildState::Failed | BuildState::Cancelled
+        )
+    }
+}
+
+impl std::fmt::Display for BuildState {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
 /// The service at one moment: what `status --json` prints and `/api/status` serves.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct ServiceStatus {
@@ -103,8 +165,8 @@ pub struct BuildStatus {
     pub task: String,
     /// Its dataset version number.
     pub version: u32,
-    /// `preparing`, `running`, `done`, `failed` or `cancelled`.
-    pub state: String,
+    /// Where it is in its life.
+    pub state: BuildState,
     /// Its share of the workers.
     pub priority: u32,
     /// `submit` or `schedule <name>`.
@@ -231,6 +293,26 @@ mod tests {
         assert_eq!(
             codec::decode::<ControlReply>(&bytes).expect("decodes"),
             reply
+        );
+    }
+
+    #[test]
+    fn build_states_keep_their_names() {
+        for state in BuildState::ALL {
+            assert_eq!(BuildState::parse(state.name()), Some(state));
+            assert_eq!(
+                serde_json::to_string(&state).expect("json"),
+                format!("\"{state}\"")
+            );
+        }
+        assert_eq!(BuildState::parse("Running"), None);
+        let ended: Vec<_> = BuildState::ALL
+            .into_iter()
+            .filter(|s| s.has_ended())
+            .collect();
+        assert_eq!(
+            ended,
+            [BuildState::Done, BuildState::Failed, BuildState::Cancelled]
         );
     }
 }

@@ -211,7 +211,7 @@ fn every_control_message_round_trips() {
             id: "river-v3".into(),
             task: "river".into(),
             version: 3,
-            state: "running".into(),
+            state: BuildState::Running,
             priority: 1,
             origin: "submit".into(),
             dir: "/data/river/v3".into(),

@@ -7,7 +7,9 @@ use std::time::Duration;
 
 use anyhow::{Context, bail};
 use leap_common::job::JobFile;
-use leap_protocol::control::{BuildStatus, Control, ControlReply, ServiceStatus, Submission};
+use leap_protocol::control::{
+    BuildState, BuildStatus, Control, ControlReply, ServiceStatus, Submission,
+};
 use leap_protocol::messages::Asset;
 
 use crate::cli::{BuildArgs, JobArgs, ScheduleCommand, StatusArgs, SubmitArgs};
@@ -69,7 +71,7 @@ pub fn submit(args: &SubmitArgs) -> anyhow::Result<()> {
             eprintln!("{line}");
             last = line;
         }
-        if matches!(b.state.as_str(), "done" | "failed" | "cancelled") {
+        if b.state.has_ended() {
             if args.json {
                 crate::say!("{}", serde_json::to_string(&b)?)?;
             } else {
@@ -78,8 +80,8 @@ pub fn submit(args: &SubmitArgs) -> anyhow::Result<()> {
                     crate::say!("{build}: trained policy: mean success {m:.3}")?;
                 }
             }
-            return match b.state.as_str() {
-                "done" => Ok(()),
+            return match b.state {
+                BuildState::Done => Ok(()),
                 state => bail!(
                     "build {build} {state}: {}; `coordinator logs {build} --to {to}` has the details",
                     b.error.as_deref().unwrap_or("cancelled")

@@ -12,7 +12,7 @@ use std::sync::{Arc, Mutex};
 
 use anyhow::Context;
 use leap_common::smsl::Smsl;
-use leap_protocol::control::{BuildStatus, ServiceStatus};
+use leap_protocol::control::{BuildState, BuildStatus, ServiceStatus};
 use tiny_http::{Header, Response, Server};
 
 use crate::graph::{self, EdgeStatus, Xml};
@@ -120,7 +120,7 @@ fn drawing(b: &BuildStatus, data: &PageData) -> Option<String> {
     let bytes = std::fs::read(Path::new(&b.dir).join("smsl.json")).ok()?;
     let smsl: Smsl = serde_json::from_slice(&bytes).ok()?;
     let live = data.transitions.get(&b.id);
-    let done = b.state == "done";
+    let done = b.state == BuildState::Done;
     Some(graph::svg(&smsl, &|t| match live.and_then(|l| l.get(t)) {
         Some(s) => *s,
         None if done => EdgeStatus::Done,
@@ -163,7 +163,7 @@ fn build_row(out: &mut String, b: &BuildStatus) {
         out,
         r#"<tr class="build" data-build="{id}"><td><a href="/build/{id}">{id}</a></td><td class="state {state}">{state}</td><td><span class="bar"><span style="width: {p:.0}%"></span></span> {done}/{all} demos</td><td>{jd}/{jobs} jobs ({reused} reused)</td><td>{rate:.1} demos/s</td><td>{workers}</td><td>{links}</td></tr>"#,
         id = Xml(&b.id),
-        state = Xml(&b.state),
+        state = Xml(b.state.name()),
         done = b.demos_done,
         all = b.demos,
         jd = b.jobs_done,
@@ -171,7 +171,7 @@ fn build_row(out: &mut String, b: &BuildStatus) {
         reused = b.jobs_reused,
         rate = b.demos_per_s,
         workers = b.workers,
-        links = if b.state == "done" {
+        links = if b.state == BuildState::Done {
             format!(
                 r#"<a href="/build/{id}/manifest.json">manifest</a> <a href="/build/{id}/contact-sheet.png">contact sheet</a>"#,
                 id = Xml(&b.id)

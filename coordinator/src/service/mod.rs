@@ -22,7 +22,7 @@ use std::time::{Duration, Instant};
 use anyhow::Context;
 use leap_common::jobs::JobId;
 use leap_protocol::codec;
-use leap_protocol::control::{Control, ControlReply, Submission};
+use leap_protocol::control::{BuildState, Control, ControlReply, Submission};
 use leap_protocol::keys;
 use leap_protocol::messages::{Asset, JobReport};
 use leap_protocol::session::{self, Role};
@@ -286,7 +286,7 @@ impl Service {
         for b in self.store.builds()? {
             // A training step starts again from its dataset: every job of
             // that is reused, then the step resumes where it was.
-            if matches!(b.state.as_str(), "preparing" | "running" | "training") {
+            if !b.state.has_ended() {
                 tracing::info!(build = %b.id, "resuming");
                 self.store
                     .event(Some(&b.id), "resumed", "the service restarted; resuming")?;
@@ -360,7 +360,7 @@ impl Service {
             job_text: s.job_text.clone(),
             priority: s.priority.max(1),
             origin: origin.to_string(),
-            state: "preparing".into(),
+            state: BuildState::Preparing,
             dir: dir.clone(),
             submitted_ms: now_ms(),
             finished_ms: None,
@@ -416,7 +416,8 @@ impl Service {
             Err(e) => {
                 let why = format!("{e:#}");
                 tracing::error!(build = %build, "cannot prepare: {why}");
-                self.store.set_build_state(&build, "failed", Some(&why))?;
+                self.store
+                    .set_build_state(&build, BuildState::Failed, Some(&why))?;
                 self.store.event(Some(&build), "failed", &why)?;
                 return Ok(());
             }
@@ -433,7 +434,8 @@ impl Service {
                 ),
             )?;
         }
-        self.store.set_build_state(&build, "running", None)?;
+        self.store
+            .set_build_state(&build, BuildState::Running, None)?;
         let table = StoreTable::new(self.store.reopen()?, &build);
         let open = hub
             .add(
@@ -492,7 +494,8 @@ impl Service {
                 Ok(p) => p,
                 Err(e) => {
                     let why = format!("cannot start the training step: {e:#}");
-                    self.store.set_build_state(&version, "failed", Some(&why))?;
+                    self.store
+                        .set_build_state(&version, BuildState::Failed, Some(&why))?;
                     self.store.event(Some(&version), "failed", &why)?;
                     continue;
                 }
@@ -571,7 +574,8 @@ impl Service {
     fn end(&mut self, serving: Serving, served: Served) -> anyhow::Result<()> {
         let build = serving.version.as_str();
         if self.cancelled.remove(build) {
-            self.store.set_build_state(build, "cancelled", None)?;
+            self.store
+                .set_build_state(build, BuildState::Cancelled, None)?;
             self.store.event(
                 Some(build),
                 "cancelled",
@@ -586,14 +590,16 @@ impl Service {
         let manifest = match finish(&serving, served) {
             Ok(m) => m,
             Err(why) => {
-                self.store.set_build_state(build, "failed", Some(&why))?;
+                self.store
+                    .set_build_state(build, BuildState::Failed, Some(&why))?;
                 self.store.event(Some(build), "failed", &why)?;
                 return Ok(());
             }
         };
         let c = &manifest.counts;
         if serving.checked.job.spec.train.is_some() {
-            self.store.set_build_state(build, "training", None)?;
+            self.store
+                .set_build_state(build, BuildState::Training, None)?;
             self.store.event(
                 Some(build),
                 "training",
@@ -631,7 +637,7 @@ impl Service {
     /// A version is done: `latest` names the newest complete one, whichever
     /// finished last.
     fn complete(&mut self, build: &str, task: &str) -> anyhow::Result<()> {
-        self.store.set_build_state(build, "done", None)?;
+        self.store.set_build_state(build, BuildState::Done, None)?;
         if let Some((_, version)) = self.store.latest_done(task)? {
             point_latest(&self.data.join(task), version)?;
         }
@@ -649,7 +655,8 @@ impl Service {
         };
         match eval {
             Err(why) => {
-                self.store.set_build_state(build, "failed", Some(&why))?;
+                self.store
+                    .set_build_state(build, BuildState::Failed, Some(&why))?;
                 self.store.event(Some(build), "failed", &why)?;
             }
             Ok(eval) => {
@@ -763,7 +770,7 @@ impl Service {
 
     fn cancel(&mut self, hub: &mut Hub, build: &str) -> Result<ControlReply, String> {
         let row = self.known(build)?;
-        if !matches!(row.state.as_str(), "preparing" | "running" | "training") {
+        if row.state.has_ended() {
             return Err(format!(
                 "build {build} is {} already; only a preparing, running or training build can be cancelled",
                 row.state
@@ -776,7 +783,7 @@ impl Service {
             // Not on the hub yet: recorded now, its preparation is dropped on arrival.
             let fail = |e: anyhow::Error| format!("{e:#}");
             self.store
-                .set_build_state(build, "cancelled", None)
+                .set_build_state(build, BuildState::Cancelled, None)
                 .map_err(fail)?;
             self.store
                 .event(Some(build), "cancelled", "cancelled before it was served")

@@ -5,7 +5,7 @@
 use std::collections::BTreeMap;
 
 use leap_protocol::control::{
-    BuildStatus, JobFailureStatus, ScheduleStatus, ServiceStatus, WorkerStatus,
+    BuildState, BuildStatus, JobFailureStatus, ScheduleStatus, ServiceStatus, WorkerStatus,
 };
 
 use crate::build::server::Hub;
@@ -34,7 +34,7 @@ pub fn status(
             id: row.id.clone(),
             task: row.task.clone(),
             version: row.version,
-            state: row.state.clone(),
+            state: row.state,
             priority: row.priority,
             origin: row.origin.clone(),
             dir: row.dir.display().to_string(),
@@ -45,7 +45,11 @@ pub fn status(
             jobs_reused: reused,
             jobs_run: run,
             demos: row.demos,
-            demos_done: if row.state == "done" { row.demos } else { 0 },
+            demos_done: if row.state == BuildState::Done {
+                row.demos
+            } else {
+                0
+            },
             demos_per_s: 0.0,
             eta_s: None,
             workers: 0,

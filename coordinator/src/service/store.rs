@@ -14,7 +14,7 @@ use std::time::Duration;
 
 use anyhow::Context;
 use leap_common::jobs::JobId;
-use leap_protocol::control::Event;
+use leap_protocol::control::{BuildState, Event};
 use leap_protocol::messages::{Asset, JobReport};
 use rusqlite::{Connection, OptionalExtension, params};
 
@@ -105,8 +105,8 @@ pub struct BuildRow {
     pub priority: u32,
     /// `submit` or `schedule <name>`.
     pub origin: String,
-    /// `preparing`, `running`, `done`, `failed`, `cancelled`.
-    pub state: String,
+    /// Where it is in its life (stored as its name).
+    pub state: BuildState,
     /// Its version's folder.
     pub dir: PathBuf,
     /// Milliseconds since the Unix epoch.
@@ -250,7 +250,7 @@ impl Store {
                 build.job_text,
                 build.priority,
                 build.origin,
-                build.state,
+                build.state.name(),
                 build.dir.to_string_lossy(),
                 build.submitted_ms as i64,
             ],
@@ -276,7 +276,16 @@ impl Store {
                 job_text: r.get(5)?,
                 priority: r.get(6)?,
                 origin: r.get(7)?,
-                state: r.get(8)?,
+                state: {
+                    let name: String = r.get(8)?;
+                    BuildState::parse(&name).ok_or_else(|| {
+                        rusqlite::Error::FromSqlConversionFailure(
+                            8,
+                            rusqlite::types::Type::Text,
+                            format!("an unknown build state {name:?} in the store").into(),
+                        )
+                    })?
+                },
                 dir: PathBuf::from(r.get::<_, String>(9)?),
                 submitted_ms: r.get::<_, i64>(10)? as u64,
                 finished_ms: r.get::<_, Option<i64>>(11)?.map(|v| v as u64),
@@ -306,10 +315,10 @@ impl Store {
     pub fn set_build_state(
         &self,
         build: &str,
-        state: &str,
+        state: BuildState,
         error: Option<&str>,
     ) -> anyhow::Result<()> {
-        let ended = matches!(state, "done" | "failed" | "cancelled");
+        let (ended, state) = (state.has_ended(), state.name());
         self.conn.execute(
             "UPDATE builds SET state = ?2, error = ?3, finished_ms = CASE WHEN ?4 THEN ?5 ELSE NULL END WHERE id = ?1",
             params![build, state, error, ended, now_ms() as i64],
@@ -612,7 +621,7 @@ mod tests {
             job_text: "[task]".into(),
             priority: 1,
             origin: "submit".into(),
-            state: "running".into(),
+            state: BuildState::Running,
             dir: PathBuf::from(format!("/data/{task}/v{version}")),
             submitted_ms: 1,
             finished_ms: None,
@@ -652,7 +661,7 @@ mod tests {
                 .event(Some("river-v1"), "submitted", "hello")
                 .expect("event");
             store
-                .set_build_state("river-v1", "done", None)
+                .set_build_state("river-v1", BuildState::Done, None)
                 .expect("state");
             store
                 .put_schedule(
@@ -673,7 +682,7 @@ mod tests {
         let mut store = Store::open(dir.path()).expect("reopens");
         let builds = store.builds().expect("builds");
         assert_eq!(builds.len(), 1);
-        assert_eq!(builds[0].state, "done");
+        assert_eq!(builds[0].state, BuildState::Done);
         assert!(builds[0].finished_ms.is_some());
         assert_eq!(
             store.build_assets("river-v1").expect("assets"),
