@@ -13,6 +13,7 @@ pub mod codec;
 pub mod control;
 pub mod keys;
 pub mod messages;
+pub mod rpc;
 pub mod session;
 
 #[cfg(test)]

@@ -24,6 +24,7 @@ use leap_protocol::messages::{
     Assignment, Claim, ClaimReply, Done, DoneReply, Fetch, FetchReply, Hello, HelloReply,
     JobResult, Renew, RenewReply, Welcome, capability,
 };
+use leap_protocol::rpc;
 use leap_protocol::session::{self, Role};
 use leap_sim::assets::AssetSource;
 use leap_sim::runner::Simulator;
@@ -73,11 +74,7 @@ pub fn exit_with_parent(parent: i32) -> anyhow::Result<()> {
 
 /// Runs the worker until its build is over, it is stopped, or it fails.
 pub fn run(options: &ServeOptions) -> anyhow::Result<()> {
-    let runtime = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-        .context("cannot start the async runtime")?;
+    let runtime = rpc::runtime().context("cannot start the async runtime")?;
     runtime.block_on(serve(options))
 }
 
@@ -168,20 +165,15 @@ const DELIVERY_GRACE: Duration = Duration::from_secs(15);
 /// Opens the session, retrying until the coordinator (or router) answers.
 async fn connect(options: &ServeOptions) -> anyhow::Result<zenoh::Session> {
     let deadline = Instant::now() + options.connect_timeout;
-    loop {
-        match session::open(Role::Worker, &[], std::slice::from_ref(&options.connect)).await {
-            Ok(s) => return Ok(s),
-            Err(e @ session::SessionError::Endpoint { .. }) => return Err(e.into()),
-            Err(e) if Instant::now() >= deadline => bail!(
-                "no coordinator or router answers at {} within {:.0?} ({e}); start `coordinator submit --listen ...` there, or check the address",
-                options.connect,
-                options.connect_timeout
-            ),
-            Err(e) => {
-                tracing::debug!("{} not reachable yet: {e}", options.connect);
-                tokio::time::sleep(Duration::from_millis(250)).await;
-            }
-        }
+    let connect = std::slice::from_ref(&options.connect);
+    match rpc::open_retrying(Role::Worker, connect, deadline, Duration::from_millis(250)).await {
+        Ok(s) => Ok(s),
+        Err(e @ session::SessionError::Endpoint { .. }) => Err(e.into()),
+        Err(e) => bail!(
+            "no coordinator or router answers at {} within {:.0?} ({e}); start `coordinator submit --listen ...` there, or check the address",
+            options.connect,
+            options.connect_timeout
+        ),
     }
 }
 
@@ -221,11 +213,7 @@ async fn hello(
             .await
             .map_err(|e| anyhow::anyhow!("cannot send hello: {e}"))?;
         while let Ok(reply) = replies.recv_async().await {
-            let bytes = match reply.result() {
-                Ok(sample) => sample.payload().to_bytes().into_owned(),
-                Err(err) => err.payload().to_bytes().into_owned(),
-            };
-            match codec::decode::<HelloReply>(&bytes) {
+            match codec::decode::<HelloReply>(&rpc::reply_bytes(&reply)) {
                 Ok(HelloReply::Welcome(w)) => return Ok(w),
                 Ok(HelloReply::Refused(reason)) => refusals.push(reason),
                 Err(DecodeError::Version { theirs, ours }) => refusals.push(format!(
@@ -260,18 +248,11 @@ async fn request<T: serde::de::DeserializeOwned>(
     payload: Vec<u8>,
     timeout: Duration,
 ) -> anyhow::Result<Option<T>> {
-    let replies = session
-        .get(key)
-        .payload(payload)
-        .timeout(timeout)
+    let Some(bytes) = rpc::ask(session, key, payload, timeout)
         .await
-        .map_err(|e| anyhow::anyhow!("cannot send to {key}: {e}"))?;
-    let Ok(reply) = replies.recv_async().await else {
+        .map_err(anyhow::Error::msg)?
+    else {
         return Ok(None);
-    };
-    let bytes = match reply.result() {
-        Ok(sample) => sample.payload().to_bytes().into_owned(),
-        Err(err) => err.payload().to_bytes().into_owned(),
     };
     codec::decode::<T>(&bytes)
         .map(Some)

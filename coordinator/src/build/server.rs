@@ -23,6 +23,7 @@ use leap_protocol::messages::{
     Asset, Claim, ClaimReply, Done, DoneReply, Fetch, FetchReply, Hello, HelloReply, JobOutput,
     JobReport, Renew, RenewReply, Welcome, capability,
 };
+use leap_protocol::rpc;
 use leap_protocol::session::{self, Role};
 use tokio::sync::mpsc;
 use zenoh::query::{Query, Queryable};
@@ -118,11 +119,7 @@ pub fn serve(
 
 /// The tokio runtime a coordinator runs on (Zenoh needs a multi-thread one).
 pub fn runtime() -> anyhow::Result<tokio::runtime::Runtime> {
-    tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-        .context("cannot start the async runtime")
+    leap_protocol::rpc::runtime().context("cannot start the async runtime")
 }
 
 async fn serve_one(
@@ -661,7 +658,7 @@ impl Hub {
         let reply = self.over_reply();
         for w in std::mem::take(&mut b.waiters) {
             let bytes = codec::encode(&reply);
-            tokio::spawn(async move { respond(&w.query, bytes).await });
+            tokio::spawn(async move { rpc::answer(&w.query, bytes).await });
         }
         drop(b.commit_tx.take());
         if let Some(c) = b.committer.take() {
@@ -772,7 +769,7 @@ impl Hub {
                     return self.on_retired(kind, query).await;
                 }
                 if kind == Request::Claim && self.should_move(&build, &query) {
-                    return respond(&query, codec::encode(&ClaimReply::Moved)).await;
+                    return rpc::answer(&query, codec::encode(&ClaimReply::Moved)).await;
                 }
                 let over = self.over_reply();
                 let Some(b) = self.builds.get_mut(&build) else {
@@ -828,7 +825,7 @@ impl Hub {
             }),
             Request::Input => codec::encode(&FetchReply::Missing("the build is over".into())),
         };
-        respond(&q, bytes).await;
+        rpc::answer(&q, bytes).await;
     }
 
     /// Whether a claiming worker that holds nothing should serve another
@@ -886,7 +883,7 @@ impl Hub {
     async fn on_hello(&mut self, q: Query) {
         let hello = match decode::<Hello>(&q, "hello") {
             Ok(h) => h,
-            Err(reply) => return respond(&q, reply).await,
+            Err(reply) => return rpc::answer(&q, reply).await,
         };
         let refuse = |why: String| {
             tracing::warn!(worker = %hello.name, host = %hello.host, "refused: {why}");
@@ -900,7 +897,7 @@ impl Hub {
                 hello.leap_version,
                 leap_protocol::LEAP_VERSION
             );
-            return respond(&q, refuse(why)).await;
+            return rpc::answer(&q, refuse(why)).await;
         }
         let can = |c: &str| hello.capabilities.iter().any(|h| h == c);
         let mut reasons = Vec::new();
@@ -948,7 +945,7 @@ impl Hub {
                 // Nothing to serve yet: no answer, so a patient worker asks again.
                 return;
             }
-            return respond(&q, refuse(reasons.join("; "))).await;
+            return rpc::answer(&q, refuse(reasons.join("; "))).await;
         };
         let lease_ms = self.policy.lease.as_millis() as u64;
         let Some(b) = self.builds.get_mut(&build) else {
@@ -995,7 +992,7 @@ impl Hub {
         seen.last_seen_ms = now_ms;
         seen.connected.get_or_insert((Instant::now(), 0));
         seen.dirty = true;
-        respond(&q, codec::encode(&welcome)).await;
+        rpc::answer(&q, codec::encode(&welcome)).await;
     }
 
     fn on_committed(&mut self, build: &str, c: Committed) {
@@ -1095,13 +1092,13 @@ impl BuildRun {
     async fn on_claim(&mut self, q: Query, over: ClaimReply) {
         let claim = match decode::<Claim>(&q, "claim") {
             Ok(c) => c,
-            Err(reply) => return respond(&q, reply).await,
+            Err(reply) => return rpc::answer(&q, reply).await,
         };
         if self.dispatcher.worker(claim.worker).is_none() {
-            return respond(&q, codec::encode(&ClaimReply::Unknown)).await;
+            return rpc::answer(&q, codec::encode(&ClaimReply::Unknown)).await;
         }
         if self.dispatcher.finished() || self.cancelled || self.fatal.is_some() {
-            return respond(&q, codec::encode(&over)).await;
+            return rpc::answer(&q, codec::encode(&over)).await;
         }
         let wait = Duration::from_millis(claim.wait_ms.min(5_000));
         self.waiters.push(Waiter {
@@ -1153,7 +1150,7 @@ impl BuildRun {
         }
         self.waiters = kept;
         for (q, bytes) in replies {
-            respond(&q, bytes).await;
+            rpc::answer(&q, bytes).await;
         }
     }
 
@@ -1162,7 +1159,7 @@ impl BuildRun {
         let done = match decode::<Done>(&q, "done") {
             Ok(d) => d,
             Err(reply) => {
-                respond(&q, reply).await;
+                rpc::answer(&q, reply).await;
                 return Vec::new();
             }
         };
@@ -1226,7 +1223,7 @@ impl BuildRun {
                 }
             }
         }
-        respond(&q, codec::encode(&reply)).await;
+        rpc::answer(&q, codec::encode(&reply)).await;
         credited
     }
 
@@ -1234,7 +1231,7 @@ impl BuildRun {
         let key = if release { "release" } else { "renew" };
         let renew = match decode::<Renew>(&q, key) {
             Ok(r) => r,
-            Err(reply) => return respond(&q, reply).await,
+            Err(reply) => return rpc::answer(&q, reply).await,
         };
         let known = self.dispatcher.worker(renew.worker).is_some();
         let lost = if release {
@@ -1244,13 +1241,13 @@ impl BuildRun {
             self.dispatcher
                 .renew(renew.worker, &renew.attempts, Instant::now())
         };
-        respond(&q, codec::encode(&RenewReply { lost, known })).await;
+        rpc::answer(&q, codec::encode(&RenewReply { lost, known })).await;
     }
 
     async fn on_input(&mut self, q: Query) {
         let fetch = match decode::<Fetch>(&q, "input") {
             Ok(f) => f,
-            Err(reply) => return respond(&q, reply).await,
+            Err(reply) => return rpc::answer(&q, reply).await,
         };
         // Only committed outputs are inputs; nothing else of the folder is served.
         let reply = if self.output_paths.contains(&fetch.path) {
@@ -1261,7 +1258,7 @@ impl BuildRun {
         } else {
             FetchReply::Missing("not a committed output of this build".into())
         };
-        respond(&q, codec::encode(&reply)).await;
+        rpc::answer(&q, codec::encode(&reply)).await;
     }
 }
 
@@ -1290,12 +1287,6 @@ fn decode<T: serde::de::DeserializeOwned>(q: &Query, what: &str) -> Result<T, Ve
         tracing::warn!(key = %q.key_expr(), "{why}");
         codec::refusal(&why)
     })
-}
-
-async fn respond(q: &Query, bytes: Vec<u8>) {
-    if let Err(e) = q.reply(q.key_expr().clone(), bytes).await {
-        tracing::debug!("cannot answer on {}: {e}", q.key_expr());
-    }
 }
 
 /// Checks, writes and journals outputs, a batch at a time, off the event loop.

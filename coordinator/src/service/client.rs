@@ -6,6 +6,7 @@ use anyhow::{Context, bail};
 use leap_protocol::codec::{self, DecodeError};
 use leap_protocol::control::{Control, ControlReply};
 use leap_protocol::keys;
+use leap_protocol::rpc;
 use leap_protocol::session::{self, Role};
 
 /// Where a service listens unless `--to` says otherwise.
@@ -13,19 +14,16 @@ pub const DEFAULT_SERVICE: &str = "tcp/127.0.0.1:7447";
 
 /// Sends `control` to the service at `to`; a refusal is an error carrying its reason.
 pub fn request(to: &str, control: &Control) -> anyhow::Result<ControlReply> {
-    let runtime = crate::build::server::runtime()?;
+    let runtime = rpc::runtime().context("cannot start the async runtime")?;
     runtime.block_on(async {
         let connect = [to.to_string()];
         let deadline = Instant::now() + Duration::from_secs(10);
-        let session = loop {
-            match session::open(Role::Worker, &[], &connect).await {
-                Ok(s) => break s,
-                Err(e @ session::SessionError::Endpoint { .. }) => return Err(e.into()),
-                Err(e) if Instant::now() >= deadline => bail!(
-                    "no coordinator service answers at {to} ({e}); start one with `coordinator serve --listen {to} --state DIR`, or pass --to"
-                ),
-                Err(_) => tokio::time::sleep(Duration::from_millis(200)).await,
-            }
+        let session = match rpc::open_retrying(Role::Worker, &connect, deadline, Duration::from_millis(200)).await {
+            Ok(s) => s,
+            Err(e @ session::SessionError::Endpoint { .. }) => return Err(e.into()),
+            Err(e) => bail!(
+                "no coordinator service answers at {to} ({e}); start one with `coordinator serve --listen {to} --state DIR`, or pass --to"
+            ),
         };
         let result = ask(&session, to, control, deadline).await;
         let _ = session.close().await;
@@ -42,17 +40,15 @@ async fn ask(
     let payload = codec::encode(control);
     loop {
         // Right after connecting, routes may not exist yet: no reply means ask again.
-        let replies = session
-            .get(keys::CONTROL)
-            .payload(payload.clone())
-            .timeout(Duration::from_secs(60))
-            .await
-            .map_err(|e| anyhow::anyhow!("cannot send the request: {e}"))?;
-        if let Ok(reply) = replies.recv_async().await {
-            let bytes = match reply.result() {
-                Ok(sample) => sample.payload().to_bytes().into_owned(),
-                Err(err) => err.payload().to_bytes().into_owned(),
-            };
+        let reply = rpc::ask(
+            session,
+            keys::CONTROL,
+            payload.clone(),
+            Duration::from_secs(60),
+        )
+        .await
+        .map_err(anyhow::Error::msg)?;
+        if let Some(bytes) = reply {
             return match codec::decode::<ControlReply>(&bytes) {
                 Ok(ControlReply::Refused(why)) => bail!("{why}"),
                 Ok(reply) => Ok(reply),

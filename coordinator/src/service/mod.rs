@@ -25,6 +25,7 @@ use leap_protocol::codec;
 use leap_protocol::control::{BuildState, Control, ControlReply, Submission};
 use leap_protocol::keys;
 use leap_protocol::messages::{Asset, JobReport};
+use leap_protocol::rpc;
 use leap_protocol::session::{self, Role};
 use tokio::sync::mpsc;
 use zenoh::query::Query;
@@ -225,7 +226,7 @@ async fn serve(options: ServiceOptions, store: Store) -> anyhow::Result<()> {
             }
             Some(q) = control_rx.recv() => {
                 let reply = service.on_control(&mut hub, &q);
-                respond(&q, codec::encode(&reply)).await;
+                rpc::answer(&q, codec::encode(&reply)).await;
             }
             Some(done) = prepared_rx.recv() => service.on_prepared(&session, &mut hub, done).await?,
             _ = term.recv() => break,
@@ -272,12 +273,6 @@ fn finish(serving: &Serving, served: Served) -> Result<leap_dataset::manifest::M
         ));
     }
     Ok(manifest)
-}
-
-async fn respond(q: &Query, bytes: Vec<u8>) {
-    if let Err(e) = q.reply(q.key_expr().clone(), bytes).await {
-        tracing::debug!("cannot answer on {}: {e}", q.key_expr());
-    }
 }
 
 impl Service {
