@@ -22,7 +22,7 @@ mod support;
 
 use std::time::{Duration, Instant};
 
-use leap_common::job::JobFile;
+use leap_common::job_file::JobFile;
 use leap_sim::profile::Stage;
 use leap_sim::runner::Simulator;
 
@@ -76,7 +76,7 @@ fn main() {
                 .expect("job file");
             let identity = leap_sim::assets::identity(&job).expect("identity");
             let sim = Simulator::new(&job).expect("simulator");
-            let jobs = leap_coordinator::build::expand::expand(
+            let jobs = leap_coordinator::hub::expand::expand(
                 &identity.jobs,
                 &sim.machine,
                 &job.spec.dataset,

@@ -14,7 +14,7 @@ mod support;
 
 use std::time::{Duration, Instant};
 
-use leap_common::job::JobFile;
+use leap_common::job_file::JobFile;
 use leap_sim::runner::Simulator;
 use support::{repo, submit, thread_build};
 
@@ -32,7 +32,7 @@ fn main() {
     let sim = Simulator::new(&job).expect("simulator");
     let jobs = {
         let smsl = &sim.machine;
-        leap_coordinator::build::expand::expand(&identity.jobs, smsl, &job.spec.dataset)
+        leap_coordinator::hub::expand::expand(&identity.jobs, smsl, &job.spec.dataset)
     };
     let demos = 920;
     println!(

@@ -117,11 +117,11 @@ fn one_or_three_workers_give_the_thread_builds_bytes() {
     // The same jobs on threads of this process: every output byte-identical.
     let thread = dir.path().join("thread");
     let overrides: Vec<String> = SMALL.chunks(2).map(|pair| pair[1].to_string()).collect();
-    let job = leap_common::job::JobFile::load(&repo().join("jobs/river.toml"), &overrides)
+    let job = leap_common::job_file::JobFile::load(&repo().join("jobs/river.toml"), &overrides)
         .expect("river");
     let identity = leap_sim::assets::identity(&job).expect("identity");
     let smsl = leap_common::smsl::plan(&job.compile().expect("compiles")).expect("plans");
-    let jobs = leap_coordinator::build::expand::expand(&identity.jobs, &smsl, &job.spec.dataset);
+    let jobs = leap_coordinator::hub::expand::expand(&identity.jobs, &smsl, &job.spec.dataset);
     let sim = leap_sim::runner::Simulator::new(&job).expect("simulator");
     threads::thread_build(&sim, &job, &jobs, 2, &thread);
     let outputs = files(&thread);

@@ -394,7 +394,7 @@ fn more_seeds_run_only_the_new_jobs_and_a_reworded_goal_only_its_shards() {
     let v4 = &service.wait_all(&[&v4])[0];
     ended_ok(v4);
     // The shards holding a landing transition, from the plan itself.
-    let job = leap_common::job::JobFile::load(&after, &[]).expect("loads");
+    let job = leap_common::job_file::JobFile::load(&after, &[]).expect("loads");
     let smsl = leap_common::smsl::plan(&job.compile().expect("compiles")).expect("plans");
     let landing: Vec<bool> = smsl
         .transitions

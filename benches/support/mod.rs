@@ -7,7 +7,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use leap_common::job::JobFile;
+use leap_common::job_file::JobFile;
 use leap_common::jobs::{Job, JobKind};
 use leap_sim::profile;
 use leap_sim::runner::Simulator;

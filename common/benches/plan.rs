@@ -10,7 +10,7 @@ mod hanoi;
 use std::path::Path;
 use std::time::Instant;
 
-use leap_common::job::JobFile;
+use leap_common::job_file::JobFile;
 use leap_common::smsl;
 
 fn peak_rss_mib() -> f64 {

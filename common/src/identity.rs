@@ -9,7 +9,7 @@ use std::path::PathBuf;
 
 use sha2::{Digest, Sha256};
 
-use crate::job::{ARM_ASSET, JobError, JobFile};
+use crate::job_file::{ARM_ASSET, JobError, JobFile};
 
 /// The identity of a job file's output.
 #[derive(Clone, Debug, PartialEq, Eq)]

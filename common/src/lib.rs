@@ -2,7 +2,7 @@
 //! planner and its coverage paths, and id types. Its only I/O is reading files.
 //!
 //! ```
-//! use leap_common::{job::JobFile, smsl};
+//! use leap_common::{job_file::JobFile, smsl};
 //! let job = JobFile::load("../jobs/hanoi.toml".as_ref(), &[]).unwrap();
 //! let machine = smsl::plan(&job.compile().unwrap()).unwrap();
 //! assert_eq!((machine.states.len(), machine.transitions.len()), (27, 78));
@@ -12,7 +12,7 @@ pub mod coverage;
 pub mod expr;
 pub mod identity;
 pub mod ids;
-pub mod job;
+pub mod job_file;
 pub mod jobs;
 pub mod smsl;
 pub mod task;

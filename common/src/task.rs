@@ -6,7 +6,7 @@ use std::sync::Arc;
 use crate::expr::{
     Attribute, Bindings, Env, Expr, ExprError, Scope, StateView, Ty, Value, Vocabulary,
 };
-use crate::job::{JobError, JobFile, PlanSpec, PositionKind};
+use crate::job_file::{JobError, JobFile, PlanSpec, PositionKind};
 use crate::template::Template;
 
 /// Hard limit on entities and positions: states store indices as bytes.

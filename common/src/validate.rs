@@ -2,7 +2,7 @@
 //! refusal names the line of the key (or the `--set` flag that wrote it) and
 //! what to write instead, before anything is planned, simulated or written.
 
-use crate::job::{ColliderKind, CollisionSpec, JobError, JobFile, SceneSpec};
+use crate::job_file::{ColliderKind, CollisionSpec, JobError, JobFile, SceneSpec};
 
 /// The table the simulator spawns on and renders: Ravens' heightmap workspace,
 /// `[x, y]` ranges in metres.

@@ -2,7 +2,7 @@
 
 use std::path::Path;
 
-use leap_common::job::{JobError, JobFile};
+use leap_common::job_file::{JobError, JobFile};
 use leap_common::smsl;
 use proptest::prelude::*;
 

@@ -6,7 +6,7 @@ use std::collections::{BTreeSet, HashMap, HashSet};
 use std::path::Path;
 
 use leap_common::coverage::CoverageMethod;
-use leap_common::job::JobFile;
+use leap_common::job_file::JobFile;
 use leap_common::smsl::{self, Smsl};
 
 fn plan_file(name: &str) -> Smsl {

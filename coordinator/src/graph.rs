@@ -512,7 +512,7 @@ mod hanoi;
 mod tests {
     use super::*;
     use crate::graph::hanoi;
-    use leap_common::job::JobFile;
+    use leap_common::job_file::JobFile;
     use std::path::Path;
 
     fn plan_text(path: &Path, text: &str) -> Smsl {

@@ -2,8 +2,8 @@
 //! jobs, runs them on workers and finishes the dataset. The binary in `main.rs`
 //! only parses flags and calls [`cli::run`].
 
-pub mod build;
 pub mod graph;
+pub mod hub;
 /// `println!` that returns an `io::Result` instead of panicking when stdout is
 /// closed early (`coordinator inspect DIR | head`).
 #[macro_export]

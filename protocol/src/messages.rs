@@ -139,7 +139,7 @@ pub mod capability {
     pub const TRAIN: &str = "train";
 
     /// What a worker needs to build a dataset of `spec`.
-    pub fn of_dataset(spec: &leap_common::job::DatasetSpec) -> &'static str {
+    pub fn of_dataset(spec: &leap_common::job_file::DatasetSpec) -> &'static str {
         if spec.cameras { CAMERAS } else { SIM }
     }
 }

@@ -6,7 +6,7 @@
 //! Entity `i` of the task is always entity `i` of the model and body `i` of a
 //! world: the paper's persistent entity -> object-id dictionary.
 
-use leap_common::job::{CollisionSpec, JobFile, SceneSpec, ToleranceSpec};
+use leap_common::job_file::{CollisionSpec, JobFile, SceneSpec, ToleranceSpec};
 use leap_common::task::{Layout, Task};
 use nalgebra::{Isometry3, Vector3};
 use rand_chacha::ChaCha8Rng;
@@ -40,7 +40,7 @@ pub enum SceneError {
     Asset(#[from] assets::AssetError),
     /// The section is wrong at a known line of the job file (or `--set` flag).
     #[error(transparent)]
-    Job(#[from] leap_common::job::JobError),
+    Job(#[from] leap_common::job_file::JobError),
     /// No collision-free layout of the fixed objects was found.
     #[error(
         "no collision-free layout of the fixed objects after {0} tries; widen [scene.spawn] or shrink footprints"
@@ -329,7 +329,7 @@ impl SceneModel {
                 })
             })
             .collect::<Result<Vec<_>, SceneError>>()?;
-        let arm = load(leap_common::job::ARM_ASSET, "scene.assets")?;
+        let arm = load(leap_common::job_file::ARM_ASSET, "scene.assets")?;
         Ok(SceneModel {
             task: task.clone(),
             fixed,

@@ -10,7 +10,7 @@
 use std::path::Path;
 use std::time::Instant;
 
-use leap_common::job::JobFile;
+use leap_common::job_file::JobFile;
 use leap_sim::encode::{self, Setting};
 use leap_sim::render::{self, Observation};
 use leap_sim::runner::Simulator;

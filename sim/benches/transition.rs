@@ -10,7 +10,7 @@
 use std::path::Path;
 use std::time::Instant;
 
-use leap_common::job::JobFile;
+use leap_common::job_file::JobFile;
 use leap_sim::render;
 use leap_sim::runner::Simulator;
 

@@ -17,7 +17,7 @@ use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex, OnceLock};
 
-use leap_common::job::{ColliderKind, CollisionSpec};
+use leap_common::job_file::{ColliderKind, CollisionSpec};
 use leap_scene::assets::{Asset, MeshShape, Shape};
 use leap_scene::surface;
 use rapier3d::math::Vector;

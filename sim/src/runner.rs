@@ -2,7 +2,7 @@
 //! and execute transitions. What workers and the evaluation hold per job file.
 
 use leap_common::ids::{StateId, TransitionId};
-use leap_common::job::JobFile;
+use leap_common::job_file::JobFile;
 use leap_common::smsl::{self, Smsl};
 use thiserror::Error;
 
@@ -20,7 +20,7 @@ use crate::world::World;
 pub enum SimError {
     /// The job file was rejected.
     #[error(transparent)]
-    Job(#[from] leap_common::job::JobError),
+    Job(#[from] leap_common::job_file::JobError),
     /// Planning failed.
     #[error(transparent)]
     Plan(#[from] smsl::PlanError),

@@ -5,7 +5,7 @@
 use std::collections::BTreeSet;
 use std::path::Path;
 
-use leap_common::job::JobFile;
+use leap_common::job_file::JobFile;
 use leap_sim::classify;
 use leap_sim::runner::Simulator;
 

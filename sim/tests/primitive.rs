@@ -6,7 +6,7 @@
 
 use std::path::Path;
 
-use leap_common::job::JobFile;
+use leap_common::job_file::JobFile;
 use leap_sim::primitive::Action;
 use leap_sim::runner::Simulator;
 

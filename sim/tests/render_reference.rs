@@ -17,7 +17,7 @@ use std::path::Path;
 
 use nalgebra::{Isometry3, Point3, Vector3};
 
-use leap_common::job::JobFile;
+use leap_common::job_file::JobFile;
 use leap_sim::assets::{Part, Shape};
 use leap_sim::kinematics::{self, Joints};
 use leap_sim::render::{self, BOUNDS, Mesh, PIXEL_M};

@@ -4,7 +4,7 @@
 
 use std::path::{Path, PathBuf};
 
-use leap_common::job::JobFile;
+use leap_common::job_file::JobFile;
 use leap_sim::runner::Simulator;
 use proptest::prelude::*;
 

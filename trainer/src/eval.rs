@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
 use leap_common::ids::TransitionId;
-use leap_common::job::JobFile;
+use leap_common::job_file::JobFile;
 use leap_sim::primitive::Action;
 use leap_sim::render;
 use leap_sim::runner::Simulator;

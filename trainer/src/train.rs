@@ -414,7 +414,7 @@ fn warn_if_it_cannot_turn(dataset: &Path, model: &ModelConfig) {
     if model.rotations > 1 {
         return;
     }
-    let Ok(job) = leap_common::job::JobFile::load(&dataset.join("job.toml"), &[]) else {
+    let Ok(job) = leap_common::job_file::JobFile::load(&dataset.join("job.toml"), &[]) else {
         return;
     };
     let turned: Vec<&String> = job

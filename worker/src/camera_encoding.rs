@@ -95,7 +95,7 @@ pub fn encode_camera(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use leap_common::job::JobFile;
+    use leap_common::job_file::JobFile;
     use leap_sim::render;
     use leap_sim::runner::Simulator;
 

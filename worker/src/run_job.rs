@@ -9,7 +9,7 @@ use std::sync::mpsc;
 
 use anyhow::{Context, bail};
 use leap_common::ids::{StateId, TransitionId};
-use leap_common::job::{DatasetMode, DatasetSpec};
+use leap_common::job_file::{DatasetMode, DatasetSpec};
 pub use leap_common::jobs::state_config_path;
 use leap_common::jobs::{Job, JobKind};
 use leap_dataset::manifest::{Artifact, Failure};

@@ -16,7 +16,7 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
-use leap_common::job::JobFile;
+use leap_common::job_file::JobFile;
 use leap_common::jobs::JobKind;
 use leap_protocol::codec::{self, DecodeError};
 use leap_protocol::keys::{self, Request};
@@ -285,7 +285,7 @@ struct Build {
     /// `None` for a job file without a scene (only no-op jobs can run), and on
     /// a training worker.
     sim: Option<Simulator>,
-    spec: leap_common::job::DatasetSpec,
+    spec: leap_common::job_file::DatasetSpec,
     tasks: Vec<String>,
     faults: Faults,
     /// On a training worker: the trainer, the job file's `[train]` and what

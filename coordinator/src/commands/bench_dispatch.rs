@@ -7,9 +7,9 @@ use anyhow::Context;
 use leap_common::jobs::{Job, JobKind};
 use serde_json::json;
 
-use crate::build::journal::Journal;
-use crate::build::server::{self, BuildPlan};
 use crate::cli::{BenchDispatchArgs, ClusterArgs};
+use crate::hub::journal::Journal;
+use crate::hub::server::{self, BuildPlan};
 
 /// A job file without a scene: its workers can run no-op jobs only.
 const BENCH_JOB: &str = r#"[task]

@@ -3,7 +3,7 @@
 use std::time::Instant;
 
 use anyhow::Context;
-use leap_common::job::JobFile;
+use leap_common::job_file::JobFile;
 use leap_common::smsl::{self, Smsl};
 use serde_json::json;
 

@@ -6,7 +6,7 @@
 use std::time::Duration;
 
 use anyhow::{Context, bail};
-use leap_common::job::JobFile;
+use leap_common::job_file::JobFile;
 use leap_protocol::control::{
     BuildState, BuildStatus, Control, ControlReply, ServiceStatus, Submission,
 };

@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
-use leap_common::job::JobFile;
+use leap_common::job_file::JobFile;
 use leap_common::jobs::JobKind;
 use leap_dataset::manifest::Manifest;
 use leap_dataset::verify::{self, Depth};
@@ -18,11 +18,11 @@ use leap_protocol::keys;
 use leap_protocol::messages::Asset;
 use serde_json::json;
 
-use crate::build::dispatch::Policy;
-use crate::build::journal::Journal;
-use crate::build::server::{self, BuildPlan, ServeOptions};
-use crate::build::{expand, finalize, folder, training};
 use crate::cli::{ClusterArgs, SubmitArgs};
+use crate::hub::dispatch::Policy;
+use crate::hub::journal::Journal;
+use crate::hub::server::{self, BuildPlan, ServeOptions};
+use crate::hub::{expand, finalize, folder, training};
 
 /// Builds (or resumes, or repairs) the dataset.
 pub fn run(args: &SubmitArgs) -> anyhow::Result<()> {

@@ -30,10 +30,10 @@ use leap_protocol::session::{self, Role};
 use tokio::sync::mpsc;
 use zenoh::query::Query;
 
-use crate::build::job_table::JobTable;
-use crate::build::local_workers::LocalWorkers;
-use crate::build::server::{Hub, ServeOptions, Served};
-use crate::build::{finalize, training};
+use crate::hub::job_table::JobTable;
+use crate::hub::local_workers::LocalWorkers;
+use crate::hub::server::{Hub, ServeOptions, Served};
+use crate::hub::{finalize, training};
 use crate::service::prepare::Prepared;
 use crate::service::schedule::Schedule;
 use crate::service::store::{BuildRow, JobRow, ScheduleRow, Store, WorkerRow, now_ms};
@@ -132,7 +132,7 @@ struct Service {
 pub fn run(options: ServiceOptions) -> anyhow::Result<()> {
     let store = Store::open(&options.state)?;
     // One service per state folder.
-    let _lock = crate::build::folder::lock_file(&options.state.join("lock"), || {
+    let _lock = crate::hub::folder::lock_file(&options.state.join("lock"), || {
         format!(
             "another `coordinator serve` uses --state {}; stop it or give another folder",
             options.state.display()
@@ -140,7 +140,7 @@ pub fn run(options: ServiceOptions) -> anyhow::Result<()> {
     })?;
     std::fs::create_dir_all(&options.data)
         .with_context(|| format!("cannot create --data {}", options.data.display()))?;
-    let runtime = crate::build::server::runtime()?;
+    let runtime = crate::hub::server::runtime()?;
     runtime.block_on(serve(options, store))
 }
 

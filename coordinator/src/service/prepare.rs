@@ -17,15 +17,15 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use leap_common::identity::Identity;
-use leap_common::job::JobFile;
+use leap_common::job_file::JobFile;
 use leap_common::jobs::{Job, JobKind};
 use leap_common::smsl::Smsl;
 use leap_dataset::shard::sha256_hex;
 use leap_protocol::messages::{Asset, JobReport};
 use leap_scene::assets::AssetSource;
 
-use crate::build::expand;
-use crate::build::server::BuildPlan;
+use crate::hub::expand;
+use crate::hub::server::BuildPlan;
 use crate::service::store::{JobRow, Store};
 
 /// A job file checked the way `submit` checks it, before anything is written.

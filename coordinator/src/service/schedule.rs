@@ -6,7 +6,7 @@ use chrono::{DateTime, TimeZone, Utc};
 use chrono_tz::Tz;
 use croner::Cron;
 use croner::parser::{CronParser, Seconds};
-use leap_common::job::{JobError, JobFile};
+use leap_common::job_file::{JobError, JobFile};
 
 /// A parsed schedule.
 #[derive(Clone, Debug)]

@@ -8,7 +8,7 @@ use leap_protocol::control::{
     BuildState, BuildStatus, JobFailureStatus, ScheduleStatus, ServiceStatus, WorkerStatus,
 };
 
-use crate::build::server::Hub;
+use crate::hub::server::Hub;
 use crate::service::schedule::Schedule;
 use crate::service::store::Store;
 

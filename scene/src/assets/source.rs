@@ -13,7 +13,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use leap_common::identity::{Identity, asset_files, asset_key};
-use leap_common::job::{JobError, JobFile};
+use leap_common::job_file::{JobError, JobFile};
 
 use super::{Asset, AssetError, mesh};
 

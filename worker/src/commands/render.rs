@@ -2,7 +2,7 @@
 
 use anyhow::Context;
 use leap_common::ids::StateId;
-use leap_common::job::JobFile;
+use leap_common::job_file::JobFile;
 use leap_sim::render;
 use leap_sim::runner::Simulator;
 

@@ -6,7 +6,7 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use anyhow::Context;
-use leap_common::job::{DatasetMode, JobFile};
+use leap_common::job_file::{DatasetMode, JobFile};
 use leap_common::jobs::Job;
 use leap_common::smsl::Smsl;
 use leap_dataset::lerobot::{self, Episode};

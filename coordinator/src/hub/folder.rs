@@ -14,7 +14,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
 use leap_common::identity::Identity;
-use leap_common::job::JobFile;
+use leap_common::job_file::JobFile;
 use serde::{Deserialize, Serialize};
 
 /// Who owns a dataset folder (`.leap/identity.json`).

@@ -9,7 +9,7 @@ use std::collections::HashMap;
 use leap_common::jobs::{Job, JobId};
 use leap_protocol::messages::JobReport;
 
-use crate::build::journal::Journal;
+use crate::hub::journal::Journal;
 
 /// A build's record of committed jobs.
 pub trait JobTable: Send + 'static {

@@ -3,7 +3,7 @@
 //! indices and shard numbers follow (seed, transition) order, so they do not
 //! depend on how many workers run the jobs.
 
-use leap_common::job::{DatasetMode, DatasetSpec, JobFile};
+use leap_common::job_file::{DatasetMode, DatasetSpec, JobFile};
 use leap_common::jobs::state_config_path;
 use leap_common::jobs::{Job, JobKind};
 use leap_common::smsl::Smsl;
@@ -15,7 +15,7 @@ pub const MAX_JOBS: u64 = 2_000_000;
 
 /// Refuses a build too large to track, before any job is allocated; the
 /// message carries the numbers and points at `demos_per_transition`.
-pub fn check_size(job: &JobFile, smsl: &Smsl) -> Result<(), leap_common::job::JobError> {
+pub fn check_size(job: &JobFile, smsl: &Smsl) -> Result<(), leap_common::job_file::JobError> {
     let spec = &job.spec.dataset;
     let transitions = smsl.transitions.len() as u64;
     let seeds = u64::from(spec.demos_per_transition);
@@ -108,7 +108,7 @@ mod river;
 mod tests {
     use super::river;
     use super::*;
-    use leap_common::job::JobFile;
+    use leap_common::job_file::JobFile;
     use std::path::Path;
 
     #[test]

@@ -15,8 +15,8 @@ use leap_dataset::shard::sha256_hex;
 use leap_protocol::messages::{Asset, JobReport};
 use serde::Serialize;
 
-use crate::build::journal::{Journal, intact};
-use crate::build::server::{self, BuildPlan, ServeOptions};
+use crate::hub::journal::{Journal, intact};
+use crate::hub::server::{self, BuildPlan, ServeOptions};
 
 /// The two jobs of the training step. A train job's id hashes what the model
 /// depends on: the jobs basis, the `[train]` section and the bytes of the

@@ -29,10 +29,10 @@ use tokio::sync::mpsc;
 use zenoh::query::{Query, Queryable};
 use zenoh::sample::SampleKind;
 
-use crate::build::dispatch::{Dispatcher, JobFailure, Policy};
-use crate::build::job_table::JobTable;
-use crate::build::local_workers::LocalWorkers;
-use crate::build::progress::Progress;
+use crate::hub::dispatch::{Dispatcher, JobFailure, Policy};
+use crate::hub::job_table::JobTable;
+use crate::hub::local_workers::LocalWorkers;
+use crate::hub::progress::Progress;
 
 /// What the server serves.
 pub struct BuildPlan {

@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
 
-use crate::build::server::ServeOptions;
+use crate::hub::server::ServeOptions;
 
 /// Restarts allowed per local worker over a build.
 const RESTARTS_PER_WORKER: usize = 8;

@@ -1,0 +1,18 @@
+//! The hub: a dataset build's distributed core (named apart from "build",
+//! which already means a dataset build, its id and `cargo build`). The plan
+//! expanded into jobs ([`expand`]), served over Zenoh to worker processes
+//! ([`server`], deciding who runs what in [`dispatch`], with [`local_workers`]
+//! for the embedded default), recorded in the job journal ([`journal`], behind
+//! [`job_table`]) and finished into LeRobot metadata and the manifest
+//! ([`finalize`]), in a folder claimed by one build of one job file ([`folder`]).
+
+pub mod dispatch;
+pub mod expand;
+pub mod finalize;
+pub mod folder;
+pub mod job_table;
+pub mod journal;
+pub mod local_workers;
+pub mod progress;
+pub mod server;
+pub mod training;
