@@ -8,7 +8,8 @@ cd "$(dirname "$0")/.."
 export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$HOME/.cache/leap/target}"
 job="${1:-jobs/river.toml}"
 shift || true
-cargo build --release --quiet --bin coordinator --bin worker
+# Cargo's own progress shows: the first build on a fresh machine takes minutes.
+cargo build --release --bin coordinator --bin worker
 bin="$CARGO_TARGET_DIR/release"
 "$bin/coordinator" submit "$job" "$@"
 name="$(basename "$job" .toml)"

@@ -8,6 +8,17 @@
 //! assert_eq!((machine.states.len(), machine.transitions.len()), (27, 78));
 //! ```
 
+/// `println!` that returns an `io::Result` instead of panicking when stdout is
+/// closed early (`coordinator inspect DIR | head`): what every leap program
+/// prints its results with.
+#[macro_export]
+macro_rules! say {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        writeln!(std::io::stdout().lock(), $($arg)*)
+    }};
+}
+
 pub mod coverage;
 pub mod expr;
 pub mod identity;

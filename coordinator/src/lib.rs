@@ -4,15 +4,6 @@
 
 pub mod graph;
 pub mod hub;
-/// `println!` that returns an `io::Result` instead of panicking when stdout is
-/// closed early (`coordinator inspect DIR | head`).
-#[macro_export]
-macro_rules! say {
-    ($($arg:tt)*) => {{
-        use std::io::Write as _;
-        writeln!(std::io::stdout().lock(), $($arg)*)
-    }};
-}
 
 pub mod cli;
 pub mod commands;

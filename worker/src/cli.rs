@@ -143,7 +143,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             let n = leap_sim::assets::write_all(&args.out).map_err(|e| {
                 anyhow::anyhow!("cannot write the assets to {}: {e}", args.out.display())
             })?;
-            crate::say!("wrote {n} assets to {}", args.out.display())?;
+            leap_common::say!("wrote {n} assets to {}", args.out.display())?;
             Ok(())
         }
     }

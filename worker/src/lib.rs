@@ -3,16 +3,6 @@
 //! output bytes and report ([`run_job`]); and, for people, single transitions
 //! and scene renders (`run-one`, `render`).
 
-/// `println!` that returns an `io::Result` instead of panicking when stdout is
-/// closed early (`coordinator inspect DIR | head`).
-#[macro_export]
-macro_rules! say {
-    ($($arg:tt)*) => {{
-        use std::io::Write as _;
-        writeln!(std::io::stdout().lock(), $($arg)*)
-    }};
-}
-
 pub mod camera_encoding;
 pub mod cli;
 pub mod commands;

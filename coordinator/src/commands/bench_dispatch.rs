@@ -83,7 +83,7 @@ pub fn run(args: &BenchDispatchArgs) -> anyhow::Result<()> {
     let seconds = served.busy.as_secs_f64();
     let rate = served.jobs_run as f64 / seconds.max(1e-9);
     if args.json {
-        crate::say!(
+        leap_common::say!(
             "{}",
             json!({"jobs": served.jobs_run, "workers": args.workers, "slots": args.slots,
                    "store": if args.store { "sqlite" } else { "journal" },
@@ -91,7 +91,7 @@ pub fn run(args: &BenchDispatchArgs) -> anyhow::Result<()> {
                    "us_per_job": 1e6 / rate.max(1e-9)})
         )?;
     } else {
-        crate::say!(
+        leap_common::say!(
             "dispatch: {} no-op jobs through {} worker processes ({} slots each), recorded in the {}, in {seconds:.3} s: {rate:.0} jobs/s ({:.1} us a job)",
             served.jobs_run,
             args.workers,

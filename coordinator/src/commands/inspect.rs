@@ -48,7 +48,7 @@ pub fn run(args: &InspectArgs) -> anyhow::Result<()> {
     }
     let model = trained_model(&args.dir)?;
     if args.json {
-        crate::say!(
+        leap_common::say!(
             "{}",
             json!({
                 "task": m.task, "mode": m.mode, "demos": c.demos, "failed": c.failed, "shards": c.shards,
@@ -57,7 +57,7 @@ pub fn run(args: &InspectArgs) -> anyhow::Result<()> {
             })
         )?;
     } else {
-        crate::say!(
+        leap_common::say!(
             "{} ({}): {} demos, {} failed, {} shards, {:.2} MB ({:.1} kB per demo)",
             m.task,
             m.mode,
@@ -67,20 +67,20 @@ pub fn run(args: &InspectArgs) -> anyhow::Result<()> {
             c.bytes as f64 / 1e6,
             per_demo / 1e3
         )?;
-        crate::say!(
+        leap_common::say!(
             "{} states, {} operations, {} transitions, {} seeds",
             c.states,
             c.operations,
             c.transitions,
             c.seeds
         )?;
-        crate::say!("demos per operation:")?;
+        leap_common::say!("demos per operation:")?;
         for (op, n) in &m.demos_per_operation {
             let failed = failures_by_op.get(op.as_str()).copied().unwrap_or(0);
-            crate::say!("  {op:<40} {n:>6}  ({failed} failed)")?;
+            leap_common::say!("  {op:<40} {n:>6}  ({failed} failed)")?;
         }
         for f in m.failures.iter().take(10) {
-            crate::say!(
+            leap_common::say!(
                 "failed: episode {} ({}, seed {}): {}",
                 f.episode_index,
                 f.operation,
@@ -97,7 +97,7 @@ pub fn run(args: &InspectArgs) -> anyhow::Result<()> {
         leap_dataset::atomic::write(path, &sheet)
             .with_context(|| format!("cannot write {}", path.display()))?;
         if !args.json {
-            crate::say!("wrote contact sheet {}", path.display())?;
+            leap_common::say!("wrote contact sheet {}", path.display())?;
         }
     }
     Ok(())
@@ -137,7 +137,7 @@ fn say_model(model: &serde_json::Value) -> std::io::Result<()> {
     let mean = eval["mean_success"]
         .as_f64()
         .map_or("-".into(), |m| format!("{m:.3}"));
-    crate::say!(
+    leap_common::say!(
         "model ({} steps): mean success {mean}, {} episodes per operation ({}, {})",
         model["steps"],
         eval["episodes_per_operation"],
@@ -146,11 +146,11 @@ fn say_model(model: &serde_json::Value) -> std::io::Result<()> {
     )?;
     if let Some(ops) = eval["per_operation"].as_object() {
         for (op, r) in ops {
-            crate::say!("  {op:<40} {}/{}", r["successes"], r["episodes"])?;
+            leap_common::say!("  {op:<40} {}/{}", r["successes"], r["episodes"])?;
         }
     }
     if let Some(r) = eval.get("rollouts").filter(|r| !r.is_null()) {
-        crate::say!("  whole puzzles solved: {}/{}", r["solved"], r["puzzles"])?;
+        leap_common::say!("  whole puzzles solved: {}/{}", r["solved"], r["puzzles"])?;
     }
     Ok(())
 }

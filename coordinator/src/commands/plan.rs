@@ -41,7 +41,7 @@ pub fn run(args: &PlanArgs) -> anyhow::Result<()> {
     }
     report_unreachable(&machine);
     if args.json {
-        crate::say!("{}", summary(&machine, seconds, args))?;
+        leap_common::say!("{}", summary(&machine, seconds, args))?;
     } else {
         print_text(&machine, seconds, args)?;
     }
@@ -134,7 +134,7 @@ fn summary(m: &Smsl, seconds: f64, args: &PlanArgs) -> serde_json::Value {
 }
 
 fn print_text(m: &Smsl, seconds: f64, args: &PlanArgs) -> std::io::Result<()> {
-    crate::say!(
+    leap_common::say!(
         "{}: {} states, {} operations, {} transitions ({seconds:.3} s)",
         m.task,
         m.states.len(),
@@ -148,14 +148,14 @@ fn print_text(m: &Smsl, seconds: f64, args: &PlanArgs) -> std::io::Result<()> {
             n => format!("a covering walk in {n} paths"),
         },
     };
-    crate::say!(
+    leap_common::say!(
         "coverage: {how}, {} steps, covers {} states; {} unreachable",
         m.path_steps(),
         m.coverage.covered_states,
         m.coverage.unreachable_states.len()
     )?;
     for written in [&args.out, &args.svg].into_iter().flatten() {
-        crate::say!("wrote {}", written.display())?;
+        leap_common::say!("wrote {}", written.display())?;
     }
     Ok(())
 }

@@ -51,9 +51,9 @@ pub fn submit(args: &SubmitArgs) -> anyhow::Result<()> {
     };
     if !args.wait {
         if args.json {
-            crate::say!("{}", serde_json::json!({ "build": build, "dir": dir }))?;
+            leap_common::say!("{}", serde_json::json!({ "build": build, "dir": dir }))?;
         } else {
-            crate::say!("{build}")?;
+            leap_common::say!("{build}")?;
             eprintln!(
                 "submitted {build} -> {dir}; follow it with `coordinator status {build} --to {to}`"
             );
@@ -73,11 +73,11 @@ pub fn submit(args: &SubmitArgs) -> anyhow::Result<()> {
         }
         if b.state.has_ended() {
             if args.json {
-                crate::say!("{}", serde_json::to_string(&b)?)?;
+                leap_common::say!("{}", serde_json::to_string(&b)?)?;
             } else {
-                crate::say!("{build}: {} -> {}", b.state, b.dir)?;
+                leap_common::say!("{build}: {} -> {}", b.state, b.dir)?;
                 if let Some(m) = b.mean_success {
-                    crate::say!("{build}: trained policy: mean success {m:.3}")?;
+                    leap_common::say!("{build}: trained policy: mean success {m:.3}")?;
                 }
             }
             return match b.state {
@@ -120,7 +120,7 @@ pub fn status(args: &StatusArgs) -> anyhow::Result<()> {
         other => bail!("an unexpected answer from the service: {other:?}"),
     };
     if args.json {
-        crate::say!("{}", serde_json::to_string_pretty(&status)?)?;
+        leap_common::say!("{}", serde_json::to_string_pretty(&status)?)?;
     } else {
         print_status(&status)?;
     }
@@ -128,15 +128,15 @@ pub fn status(args: &StatusArgs) -> anyhow::Result<()> {
 }
 
 fn print_status(s: &ServiceStatus) -> std::io::Result<()> {
-    crate::say!("builds:")?;
+    leap_common::say!("builds:")?;
     if s.builds.is_empty() {
-        crate::say!("  none yet")?;
+        leap_common::say!("  none yet")?;
     }
     for b in &s.builds {
         let eta = b
             .eta_s
             .map_or_else(String::new, |e| format!(", eta {e:.0} s"));
-        crate::say!(
+        leap_common::say!(
             "  {:<20} {:<10} {:>7}/{:<7} demos  {:>5}/{:<5} jobs ({} reused)  {:.1} demos/s{eta}  {} workers  {}",
             b.id,
             b.state,
@@ -150,7 +150,7 @@ fn print_status(s: &ServiceStatus) -> std::io::Result<()> {
             b.dir
         )?;
         for f in &b.failures {
-            crate::say!(
+            leap_common::say!(
                 "      failed: job {} ({}) after {} tries: {}",
                 f.job,
                 f.output,
@@ -159,21 +159,21 @@ fn print_status(s: &ServiceStatus) -> std::io::Result<()> {
             )?;
         }
         if let Some(m) = b.mean_success {
-            crate::say!(
+            leap_common::say!(
                 "      trained policy: mean success {m:.3} ({}/model)",
                 b.dir
             )?;
         }
         if let Some(e) = &b.error {
-            crate::say!("      {e}")?;
+            leap_common::say!("      {e}")?;
         }
     }
-    crate::say!("workers:")?;
+    leap_common::say!("workers:")?;
     if s.workers.is_empty() {
-        crate::say!("  none seen")?;
+        leap_common::say!("  none seen")?;
     }
     for w in &s.workers {
-        crate::say!(
+        leap_common::say!(
             "  {:<16} {:<16} {} slots  {:<12} {} running  {} jobs  {} demos  {:.1} demos/s  {}",
             w.name,
             w.host,
@@ -187,9 +187,9 @@ fn print_status(s: &ServiceStatus) -> std::io::Result<()> {
         )?;
     }
     if !s.schedules.is_empty() {
-        crate::say!("schedules:")?;
+        leap_common::say!("schedules:")?;
         for sc in &s.schedules {
-            crate::say!(
+            leap_common::say!(
                 "  {:<16} {:<16} {}  next {}",
                 sc.name,
                 sc.cron,
@@ -219,7 +219,7 @@ pub fn cancel(args: &BuildArgs) -> anyhow::Result<()> {
         },
     )? {
         ControlReply::Cancelled { build } => {
-            crate::say!("cancelled {build}")?;
+            leap_common::say!("cancelled {build}")?;
             Ok(())
         }
         other => bail!("an unexpected answer from the service: {other:?}"),
@@ -238,10 +238,10 @@ pub fn logs(args: &BuildArgs) -> anyhow::Result<()> {
         other => bail!("an unexpected answer from the service: {other:?}"),
     };
     if args.json {
-        crate::say!("{}", serde_json::to_string_pretty(&events)?)?;
+        leap_common::say!("{}", serde_json::to_string_pretty(&events)?)?;
     } else {
         for e in &events {
-            crate::say!("{}  {:<12} {}", when(Some(e.at_ms)), e.kind, e.message)?;
+            leap_common::say!("{}  {:<12} {}", when(Some(e.at_ms)), e.kind, e.message)?;
         }
     }
     Ok(())
@@ -261,9 +261,9 @@ pub fn schedule(cmd: &ScheduleCommand) -> anyhow::Result<()> {
             match request(&args.to.to, &Control::ScheduleAdd(s))? {
                 ControlReply::ScheduleAdded(sc) => {
                     if args.json {
-                        crate::say!("{}", serde_json::to_string(&sc)?)?;
+                        leap_common::say!("{}", serde_json::to_string(&sc)?)?;
                     } else {
-                        crate::say!(
+                        leap_common::say!(
                             "scheduled {} ({} {}), next {}",
                             sc.name,
                             sc.cron,
@@ -279,12 +279,12 @@ pub fn schedule(cmd: &ScheduleCommand) -> anyhow::Result<()> {
         ScheduleCommand::List(args) => match request(&args.to.to, &Control::ScheduleList)? {
             ControlReply::Schedules(list) => {
                 if args.json {
-                    crate::say!("{}", serde_json::to_string_pretty(&list)?)?;
+                    leap_common::say!("{}", serde_json::to_string_pretty(&list)?)?;
                 } else if list.is_empty() {
-                    crate::say!("no schedules")?;
+                    leap_common::say!("no schedules")?;
                 } else {
                     for sc in &list {
-                        crate::say!(
+                        leap_common::say!(
                             "{:<16} {:<16} {:<14} next {}  last {}",
                             sc.name,
                             sc.cron,
@@ -305,7 +305,7 @@ pub fn schedule(cmd: &ScheduleCommand) -> anyhow::Result<()> {
             },
         )? {
             ControlReply::ScheduleRemoved { name } => {
-                crate::say!("removed schedule {name}")?;
+                leap_common::say!("removed schedule {name}")?;
                 Ok(())
             }
             other => bail!("an unexpected answer from the service: {other:?}"),

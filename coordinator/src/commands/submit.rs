@@ -180,7 +180,7 @@ pub fn run(args: &SubmitArgs) -> anyhow::Result<()> {
 
     let seconds = started.elapsed().as_secs_f64();
     if args.json {
-        crate::say!(
+        leap_common::say!(
             "{}",
             json!({
                 "task": manifest.task,
@@ -210,7 +210,7 @@ pub fn run(args: &SubmitArgs) -> anyhow::Result<()> {
         } else {
             "built"
         };
-        crate::say!(
+        leap_common::say!(
             "{}: {verb}: {} demos ({} failed) in {} shards, {:.1} MB, {seconds:.1} s -> {}",
             manifest.task,
             c.demos,
@@ -220,7 +220,7 @@ pub fn run(args: &SubmitArgs) -> anyhow::Result<()> {
             out.display()
         )?;
         if let Some(t) = &trained {
-            crate::say!(
+            leap_common::say!(
                 "{}: trained and evaluated: mean success {} over {} operations -> {}",
                 manifest.task,
                 t.eval

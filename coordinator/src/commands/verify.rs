@@ -18,7 +18,7 @@ pub fn run(args: &VerifyArgs) -> anyhow::Result<()> {
     let problems = verify(&args.dir, &m, Depth::Checksums);
     let files = m.listed().len();
     if args.json {
-        crate::say!(
+        leap_common::say!(
             "{}",
             json!({
                 "ok": problems.is_empty(),
@@ -30,7 +30,7 @@ pub fn run(args: &VerifyArgs) -> anyhow::Result<()> {
             })
         )?;
     } else if problems.is_empty() {
-        crate::say!(
+        leap_common::say!(
             "{}: all {files} files match the manifest ({} shards, {} demos)",
             args.dir.display(),
             m.counts.shards,
@@ -38,7 +38,7 @@ pub fn run(args: &VerifyArgs) -> anyhow::Result<()> {
         )?;
     } else {
         for p in &problems {
-            crate::say!("{p}")?;
+            leap_common::say!("{p}")?;
         }
     }
     if !problems.is_empty() {

@@ -27,7 +27,7 @@ pub fn run(args: &RenderArgs) -> anyhow::Result<()> {
     let dict_path = args.out.join("poses.json");
     std::fs::write(&dict_path, serde_json::to_vec_pretty(&poses)?)
         .with_context(|| format!("cannot write {}", dict_path.display()))?;
-    crate::say!(
+    leap_common::say!(
         "state {} ({}), seed {}: wrote {} images and poses.json to {}",
         state,
         sim.machine.states[state.0 as usize].name,

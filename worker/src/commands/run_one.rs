@@ -76,9 +76,9 @@ pub fn run(args: &RunOneArgs) -> anyhow::Result<()> {
         .with_context(|| format!("cannot write {}", out.display()))?;
     }
     if args.json {
-        crate::say!("{summary}")?;
+        leap_common::say!("{summary}")?;
     } else {
-        crate::say!(
+        leap_common::say!(
             "transition {t} ({}): {} -> {}: {} in {} steps",
             transition.goal,
             sim.machine.states[transition.from.0 as usize].name,
@@ -87,7 +87,7 @@ pub fn run(args: &RunOneArgs) -> anyhow::Result<()> {
             outcome.sim_steps
         )?;
         if let Some(why) = &outcome.failure {
-            crate::say!("  {why}")?;
+            leap_common::say!("  {why}")?;
         }
     }
     Ok(())
