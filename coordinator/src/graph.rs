@@ -11,50 +11,15 @@ use std::fmt::{self, Write as _};
 
 use leap_common::smsl::Smsl;
 
-/// How far a transition's demos are.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum EdgeStatus {
-    /// No demo of it has been recorded yet.
-    Pending,
-    /// Its demos are being recorded.
-    Running,
-    /// All its demos are recorded.
-    Done,
-    /// Recording its demos failed.
-    Failed,
-}
+use crate::hub::transitions::TransitionStatus;
 
-impl EdgeStatus {
-    /// Every status, in legend order.
-    pub const ALL: [EdgeStatus; 4] = [
-        EdgeStatus::Pending,
-        EdgeStatus::Running,
-        EdgeStatus::Done,
-        EdgeStatus::Failed,
-    ];
-
-    /// The class its edges carry besides `edge`: `pending`, `running`, `done`, `failed`.
-    pub fn class(self) -> &'static str {
-        match self {
-            EdgeStatus::Pending => "pending",
-            EdgeStatus::Running => "running",
-            EdgeStatus::Done => "done",
-            EdgeStatus::Failed => "failed",
-        }
-    }
-
-    /// Its stroke colour: grey, blue, green, red.
-    pub fn colour(self) -> &'static str {
-        match self {
-            EdgeStatus::Pending => "#9e9e9e",
-            EdgeStatus::Running => "#1e88e5",
-            EdgeStatus::Done => "#43a047",
-            EdgeStatus::Failed => "#e53935",
-        }
-    }
-
-    fn index(self) -> usize {
-        self as usize
+/// Its stroke colour: grey, blue, green, red.
+fn colour(status: TransitionStatus) -> &'static str {
+    match status {
+        TransitionStatus::Pending => "#9e9e9e",
+        TransitionStatus::Running => "#1e88e5",
+        TransitionStatus::Done => "#43a047",
+        TransitionStatus::Failed => "#e53935",
     }
 }
 
@@ -92,7 +57,7 @@ const NOT_DRAWN: u32 = u32::MAX;
 /// At most [`MAX_DRAWN_STATES`] states are drawn (those nearest the initial state,
 /// then unreachable ones, each by id) with the transitions among them; a
 /// `<text class="not-drawn">` line then says how many were left out.
-pub fn svg(smsl: &Smsl, status: &dyn Fn(usize) -> EdgeStatus) -> String {
+pub fn svg(smsl: &Smsl, status: &dyn Fn(usize) -> TransitionStatus) -> String {
     let layout = Layout::of(smsl);
     let mut out = String::with_capacity(
         1024 + 160 * layout.nodes.len() + 220 * smsl.transitions.len().min(8 * MAX_DRAWN_STATES),
@@ -229,7 +194,7 @@ fn layers(smsl: &Smsl) -> Vec<(String, Vec<usize>)> {
 
 fn draw(
     smsl: &Smsl,
-    status: &dyn Fn(usize) -> EdgeStatus,
+    status: &dyn Fn(usize) -> TransitionStatus,
     layout: &Layout,
     out: &mut String,
 ) -> fmt::Result {
@@ -244,7 +209,7 @@ fn draw(
     let slot_of = |id: u32| layout.slot.get(id as usize).copied().unwrap_or(NOT_DRAWN);
     for (i, t) in smsl.transitions.iter().enumerate() {
         let s = status(i);
-        counts[s.index()] += 1;
+        counts[s as usize] += 1;
         let (a, b) = (slot_of(t.from.0), slot_of(t.to.0));
         if a == NOT_DRAWN || b == NOT_DRAWN {
             continue;
@@ -256,7 +221,7 @@ fn draw(
         write!(
             edges,
             "<path class=\"edge {}\" data-transition=\"{}\" d=\"",
-            s.class(),
+            s.name(),
             t.id
         )?;
         edge_path(&mut edges, (ax, ay), (bx, by), *k)?;
@@ -264,8 +229,8 @@ fn draw(
         writeln!(
             edges,
             "\" stroke=\"{}\" marker-end=\"url(#leap-arrow-{})\"><title>{}</title></path>",
-            s.colour(),
-            s.class(),
+            colour(s),
+            s.name(),
             Xml(&t.goal)
         )?;
     }
@@ -276,9 +241,9 @@ fn draw(
         smsl.states.len(),
         smsl.transitions.len()
     );
-    let legend: Vec<String> = EdgeStatus::ALL
+    let legend: Vec<String> = TransitionStatus::ALL
         .iter()
-        .map(|s| format!("{} {}", s.class(), counts[s.index()]))
+        .map(|&s| format!("{} {}", s.name(), counts[s as usize]))
         .collect();
     let hidden_states = smsl.states.len() - layout.nodes.len();
     let hidden_edges = smsl.transitions.len() - drawn_edges;
@@ -334,12 +299,12 @@ fn draw(
     )?;
     // One arrowhead per status: a marker cannot take the colour of its line in SVG 1.1.
     out.push_str("<defs>\n");
-    for s in EdgeStatus::ALL {
+    for s in TransitionStatus::ALL {
         writeln!(
             out,
             "<marker id=\"leap-arrow-{}\" viewBox=\"0 0 10 10\" refX=\"10\" refY=\"5\" markerWidth=\"9\" markerHeight=\"9\" markerUnits=\"userSpaceOnUse\" orient=\"auto\"><path d=\"M0,0L10,5L0,10z\" fill=\"{}\"/></marker>",
-            s.class(),
-            s.colour()
+            s.name(),
+            colour(s)
         )?;
     }
     out.push_str("</defs>\n");
@@ -352,13 +317,13 @@ fn draw(
 
     writeln!(out, "<g class=\"legend\" font-size=\"12\">")?;
     let mut x = MARGIN;
-    for (s, text) in EdgeStatus::ALL.iter().zip(&legend) {
+    for (&s, text) in TransitionStatus::ALL.iter().zip(&legend) {
         writeln!(
             out,
             "<g class=\"legend-item {}\" data-count=\"{}\"><line x1=\"{x}\" y1=\"{ly}\" x2=\"{x2}\" y2=\"{ly}\" stroke=\"{}\" stroke-width=\"3\"/><text x=\"{tx}\" y=\"{legend_y}\">{text}</text></g>",
-            s.class(),
-            counts[s.index()],
-            s.colour(),
+            s.name(),
+            counts[s as usize],
+            colour(s),
             ly = legend_y - 4.0,
             x2 = x + 28.0,
             tx = x + 36.0,
@@ -597,7 +562,7 @@ mod tests {
     fn graph_draws_every_state_and_transition_of_river_once() {
         let m = river();
         assert_eq!((m.states.len(), m.transitions.len()), (40, 92));
-        let out = svg(&m, &|_| EdgeStatus::Pending);
+        let out = svg(&m, &|_| TransitionStatus::Pending);
         assert_well_formed(&out);
         assert_eq!(out.matches("class=\"state").count(), 40);
         assert_eq!(out.matches("class=\"state initial\"").count(), 1);
@@ -619,17 +584,17 @@ mod tests {
     fn graph_legend_counts_each_status() {
         let m = river();
         let status = |t: usize| match t % 7 {
-            0 => EdgeStatus::Done,
-            1 | 2 => EdgeStatus::Failed,
-            3 => EdgeStatus::Running,
-            _ => EdgeStatus::Pending,
+            0 => TransitionStatus::Done,
+            1 | 2 => TransitionStatus::Failed,
+            3 => TransitionStatus::Running,
+            _ => TransitionStatus::Pending,
         };
         let out = svg(&m, &status);
         assert_well_formed(&out);
-        for s in EdgeStatus::ALL {
+        for s in TransitionStatus::ALL {
             let expected = (0..m.transitions.len()).filter(|&t| status(t) == s).count();
             assert!(expected > 0);
-            let class = s.class();
+            let class = s.name();
             assert!(
                 out.contains(&format!(
                     "class=\"legend-item {class}\" data-count=\"{expected}\""
@@ -646,7 +611,7 @@ mod tests {
                 "{class}"
             );
             assert_eq!(
-                out.matches(&format!("stroke=\"{}\" marker-end", s.colour()))
+                out.matches(&format!("stroke=\"{}\" marker-end", colour(s)))
                     .count(),
                 expected,
                 "{class} edges are drawn in its colour"
@@ -665,7 +630,7 @@ mod tests {
         m.transitions.retain(|t| t.to != lost);
         let d = distances(&m);
         assert_eq!(d[lost.0 as usize], None);
-        let out = svg(&m, &|_| EdgeStatus::Pending);
+        let out = svg(&m, &|_| TransitionStatus::Pending);
         assert_well_formed(&out);
         assert!(out.contains(">unreachable</text>"));
         assert!(out.contains(">d = 0</text>"));
@@ -703,7 +668,7 @@ mod tests {
         m.task = nasty.into();
         m.states[3].name = nasty.into();
         m.transitions[5].goal = nasty.into();
-        let out = svg(&m, &|_| EdgeStatus::Pending);
+        let out = svg(&m, &|_| TransitionStatus::Pending);
         assert_well_formed(&out);
         let escaped = "a&lt;b&amp;c&quot;d&apos;e&gt;f\u{FFFD}";
         // The picture's title, the heading, the state's and the transition's titles.
@@ -718,9 +683,9 @@ mod tests {
         assert_eq!(m.states.len(), 729);
         let out = svg(&m, &|t| {
             if t % 2 == 0 {
-                EdgeStatus::Done
+                TransitionStatus::Done
             } else {
-                EdgeStatus::Pending
+                TransitionStatus::Pending
             }
         });
         assert_well_formed(&out);
@@ -764,8 +729,8 @@ mod tests {
     #[test]
     fn graph_sizes_the_canvas_and_is_deterministic() {
         let m = river();
-        let out = svg(&m, &|_| EdgeStatus::Running);
-        assert_eq!(out, svg(&m, &|_| EdgeStatus::Running));
+        let out = svg(&m, &|_| TransitionStatus::Running);
+        assert_eq!(out, svg(&m, &|_| TransitionStatus::Running));
         let head = &out[..out.find('>').expect("a root tag")];
         let width: f64 = numbers(head, "width")[0];
         let height: f64 = numbers(head, "height")[0];
@@ -794,7 +759,7 @@ mod tests {
         let mut lost = m.transitions[1].clone();
         lost.to = leap_common::ids::StateId(9999);
         m.transitions.extend([back, lost]);
-        let out = svg(&m, &|_| EdgeStatus::Pending);
+        let out = svg(&m, &|_| TransitionStatus::Pending);
         assert_well_formed(&out);
         assert_eq!(out.matches("class=\"edge ").count(), 93);
         assert!(out.contains(
@@ -802,7 +767,7 @@ mod tests {
         ));
         // No initial state among the states: all of them are unreachable.
         m.initial_state = leap_common::ids::StateId(9999);
-        let out = svg(&m, &|_| EdgeStatus::Pending);
+        let out = svg(&m, &|_| TransitionStatus::Pending);
         assert_well_formed(&out);
         assert_eq!(out.matches("class=\"state").count(), 40);
         assert!(!out.contains("class=\"state initial"));
@@ -810,7 +775,7 @@ mod tests {
         // Nothing at all.
         m.states.clear();
         m.transitions.clear();
-        let out = svg(&m, &|_| EdgeStatus::Pending);
+        let out = svg(&m, &|_| TransitionStatus::Pending);
         assert_well_formed(&out);
         assert_eq!(out.matches("class=\"state").count(), 0);
         assert_eq!(out.matches("data-count=\"0\"").count(), 4);

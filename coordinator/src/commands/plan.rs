@@ -8,7 +8,8 @@ use leap_common::smsl::{self, Smsl};
 use serde_json::json;
 
 use crate::cli::PlanArgs;
-use crate::graph::{self, EdgeStatus};
+use crate::graph;
+use crate::hub::transitions::TransitionStatus;
 
 /// Loads, compiles and plans the job; writes `--out` and `--svg` only when
 /// everything succeeded.
@@ -35,7 +36,7 @@ pub fn run(args: &PlanArgs) -> anyhow::Result<()> {
     }
     if let Some(svg) = &args.svg {
         // Nothing is recorded at plan time: every transition is still pending.
-        let picture = graph::svg(&machine, &|_| EdgeStatus::Pending);
+        let picture = graph::svg(&machine, &|_| TransitionStatus::Pending);
         leap_dataset::atomic::write(svg, picture.as_bytes())
             .with_context(|| format!("cannot write {}", svg.display()))?;
     }

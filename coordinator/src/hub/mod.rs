@@ -16,3 +16,4 @@ pub mod local_workers;
 pub mod progress;
 pub mod server;
 pub mod training;
+pub mod transitions;

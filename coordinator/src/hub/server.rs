@@ -33,6 +33,7 @@ use crate::hub::dispatch::{Dispatcher, JobFailure, Policy};
 use crate::hub::job_table::JobTable;
 use crate::hub::local_workers::LocalWorkers;
 use crate::hub::progress::Progress;
+use crate::hub::transitions::{self, TransitionStatus};
 
 /// What the server serves.
 pub struct BuildPlan {
@@ -599,48 +600,21 @@ impl Hub {
         })
     }
 
-    /// Each transition's state in a build being served (for its drawing):
-    /// failed if a job recording it failed, else running if one runs, else
-    /// done once every seed's job is committed.
-    pub fn transitions(&self, build: &str) -> Option<Vec<crate::graph::EdgeStatus>> {
-        use crate::graph::EdgeStatus;
+    /// Each transition's status in a build being served (for its drawing).
+    pub fn transitions(&self, build: &str) -> Option<Vec<TransitionStatus>> {
         let b = self.builds.get(build)?;
         let failed: HashSet<&JobId> = b.failures.iter().map(|(j, _)| &j.id).collect();
-        let mut out: Vec<Option<EdgeStatus>> = Vec::new();
-        for (i, job) in b.plan.jobs.iter().enumerate() {
-            let JobKind::Demos { first, count, .. } = job.kind else {
-                continue;
-            };
-            let this = if failed.contains(&job.id) {
-                EdgeStatus::Failed
+        Some(transitions::statuses(&b.plan.jobs, |i| {
+            if failed.contains(&b.plan.jobs[i].id) {
+                TransitionStatus::Failed
             } else if b.reports[i].is_some() {
-                EdgeStatus::Done
+                TransitionStatus::Done
             } else if b.dispatcher.holder(i).is_some() {
-                EdgeStatus::Running
+                TransitionStatus::Running
             } else {
-                EdgeStatus::Pending
-            };
-            let end = (first + count) as usize;
-            if out.len() < end {
-                out.resize(end, None);
+                TransitionStatus::Pending
             }
-            for slot in &mut out[first as usize..end] {
-                *slot = Some(match (*slot, this) {
-                    (None, s) => s,
-                    (Some(EdgeStatus::Failed), _) | (_, EdgeStatus::Failed) => EdgeStatus::Failed,
-                    (Some(EdgeStatus::Running), _) | (_, EdgeStatus::Running) => {
-                        EdgeStatus::Running
-                    }
-                    (Some(EdgeStatus::Done), EdgeStatus::Done) => EdgeStatus::Done,
-                    _ => EdgeStatus::Pending,
-                });
-            }
-        }
-        Some(
-            out.into_iter()
-                .map(|s| s.unwrap_or(EdgeStatus::Pending))
-                .collect(),
-        )
+        }))
     }
 
     /// The number of attempts a worker of `build` holds.

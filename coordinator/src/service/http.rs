@@ -15,7 +15,8 @@ use leap_common::smsl::Smsl;
 use leap_protocol::control::{BuildState, BuildStatus, ServiceStatus};
 use tiny_http::{Header, Response, Server};
 
-use crate::graph::{self, EdgeStatus, Xml};
+use crate::graph::{self, Xml};
+use crate::hub::transitions::TransitionStatus;
 
 /// What the page shows, refreshed by the service's loop.
 #[derive(Default)]
@@ -23,7 +24,7 @@ pub struct PageData {
     /// The status, as `status --json` gives it.
     pub status: ServiceStatus,
     /// Each served build's transitions' states.
-    pub transitions: HashMap<String, Vec<EdgeStatus>>,
+    pub transitions: HashMap<String, Vec<TransitionStatus>>,
 }
 
 /// Shared between the loop (writer) and the HTTP thread (reader).
@@ -123,8 +124,8 @@ fn drawing(b: &BuildStatus, data: &PageData) -> Option<String> {
     let done = b.state == BuildState::Done;
     Some(graph::svg(&smsl, &|t| match live.and_then(|l| l.get(t)) {
         Some(s) => *s,
-        None if done => EdgeStatus::Done,
-        None => EdgeStatus::Pending,
+        None if done => TransitionStatus::Done,
+        None => TransitionStatus::Pending,
     }))
 }
 
