@@ -6,6 +6,7 @@
 //! [`job_table`]) and finished into LeRobot metadata and the manifest
 //! ([`finalize`]), in a folder claimed by one build of one job file ([`folder`]).
 
+pub mod commit;
 pub mod dispatch;
 pub mod expand;
 pub mod finalize;

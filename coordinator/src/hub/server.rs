@@ -20,8 +20,8 @@ use leap_common::jobs::{Job, JobId, JobKind};
 use leap_protocol::codec::{self, DecodeError};
 use leap_protocol::keys::{self, Request};
 use leap_protocol::messages::{
-    Asset, Claim, ClaimReply, Done, DoneReply, Fetch, FetchReply, Hello, HelloReply, JobOutput,
-    JobReport, Renew, RenewReply, Welcome, capability,
+    Asset, Claim, ClaimReply, Done, DoneReply, Fetch, FetchReply, Hello, HelloReply, JobReport,
+    Renew, RenewReply, Welcome, capability,
 };
 use leap_protocol::rpc;
 use leap_protocol::session::{self, Role};
@@ -29,6 +29,7 @@ use tokio::sync::mpsc;
 use zenoh::query::{Query, Queryable};
 use zenoh::sample::SampleKind;
 
+use crate::hub::commit::{CommitRequest, Committed, commit_loop};
 use crate::hub::dispatch::{Dispatcher, JobFailure, Policy};
 use crate::hub::job_table::JobTable;
 use crate::hub::local_workers::LocalWorkers;
@@ -182,26 +183,6 @@ async fn serve_one(
     }
     local.stop();
     served.context("the build vanished")
-}
-
-/// A result on its way to durable storage.
-struct CommitRequest {
-    index: usize,
-    attempt: u64,
-    job: Job,
-    output: JobOutput,
-}
-
-enum Committed {
-    Done {
-        index: usize,
-        report: Box<JobReport>,
-    },
-    Rejected {
-        attempt: u64,
-        why: String,
-    },
-    Fatal(String),
 }
 
 /// A claim held open until jobs are ready or its wait is over.
@@ -1261,141 +1242,6 @@ fn decode<T: serde::de::DeserializeOwned>(q: &Query, what: &str) -> Result<T, Ve
         tracing::warn!(key = %q.key_expr(), "{why}");
         codec::refusal(&why)
     })
-}
-
-/// Checks, writes and journals outputs, a batch at a time, off the event loop.
-fn commit_loop(
-    build: &str,
-    dir: &Path,
-    mut table: Box<dyn JobTable>,
-    requests: &std_mpsc::Receiver<CommitRequest>,
-    results: &mpsc::UnboundedSender<(String, Committed)>,
-) {
-    let send = |c: Committed| {
-        let _ = results.send((build.to_string(), c));
-    };
-    while let Ok(first) = requests.recv() {
-        let mut batch = vec![first];
-        while batch.len() < 512 {
-            match requests.try_recv() {
-                Ok(r) => batch.push(r),
-                Err(_) => break,
-            }
-        }
-        let mut records = Vec::new();
-        let mut done = Vec::new();
-        for r in batch {
-            if let Err(why) = check(&r) {
-                send(Committed::Rejected {
-                    attempt: r.attempt,
-                    why,
-                });
-                continue;
-            }
-            // A write that fails (a full disk) stops the build: nothing is recorded
-            // for it, so a later run starts it again.
-            if !r.output.bytes.is_empty() || r.output.report.expected_output().is_some() {
-                // The extra files first: the job's output is what marks it written.
-                let files = r
-                    .output
-                    .extra
-                    .iter()
-                    .map(|a| (a.path.as_str(), &a.bytes))
-                    .chain([(r.job.output.as_str(), &r.output.bytes)]);
-                for (file, bytes) in files {
-                    let path = dir.join(file);
-                    if let Err(e) = leap_dataset::atomic::write(&path, bytes) {
-                        send(Committed::Fatal(format!(
-                            "cannot write {}: {e}",
-                            path.display()
-                        )));
-                        return;
-                    }
-                }
-            }
-            records.push((r.job.clone(), r.output.report.clone()));
-            done.push((r.index, r.output.report));
-        }
-        if let Err(e) = table.append(&records) {
-            send(Committed::Fatal(format!("{e:#}")));
-            return;
-        }
-        for (index, report) in done {
-            send(Committed::Done {
-                index,
-                report: Box::new(report),
-            });
-        }
-    }
-}
-
-/// An output is committed only if its bytes are what its report says they are.
-fn check(r: &CommitRequest) -> Result<(), String> {
-    let report = &r.output.report;
-    if report.job != r.job.id {
-        return Err(format!("the report names job {}", report.job));
-    }
-    match (&r.job.kind, report.expected_output()) {
-        (JobKind::Noop { .. }, None) if r.output.bytes.is_empty() => return Ok(()),
-        (JobKind::Noop { .. }, _) => return Err("a no-op job sent an output".into()),
-        (_, None) => return Err("the report lists no output".into()),
-        (_, Some((sha, size))) => {
-            if let Some(size) = size
-                && size != r.output.bytes.len() as u64
-            {
-                return Err(format!(
-                    "the output has {} bytes, its report says {size} (truncated?)",
-                    r.output.bytes.len()
-                ));
-            }
-            if leap_dataset::shard::sha256_hex(&r.output.bytes) != sha {
-                return Err("the output's SHA-256 differs from its report's".into());
-            }
-        }
-    }
-    check_extra(r)
-}
-
-/// A train or eval job's other files: each one its report lists, with the
-/// bytes it vouches for, inside the model folder.
-fn check_extra(r: &CommitRequest) -> Result<(), String> {
-    let listed = r.output.report.files.get(1..).unwrap_or_default();
-    if listed.len() != r.output.extra.len() {
-        return Err(format!(
-            "the report lists {} extra files, {} arrived",
-            listed.len(),
-            r.output.extra.len()
-        ));
-    }
-    if let Some(first) = r.output.report.files.first()
-        && first.path != r.job.output
-    {
-        return Err(format!(
-            "the report's first file is {}, the job's output {}",
-            first.path, r.job.output
-        ));
-    }
-    for (want, got) in listed.iter().zip(&r.output.extra) {
-        let inside = got.path.starts_with("model/")
-            && std::path::Path::new(&got.path)
-                .components()
-                .all(|c| matches!(c, std::path::Component::Normal(_)));
-        if !inside || want.path != got.path {
-            return Err(format!(
-                "an extra file at {} (listed: {}); only files in model/ are taken",
-                got.path, want.path
-            ));
-        }
-        if want.bytes != got.bytes.len() as u64
-            || leap_dataset::shard::sha256_hex(&got.bytes) != want.sha256
-        {
-            return Err(format!(
-                "{} differs from its report (truncated or damaged)",
-                got.path
-            ));
-        }
-    }
-    Ok(())
 }
 
 #[cfg(test)]
