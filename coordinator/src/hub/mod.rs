@@ -15,6 +15,7 @@ pub mod job_table;
 pub mod journal;
 pub mod local_workers;
 pub mod progress;
+pub mod roster;
 pub mod server;
 pub mod training;
 pub mod transitions;

@@ -34,6 +34,7 @@ use crate::hub::dispatch::{Dispatcher, JobFailure, Policy};
 use crate::hub::job_table::JobTable;
 use crate::hub::local_workers::LocalWorkers;
 use crate::hub::progress::Progress;
+use crate::hub::roster::Roster;
 use crate::hub::transitions::{self, TransitionStatus};
 
 /// What the server serves.
@@ -231,31 +232,6 @@ struct Registration {
     _tokens: zenoh::pubsub::Subscriber<()>,
 }
 
-/// A worker as the hub knows it, across builds (what `status` shows).
-#[derive(Clone, Debug)]
-pub struct WorkerSeen {
-    /// Its name.
-    pub name: String,
-    /// Its host.
-    pub host: String,
-    /// Its slots.
-    pub slots: u32,
-    /// The build it serves and its id there.
-    pub serving: Option<(String, u64)>,
-    /// Jobs it finished.
-    pub jobs_done: u64,
-    /// Demos it recorded.
-    pub demos_done: u64,
-    /// Milliseconds since the Unix epoch.
-    pub first_seen_ms: u64,
-    /// Its last message.
-    pub last_seen_ms: u64,
-    /// Since when it is connected, and the demos it recorded since.
-    pub connected: Option<(Instant, u64)>,
-    /// Whether the store lags behind this record.
-    pub dirty: bool,
-}
-
 /// One build being served.
 struct BuildRun {
     plan: BuildPlan,
@@ -324,8 +300,8 @@ pub struct Hub {
     long_lived: bool,
     next_seq: u64,
     tick: tokio::time::Interval,
-    /// Workers by (name, host).
-    pub roster: BTreeMap<(String, String), WorkerSeen>,
+    /// Every worker seen, across builds.
+    pub roster: Roster,
 }
 
 /// How long an ended build keeps answering its workers.
@@ -366,7 +342,7 @@ impl Hub {
             long_lived,
             next_seq: 0,
             tick: tokio::time::interval(Duration::from_millis(50)),
-            roster: BTreeMap::new(),
+            roster: Roster::default(),
         })
     }
 
@@ -620,12 +596,7 @@ impl Hub {
             let _ = c.join();
         }
         b.progress.finish();
-        for w in self.roster.values_mut() {
-            if w.serving.as_ref().is_some_and(|(id, _)| id == build) {
-                w.serving = None;
-                w.dirty = true;
-            }
-        }
+        self.roster.build_ended(build);
         self.retired
             .insert(build.to_string(), (Instant::now(), b.registration));
         Some(Served {
@@ -711,13 +682,7 @@ impl Hub {
                     b.dispatcher
                         .remove_worker(worker, "died while running it", Instant::now());
                 b.record_failures(failed);
-                for w in self.roster.values_mut() {
-                    if w.serving.as_ref() == Some(&(build.clone(), worker)) {
-                        w.serving = None;
-                        w.connected = None;
-                        w.dirty = true;
-                    }
-                }
+                self.roster.gone(&build, worker);
             }
             Incoming::Request { build, kind, query } => {
                 if !self.builds.contains_key(&build) {
@@ -735,19 +700,7 @@ impl Hub {
                     Request::Done => {
                         let credited = b.on_done(query).await;
                         for (worker, units) in credited {
-                            if let Some(w) = self
-                                .roster
-                                .values_mut()
-                                .find(|w| w.serving.as_ref() == Some(&(build.clone(), worker)))
-                            {
-                                w.jobs_done += 1;
-                                w.demos_done += units;
-                                w.last_seen_ms = now_ms();
-                                if let Some((_, d)) = w.connected.as_mut() {
-                                    *d += units;
-                                }
-                                w.dirty = true;
-                            }
+                            self.roster.credit(&build, worker, units, now_ms());
                         }
                     }
                     Request::Renew => b.on_renew(query, false).await,
@@ -825,12 +778,7 @@ impl Hub {
                 ));
                 tracing::info!(worker = ?name, from = %build, "worker moved to a build that needs it more");
             }
-            for w in self.roster.values_mut() {
-                if w.serving.as_ref() == Some(&(build.to_string(), claim.worker)) {
-                    w.serving = None;
-                    w.dirty = true;
-                }
-            }
+            self.roster.moved(build, claim.worker);
         }
         better
     }
@@ -928,25 +876,13 @@ impl Hub {
             assets: b.plan.assets.clone(),
             lease_ms,
         });
-        let key = (hello.name.clone(), hello.host.clone());
-        let now_ms = now_ms();
-        let seen = self.roster.entry(key).or_insert_with(|| WorkerSeen {
-            name: hello.name.clone(),
-            host: hello.host.clone(),
-            slots: hello.slots,
-            serving: None,
-            jobs_done: 0,
-            demos_done: 0,
-            first_seen_ms: now_ms,
-            last_seen_ms: now_ms,
-            connected: None,
-            dirty: true,
-        });
-        seen.slots = hello.slots;
-        seen.serving = Some((build, id));
-        seen.last_seen_ms = now_ms;
-        seen.connected.get_or_insert((Instant::now(), 0));
-        seen.dirty = true;
+        self.roster.welcome(
+            &hello.name,
+            &hello.host,
+            hello.slots,
+            (build.as_str(), id),
+            now_ms(),
+        );
         rpc::answer(&q, codec::encode(&welcome)).await;
     }
 

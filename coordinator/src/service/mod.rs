@@ -545,8 +545,8 @@ impl Service {
             self.last_worker_flush = Instant::now();
             let dirty: Vec<WorkerRow> = hub
                 .roster
-                .values_mut()
-                .filter_map(|w| std::mem::take(&mut w.dirty).then_some(&*w))
+                .take_changed()
+                .into_iter()
                 .map(|w| WorkerRow {
                     name: w.name.clone(),
                     host: w.host.clone(),

@@ -86,8 +86,7 @@ pub fn status(
     let mut workers: Vec<WorkerStatus> = Vec::new();
     let live = &hub.roster;
     for row in store.workers().map_err(text)? {
-        let key = (row.name.clone(), row.host.clone());
-        let w = live.get(&key);
+        let w = live.get(&row.name, &row.host);
         let serving = w.and_then(|w| w.serving.clone());
         workers.push(WorkerStatus {
             name: row.name,
@@ -107,7 +106,8 @@ pub fn status(
         });
     }
     // Workers that joined since the last flush to the store.
-    for ((name, host), w) in live {
+    for w in live.iter() {
+        let (name, host) = (&w.name, &w.host);
         if !workers.iter().any(|x| &x.name == name && &x.host == host) {
             workers.push(WorkerStatus {
                 name: name.clone(),
