@@ -11,6 +11,7 @@ pub mod dispatch;
 pub mod expand;
 pub mod finalize;
 pub mod folder;
+pub mod handlers;
 pub mod job_table;
 pub mod journal;
 pub mod local_workers;

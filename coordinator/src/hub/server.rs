@@ -31,6 +31,7 @@ use zenoh::sample::SampleKind;
 
 use crate::hub::commit::{CommitRequest, Committed, commit_loop};
 use crate::hub::dispatch::{Dispatcher, JobFailure, Policy};
+use crate::hub::handlers;
 use crate::hub::job_table::JobTable;
 use crate::hub::local_workers::LocalWorkers;
 use crate::hub::progress::Progress;
@@ -1054,66 +1055,46 @@ impl BuildRun {
                 return Vec::new();
             }
         };
-        let mut credited = Vec::new();
         let worker = self.dispatcher.worker(done.worker).map_or_else(
             || format!("unknown worker {}", done.worker),
             |w| w.name.clone(),
         );
-        let mut reply = DoneReply {
-            accepted: Vec::new(),
-            dropped: Vec::new(),
-        };
-        let now = Instant::now();
-        for r in done.results {
-            match r.outcome {
-                Ok(output) => match self.dispatcher.accept(r.attempt) {
-                    Ok(index) => {
-                        self.in_commit += 1;
-                        reply.accepted.push(r.attempt);
-                        credited.push((done.worker, self.plan.units[index]));
-                        let job = self.plan.jobs[index].clone();
-                        if self
-                            .commit_tx
-                            .as_ref()
-                            .context("the committer is stopped")
-                            .and_then(|c| {
-                                c.send(CommitRequest {
-                                    index,
-                                    attempt: r.attempt,
-                                    job,
-                                    output,
-                                })
-                                .context("the committer is gone")
-                            })
-                            .is_err()
-                        {
-                            self.in_commit -= 1;
-                        }
-                    }
-                    Err(why) => {
-                        if let Some(i) = self.dispatcher.job_of(r.attempt) {
-                            tracing::warn!(worker = %worker, job = %self.plan.jobs[i].id, "result dropped: {why}");
-                        }
-                        reply.dropped.push((r.attempt, why));
-                    }
-                },
-                Err(error) => {
-                    if let Some(i) = self.dispatcher.job_of(r.attempt) {
-                        let job = &self.plan.jobs[i];
-                        tracing::warn!(worker = %worker, job = %job.id, "job failed on the worker: {error}");
-                        self.events.push((
-                            "attempt-failed".into(),
-                            format!(
-                                "job {} ({}) failed on {worker}: {error}",
-                                job.id, job.output
-                            ),
-                        ));
-                    }
-                    let failed = self.dispatcher.fail(r.attempt, &error, now);
-                    self.record_failures(failed);
-                }
+        let outcome = handlers::done(&mut self.dispatcher, &self.plan.units, done, Instant::now());
+        for (job, why) in handlers::dropped_jobs(&self.dispatcher, &self.plan.jobs, &outcome.reply)
+        {
+            tracing::warn!(worker = %worker, job = %job.id, "result dropped: {why}");
+        }
+        for (index, attempt, output) in outcome.to_commit {
+            self.in_commit += 1;
+            let job = self.plan.jobs[index].clone();
+            let request = CommitRequest {
+                index,
+                attempt,
+                job,
+                output,
+            };
+            let sent = self
+                .commit_tx
+                .as_ref()
+                .context("the committer is stopped")
+                .and_then(|c| c.send(request).context("the committer is gone"));
+            if sent.is_err() {
+                self.in_commit -= 1;
             }
         }
+        for (i, error) in outcome.errors {
+            let job = &self.plan.jobs[i];
+            tracing::warn!(worker = %worker, job = %job.id, "job failed on the worker: {error}");
+            self.events.push((
+                "attempt-failed".into(),
+                format!(
+                    "job {} ({}) failed on {worker}: {error}",
+                    job.id, job.output
+                ),
+            ));
+        }
+        self.record_failures(outcome.failed);
+        let (reply, credited) = (outcome.reply, outcome.credited);
         rpc::answer(&q, codec::encode(&reply)).await;
         credited
     }
@@ -1124,15 +1105,8 @@ impl BuildRun {
             Ok(r) => r,
             Err(reply) => return rpc::answer(&q, reply).await,
         };
-        let known = self.dispatcher.worker(renew.worker).is_some();
-        let lost = if release {
-            self.dispatcher.release(renew.worker, &renew.attempts);
-            Vec::new()
-        } else {
-            self.dispatcher
-                .renew(renew.worker, &renew.attempts, Instant::now())
-        };
-        rpc::answer(&q, codec::encode(&RenewReply { lost, known })).await;
+        let reply = handlers::renew(&mut self.dispatcher, &renew, release, Instant::now());
+        rpc::answer(&q, codec::encode(&reply)).await;
     }
 
     async fn on_input(&mut self, q: Query) {
@@ -1140,15 +1114,7 @@ impl BuildRun {
             Ok(f) => f,
             Err(reply) => return rpc::answer(&q, reply).await,
         };
-        // Only committed outputs are inputs; nothing else of the folder is served.
-        let reply = if self.output_paths.contains(&fetch.path) {
-            match std::fs::read(self.dir.join(&fetch.path)) {
-                Ok(bytes) => FetchReply::Bytes(bytes),
-                Err(e) => FetchReply::Missing(format!("cannot read it: {e}")),
-            }
-        } else {
-            FetchReply::Missing("not a committed output of this build".into())
-        };
+        let reply = handlers::input(&self.output_paths, &self.dir, &fetch);
         rpc::answer(&q, codec::encode(&reply)).await;
     }
 }

@@ -1,0 +1,354 @@
+//! The rules of the workers' requests that need no network: each takes the
+//! decoded message and the build's state and returns the reply, so it is
+//! tested without Zenoh. The hub's transport (`server`) decodes a query,
+//! calls one of these and sends the reply back.
+
+use std::collections::HashSet;
+use std::path::Path;
+use std::time::Instant;
+
+use leap_common::jobs::Job;
+use leap_protocol::messages::{Done, DoneReply, Fetch, FetchReply, JobOutput, Renew, RenewReply};
+
+use crate::hub::dispatch::{Dispatcher, JobFailure};
+
+/// What a `done` message decided: the reply, and what the build must do.
+#[derive(Debug)]
+pub struct DoneOutcome {
+    /// The worker's answer: which results were taken, which dropped and why.
+    pub reply: DoneReply,
+    /// Accepted results to check and commit: (job index, attempt, output).
+    pub to_commit: Vec<(usize, u64, JobOutput)>,
+    /// (worker, demos) of each accepted result, for the roster.
+    pub credited: Vec<(u64, u64)>,
+    /// Errors the worker reported: (job index, error), for the logs.
+    pub errors: Vec<(usize, String)>,
+    /// Jobs that failed for good with them (out of tries).
+    pub failed: Vec<JobFailure>,
+}
+
+/// `done`: a worker's finished attempts. A result of the attempt the
+/// dispatcher holds current is taken for commit (`units[i]`: job `i`'s demos);
+/// a late, duplicate or unknown one is dropped, with why; a reported error
+/// counts as a failed try (the job runs again, or fails for good).
+pub fn done(dispatcher: &mut Dispatcher, units: &[u64], done: Done, now: Instant) -> DoneOutcome {
+    let mut outcome = DoneOutcome {
+        reply: DoneReply {
+            accepted: Vec::new(),
+            dropped: Vec::new(),
+        },
+        to_commit: Vec::new(),
+        credited: Vec::new(),
+        errors: Vec::new(),
+        failed: Vec::new(),
+    };
+    for r in done.results {
+        match r.outcome {
+            Ok(output) => match dispatcher.accept(r.attempt) {
+                Ok(index) => {
+                    outcome.reply.accepted.push(r.attempt);
+                    outcome.credited.push((done.worker, units[index]));
+                    outcome.to_commit.push((index, r.attempt, output));
+                }
+                Err(why) => outcome.reply.dropped.push((r.attempt, why)),
+            },
+            Err(error) => {
+                if let Some(i) = dispatcher.job_of(r.attempt) {
+                    outcome.errors.push((i, error.clone()));
+                }
+                outcome
+                    .failed
+                    .extend(dispatcher.fail(r.attempt, &error, now));
+            }
+        }
+    }
+    outcome
+}
+
+/// The job of each dropped result, for the logs (`jobs` by index).
+pub fn dropped_jobs<'a>(
+    dispatcher: &Dispatcher,
+    jobs: &'a [Job],
+    reply: &'a DoneReply,
+) -> impl Iterator<Item = (&'a Job, &'a str)> {
+    reply.dropped.iter().filter_map(move |(attempt, why)| {
+        dispatcher
+            .job_of(*attempt)
+            .map(|i| (&jobs[i], why.as_str()))
+    })
+}
+
+/// `renew`: extends the leases of the attempts a worker still holds and names
+/// the ones it lost (they went to another worker). `release` (a worker
+/// stopping): hands them back unfinished, which costs them no try. Either way
+/// the reply says whether the worker is known at all (a restarted coordinator
+/// does not know it, and it says hello again).
+pub fn renew(
+    dispatcher: &mut Dispatcher,
+    renew: &Renew,
+    release: bool,
+    now: Instant,
+) -> RenewReply {
+    let known = dispatcher.worker(renew.worker).is_some();
+    let lost = if release {
+        dispatcher.release(renew.worker, &renew.attempts);
+        Vec::new()
+    } else {
+        dispatcher.renew(renew.worker, &renew.attempts, now)
+    };
+    RenewReply { lost, known }
+}
+
+/// `input`: a committed output of this build (`committed`, paths relative to
+/// `dir`), read from the dataset folder; nothing else of the folder is served.
+pub fn input(committed: &HashSet<String>, dir: &Path, fetch: &Fetch) -> FetchReply {
+    if !committed.contains(&fetch.path) {
+        return FetchReply::Missing("not a committed output of this build".into());
+    }
+    match std::fs::read(dir.join(&fetch.path)) {
+        Ok(bytes) => FetchReply::Bytes(bytes),
+        Err(e) => FetchReply::Missing(format!("cannot read it: {e}")),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::time::Duration;
+
+    use leap_common::jobs::{Job, JobKind};
+
+    use super::*;
+    use crate::hub::dispatch::Policy;
+
+    fn dispatcher(jobs: usize) -> Dispatcher {
+        let jobs: Vec<Job> = (0..jobs as u64)
+            .map(|i| Job::new("b", JobKind::Noop { index: i }, vec![], format!("n{i}"), ""))
+            .collect();
+        let policy = Policy {
+            lease: Duration::from_secs(10),
+            max_attempts: 3,
+            backoff: Duration::from_millis(100),
+        };
+        Dispatcher::new(jobs.clone(), &vec![false; jobs.len()], policy, 1)
+    }
+
+    #[test]
+    fn renewals_keep_leases_and_name_the_lost_ones() {
+        let now = Instant::now();
+        let mut d = dispatcher(2);
+        let (a, b) = (d.add_worker("a", "h", 1), d.add_worker("b", "h", 1));
+        let first = d.claim(a, 1, now)[0].attempt;
+        // Renewed in time: kept past the first lease.
+        let reply = renew(
+            &mut d,
+            &Renew {
+                worker: a,
+                attempts: vec![first],
+            },
+            false,
+            now + Duration::from_secs(8),
+        );
+        assert_eq!(
+            reply,
+            RenewReply {
+                lost: vec![],
+                known: true
+            }
+        );
+        assert!(d.expire(now + Duration::from_secs(12)).is_empty());
+        assert_eq!(
+            d.claim(b, 2, now + Duration::from_secs(12)).len(),
+            1,
+            "only the other job is free"
+        );
+        // Not renewed: the job goes to b, and a hears it lost it.
+        let late = now + Duration::from_secs(30);
+        d.expire(late);
+        let taken = d.claim(b, 1, late + Duration::from_secs(1));
+        assert_eq!(taken.len(), 1);
+        let reply = renew(
+            &mut d,
+            &Renew {
+                worker: a,
+                attempts: vec![first],
+            },
+            false,
+            late,
+        );
+        assert_eq!(reply.lost, vec![first]);
+        // A worker the coordinator does not know is told so.
+        let stranger = renew(
+            &mut d,
+            &Renew {
+                worker: 99,
+                attempts: vec![],
+            },
+            false,
+            late,
+        );
+        assert!(!stranger.known);
+    }
+
+    #[test]
+    fn a_release_hands_jobs_back_without_a_try() {
+        let now = Instant::now();
+        let mut d = dispatcher(1);
+        let w = d.add_worker("w", "h", 1);
+        let attempt = d.claim(w, 1, now)[0].attempt;
+        let reply = renew(
+            &mut d,
+            &Renew {
+                worker: w,
+                attempts: vec![attempt],
+            },
+            true,
+            now,
+        );
+        assert_eq!(
+            reply,
+            RenewReply {
+                lost: vec![],
+                known: true
+            }
+        );
+        let again = d.claim(w, 1, now);
+        assert_eq!(again.len(), 1, "free again at once");
+        assert_eq!(again[0].try_number, 1, "a release is not a try");
+    }
+
+    #[test]
+    fn only_committed_outputs_are_inputs() {
+        let dir = tempfile::tempdir().expect("temp dir");
+        std::fs::create_dir_all(dir.path().join("states")).expect("mkdir");
+        std::fs::write(dir.path().join("states/seed-0.json"), b"{}").expect("write");
+        std::fs::write(dir.path().join("job.toml"), b"secret").expect("write");
+        let committed: HashSet<String> = ["states/seed-0.json", "states/seed-1.json"]
+            .map(String::from)
+            .into();
+        let fetch = |path: &str| {
+            input(
+                &committed,
+                dir.path(),
+                &Fetch {
+                    worker: 1,
+                    path: path.into(),
+                },
+            )
+        };
+        assert_eq!(
+            fetch("states/seed-0.json"),
+            FetchReply::Bytes(b"{}".to_vec())
+        );
+        for other in ["job.toml", "../etc/passwd", "/etc/passwd", "states"] {
+            assert_eq!(
+                fetch(other),
+                FetchReply::Missing("not a committed output of this build".into()),
+                "{other}"
+            );
+        }
+        // Committed but gone from the folder: said, not a panic.
+        assert!(
+            matches!(fetch("states/seed-1.json"), FetchReply::Missing(why) if why.starts_with("cannot read it"))
+        );
+    }
+
+    #[test]
+    fn done_takes_current_results_drops_stale_ones_and_counts_errors() {
+        use leap_protocol::messages::{JobReport, JobResult};
+        let now = Instant::now();
+        let mut d = dispatcher(3);
+        let w = d.add_worker("w", "h", 3);
+        let given = d.claim(w, 3, now);
+        let (a, b, c) = (given[0].attempt, given[1].attempt, given[2].attempt);
+        let output = |i: usize| {
+            Ok(JobOutput::new(
+                JobReport::empty(&given[i].job.id),
+                Vec::new(),
+            ))
+        };
+        let units = [10, 20, 30];
+        let outcome = done(
+            &mut d,
+            &units,
+            Done {
+                worker: w,
+                results: vec![
+                    JobResult {
+                        attempt: a,
+                        outcome: output(0),
+                    },
+                    JobResult {
+                        attempt: b,
+                        outcome: Err("the simulator panicked".into()),
+                    },
+                    JobResult {
+                        attempt: 999,
+                        outcome: output(2),
+                    },
+                ],
+            },
+            now,
+        );
+        assert_eq!(outcome.reply.accepted, vec![a]);
+        assert_eq!(outcome.reply.dropped.len(), 1);
+        assert_eq!(outcome.reply.dropped[0].0, 999);
+        assert_eq!(outcome.credited, vec![(w, 10)]);
+        assert_eq!(outcome.to_commit.len(), 1);
+        assert_eq!((outcome.to_commit[0].0, outcome.to_commit[0].1), (0, a));
+        assert_eq!(
+            outcome.errors,
+            vec![(1, "the simulator panicked".to_string())]
+        );
+        assert!(
+            outcome.failed.is_empty(),
+            "a first error is one try of three"
+        );
+        // The same result again: a duplicate, dropped, nothing to commit.
+        let again = done(
+            &mut d,
+            &units,
+            Done {
+                worker: w,
+                results: vec![JobResult {
+                    attempt: a,
+                    outcome: output(0),
+                }],
+            },
+            now,
+        );
+        assert!(again.reply.accepted.is_empty() && again.to_commit.is_empty());
+        assert_eq!(again.reply.dropped.len(), 1);
+        // The third job fails on its last try: it fails for good.
+        let mut attempt = c;
+        let mut last = None;
+        for k in 0..3 {
+            let t = now + Duration::from_secs(k + 1);
+            let outcome = done(
+                &mut d,
+                &units,
+                Done {
+                    worker: w,
+                    results: vec![JobResult {
+                        attempt,
+                        outcome: Err("boom".into()),
+                    }],
+                },
+                t,
+            );
+            last = outcome.failed.into_iter().next();
+            if k < 2 {
+                let retry = d.claim(w, 3, t + Duration::from_secs(1));
+                attempt = retry
+                    .iter()
+                    .find(|r| r.job.id == given[2].job.id)
+                    .expect("retried")
+                    .attempt;
+            }
+        }
+        let failure = last.expect("failed for good");
+        assert_eq!(
+            (failure.job, failure.tries, failure.error.as_str()),
+            (2, 3, "boom")
+        );
+    }
+}
