@@ -7,10 +7,80 @@ use std::collections::HashSet;
 use std::path::Path;
 use std::time::Instant;
 
+use std::time::Duration;
+
 use leap_common::jobs::Job;
-use leap_protocol::messages::{Done, DoneReply, Fetch, FetchReply, JobOutput, Renew, RenewReply};
+use leap_protocol::messages::{
+    Assignment, Claim, ClaimReply, Done, DoneReply, Fetch, FetchReply, JobOutput, Renew, RenewReply,
+};
 
 use crate::hub::dispatch::{Dispatcher, JobFailure};
+
+/// The longest a claim is held open, whatever it asks.
+pub const MAX_CLAIM_WAIT: Duration = Duration::from_secs(5);
+
+/// What to do with a `claim` when it arrives.
+#[derive(Debug, PartialEq)]
+pub enum ClaimNow {
+    /// Answer at once.
+    Reply(ClaimReply),
+    /// Hold it (a long poll) until jobs are ready or `until`, for up to `max` jobs.
+    Hold {
+        /// Jobs it may get.
+        max: usize,
+        /// When it is answered `Nothing` at the latest.
+        until: Instant,
+    },
+}
+
+/// `claim`, on arrival: a worker the build does not know hears `Unknown`
+/// (it says hello again); a build that is over (`over`: finished, cancelled
+/// or stopped) answers what it says; otherwise the claim is held, for at most
+/// [`MAX_CLAIM_WAIT`] and 1 to 1024 jobs whatever it asks.
+pub fn claim(
+    dispatcher: &Dispatcher,
+    claim: &Claim,
+    over: Option<ClaimReply>,
+    now: Instant,
+) -> ClaimNow {
+    if dispatcher.worker(claim.worker).is_none() {
+        return ClaimNow::Reply(ClaimReply::Unknown);
+    }
+    if let Some(over) = over {
+        return ClaimNow::Reply(over);
+    }
+    ClaimNow::Hold {
+        max: claim.max.clamp(1, 1024) as usize,
+        until: now + Duration::from_millis(claim.wait_ms).min(MAX_CLAIM_WAIT),
+    }
+}
+
+/// A held claim of `worker`: its jobs once some are ready (each with its
+/// inputs' paths and SHA-256s from `inputs`), `Nothing` once its wait is over
+/// or its worker is gone, else `None`: keep holding it.
+pub fn serve_held(
+    dispatcher: &mut Dispatcher,
+    (worker, max, until): (u64, usize, Instant),
+    now: Instant,
+    inputs: impl Fn(&Assignment) -> Vec<(String, String)>,
+) -> Option<ClaimReply> {
+    let jobs = if dispatcher.has_ready(now) {
+        dispatcher.claim(worker, max, now)
+    } else {
+        Vec::new()
+    };
+    if !jobs.is_empty() {
+        let jobs = jobs
+            .into_iter()
+            .map(|mut a| {
+                a.inputs = inputs(&a);
+                a
+            })
+            .collect();
+        return Some(ClaimReply::Jobs(jobs));
+    }
+    (until <= now || dispatcher.worker(worker).is_none()).then_some(ClaimReply::Nothing)
+}
 
 /// What a `done` message decided: the reply, and what the build must do.
 #[derive(Debug)]
@@ -349,6 +419,69 @@ mod tests {
         assert_eq!(
             (failure.job, failure.tries, failure.error.as_str()),
             (2, 3, "boom")
+        );
+    }
+
+    #[test]
+    fn a_claim_is_answered_at_once_or_held_within_bounds() {
+        let now = Instant::now();
+        let mut d = dispatcher(1);
+        let w = d.add_worker("w", "h", 1);
+        let ask = |worker, max, wait_ms| Claim {
+            worker,
+            max,
+            wait_ms,
+        };
+        assert_eq!(
+            claim(&d, &ask(99, 1, 0), None, now),
+            ClaimNow::Reply(ClaimReply::Unknown)
+        );
+        assert_eq!(
+            claim(&d, &ask(w, 1, 0), Some(ClaimReply::Finished), now),
+            ClaimNow::Reply(ClaimReply::Finished)
+        );
+        assert_eq!(
+            claim(&d, &ask(w, 0, 60_000), None, now),
+            ClaimNow::Hold {
+                max: 1,
+                until: now + MAX_CLAIM_WAIT
+            }
+        );
+        assert_eq!(
+            claim(&d, &ask(w, 5_000, 200), None, now),
+            ClaimNow::Hold {
+                max: 1024,
+                until: now + Duration::from_millis(200)
+            }
+        );
+    }
+
+    #[test]
+    fn a_held_claim_gets_jobs_with_inputs_or_nothing_when_its_wait_is_over() {
+        let now = Instant::now();
+        let mut d = dispatcher(2);
+        let w = d.add_worker("w", "h", 2);
+        let inputs = |a: &Assignment| vec![(format!("in/{}", a.job.output), "sha".to_string())];
+        let until = now + Duration::from_secs(1);
+        let Some(ClaimReply::Jobs(jobs)) = serve_held(&mut d, (w, 5, until), now, inputs) else {
+            panic!("two jobs are ready");
+        };
+        assert_eq!(jobs.len(), 2);
+        assert_eq!(
+            jobs[0].inputs,
+            vec![(format!("in/{}", jobs[0].job.output), "sha".into())]
+        );
+        // Nothing ready: held while its wait lasts, then Nothing.
+        assert_eq!(serve_held(&mut d, (w, 5, until), now, inputs), None);
+        assert_eq!(
+            serve_held(&mut d, (w, 5, until), until, inputs),
+            Some(ClaimReply::Nothing)
+        );
+        // A worker gone meanwhile hears Nothing at once.
+        d.remove_worker(w, "gone", now);
+        assert_eq!(
+            serve_held(&mut d, (w, 5, until), now, inputs),
+            Some(ClaimReply::Nothing)
         );
     }
 }

@@ -20,8 +20,8 @@ use leap_common::jobs::{Job, JobId, JobKind};
 use leap_protocol::codec::{self, DecodeError};
 use leap_protocol::keys::{self, Request};
 use leap_protocol::messages::{
-    Asset, Claim, ClaimReply, Done, DoneReply, Fetch, FetchReply, Hello, HelloReply, JobReport,
-    Renew, RenewReply, Welcome, capability,
+    Asset, Assignment, Claim, ClaimReply, Done, DoneReply, Fetch, FetchReply, Hello, HelloReply,
+    JobReport, Renew, RenewReply, Welcome, capability,
 };
 use leap_protocol::rpc;
 use leap_protocol::session::{self, Role};
@@ -31,7 +31,7 @@ use zenoh::sample::SampleKind;
 
 use crate::hub::commit::{CommitRequest, Committed, commit_loop};
 use crate::hub::dispatch::{Dispatcher, JobFailure, Policy};
-use crate::hub::handlers;
+use crate::hub::handlers::{self, ClaimNow};
 use crate::hub::job_table::JobTable;
 use crate::hub::local_workers::LocalWorkers;
 use crate::hub::progress::Progress;
@@ -986,20 +986,23 @@ impl BuildRun {
             Ok(c) => c,
             Err(reply) => return rpc::answer(&q, reply).await,
         };
-        if self.dispatcher.worker(claim.worker).is_none() {
-            return rpc::answer(&q, codec::encode(&ClaimReply::Unknown)).await;
+        let ended = self.dispatcher.finished() || self.cancelled || self.fatal.is_some();
+        match handlers::claim(
+            &self.dispatcher,
+            &claim,
+            ended.then_some(over),
+            Instant::now(),
+        ) {
+            ClaimNow::Reply(reply) => rpc::answer(&q, codec::encode(&reply)).await,
+            ClaimNow::Hold { max, until } => self.waiters.push(Waiter {
+                query: q,
+                worker: claim.worker,
+                max,
+                until,
+            }),
         }
-        if self.dispatcher.finished() || self.cancelled || self.fatal.is_some() {
-            return rpc::answer(&q, codec::encode(&over)).await;
-        }
-        let wait = Duration::from_millis(claim.wait_ms.min(5_000));
-        self.waiters.push(Waiter {
-            query: q,
-            worker: claim.worker,
-            max: claim.max.clamp(1, 1024) as usize,
-            until: Instant::now() + wait,
-        });
     }
+
     /// Answers held claims that can get jobs now, or whose wait is over.
     async fn serve_waiters(&mut self) {
         if self.waiters.is_empty() {
@@ -1009,35 +1012,34 @@ impl BuildRun {
         let mut replies = Vec::new();
         let mut kept = Vec::new();
         for w in std::mem::take(&mut self.waiters) {
-            let jobs = if self.dispatcher.has_ready(now) {
-                self.dispatcher.claim(w.worker, w.max, now)
-            } else {
-                Vec::new()
-            };
-            if !jobs.is_empty() {
-                self.first_assignment.get_or_insert(now);
-                let jobs = jobs
-                    .into_iter()
-                    .map(|mut a| {
-                        a.inputs = a
-                            .job
-                            .inputs
-                            .iter()
-                            .filter_map(|id| self.outputs.get(id))
-                            .flatten()
-                            .cloned()
-                            .collect();
-                        if matches!(a.job.kind, JobKind::Train { .. }) {
-                            a.inputs.extend(self.plan.train_inputs.iter().cloned());
-                        }
-                        a
-                    })
+            let (outputs, train_inputs) = (&self.outputs, &self.plan.train_inputs);
+            let inputs = |a: &Assignment| {
+                let mut inputs: Vec<(String, String)> = a
+                    .job
+                    .inputs
+                    .iter()
+                    .filter_map(|id| outputs.get(id))
+                    .flatten()
+                    .cloned()
                     .collect();
-                replies.push((w.query, codec::encode(&ClaimReply::Jobs(jobs))));
-            } else if w.until <= now || self.dispatcher.worker(w.worker).is_none() {
-                replies.push((w.query, codec::encode(&ClaimReply::Nothing)));
-            } else {
-                kept.push(w);
+                if matches!(a.job.kind, JobKind::Train { .. }) {
+                    inputs.extend(train_inputs.iter().cloned());
+                }
+                inputs
+            };
+            match handlers::serve_held(
+                &mut self.dispatcher,
+                (w.worker, w.max, w.until),
+                now,
+                inputs,
+            ) {
+                Some(reply) => {
+                    if matches!(reply, ClaimReply::Jobs(_)) {
+                        self.first_assignment.get_or_insert(now);
+                    }
+                    replies.push((w.query, codec::encode(&reply)));
+                }
+                None => kept.push(w),
             }
         }
         self.waiters = kept;
