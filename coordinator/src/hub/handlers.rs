@@ -5,16 +5,102 @@
 
 use std::collections::HashSet;
 use std::path::Path;
-use std::time::Instant;
-
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use leap_common::jobs::Job;
 use leap_protocol::messages::{
-    Assignment, Claim, ClaimReply, Done, DoneReply, Fetch, FetchReply, JobOutput, Renew, RenewReply,
+    Assignment, Claim, ClaimReply, Done, DoneReply, Fetch, FetchReply, Hello, JobOutput, Renew,
+    RenewReply, capability,
 };
 
 use crate::hub::dispatch::{Dispatcher, JobFailure};
+
+/// A build a worker saying hello might join.
+#[derive(Clone, Debug)]
+pub struct Candidate<'a> {
+    /// Its id.
+    pub id: &'a str,
+    /// Its place in submission order.
+    pub seq: u64,
+    /// Finished or cancelled: it takes no one.
+    pub over: bool,
+    /// The capability its jobs need (`capability::*`).
+    pub needs: &'a str,
+    /// Whether it has jobs ready now.
+    pub ready: bool,
+    /// The slots of its workers.
+    pub slots: u64,
+    /// Its share of the workers against other builds.
+    pub priority: u32,
+}
+
+/// Where a `hello` goes.
+#[derive(Debug, PartialEq)]
+pub enum HelloRoute {
+    /// Welcome it into this build.
+    Join(String),
+    /// Refuse it, saying why (the worker stops and prints it).
+    Refuse(String),
+    /// No answer: nothing it can serve yet (a patient worker asks again).
+    Wait,
+}
+
+/// `hello`: a worker of another leap version is refused (job ids hash the
+/// output version: another leap could write other bytes under the same id);
+/// otherwise it joins, among the builds it can serve (the one it is pinned
+/// to, with the capability it needs), the one with jobs ready first, then the
+/// fewest slots per priority, then the oldest. A simulation worker meeting a
+/// camera build it cannot render, or a pinned worker meeting other builds, is
+/// refused with why; a training step waits for a training worker in silence.
+pub fn route(hello: &Hello, candidates: &[Candidate<'_>]) -> HelloRoute {
+    if hello.leap_version != leap_protocol::LEAP_VERSION {
+        return HelloRoute::Refuse(format!(
+            "the worker runs leap {}, this coordinator {}: outputs must come from the same version; install the same leap on both",
+            hello.leap_version,
+            leap_protocol::LEAP_VERSION
+        ));
+    }
+    let can = |c: &str| hello.capabilities.iter().any(|h| h == c);
+    let mut reasons = Vec::new();
+    let mut best: Option<(f64, u64, &str)> = None;
+    for b in candidates.iter().filter(|b| !b.over) {
+        if let Some(pin) = &hello.build
+            && pin != b.id
+        {
+            reasons.push(format!(
+                "the worker serves build {pin}, this coordinator runs build {}",
+                b.id
+            ));
+            continue;
+        }
+        if !can(b.needs) {
+            if b.needs == capability::CAMERAS && can(capability::SIM) {
+                reasons.push(format!(
+                    "build {} records camera views; the worker cannot render them",
+                    b.id
+                ));
+            }
+            continue;
+        }
+        let score = if b.ready { 0.0 } else { 1e9 } + share(b.slots, b.priority);
+        if best
+            .as_ref()
+            .is_none_or(|(s, seq, _)| (score, b.seq) < (*s, *seq))
+        {
+            best = Some((score, b.seq, b.id));
+        }
+    }
+    match best {
+        Some((_, _, id)) => HelloRoute::Join(id.to_string()),
+        None if reasons.is_empty() => HelloRoute::Wait,
+        None => HelloRoute::Refuse(reasons.join("; ")),
+    }
+}
+
+/// A build's share of the workers: its slots per unit of priority.
+pub fn share(slots: u64, priority: u32) -> f64 {
+    slots as f64 / f64::from(priority.max(1))
+}
 
 /// The longest a claim is held open, whatever it asks.
 pub const MAX_CLAIM_WAIT: Duration = Duration::from_secs(5);
@@ -483,5 +569,82 @@ mod tests {
             serve_held(&mut d, (w, 5, until), now, inputs),
             Some(ClaimReply::Nothing)
         );
+    }
+
+    fn hello(capabilities: &[&str], build: Option<&str>) -> Hello {
+        Hello {
+            leap_version: leap_protocol::LEAP_VERSION.into(),
+            name: "w".into(),
+            host: "h".into(),
+            pid: 1,
+            slots: 2,
+            capabilities: capabilities.iter().map(|c| c.to_string()).collect(),
+            build: build.map(String::from),
+        }
+    }
+
+    fn candidate<'a>(
+        id: &'a str,
+        seq: u64,
+        needs: &'static str,
+        ready: bool,
+        slots: u64,
+    ) -> Candidate<'a> {
+        Candidate {
+            id,
+            seq,
+            over: false,
+            needs,
+            ready,
+            slots,
+            priority: 1,
+        }
+    }
+
+    #[test]
+    fn a_hello_joins_the_build_that_needs_it_most_or_hears_why_not() {
+        use capability::{CAMERAS, SIM, TRAIN};
+        let sim = hello(&[SIM], None);
+        let join = |id: &str| HelloRoute::Join(id.into());
+        // Ready jobs first, then fewest slots per priority, then the oldest.
+        let builds = [
+            candidate("a", 1, SIM, false, 0),
+            candidate("b", 2, SIM, true, 4),
+            candidate("c", 3, SIM, true, 2),
+            candidate("d", 4, SIM, true, 2),
+        ];
+        assert_eq!(route(&sim, &builds), join("c"));
+        let mut doubled = builds.clone();
+        doubled[1].priority = 4; // 4 slots at priority 4: a share of 1
+        assert_eq!(route(&sim, &doubled), join("b"));
+        let mut over = builds.clone();
+        over[2].over = true;
+        over[3].over = true;
+        assert_eq!(route(&sim, &over), join("b"));
+        // Pinned to a build: only that one.
+        assert_eq!(route(&hello(&[SIM], Some("a")), &builds), join("a"));
+        let HelloRoute::Refuse(why) = route(&hello(&[SIM], Some("z")), &builds[..1]) else {
+            panic!("a pinned worker meets another build");
+        };
+        assert!(why.contains("serves build z"), "{why}");
+        // Capabilities: a camera build refuses a worker that cannot render;
+        // a training step waits in silence for a training worker.
+        let HelloRoute::Refuse(why) = route(&sim, &[candidate("cam", 1, CAMERAS, true, 0)]) else {
+            panic!("cannot render");
+        };
+        assert!(why.contains("camera views"), "{why}");
+        assert_eq!(
+            route(&sim, &[candidate("t", 1, TRAIN, true, 0)]),
+            HelloRoute::Wait
+        );
+        assert_eq!(route(&hello(&[TRAIN], None), &builds), HelloRoute::Wait);
+        assert_eq!(route(&sim, &[]), HelloRoute::Wait);
+        // Another leap version: refused whatever the builds.
+        let mut old = hello(&[SIM], None);
+        old.leap_version = "0.0.1".into();
+        let HelloRoute::Refuse(why) = route(&old, &builds) else {
+            panic!("another version");
+        };
+        assert!(why.contains("same version"), "{why}");
     }
 }

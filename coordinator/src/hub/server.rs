@@ -31,7 +31,7 @@ use zenoh::sample::SampleKind;
 
 use crate::hub::commit::{CommitRequest, Committed, commit_loop};
 use crate::hub::dispatch::{Dispatcher, JobFailure, Policy};
-use crate::hub::handlers::{self, ClaimNow};
+use crate::hub::handlers::{self, Candidate, ClaimNow, HelloRoute, share};
 use crate::hub::job_table::JobTable;
 use crate::hub::local_workers::LocalWorkers;
 use crate::hub::progress::Progress;
@@ -789,67 +789,27 @@ impl Hub {
             Ok(h) => h,
             Err(reply) => return rpc::answer(&q, reply).await,
         };
-        let refuse = |why: String| {
-            tracing::warn!(worker = %hello.name, host = %hello.host, "refused: {why}");
-            codec::encode(&HelloReply::Refused(why))
-        };
-        // Job ids hash the output version: another leap could write other
-        // bytes under the same id.
-        if hello.leap_version != leap_protocol::LEAP_VERSION {
-            let why = format!(
-                "the worker runs leap {}, this coordinator {}: outputs must come from the same version; install the same leap on both",
-                hello.leap_version,
-                leap_protocol::LEAP_VERSION
-            );
-            return rpc::answer(&q, refuse(why)).await;
-        }
-        let can = |c: &str| hello.capabilities.iter().any(|h| h == c);
-        let mut reasons = Vec::new();
-        let mut best: Option<(f64, u64, String)> = None;
         let now = Instant::now();
-        for (id, b) in self.builds.iter_mut() {
-            if b.cancelled || b.dispatcher.finished() {
-                continue;
+        let candidates: Vec<Candidate<'_>> = self
+            .builds
+            .iter_mut()
+            .map(|(id, b)| Candidate {
+                id,
+                seq: b.seq,
+                over: b.cancelled || b.dispatcher.finished(),
+                needs: b.plan.capability,
+                ready: b.dispatcher.has_ready(now),
+                slots: b.dispatcher.slots(),
+                priority: b.plan.priority,
+            })
+            .collect();
+        let build = match handlers::route(&hello, &candidates) {
+            HelloRoute::Join(build) => build,
+            HelloRoute::Wait => return,
+            HelloRoute::Refuse(why) => {
+                tracing::warn!(worker = %hello.name, host = %hello.host, "refused: {why}");
+                return rpc::answer(&q, codec::encode(&HelloReply::Refused(why))).await;
             }
-            if let Some(pin) = &hello.build
-                && pin != id
-            {
-                reasons.push(format!(
-                    "the worker serves build {pin}, this coordinator runs build {id}"
-                ));
-                continue;
-            }
-            let needs = b.plan.capability;
-            if !can(needs) {
-                // A training worker waits for the training step, and a simulation
-                // worker for a build it can run: no answer, so it asks again.
-                if needs == capability::CAMERAS && can(capability::SIM) {
-                    reasons.push(format!(
-                        "build {id} records camera views; the worker cannot render them"
-                    ));
-                }
-                continue;
-            }
-            // Builds with jobs ready first, then the fewest slots per priority, then the oldest.
-            let ready = if b.dispatcher.has_ready(now) {
-                0.0
-            } else {
-                1e9
-            };
-            let score = ready + share(b.dispatcher.slots(), b.plan.priority);
-            if best
-                .as_ref()
-                .is_none_or(|(s, seq, _)| (score, b.seq) < (*s, *seq))
-            {
-                best = Some((score, b.seq, id.clone()));
-            }
-        }
-        let Some((_, _, build)) = best else {
-            if reasons.is_empty() {
-                // Nothing to serve yet: no answer, so a patient worker asks again.
-                return;
-            }
-            return rpc::answer(&q, refuse(reasons.join("; "))).await;
         };
         let lease_ms = self.policy.lease.as_millis() as u64;
         let Some(b) = self.builds.get_mut(&build) else {
@@ -892,11 +852,6 @@ impl Hub {
             b.on_committed(c);
         }
     }
-}
-
-/// A build's share of the workers: its slots per unit of priority.
-fn share(slots: u64, priority: u32) -> f64 {
-    slots as f64 / f64::from(priority.max(1))
 }
 
 /// Whether a worker of `slots` should leave a build of (slots, priority)
