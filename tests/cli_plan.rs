@@ -2,8 +2,7 @@
 
 use std::path::Path;
 
-mod support;
-use support::{coordinator, repo, summary as json_of};
+use crate::support::{coordinator, repo, summary as json_of};
 
 #[test]
 fn plan_json_reports_table_one() {

@@ -6,8 +6,7 @@ use std::io::{BufRead, BufReader};
 use std::path::Path;
 use std::process::{Command, Stdio};
 
-mod support;
-use support::{assert_same_files, files, repo, submit, summary};
+use crate::support::{assert_same_files, files, repo, submit, summary};
 
 const RIVER: &[&str] = &[
     "--set",

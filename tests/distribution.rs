@@ -11,8 +11,7 @@ use std::time::Duration;
 
 use nix::sys::signal::Signal;
 
-mod support;
-use support::{Watched, assert_same_files, files, free_port, repo, submit, summary};
+use crate::support::{Watched, assert_same_files, files, free_port, repo, submit, summary};
 
 // The thread executor the benchmarks keep: the build's jobs on threads of this
 // process through `run_job`, the bytes the protocol build must equal.

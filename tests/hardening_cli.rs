@@ -7,8 +7,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-mod support;
-use support::{RIVER_SMALL, coordinator, files, refused, repo, submit, summary, worker};
+use crate::support::{RIVER_SMALL, coordinator, files, refused, repo, submit, summary, worker};
 
 fn tempdir() -> tempfile::TempDir {
     tempfile::tempdir().expect("temp dir")

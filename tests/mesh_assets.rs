@@ -8,8 +8,7 @@ use std::io::{BufRead, BufReader};
 use std::path::Path;
 use std::process::{Command, Output, Stdio};
 
-mod support;
-use support::{assert_same_files, refused, repo, summary};
+use crate::support::{assert_same_files, refused, repo, summary};
 
 const SMALL: &[&str] = &[
     "--set",

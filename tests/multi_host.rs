@@ -8,8 +8,7 @@ use std::path::Path;
 use std::process::Command;
 use std::time::Duration;
 
-mod support;
-use support::{Watched, assert_same_files, repo, submit, summary};
+use crate::support::{Watched, assert_same_files, repo, submit, summary};
 
 const SMALL: &[&str] = &[
     "--set",

@@ -12,8 +12,7 @@ use leap_protocol::messages::{Hello, HelloReply};
 use leap_protocol::session::{self, Role};
 use leap_protocol::{PROTOCOL_VERSION, keys};
 
-mod support;
-use support::{Watched, free_port, repo};
+use crate::support::{Watched, free_port, repo};
 
 const LIMIT: Duration = Duration::from_secs(60);
 

@@ -9,10 +9,10 @@ use std::time::{Duration, Instant};
 
 use nix::sys::signal::Signal;
 
-#[path = "support/river.rs"]
-mod river;
-mod support;
-use support::{Watched, assert_same_files, coordinator, files, free_port, repo, submit, summary};
+use crate::support::{
+    Watched, assert_same_files, coordinator, files, free_port, repo, submit, summary,
+};
+use leap_fixtures::river;
 
 const LONG: Duration = Duration::from_secs(300);
 

@@ -2,8 +2,7 @@
 
 use std::process::Output;
 
-mod support;
-use support::worker;
+use crate::support::worker;
 
 fn ok(out: &Output) -> String {
     assert!(

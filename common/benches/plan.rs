@@ -4,8 +4,7 @@
 //! (`LEAP_BENCH_RINGS=12` for 531,441 states, `LEAP_BENCH_SEARCH=0` for the
 //! covering walk instead of the single-path search).
 
-#[path = "../tests/support/hanoi.rs"]
-mod hanoi;
+use leap_fixtures::hanoi;
 
 use std::path::Path;
 use std::time::Instant;

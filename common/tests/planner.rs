@@ -121,7 +121,7 @@ fn names_and_goals_read_well() {
 #[test]
 fn hanoi_with_n_rings_follows_the_closed_form() {
     for n in 4..=6u32 {
-        let m = plan_text(&support::hanoi::hanoi_job(n as usize));
+        let m = plan_text(&leap_fixtures::hanoi::hanoi_job(n as usize));
         assert_eq!(m.states.len(), 3usize.pow(n), "states for {n} rings");
         assert_eq!(
             m.transitions.len(),
@@ -191,7 +191,7 @@ fn blocks_world_matches_an_independent_count() {
 #[test]
 fn covering_walks_stay_close_to_one_step_per_state() {
     for (rings, stands, search) in [(4, 4, None), (8, 3, Some(0)), (12, 3, Some(0))] {
-        let mut text = support::hanoi::hanoi_job_on(rings, stands);
+        let mut text = leap_fixtures::hanoi::hanoi_job_on(rings, stands);
         if let Some(steps) = search {
             text.push_str(&format!("\n[plan]\nsearch_steps = {steps}\n"));
         }

@@ -467,11 +467,9 @@ impl fmt::Display for Xml<'_> {
 }
 
 // The job text the planner tests and benchmark use for big Towers of Hanoi
-// (`--set` cannot add rings: it edits values, not arrays of tables). Declared
-// here, not in `tests`, so the path is relative to this file's folder.
+// (`--set` cannot add rings: it edits values, not arrays of tables).
 #[cfg(test)]
-#[path = "../../common/tests/support/hanoi.rs"]
-mod hanoi;
+use leap_fixtures::hanoi;
 
 #[cfg(test)]
 mod tests {

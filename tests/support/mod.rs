@@ -1,7 +1,5 @@
 //! Helpers the end-to-end tests share: the real binaries, run from the repository.
 
-#![allow(dead_code)] // each test binary uses its own subset
-
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -169,11 +167,6 @@ impl Watched {
             exit,
             status: None,
         }
-    }
-
-    /// The process id.
-    pub fn pid(&self) -> i32 {
-        self.pid
     }
 
     /// Waits until a stderr line contains `pattern`; the line. Fails past `limit`.

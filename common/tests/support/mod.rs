@@ -2,8 +2,6 @@
 
 #![allow(dead_code)] // each test binary uses its own subset
 
-pub mod hanoi;
-
 /// A shipped job file's text.
 pub fn job_text(name: &str) -> String {
     std::fs::read_to_string(

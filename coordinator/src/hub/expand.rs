@@ -101,8 +101,7 @@ pub fn expand(basis: &str, smsl: &Smsl, spec: &DatasetSpec) -> Vec<Job> {
 
 // The river variant the service's end-to-end test shares with these tests.
 #[cfg(test)]
-#[path = "../../../tests/support/river.rs"]
-mod river;
+use leap_fixtures::river;
 
 #[cfg(test)]
 mod tests {
