@@ -368,7 +368,7 @@ fn a_second_signal_hands_the_job_back_at_once() {
     coordinator.wait_for("serving build", LONG);
     let mut a = remote_worker(&endpoint, "a", &dir.path().join("a"));
     a.wait_for(
-        "output=data/chunk-000/file-000.parquet try_number=1}: leap_worker::serve: running",
+        "output=data/chunk-000/file-000.parquet try_number=1}: leap_worker::serve::execute: running",
         LONG,
     );
     a.signal(Signal::SIGTERM);

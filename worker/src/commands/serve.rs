@@ -1,0 +1,72 @@
+//! `worker --connect ENDPOINT` (no subcommand): checks the serve flags and
+//! starts the long-lived worker ([`crate::serve`]).
+
+use std::path::PathBuf;
+
+use crate::cli::ServeArgs;
+
+/// `worker --connect ENDPOINT`: the flags checked, then [`crate::serve::run`].
+pub fn run(args: &ServeArgs) -> anyhow::Result<()> {
+    let Some(connect) = &args.connect else {
+        anyhow::bail!(
+            "give --connect ENDPOINT to serve a coordinator's builds, or a subcommand (run-one, render, assets); see worker --help"
+        );
+    };
+    if let Some(parent) = args.exit_with_parent {
+        crate::serve::exit_with_parent(parent)?;
+    }
+    // Training uses every core itself: one job at a time by default.
+    let slots = args.slots.unwrap_or_else(|| {
+        if args.train {
+            1
+        } else {
+            std::thread::available_parallelism().map_or(1, |n| n.get())
+        }
+    });
+    let trainer = args.train.then(|| trainer(args)).transpose()?;
+    if slots == 0 {
+        anyhow::bail!("--slots 0 would run nothing; give 1 or more");
+    }
+    let host = std::fs::read_to_string("/proc/sys/kernel/hostname")
+        .map(|h| h.trim().to_string())
+        .unwrap_or_else(|_| "worker".into());
+    crate::serve::run(&crate::serve::ServeOptions {
+        connect: connect.clone(),
+        slots,
+        name: args
+            .name
+            .clone()
+            .unwrap_or_else(|| format!("{host}-{}", std::process::id())),
+        build: args.build.clone(),
+        connect_timeout: std::time::Duration::from_secs(args.connect_timeout),
+        stay: args.stay,
+        trainer,
+    })
+}
+
+/// The trainer a `--train` worker drives, and its work folder.
+fn trainer(args: &ServeArgs) -> anyhow::Result<crate::train_job::Trainer> {
+    let program = match (&args.trainer, std::env::var_os("LEAP_TRAINER")) {
+        (Some(p), _) => p.clone(),
+        (None, Some(p)) => PathBuf::from(p),
+        (None, None) => std::env::current_exe()
+            .map_err(|e| anyhow::anyhow!("cannot locate this program: {e}"))?
+            .with_file_name("trainer"),
+    };
+    if !program.exists() {
+        anyhow::bail!(
+            "the trainer {} does not exist: build it (cargo build -p leap-trainer), or give --trainer PATH",
+            program.display()
+        );
+    }
+    let dir = match &args.train_dir {
+        Some(d) => d.clone(),
+        None => {
+            let home = std::env::var_os("HOME")
+                .map(PathBuf::from)
+                .ok_or_else(|| anyhow::anyhow!("HOME is not set: give --train-dir DIR"))?;
+            home.join(".cache/leap/train")
+        }
+    };
+    Ok(crate::train_job::Trainer { program, dir })
+}

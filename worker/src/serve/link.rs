@@ -1,0 +1,110 @@
+//! The worker's session with its coordinator: connecting until it answers,
+//! saying hello until a build welcomes it, and one request and its reply.
+
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, bail};
+use leap_protocol::codec::{self, DecodeError};
+use leap_protocol::keys;
+use leap_protocol::messages::{Hello, HelloReply, Welcome, capability};
+use leap_protocol::rpc;
+use leap_protocol::session::{self, Role};
+
+use super::ServeOptions;
+
+/// Opens the session, retrying until the coordinator (or router) answers.
+pub(super) async fn connect(options: &ServeOptions) -> anyhow::Result<zenoh::Session> {
+    let deadline = Instant::now() + options.connect_timeout;
+    let connect = std::slice::from_ref(&options.connect);
+    match rpc::open_retrying(Role::Worker, connect, deadline, Duration::from_millis(250)).await {
+        Ok(s) => Ok(s),
+        Err(e @ session::SessionError::Endpoint { .. }) => Err(e.into()),
+        Err(e) => bail!(
+            "no coordinator or router answers at {} within {:.0?} ({e}); start `coordinator submit --listen ...` there, or check the address",
+            options.connect,
+            options.connect_timeout
+        ),
+    }
+}
+
+pub(super) fn host_name() -> String {
+    std::fs::read_to_string("/proc/sys/kernel/hostname")
+        .map(|h| h.trim().to_string())
+        .unwrap_or_else(|_| "unknown".into())
+}
+
+/// Says hello until a coordinator welcomes this worker, or refuses it.
+pub(super) async fn hello(
+    session: &zenoh::Session,
+    options: &ServeOptions,
+    patience: Option<Duration>,
+) -> anyhow::Result<Welcome> {
+    let message = Hello {
+        leap_version: leap_protocol::LEAP_VERSION.into(),
+        name: options.name.clone(),
+        host: host_name(),
+        pid: std::process::id(),
+        slots: options.slots as u32,
+        capabilities: match options.trainer {
+            Some(_) => vec![capability::TRAIN.into()],
+            None => vec![capability::SIM.into(), capability::CAMERAS.into()],
+        },
+        build: options.build.clone(),
+    };
+    let payload = codec::encode(&message);
+    let deadline = patience.map(|p| Instant::now() + p);
+    let mut refusals = Vec::new();
+    loop {
+        // Right after connecting, routes may not exist yet: no reply means ask again.
+        let replies = session
+            .get(keys::HELLO)
+            .payload(payload.clone())
+            .timeout(Duration::from_secs(2))
+            .await
+            .map_err(|e| anyhow::anyhow!("cannot send hello: {e}"))?;
+        while let Ok(reply) = replies.recv_async().await {
+            match codec::decode::<HelloReply>(&rpc::reply_bytes(&reply)) {
+                Ok(HelloReply::Welcome(w)) => return Ok(w),
+                Ok(HelloReply::Refused(reason)) => refusals.push(reason),
+                Err(DecodeError::Version { theirs, ours }) => refusals.push(format!(
+                    "the coordinator speaks leap protocol {theirs}, this worker {ours}; run the same leap version on both"
+                )),
+                Err(DecodeError::Refused(reason)) => refusals.push(reason),
+                Err(e) => refusals.push(format!("an unreadable answer to hello: {e}")),
+            }
+        }
+        if !refusals.is_empty() {
+            bail!(
+                "refused by the coordinator at {}: {}",
+                options.connect,
+                refusals.join("; ")
+            );
+        }
+        if deadline.is_some_and(|d| Instant::now() >= d) {
+            bail!(
+                "connected to {}, but no coordinator answered hello within {:.0?}; is a build running there?",
+                options.connect,
+                options.connect_timeout
+            );
+        }
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+}
+
+/// One request/reply exchange; `None` when no reply came.
+pub(super) async fn request<T: serde::de::DeserializeOwned>(
+    session: &zenoh::Session,
+    key: &str,
+    payload: Vec<u8>,
+    timeout: Duration,
+) -> anyhow::Result<Option<T>> {
+    let Some(bytes) = rpc::ask(session, key, payload, timeout)
+        .await
+        .map_err(anyhow::Error::msg)?
+    else {
+        return Ok(None);
+    };
+    codec::decode::<T>(&bytes)
+        .map(Some)
+        .with_context(|| format!("the coordinator's answer on {key}"))
+}
