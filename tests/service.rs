@@ -234,6 +234,11 @@ fn a_killed_service_resumes_its_build_and_keeps_its_history() {
         Path::new("v1")
     );
     assert!(!data.join("river/v2/manifest.json").exists());
+    // A write the kill cut short (planted, so that the test does not depend
+    // on where the kill lands): the resumed build must not ship it.
+    let torn = data.join("river/v2/data/chunk-000/.file-000.parquet.leap-tmp-999999");
+    std::fs::create_dir_all(torn.parent().expect("parent")).expect("mkdir");
+    std::fs::write(&torn, b"half a shard").expect("plant");
 
     let service = Service::start(dir.path(), port, 1);
     assert_eq!((service.state.clone(), service.data.clone()), (state, data));

@@ -162,6 +162,13 @@ pub fn lock_file(path: &Path, busy: impl FnOnce() -> String) -> anyhow::Result<F
 /// its lock). Symbolic links are neither followed nor removed, so a link to
 /// elsewhere, or to the folder itself, is left alone.
 pub fn remove_stale_temporaries(out: &Path, _claim: &Claim) -> anyhow::Result<Vec<PathBuf>> {
+    remove_temporaries(out)
+}
+
+/// [`remove_stale_temporaries`] for a folder whose owner is known otherwise:
+/// a service's version folders, which only the service holding the lock on
+/// its `--state` writes.
+pub fn remove_temporaries(out: &Path) -> anyhow::Result<Vec<PathBuf>> {
     let mut removed = Vec::new();
     let mut dirs = vec![out.to_path_buf()];
     while let Some(dir) = dirs.pop() {

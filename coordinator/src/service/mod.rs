@@ -285,6 +285,10 @@ impl Service {
                 tracing::info!(build = %b.id, "resuming");
                 self.store
                     .event(Some(&b.id), "resumed", "the service restarted; resuming")?;
+                // A write the killed service left half done: its job runs again.
+                if b.dir.is_dir() {
+                    crate::hub::folder::remove_temporaries(&b.dir)?;
+                }
                 let assets = self.store.build_assets(&b.id)?;
                 self.start_preparing(&b, assets)?;
             }
