@@ -506,6 +506,33 @@ mod tests {
         Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets")
     }
 
+    /// The board draws as impassable the blocks jobs/chess.toml says are: the
+    /// asset is generated and the job file written, so they could drift apart.
+    #[test]
+    fn the_board_draws_the_blocks_the_chess_job_file_calls_impassable() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../jobs/chess.toml");
+        let job = leap_common::job_file::JobFile::load(&path, &[]).expect("chess");
+        let attr = |p: &leap_common::job_file::PositionSpec, key: &str| {
+            p.attrs.get(key).map(|v| v.get_ref().clone())
+        };
+        let mut impassable: Vec<usize> = job
+            .spec
+            .positions
+            .iter()
+            .filter(|p| attr(p, "impassable").and_then(|v| v.as_bool()) == Some(true))
+            .map(|p| {
+                let at = |key| {
+                    attr(p, key)
+                        .and_then(|v| v.as_integer())
+                        .expect("row and col")
+                };
+                (at("row") * 3 + at("col")) as usize
+            })
+            .collect();
+        impassable.sort();
+        assert_eq!(impassable, CHESS_IMPASSABLE);
+    }
+
     #[test]
     fn committed_assets_match_the_generator() {
         for (path, text) in generate() {
