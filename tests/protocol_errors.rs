@@ -9,6 +9,7 @@ use std::time::{Duration, Instant};
 
 use leap_protocol::codec::{self, DecodeError, Encoding};
 use leap_protocol::messages::{Hello, HelloReply};
+use leap_protocol::rpc;
 use leap_protocol::session::{self, Role};
 use leap_protocol::{PROTOCOL_VERSION, keys};
 
@@ -62,17 +63,10 @@ async fn ask(port: u16, key: &str, payload: Vec<u8>) -> Vec<u8> {
         .expect("connects");
     let deadline = Instant::now() + LIMIT;
     loop {
-        let replies = s
-            .get(key)
-            .payload(payload.clone())
-            .timeout(Duration::from_secs(2))
+        let reply = rpc::ask(&s, key, payload.clone(), Duration::from_secs(2))
             .await
             .expect("sends");
-        if let Ok(reply) = replies.recv_async().await {
-            let bytes = match reply.result() {
-                Ok(sample) => sample.payload().to_bytes().into_owned(),
-                Err(e) => e.payload().to_bytes().into_owned(),
-            };
+        if let Some(bytes) = reply {
             let _ = s.close().await;
             return bytes;
         }
@@ -82,11 +76,7 @@ async fn ask(port: u16, key: &str, payload: Vec<u8>) -> Vec<u8> {
 }
 
 fn runtime() -> tokio::runtime::Runtime {
-    tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-        .expect("runtime")
+    rpc::runtime().expect("runtime")
 }
 
 #[test]

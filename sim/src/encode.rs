@@ -305,19 +305,30 @@ pub fn png_over(
         zlib = stored.finish().expect("into memory").into_inner();
     }
     let mut out = Vec::new();
-    {
-        let mut encoder = png::Encoder::new(&mut out, width as u32, height as u32);
-        encoder.set_color(color);
-        encoder.set_depth(depth);
-        encoder.set_deflate_compression(SETTING.deflate);
-        encoder.set_filter(SETTING.filter);
-        let mut writer = encoder.write_header().expect("PNG header into memory");
-        writer
-            .write_chunk(png::chunk::IDAT, &zlib)
-            .expect("PNG data into memory");
-        // Dropping the writer writes IEND.
-    }
+    // Dropping the writer writes IEND.
+    header(&mut out, width, height, color, depth, SETTING)
+        .write_chunk(png::chunk::IDAT, &zlib)
+        .expect("PNG data into memory");
     out
+}
+
+/// A PNG writer into `out` with its header written: the chunks that follow
+/// are the image data.
+fn header(
+    out: &mut Vec<u8>,
+    width: usize,
+    height: usize,
+    color: png::ColorType,
+    depth: png::BitDepth,
+    setting: Setting,
+) -> png::Writer<&mut Vec<u8>> {
+    let mut encoder = png::Encoder::new(out, width as u32, height as u32);
+    encoder.set_color(color);
+    encoder.set_depth(depth);
+    encoder.set_deflate_compression(setting.deflate);
+    encoder.set_filter(setting.filter);
+    // Encoding into memory with matching sizes cannot fail.
+    encoder.write_header().expect("PNG header into memory")
 }
 
 /// Encodes raw samples with an explicit setting (benchmarks compare them).
@@ -330,16 +341,9 @@ pub fn encode(
     setting: Setting,
 ) -> Vec<u8> {
     let mut out = Vec::new();
-    {
-        let mut encoder = png::Encoder::new(&mut out, width as u32, height as u32);
-        encoder.set_color(color);
-        encoder.set_depth(depth);
-        encoder.set_deflate_compression(setting.deflate);
-        encoder.set_filter(setting.filter);
-        // Encoding into memory with matching sizes cannot fail.
-        let mut writer = encoder.write_header().expect("PNG header into memory");
-        writer.write_image_data(data).expect("PNG data into memory");
-    }
+    header(&mut out, width, height, color, depth, setting)
+        .write_image_data(data)
+        .expect("PNG data into memory");
     out
 }
 

@@ -38,11 +38,12 @@ fn prepared(table: &Arc<TableImage>, width: usize) -> Arc<Prepared> {
     // A view no renderer holds any more (its thread ended) is not asked for again.
     cache.retain(|p| Arc::strong_count(&p.table) > 1);
     let depth_mm = encode::units(&table.depth, 1e-3);
+    let depth_be = encode::big_endian(&depth_mm);
     let entry = Arc::new(Prepared {
         table: Arc::clone(table),
         rgb_rows: encode::paeth_rows(width, 3, &table.rgb),
-        depth_be: encode::big_endian(&depth_mm),
-        depth_rows: encode::paeth_rows(width, 2, &encode::big_endian(&depth_mm)),
+        depth_rows: encode::paeth_rows(width, 2, &depth_be),
+        depth_be,
         rgb_backdrop: Backdrop::new(&table.rgb, width, 3),
         depth_backdrop: Backdrop::new(&depth_mm, width, 1),
         depth_mm,
