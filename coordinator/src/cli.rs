@@ -3,6 +3,7 @@
 use std::path::PathBuf;
 
 use clap::{Args, Parser, Subcommand};
+use leap_protocol::build_id::BuildId;
 
 use crate::commands;
 
@@ -74,7 +75,7 @@ pub struct ToArgs {
 #[derive(Debug, Args)]
 pub struct StatusArgs {
     /// One build (e.g. river-v3); default all.
-    pub build: Option<String>,
+    pub build: Option<BuildId>,
     /// The service.
     #[command(flatten)]
     pub to: ToArgs,
@@ -87,7 +88,7 @@ pub struct StatusArgs {
 #[derive(Debug, Args)]
 pub struct BuildArgs {
     /// The build, e.g. river-v3.
-    pub build: String,
+    pub build: BuildId,
     /// The service.
     #[command(flatten)]
     pub to: ToArgs,

@@ -5,6 +5,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::build_id::BuildId;
 use crate::messages::Asset;
 
 /// A job file on its way to the service: it needs no shared filesystem.
@@ -28,17 +29,17 @@ pub enum Control {
     /// Builds, workers, schedules; one build only when named.
     Status {
         /// A build id (`river-v3`), or all.
-        build: Option<String>,
+        build: Option<BuildId>,
     },
     /// Stop a queued or running build; its version never becomes `latest`.
     Cancel {
         /// The build id.
-        build: String,
+        build: BuildId,
     },
     /// A build's events: failures, workers, versions.
     Logs {
         /// The build id.
-        build: String,
+        build: BuildId,
     },
     /// Build this job file at the times its `[schedule]` gives.
     ScheduleAdd(Submission),
@@ -57,7 +58,7 @@ pub enum ControlReply {
     /// The build was accepted.
     Submitted {
         /// Its id, e.g. `river-v3`.
-        build: String,
+        build: BuildId,
         /// Its dataset version's folder on the service's machine.
         dir: String,
     },
@@ -66,7 +67,7 @@ pub enum ControlReply {
     /// The build was cancelled.
     Cancelled {
         /// Its id.
-        build: String,
+        build: BuildId,
     },
     /// A build's events, oldest first.
     Logs(Vec<Event>),
@@ -160,7 +161,7 @@ pub struct ServiceStatus {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct BuildStatus {
     /// `<task>-v<version>`.
-    pub id: String,
+    pub id: BuildId,
     /// The task.
     pub task: String,
     /// Its dataset version number.
@@ -227,7 +228,7 @@ pub struct WorkerStatus {
     /// Jobs it runs at once.
     pub slots: u32,
     /// The build it serves now.
-    pub build: Option<String>,
+    pub build: Option<BuildId>,
     /// Jobs it holds now.
     pub running: u32,
     /// Jobs it finished (all builds, since it was first seen).
@@ -264,10 +265,84 @@ pub struct ScheduleStatus {
 pub struct Event {
     /// Milliseconds since the Unix epoch.
     pub at_ms: u64,
-    /// `submitted`, `reused`, `worker`, `job-failed`, `failed`, `done`, ...
+    /// An [`EventKind`]'s name (`submitted`, `reused`, `worker`, ...): text,
+    /// so a newer service's kinds still reach an older client.
     pub kind: String,
     /// What happened, in words.
     pub message: String,
+}
+
+/// What kind of thing happened to a build (or to the service). Stored in
+/// SQLite and sent as its kebab-case name.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum EventKind {
+    /// A client or a schedule submitted it.
+    Submitted,
+    /// Jobs of earlier versions were linked in instead of run.
+    Reused,
+    /// The service restarted and took it up again.
+    Resumed,
+    /// A worker joined, left or moved.
+    Worker,
+    /// One attempt of a job failed; the job runs again.
+    AttemptFailed,
+    /// A job failed for good.
+    JobFailed,
+    /// Its dataset is built; its training step runs.
+    Training,
+    /// It finished.
+    Done,
+    /// It stopped on an error.
+    Failed,
+    /// A user cancelled it.
+    Cancelled,
+    /// A schedule could not start its build (an event of the service).
+    ScheduleFailed,
+}
+
+impl EventKind {
+    /// Every kind.
+    pub const ALL: [EventKind; 11] = [
+        EventKind::Submitted,
+        EventKind::Reused,
+        EventKind::Resumed,
+        EventKind::Worker,
+        EventKind::AttemptFailed,
+        EventKind::JobFailed,
+        EventKind::Training,
+        EventKind::Done,
+        EventKind::Failed,
+        EventKind::Cancelled,
+        EventKind::ScheduleFailed,
+    ];
+
+    /// Its name, as stored and shown by `coordinator logs`.
+    pub fn name(self) -> &'static str {
+        match self {
+            EventKind::Submitted => "submitted",
+            EventKind::Reused => "reused",
+            EventKind::Resumed => "resumed",
+            EventKind::Worker => "worker",
+            EventKind::AttemptFailed => "attempt-failed",
+            EventKind::JobFailed => "job-failed",
+            EventKind::Training => "training",
+            EventKind::Done => "done",
+            EventKind::Failed => "failed",
+            EventKind::Cancelled => "cancelled",
+            EventKind::ScheduleFailed => "schedule-failed",
+        }
+    }
+
+    /// The kind of a name (from [`EventKind::name`]).
+    pub fn parse(name: &str) -> Option<EventKind> {
+        EventKind::ALL.into_iter().find(|k| k.name() == name)
+    }
+}
+
+impl std::fmt::Display for EventKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
 }
 
 #[cfg(test)]
@@ -294,6 +369,16 @@ mod tests {
             codec::decode::<ControlReply>(&bytes).expect("decodes"),
             reply
         );
+    }
+
+    #[test]
+    fn event_kinds_keep_their_names() {
+        for kind in EventKind::ALL {
+            assert_eq!(EventKind::parse(kind.name()), Some(kind));
+        }
+        let names: std::collections::HashSet<_> = EventKind::ALL.iter().map(|k| k.name()).collect();
+        assert_eq!(names.len(), EventKind::ALL.len());
+        assert_eq!(EventKind::AttemptFailed.name(), "attempt-failed");
     }
 
     #[test]

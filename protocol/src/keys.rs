@@ -11,12 +11,6 @@ pub const HELLO: &str = "leap/hello";
 /// Where clients send a long-lived service its requests ([`crate::control`]).
 pub const CONTROL: &str = "leap/service/control";
 
-/// The short id of a build in keys and messages: the first 16 hex digits of its
-/// identity (`leap_common::identity::Identity::build`).
-pub fn build_id(identity_build: &str) -> String {
-    identity_build.chars().take(16).collect()
-}
-
 /// What a build's workers ask its coordinator: one queryable each, under
 /// the build's key. Both sides name requests through this type, never a string.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -85,7 +79,6 @@ mod tests {
         assert_eq!(key, "leap/build/abcd/worker/42");
         assert_eq!(worker_of_token(&key), Some(42));
         assert_eq!(worker_tokens("abcd"), "leap/build/abcd/worker/*");
-        assert_eq!(build_id(&"f".repeat(64)).len(), 16);
     }
 
     /// Every request has its own key under the build's.

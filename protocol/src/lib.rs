@@ -1,7 +1,7 @@
 //! The protocol between a coordinator and its workers, in one place both sides
 //! depend on: the messages ([`messages`]), how they travel ([`codec`]: a magic
 //! number and the protocol version before every body), the key expressions
-//! they travel on ([`keys`]) and how a Zenoh session is opened ([`session`]).
+//! they travel on ([`keys`], under a [`build_id::BuildId`]) and how a Zenoh session is opened ([`session`]).
 //! The service's control plane ([`control`]: submit, status, cancel, logs,
 //! schedules) travels the same way. `docs/protocol.md` describes the conversation.
 //!
@@ -9,6 +9,7 @@
 //! free slots, hold each under a lease they renew, and send each finished job's
 //! output and report back; the coordinator checks, commits and acknowledges.
 
+pub mod build_id;
 pub mod codec;
 pub mod control;
 pub mod keys;

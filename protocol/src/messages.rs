@@ -17,6 +17,8 @@ use leap_dataset::shard::ShardInfo;
 use leap_dataset::stats::Moments;
 use serde::{Deserialize, Serialize};
 
+use crate::build_id::BuildId;
+
 /// What a finished job produced, besides its output bytes: what the coordinator
 /// records in its job table and merges into the manifest.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -160,7 +162,7 @@ pub struct Hello {
     /// What it can run ([`capability`]).
     pub capabilities: Vec<String>,
     /// The only build it will serve (`worker --build`), if pinned.
-    pub build: Option<String>,
+    pub build: Option<BuildId>,
 }
 
 /// The coordinator's answer to a [`Hello`].
@@ -175,8 +177,8 @@ pub enum HelloReply {
 /// Everything a worker needs to run a build's jobs: no shared filesystem.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Welcome {
-    /// The build's id ([`crate::keys::build_id`] of its identity).
-    pub build: String,
+    /// The build's id.
+    pub build: BuildId,
     /// The id this worker goes by in this coordinator's run.
     pub worker: u64,
     /// The job file's name, for messages (e.g. `river.toml`).

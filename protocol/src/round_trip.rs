@@ -12,6 +12,7 @@ use serde::Serialize;
 use serde::de::DeserializeOwned;
 
 use crate::PROTOCOL_VERSION;
+use crate::build_id::BuildId;
 use crate::codec::{Encoding, decode_with, encode_with};
 use crate::control::*;
 use crate::messages::*;
@@ -83,10 +84,10 @@ fn every_worker_message_round_trips() {
         pid: 4242,
         slots: 2,
         capabilities: vec![capability::SIM.into(), capability::TRAIN.into()],
-        build: Some("river-v3".into()),
+        build: Some(BuildId::named("river-v3")),
     });
     round_trip(HelloReply::Welcome(Welcome {
-        build: "river-v3".into(),
+        build: BuildId::version("river", 3),
         worker: 9,
         job_name: "river.toml".into(),
         job_text: "[task]\nname = \"river\"\n".into(),
@@ -182,13 +183,13 @@ fn every_control_message_round_trips() {
         Control::Submit(submission.clone()),
         Control::Status { build: None },
         Control::Status {
-            build: Some("river-v3".into()),
+            build: Some(BuildId::named("river-v3")),
         },
         Control::Cancel {
-            build: "river-v3".into(),
+            build: BuildId::version("river", 3),
         },
         Control::Logs {
-            build: "river-v3".into(),
+            build: BuildId::version("river", 3),
         },
         Control::ScheduleAdd(submission),
         Control::ScheduleList,
@@ -208,7 +209,7 @@ fn every_control_message_round_trips() {
     };
     let status = ServiceStatus {
         builds: vec![BuildStatus {
-            id: "river-v3".into(),
+            id: BuildId::version("river", 3),
             task: "river".into(),
             version: 3,
             state: BuildState::Running,
@@ -239,7 +240,7 @@ fn every_control_message_round_trips() {
             name: "w1".into(),
             host: "node-3".into(),
             slots: 2,
-            build: Some("river-v3".into()),
+            build: Some(BuildId::named("river-v3")),
             running: 1,
             jobs_done: 4,
             demos_done: 60,
@@ -251,12 +252,12 @@ fn every_control_message_round_trips() {
     };
     for reply in [
         ControlReply::Submitted {
-            build: "river-v3".into(),
+            build: BuildId::version("river", 3),
             dir: "/data/river/v3".into(),
         },
         ControlReply::Status(status),
         ControlReply::Cancelled {
-            build: "river-v3".into(),
+            build: BuildId::version("river", 3),
         },
         ControlReply::Logs(vec![Event {
             at_ms: 5,

@@ -3,6 +3,7 @@
 use std::path::PathBuf;
 
 use clap::{Args, Parser, Subcommand};
+use leap_protocol::build_id::BuildId;
 
 use crate::commands;
 
@@ -38,7 +39,7 @@ pub struct ServeArgs {
     pub name: Option<String>,
     /// Serve only this build id (as the coordinator logs it).
     #[arg(long, value_name = "ID")]
-    pub build: Option<String>,
+    pub build: Option<BuildId>,
     /// Seconds to look for a coordinator before giving up.
     #[arg(long, default_value_t = 60)]
     pub connect_timeout: u64,

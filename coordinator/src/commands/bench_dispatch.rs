@@ -5,6 +5,7 @@
 
 use anyhow::Context;
 use leap_common::jobs::{Job, JobKind};
+use leap_protocol::build_id::BuildId;
 use serde_json::json;
 
 use crate::cli::{BenchDispatchArgs, ClusterArgs};
@@ -52,7 +53,7 @@ pub fn run(args: &BenchDispatchArgs) -> anyhow::Result<()> {
         .collect();
     let n = jobs.len();
     let plan = BuildPlan {
-        build: format!("bench{:011x}", std::process::id()),
+        build: BuildId::named(&format!("bench{:011x}", std::process::id())),
         job_name: "dispatch-bench.toml".into(),
         job_text: BENCH_JOB.into(),
         assets: Vec::new(),
@@ -75,7 +76,7 @@ pub fn run(args: &BenchDispatchArgs) -> anyhow::Result<()> {
     // The service records jobs in its SQLite store instead of the folder's journal.
     let served = if args.store {
         let store = crate::service::store::Store::open(&dir.path().join("state"))?;
-        let table = crate::service::StoreTable::new(store, "dispatch-bench-v1");
+        let table = crate::service::store_table::StoreTable::new(store, "dispatch-bench-v1");
         server::serve(plan, &options, dir.path(), table)?
     } else {
         server::serve(plan, &options, dir.path(), journal)?

@@ -7,6 +7,7 @@ use std::time::Duration;
 
 use anyhow::{Context, bail};
 use leap_common::job_file::JobFile;
+use leap_protocol::build_id::BuildId;
 use leap_protocol::control::{
     BuildState, BuildStatus, Control, ControlReply, ServiceStatus, Submission,
 };
@@ -96,7 +97,7 @@ fn one_build(to: &str, build: &str) -> anyhow::Result<BuildStatus> {
     match request(
         to,
         &Control::Status {
-            build: Some(build.to_string()),
+            build: Some(BuildId::named(build)),
         },
     )? {
         ControlReply::Status(s) => s

@@ -14,7 +14,7 @@ use leap_common::job_file::JobFile;
 use leap_common::jobs::JobKind;
 use leap_dataset::manifest::Manifest;
 use leap_dataset::verify::{self, Depth};
-use leap_protocol::keys;
+use leap_protocol::build_id::BuildId;
 use leap_protocol::messages::Asset;
 use serde_json::json;
 
@@ -45,7 +45,7 @@ pub fn run(args: &SubmitArgs) -> anyhow::Result<()> {
         .clone()
         .unwrap_or_else(|| Path::new("datasets").join(&smsl.task));
 
-    let build_id = keys::build_id(&identity.build);
+    let build_id = BuildId::of_identity(&identity.build);
     let claim = folder::claim(&out, &job, &identity)?;
     folder::remove_stale_temporaries(&out, &claim)?;
     let smsl_path = out.join("smsl.json");

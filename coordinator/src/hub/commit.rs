@@ -8,6 +8,7 @@ use std::path::Path;
 use std::sync::mpsc as std_mpsc;
 
 use leap_common::jobs::{Job, JobKind};
+use leap_protocol::build_id::BuildId;
 use leap_protocol::messages::{JobOutput, JobReport};
 use tokio::sync::mpsc;
 
@@ -49,14 +50,14 @@ pub enum Committed {
 
 /// Checks, writes and journals outputs, a batch at a time, off the event loop.
 pub fn commit_loop(
-    build: &str,
+    build: &BuildId,
     dir: &Path,
     mut table: Box<dyn JobTable>,
     requests: &std_mpsc::Receiver<CommitRequest>,
-    results: &mpsc::UnboundedSender<(String, Committed)>,
+    results: &mpsc::UnboundedSender<(BuildId, Committed)>,
 ) {
     let send = |c: Committed| {
-        let _ = results.send((build.to_string(), c));
+        let _ = results.send((build.clone(), c));
     };
     while let Ok(first) = requests.recv() {
         let mut batch = vec![first];
@@ -324,7 +325,7 @@ mod tests {
         to_commit.send(bad).expect("sent");
         drop(to_commit);
         let table = Box::new(Journal::open(dir.path()).expect("journal"));
-        commit_loop("b", dir.path(), table, &requests, &results);
+        commit_loop(&BuildId::named("b"), dir.path(), table, &requests, &results);
         let mut seen = Vec::new();
         while let Ok((build, c)) = committed.try_recv() {
             assert_eq!(build, "b");

@@ -272,6 +272,7 @@ mod tests {
     use std::time::Duration;
 
     use leap_common::jobs::{Job, JobKind};
+    use leap_protocol::build_id::BuildId;
 
     use super::*;
     use crate::hub::dispatch::Policy;
@@ -579,7 +580,7 @@ mod tests {
             pid: 1,
             slots: 2,
             capabilities: capabilities.iter().map(|c| c.to_string()).collect(),
-            build: build.map(String::from),
+            build: build.map(BuildId::named),
         }
     }
 

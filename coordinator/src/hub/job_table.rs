@@ -1,7 +1,7 @@
 //! Where committed jobs are recorded, after their outputs are durable and
 //! before a worker hears "accepted": a one-shot build's journal in its dataset
 //! folder ([`Journal`], `.leap/journal`) or a service's store (SQLite,
-//! `service::StoreTable`). Both keep the last report of a job recorded twice,
+//! `service::store_table::StoreTable`). Both keep the last report of a job recorded twice,
 //! and both are held to that by one test suite ([`suite`]).
 
 use std::collections::HashMap;
@@ -100,8 +100,8 @@ mod tests {
 
     #[test]
     fn the_service_store_is_a_job_table() {
-        use crate::service::StoreTable;
         use crate::service::store::Store;
+        use crate::service::store_table::StoreTable;
         let dir = tempfile::tempdir().expect("temp dir");
         suite(|| {
             Box::new(StoreTable::new(

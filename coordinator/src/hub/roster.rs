@@ -6,6 +6,8 @@
 use std::collections::{BTreeMap, BTreeSet};
 use std::time::Instant;
 
+use leap_protocol::build_id::BuildId;
+
 /// A worker as the hub knows it, across builds (what `status` shows).
 #[derive(Clone, Debug)]
 pub struct WorkerSeen {
@@ -16,7 +18,7 @@ pub struct WorkerSeen {
     /// Its slots.
     pub slots: u32,
     /// The build it serves and its id there.
-    pub serving: Option<(String, u64)>,
+    pub serving: Option<(BuildId, u64)>,
     /// Jobs it finished.
     pub jobs_done: u64,
     /// Demos it recorded.
@@ -43,7 +45,7 @@ impl Roster {
         name: &str,
         host: &str,
         slots: u32,
-        serving: (&str, u64),
+        serving: (&BuildId, u64),
         now_ms: u64,
     ) {
         let key = (name.to_string(), host.to_string());
@@ -62,7 +64,7 @@ impl Roster {
                 connected: None,
             });
         seen.slots = slots;
-        seen.serving = Some((serving.0.to_string(), serving.1));
+        seen.serving = Some((serving.0.clone(), serving.1));
         seen.last_seen_ms = now_ms;
         seen.connected.get_or_insert((Instant::now(), 0));
         self.changed.insert(key);
@@ -141,8 +143,8 @@ mod tests {
     #[test]
     fn a_worker_is_followed_across_builds_and_reconnections() {
         let mut roster = Roster::default();
-        roster.welcome("w1", "h", 2, ("river-v1", 4), 10);
-        roster.welcome("w2", "h", 1, ("river-v1", 5), 10);
+        roster.welcome("w1", "h", 2, (&BuildId::named("river-v1"), 4), 10);
+        roster.welcome("w2", "h", 1, (&BuildId::named("river-v1"), 5), 10);
         assert_eq!(roster.take_changed().len(), 2);
         assert!(roster.take_changed().is_empty(), "taken");
         roster.credit("river-v1", 4, 30, 20);
@@ -172,7 +174,7 @@ mod tests {
         );
         assert_eq!(roster.take_changed().len(), 2);
         // Back in another build: the same record, its totals kept.
-        roster.welcome("w1", "h", 3, ("hanoi-v1", 1), 30);
+        roster.welcome("w1", "h", 3, (&BuildId::named("hanoi-v1"), 1), 30);
         roster.build_ended("hanoi-v1");
         let w1 = roster.get("w1", "h").expect("kept");
         assert_eq!((w1.slots, w1.jobs_done, w1.first_seen_ms), (3, 1, 10));

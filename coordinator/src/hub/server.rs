@@ -3,45 +3,49 @@
 //! input) and watches its workers' liveliness tokens; every query and token
 //! change lands in one channel, so one event loop owns every build's
 //! [`Dispatcher`] and no lock guards their state. A committer thread per build
-//! checks, writes and records outputs in batches.
+//! checks, writes and records outputs in batches. The Zenoh glue is
+//! [`crate::hub::transport`], one build's state [`crate::hub::build_run`],
+//! the rules [`crate::hub::handlers`].
 //!
 //! `coordinator submit` serves one build on a hub ([`serve`]); the long-lived
 //! `coordinator serve` keeps many on one, sharing its workers between them:
 //! a hello goes to the build with the fewest slots for its priority, and a
 //! worker that holds nothing moves to a build that needs it more.
 
-use std::collections::{BTreeMap, HashMap, HashSet, VecDeque};
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::mpsc as std_mpsc;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
-use leap_common::jobs::{Job, JobId, JobKind};
-use leap_protocol::codec::{self, DecodeError};
-use leap_protocol::keys::{self, Request};
+use leap_common::jobs::{Job, JobKind};
+use leap_protocol::build_id::BuildId;
+use leap_protocol::keys::Request;
 use leap_protocol::messages::{
-    Asset, Assignment, Claim, ClaimReply, Done, DoneReply, Fetch, FetchReply, Hello, HelloReply,
-    JobReport, Renew, RenewReply, Welcome, capability,
+    Asset, Claim, ClaimReply, Done, DoneReply, Fetch, FetchReply, Hello, HelloReply, JobReport,
+    Renew, RenewReply, Welcome, capability,
 };
-use leap_protocol::rpc;
 use leap_protocol::session::{self, Role};
 use tokio::sync::mpsc;
 use zenoh::query::{Query, Queryable};
-use zenoh::sample::SampleKind;
 
+use crate::hub::build_run::BuildRun;
 use crate::hub::commit::{CommitRequest, Committed, commit_loop};
 use crate::hub::dispatch::{Dispatcher, JobFailure, Policy};
-use crate::hub::handlers::{self, Candidate, ClaimNow, HelloRoute, share};
+use crate::hub::events::BuildEvent;
+use crate::hub::handlers::{self, Candidate, HelloRoute, share};
 use crate::hub::job_table::JobTable;
 use crate::hub::local_workers::LocalWorkers;
 use crate::hub::progress::Progress;
 use crate::hub::roster::Roster;
-use crate::hub::transitions::{self, TransitionStatus};
+use crate::hub::transitions::TransitionStatus;
+use crate::hub::transport::{self, Incoming, Registration};
+use crate::hub::views::BuildCounters;
 
 /// What the server serves.
 pub struct BuildPlan {
-    /// The build's id in keys ([`keys::build_id`], or a service's `<task>-v<N>`).
-    pub build: String,
+    /// The build's id in keys.
+    pub build: BuildId,
     /// The job file's name, for workers' messages.
     pub job_name: String,
     /// The effective job file text.
@@ -187,36 +191,13 @@ async fn serve_one(
     served.context("the build vanished")
 }
 
-/// A claim held open until jobs are ready or its wait is over.
-struct Waiter {
-    query: Query,
-    worker: u64,
-    max: usize,
-    until: Instant,
-}
-
-/// What reaches the hub's loop.
-enum Incoming {
-    Hello(Query),
-    Request {
-        build: String,
-        kind: Request,
-        query: Query,
-    },
-    /// A worker's liveliness token vanished.
-    Gone {
-        build: String,
-        worker: u64,
-    },
-}
-
 /// One step of the hub's loop: a worker's message, a committer's result, or
 /// time passing (leases expire, progress redraws).
 pub struct HubEvent(Step);
 
 enum Step {
     Incoming(Incoming),
-    Committed(String, Committed),
+    Committed(BuildId, Committed),
     Tick,
 }
 
@@ -227,73 +208,15 @@ impl HubEvent {
     }
 }
 
-/// The Zenoh declarations of one build; dropping them undeclares them.
-struct Registration {
-    _queryables: Vec<Queryable<()>>,
-    _tokens: zenoh::pubsub::Subscriber<()>,
-}
-
-/// One build being served.
-struct BuildRun {
-    plan: BuildPlan,
-    seq: u64,
-    dispatcher: Dispatcher,
-    waiters: Vec<Waiter>,
-    /// Files of committed jobs: id -> [(path, SHA-256)]; what inputs may be fetched.
-    outputs: HashMap<JobId, Vec<(String, String)>>,
-    /// Their paths.
-    output_paths: HashSet<String>,
-    reports: Vec<Option<JobReport>>,
-    failures: Vec<(Job, JobFailure)>,
-    in_commit: usize,
-    jobs_run: u64,
-    workers_seen: u64,
-    progress: Progress,
-    dir: PathBuf,
-    first_assignment: Option<Instant>,
-    last_commit: Option<Instant>,
-    commit_tx: Option<std_mpsc::Sender<CommitRequest>>,
-    committer: Option<std::thread::JoinHandle<()>>,
-    registration: Registration,
-    /// Demos committed, with when (the rate `status` shows).
-    recent: VecDeque<(Instant, u64)>,
-    units_done: u64,
-    fatal: Option<String>,
-    cancelled: bool,
-    /// What happened, for a service's logs: (kind, message), oldest first.
-    events: Vec<(String, String)>,
-}
-
-/// Counters of a build being served.
-#[derive(Clone, Debug, Default)]
-pub struct BuildCounters {
-    /// Jobs in all.
-    pub jobs: u64,
-    /// Jobs committed (this run or before).
-    pub jobs_done: u64,
-    /// Jobs committed by this run.
-    pub jobs_run: u64,
-    /// Demos in all.
-    pub units: u64,
-    /// Demos committed.
-    pub units_done: u64,
-    /// Demos per second over the last 30 s.
-    pub rate: f64,
-    /// Workers serving it now.
-    pub workers: u32,
-    /// Jobs failed for good.
-    pub failures: Vec<(Job, JobFailure)>,
-}
-
 /// Builds on one session.
 pub struct Hub {
-    builds: BTreeMap<String, BuildRun>,
+    builds: BTreeMap<BuildId, BuildRun>,
     /// Builds that ended, still answering their workers for a while.
-    retired: BTreeMap<String, (Instant, Registration)>,
+    retired: BTreeMap<BuildId, (Instant, Registration)>,
     incoming_tx: mpsc::UnboundedSender<Incoming>,
     incoming_rx: mpsc::UnboundedReceiver<Incoming>,
-    committed_tx: mpsc::UnboundedSender<(String, Committed)>,
-    committed_rx: mpsc::UnboundedReceiver<(String, Committed)>,
+    committed_tx: mpsc::UnboundedSender<(BuildId, Committed)>,
+    committed_rx: mpsc::UnboundedReceiver<(BuildId, Committed)>,
     _hello: Queryable<()>,
     policy: Policy,
     epoch: u32,
@@ -317,14 +240,7 @@ impl Hub {
     ) -> anyhow::Result<Hub> {
         let (incoming_tx, incoming_rx) = mpsc::unbounded_channel();
         let (committed_tx, committed_rx) = mpsc::unbounded_channel();
-        let tx = incoming_tx.clone();
-        let hello = session
-            .declare_queryable(keys::HELLO)
-            .callback(move |q| {
-                let _ = tx.send(Incoming::Hello(q));
-            })
-            .await
-            .map_err(|e| anyhow::anyhow!("cannot declare {}: {e}", keys::HELLO))?;
+        let hello = transport::declare_hello(session, incoming_tx.clone()).await?;
         let epoch = (std::process::id() ^ (Instant::now().elapsed().as_nanos() as u32))
             .wrapping_mul(2_654_435_761)
             ^ std::time::SystemTime::now()
@@ -364,12 +280,6 @@ impl Hub {
         self.retired.remove(&build);
         let done: Vec<bool> = plan.done.iter().map(Option::is_some).collect();
         let dispatcher = Dispatcher::new(plan.jobs.clone(), &done, self.policy, self.epoch);
-        let mut outputs = HashMap::new();
-        for (j, r) in plan.jobs.iter().zip(&plan.done) {
-            if let Some(r) = r {
-                outputs.insert(j.id.clone(), r.written(&j.output));
-            }
-        }
         let pending = |stage1: bool| {
             plan.jobs
                 .iter()
@@ -386,13 +296,6 @@ impl Hub {
         } else {
             Progress::hidden(pending(true), pending(false), plan.unit)
         };
-        let units_done = plan
-            .units
-            .iter()
-            .zip(&done)
-            .filter(|(_, d)| **d)
-            .map(|(u, _)| *u)
-            .sum();
         let (commit_tx, commit_rx) = std_mpsc::channel::<CommitRequest>();
         let committer = {
             let (dir, build, results) =
@@ -402,115 +305,44 @@ impl Hub {
                 .spawn(move || commit_loop(&build, &dir, table, &commit_rx, &results))
                 .context("cannot start the committer thread")?
         };
-        let registration = self.register(session, &build).await?;
+        let registration = transport::register(session, &build, &self.incoming_tx).await?;
         let open = dispatcher.open();
         self.next_seq += 1;
-        let run = BuildRun {
-            output_paths: outputs
-                .values()
-                .flatten()
-                .chain(&plan.train_inputs)
-                .map(|(p, _)| p.clone())
-                .collect(),
-            reports: plan.done.clone(),
+        let run = BuildRun::new(
             plan,
-            seq: self.next_seq,
+            self.next_seq,
             dispatcher,
-            waiters: Vec::new(),
-            outputs,
-            failures: Vec::new(),
-            in_commit: 0,
-            jobs_run: 0,
-            workers_seen: 0,
             progress,
-            dir: dir.to_path_buf(),
-            first_assignment: None,
-            last_commit: None,
-            commit_tx: Some(commit_tx),
-            committer: Some(committer),
+            dir.to_path_buf(),
+            (commit_tx, committer),
             registration,
-            recent: VecDeque::new(),
-            units_done,
-            fatal: None,
-            cancelled: false,
-            events: Vec::new(),
-        };
+        );
         self.builds.insert(build, run);
         Ok(open)
     }
 
-    async fn register(
-        &self,
-        session: &zenoh::Session,
-        build: &str,
-    ) -> anyhow::Result<Registration> {
-        let mut queryables = Vec::new();
-        for kind in Request::ALL {
-            let key = keys::build_key(build, kind);
-            let (tx, b) = (self.incoming_tx.clone(), build.to_string());
-            let q = session
-                .declare_queryable(key.clone())
-                .callback(move |query| {
-                    let _ = tx.send(Incoming::Request {
-                        build: b.clone(),
-                        kind,
-                        query,
-                    });
-                })
-                .await
-                .map_err(|e| anyhow::anyhow!("cannot declare {key}: {e}"))?;
-            queryables.push(q);
-        }
-        let (tx, b) = (self.incoming_tx.clone(), build.to_string());
-        let tokens = session
-            .liveliness()
-            .declare_subscriber(keys::worker_tokens(build))
-            .callback(move |sample| {
-                if sample.kind() == SampleKind::Delete
-                    && let Some(worker) = keys::worker_of_token(sample.key_expr().as_str())
-                {
-                    let _ = tx.send(Incoming::Gone {
-                        build: b.clone(),
-                        worker,
-                    });
-                }
-            })
-            .await
-            .map_err(|e| anyhow::anyhow!("cannot watch worker tokens: {e}"))?;
-        Ok(Registration {
-            _queryables: queryables,
-            _tokens: tokens,
-        })
-    }
-
-    /// Takes what happened to each build since the last call: (build, kind,
-    /// message), for a service's logs (failed attempts, workers joining,
-    /// leaving and moving, jobs failing for good).
-    pub fn drain_events(&mut self) -> Vec<(String, String, String)> {
+    /// Takes what happened to each build since the last call, for a
+    /// service's logs (failed attempts, workers joining, leaving and moving,
+    /// jobs failing for good).
+    pub fn drain_events(&mut self) -> Vec<(BuildId, BuildEvent)> {
         let mut out = Vec::new();
         for (id, b) in &mut self.builds {
-            out.extend(
-                b.events
-                    .drain(..)
-                    .map(|(kind, message)| (id.clone(), kind, message)),
-            );
+            out.extend(b.events.drain(..).map(|e| (id.clone(), e)));
         }
         out
     }
 
     /// Builds being served, by id.
-    pub fn builds(&self) -> impl Iterator<Item = &str> {
-        self.builds.keys().map(String::as_str)
+    pub fn builds(&self) -> impl Iterator<Item = &BuildId> {
+        self.builds.keys()
     }
 
     /// Builds that are over (every job done or failed and committed, a fatal
     /// commit error, or cancelled): [`Hub::take`] them.
-    pub fn ended(&self) -> Vec<String> {
+    pub fn ended(&self) -> Vec<BuildId> {
         self.builds
             .iter()
-            .filter(|(_, b)| {
-                b.cancelled || b.fatal.is_some() || (b.dispatcher.finished() && b.in_commit == 0)
-            })
+            .filter(|(_, b)| b.ended())
             .map(|(id, _)| id.clone())
             .collect()
     }
@@ -528,51 +360,12 @@ impl Hub {
 
     /// A build's counters.
     pub fn counters(&self, build: &str) -> Option<BuildCounters> {
-        let b = self.builds.get(build)?;
-        let now = Instant::now();
-        let window = Duration::from_secs(30);
-        let recent: u64 = b
-            .recent
-            .iter()
-            .filter(|(t, _)| now.duration_since(*t) <= window)
-            .map(|(_, u)| *u)
-            .sum();
-        let span = b
-            .recent
-            .iter()
-            .find(|(t, _)| now.duration_since(*t) <= window)
-            .map_or(0.0, |(t, _)| now.duration_since(*t).as_secs_f64().max(1.0));
-        Some(BuildCounters {
-            jobs: b.plan.jobs.len() as u64,
-            jobs_done: b.reports.iter().filter(|r| r.is_some()).count() as u64,
-            jobs_run: b.jobs_run,
-            units: b.plan.units.iter().sum(),
-            units_done: b.units_done,
-            rate: if span > 0.0 {
-                recent as f64 / span
-            } else {
-                0.0
-            },
-            workers: b.dispatcher.workers() as u32,
-            failures: b.failures.clone(),
-        })
+        Some(self.builds.get(build)?.counters())
     }
 
     /// Each transition's status in a build being served (for its drawing).
     pub fn transitions(&self, build: &str) -> Option<Vec<TransitionStatus>> {
-        let b = self.builds.get(build)?;
-        let failed: HashSet<&JobId> = b.failures.iter().map(|(j, _)| &j.id).collect();
-        Some(transitions::statuses(&b.plan.jobs, |i| {
-            if failed.contains(&b.plan.jobs[i].id) {
-                TransitionStatus::Failed
-            } else if b.reports[i].is_some() {
-                TransitionStatus::Done
-            } else if b.dispatcher.holder(i).is_some() {
-                TransitionStatus::Running
-            } else {
-                TransitionStatus::Pending
-            }
-        }))
+        Some(self.builds.get(build)?.transitions())
     }
 
     /// The number of attempts a worker of `build` holds.
@@ -586,11 +379,11 @@ impl Hub {
     /// Stops serving a build: its remaining claims are told the build is over,
     /// its committer is joined, and its outcome returned.
     pub fn take(&mut self, build: &str) -> Option<Served> {
-        let mut b = self.builds.remove(build)?;
+        let (id, mut b) = self.builds.remove_entry(build)?;
         let reply = self.over_reply();
         for w in std::mem::take(&mut b.waiters) {
-            let bytes = codec::encode(&reply);
-            tokio::spawn(async move { rpc::answer(&w.query, bytes).await });
+            let reply = reply.clone();
+            tokio::spawn(async move { transport::reply(&w.query, &reply).await });
         }
         drop(b.commit_tx.take());
         if let Some(c) = b.committer.take() {
@@ -598,8 +391,7 @@ impl Hub {
         }
         b.progress.finish();
         self.roster.build_ended(build);
-        self.retired
-            .insert(build.to_string(), (Instant::now(), b.registration));
+        self.retired.insert(id, (Instant::now(), b.registration));
         Some(Served {
             jobs: b.plan.jobs,
             reports: b.reports,
@@ -654,7 +446,9 @@ impl Hub {
             }
         }
         for b in self.builds.values_mut() {
-            b.serve_waiters().await;
+            for (query, reply) in b.serve_waiters() {
+                transport::reply(&query, &reply).await;
+            }
         }
     }
 
@@ -665,24 +459,7 @@ impl Hub {
                 let Some(b) = self.builds.get_mut(&build) else {
                     return;
                 };
-                let name = b.dispatcher.worker(worker).map(|i| i.name.clone());
-                if let Some(name) = &name {
-                    b.events.push((
-                        "worker".into(),
-                        format!("worker {name} gone (its liveliness token vanished)"),
-                    ));
-                }
-                if let Some(name) = name {
-                    if b.dispatcher.finished() {
-                        tracing::debug!(worker = %name, "worker left");
-                    } else {
-                        tracing::warn!(worker = %name, build = %build, "worker gone (its liveliness token vanished)");
-                    }
-                }
-                let failed =
-                    b.dispatcher
-                        .remove_worker(worker, "died while running it", Instant::now());
-                b.record_failures(failed);
+                b.on_gone(worker);
                 self.roster.gone(&build, worker);
             }
             Incoming::Request { build, kind, query } => {
@@ -690,23 +467,45 @@ impl Hub {
                     return self.on_retired(kind, query).await;
                 }
                 if kind == Request::Claim && self.should_move(&build, &query) {
-                    return rpc::answer(&query, codec::encode(&ClaimReply::Moved)).await;
+                    return transport::reply(&query, &ClaimReply::Moved).await;
                 }
                 let over = self.over_reply();
                 let Some(b) = self.builds.get_mut(&build) else {
                     return;
                 };
                 match kind {
-                    Request::Claim => b.on_claim(query, over).await,
+                    Request::Claim => {
+                        let Some(claim) = transport::decode::<Claim>(&query, "claim").await else {
+                            return;
+                        };
+                        if let Some((query, reply)) = b.on_claim(&claim, query, over) {
+                            transport::reply(&query, &reply).await;
+                        }
+                    }
                     Request::Done => {
-                        let credited = b.on_done(query).await;
+                        let Some(done) = transport::decode::<Done>(&query, "done").await else {
+                            return;
+                        };
+                        let (reply, credited) = b.on_done(done);
+                        transport::reply(&query, &reply).await;
                         for (worker, units) in credited {
                             self.roster.credit(&build, worker, units, now_ms());
                         }
                     }
-                    Request::Renew => b.on_renew(query, false).await,
-                    Request::Release => b.on_renew(query, true).await,
-                    Request::Input => b.on_input(query).await,
+                    Request::Renew | Request::Release => {
+                        let release = kind == Request::Release;
+                        let Some(renew) = transport::decode::<Renew>(&query, kind.name()).await
+                        else {
+                            return;
+                        };
+                        transport::reply(&query, &b.on_renew(&renew, release)).await;
+                    }
+                    Request::Input => {
+                        let Some(fetch) = transport::decode::<Fetch>(&query, "input").await else {
+                            return;
+                        };
+                        transport::reply(&query, &b.on_input(&fetch)).await;
+                    }
                 }
             }
         }
@@ -715,36 +514,42 @@ impl Hub {
     /// A worker of an ended build: its claims hear that it is over, its
     /// results are dropped, its leases are unknown (so it says hello again).
     async fn on_retired(&self, kind: Request, q: Query) {
-        let bytes = match kind {
-            Request::Claim => codec::encode(&self.over_reply()),
-            Request::Done => match decode::<Done>(&q, "done") {
-                Ok(d) => codec::encode(&DoneReply {
-                    accepted: Vec::new(),
-                    dropped: d
-                        .results
-                        .iter()
-                        .map(|r| (r.attempt, "the build is over".to_string()))
-                        .collect(),
-                }),
-                Err(reply) => reply,
-            },
-            Request::Renew | Request::Release => codec::encode(&RenewReply {
-                lost: Vec::new(),
-                known: false,
-            }),
-            Request::Input => codec::encode(&FetchReply::Missing("the build is over".into())),
-        };
-        rpc::answer(&q, bytes).await;
+        match kind {
+            Request::Claim => transport::reply(&q, &self.over_reply()).await,
+            Request::Done => {
+                if let Some(d) = transport::decode::<Done>(&q, "done").await {
+                    let reply = DoneReply {
+                        accepted: Vec::new(),
+                        dropped: d
+                            .results
+                            .iter()
+                            .map(|r| (r.attempt, "the build is over".to_string()))
+                            .collect(),
+                    };
+                    transport::reply(&q, &reply).await;
+                }
+            }
+            Request::Renew | Request::Release => {
+                let reply = RenewReply {
+                    lost: Vec::new(),
+                    known: false,
+                };
+                transport::reply(&q, &reply).await;
+            }
+            Request::Input => {
+                transport::reply(&q, &FetchReply::Missing("the build is over".into())).await;
+            }
+        }
     }
 
     /// Whether a claiming worker that holds nothing should serve another
     /// build: one with ready jobs whose share of slots (per priority) would
     /// still be below this build's after the move.
-    fn should_move(&mut self, build: &str, q: &Query) -> bool {
+    fn should_move(&mut self, build: &BuildId, q: &Query) -> bool {
         if self.builds.len() < 2 {
             return false;
         }
-        let Ok(claim) = peek::<Claim>(q) else {
+        let Ok(claim) = transport::peek::<Claim>(q) else {
             return false;
         };
         let Some(b) = self.builds.get(build) else {
@@ -770,13 +575,9 @@ impl Hub {
             if let Some(b) = self.builds.get_mut(build) {
                 let name = b.dispatcher.worker(claim.worker).map(|w| w.name.clone());
                 b.dispatcher.remove_worker(claim.worker, "moved", now);
-                b.events.push((
-                    "worker".into(),
-                    format!(
-                        "worker {} moved to a build that needs it more",
-                        name.as_deref().unwrap_or("?")
-                    ),
-                ));
+                b.events.push(BuildEvent::WorkerMoved {
+                    name: name.clone().unwrap_or_else(|| "?".into()),
+                });
                 tracing::info!(worker = ?name, from = %build, "worker moved to a build that needs it more");
             }
             self.roster.moved(build, claim.worker);
@@ -785,16 +586,15 @@ impl Hub {
     }
 
     async fn on_hello(&mut self, q: Query) {
-        let hello = match decode::<Hello>(&q, "hello") {
-            Ok(h) => h,
-            Err(reply) => return rpc::answer(&q, reply).await,
+        let Some(hello) = transport::decode::<Hello>(&q, "hello").await else {
+            return;
         };
         let now = Instant::now();
         let candidates: Vec<Candidate<'_>> = self
             .builds
             .iter_mut()
             .map(|(id, b)| Candidate {
-                id,
+                id: id.as_str(),
                 seq: b.seq,
                 over: b.cancelled || b.dispatcher.finished(),
                 needs: b.plan.capability,
@@ -808,24 +608,26 @@ impl Hub {
             HelloRoute::Wait => return,
             HelloRoute::Refuse(why) => {
                 tracing::warn!(worker = %hello.name, host = %hello.host, "refused: {why}");
-                return rpc::answer(&q, codec::encode(&HelloReply::Refused(why))).await;
+                return transport::reply(&q, &HelloReply::Refused(why)).await;
             }
         };
         let lease_ms = self.policy.lease.as_millis() as u64;
-        let Some(b) = self.builds.get_mut(&build) else {
+        let Some((build, b)) = self
+            .builds
+            .iter_mut()
+            .find(|(id, _)| **id == build.as_str())
+        else {
             return;
         };
         let id = b
             .dispatcher
             .add_worker(&hello.name, &hello.host, hello.slots);
         b.workers_seen += 1;
-        b.events.push((
-            "worker".into(),
-            format!(
-                "worker {} on {} joined ({} slots)",
-                hello.name, hello.host, hello.slots
-            ),
-        ));
+        b.events.push(BuildEvent::WorkerJoined {
+            name: hello.name.clone(),
+            host: hello.host.clone(),
+            slots: hello.slots,
+        });
         tracing::info!(worker = %hello.name, host = %hello.host, pid = hello.pid, slots = hello.slots, build = %build, "worker joined");
         b.progress
             .set_workers(b.dispatcher.workers(), b.failures.len());
@@ -837,14 +639,9 @@ impl Hub {
             assets: b.plan.assets.clone(),
             lease_ms,
         });
-        self.roster.welcome(
-            &hello.name,
-            &hello.host,
-            hello.slots,
-            (build.as_str(), id),
-            now_ms(),
-        );
-        rpc::answer(&q, codec::encode(&welcome)).await;
+        self.roster
+            .welcome(&hello.name, &hello.host, hello.slots, (build, id), now_ms());
+        transport::reply(&q, &welcome).await;
     }
 
     fn on_committed(&mut self, build: &str, c: Committed) {
@@ -866,241 +663,6 @@ fn now_ms() -> u64 {
     std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0, |d| d.as_millis() as u64)
-}
-
-impl BuildRun {
-    fn record_failures(&mut self, failed: Vec<JobFailure>) {
-        for f in failed {
-            let job = self.plan.jobs[f.job].clone();
-            tracing::error!(build = %self.plan.build, job = %job.id, output = %job.output, tries = f.tries, "job failed for good: {}", f.error);
-            self.events.push((
-                "job-failed".into(),
-                format!(
-                    "job {} ({}) failed for good after {} tries: {}",
-                    job.id, job.output, f.tries, f.error
-                ),
-            ));
-            self.failures.push((job, f));
-        }
-        self.progress
-            .set_workers(self.dispatcher.workers(), self.failures.len());
-    }
-
-    fn on_committed(&mut self, c: Committed) {
-        match c {
-            Committed::Done { index, report } => {
-                self.in_commit -= 1;
-                self.jobs_run += 1;
-                let now = Instant::now();
-                self.last_commit = Some(now);
-                let job = &self.plan.jobs[index];
-                let files = report.written(&job.output);
-                self.output_paths
-                    .extend(files.iter().map(|(p, _)| p.clone()));
-                self.outputs.insert(job.id.clone(), files);
-                tracing::debug!(job = %job.id, output = %job.output, "committed");
-                if matches!(job.kind, JobKind::StateConfigs { .. }) {
-                    self.progress.seed_done();
-                } else {
-                    self.progress.add(self.plan.units[index]);
-                }
-                self.units_done += self.plan.units[index];
-                self.recent.push_back((now, self.plan.units[index]));
-                while self
-                    .recent
-                    .front()
-                    .is_some_and(|(t, _)| now.duration_since(*t) > Duration::from_secs(60))
-                {
-                    self.recent.pop_front();
-                }
-                self.reports[index] = Some(*report);
-                self.dispatcher.committed(index);
-            }
-            Committed::Rejected { attempt, why } => {
-                self.in_commit -= 1;
-                if let Some(i) = self.dispatcher.job_of(attempt) {
-                    let job = &self.plan.jobs[i];
-                    tracing::warn!(job = %job.id, "output refused, the job runs again: {why}");
-                    self.events.push((
-                        "attempt-failed".into(),
-                        format!("job {} ({}): output refused: {why}", job.id, job.output),
-                    ));
-                }
-                let failed = self.dispatcher.fail(attempt, &why, Instant::now());
-                self.record_failures(failed);
-            }
-            Committed::Fatal(e) => {
-                tracing::error!(build = %self.plan.build, "cannot commit outputs: {e}");
-                self.fatal = Some(format!("cannot commit outputs: {e}"));
-            }
-        }
-    }
-
-    async fn on_claim(&mut self, q: Query, over: ClaimReply) {
-        let claim = match decode::<Claim>(&q, "claim") {
-            Ok(c) => c,
-            Err(reply) => return rpc::answer(&q, reply).await,
-        };
-        let ended = self.dispatcher.finished() || self.cancelled || self.fatal.is_some();
-        match handlers::claim(
-            &self.dispatcher,
-            &claim,
-            ended.then_some(over),
-            Instant::now(),
-        ) {
-            ClaimNow::Reply(reply) => rpc::answer(&q, codec::encode(&reply)).await,
-            ClaimNow::Hold { max, until } => self.waiters.push(Waiter {
-                query: q,
-                worker: claim.worker,
-                max,
-                until,
-            }),
-        }
-    }
-
-    /// Answers held claims that can get jobs now, or whose wait is over.
-    async fn serve_waiters(&mut self) {
-        if self.waiters.is_empty() {
-            return;
-        }
-        let now = Instant::now();
-        let mut replies = Vec::new();
-        let mut kept = Vec::new();
-        for w in std::mem::take(&mut self.waiters) {
-            let (outputs, train_inputs) = (&self.outputs, &self.plan.train_inputs);
-            let inputs = |a: &Assignment| {
-                let mut inputs: Vec<(String, String)> = a
-                    .job
-                    .inputs
-                    .iter()
-                    .filter_map(|id| outputs.get(id))
-                    .flatten()
-                    .cloned()
-                    .collect();
-                if matches!(a.job.kind, JobKind::Train { .. }) {
-                    inputs.extend(train_inputs.iter().cloned());
-                }
-                inputs
-            };
-            match handlers::serve_held(
-                &mut self.dispatcher,
-                (w.worker, w.max, w.until),
-                now,
-                inputs,
-            ) {
-                Some(reply) => {
-                    if matches!(reply, ClaimReply::Jobs(_)) {
-                        self.first_assignment.get_or_insert(now);
-                    }
-                    replies.push((w.query, codec::encode(&reply)));
-                }
-                None => kept.push(w),
-            }
-        }
-        self.waiters = kept;
-        for (q, bytes) in replies {
-            rpc::answer(&q, bytes).await;
-        }
-    }
-
-    /// Takes results for commit; returns (worker, demos) of each accepted one.
-    async fn on_done(&mut self, q: Query) -> Vec<(u64, u64)> {
-        let done = match decode::<Done>(&q, "done") {
-            Ok(d) => d,
-            Err(reply) => {
-                rpc::answer(&q, reply).await;
-                return Vec::new();
-            }
-        };
-        let worker = self.dispatcher.worker(done.worker).map_or_else(
-            || format!("unknown worker {}", done.worker),
-            |w| w.name.clone(),
-        );
-        let outcome = handlers::done(&mut self.dispatcher, &self.plan.units, done, Instant::now());
-        for (job, why) in handlers::dropped_jobs(&self.dispatcher, &self.plan.jobs, &outcome.reply)
-        {
-            tracing::warn!(worker = %worker, job = %job.id, "result dropped: {why}");
-        }
-        for (index, attempt, output) in outcome.to_commit {
-            self.in_commit += 1;
-            let job = self.plan.jobs[index].clone();
-            let request = CommitRequest {
-                index,
-                attempt,
-                job,
-                output,
-            };
-            let sent = self
-                .commit_tx
-                .as_ref()
-                .context("the committer is stopped")
-                .and_then(|c| c.send(request).context("the committer is gone"));
-            if sent.is_err() {
-                self.in_commit -= 1;
-            }
-        }
-        for (i, error) in outcome.errors {
-            let job = &self.plan.jobs[i];
-            tracing::warn!(worker = %worker, job = %job.id, "job failed on the worker: {error}");
-            self.events.push((
-                "attempt-failed".into(),
-                format!(
-                    "job {} ({}) failed on {worker}: {error}",
-                    job.id, job.output
-                ),
-            ));
-        }
-        self.record_failures(outcome.failed);
-        let (reply, credited) = (outcome.reply, outcome.credited);
-        rpc::answer(&q, codec::encode(&reply)).await;
-        credited
-    }
-
-    async fn on_renew(&mut self, q: Query, release: bool) {
-        let key = if release { "release" } else { "renew" };
-        let renew = match decode::<Renew>(&q, key) {
-            Ok(r) => r,
-            Err(reply) => return rpc::answer(&q, reply).await,
-        };
-        let reply = handlers::renew(&mut self.dispatcher, &renew, release, Instant::now());
-        rpc::answer(&q, codec::encode(&reply)).await;
-    }
-
-    async fn on_input(&mut self, q: Query) {
-        let fetch = match decode::<Fetch>(&q, "input") {
-            Ok(f) => f,
-            Err(reply) => return rpc::answer(&q, reply).await,
-        };
-        let reply = handlers::input(&self.output_paths, &self.dir, &fetch);
-        rpc::answer(&q, codec::encode(&reply)).await;
-    }
-}
-
-/// Decodes a request without answering it (to look before routing).
-fn peek<T: serde::de::DeserializeOwned>(q: &Query) -> Result<T, DecodeError> {
-    let bytes = q
-        .payload()
-        .map(|p| p.to_bytes().into_owned())
-        .unwrap_or_default();
-    codec::decode::<T>(&bytes)
-}
-
-/// Decodes a request, or builds the refusal to send back (logged).
-fn decode<T: serde::de::DeserializeOwned>(q: &Query, what: &str) -> Result<T, Vec<u8>> {
-    let bytes = q
-        .payload()
-        .map(|p| p.to_bytes().into_owned())
-        .unwrap_or_default();
-    codec::decode::<T>(&bytes).map_err(|e| {
-        let why = match &e {
-            DecodeError::Version { theirs, ours } => format!(
-                "the worker speaks leap protocol {theirs}, this coordinator {ours}; run the same leap version on both"
-            ),
-            other => format!("a malformed {what} message ({other}); ignored"),
-        };
-        tracing::warn!(key = %q.key_expr(), "{why}");
-        codec::refusal(&why)
-    })
 }
 
 #[cfg(test)]

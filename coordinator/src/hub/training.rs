@@ -12,6 +12,7 @@ use leap_common::jobs::{EVAL_JSON, Job, JobKind, MODEL_WEIGHTS};
 use leap_common::training::TrainSpec;
 use leap_dataset::manifest::Manifest;
 use leap_dataset::shard::sha256_hex;
+use leap_protocol::build_id::BuildId;
 use leap_protocol::messages::{Asset, JobReport};
 use serde::Serialize;
 
@@ -92,8 +93,8 @@ pub struct Trained {
 
 /// What the training step needs of the build.
 pub struct Step<'a> {
-    /// The dataset build's id (the step is [`step_id`] of it).
-    pub build: &'a str,
+    /// The dataset build's id (the step is its [`BuildId::training_step`]).
+    pub build: &'a BuildId,
     /// The job file's name.
     pub job_name: String,
     /// Its effective text.
@@ -104,11 +105,6 @@ pub struct Step<'a> {
     pub basis: &'a str,
     /// `[train]`.
     pub spec: &'a TrainSpec,
-}
-
-/// The id of a build's training step on the protocol (and in a service's store).
-pub fn step_id(build: &str) -> String {
-    format!("{build}-train")
 }
 
 /// The step as a build to serve; `done(job)` is the report of a job already
@@ -125,7 +121,7 @@ pub fn plan(
         .map(|j| done(j).filter(|r| intact(dir, j, r)))
         .collect();
     Ok(BuildPlan {
-        build: step_id(step.build),
+        build: step.build.training_step(),
         job_name: step.job_name,
         job_text: step.job_text.to_string(),
         assets: step.assets,

@@ -12,6 +12,7 @@ use std::sync::{Arc, Mutex};
 
 use anyhow::Context;
 use leap_common::smsl::Smsl;
+use leap_protocol::build_id::BuildId;
 use leap_protocol::control::{BuildState, BuildStatus, ServiceStatus};
 use tiny_http::{Header, Response, Server};
 
@@ -24,7 +25,7 @@ pub struct PageData {
     /// The status, as `status --json` gives it.
     pub status: ServiceStatus,
     /// Each served build's transitions' states.
-    pub transitions: HashMap<String, Vec<TransitionStatus>>,
+    pub transitions: HashMap<BuildId, Vec<TransitionStatus>>,
 }
 
 /// Shared between the loop (writer) and the HTTP thread (reader).

@@ -21,6 +21,7 @@ use leap_common::job_file::JobFile;
 use leap_common::jobs::{Job, JobKind};
 use leap_common::smsl::Smsl;
 use leap_dataset::shard::sha256_hex;
+use leap_protocol::build_id::BuildId;
 use leap_protocol::messages::{Asset, JobReport};
 use leap_scene::assets::AssetSource;
 
@@ -85,7 +86,7 @@ pub struct Prepared {
 /// (recorded in the store before the build is served).
 pub fn prepare(
     store: &mut Store,
-    build: &str,
+    build: &BuildId,
     dir: &Path,
     job_name: &str,
     job_text: &str,
@@ -134,7 +135,7 @@ pub fn prepare(
     let units: Vec<u64> = jobs.iter().map(units_of).collect();
     let demos = units.iter().sum();
     let plan = BuildPlan {
-        build: build.to_string(),
+        build: build.clone(),
         job_name: job_name.to_string(),
         job_text: job_text.to_string(),
         assets,

@@ -19,23 +19,48 @@ pub struct Schedule {
     pub zone: Tz,
 }
 
+/// Why a schedule does not parse.
+#[derive(Debug, thiserror::Error)]
+pub enum ScheduleError {
+    /// The cron expression.
+    #[error(
+        "cron expression `{expression}` does not parse ({why}); write 5 fields (minute hour day month weekday, e.g. \"0 2 * * *\") or 6 with seconds first"
+    )]
+    Cron {
+        /// The expression.
+        expression: String,
+        /// The parser's words.
+        why: String,
+    },
+    /// The time zone.
+    #[error("`{0}` is not a time zone; use an IANA name such as UTC or Europe/Berlin")]
+    Zone(String),
+}
+
+impl ScheduleError {
+    /// The job file's key it is about.
+    pub fn key(&self) -> &'static str {
+        match self {
+            ScheduleError::Cron { .. } => "schedule.cron",
+            ScheduleError::Zone(_) => "schedule.timezone",
+        }
+    }
+}
+
 impl Schedule {
     /// Parses `expression` in `timezone`; the error says what is wrong.
-    pub fn parse(expression: &str, timezone: &str) -> Result<Schedule, String> {
+    pub fn parse(expression: &str, timezone: &str) -> Result<Schedule, ScheduleError> {
         let cron = CronParser::builder()
             .seconds(Seconds::Optional)
             .build()
             .parse(expression)
-            .map_err(|e| {
-                format!(
-                    "cron expression `{expression}` does not parse ({e}); write 5 fields (minute hour day month weekday, e.g. \"0 2 * * *\") or 6 with seconds first"
-                )
+            .map_err(|e| ScheduleError::Cron {
+                expression: expression.to_string(),
+                why: e.to_string(),
             })?;
-        let zone: Tz = timezone.parse().map_err(|_| {
-            format!(
-                "`{timezone}` is not a time zone; use an IANA name such as UTC or Europe/Berlin"
-            )
-        })?;
+        let zone: Tz = timezone
+            .parse()
+            .map_err(|_| ScheduleError::Zone(timezone.to_string()))?;
         Ok(Schedule {
             expression: expression.to_string(),
             cron,
@@ -50,14 +75,7 @@ impl Schedule {
         };
         Schedule::parse(&spec.cron, &spec.timezone)
             .map(Some)
-            .map_err(|why| {
-                let key = if why.starts_with("cron") {
-                    "schedule.cron"
-                } else {
-                    "schedule.timezone"
-                };
-                job.error_at_key(key, why)
-            })
+            .map_err(|e| job.error_at_key(e.key(), e.to_string()))
     }
 
     /// The first time after `after_ms` (ms since the Unix epoch) it fires.
@@ -95,8 +113,10 @@ mod tests {
     #[test]
     fn bad_expressions_and_zones_say_why() {
         let e = Schedule::parse("0 25 * * *", "UTC").expect_err("hour 25");
-        assert!(e.contains("does not parse"), "{e}");
+        assert!(e.to_string().contains("does not parse"), "{e}");
+        assert_eq!(e.key(), "schedule.cron");
         let e = Schedule::parse("0 2 * * *", "Mars/Olympus").expect_err("zone");
-        assert!(e.contains("not a time zone"), "{e}");
+        assert!(e.to_string().contains("not a time zone"), "{e}");
+        assert_eq!(e.key(), "schedule.timezone");
     }
 }

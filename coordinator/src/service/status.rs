@@ -9,12 +9,9 @@ use leap_protocol::control::{
 };
 
 use crate::hub::server::Hub;
+use crate::service::control_plane::ControlError;
 use crate::service::schedule::Schedule;
 use crate::service::store::Store;
-
-fn text(e: anyhow::Error) -> String {
-    format!("{e:#}")
-}
 
 /// The service's status; one build only when `only` names it.
 pub fn status(
@@ -22,14 +19,14 @@ pub fn status(
     hub: &Hub,
     next_times: &BTreeMap<String, (Schedule, Option<u64>)>,
     only: Option<&str>,
-) -> Result<ServiceStatus, String> {
+) -> Result<ServiceStatus, ControlError> {
     let mut builds = Vec::new();
-    let counts = store.job_counts().map_err(text)?;
-    for row in store.builds().map_err(text)?.into_iter().rev() {
-        if only.is_some_and(|b| b != row.id) {
+    let counts = store.job_counts()?;
+    for row in store.builds()?.into_iter().rev() {
+        if only.is_some_and(|b| row.id != b) {
             continue;
         }
-        let (reused, run) = counts.get(&row.id).copied().unwrap_or((0, 0));
+        let (reused, run) = counts.get(row.id.as_str()).copied().unwrap_or((0, 0));
         let mut b = BuildStatus {
             id: row.id.clone(),
             task: row.task.clone(),
@@ -79,13 +76,11 @@ pub fn status(
     if let Some(b) = only
         && builds.is_empty()
     {
-        return Err(format!(
-            "no build {b} on this service; `coordinator status` lists them"
-        ));
+        return Err(ControlError::UnknownBuild(b.to_string()));
     }
     let mut workers: Vec<WorkerStatus> = Vec::new();
     let live = &hub.roster;
-    for row in store.workers().map_err(text)? {
+    for row in store.workers()? {
         let w = live.get(&row.name, &row.host);
         let serving = w.and_then(|w| w.serving.clone());
         workers.push(WorkerStatus {
@@ -142,10 +137,9 @@ pub fn status(
 pub fn schedules(
     store: &Store,
     live: &BTreeMap<String, (Schedule, Option<u64>)>,
-) -> Result<Vec<ScheduleStatus>, String> {
+) -> anyhow::Result<Vec<ScheduleStatus>> {
     Ok(store
-        .schedules()
-        .map_err(text)?
+        .schedules()?
         .into_iter()
         .map(|r| ScheduleStatus {
             next_ms: live.get(&r.name).and_then(|(_, n)| *n),

@@ -14,7 +14,8 @@ use std::time::Duration;
 
 use anyhow::Context;
 use leap_common::jobs::JobId;
-use leap_protocol::control::{BuildState, Event};
+use leap_protocol::build_id::BuildId;
+use leap_protocol::control::{BuildState, Event, EventKind};
 use leap_protocol::messages::{Asset, JobReport};
 use rusqlite::{Connection, OptionalExtension, params};
 
@@ -90,7 +91,7 @@ CREATE TABLE IF NOT EXISTS schedules (
 #[derive(Clone, Debug, PartialEq)]
 pub struct BuildRow {
     /// `<task>-v<version>`.
-    pub id: String,
+    pub id: BuildId,
     /// Submission order.
     pub seq: i64,
     /// The task.
@@ -242,7 +243,7 @@ impl Store {
             "INSERT INTO builds (id, seq, task, version, job_name, job_text, priority, origin, state, dir, submitted_ms)
              VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11)",
             params![
-                build.id,
+                build.id.as_str(),
                 seq,
                 build.task,
                 build.version,
@@ -268,7 +269,7 @@ impl Store {
         )?;
         let rows = stmt.query_map([], |r| {
             Ok(BuildRow {
-                id: r.get(0)?,
+                id: BuildId::named(&r.get::<_, String>(0)?),
                 seq: r.get(1)?,
                 task: r.get(2)?,
                 version: r.get(3)?,
@@ -429,10 +430,10 @@ impl Store {
     }
 
     /// Records an event (of a build, or of the service when `build` is `None`).
-    pub fn event(&self, build: Option<&str>, kind: &str, message: &str) -> anyhow::Result<()> {
+    pub fn event(&self, build: Option<&str>, kind: EventKind, message: &str) -> anyhow::Result<()> {
         self.conn.execute(
             "INSERT INTO events (build, at_ms, kind, message) VALUES (?1, ?2, ?3, ?4)",
-            params![build, now_ms() as i64, kind, message],
+            params![build, now_ms() as i64, kind.name(), message],
         )?;
         Ok(())
     }
@@ -613,7 +614,7 @@ mod tests {
 
     fn build(id: &str, task: &str, version: u32) -> BuildRow {
         BuildRow {
-            id: id.into(),
+            id: BuildId::named(id),
             seq: 0,
             task: task.into(),
             version,
@@ -658,7 +659,7 @@ mod tests {
                 )
                 .expect("appends");
             store
-                .event(Some("river-v1"), "submitted", "hello")
+                .event(Some("river-v1"), EventKind::Submitted, "hello")
                 .expect("event");
             store
                 .set_build_state("river-v1", BuildState::Done, None)

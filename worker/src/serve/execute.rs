@@ -7,6 +7,7 @@ use std::time::Instant;
 
 use anyhow::{Context, bail};
 use leap_common::jobs::JobKind;
+use leap_protocol::build_id::BuildId;
 use leap_protocol::codec;
 use leap_protocol::keys::{self, Request};
 use leap_protocol::messages::{Assignment, Fetch, FetchReply, JobResult};
@@ -21,7 +22,7 @@ use super::work::{Build, CACHED_INPUTS, InputCache};
 /// Fetches a job's inputs, then runs it on a blocking thread.
 pub(super) fn start(
     session: zenoh::Session,
-    build_id: String,
+    build_id: BuildId,
     me: u64,
     a: Assignment,
     build: Arc<Build>,

@@ -21,6 +21,7 @@ use self::work::work;
 use std::time::Duration;
 
 use anyhow::{Context, bail};
+use leap_protocol::build_id::BuildId;
 use leap_protocol::rpc;
 
 use crate::train_job::Trainer;
@@ -35,7 +36,7 @@ pub struct ServeOptions {
     /// Name in the coordinator's logs.
     pub name: String,
     /// Serve only this build.
-    pub build: Option<String>,
+    pub build: Option<BuildId>,
     /// How long to look for a coordinator before giving up.
     pub connect_timeout: Duration,
     /// After a build finishes, wait for the next one instead of exiting.
