@@ -10,7 +10,8 @@ use serde_json::json;
 
 use crate::cli::{BenchDispatchArgs, ClusterArgs};
 use crate::hub::journal::Journal;
-use crate::hub::server::{self, BuildPlan};
+use crate::hub::one_build;
+use crate::hub::server::BuildPlan;
 
 /// A job file without a scene: its workers can run no-op jobs only.
 const BENCH_JOB: &str = r#"[task]
@@ -77,9 +78,9 @@ pub fn run(args: &BenchDispatchArgs) -> anyhow::Result<()> {
     let served = if args.store {
         let store = crate::service::store::Store::open(&dir.path().join("state"))?;
         let table = crate::service::store_table::StoreTable::new(store, "dispatch-bench-v1");
-        server::serve(plan, &options, dir.path(), table)?
+        one_build::serve(plan, &options, dir.path(), table)?
     } else {
-        server::serve(plan, &options, dir.path(), journal)?
+        one_build::serve(plan, &options, dir.path(), journal)?
     };
     let seconds = served.busy.as_secs_f64();
     let rate = served.jobs_run as f64 / seconds.max(1e-9);

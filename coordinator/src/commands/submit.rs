@@ -21,7 +21,8 @@ use serde_json::json;
 use crate::cli::{ClusterArgs, SubmitArgs};
 use crate::hub::dispatch::Policy;
 use crate::hub::journal::Journal;
-use crate::hub::server::{self, BuildPlan, ServeOptions};
+use crate::hub::one_build;
+use crate::hub::server::{BuildPlan, ServeOptions};
 use crate::hub::{expand, finalize, folder, training};
 
 /// Builds (or resumes, or repairs) the dataset.
@@ -118,7 +119,7 @@ pub fn run(args: &SubmitArgs) -> anyhow::Result<()> {
             priority: 1,
         };
         let options = serve_options(&args.cluster, local_workers)?;
-        let served = server::serve(plan, &options, &out, journal)?;
+        let served = one_build::serve(plan, &options, &out, journal)?;
         if let Some(fatal) = served.fatal {
             bail!(
                 "{fatal}; what is committed stays in {}: run the same submit again to go on",

@@ -19,6 +19,7 @@ pub mod handlers;
 pub mod job_table;
 pub mod journal;
 pub mod local_workers;
+pub mod one_build;
 pub mod progress;
 pub mod roster;
 pub mod server;

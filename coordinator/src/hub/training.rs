@@ -17,6 +17,7 @@ use leap_protocol::messages::{Asset, JobReport};
 use serde::Serialize;
 
 use crate::hub::journal::{Journal, intact};
+use crate::hub::one_build;
 use crate::hub::server::{self, BuildPlan, ServeOptions};
 
 /// The two jobs of the training step. A train job's id hashes what the model
@@ -191,7 +192,7 @@ pub fn run(
                 dir.display()
             );
         }
-        let served = server::serve(plan, &options, dir, journal)?;
+        let served = one_build::serve(plan, &options, dir, journal)?;
         if let Some(fatal) = served.fatal {
             bail!("{fatal}; run the same submit again to go on");
         }

@@ -60,7 +60,7 @@ pub fn run(options: ServiceOptions) -> anyhow::Result<()> {
     })?;
     std::fs::create_dir_all(&options.data)
         .with_context(|| format!("cannot create --data {}", options.data.display()))?;
-    let runtime = crate::hub::server::runtime()?;
+    let runtime = crate::hub::one_build::runtime()?;
     runtime.block_on(serve(options, store))
 }
 

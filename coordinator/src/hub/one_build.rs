@@ -1,0 +1,97 @@
+//! `coordinator submit`'s way to serve: one build on a hub of its own, with
+//! its local workers, until every job is committed or failed.
+
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use leap_protocol::messages::capability;
+use leap_protocol::session::{self, Role};
+
+use crate::hub::job_table::JobTable;
+use crate::hub::local_workers::LocalWorkers;
+use crate::hub::server::{BuildPlan, Hub, ServeOptions, Served};
+
+/// Runs one build's jobs on whoever connects, until each is committed or failed.
+pub fn serve(
+    plan: BuildPlan,
+    options: &ServeOptions,
+    dir: &Path,
+    table: impl JobTable,
+) -> anyhow::Result<Served> {
+    let runtime = runtime()?;
+    runtime.block_on(async {
+        let session = session::open(Role::Coordinator, &options.listen, &options.connect)
+            .await
+            .context("cannot open the coordinator's Zenoh session")?;
+        let result = serve_one(&session, plan, options, dir, Box::new(table)).await;
+        let _ = session.close().await;
+        result
+    })
+}
+
+/// The tokio runtime a coordinator runs on (Zenoh needs a multi-thread one).
+pub fn runtime() -> anyhow::Result<tokio::runtime::Runtime> {
+    leap_protocol::rpc::runtime().context("cannot start the async runtime")
+}
+
+async fn serve_one(
+    session: &zenoh::Session,
+    plan: BuildPlan,
+    options: &ServeOptions,
+    dir: &Path,
+    table: Box<dyn JobTable>,
+) -> anyhow::Result<Served> {
+    let build = plan.build.clone();
+    let capability = plan.capability;
+    let mut hub = Hub::open(session, options.policy, false).await?;
+    let open = hub.add(session, plan, dir, table, true).await?;
+    if open == 0 {
+        return hub.take(&build).context("the build vanished");
+    }
+    let mut local = LocalWorkers::start(options, Some(&build))?;
+    let endpoints = options
+        .listen
+        .iter()
+        .chain(&options.connect)
+        .cloned()
+        .collect::<Vec<_>>()
+        .join(", ");
+    // One line a script (or a test) can wait for: the build is being served.
+    eprintln!(
+        "serving build {build}: {open} jobs to run, {} local workers, endpoints {endpoints}",
+        options.local_workers,
+    );
+    if options.local_workers == 0 {
+        let flags = if capability == capability::TRAIN {
+            " --train"
+        } else {
+            ""
+        };
+        tracing::warn!(
+            "waiting for workers: start `worker --connect ENDPOINT{flags}` on any machine ({endpoints})"
+        );
+    }
+    let mut served = None;
+    let mut finished_at: Option<Instant> = None;
+    loop {
+        let event = hub.next_event().await;
+        let tick = event.is_tick();
+        hub.handle(event).await;
+        if tick {
+            local.supervise(served.is_some())?;
+        }
+        if served.is_none() && hub.ended().contains(&build) {
+            served = hub.take(&build);
+        }
+        if served.is_some() {
+            let at = *finished_at.get_or_insert_with(Instant::now);
+            // Local workers learn it from their next claim and exit; give them a moment.
+            if local.all_exited() || at.elapsed() > Duration::from_secs(3) {
+                break;
+            }
+        }
+    }
+    local.stop();
+    served.context("the build vanished")
+}
