@@ -678,3 +678,78 @@ fn progress_shows_stage_one_on_its_own() {
         "{lines:?}"
     );
 }
+
+// --- The service's round: bounds a careless command line cannot pass ------------
+
+/// `submit --workers 100000` started processes until a process limit killed
+/// them all, with advice about LEAP_WORKER that did not apply.
+#[test]
+fn local_workers_are_bounded_by_the_cores() {
+    let dir = tempdir();
+    let out = dir.path().join("river");
+    for flags in [
+        vec![
+            "submit",
+            "jobs/river.toml",
+            "--workers",
+            "100000",
+            "--out",
+            path(&out),
+        ],
+        vec!["serve", "--workers", "100000", "--state", path(&out)],
+    ] {
+        let o = coordinator(&flags);
+        let msg = String::from_utf8_lossy(&o.stderr);
+        // A usage error, as clap reports every bad flag.
+        assert_eq!(o.status.code(), Some(2), "{msg}");
+        assert!(
+            msg.contains("100000 local workers on") && msg.contains("worker --connect"),
+            "{msg}"
+        );
+        assert!(!out.exists(), "nothing is created");
+    }
+}
+
+/// A closed stderr (its reader gone) ended the program with a panic, exit 101:
+/// a build's progress lines, and an error's own line, are lost instead.
+#[test]
+fn a_closed_stderr_ends_nothing() {
+    let dir = tempdir();
+    let run = |args: &[&str]| {
+        let (reader, writer) = std::io::pipe().expect("a pipe");
+        drop(reader);
+        Command::new(env!("CARGO_BIN_EXE_coordinator"))
+            .args(args)
+            .current_dir(repo())
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(writer)
+            .status()
+            .expect("runs")
+    };
+    let out = dir.path().join("river");
+    let mut args = vec!["submit", "jobs/river.toml", "--out", path(&out)];
+    args.extend(RIVER_SMALL);
+    assert_eq!(run(&args).code(), Some(0), "the build succeeds unseen");
+    assert!(out.join("manifest.json").is_file(), "and is complete");
+    assert_eq!(run(&["plan", "jobs/no-such-job.toml"]).code(), Some(1));
+}
+
+/// `run-one --out` into a dataset's folder wrote its files among the
+/// dataset's, silently.
+#[test]
+fn run_one_never_writes_into_a_dataset() {
+    let dir = tempdir();
+    let out = built_river(dir.path());
+    let before = files(&out);
+    let msg = refused(&worker(&[
+        "run-one",
+        "jobs/river.toml",
+        "--transition",
+        "0",
+        "--out",
+        path(&out),
+    ]));
+    assert!(msg.contains("is a dataset's folder"), "{msg}");
+    assert_eq!(files(&out), before, "the dataset is untouched");
+}

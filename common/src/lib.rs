@@ -19,6 +19,17 @@ macro_rules! say {
     }};
 }
 
+/// `eprintln!` that never panics: a line for the person watching (progress,
+/// where a service listens, the final error). A closed stderr (`2>&-`, a
+/// reader gone) loses the line instead of ending the program with a panic.
+#[macro_export]
+macro_rules! note {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stderr().lock(), $($arg)*);
+    }};
+}
+
 pub mod coverage;
 pub mod expr;
 pub mod identity;

@@ -7,6 +7,15 @@ use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 
+/// Most optimiser steps (CLIPort trains 200,000).
+pub const MAX_STEPS: u64 = 10_000_000;
+/// Largest batch.
+pub const MAX_BATCH: usize = 1024;
+/// Most evaluation episodes per operation, and most whole-puzzle roll-outs.
+pub const MAX_EPISODES: u32 = 10_000;
+/// Most channels (`model.width`, `features`) and embedding sizes.
+pub const MAX_CHANNELS: i64 = 1024;
+
 /// Rows of the heightmap a model reads at full resolution (Ravens' 320 x 160).
 pub const HEIGHTMAP_ROWS: usize = 320;
 /// Its columns.
@@ -55,8 +64,12 @@ impl TrainSpec {
         train.steps = self.steps;
         train.batch = self.batch;
         model.check()?;
-        if train.steps == 0 || train.batch == 0 {
-            return Err("train.steps and train.batch must be above 0".into());
+        train.check()?;
+        if self.episodes > MAX_EPISODES || self.rollouts > MAX_EPISODES {
+            return Err(format!(
+                "train.episodes is {}, train.rollouts {}; give at most {MAX_EPISODES} each",
+                self.episodes, self.rollouts
+            ));
         }
         Ok((model, train))
     }
@@ -141,6 +154,22 @@ impl ModelConfig {
         if self.width <= 0 || self.features <= 0 || self.rotations <= 0 || self.max_words <= 0 {
             return Err("model.width, features, rotations and max_words must be above 0".into());
         }
+        for (key, value) in [
+            ("width", self.width),
+            ("features", self.features),
+            ("word_dim", self.word_dim),
+            ("lang_dim", self.lang_dim),
+        ] {
+            if !(1..=MAX_CHANNELS).contains(&value) {
+                return Err(format!("model.{key} is {value}; use 1 to {MAX_CHANNELS}"));
+            }
+        }
+        if self.rotations > 360 || self.max_words > 256 || self.crop > 256 {
+            return Err(format!(
+                "model.rotations {}, max_words {}, crop {}: use at most 360, 256 and 256",
+                self.rotations, self.max_words, self.crop
+            ));
+        }
         Ok(())
     }
 }
@@ -202,6 +231,51 @@ impl Default for TrainConfig {
 }
 
 impl TrainConfig {
+    /// Refuses a schedule the trainer cannot run (a step that divides by
+    /// zero, a rate that is no number) or one no machine finishes.
+    pub fn check(&self) -> Result<(), String> {
+        if !(1..=MAX_STEPS).contains(&self.steps) {
+            return Err(format!(
+                "train.steps is {}; use 1 to {MAX_STEPS}",
+                self.steps
+            ));
+        }
+        if !(1..=MAX_BATCH).contains(&self.batch) {
+            return Err(format!(
+                "train.batch is {}; use 1 to {MAX_BATCH}",
+                self.batch
+            ));
+        }
+        if !(self.lr.is_finite() && self.lr > 0.0 && self.lr <= 1.0) {
+            return Err(format!(
+                "train.lr is {}; give a rate above 0 and at most 1, e.g. 0.001",
+                self.lr
+            ));
+        }
+        if self.every == 0 {
+            return Err("train.every is 0; give the steps between checkpoints (1 or more)".into());
+        }
+        if !(self.rotate_deg.is_finite() && (0.0..=180.0).contains(&self.rotate_deg)) {
+            return Err(format!(
+                "train.rotate_deg is {}; use 0 to 180",
+                self.rotate_deg
+            ));
+        }
+        if !(0..=64).contains(&self.shift_px) {
+            return Err(format!("train.shift_px is {}; use 0 to 64", self.shift_px));
+        }
+        if !(self.validation.is_finite() && (0.0..=0.9).contains(&self.validation)) {
+            return Err(format!(
+                "train.validation is {}; give the fraction of seeds held out, 0 to 0.9",
+                self.validation
+            ));
+        }
+        if !(1..=64).contains(&self.loaders) {
+            return Err(format!("train.loaders is {}; use 1 to 64", self.loaders));
+        }
+        Ok(())
+    }
+
     /// The learning rate at `step`.
     pub fn lr_at(&self, step: u64) -> f64 {
         if step < self.warmup {
@@ -261,6 +335,12 @@ pub fn apply_settings(
         }
         let value: serde_json::Value = serde_json::from_str(raw)
             .unwrap_or_else(|_| serde_json::Value::String(raw.to_string()));
+        // A job file's `nan` or `inf` arrives as null (JSON has no such numbers).
+        if value.is_null() || matches!(raw, "nan" | "NaN" | "inf" | "-inf") {
+            return Err(format!(
+                "{key} = {raw}: not a finite number; give a plain number"
+            ));
+        }
         map.insert(field.to_string(), value);
     }
     *model = serde_json::from_value(m).map_err(|e| format!("model: {e}"))?;
@@ -288,5 +368,71 @@ mod tests {
         let mut spec = TrainSpec::default();
         spec.set.insert("model.depth".into(), serde_json::json!(70));
         assert!(spec.configs().expect_err("deep").contains("model.depth"));
+    }
+
+    /// What an adversarial tester put in `[train]`: each refused at load,
+    /// naming the setting, instead of failing after the dataset is built.
+    #[test]
+    fn settings_no_trainer_can_run_are_refused() {
+        let refused = |spec: TrainSpec, names: &str| {
+            let e = spec.configs().expect_err(names);
+            assert!(e.contains(names), "{names}: {e}");
+        };
+        let with = |key: &str, value: serde_json::Value| {
+            let mut spec = TrainSpec::default();
+            spec.set.insert(key.into(), value);
+            spec
+        };
+        refused(
+            TrainSpec {
+                batch: 100_000_000_000,
+                ..TrainSpec::default()
+            },
+            "train.batch",
+        );
+        refused(
+            TrainSpec {
+                steps: u64::MAX,
+                ..TrainSpec::default()
+            },
+            "train.steps",
+        );
+        refused(
+            TrainSpec {
+                steps: 0,
+                ..TrainSpec::default()
+            },
+            "train.steps",
+        );
+        refused(
+            TrainSpec {
+                rollouts: 100_000_000,
+                ..TrainSpec::default()
+            },
+            "train.rollouts",
+        );
+        refused(
+            with("model.width", serde_json::json!(100_000_000)),
+            "model.width",
+        );
+        refused(with("train.every", serde_json::json!(0)), "train.every");
+        refused(with("train.lr", serde_json::json!(-1.0)), "train.lr");
+        // TOML's nan becomes JSON null on its way in.
+        refused(
+            with("train.lr", serde_json::Value::Null),
+            "not a finite number",
+        );
+        let (mut model, mut train) = (ModelConfig::default(), TrainConfig::default());
+        let e = apply_settings(&mut model, &mut train, &["train.lr=nan".into()]).expect_err("nan");
+        assert!(e.contains("not a finite number"), "{e}");
+        // The defaults and the paper's scale pass.
+        TrainSpec::default().configs().expect("defaults");
+        TrainSpec {
+            steps: 200_000,
+            batch: 1,
+            ..TrainSpec::default()
+        }
+        .configs()
+        .expect("CLIPort's schedule");
     }
 }

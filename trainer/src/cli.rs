@@ -163,10 +163,12 @@ fn exit_when_stdin_closes() {
             let mut sink = [0u8; 64];
             let mut stdin = std::io::stdin();
             while matches!(stdin.read(&mut sink), Ok(n) if n > 0) {}
-            eprintln!("trainer: the worker that started this process is gone; exiting");
+            leap_common::note!("trainer: the worker that started this process is gone; exiting");
             std::process::exit(143);
         });
     if let Err(e) = watch {
-        eprintln!("trainer: cannot watch standard input ({e}); it will not exit with its worker");
+        leap_common::note!(
+            "trainer: cannot watch standard input ({e}); it will not exit with its worker"
+        );
     }
 }

@@ -15,12 +15,14 @@ fn main() -> ExitCode {
         .without_time()
         .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .with_writer(std::io::stderr)
+        // A closed stderr loses log lines; reporting that would panic.
+        .log_internal_errors(false)
         .init();
     let cli = leap_trainer::cli::Cli::parse();
     match leap_trainer::cli::run(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("error: {e:#}");
+            leap_common::note!("error: {e:#}");
             ExitCode::FAILURE
         }
     }

@@ -245,10 +245,7 @@ pub fn split_seeds(demos: &[data::Demo], fraction: f64) -> (Vec<i64>, Vec<i64>) 
 /// Trains (or resumes) and writes the model folder.
 pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
     args.model.check().map_err(anyhow::Error::msg)?;
-    anyhow::ensure!(
-        args.train.batch > 0 && args.train.steps > 0,
-        "train.batch and train.steps must be above 0"
-    );
+    args.train.check().map_err(anyhow::Error::msg)?;
     let dataset: Dataset = data::load(&args.dataset)?;
     warn_if_it_cannot_turn(&args.dataset, &args.model);
     let files = ModelFiles::new(&args.out);
@@ -323,9 +320,10 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
     if args.resume && files.checkpoint().exists() {
         state.step = adam.load(&files.checkpoint())?;
         state.history.retain(|h| h.0 <= state.step);
-        eprintln!(
+        leap_common::note!(
             "resuming from the checkpoint at step {} of {}",
-            state.step, train_cfg.steps
+            state.step,
+            train_cfg.steps
         );
     } else if args.resume {
         // Killed before its first checkpoint: start over from the same seed.
@@ -383,7 +381,7 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
             (recent, recent_n) = (0.0, 0);
             save(&vs, &adam, &state, &files)?;
             // Printed once the checkpoint is durable: a kill after it resumes here.
-            bar.suspend(|| eprintln!("{line}"));
+            bar.suspend(|| leap_common::note!("{line}"));
         }
     }
     bar.finish_and_clear();
@@ -426,7 +424,7 @@ fn warn_if_it_cannot_turn(dataset: &Path, model: &ModelConfig) {
         .map(|(name, _)| name)
         .collect();
     if !turned.is_empty() {
-        eprintln!(
+        leap_common::note!(
             "warning: model.rotations is 1, so no place can turn, but {} must land within the task's yaw tolerance; give --set model.rotations=12 or more",
             turned
                 .iter()

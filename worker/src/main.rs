@@ -14,6 +14,8 @@ fn main() -> ExitCode {
         // Colour codes only where a person reads them.
         .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .with_writer(std::io::stderr)
+        // A closed stderr loses log lines; reporting that would panic.
+        .log_internal_errors(false)
         .init();
     let cli = leap_worker::cli::Cli::parse();
     match leap_worker::cli::run(cli) {
@@ -28,7 +30,7 @@ fn main() -> ExitCode {
             ExitCode::SUCCESS
         }
         Err(e) => {
-            eprintln!("error: {e:#}");
+            leap_common::note!("error: {e:#}");
             ExitCode::FAILURE
         }
     }

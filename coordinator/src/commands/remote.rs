@@ -55,7 +55,7 @@ pub fn submit(args: &SubmitArgs) -> anyhow::Result<()> {
             leap_common::say!("{}", serde_json::json!({ "build": build, "dir": dir }))?;
         } else {
             leap_common::say!("{build}")?;
-            eprintln!(
+            leap_common::note!(
                 "submitted {build} -> {dir}; follow it with `coordinator status {build} --to {to}`"
             );
         }
@@ -69,7 +69,7 @@ pub fn submit(args: &SubmitArgs) -> anyhow::Result<()> {
             b.id, b.state, b.demos_done, b.demos, b.jobs_done, b.jobs, b.jobs_reused, b.demos_per_s
         );
         if line != last {
-            eprintln!("{line}");
+            leap_common::note!("{line}");
             last = line;
         }
         if b.state.has_ended() {

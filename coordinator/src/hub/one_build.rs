@@ -58,7 +58,7 @@ async fn serve_one(
         .collect::<Vec<_>>()
         .join(", ");
     // One line a script (or a test) can wait for: the build is being served.
-    eprintln!(
+    leap_common::note!(
         "serving build {build}: {open} jobs to run, {} local workers, endpoints {endpoints}",
         options.local_workers,
     );

@@ -41,10 +41,10 @@ impl Progress {
         };
         p.restyle();
         if plain && seeds > 0 {
-            eprintln!("progress: {STAGE1} 0/{seeds} seeds");
+            leap_common::note!("progress: {STAGE1} 0/{seeds} seeds");
         }
         if plain && total > 0 {
-            eprintln!("progress: {STAGE2} {unit} 0/{total} {unit}");
+            leap_common::note!("progress: {STAGE2} {unit} 0/{total} {unit}");
         }
         p
     }
@@ -88,7 +88,7 @@ impl Progress {
         self.seeds.0 += 1;
         let (n, total) = self.seeds;
         if self.plain && (total <= 20 || n * 10 / total != (n - 1) * 10 / total) {
-            eprintln!("progress: {STAGE1} {n}/{total} seeds");
+            leap_common::note!("progress: {STAGE1} {n}/{total} seeds");
         }
         if n == total {
             self.restyle();
@@ -107,7 +107,7 @@ impl Progress {
         }
         if self.plain && total > 0 && before * 10 / total != done * 10 / total {
             let rate = done as f64 / self.bar.elapsed().as_secs_f64().max(1e-3);
-            eprintln!(
+            leap_common::note!(
                 "progress: {STAGE2} {unit} {done}/{total} {unit} ({rate:.1}/s, {} workers, {} failed jobs)",
                 self.workers,
                 self.failed,

@@ -13,12 +13,7 @@ pub fn run(args: &RunOneArgs) -> anyhow::Result<()> {
     let job = JobFile::load(&args.job.job, &args.job.overrides)?;
     if let Some(out) = &args.out {
         // Before the simulation, so a wrong --out costs nothing.
-        if out.exists() && !out.is_dir() {
-            anyhow::bail!(
-                "--out {} is a file, not a folder; pass a folder (it is created if missing)",
-                out.display()
-            );
-        }
+        super::check_output_folder(out)?;
     }
     let sim = Simulator::new(&job)?;
     let t = TransitionId(args.transition);

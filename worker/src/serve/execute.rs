@@ -71,7 +71,7 @@ pub(super) fn run_assignment(
         .as_deref()
         .is_some_and(|f| a.job.output.contains(f))
     {
-        eprintln!("LEAP_FAULT_ABORT_JOB: aborting on {}", a.job.output);
+        leap_common::note!("LEAP_FAULT_ABORT_JOB: aborting on {}", a.job.output);
         std::process::abort();
     }
     if let JobKind::Noop { .. } = a.job.kind {
