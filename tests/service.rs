@@ -7,6 +7,12 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::{Duration, Instant};
 
+use leap_protocol::codec;
+use leap_protocol::control::{Control, ControlReply, Submission};
+use leap_protocol::keys;
+use leap_protocol::messages::Asset;
+use leap_protocol::rpc;
+use leap_protocol::session::{self, Role};
 use nix::sys::signal::Signal;
 
 use crate::support::{
@@ -226,6 +232,18 @@ fn a_killed_service_resumes_its_build_and_keeps_its_history() {
     // The state folder's lock goes with the process: restart only once it is
     // reaped, or the new service can find the folder still locked.
     let _ = service.process.finish(LONG);
+    // Its local workers die with it, mid-job or not: none lingers to deliver
+    // to nobody, or to join the restarted service as a second `local-0`.
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let deadline = Instant::now() + Duration::from_secs(3);
+    while !processes_with(&endpoint).is_empty() {
+        assert!(
+            Instant::now() < deadline,
+            "local workers outlived their killed service: {:?}",
+            processes_with(&endpoint)
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
     let (state, data) = (service.state.clone(), service.data.clone());
     drop(service);
     // `latest` still names the complete first version.
@@ -264,6 +282,22 @@ fn a_killed_service_resumes_its_build_and_keeps_its_history() {
     );
 }
 
+/// The pids of `worker` processes whose command line contains `text`.
+fn processes_with(text: &str) -> Vec<i32> {
+    let Ok(entries) = std::fs::read_dir("/proc") else {
+        return Vec::new();
+    };
+    entries
+        .flatten()
+        .filter_map(|e| {
+            let pid: i32 = e.file_name().to_str()?.parse().ok()?;
+            let cmdline = std::fs::read(e.path().join("cmdline")).ok()?;
+            let cmdline = String::from_utf8_lossy(&cmdline).replace('\0', " ");
+            (cmdline.contains(text) && cmdline.contains("worker")).then_some(pid)
+        })
+        .collect()
+}
+
 /// A copy of river.toml with `extra` appended, beside a link to the assets.
 fn river_with(dir: &Path, name: &str, text: &str) -> PathBuf {
     let jobs = dir.join("jobs");
@@ -284,7 +318,13 @@ fn river_text() -> String {
 #[test]
 fn a_schedule_fires_twice_and_its_second_version_runs_nothing() {
     let dir = tempfile::tempdir().expect("temp dir");
-    let service = Service::start(dir.path(), free_port(), 2);
+    // Every two seconds: below the default minimum interval of 60 s.
+    let service = Service::start_with(
+        dir.path(),
+        free_port(),
+        2,
+        &["--min-schedule-interval", "1"],
+    );
     let text = format!(
         "{}\n[schedule]\ncron = \"*/2 * * * * *\"\ntimezone = \"UTC\"\n",
         river_text()
@@ -481,6 +521,17 @@ fn bad_requests_are_refused_clearly_and_create_nothing() {
         why.contains(&format!("cron.toml:{line}")) && why.contains("does not parse"),
         "{why}"
     );
+    // A tester's `* * * * * *` made 18 versions in 15 s.
+    let every_second = river_with(
+        dir.path(),
+        "often.toml",
+        &format!("{}\n[schedule]\ncron = \"* * * * * *\"\n", river_text()),
+    );
+    let why = service.refused(&["schedule", "add", path(&every_second)]);
+    assert!(
+        why.contains("fires every 1 s") && why.contains("at most every 60 s"),
+        "{why}"
+    );
     let no_schedule = service.refused(&["schedule", "add", "jobs/river.toml"]);
     assert!(
         no_schedule.contains("no [schedule] section"),
@@ -539,6 +590,136 @@ fn bad_requests_are_refused_clearly_and_create_nothing() {
         std::fs::read_link(service.data.join("river/latest")).expect("latest"),
         Path::new(&format!("v{}", after.trim_start_matches("river-v")))
     );
+}
+
+/// A tester's three submits of a 12-ring Hanoi froze the service for 20 s:
+/// the job file was planned on its loop. Now a submission is checked beside
+/// it, `status` answers meanwhile, and the plan may grow only to the
+/// service's limits, whatever the job file says.
+#[test]
+fn a_large_job_file_is_checked_beside_the_loop_within_the_services_limits() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let service = Service::start_with(dir.path(), free_port(), 1, &["--max-states", "3000000"]);
+    // 14 rings: 4,782,969 states, over the service's 3,000,000 (seconds of
+    // enumeration, a small table); the job file raises its own limit, which
+    // the service does not honour.
+    let mut text = format!(
+        "{}\n[plan]\nmax_states = 10000000\n\n[scene]\ntolerance = {{ position_m = 0.01, yaw_deg = 15.0 }}\n\n",
+        leap_fixtures::hanoi::hanoi_job(14)
+    );
+    for stand in ["blue", "red", "brown"] {
+        text.push_str(&format!(
+            "[[scene.fixed]]\nname = \"{stand}_stand\"\nasset = \"hanoi/stand_{stand}.urdf\"\nfootprint_m = 0.075\n\n\
+             [scene.positions.{stand}]\non = \"{stand}_stand\"\nslots = [[0.0, 0.0, 0.01]]\n\n"
+        ));
+    }
+    for ring in 0..14 {
+        text.push_str(&format!(
+            "[scene.entities.ring{ring}]\nasset = \"hanoi/ring_gray.urdf\"\nsymmetric = true\n\n"
+        ));
+    }
+    let job = river_with(dir.path(), "hanoi-14.toml", &text);
+    // Sent as a client that checks nothing itself would (`submit --to` plans
+    // locally first, and would spend the time on the client).
+    let file = leap_common::job_file::JobFile::load(&job, &[]).expect("loads");
+    let assets = leap_sim::assets::read_assets(&file)
+        .expect("assets")
+        .into_iter()
+        .map(|(path, bytes)| Asset { path, bytes })
+        .collect();
+    let submission = Control::Submit(Submission {
+        job_name: "hanoi-14.toml".into(),
+        job_text: text,
+        assets,
+        priority: 1,
+    });
+    let to = service.to.clone();
+    let big = std::thread::spawn(move || {
+        rpc::runtime().expect("runtime").block_on(async move {
+            let s = session::open(Role::Worker, &[], &[to])
+                .await
+                .expect("connects");
+            let deadline = Instant::now() + LONG;
+            loop {
+                let reply = rpc::ask(&s, keys::CONTROL, codec::encode(&submission), LONG)
+                    .await
+                    .expect("sends");
+                if let Some(bytes) = reply {
+                    return codec::decode::<ControlReply>(&bytes).expect("a reply");
+                }
+                // Routes to the service may take a moment after connecting.
+                assert!(Instant::now() < deadline, "no reply");
+            }
+        })
+    });
+    let mut answered_meanwhile = 0;
+    while !big.is_finished() {
+        let _ = service.status();
+        if !big.is_finished() {
+            answered_meanwhile += 1;
+        }
+    }
+    let reply = big.join().expect("the client");
+    let ControlReply::Refused(why) = reply else {
+        panic!("not refused: {reply:?}");
+    };
+    assert!(
+        why.contains("this service plans at most") && why.contains("3000000 states"),
+        "{why}"
+    );
+    // On the loop, a status queued behind the check would answer at most once,
+    // as the check ended.
+    assert!(
+        answered_meanwhile >= 2,
+        "status answered {answered_meanwhile} times while the job file was being planned"
+    );
+    assert!(
+        service.status()["builds"]
+            .as_array()
+            .expect("builds")
+            .is_empty(),
+        "a refused submission creates nothing"
+    );
+}
+
+/// Each service owns its folders: a second one on the same `--data` (which
+/// would number the same versions and write into the same folders) or the
+/// same `--state` refuses to start, and the first one serves on unharmed.
+#[test]
+fn a_second_service_on_the_same_folders_refuses_to_start() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let service = Service::start(dir.path(), free_port(), 1);
+    for (state, data, why) in [
+        (
+            dir.path().join("state-2"),
+            service.data.clone(),
+            "another `coordinator serve` writes --data",
+        ),
+        (
+            service.state.clone(),
+            dir.path().join("data-2"),
+            "another `coordinator serve` uses --state",
+        ),
+    ] {
+        let to = format!("tcp/127.0.0.1:{}", free_port());
+        let mut second = Watched::spawn(
+            Command::new(env!("CARGO_BIN_EXE_coordinator"))
+                .args(["serve", "--listen", &to, "--state", path(&state)])
+                .args(["--data", path(&data), "--workers", "1"])
+                .current_dir(repo()),
+        );
+        let (status, _) = second.finish(Duration::from_secs(60));
+        assert!(
+            !status.success(),
+            "a second service started beside the first"
+        );
+        assert!(second.stderr().contains(why), "{}", second.stderr());
+    }
+    let id = service.submit(
+        "jobs/river.toml",
+        &["--set", "dataset.demos_per_transition=1"],
+    );
+    ended_ok(&service.wait_all(&[&id])[0]);
 }
 
 /// Headless Chromium on a closed network, as root (background networking off,

@@ -53,11 +53,25 @@ pub struct ServeArgs {
     pub data: PathBuf,
     /// Local worker processes (default: one per core when listening on
     /// loopback only, none when listening beyond it).
-    #[arg(long)]
+    #[arg(long, value_parser = local_workers)]
     pub workers: Option<usize>,
     /// Serve a read-only status page (and /api/status) here, e.g. 127.0.0.1:8080.
     #[arg(long, value_name = "ADDR")]
     pub http: Option<String>,
+    /// The shortest time between two runs of a schedule, in seconds: a
+    /// schedule that fires more often is refused.
+    #[arg(long, value_name = "SECONDS", default_value_t = 60)]
+    pub min_schedule_interval: u64,
+    /// The most states a submitted job file may plan (its own plan.max_states
+    /// applies only below this).
+    #[arg(long, value_name = "N", default_value_t = 1_000_000)]
+    pub max_states: u64,
+    /// The most transitions a submitted job file may plan.
+    #[arg(long, value_name = "N", default_value_t = 10_000_000)]
+    pub max_transitions: u64,
+    /// The most candidate states a submitted job file's enumeration may visit.
+    #[arg(long, value_name = "N", default_value_t = 10_000_000)]
+    pub max_candidates: u64,
     /// Endpoints, leases and attempts (default --listen: tcp/127.0.0.1:7447).
     #[command(flatten)]
     pub cluster: ClusterArgs,
@@ -195,13 +209,32 @@ pub struct VerifyArgs {
     pub json: bool,
 }
 
-/// `--workers`: a count of at least one.
+/// Local worker processes per core, at most: more only queue for the cores
+/// (and a process limit ends them all at once).
+const LOCAL_WORKERS_PER_CORE: usize = 4;
+
+/// `--workers` of `bench-dispatch`: a count of at least one.
 fn workers(text: &str) -> Result<usize, String> {
-    match text.parse::<usize>() {
-        Ok(0) => Err("0 workers would run nothing; give 1 or more".into()),
-        Ok(n) => Ok(n),
-        Err(e) => Err(format!("`{text}` is not a count: {e}")),
+    match local_workers(text)? {
+        0 => Err("0 workers would run nothing; give 1 or more".into()),
+        n => Ok(n),
     }
+}
+
+/// `--workers` of `submit` and `serve`: local worker processes, at most
+/// [`LOCAL_WORKERS_PER_CORE`] per core of this machine.
+fn local_workers(text: &str) -> Result<usize, String> {
+    let n = text
+        .parse::<usize>()
+        .map_err(|e| format!("`{text}` is not a count: {e}"))?;
+    let cores = std::thread::available_parallelism().map_or(1, |c| c.get());
+    let most = cores * LOCAL_WORKERS_PER_CORE;
+    if n > most {
+        return Err(format!(
+            "{n} local workers on {cores} cores: at most {most} ({LOCAL_WORKERS_PER_CORE} per core); for more, start `worker --connect ENDPOINT` on other machines"
+        ));
+    }
+    Ok(n)
 }
 
 /// `coordinator submit`.
@@ -215,7 +248,7 @@ pub struct SubmitArgs {
     pub out: Option<PathBuf>,
     /// Local worker processes (default: one per core; 0 with --listen or
     /// --connect: only workers on other machines).
-    #[arg(long)]
+    #[arg(long, value_parser = local_workers)]
     pub workers: Option<usize>,
     /// Endpoints, leases and attempts.
     #[command(flatten)]

@@ -155,7 +155,9 @@ fn bad_train_sections_are_refused_before_any_demo_runs() {
     for (setting, expected) in [
         ("train.set.x=1", "needs a table"),
         ("train.episodes=0", "train.episodes is 0"),
-        ("train.steps=0", "must be above 0"),
+        ("train.steps=0", "train.steps is 0"),
+        ("train.batch=100000000000", "train.batch is 100000000000"),
+        ("train.rollouts=100000000", "train.rollouts 100000000"),
         ("train.nope=1", "unknown field"),
     ] {
         let out = dir.path().join("refused");
@@ -288,6 +290,11 @@ fn a_service_trains_each_version_and_resumes_training_after_a_kill() {
     let status: serde_json::Value =
         serde_json::from_str(&client(&["status", "--json"])).expect("status");
     assert_eq!(status["builds"][0]["state"], "training", "{status}");
+    // Its dataset is built: every demo is done (it showed `training 0/N demos`).
+    assert_eq!(
+        status["builds"][0]["demos_done"], status["builds"][0]["demos"],
+        "{status}"
+    );
     drop(first);
     let (second, rx) = service(&state, &data, &to);
     let deadline = Instant::now() + Duration::from_secs(900);

@@ -4,6 +4,7 @@ use anyhow::bail;
 
 use crate::cli::ServeArgs;
 use crate::commands::submit::serve_options;
+use crate::service::prepare::PlanLimits;
 use crate::service::{self, ServiceOptions};
 
 /// Runs the service until SIGTERM or SIGINT.
@@ -36,5 +37,11 @@ pub fn run(args: &ServeArgs) -> anyhow::Result<()> {
         state: args.state.clone(),
         data: args.data.clone(),
         http: args.http.clone(),
+        min_schedule_interval_s: args.min_schedule_interval,
+        plan_limits: PlanLimits {
+            max_candidates: args.max_candidates,
+            max_states: args.max_states,
+            max_transitions: args.max_transitions,
+        },
     })
 }

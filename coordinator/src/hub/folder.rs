@@ -148,7 +148,12 @@ pub fn lock_file(path: &Path, busy: impl FnOnce() -> String) -> anyhow::Result<F
         .truncate(false)
         .write(true)
         .open(path)
-        .with_context(|| format!("cannot open {}", path.display()))?;
+        .with_context(|| {
+            format!(
+                "cannot open {} (its folder must be one this user can write)",
+                path.display()
+            )
+        })?;
     match file.try_lock() {
         Ok(()) => Ok(file),
         Err(std::fs::TryLockError::WouldBlock) => bail!("{}", busy()),

@@ -81,9 +81,16 @@ impl LocalWorkers {
             .stdin(Stdio::null())
             .stdout(Stdio::null())
             .spawn()
-            .with_context(|| {
-                format!(
-                    "cannot start the local worker {} (set LEAP_WORKER to the `worker` program)",
+            .map_err(|e| {
+                // Only a missing or unrunnable program is LEAP_WORKER's business.
+                let advice = match e.kind() {
+                    std::io::ErrorKind::NotFound | std::io::ErrorKind::PermissionDenied => {
+                        "set LEAP_WORKER to the `worker` program"
+                    }
+                    _ => "the machine may be out of processes or memory: give fewer --workers",
+                };
+                anyhow::anyhow!(
+                    "cannot start the local worker {name} ({}): {e}; {advice}",
                     self.program.display()
                 )
             })

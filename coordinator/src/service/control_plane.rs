@@ -1,6 +1,9 @@
 //! The service's control plane: one [`Control`] request in, one
 //! [`ControlReply`] out (submit, status, cancel, logs, schedules). A refusal
-//! is a [`ControlError`], sent back as its sentence.
+//! is a [`ControlError`], sent back as its sentence. A submission's job file
+//! is parsed and planned away from the loop ([`PendingCheck::run`] on a
+//! blocking thread, within the service's [`PlanLimits`]): a large task never
+//! stalls the builds being served or another client's `status`.
 
 use leap_protocol::build_id::BuildId;
 use leap_protocol::codec;
@@ -8,7 +11,7 @@ use leap_protocol::control::{BuildState, Control, ControlReply, EventKind, Submi
 
 use crate::hub::server::Hub;
 use crate::service::lifecycle::Service;
-use crate::service::prepare;
+use crate::service::prepare::{self, Checked, PlanLimits};
 use crate::service::schedule::Schedule;
 use crate::service::status;
 use crate::service::store::{BuildRow, ScheduleRow, now_ms};
@@ -38,6 +41,18 @@ pub enum ControlError {
     /// No such schedule.
     #[error("no schedule named {0}; `coordinator schedule list` shows them")]
     UnknownSchedule(String),
+    /// A schedule that fires more often than the service allows.
+    #[error(
+        "the schedule `{cron}` fires every {every_s} s; this service runs a schedule at most every {min_s} s (`serve --min-schedule-interval`)"
+    )]
+    TooFrequent {
+        /// The expression.
+        cron: String,
+        /// Its shortest gap.
+        every_s: u64,
+        /// The service's limit.
+        min_s: u64,
+    },
     /// `schedule add` of a job file without `[schedule]`.
     #[error(
         "{0} has no [schedule] section; add one, e.g.\n[schedule]\ncron = \"0 2 * * *\"\ntimezone = \"UTC\""
@@ -48,24 +63,95 @@ pub enum ControlError {
     Store(#[from] anyhow::Error),
 }
 
-impl Service {
-    /// Answers one request.
-    pub fn on_control(&mut self, hub: &mut Hub, body: &[u8]) -> ControlReply {
-        let result = match codec::decode::<Control>(body) {
-            Ok(control) => self.control(hub, control),
-            Err(e) => Err(ControlError::Malformed(e)),
+/// How a request is answered.
+pub enum Answer {
+    /// Now, with this reply.
+    Now(ControlReply),
+    /// After its job file is checked ([`PendingCheck::run`]), by [`Service::on_checked`].
+    Check(PendingCheck),
+}
+
+/// A request whose job file is to be checked before it is answered.
+pub struct PendingCheck {
+    request: Checking,
+    limits: PlanLimits,
+}
+
+enum Checking {
+    Submit(Submission),
+    ScheduleAdd(Submission),
+}
+
+/// A [`PendingCheck`] done.
+pub struct CheckedRequest {
+    request: Checking,
+    checked: anyhow::Result<Checked>,
+}
+
+impl PendingCheck {
+    /// Parses and plans the job file: seconds for a large task, so on a
+    /// blocking thread, never on the loop.
+    pub fn run(self) -> CheckedRequest {
+        let s = match &self.request {
+            Checking::Submit(s) | Checking::ScheduleAdd(s) => s,
         };
-        result.unwrap_or_else(|e| ControlReply::Refused(e.to_string()))
+        let checked = prepare::check_within(&s.job_name, &s.job_text, &s.assets, self.limits);
+        CheckedRequest {
+            request: self.request,
+            checked,
+        }
+    }
+}
+
+fn refused(e: ControlError) -> ControlReply {
+    ControlReply::Refused(e.to_string())
+}
+
+impl Service {
+    /// Takes one request: answered now, or once its job file is checked.
+    pub fn on_control(&mut self, hub: &mut Hub, body: &[u8]) -> Answer {
+        let control = match codec::decode::<Control>(body) {
+            Ok(c) => c,
+            Err(e) => return Answer::Now(refused(ControlError::Malformed(e))),
+        };
+        let check = |request| {
+            Answer::Check(PendingCheck {
+                request,
+                limits: self.plan_limits,
+            })
+        };
+        match control {
+            Control::Submit(s) => check(Checking::Submit(s)),
+            Control::ScheduleAdd(s) => check(Checking::ScheduleAdd(s)),
+            other => Answer::Now(self.control(hub, other).unwrap_or_else(refused)),
+        }
+    }
+
+    /// Answers a request whose job file was checked.
+    pub fn on_checked(&mut self, done: CheckedRequest) -> ControlReply {
+        let result = done
+            .checked
+            .map_err(ControlError::Invalid)
+            .and_then(|checked| match &done.request {
+                Checking::Submit(s) => {
+                    let (build, dir) = self.record_submission(&checked.smsl.task, s, "submit")?;
+                    Ok(ControlReply::Submitted {
+                        build,
+                        dir: dir.display().to_string(),
+                    })
+                }
+                Checking::ScheduleAdd(s) => self.schedule_add(s, &checked),
+            });
+        result.unwrap_or_else(refused)
     }
 
     fn control(&mut self, hub: &mut Hub, control: Control) -> Result<ControlReply, ControlError> {
         Ok(match control {
-            Control::Submit(s) => {
-                let (build, dir) = self.submit(&s, "submit")?;
-                ControlReply::Submitted {
-                    build,
-                    dir: dir.display().to_string(),
-                }
+            // Checked first: see `on_control`.
+            Control::Submit(_) | Control::ScheduleAdd(_) => {
+                return Err(ControlError::Invalid(anyhow::anyhow!(
+                    "internal: a submission reached the loop unchecked"
+                )));
             }
             Control::Status { build } => ControlReply::Status(status::status(
                 &self.store,
@@ -78,7 +164,6 @@ impl Service {
                 self.known(&build)?;
                 ControlReply::Logs(self.store.events(&build)?)
             }
-            Control::ScheduleAdd(s) => self.schedule_add(&s)?,
             Control::ScheduleList => {
                 ControlReply::Schedules(status::schedules(&self.store, &self.schedules)?)
             }
@@ -126,14 +211,25 @@ impl Service {
         })
     }
 
-    fn schedule_add(&mut self, s: &Submission) -> Result<ControlReply, ControlError> {
-        let checked =
-            prepare::check(&s.job_name, &s.job_text, &s.assets).map_err(ControlError::Invalid)?;
+    fn schedule_add(
+        &mut self,
+        s: &Submission,
+        checked: &Checked,
+    ) -> Result<ControlReply, ControlError> {
         let schedule = Schedule::of_job(&checked.job)
             .map_err(|e| ControlError::Invalid(e.into()))?
             .ok_or_else(|| ControlError::NoSchedule(s.job_name.clone()))?;
-        let name = checked.smsl.task.clone();
         let now = now_ms();
+        if let Some(every_s) = schedule.shortest_gap_s(now)
+            && every_s < self.min_schedule_interval_s
+        {
+            return Err(ControlError::TooFrequent {
+                cron: schedule.expression.clone(),
+                every_s,
+                min_s: self.min_schedule_interval_s,
+            });
+        }
+        let name = checked.smsl.task.clone();
         let row = ScheduleRow {
             name: name.clone(),
             cron: schedule.expression.clone(),

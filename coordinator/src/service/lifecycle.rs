@@ -18,7 +18,7 @@ use tokio::sync::mpsc;
 use crate::hub::server::{Hub, Served};
 use crate::hub::{finalize, training};
 use crate::service::control_plane::ControlError;
-use crate::service::prepare::{self, Prepared};
+use crate::service::prepare::{self, PlanLimits, Prepared};
 use crate::service::schedule::Schedule;
 use crate::service::store::{BuildRow, Store, WorkerRow, now_ms};
 use crate::service::store_table::StoreTable;
@@ -60,6 +60,10 @@ pub struct Service {
     last_page: Instant,
     /// Versions whose dataset is committed and whose `[train]` step is to start.
     to_train: Vec<(Serving, Manifest)>,
+    /// The shortest time between two runs of a schedule it accepts.
+    pub(super) min_schedule_interval_s: u64,
+    /// How far a submitted job file's plan may grow.
+    pub(super) plan_limits: PlanLimits,
 }
 
 /// Why a build's version did not become `latest` (its failed jobs are in its events).
@@ -118,6 +122,8 @@ impl Service {
             page,
             last_page: Instant::now(),
             to_train: Vec::new(),
+            min_schedule_interval_s: 60,
+            plan_limits: PlanLimits::default(),
         }
     }
 
@@ -212,18 +218,10 @@ impl Service {
     fn start_preparing(&mut self, b: &BuildRow, assets: Vec<Asset>) -> anyhow::Result<()> {
         self.preparing.insert(b.id.clone());
         let mut store = self.store.reopen()?;
-        let tx = self.prepared_tx.clone();
+        let (tx, limits) = (self.prepared_tx.clone(), self.plan_limits);
         let b = b.clone();
         tokio::task::spawn_blocking(move || {
-            let result = prepare::prepare(
-                &mut store,
-                &b.id,
-                &b.dir,
-                &b.job_name,
-                &b.job_text,
-                assets,
-                b.priority,
-            );
+            let result = prepare::prepare(&mut store, &b, assets, limits);
             let _ = tx.send(PrepareDone {
                 build: b.id.clone(),
                 result,
@@ -232,16 +230,15 @@ impl Service {
         Ok(())
     }
 
-    /// A new build of a submission: checked first (a refusal creates nothing),
-    /// then recorded and prepared.
-    pub(super) fn submit(
+    /// A new build of a checked submission of `task` (its preparation checks
+    /// it again, off the loop, before anything is served).
+    pub(super) fn record_submission(
         &mut self,
+        task: &str,
         s: &Submission,
         origin: &str,
     ) -> Result<(BuildId, PathBuf), ControlError> {
-        let checked =
-            prepare::check(&s.job_name, &s.job_text, &s.assets).map_err(ControlError::Invalid)?;
-        let task = checked.smsl.task.clone();
+        let task = task.to_string();
         let version = self
             .next_version(&task)
             .context("cannot number the version")?;
@@ -593,7 +590,8 @@ impl Service {
                 priority: row.priority,
             };
             self.store.schedule_fired(&name, at)?;
-            match self.submit(&submission, &format!("schedule {name}")) {
+            // Checked when it was added; its preparation checks it again, off the loop.
+            match self.record_submission(&name, &submission, &format!("schedule {name}")) {
                 Ok((id, _)) => {
                     tracing::info!(schedule = %name, build = %id, "schedule fired");
                     self.scheduled.insert(name.clone(), id);

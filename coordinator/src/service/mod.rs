@@ -24,15 +24,18 @@ pub mod store_table;
 use std::path::PathBuf;
 
 use anyhow::Context;
+use leap_protocol::codec;
 use leap_protocol::keys;
 use leap_protocol::rpc;
 use leap_protocol::session::{self, Role};
 use tokio::sync::mpsc;
 use zenoh::query::Query;
 
+use crate::hub::folder::lock_file;
 use crate::hub::local_workers::LocalWorkers;
 use crate::hub::server::{Hub, ServeOptions};
 use crate::hub::training;
+use crate::service::control_plane::{Answer, CheckedRequest};
 use crate::service::lifecycle::{PrepareDone, Service};
 use crate::service::store::Store;
 
@@ -46,20 +49,40 @@ pub struct ServiceOptions {
     pub data: PathBuf,
     /// Serve the status page here (`127.0.0.1:8080`).
     pub http: Option<String>,
+    /// The shortest time between two runs of a schedule it accepts.
+    pub min_schedule_interval_s: u64,
+    /// How far a submitted job file's plan may grow.
+    pub plan_limits: prepare::PlanLimits,
 }
+
+/// Job files checked at once (each may plan up to the limits' states).
+const CONCURRENT_CHECKS: usize = 2;
+
+/// The lock file a service holds in its `--data` folder.
+pub const DATA_LOCK: &str = ".leap-service.lock";
 
 /// Runs the service until SIGTERM or SIGINT.
 pub fn run(options: ServiceOptions) -> anyhow::Result<()> {
-    let store = Store::open(&options.state)?;
+    for (flag, dir) in [("--state", &options.state), ("--data", &options.data)] {
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("cannot create {flag} {}", dir.display()))?;
+    }
     // One service per state folder.
-    let _lock = crate::hub::folder::lock_file(&options.state.join("lock"), || {
+    let _state_lock = lock_file(&options.state.join("lock"), || {
         format!(
             "another `coordinator serve` uses --state {}; stop it or give another folder",
             options.state.display()
         )
     })?;
-    std::fs::create_dir_all(&options.data)
-        .with_context(|| format!("cannot create --data {}", options.data.display()))?;
+    // And per data folder: two services writing one --data would number the
+    // same versions and write into the same folders.
+    let _data_lock = lock_file(&options.data.join(DATA_LOCK), || {
+        format!(
+            "another `coordinator serve` writes --data {}; give each service its own --data folder",
+            options.data.display()
+        )
+    })?;
+    let store = Store::open(&options.state)?;
     let runtime = crate::hub::one_build::runtime()?;
     runtime.block_on(serve(options, store))
 }
@@ -83,12 +106,16 @@ async fn serve(options: ServiceOptions, store: Store) -> anyhow::Result<()> {
         Some(addr) => {
             let shared = http::Shared::default();
             let bound = http::start(addr, shared.clone())?;
-            eprintln!("status page on http://{bound}/");
+            leap_common::note!("status page on http://{bound}/");
             Some(shared)
         }
         None => None,
     };
     let mut service = Service::new(store, options.data.clone(), prepared_tx, page);
+    service.min_schedule_interval_s = options.min_schedule_interval_s;
+    service.plan_limits = options.plan_limits;
+    let (checked_tx, mut checked_rx) = mpsc::unbounded_channel::<(Query, CheckedRequest)>();
+    let checks = std::sync::Arc::new(tokio::sync::Semaphore::new(CONCURRENT_CHECKS));
     service.resume()?;
     service.load_schedules()?;
     let mut local = LocalWorkers::start(o, None)?;
@@ -114,7 +141,7 @@ async fn serve(options: ServiceOptions, store: Store) -> anyhow::Result<()> {
         .collect::<Vec<_>>()
         .join(", ");
     // One line a script (or a test) can wait for.
-    eprintln!(
+    leap_common::note!(
         "serving: endpoints {endpoints}, {} local workers, state {}, data {}",
         o.local_workers,
         options.state.display(),
@@ -136,8 +163,24 @@ async fn serve(options: ServiceOptions, store: Store) -> anyhow::Result<()> {
             }
             Some(q) = control_rx.recv() => {
                 let body = q.payload().map(|p| p.to_bytes().into_owned()).unwrap_or_default();
-                let reply = service.on_control(&mut hub, &body);
-                rpc::answer(&q, leap_protocol::codec::encode(&reply)).await;
+                match service.on_control(&mut hub, &body) {
+                    Answer::Now(reply) => rpc::answer(&q, codec::encode(&reply)).await,
+                    Answer::Check(pending) => {
+                        let (tx, checks) = (checked_tx.clone(), checks.clone());
+                        tokio::spawn(async move {
+                            let Ok(_permit) = checks.acquire_owned().await else {
+                                return;
+                            };
+                            if let Ok(done) = tokio::task::spawn_blocking(move || pending.run()).await {
+                                let _ = tx.send((q, done));
+                            }
+                        });
+                    }
+                }
+            }
+            Some((q, done)) = checked_rx.recv() => {
+                let reply = service.on_checked(done);
+                rpc::answer(&q, codec::encode(&reply)).await;
             }
             Some(done) = prepared_rx.recv() => service.on_prepared(&session, &mut hub, done).await?,
             _ = term.recv() => break,

@@ -21,13 +21,12 @@ use leap_common::job_file::JobFile;
 use leap_common::jobs::{Job, JobKind};
 use leap_common::smsl::Smsl;
 use leap_dataset::shard::sha256_hex;
-use leap_protocol::build_id::BuildId;
 use leap_protocol::messages::{Asset, JobReport};
 use leap_scene::assets::AssetSource;
 
 use crate::hub::expand;
 use crate::hub::server::BuildPlan;
-use crate::service::store::{JobRow, Store};
+use crate::service::store::{BuildRow, JobRow, Store};
 
 /// A job file checked the way `submit` checks it, before anything is written.
 pub struct Checked {
@@ -39,9 +38,65 @@ pub struct Checked {
     pub smsl: Smsl,
 }
 
+/// How far a service lets a submitted job file's plan grow, whatever its own
+/// `[plan]` says: the states and transitions bound the memory and the time of
+/// planning, which runs beside the service's loop.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct PlanLimits {
+    /// Candidate states the enumeration may visit.
+    pub max_candidates: u64,
+    /// Valid states.
+    pub max_states: u64,
+    /// Valid transitions.
+    pub max_transitions: u64,
+}
+
+impl Default for PlanLimits {
+    fn default() -> Self {
+        // A fifth of what one-off builds allow: a service plans beside other
+        // builds (a 12-ring Hanoi, 531,441 states, fits; 13 rings do not).
+        PlanLimits {
+            max_candidates: 10_000_000,
+            max_states: 1_000_000,
+            max_transitions: 10_000_000,
+        }
+    }
+}
+
 /// Parses, plans and checks a submitted job file (errors name its lines).
 pub fn check(job_name: &str, job_text: &str, assets: &[Asset]) -> anyhow::Result<Checked> {
     check_job(JobFile::parse(Path::new(job_name), job_text, &[])?, assets)
+}
+
+/// [`check`] within a service's `limits`: a job file may lower its plan's
+/// limits, never raise them above these.
+pub fn check_within(
+    job_name: &str,
+    job_text: &str,
+    assets: &[Asset],
+    limits: PlanLimits,
+) -> anyhow::Result<Checked> {
+    let mut job = JobFile::parse(Path::new(job_name), job_text, &[])?;
+    let plan = &mut job.spec.plan;
+    let capped = plan.max_candidates > limits.max_candidates
+        || plan.max_states > limits.max_states
+        || plan.max_transitions > limits.max_transitions;
+    plan.max_candidates = plan.max_candidates.min(limits.max_candidates);
+    plan.max_states = plan.max_states.min(limits.max_states);
+    plan.max_transitions = plan.max_transitions.min(limits.max_transitions);
+    check_job(job, assets).map_err(|e| {
+        let too_large = e
+            .chain()
+            .any(|c| c.downcast_ref::<leap_common::smsl::PlanError>().is_some());
+        if capped && too_large {
+            e.context(format!(
+                "this service plans at most {} candidates, {} states and {} transitions whatever the job file says (`serve --max-states`, `--max-transitions`, `--max-candidates`)",
+                limits.max_candidates, limits.max_states, limits.max_transitions
+            ))
+        } else {
+            e
+        }
+    })
 }
 
 /// Plans and checks a loaded job file with the given assets.
@@ -82,18 +137,17 @@ pub struct Prepared {
     pub demos: u64,
 }
 
-/// Prepares build `build` into `dir`: folder, plan files, done and reused jobs
-/// (recorded in the store before the build is served).
+/// Prepares the build of `row` into its folder: plan files, done and reused
+/// jobs (recorded in the store before the build is served).
 pub fn prepare(
     store: &mut Store,
-    build: &BuildId,
-    dir: &Path,
-    job_name: &str,
-    job_text: &str,
+    row: &BuildRow,
     assets: Vec<Asset>,
-    priority: u32,
+    limits: PlanLimits,
 ) -> anyhow::Result<Prepared> {
-    let checked = check(job_name, job_text, &assets)?;
+    let (build, dir, priority) = (&row.id, row.dir.as_path(), row.priority);
+    let (job_name, job_text) = (row.job_name.as_str(), row.job_text.as_str());
+    let checked = check_within(job_name, job_text, &assets, limits)?;
     let spec = &checked.job.spec.dataset;
     let jobs = expand::expand(&checked.identity.jobs, &checked.smsl, spec);
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;

@@ -35,13 +35,26 @@ pub enum ScheduleError {
     /// The time zone.
     #[error("`{0}` is not a time zone; use an IANA name such as UTC or Europe/Berlin")]
     Zone(String),
+    /// An expression no person writes (a tester sent 40 KB).
+    #[error("the cron expression is {0} characters long; write at most {MAX_CRON_LEN}")]
+    TooLong(usize),
+    /// An expression that matches no time (31 February).
+    #[error(
+        "cron expression `{0}` never fires (no such date, e.g. 31 February); give a time that comes"
+    )]
+    Never(String),
 }
+
+/// The longest cron expression accepted.
+pub const MAX_CRON_LEN: usize = 256;
 
 impl ScheduleError {
     /// The job file's key it is about.
     pub fn key(&self) -> &'static str {
         match self {
-            ScheduleError::Cron { .. } => "schedule.cron",
+            ScheduleError::Cron { .. } | ScheduleError::TooLong(_) | ScheduleError::Never(_) => {
+                "schedule.cron"
+            }
             ScheduleError::Zone(_) => "schedule.timezone",
         }
     }
@@ -50,6 +63,9 @@ impl ScheduleError {
 impl Schedule {
     /// Parses `expression` in `timezone`; the error says what is wrong.
     pub fn parse(expression: &str, timezone: &str) -> Result<Schedule, ScheduleError> {
+        if expression.len() > MAX_CRON_LEN {
+            return Err(ScheduleError::TooLong(expression.len()));
+        }
         let cron = CronParser::builder()
             .seconds(Seconds::Optional)
             .build()
@@ -61,11 +77,35 @@ impl Schedule {
         let zone: Tz = timezone
             .parse()
             .map_err(|_| ScheduleError::Zone(timezone.to_string()))?;
-        Ok(Schedule {
+        let schedule = Schedule {
             expression: expression.to_string(),
             cron,
             zone,
-        })
+        };
+        let now = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_millis() as u64);
+        if schedule.next_after(now).is_none() {
+            return Err(ScheduleError::Never(expression.to_string()));
+        }
+        Ok(schedule)
+    }
+
+    /// The shortest gap between its next few runs after `after_ms`, in whole
+    /// seconds (`None` if it fires at most once more).
+    pub fn shortest_gap_s(&self, after_ms: u64) -> Option<u64> {
+        let mut at = self.next_after(after_ms)?;
+        let mut shortest: Option<u64> = None;
+        // Enough runs to see a pattern's short gaps (`*/5 9-17 * * *` bursts).
+        for _ in 0..32 {
+            let Some(next) = self.next_after(at) else {
+                break;
+            };
+            let gap = (next - at) / 1000;
+            shortest = Some(shortest.map_or(gap, |s| s.min(gap)));
+            at = next;
+        }
+        shortest
     }
 
     /// The job file's `[schedule]`, if it has one; errors point at its line.
@@ -118,5 +158,36 @@ mod tests {
         let e = Schedule::parse("0 2 * * *", "Mars/Olympus").expect_err("zone");
         assert!(e.to_string().contains("not a time zone"), "{e}");
         assert_eq!(e.key(), "schedule.timezone");
+    }
+
+    /// What a tester got accepted: 40 KB of cron, and 31 February (`next -`).
+    #[test]
+    fn long_and_impossible_expressions_are_refused() {
+        let long = format!("0 2 * * * {}", " ".repeat(40_000));
+        let e = Schedule::parse(&long, "UTC").expect_err("40 KB");
+        assert!(e.to_string().contains("at most 256"), "{e}");
+        let e = Schedule::parse("0 0 31 2 *", "UTC").expect_err("31 February");
+        assert!(e.to_string().contains("never fires"), "{e}");
+        assert_eq!(e.key(), "schedule.cron");
+    }
+
+    /// The gap the service's minimum interval is checked against.
+    #[test]
+    fn the_shortest_gap_is_found() {
+        let at = Utc
+            .with_ymd_and_hms(2026, 12, 15, 1, 0, 0)
+            .single()
+            .expect("time")
+            .timestamp_millis() as u64;
+        let gap = |cron: &str| {
+            Schedule::parse(cron, "UTC")
+                .expect("parses")
+                .shortest_gap_s(at)
+        };
+        assert_eq!(gap("* * * * * *"), Some(1));
+        assert_eq!(gap("*/2 * * * * *"), Some(2));
+        assert_eq!(gap("0 2 * * *"), Some(86_400));
+        // Short gaps inside a daily burst count.
+        assert_eq!(gap("0,1 2 * * *"), Some(60));
     }
 }

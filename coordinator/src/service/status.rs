@@ -42,7 +42,8 @@ pub fn status(
             jobs_reused: reused,
             jobs_run: run,
             demos: row.demos,
-            demos_done: if row.state == BuildState::Done {
+            // A training build's dataset is committed: all its demos are done.
+            demos_done: if matches!(row.state, BuildState::Done | BuildState::Training) {
                 row.demos
             } else {
                 0

@@ -54,9 +54,13 @@ const SILENCE: Duration = Duration::from_secs(30);
 const REQUEST_TIMEOUT: Duration = Duration::from_secs(10);
 
 /// Makes this process exit when `parent` does (a local worker of a coordinator
-/// that was killed must not linger): the kernel sends SIGTERM on its death.
+/// that was killed must not linger): the kernel sends SIGKILL on its death.
+/// Not SIGTERM: that drains, finishing the running jobs for a coordinator
+/// that is gone and then waiting out its requests, while a restarted service
+/// has started new local workers of the same names. What the dead worker
+/// held runs again; a trainer child exits when its stdin closes with us.
 pub fn exit_with_parent(parent: i32) -> anyhow::Result<()> {
-    nix::sys::prctl::set_pdeathsig(nix::sys::signal::Signal::SIGTERM)
+    nix::sys::prctl::set_pdeathsig(nix::sys::signal::Signal::SIGKILL)
         .context("cannot ask to be stopped with the coordinator")?;
     // The parent may have died before the request took effect.
     if nix::unistd::getppid().as_raw() != parent {
