@@ -23,6 +23,12 @@ fi
 
 echo "== cargo fmt --check"
 cargo fmt --all -- --check
+# The LeRobot reader's venv (minutes on a fresh machine: torch, lerobot) needs
+# nothing built: it is set up in the background while the Rust builds run.
+lerobot_log="$(mktemp)"
+scripts/python-env.sh lerobot > "$lerobot_log.python" 2> "$lerobot_log" &
+lerobot_setup=$!
+trap 'kill "$lerobot_setup" 2>/dev/null || true; rm -f "$lerobot_log" "$lerobot_log.python"' EXIT
 # The trainer links the tests venv's PyTorch (tch, LIBTORCH_USE_PYTORCH): set the
 # venv up first (first run only: about 5 GB with torch), then build against it.
 echo "== python venv (pyarrow, pandas, HF datasets, torch 2.13.0 for the trainer)"
@@ -53,7 +59,13 @@ fi
 echo "== scripts/python-env.sh finds Python 3.12 behind a failing pyenv shim"
 tests/scripts/python312_finder.sh
 echo "== LeRobot v3.0 reader (lerobot 0.6.1)"
-lerobot_python="$(scripts/python-env.sh lerobot)"
+if ! wait "$lerobot_setup"; then
+    cat "$lerobot_log" >&2
+    echo "cannot set up the LeRobot venv (scripts/python-env.sh lerobot)" >&2
+    exit 1
+fi
+cat "$lerobot_log" >&2
+lerobot_python="$(cat "$lerobot_log.python")"
 HF_HUB_OFFLINE=1 "$lerobot_python" -m pytest -q -p no:cacheprovider tests/lerobot
 # The Table II pipeline end to end at its smoke-test scale (builds, trainings,
 # evaluations, the report), written to a temporary folder, not docs/.
