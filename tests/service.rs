@@ -634,24 +634,27 @@ fn a_large_job_file_is_checked_beside_the_loop_within_the_services_limits() {
         priority: 1,
     });
     let to = service.to.clone();
-    let big = std::thread::spawn(move || {
-        rpc::runtime().expect("runtime").block_on(async move {
-            let s = session::open(Role::Worker, &[], &[to])
-                .await
-                .expect("connects");
-            let deadline = Instant::now() + LONG;
-            loop {
-                let reply = rpc::ask(&s, keys::CONTROL, codec::encode(&submission), LONG)
+    let big = std::thread::Builder::new()
+        .name("raw-client".into())
+        .spawn(move || {
+            rpc::runtime().expect("runtime").block_on(async move {
+                let s = session::open(Role::Worker, &[], &[to])
                     .await
-                    .expect("sends");
-                if let Some(bytes) = reply {
-                    return codec::decode::<ControlReply>(&bytes).expect("a reply");
+                    .expect("connects");
+                let deadline = Instant::now() + LONG;
+                loop {
+                    let reply = rpc::ask(&s, keys::CONTROL, codec::encode(&submission), LONG)
+                        .await
+                        .expect("sends");
+                    if let Some(bytes) = reply {
+                        return codec::decode::<ControlReply>(&bytes).expect("a reply");
+                    }
+                    // Routes to the service may take a moment after connecting.
+                    assert!(Instant::now() < deadline, "no reply");
                 }
-                // Routes to the service may take a moment after connecting.
-                assert!(Instant::now() < deadline, "no reply");
-            }
+            })
         })
-    });
+        .expect("a thread");
     let mut answered_meanwhile = 0;
     while !big.is_finished() {
         let _ = service.status();
