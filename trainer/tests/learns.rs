@@ -2,8 +2,7 @@
 //! clearly above random picks and places on Hanoi, closed-loop, on seeds it
 //! never saw.
 
-mod support;
-use support::{hanoi, json, path, trainer};
+use crate::support::{hanoi, json, path, trainer};
 
 #[test]
 fn a_few_minutes_of_training_beat_random_on_hanoi() {

@@ -6,8 +6,7 @@ use std::collections::BTreeMap;
 
 use tch::Tensor;
 
-mod support;
-use support::{hanoi, json, path, trainer};
+use crate::support::{hanoi, json, path, trainer};
 
 const SMALL: [&str; 4] = ["--set", "train.every=10", "--set", "train.warmup=5"];
 

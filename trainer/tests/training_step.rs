@@ -9,8 +9,7 @@ use std::process::{Command, Stdio};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
-mod support;
-use support::{bin, path, repo};
+use crate::support::{bin, path, repo};
 
 /// Hanoi with a `[train]` section: a few steps, a checkpoint every 5.
 fn job_with_training(dir: &Path) -> std::path::PathBuf {
