@@ -50,13 +50,7 @@ async fn serve_one(
         return hub.take(&build).context("the build vanished");
     }
     let mut local = LocalWorkers::start(options, Some(&build))?;
-    let endpoints = options
-        .listen
-        .iter()
-        .chain(&options.connect)
-        .cloned()
-        .collect::<Vec<_>>()
-        .join(", ");
+    let endpoints = options.endpoints();
     // One line a script (or a test) can wait for: the build is being served.
     leap_common::note!(
         "serving build {build}: {open} jobs to run, {} local workers, endpoints {endpoints}",

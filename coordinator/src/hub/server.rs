@@ -87,6 +87,18 @@ pub struct ServeOptions {
     pub local_args: Vec<String>,
 }
 
+impl ServeOptions {
+    /// Every endpoint it listens on or connects to, for messages.
+    pub fn endpoints(&self) -> String {
+        self.listen
+            .iter()
+            .chain(&self.connect)
+            .cloned()
+            .collect::<Vec<_>>()
+            .join(", ")
+    }
+}
+
 /// How the build went.
 pub struct Served {
     /// The build's jobs (what `reports` and `failures` refer to).

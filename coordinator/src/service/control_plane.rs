@@ -114,17 +114,8 @@ impl Service {
             Ok(c) => c,
             Err(e) => return Answer::Now(refused(ControlError::Malformed(e))),
         };
-        let check = |request| {
-            Answer::Check(PendingCheck {
-                request,
-                limits: self.plan_limits,
-            })
-        };
-        match control {
-            Control::Submit(s) => check(Checking::Submit(s)),
-            Control::ScheduleAdd(s) => check(Checking::ScheduleAdd(s)),
-            other => Answer::Now(self.control(hub, other).unwrap_or_else(refused)),
-        }
+        self.control(hub, control)
+            .unwrap_or_else(|e| Answer::Now(refused(e)))
     }
 
     /// Answers a request whose job file was checked.
@@ -145,14 +136,16 @@ impl Service {
         result.unwrap_or_else(refused)
     }
 
-    fn control(&mut self, hub: &mut Hub, control: Control) -> Result<ControlReply, ControlError> {
-        Ok(match control {
-            // Checked first: see `on_control`.
-            Control::Submit(_) | Control::ScheduleAdd(_) => {
-                return Err(ControlError::Invalid(anyhow::anyhow!(
-                    "internal: a submission reached the loop unchecked"
-                )));
-            }
+    fn control(&mut self, hub: &mut Hub, control: Control) -> Result<Answer, ControlError> {
+        let check = |request| {
+            Ok(Answer::Check(PendingCheck {
+                request,
+                limits: self.plan_limits,
+            }))
+        };
+        Ok(Answer::Now(match control {
+            Control::Submit(s) => return check(Checking::Submit(s)),
+            Control::ScheduleAdd(s) => return check(Checking::ScheduleAdd(s)),
             Control::Status { build } => ControlReply::Status(status::status(
                 &self.store,
                 hub,
@@ -174,7 +167,7 @@ impl Service {
                 self.schedules.remove(&name);
                 ControlReply::ScheduleRemoved { name }
             }
-        })
+        }))
     }
 
     fn known(&self, build: &str) -> Result<BuildRow, ControlError> {

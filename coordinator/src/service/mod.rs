@@ -133,13 +133,7 @@ async fn serve(options: ServiceOptions, store: Store) -> anyhow::Result<()> {
             .extend(["--connect-timeout".into(), "31536000".into()]);
         LocalWorkers::start(&t, None)?
     };
-    let endpoints = o
-        .listen
-        .iter()
-        .chain(&o.connect)
-        .cloned()
-        .collect::<Vec<_>>()
-        .join(", ");
+    let endpoints = o.endpoints();
     // One line a script (or a test) can wait for.
     leap_common::note!(
         "serving: endpoints {endpoints}, {} local workers, state {}, data {}",
