@@ -33,6 +33,7 @@ pub type Shared = Arc<Mutex<PageData>>;
 
 /// Serves the page on `addr` from a thread of its own; the bound address.
 pub fn start(addr: &str, data: Shared) -> anyhow::Result<String> {
+    let addr = &bind_address(addr);
     let server =
         Server::http(addr).map_err(|e| anyhow::anyhow!("cannot serve --http {addr}: {e}"))?;
     let bound = server
@@ -55,6 +56,15 @@ pub fn start(addr: &str, data: Shared) -> anyhow::Result<String> {
         })
         .context("cannot start the HTTP thread")?;
     Ok(bound)
+}
+
+/// `--http PORT` binds loopback: the page has no authentication, so reaching
+/// it from elsewhere takes an address said out loud (`0.0.0.0:PORT`).
+fn bind_address(addr: &str) -> String {
+    match addr.parse::<u16>() {
+        Ok(port) => format!("127.0.0.1:{port}"),
+        Err(_) => addr.to_string(),
+    }
 }
 
 const HTML: &str = "text/html; charset=utf-8";
@@ -267,4 +277,15 @@ fn build_page(b: &BuildStatus, data: &PageData) -> String {
         None => body.push_str("<p>The machine is not planned yet.</p>"),
     }
     page(&b.id, &body)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::bind_address;
+
+    #[test]
+    fn a_bare_port_binds_loopback() {
+        assert_eq!(bind_address("8080"), "127.0.0.1:8080");
+        assert_eq!(bind_address("0.0.0.0:8080"), "0.0.0.0:8080");
+    }
 }
