@@ -1,9 +1,15 @@
 #!/bin/bash
 # leap workers as a Slurm array job: one worker per array task, each with the
-# task's cores as slots. The coordinator runs elsewhere and listens:
-#   coordinator submit jobs/river.toml --listen tcp/0.0.0.0:7447 --workers 0
-# Submit with the coordinator's address:
-#   LEAP_COORDINATOR=tcp/login-node:7447 sbatch --array=0-15 deploy/slurm-workers.sbatch
+# task's cores as slots. The coordinator runs elsewhere and listens over
+# mutual TLS (README section Security):
+#   coordinator submit jobs/river.toml --listen tls/0.0.0.0:7447 --tls ca/coord --workers 0
+# Submit with the coordinator's address and the workers' identity folder (from
+# `coordinator certs issue ca workers --role worker`, on a path every node reads,
+# readable by the submitting user only):
+#   LEAP_COORDINATOR=tls/login-node:7447 LEAP_TLS=$HOME/leap/ca/workers \
+#     sbatch --array=0-15 deploy/slurm-workers.sbatch
+# (On a trusted network without TLS: LEAP_COORDINATOR=tcp/..., no LEAP_TLS, and
+# the coordinator with --listen tcp/0.0.0.0:7447 --insecure.)
 # Workers need no shared filesystem: the job file and assets come over the network.
 # They exit when the build is finished; a worker that dies only re-queues its job.
 # For a long-lived `coordinator serve`, add --stay so a worker serves build after
@@ -15,7 +21,11 @@
 #SBATCH --output=leap-worker-%A_%a.log
 #SBATCH --signal=B:TERM@120
 set -euo pipefail
-: "${LEAP_COORDINATOR:?set LEAP_COORDINATOR=tcp/HOST:7447}"
+: "${LEAP_COORDINATOR:?set LEAP_COORDINATOR=tls/HOST:7447}"
+# `worker` reads its identity folder from LEAP_TLS (sbatch exports the environment).
+case "$LEAP_COORDINATOR" in
+  tls/*) : "${LEAP_TLS:?set LEAP_TLS to the workers identity folder (coordinator certs issue)}" ;;
+esac
 # Slurm sends SIGTERM 120 s before the time limit (`B:` sends it to this batch
 # shell, which `exec` made the worker; without it only job steps get it): the
 # worker finishes its jobs and leaves; a second SIGTERM hands them back at once.

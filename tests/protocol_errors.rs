@@ -10,6 +10,7 @@ use std::time::{Duration, Instant};
 use leap_protocol::codec::{self, DecodeError, Encoding};
 use leap_protocol::messages::{Hello, HelloReply};
 use leap_protocol::rpc;
+use leap_protocol::security::Security;
 use leap_protocol::session::{self, Role};
 use leap_protocol::{PROTOCOL_VERSION, keys};
 
@@ -58,9 +59,14 @@ fn hello() -> Hello {
 
 /// One request from a raw client session: the first reply's bytes.
 async fn ask(port: u16, key: &str, payload: Vec<u8>) -> Vec<u8> {
-    let s = session::open(Role::Worker, &[], &[format!("tcp/127.0.0.1:{port}")])
-        .await
-        .expect("connects");
+    let s = session::open(
+        Role::Worker,
+        &[],
+        &[format!("tcp/127.0.0.1:{port}")],
+        &Security::Plain,
+    )
+    .await
+    .expect("connects");
     let deadline = Instant::now() + LIMIT;
     loop {
         let reply = rpc::ask(&s, key, payload.clone(), Duration::from_secs(2))
@@ -213,7 +219,7 @@ fn a_coordinator_of_another_version_is_refused_by_the_worker() {
     let foreign = rt.spawn({
         let endpoint = endpoint.clone();
         async move {
-            let s = session::open(Role::Coordinator, &[endpoint], &[])
+            let s = session::open(Role::Coordinator, &[endpoint], &[], &Security::Plain)
                 .await
                 .expect("listens");
             let q = s.declare_queryable(keys::HELLO).await.expect("queryable");

@@ -12,6 +12,7 @@ use leap_protocol::control::{Control, ControlReply, Submission};
 use leap_protocol::keys;
 use leap_protocol::messages::Asset;
 use leap_protocol::rpc;
+use leap_protocol::security::Security;
 use leap_protocol::session::{self, Role};
 use nix::sys::signal::Signal;
 
@@ -336,6 +337,25 @@ fn a_schedule_fires_twice_and_its_second_version_runs_nothing() {
     assert!(added.contains("scheduled river"), "{added}");
     let listed = service.ask(&["schedule", "list"]);
     assert!(listed.contains("*/2 * * * * *"), "{listed}");
+    // It is its adder's: adding again needs --replace, and only they may.
+    let again = service.refused(&args);
+    assert!(again.contains("give --replace"), "{again}");
+    let owner = listed
+        .split(" by ")
+        .nth(1)
+        .expect("an owner")
+        .trim()
+        .to_string();
+    let mut theirs = Command::new(env!("CARGO_BIN_EXE_coordinator"));
+    theirs
+        .args(&args)
+        .args(["--replace", "--to", &service.to])
+        .env("USER", "mallory")
+        .current_dir(repo());
+    let out = theirs.output().expect("runs");
+    let why = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "another user replaced it");
+    assert!(why.contains(&format!("is {owner}'s")), "{why}");
     // Two versions, one after the other.
     let deadline = Instant::now() + LONG;
     while service.status()["builds"].as_array().map_or(0, |b| b.len()) < 2 {
@@ -361,7 +381,7 @@ fn a_schedule_fires_twice_and_its_second_version_runs_nothing() {
         .expect("versions");
     let builds = service.wait_all(&["river-v1", "river-v2"]);
     let (first, second) = (&builds[0], &builds[1]);
-    assert_eq!(second["origin"], "schedule river");
+    assert_eq!(second["origin"], format!("schedule river of {owner}"));
     assert_eq!(
         second["jobs_run"], 0,
         "an unchanged rebuild runs no job: {second}"
@@ -638,14 +658,19 @@ fn a_large_job_file_is_checked_beside_the_loop_within_the_services_limits() {
         .name("raw-client".into())
         .spawn(move || {
             rpc::runtime().expect("runtime").block_on(async move {
-                let s = session::open(Role::Worker, &[], &[to])
+                let s = session::open(Role::Worker, &[], &[to], &Security::Plain)
                     .await
                     .expect("connects");
                 let deadline = Instant::now() + LONG;
                 loop {
-                    let reply = rpc::ask(&s, keys::CONTROL, codec::encode(&submission), LONG)
-                        .await
-                        .expect("sends");
+                    let reply = rpc::ask(
+                        &s,
+                        &keys::control_operate("tester"),
+                        codec::encode(&submission),
+                        LONG,
+                    )
+                    .await
+                    .expect("sends");
                     if let Some(bytes) = reply {
                         return codec::decode::<ControlReply>(&bytes).expect("a reply");
                     }

@@ -11,5 +11,6 @@ mod hardening_cli;
 mod mesh_assets;
 mod multi_host;
 mod protocol_errors;
+mod security;
 mod service;
 mod worker_sim;

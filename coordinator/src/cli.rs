@@ -40,6 +40,70 @@ pub enum Command {
     /// Manage a service's schedules (`[schedule]` in a job file).
     #[command(subcommand)]
     Schedule(ScheduleCommand),
+    /// The cluster's certificate authority: identities for mutual TLS and their roles.
+    #[command(subcommand)]
+    Certs(CertsCommand),
+}
+
+/// `coordinator certs ...`.
+#[derive(Debug, Subcommand)]
+pub enum CertsCommand {
+    /// Create a certificate authority in DIR (ca.pem, ca.key, roster.toml).
+    Init(CertsInitArgs),
+    /// Issue an identity: DIR/NAME/ holds ca.pem, cert.pem and key.pem to mount on its machine.
+    Issue(CertsIssueArgs),
+    /// Let an identity in nowhere, from each coordinator's next start on.
+    Deny(CertsDenyArgs),
+    /// List the issued identities, their roles, expiry and the denied.
+    List(CertsListArgs),
+}
+
+/// `coordinator certs init`.
+#[derive(Debug, Args)]
+pub struct CertsInitArgs {
+    /// The CA's folder (created; keep it on one trusted machine).
+    pub dir: PathBuf,
+    /// Days the CA is valid.
+    #[arg(long, default_value_t = 3650, value_parser = clap::value_parser!(u32).range(1..=36500))]
+    pub days: u32,
+}
+
+/// `coordinator certs issue`.
+#[derive(Debug, Args)]
+pub struct CertsIssueArgs {
+    /// The CA's folder.
+    pub dir: PathBuf,
+    /// The identity's name (its certificate's common name), e.g. node07.
+    pub name: String,
+    /// worker, client (status, logs), operator (submit, cancel, schedules) or coordinator.
+    #[arg(long)]
+    pub role: leap_protocol::security::Role,
+    /// A host name or address it is reached at (repeatable; a coordinator's
+    /// must name what workers dial; localhost and 127.0.0.1 are added).
+    #[arg(long = "host", value_name = "HOST")]
+    pub hosts: Vec<String>,
+    /// Days the certificate is valid.
+    #[arg(long, default_value_t = 365, value_parser = clap::value_parser!(u32).range(1..=36500))]
+    pub days: u32,
+}
+
+/// `coordinator certs deny`.
+#[derive(Debug, Args)]
+pub struct CertsDenyArgs {
+    /// The CA's folder.
+    pub dir: PathBuf,
+    /// The identity's name.
+    pub name: String,
+}
+
+/// `coordinator certs list`.
+#[derive(Debug, Args)]
+pub struct CertsListArgs {
+    /// The CA's folder.
+    pub dir: PathBuf,
+    /// Print JSON on stdout instead of text.
+    #[arg(long)]
+    pub json: bool,
 }
 
 /// `coordinator serve`.
@@ -55,7 +119,9 @@ pub struct ServeArgs {
     /// loopback only, none when listening beyond it).
     #[arg(long, value_parser = local_workers)]
     pub workers: Option<usize>,
-    /// Serve a read-only status page (and /api/status) here, e.g. 127.0.0.1:8080.
+    /// Serve a read-only status page (and /api/status) here: a port binds
+    /// loopback (8080 is 127.0.0.1:8080); 0.0.0.0:8080 every interface (it
+    /// has no authentication).
     #[arg(long, value_name = "ADDR")]
     pub http: Option<String>,
     /// The shortest time between two runs of a schedule, in seconds: a
@@ -77,12 +143,16 @@ pub struct ServeArgs {
     pub cluster: ClusterArgs,
 }
 
-/// Where a service is.
+/// Where a service is, and who asks.
 #[derive(Debug, Args)]
 pub struct ToArgs {
-    /// The service's endpoint.
+    /// The service's endpoint (tls/HOST:PORT with --tls).
     #[arg(long, value_name = "ENDPOINT", default_value = crate::service::client::DEFAULT_SERVICE)]
     pub to: String,
+    /// This identity's folder (ca.pem, cert.pem, key.pem from `coordinator
+    /// certs issue`), for a service that takes mutual TLS.
+    #[arg(long, value_name = "FOLDER", env = "LEAP_TLS")]
+    pub tls: Option<PathBuf>,
 }
 
 /// `coordinator status`.
@@ -114,7 +184,7 @@ pub struct BuildArgs {
 /// `coordinator schedule ...`.
 #[derive(Debug, Subcommand)]
 pub enum ScheduleCommand {
-    /// Build a job file at the times its [schedule] gives (replaces a schedule of the same task).
+    /// Build a job file at the times its [schedule] gives (one schedule per task).
     Add(ScheduleAddArgs),
     /// List the schedules with their next times.
     List(ScheduleListArgs),
@@ -131,6 +201,9 @@ pub struct ScheduleAddArgs {
     /// Share of the workers its builds get (1 = normal).
     #[arg(long, default_value_t = 1)]
     pub priority: u32,
+    /// Replace the task's schedule if it has one (yours only).
+    #[arg(long)]
+    pub replace: bool,
     /// The service.
     #[command(flatten)]
     pub to: ToArgs,
@@ -176,6 +249,10 @@ pub struct BenchDispatchArgs {
     /// instead of the dataset folder's journal (what `submit` does).
     #[arg(long)]
     pub store: bool,
+    /// Over mutual TLS as this coordinator identity (its local workers under
+    /// the same name), to measure what TLS costs.
+    #[arg(long, value_name = "FOLDER")]
+    pub tls: Option<PathBuf>,
     /// Print one JSON object on stdout instead of text.
     #[arg(long)]
     pub json: bool,
@@ -191,6 +268,15 @@ pub struct ClusterArgs {
     /// Meet workers through a zenohd router, e.g. tcp/router:7447 (repeatable).
     #[arg(long, value_name = "ENDPOINT")]
     pub connect: Vec<String>,
+    /// Mutual TLS as this coordinator identity (a folder from `coordinator
+    /// certs issue --role coordinator`, with its roster.toml); every endpoint
+    /// is then tls/HOST:PORT and each peer may do what its role allows.
+    #[arg(long, value_name = "FOLDER", env = "LEAP_TLS")]
+    pub tls: Option<PathBuf>,
+    /// Listen beyond loopback without TLS: anyone who reaches the port may
+    /// submit, cancel, claim jobs and send results. Only on a network you trust.
+    #[arg(long)]
+    pub insecure: bool,
     /// Milliseconds a worker holds a job without renewing its lease.
     #[arg(long, default_value_t = 10_000)]
     pub lease_ms: u64,
@@ -323,6 +409,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Cancel(args) => commands::remote::cancel(&args),
         Command::Logs(args) => commands::remote::logs(&args),
         Command::Schedule(cmd) => commands::remote::schedule(&cmd),
+        Command::Certs(cmd) => commands::certs::run(&cmd),
     }
 }
 

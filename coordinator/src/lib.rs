@@ -2,6 +2,7 @@
 //! jobs, runs them on workers and finishes the dataset. The binary in `main.rs`
 //! only parses flags and calls [`cli::run`].
 
+pub mod certs;
 pub mod graph;
 pub mod hub;
 

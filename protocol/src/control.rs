@@ -42,7 +42,12 @@ pub enum Control {
         build: BuildId,
     },
     /// Build this job file at the times its `[schedule]` gives.
-    ScheduleAdd(Submission),
+    ScheduleAdd {
+        /// The job file.
+        submission: Submission,
+        /// Replace a schedule of the same name (its owner's only).
+        replace: bool,
+    },
     /// The schedules.
     ScheduleList,
     /// Forget a schedule (by task name).
@@ -50,6 +55,33 @@ pub enum Control {
         /// Its name.
         name: String,
     },
+}
+
+impl Control {
+    /// Whether it changes the service (an operator's request) rather than
+    /// reading it (a client's): it travels on the operator's own key.
+    pub fn changes(&self) -> bool {
+        match self {
+            Control::Submit(_)
+            | Control::Cancel { .. }
+            | Control::ScheduleAdd { .. }
+            | Control::ScheduleRemove { .. } => true,
+            Control::Status { .. } | Control::Logs { .. } | Control::ScheduleList => false,
+        }
+    }
+
+    /// Its name, as the command line says it.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Control::Submit(_) => "submit",
+            Control::Status { .. } => "status",
+            Control::Cancel { .. } => "cancel",
+            Control::Logs { .. } => "logs",
+            Control::ScheduleAdd { .. } => "schedule add",
+            Control::ScheduleList => "schedule list",
+            Control::ScheduleRemove { .. } => "schedule remove",
+        }
+    }
 }
 
 /// The service's answer.
@@ -258,6 +290,8 @@ pub struct ScheduleStatus {
     pub next_ms: Option<u64>,
     /// When it last fired.
     pub last_fired_ms: Option<u64>,
+    /// Who added it (`alice`, `root (unverified)`; empty before owners).
+    pub owner: String,
 }
 
 /// Something that happened to a build.

@@ -8,8 +8,29 @@
 /// Where workers say hello.
 pub const HELLO: &str = "leap/hello";
 
-/// Where clients send a long-lived service its requests ([`crate::control`]).
+/// Under which clients send a long-lived service its requests
+/// ([`crate::control`]): reads on [`CONTROL_READ`], changes on an operator's
+/// own key ([`control_operate`]), so that access control can tell them apart.
 pub const CONTROL: &str = "leap/service/control";
+
+/// Where status, logs and schedule lists are asked for.
+pub const CONTROL_READ: &str = "leap/service/control/read";
+
+/// The key expression of every operator's key (the service's queryable).
+pub const CONTROL_OPERATE_ALL: &str = "leap/service/control/operate/*";
+
+/// Where the operator `name` sends submits, cancels and schedule changes.
+pub fn control_operate(name: &str) -> String {
+    format!("{CONTROL}/operate/{name}")
+}
+
+/// Who sent a request on `key`: the operator whose key it is, or `None` for
+/// the read key (or any other).
+pub fn operator_of(key: &str) -> Option<&str> {
+    key.strip_prefix(CONTROL)?
+        .strip_prefix("/operate/")
+        .filter(|name| !name.is_empty() && !name.contains('/'))
+}
 
 /// What a build's workers ask its coordinator: one queryable each, under
 /// the build's key. Both sides name requests through this type, never a string.
@@ -79,6 +100,14 @@ mod tests {
         assert_eq!(key, "leap/build/abcd/worker/42");
         assert_eq!(worker_of_token(&key), Some(42));
         assert_eq!(worker_tokens("abcd"), "leap/build/abcd/worker/*");
+    }
+
+    #[test]
+    fn operate_keys_name_their_operator() {
+        assert_eq!(operator_of(&control_operate("alice")), Some("alice"));
+        assert_eq!(operator_of(CONTROL_READ), None);
+        assert_eq!(operator_of("leap/service/control/operate/a/b"), None);
+        assert_eq!(operator_of("leap/hello"), None);
     }
 
     /// Every request has its own key under the build's.

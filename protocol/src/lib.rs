@@ -1,7 +1,8 @@
 //! The protocol between a coordinator and its workers, in one place both sides
 //! depend on: the messages ([`messages`]), how they travel ([`codec`]: a magic
 //! number and the protocol version before every body), the key expressions
-//! they travel on ([`keys`], under a [`build_id::BuildId`]) and how a Zenoh session is opened ([`session`]).
+//! they travel on ([`keys`], under a [`build_id::BuildId`]) and how a Zenoh session is opened ([`session`]), with
+//! mutual TLS and access control by role ([`security`]).
 //! The service's control plane ([`control`]: submit, status, cancel, logs,
 //! schedules) travels the same way. `docs/protocol.md` describes the conversation.
 //!
@@ -15,13 +16,14 @@ pub mod control;
 pub mod keys;
 pub mod messages;
 pub mod rpc;
+pub mod security;
 pub mod session;
 
 #[cfg(test)]
 mod round_trip;
 
 /// The protocol version; both sides refuse a peer of another one, saying why.
-pub const PROTOCOL_VERSION: u32 = 4;
+pub const PROTOCOL_VERSION: u32 = 5;
 
 /// This build of leap (`CARGO_PKG_VERSION`), reported in hellos.
 pub const LEAP_VERSION: &str = env!("CARGO_PKG_VERSION");

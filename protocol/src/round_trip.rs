@@ -191,7 +191,10 @@ fn every_control_message_round_trips() {
         Control::Logs {
             build: BuildId::version("river", 3),
         },
-        Control::ScheduleAdd(submission),
+        Control::ScheduleAdd {
+            submission,
+            replace: true,
+        },
         Control::ScheduleList,
         Control::ScheduleRemove {
             name: "river".into(),
@@ -206,6 +209,7 @@ fn every_control_message_round_trips() {
         job_name: "river.toml".into(),
         next_ms: Some(1_800_000_000_000),
         last_fired_ms: None,
+        owner: "alice".into(),
     };
     let status = ServiceStatus {
         builds: vec![BuildStatus {

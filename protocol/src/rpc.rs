@@ -7,6 +7,7 @@ use std::time::{Duration, Instant};
 
 use zenoh::query::{Query, Reply};
 
+use crate::security::Security;
 use crate::session::{self, Role, SessionError};
 
 /// The tokio runtime every leap process runs Zenoh on (it needs a
@@ -24,13 +25,16 @@ pub fn runtime() -> std::io::Result<tokio::runtime::Runtime> {
 pub async fn open_retrying(
     role: Role,
     connect: &[String],
+    security: &Security,
     deadline: Instant,
     pause: Duration,
 ) -> Result<zenoh::Session, SessionError> {
     loop {
-        match session::open(role, &[], connect).await {
+        match session::open(role, &[], connect, security).await {
             Ok(s) => return Ok(s),
-            Err(e @ SessionError::Endpoint { .. }) => return Err(e),
+            Err(e @ (SessionError::Endpoint { .. } | SessionError::Transport { .. })) => {
+                return Err(e);
+            }
             Err(e) if Instant::now() >= deadline => return Err(e),
             Err(e) => {
                 tracing::debug!("{connect:?} not reachable yet: {e}");
@@ -90,9 +94,14 @@ mod tests {
                 .expect("a free port")
                 .port();
             let endpoint = format!("tcp/127.0.0.1:{port}");
-            let server = session::open(Role::Coordinator, std::slice::from_ref(&endpoint), &[])
-                .await
-                .expect("listens");
+            let server = session::open(
+                Role::Coordinator,
+                std::slice::from_ref(&endpoint),
+                &[],
+                &Security::Plain,
+            )
+            .await
+            .expect("listens");
             let queryable = server
                 .declare_queryable("leap/test/rpc")
                 .await
@@ -107,6 +116,7 @@ mod tests {
             let client = open_retrying(
                 Role::Worker,
                 &[endpoint],
+                &Security::Plain,
                 Instant::now() + Duration::from_secs(10),
                 Duration::from_millis(50),
             )
@@ -156,6 +166,7 @@ mod tests {
         let result = runtime.block_on(open_retrying(
             Role::Worker,
             &["not an endpoint".to_string()],
+            &Security::Plain,
             Instant::now() + Duration::from_secs(30),
             Duration::from_millis(50),
         ));

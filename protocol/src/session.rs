@@ -1,18 +1,31 @@
 //! Opening a Zenoh session the way leap needs it: multicast scouting off (it
 //! cross-talks between parallel builds and fails in CI), explicit endpoints,
-//! quick reconnects so workers find a restarted coordinator within a second.
+//! quick reconnects so workers find a restarted coordinator within a second;
+//! mutual TLS and access control where [`Security`] asks for them.
 
 use thiserror::Error;
+
+use crate::security::Security;
 
 /// Why a session could not be opened.
 #[derive(Debug, Error)]
 pub enum SessionError {
     /// An endpoint that Zenoh does not parse.
-    #[error("`{endpoint}` is not a Zenoh endpoint ({reason}); write it as tcp/HOST:PORT")]
+    #[error(
+        "`{endpoint}` is not a Zenoh endpoint ({reason}); write it as tcp/HOST:PORT, or tls/HOST:PORT with --tls"
+    )]
     Endpoint {
         /// As given.
         endpoint: String,
         /// Zenoh's reason.
+        reason: String,
+    },
+    /// A clear-text endpoint with TLS, or a TLS one without.
+    #[error("`{endpoint}`: {reason}")]
+    Transport {
+        /// As given.
+        endpoint: String,
+        /// What does not fit.
         reason: String,
     },
     /// Zenoh refused to open (a port in use, nothing listening).
@@ -33,14 +46,16 @@ fn json_list(items: &[String]) -> String {
     serde_json::to_string(items).unwrap_or_else(|_| "[]".into())
 }
 
-/// The Zenoh configuration for `role` with these endpoints.
+/// The Zenoh configuration for `role` with these endpoints and `security`.
 pub fn config(
     role: Role,
     listen: &[String],
     connect: &[String],
+    security: &Security,
 ) -> Result<zenoh::Config, SessionError> {
     for endpoint in listen.iter().chain(connect) {
         check_endpoint(endpoint)?;
+        check_transport(endpoint, security)?;
     }
     let mut c = zenoh::Config::default();
     let set = |c: &mut zenoh::Config, key: &str, value: &str| {
@@ -66,7 +81,27 @@ pub fn config(
         "connect/retry",
         "{ period_init_ms: 100, period_max_ms: 1000, period_increase_factor: 2 }",
     )?;
+    for (key, value) in security.zenoh_entries() {
+        set(&mut c, key, &value.to_string())?;
+    }
     Ok(c)
+}
+
+/// With TLS every endpoint is `tls/`: one plain endpoint beside them would let
+/// anyone in unauthenticated; without TLS there are no certificates to show.
+fn check_transport(endpoint: &str, security: &Security) -> Result<(), SessionError> {
+    let tls = endpoint.starts_with("tls/");
+    let reason = match (security.is_tls(), tls) {
+        (true, false) => "with --tls every endpoint is tls/HOST:PORT",
+        (false, true) => {
+            "a tls/ endpoint needs --tls FOLDER (an identity from `coordinator certs issue`)"
+        }
+        _ => return Ok(()),
+    };
+    Err(SessionError::Transport {
+        endpoint: endpoint.to_string(),
+        reason: reason.into(),
+    })
 }
 
 /// Zenoh parses endpoints leniently and fails only when it dials them; catch
@@ -80,7 +115,10 @@ fn check_endpoint(endpoint: &str) -> Result<(), SessionError> {
         .parse::<zenoh::config::EndPoint>()
         .map_err(|e| bad(e.to_string()))?;
     let address = endpoint.split(['?', '#']).next().unwrap_or(endpoint);
-    if let Some(hostport) = address.strip_prefix("tcp/") {
+    if let Some(hostport) = address
+        .strip_prefix("tcp/")
+        .or_else(|| address.strip_prefix("tls/"))
+    {
         let (host, port) = hostport
             .rsplit_once(':')
             .ok_or_else(|| bad("no port".into()))?;
@@ -98,8 +136,9 @@ pub async fn open(
     role: Role,
     listen: &[String],
     connect: &[String],
+    security: &Security,
 ) -> Result<zenoh::Session, SessionError> {
-    let c = config(role, listen, connect)?;
+    let c = config(role, listen, connect, security)?;
     zenoh::open(c)
         .await
         .map_err(|e| SessionError::Open(e.to_string()))
@@ -120,8 +159,22 @@ mod tests {
         assert!(check_endpoint("tcp/127.0.0.1:7447").is_ok());
         assert!(check_endpoint("tcp/[::1]:7447").is_ok());
         assert!(check_endpoint("tcp/router.example:7447").is_ok());
-        for bad in ["tcp/host:port", "tcp/:7447", "tcp/host", "nonsense"] {
+        assert!(check_endpoint("tls/node1:7447").is_ok());
+        for bad in [
+            "tcp/host:port",
+            "tcp/:7447",
+            "tcp/host",
+            "tls/host",
+            "nonsense",
+        ] {
             assert!(check_endpoint(bad).is_err(), "{bad}");
         }
+    }
+
+    #[test]
+    fn plain_and_tls_endpoints_do_not_mix() {
+        let plain = Security::Plain;
+        assert!(config(Role::Worker, &[], &["tls/h:1".into()], &plain).is_err());
+        assert!(config(Role::Worker, &[], &["tcp/h:1".into()], &plain).is_ok());
     }
 }

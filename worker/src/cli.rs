@@ -31,6 +31,10 @@ pub struct ServeArgs {
     /// The coordinator's (or a zenohd router's) endpoint, e.g. tcp/10.0.0.5:7447.
     #[arg(long, value_name = "ENDPOINT")]
     pub connect: Option<String>,
+    /// Mutual TLS as this identity: a folder with ca.pem, cert.pem and key.pem
+    /// from `coordinator certs issue --role worker` (the endpoint is then tls/HOST:PORT).
+    #[arg(long, value_name = "FOLDER", env = "LEAP_TLS")]
+    pub tls: Option<PathBuf>,
     /// Jobs to run at once (default: one per core).
     #[arg(long)]
     pub slots: Option<usize>,

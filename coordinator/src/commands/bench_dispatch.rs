@@ -71,8 +71,10 @@ pub fn run(args: &BenchDispatchArgs) -> anyhow::Result<()> {
         connect: Vec::new(),
         lease_ms: 30_000,
         max_attempts: 3,
+        tls: args.tls.clone(),
+        insecure: false,
     };
-    let mut options = crate::commands::submit::serve_options(&cluster, args.workers)?;
+    let mut options = crate::commands::cluster::serve_options(&cluster, args.workers)?;
     options.local_slots = args.slots;
     // The service records jobs in its SQLite store instead of the folder's journal.
     let served = if args.store {

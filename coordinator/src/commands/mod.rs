@@ -1,6 +1,8 @@
 //! One module per subcommand (`remote`: the clients of a `serve`).
 
 pub mod bench_dispatch;
+pub mod certs;
+pub mod cluster;
 pub mod inspect;
 pub mod plan;
 pub mod remote;

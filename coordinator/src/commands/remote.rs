@@ -13,8 +13,8 @@ use leap_protocol::control::{
 };
 use leap_protocol::messages::Asset;
 
-use crate::cli::{BuildArgs, JobArgs, ScheduleCommand, StatusArgs, SubmitArgs};
-use crate::service::client::request;
+use crate::cli::{BuildArgs, JobArgs, ScheduleCommand, StatusArgs, SubmitArgs, ToArgs};
+use crate::service::client::{Service, request};
 use crate::service::prepare;
 use crate::service::schedule::Schedule;
 
@@ -42,11 +42,17 @@ fn submission(job: &JobArgs, priority: u32) -> anyhow::Result<(Submission, JobFi
     ))
 }
 
+/// The service `--to` names, asked as `--tls`'s identity.
+fn service(to: &ToArgs) -> anyhow::Result<Service> {
+    Service::new(&to.to, to.tls.as_deref())
+}
+
 /// `coordinator submit JOB --to ENDPOINT [--wait]`.
 pub fn submit(args: &SubmitArgs) -> anyhow::Result<()> {
     let to = args.to.as_deref().context("--to is missing")?;
+    let service = Service::new(to, args.cluster.tls.as_deref())?;
     let (s, _) = submission(&args.job, args.priority)?;
-    let (build, dir) = match request(to, &Control::Submit(s))? {
+    let (build, dir) = match request(&service, &Control::Submit(s))? {
         ControlReply::Submitted { build, dir } => (build, dir),
         other => bail!("an unexpected answer from the service: {other:?}"),
     };
@@ -63,7 +69,7 @@ pub fn submit(args: &SubmitArgs) -> anyhow::Result<()> {
     }
     let mut last = String::new();
     loop {
-        let b = one_build(to, &build)?;
+        let b = one_build(&service, &build)?;
         let line = format!(
             "{}: {} {}/{} demos, {}/{} jobs ({} reused), {:.1} demos/s",
             b.id, b.state, b.demos_done, b.demos, b.jobs_done, b.jobs, b.jobs_reused, b.demos_per_s
@@ -93,9 +99,9 @@ pub fn submit(args: &SubmitArgs) -> anyhow::Result<()> {
     }
 }
 
-fn one_build(to: &str, build: &str) -> anyhow::Result<BuildStatus> {
+fn one_build(service: &Service, build: &str) -> anyhow::Result<BuildStatus> {
     match request(
-        to,
+        service,
         &Control::Status {
             build: Some(BuildId::named(build)),
         },
@@ -112,7 +118,7 @@ fn one_build(to: &str, build: &str) -> anyhow::Result<BuildStatus> {
 /// `coordinator status [BUILD]`.
 pub fn status(args: &StatusArgs) -> anyhow::Result<()> {
     let status = match request(
-        &args.to.to,
+        &service(&args.to)?,
         &Control::Status {
             build: args.build.clone(),
         },
@@ -214,7 +220,7 @@ fn when(ms: Option<u64>) -> String {
 /// `coordinator cancel BUILD`.
 pub fn cancel(args: &BuildArgs) -> anyhow::Result<()> {
     match request(
-        &args.to.to,
+        &service(&args.to)?,
         &Control::Cancel {
             build: args.build.clone(),
         },
@@ -230,7 +236,7 @@ pub fn cancel(args: &BuildArgs) -> anyhow::Result<()> {
 /// `coordinator logs BUILD`.
 pub fn logs(args: &BuildArgs) -> anyhow::Result<()> {
     let events = match request(
-        &args.to.to,
+        &service(&args.to)?,
         &Control::Logs {
             build: args.build.clone(),
         },
@@ -259,7 +265,11 @@ pub fn schedule(cmd: &ScheduleCommand) -> anyhow::Result<()> {
                     args.job.job.display()
                 );
             }
-            match request(&args.to.to, &Control::ScheduleAdd(s))? {
+            let add = Control::ScheduleAdd {
+                submission: s,
+                replace: args.replace,
+            };
+            match request(&service(&args.to)?, &add)? {
                 ControlReply::ScheduleAdded(sc) => {
                     if args.json {
                         leap_common::say!("{}", serde_json::to_string(&sc)?)?;
@@ -277,30 +287,33 @@ pub fn schedule(cmd: &ScheduleCommand) -> anyhow::Result<()> {
                 other => bail!("an unexpected answer from the service: {other:?}"),
             }
         }
-        ScheduleCommand::List(args) => match request(&args.to.to, &Control::ScheduleList)? {
-            ControlReply::Schedules(list) => {
-                if args.json {
-                    leap_common::say!("{}", serde_json::to_string_pretty(&list)?)?;
-                } else if list.is_empty() {
-                    leap_common::say!("no schedules")?;
-                } else {
-                    for sc in &list {
-                        leap_common::say!(
-                            "{:<16} {:<16} {:<14} next {}  last {}",
-                            sc.name,
-                            sc.cron,
-                            sc.timezone,
-                            when(sc.next_ms),
-                            when(sc.last_fired_ms)
-                        )?;
+        ScheduleCommand::List(args) => {
+            match request(&service(&args.to)?, &Control::ScheduleList)? {
+                ControlReply::Schedules(list) => {
+                    if args.json {
+                        leap_common::say!("{}", serde_json::to_string_pretty(&list)?)?;
+                    } else if list.is_empty() {
+                        leap_common::say!("no schedules")?;
+                    } else {
+                        for sc in &list {
+                            leap_common::say!(
+                                "{:<16} {:<16} {:<14} next {}  last {}  by {}",
+                                sc.name,
+                                sc.cron,
+                                sc.timezone,
+                                when(sc.next_ms),
+                                when(sc.last_fired_ms),
+                                if sc.owner.is_empty() { "-" } else { &sc.owner }
+                            )?;
+                        }
                     }
+                    Ok(())
                 }
-                Ok(())
+                other => bail!("an unexpected answer from the service: {other:?}"),
             }
-            other => bail!("an unexpected answer from the service: {other:?}"),
-        },
+        }
         ScheduleCommand::Remove(args) => match request(
-            &args.to.to,
+            &service(&args.to)?,
             &Control::ScheduleRemove {
                 name: args.name.clone(),
             },

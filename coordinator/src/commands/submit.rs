@@ -7,7 +7,7 @@
 //! any worker that connects to `--listen` or through a `--connect`ed router.
 
 use std::path::{Path, PathBuf};
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
 use anyhow::{Context, bail};
 use leap_common::job_file::JobFile;
@@ -18,11 +18,11 @@ use leap_protocol::build_id::BuildId;
 use leap_protocol::messages::Asset;
 use serde_json::json;
 
-use crate::cli::{ClusterArgs, SubmitArgs};
-use crate::hub::dispatch::Policy;
+use crate::cli::SubmitArgs;
+use crate::commands::cluster;
 use crate::hub::journal::Journal;
 use crate::hub::one_build;
-use crate::hub::server::{BuildPlan, ServeOptions};
+use crate::hub::server::BuildPlan;
 use crate::hub::{expand, finalize, folder, training};
 
 /// Builds (or resumes, or repairs) the dataset.
@@ -118,7 +118,7 @@ pub fn run(args: &SubmitArgs) -> anyhow::Result<()> {
             done,
             priority: 1,
         };
-        let options = serve_options(&args.cluster, local_workers)?;
+        let options = cluster::serve_options(&args.cluster, local_workers)?;
         let served = one_build::serve(plan, &options, &out, journal)?;
         if let Some(fatal) = served.fatal {
             bail!(
@@ -172,7 +172,7 @@ pub fn run(args: &SubmitArgs) -> anyhow::Result<()> {
                 spec: train,
             };
             // A fresh loopback port for the step's session, unless one was given.
-            let options = serve_options(&args.cluster, local_workers)?;
+            let options = cluster::serve_options(&args.cluster, local_workers)?;
             Some(training::run(step, &out, &manifest, &options)?)
         }
         _ => None,
@@ -273,39 +273,6 @@ pub fn worker_program() -> anyhow::Result<PathBuf> {
     }
     let me = std::env::current_exe().context("cannot locate the coordinator program")?;
     Ok(me.with_file_name("worker"))
-}
-
-/// Endpoints and policy from the flags; a free loopback port when none is given.
-pub fn serve_options(cluster: &ClusterArgs, local_workers: usize) -> anyhow::Result<ServeOptions> {
-    let mut listen = cluster.listen.clone();
-    if listen.is_empty() && cluster.connect.is_empty() {
-        listen.push(
-            leap_protocol::session::free_loopback_endpoint()
-                .context("cannot find a free loopback port")?,
-        );
-    }
-    if cluster.lease_ms < 100 {
-        bail!(
-            "--lease-ms {} is too short for a worker to renew; give 100 or more",
-            cluster.lease_ms
-        );
-    }
-    if cluster.max_attempts == 0 {
-        bail!("--max-attempts 0 would never run a job; give 1 or more");
-    }
-    Ok(ServeOptions {
-        listen,
-        connect: cluster.connect.clone(),
-        policy: Policy {
-            lease: Duration::from_millis(cluster.lease_ms),
-            max_attempts: cluster.max_attempts,
-            backoff: Duration::from_millis(200),
-        },
-        local_workers,
-        local_slots: 1,
-        worker_bin: worker_program()?,
-        local_args: Vec::new(),
-    })
 }
 
 /// Why the build is refused although written: how many failed and why, most

@@ -21,9 +21,14 @@ pub fn serve(
 ) -> anyhow::Result<Served> {
     let runtime = runtime()?;
     runtime.block_on(async {
-        let session = session::open(Role::Coordinator, &options.listen, &options.connect)
-            .await
-            .context("cannot open the coordinator's Zenoh session")?;
+        let session = session::open(
+            Role::Coordinator,
+            &options.listen,
+            &options.connect,
+            &options.security,
+        )
+        .await
+        .context("cannot open the coordinator's Zenoh session")?;
         let result = serve_one(&session, plan, options, dir, Box::new(table)).await;
         let _ = session.close().await;
         result

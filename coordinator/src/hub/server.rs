@@ -83,8 +83,10 @@ pub struct ServeOptions {
     /// The `worker` executable.
     pub worker_bin: PathBuf,
     /// Further flags of local workers (`--train --train-dir DIR` for the
-    /// training step).
+    /// training step; `--tls FOLDER` under TLS).
     pub local_args: Vec<String>,
+    /// Plain, or mutual TLS with the roster it enforces.
+    pub security: leap_protocol::security::Security,
 }
 
 impl ServeOptions {

@@ -153,13 +153,14 @@ pub fn local_trainer(
         trainer.local_workers = 0;
         return (trainer, Some(program));
     }
-    trainer.local_args = vec![
+    // Keeps `--tls FOLDER`, if any, from the workers' flags.
+    trainer.local_args.extend([
         "--train".into(),
         "--trainer".into(),
         program.display().to_string(),
         "--train-dir".into(),
         work.display().to_string(),
-    ];
+    ]);
     (trainer, None)
 }
 

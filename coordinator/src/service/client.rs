@@ -1,5 +1,6 @@
 //! The client side of the control plane: one request to a service, one reply.
 
+use std::path::Path;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
@@ -7,25 +8,96 @@ use leap_protocol::codec::{self, DecodeError};
 use leap_protocol::control::{Control, ControlReply};
 use leap_protocol::keys;
 use leap_protocol::rpc;
+use leap_protocol::security::{self, Identity, Security};
 use leap_protocol::session::{self, Role};
 
 /// Where a service listens unless `--to` says otherwise.
 pub const DEFAULT_SERVICE: &str = "tcp/127.0.0.1:7447";
 
-/// Sends `control` to the service at `to`; a refusal is an error carrying its reason.
-pub fn request(to: &str, control: &Control) -> anyhow::Result<ControlReply> {
+/// How long one request waits for its answer: a refused one (access control
+/// drops it without a word) costs this before the client says so.
+const ANSWER_WITHIN: Duration = Duration::from_secs(15);
+
+/// A service to ask, and who asks.
+#[derive(Clone, Debug)]
+pub struct Service {
+    /// Its endpoint.
+    pub to: String,
+    security: Security,
+    /// The name changes are sent under: the certificate's with TLS (which the
+    /// service's access control holds it to), else the login name (unverified).
+    caller: String,
+}
+
+impl Service {
+    /// The service at `to`, asked as the identity in `tls` if given.
+    pub fn new(to: &str, tls: Option<&Path>) -> anyhow::Result<Service> {
+        let (security, caller) = match tls {
+            Some(folder) => {
+                let identity = Identity::open(folder)?;
+                let name = identity.name().to_string();
+                (
+                    Security::Tls {
+                        identity,
+                        roster: None,
+                    },
+                    name,
+                )
+            }
+            None => (Security::Plain, login_name()),
+        };
+        Ok(Service {
+            to: to.to_string(),
+            security,
+            caller,
+        })
+    }
+}
+
+/// This process's user, as a name a key may carry.
+fn login_name() -> String {
+    std::env::var("USER")
+        .ok()
+        .filter(|u| security::check_name(u).is_ok())
+        .unwrap_or_else(|| {
+            use std::os::unix::fs::MetadataExt;
+            let uid = std::fs::metadata("/proc/self").map_or(0, |m| m.uid());
+            format!("uid-{uid}")
+        })
+}
+
+/// Sends `control` to `service`; a refusal is an error carrying its reason.
+pub fn request(service: &Service, control: &Control) -> anyhow::Result<ControlReply> {
+    let to = service.to.as_str();
+    let key = if control.changes() {
+        keys::control_operate(&service.caller)
+    } else {
+        keys::CONTROL_READ.to_string()
+    };
     let runtime = rpc::runtime().context("cannot start the async runtime")?;
     runtime.block_on(async {
         let connect = [to.to_string()];
         let deadline = Instant::now() + Duration::from_secs(10);
-        let session = match rpc::open_retrying(Role::Worker, &connect, deadline, Duration::from_millis(200)).await {
+        let session = match rpc::open_retrying(
+            Role::Worker,
+            &connect,
+            &service.security,
+            deadline,
+            Duration::from_millis(200),
+        )
+        .await
+        {
             Ok(s) => s,
-            Err(e @ session::SessionError::Endpoint { .. }) => return Err(e.into()),
+            Err(
+                e @ (session::SessionError::Endpoint { .. }
+                | session::SessionError::Transport { .. }),
+            ) => return Err(e.into()),
             Err(e) => bail!(
                 "no coordinator service answers at {to} ({e}); start one with `coordinator serve --listen {to} --state DIR`, or pass --to"
             ),
         };
-        let result = ask(&session, to, control, deadline).await;
+        let who = (service.security.is_tls(), service.caller.as_str());
+        let result = ask(&session, to, &key, control, deadline, who).await;
         let _ = session.close().await;
         result
     })
@@ -34,20 +106,17 @@ pub fn request(to: &str, control: &Control) -> anyhow::Result<ControlReply> {
 async fn ask(
     session: &zenoh::Session,
     to: &str,
+    key: &str,
     control: &Control,
     deadline: Instant,
+    (secured, caller): (bool, &str),
 ) -> anyhow::Result<ControlReply> {
     let payload = codec::encode(control);
     loop {
         // Right after connecting, routes may not exist yet: no reply means ask again.
-        let reply = rpc::ask(
-            session,
-            keys::CONTROL,
-            payload.clone(),
-            Duration::from_secs(60),
-        )
-        .await
-        .map_err(anyhow::Error::msg)?;
+        let reply = rpc::ask(session, key, payload.clone(), ANSWER_WITHIN)
+            .await
+            .map_err(anyhow::Error::msg)?;
         if let Some(bytes) = reply {
             return match codec::decode::<ControlReply>(&bytes) {
                 Ok(ControlReply::Refused(why)) => bail!("{why}"),
@@ -57,6 +126,12 @@ async fn ask(
             };
         }
         if Instant::now() >= deadline {
+            if secured {
+                bail!(
+                    "connected to {to}, but nothing answered {}: either no `coordinator serve` runs there, or its roster does not let {caller} do this (status, logs and schedule list take a client or operator; submit, cancel and schedule changes an operator)",
+                    control.name()
+                );
+            }
             bail!(
                 "connected to {to}, but no coordinator service answered; is `coordinator serve` running there (a `coordinator submit --listen` build does not take requests)?"
             );

@@ -8,6 +8,7 @@
 use leap_protocol::build_id::BuildId;
 use leap_protocol::codec;
 use leap_protocol::control::{BuildState, Control, ControlReply, EventKind, Submission};
+use leap_protocol::keys;
 
 use crate::hub::server::Hub;
 use crate::service::lifecycle::Service;
@@ -16,12 +17,73 @@ use crate::service::schedule::Schedule;
 use crate::service::status;
 use crate::service::store::{BuildRow, ScheduleRow, now_ms};
 
+/// Who sent a request, by the key it came on ([`keys::CONTROL_READ`] or an
+/// operator's own key). Under TLS, Zenoh's access control lets an identity
+/// send only on the keys its role allows, so the name is verified; in clear
+/// text it is what the client said.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum Caller {
+    /// On the read key: status, logs, schedule list only.
+    Reader,
+    /// On an operator's key.
+    Operator {
+        /// The name in the key.
+        name: String,
+        /// Whether access control holds the sender to it.
+        verified: bool,
+    },
+    /// On a key under the control prefix that means nothing.
+    Unknown(String),
+}
+
+impl Caller {
+    /// The caller of a request on `key`.
+    pub fn of_key(key: &str, verified: bool) -> Caller {
+        if key == keys::CONTROL_READ {
+            return Caller::Reader;
+        }
+        match keys::operator_of(key) {
+            Some(name) => Caller::Operator {
+                name: name.to_string(),
+                verified,
+            },
+            None => Caller::Unknown(key.to_string()),
+        }
+    }
+
+    /// How events name it: `alice`, or `alice (unverified)` in clear text.
+    pub fn label(&self) -> String {
+        match self {
+            Caller::Operator {
+                name,
+                verified: true,
+            } => name.clone(),
+            Caller::Operator {
+                name,
+                verified: false,
+            } => format!("{name} (unverified)"),
+            Caller::Reader => "a reader".into(),
+            Caller::Unknown(key) => format!("someone on {key}"),
+        }
+    }
+}
+
 /// Why the service refused a request; the client prints it.
 #[derive(Debug, thiserror::Error)]
 pub enum ControlError {
     /// The request does not decode.
     #[error("{0}")]
     Malformed(codec::DecodeError),
+    /// A change sent on the read key, or anything on a key of no meaning.
+    #[error(
+        "{request} changes the service and came from {caller}: send it as an operator (`coordinator certs issue --role operator`)"
+    )]
+    NotAnOperator {
+        /// The request's name.
+        request: &'static str,
+        /// Who sent it.
+        caller: String,
+    },
     /// The job file does not check (the error names its line).
     #[error("{0:#}")]
     Invalid(anyhow::Error),
@@ -58,6 +120,19 @@ pub enum ControlError {
         "{0} has no [schedule] section; add one, e.g.\n[schedule]\ncron = \"0 2 * * *\"\ntimezone = \"UTC\""
     )]
     NoSchedule(String),
+    /// `schedule add` of a name already scheduled, without `--replace`.
+    #[error(
+        "a schedule named {0} exists; give --replace to replace it (`coordinator schedule list` shows its owner)"
+    )]
+    ScheduleExists(String),
+    /// Replacing or removing someone else's schedule.
+    #[error("the schedule {name} is {owner}'s; only {owner} may replace or remove it")]
+    NotOwner {
+        /// The schedule.
+        name: String,
+        /// Who added it.
+        owner: String,
+    },
     /// The store failed.
     #[error("{0:#}")]
     Store(#[from] anyhow::Error),
@@ -75,17 +150,19 @@ pub enum Answer {
 pub struct PendingCheck {
     request: Checking,
     limits: PlanLimits,
+    caller: Caller,
 }
 
 enum Checking {
     Submit(Submission),
-    ScheduleAdd(Submission),
+    ScheduleAdd(Submission, bool),
 }
 
 /// A [`PendingCheck`] done.
 pub struct CheckedRequest {
     request: Checking,
     checked: anyhow::Result<Checked>,
+    caller: Caller,
 }
 
 impl PendingCheck {
@@ -93,12 +170,13 @@ impl PendingCheck {
     /// blocking thread, never on the loop.
     pub fn run(self) -> CheckedRequest {
         let s = match &self.request {
-            Checking::Submit(s) | Checking::ScheduleAdd(s) => s,
+            Checking::Submit(s) | Checking::ScheduleAdd(s, _) => s,
         };
         let checked = prepare::check_within(&s.job_name, &s.job_text, &s.assets, self.limits);
         CheckedRequest {
             request: self.request,
             checked,
+            caller: self.caller,
         }
     }
 }
@@ -108,13 +186,24 @@ fn refused(e: ControlError) -> ControlReply {
 }
 
 impl Service {
-    /// Takes one request: answered now, or once its job file is checked.
-    pub fn on_control(&mut self, hub: &mut Hub, body: &[u8]) -> Answer {
+    /// Takes one request from `caller`: answered now, or once its job file is checked.
+    pub fn on_control(&mut self, hub: &mut Hub, body: &[u8], caller: Caller) -> Answer {
         let control = match codec::decode::<Control>(body) {
             Ok(c) => c,
             Err(e) => return Answer::Now(refused(ControlError::Malformed(e))),
         };
-        self.control(hub, control)
+        let allowed = match &caller {
+            Caller::Operator { .. } => true,
+            Caller::Reader => !control.changes(),
+            Caller::Unknown(_) => false,
+        };
+        if !allowed {
+            return Answer::Now(refused(ControlError::NotAnOperator {
+                request: control.name(),
+                caller: caller.label(),
+            }));
+        }
+        self.control(hub, control, &caller)
             .unwrap_or_else(|e| Answer::Now(refused(e)))
     }
 
@@ -125,34 +214,46 @@ impl Service {
             .map_err(ControlError::Invalid)
             .and_then(|checked| match &done.request {
                 Checking::Submit(s) => {
-                    let (build, dir) = self.record_submission(&checked.smsl.task, s, "submit")?;
+                    let origin = format!("submit by {}", done.caller.label());
+                    let (build, dir) = self.record_submission(&checked.smsl.task, s, &origin)?;
                     Ok(ControlReply::Submitted {
                         build,
                         dir: dir.display().to_string(),
                     })
                 }
-                Checking::ScheduleAdd(s) => self.schedule_add(s, &checked),
+                Checking::ScheduleAdd(s, replace) => {
+                    self.schedule_add(s, &checked, &done.caller, *replace)
+                }
             });
         result.unwrap_or_else(refused)
     }
 
-    fn control(&mut self, hub: &mut Hub, control: Control) -> Result<Answer, ControlError> {
+    fn control(
+        &mut self,
+        hub: &mut Hub,
+        control: Control,
+        caller: &Caller,
+    ) -> Result<Answer, ControlError> {
         let check = |request| {
             Ok(Answer::Check(PendingCheck {
                 request,
                 limits: self.plan_limits,
+                caller: caller.clone(),
             }))
         };
         Ok(Answer::Now(match control {
             Control::Submit(s) => return check(Checking::Submit(s)),
-            Control::ScheduleAdd(s) => return check(Checking::ScheduleAdd(s)),
+            Control::ScheduleAdd {
+                submission,
+                replace,
+            } => return check(Checking::ScheduleAdd(submission, replace)),
             Control::Status { build } => ControlReply::Status(status::status(
                 &self.store,
                 hub,
                 &self.schedules,
                 build.as_deref(),
             )?),
-            Control::Cancel { build } => self.cancel(hub, &build)?,
+            Control::Cancel { build } => self.cancel(hub, &build, caller)?,
             Control::Logs { build } => {
                 self.known(&build)?;
                 ControlReply::Logs(self.store.events(&build)?)
@@ -161,13 +262,35 @@ impl Service {
                 ControlReply::Schedules(status::schedules(&self.store, &self.schedules)?)
             }
             Control::ScheduleRemove { name } => {
+                self.check_owner(&name, caller)?;
                 if !self.store.remove_schedule(&name)? {
                     return Err(ControlError::UnknownSchedule(name));
                 }
+
                 self.schedules.remove(&name);
                 ControlReply::ScheduleRemoved { name }
             }
         }))
+    }
+
+    /// A schedule may be replaced or removed by whoever added it (any
+    /// operator for one recorded before owners were).
+    fn check_owner(&self, name: &str, caller: &Caller) -> Result<(), ControlError> {
+        let owner = self
+            .store
+            .schedules()?
+            .into_iter()
+            .find(|s| s.name == name)
+            .map(|s| s.owner);
+        match owner {
+            Some(owner) if !owner.is_empty() && owner != caller.label() => {
+                Err(ControlError::NotOwner {
+                    name: name.to_string(),
+                    owner,
+                })
+            }
+            _ => Ok(()),
+        }
     }
 
     fn known(&self, build: &str) -> Result<BuildRow, ControlError> {
@@ -178,7 +301,12 @@ impl Service {
             .ok_or_else(|| ControlError::UnknownBuild(build.to_string()))
     }
 
-    fn cancel(&mut self, hub: &mut Hub, build: &BuildId) -> Result<ControlReply, ControlError> {
+    fn cancel(
+        &mut self,
+        hub: &mut Hub,
+        build: &BuildId,
+        caller: &Caller,
+    ) -> Result<ControlReply, ControlError> {
         let row = self.known(build)?;
         if row.state.has_ended() {
             return Err(ControlError::Ended {
@@ -187,6 +315,11 @@ impl Service {
             });
         }
         self.cancelled.insert(build.clone());
+        self.store.event(
+            Some(build),
+            EventKind::Cancelled,
+            &format!("cancel asked by {}", caller.label()),
+        )?;
         // On the hub: it ends at the next tick (its workers move on, late
         // results are dropped) and `end` records it.
         if !hub.cancel(build) && !hub.cancel(&build.training_step()) {
@@ -208,6 +341,8 @@ impl Service {
         &mut self,
         s: &Submission,
         checked: &Checked,
+        caller: &Caller,
+        replace: bool,
     ) -> Result<ControlReply, ControlError> {
         let schedule = Schedule::of_job(&checked.job)
             .map_err(|e| ControlError::Invalid(e.into()))?
@@ -223,6 +358,10 @@ impl Service {
             });
         }
         let name = checked.smsl.task.clone();
+        if !replace && self.schedules.contains_key(&name) {
+            return Err(ControlError::ScheduleExists(name));
+        }
+        self.check_owner(&name, caller)?;
         let row = ScheduleRow {
             name: name.clone(),
             cron: schedule.expression.clone(),
@@ -232,8 +371,10 @@ impl Service {
             priority: s.priority.max(1),
             created_ms: now,
             last_fired_ms: None,
+            owner: caller.label(),
         };
         self.store.put_schedule(&row, &s.assets)?;
+
         let next = schedule.next_after(now);
         self.schedules.insert(name, (schedule, next));
         status::schedules(&self.store, &self.schedules)?

@@ -590,8 +590,12 @@ impl Service {
                 priority: row.priority,
             };
             self.store.schedule_fired(&name, at)?;
+            let origin = match row.owner.as_str() {
+                "" => format!("schedule {name}"),
+                owner => format!("schedule {name} of {owner}"),
+            };
             // Checked when it was added; its preparation checks it again, off the loop.
-            match self.record_submission(&name, &submission, &format!("schedule {name}")) {
+            match self.record_submission(&name, &submission, &origin) {
                 Ok((id, _)) => {
                     tracing::info!(schedule = %name, build = %id, "schedule fired");
                     self.scheduled.insert(name.clone(), id);

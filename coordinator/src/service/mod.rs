@@ -35,7 +35,7 @@ use crate::hub::folder::lock_file;
 use crate::hub::local_workers::LocalWorkers;
 use crate::hub::server::{Hub, ServeOptions};
 use crate::hub::training;
-use crate::service::control_plane::{Answer, CheckedRequest};
+use crate::service::control_plane::{Answer, Caller, CheckedRequest};
 use crate::service::lifecycle::{PrepareDone, Service};
 use crate::service::store::Store;
 
@@ -89,18 +89,20 @@ pub fn run(options: ServiceOptions) -> anyhow::Result<()> {
 
 async fn serve(options: ServiceOptions, store: Store) -> anyhow::Result<()> {
     let o = &options.serve;
-    let session = session::open(Role::Coordinator, &o.listen, &o.connect)
+    let session = session::open(Role::Coordinator, &o.listen, &o.connect, &o.security)
         .await
         .context("cannot open the coordinator's Zenoh session")?;
     let mut hub = Hub::open(&session, o.policy, true).await?;
     let (control_tx, mut control_rx) = mpsc::unbounded_channel::<Query>();
     let _control = session
-        .declare_queryable(keys::CONTROL)
+        .declare_queryable(format!("{}/**", keys::CONTROL))
         .callback(move |q| {
             let _ = control_tx.send(q);
         })
         .await
-        .map_err(|e| anyhow::anyhow!("cannot declare {}: {e}", keys::CONTROL))?;
+        .map_err(|e| anyhow::anyhow!("cannot declare {}/**: {e}", keys::CONTROL))?;
+    // Under access control the key a request came on says who sent it.
+    let verified = o.security.is_tls();
     let (prepared_tx, mut prepared_rx) = mpsc::unbounded_channel::<PrepareDone>();
     let page = match &options.http {
         Some(addr) => {
@@ -157,7 +159,8 @@ async fn serve(options: ServiceOptions, store: Store) -> anyhow::Result<()> {
             }
             Some(q) = control_rx.recv() => {
                 let body = q.payload().map(|p| p.to_bytes().into_owned()).unwrap_or_default();
-                match service.on_control(&mut hub, &body) {
+                let caller = Caller::of_key(q.key_expr().as_str(), verified);
+                match service.on_control(&mut hub, &body, caller) {
                     Answer::Now(reply) => rpc::answer(&q, codec::encode(&reply)).await,
                     Answer::Check(pending) => {
                         let (tx, checks) = (checked_tx.clone(), checks.clone());

@@ -149,6 +149,7 @@ pub fn schedules(
             timezone: r.timezone,
             job_name: r.job_name,
             last_fired_ms: r.last_fired_ms,
+            owner: r.owner,
         })
         .collect())
 }

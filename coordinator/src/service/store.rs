@@ -83,7 +83,8 @@ CREATE TABLE IF NOT EXISTS schedules (
     job_text TEXT NOT NULL,
     priority INTEGER NOT NULL,
     created_ms INTEGER NOT NULL,
-    last_fired_ms INTEGER
+    last_fired_ms INTEGER,
+    owner TEXT NOT NULL DEFAULT ''
 );
 "#;
 
@@ -160,6 +161,8 @@ pub struct ScheduleRow {
     pub created_ms: u64,
     /// When it last fired.
     pub last_fired_ms: Option<u64>,
+    /// Who added it (empty: a store older than owners).
+    pub owner: String,
 }
 
 /// A committed job's row, as this build (or an earlier one) recorded it.
@@ -199,7 +202,26 @@ impl Store {
             .conn
             .execute_batch(SCHEMA)
             .with_context(|| format!("cannot set up {}", path.display()))?;
+        store
+            .migrate()
+            .with_context(|| format!("cannot update {}", path.display()))?;
         Ok(store)
+    }
+
+    /// Columns added since a store was first made (an older service's state).
+    fn migrate(&self) -> anyhow::Result<()> {
+        let has_owner: bool = self.conn.query_row(
+            "SELECT COUNT(*) > 0 FROM pragma_table_info('schedules') WHERE name = 'owner'",
+            [],
+            |r| r.get(0),
+        )?;
+        if !has_owner {
+            self.conn.execute(
+                "ALTER TABLE schedules ADD COLUMN owner TEXT NOT NULL DEFAULT ''",
+                [],
+            )?;
+        }
+        Ok(())
     }
 
     /// Another connection to the same store (for a committer thread).
@@ -501,8 +523,8 @@ impl Store {
     pub fn put_schedule(&mut self, s: &ScheduleRow, assets: &[Asset]) -> anyhow::Result<()> {
         let tx = self.conn.transaction()?;
         tx.execute(
-            "INSERT OR REPLACE INTO schedules (name, cron, timezone, job_name, job_text, priority, created_ms, last_fired_ms)
-             VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8)",
+            "INSERT OR REPLACE INTO schedules (name, cron, timezone, job_name, job_text, priority, created_ms, last_fired_ms, owner)
+             VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9)",
             params![
                 s.name,
                 s.cron,
@@ -511,7 +533,8 @@ impl Store {
                 s.job_text,
                 s.priority,
                 s.created_ms as i64,
-                s.last_fired_ms.map(|v| v as i64)
+                s.last_fired_ms.map(|v| v as i64),
+                s.owner
             ],
         )?;
         let owner = format!("schedule:{}", s.name);
@@ -524,7 +547,7 @@ impl Store {
     /// Every schedule, by name.
     pub fn schedules(&self) -> anyhow::Result<Vec<ScheduleRow>> {
         let mut stmt = self.conn.prepare(
-            "SELECT name, cron, timezone, job_name, job_text, priority, created_ms, last_fired_ms FROM schedules ORDER BY name",
+            "SELECT name, cron, timezone, job_name, job_text, priority, created_ms, last_fired_ms, owner FROM schedules ORDER BY name",
         )?;
         let rows = stmt.query_map([], |r| {
             Ok(ScheduleRow {
@@ -536,6 +559,7 @@ impl Store {
                 priority: r.get(5)?,
                 created_ms: r.get::<_, i64>(6)? as u64,
                 last_fired_ms: r.get::<_, Option<i64>>(7)?.map(|v| v as u64),
+                owner: r.get(8)?,
             })
         })?;
         Ok(rows.collect::<Result<_, _>>()?)
@@ -633,6 +657,29 @@ mod tests {
     }
 
     #[test]
+    fn a_store_from_before_schedule_owners_gains_the_column() {
+        let dir = tempfile::tempdir().expect("temp dir");
+        {
+            let conn = Connection::open(dir.path().join("leap.sqlite")).expect("opens");
+            conn.execute_batch(
+                "CREATE TABLE schedules (name TEXT PRIMARY KEY, cron TEXT NOT NULL, timezone TEXT NOT NULL,
+                 job_name TEXT NOT NULL, job_text TEXT NOT NULL, priority INTEGER NOT NULL,
+                 created_ms INTEGER NOT NULL, last_fired_ms INTEGER);
+                 INSERT INTO schedules VALUES ('river', '0 2 * * *', 'UTC', 'river.toml', '', 1, 5, NULL);",
+            )
+            .expect("an old store");
+        }
+        let store = Store::open(dir.path()).expect("migrates");
+        let rows = store.schedules().expect("schedules");
+        assert_eq!(rows.len(), 1);
+        assert_eq!(rows[0].owner, "");
+        assert!(
+            Store::open(dir.path()).is_ok(),
+            "a second open migrates nothing"
+        );
+    }
+
+    #[test]
     fn builds_jobs_events_and_schedules_survive_reopening() {
         let dir = tempfile::tempdir().expect("temp dir");
         let asset = Asset {
@@ -675,6 +722,7 @@ mod tests {
                         priority: 1,
                         created_ms: 5,
                         last_fired_ms: None,
+                        owner: "alice".into(),
                     },
                     std::slice::from_ref(&asset),
                 )

@@ -8,6 +8,7 @@ use leap_protocol::codec::{self, DecodeError};
 use leap_protocol::keys;
 use leap_protocol::messages::{Hello, HelloReply, Welcome, capability};
 use leap_protocol::rpc;
+use leap_protocol::security::Security;
 use leap_protocol::session::{self, Role};
 
 use super::ServeOptions;
@@ -16,14 +17,33 @@ use super::ServeOptions;
 pub(super) async fn connect(options: &ServeOptions) -> anyhow::Result<zenoh::Session> {
     let deadline = Instant::now() + options.connect_timeout;
     let connect = std::slice::from_ref(&options.connect);
-    match rpc::open_retrying(Role::Worker, connect, deadline, Duration::from_millis(250)).await {
+    match rpc::open_retrying(
+        Role::Worker,
+        connect,
+        &options.security,
+        deadline,
+        Duration::from_millis(250),
+    )
+    .await
+    {
         Ok(s) => Ok(s),
-        Err(e @ session::SessionError::Endpoint { .. }) => Err(e.into()),
-        Err(e) => bail!(
-            "no coordinator or router answers at {} within {:.0?} ({e}); start `coordinator submit --listen ...` there, or check the address",
-            options.connect,
-            options.connect_timeout
-        ),
+        Err(
+            e @ (session::SessionError::Endpoint { .. } | session::SessionError::Transport { .. }),
+        ) => Err(e.into()),
+        Err(e) => {
+            // A TLS listener closes a clear-text link at once (Zenoh's log
+            // says "early eof"); its error here says only that none answered.
+            let hint = if options.connect.starts_with("tcp/") {
+                "; a coordinator with --tls closes clear-text links: connect to tls/HOST:PORT with --tls FOLDER"
+            } else {
+                ""
+            };
+            bail!(
+                "no coordinator or router answers at {} within {:.0?} ({e}); start `coordinator submit --listen ...` there, or check the address{hint}",
+                options.connect,
+                options.connect_timeout
+            )
+        }
     }
 }
 
@@ -81,8 +101,16 @@ pub(super) async fn hello(
             );
         }
         if deadline.is_some_and(|d| Instant::now() >= d) {
+            // Access control drops a denied or unknown name's messages unanswered.
+            let admitted = match &options.security {
+                Security::Tls { identity, .. } => format!(
+                    ", and does its roster admit {} as a worker (not denied)?",
+                    identity.name()
+                ),
+                Security::Plain => "?".into(),
+            };
             bail!(
-                "connected to {}, but no coordinator answered hello within {:.0?}; is a build running there?",
+                "connected to {}, but no coordinator answered hello within {:.0?}; is a build running there{admitted}",
                 options.connect,
                 options.connect_timeout
             );

@@ -31,6 +31,8 @@ use crate::train_job::Trainer;
 pub struct ServeOptions {
     /// The coordinator's (or router's) endpoint.
     pub connect: String,
+    /// Plain, or mutual TLS as this worker's identity.
+    pub security: leap_protocol::security::Security,
     /// Jobs at once.
     pub slots: usize,
     /// Name in the coordinator's logs.
