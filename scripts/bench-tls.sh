@@ -20,8 +20,15 @@ for ((r = 1; r <= rounds; r++)); do
   for label in tcp tls; do
     flags=()
     [ "$label" = tls ] && flags=(--tls "$work/ca/coord")
-    LEAP_WORKER="$bin/worker" "$bin/coordinator" bench-dispatch --jobs 100000 --workers 2 --slots 64 --json "${flags[@]}" 2>/dev/null |
-      python3 -c 'import json,sys; print(json.load(sys.stdin)["jobs_per_second"])' >> "$work/dispatch-$label"
+    if LEAP_WORKER="$bin/worker" "$bin/coordinator" bench-dispatch --jobs 100000 --workers 2 --slots 64 --json "${flags[@]}" \
+      > "$work/out" 2> "$work/err"; then
+      python3 -c 'import json,sys; print(json.load(sys.stdin)["jobs_per_second"])' < "$work/out" >> "$work/dispatch-$label"
+    else
+      # Counted, not hidden: a failed run is reported with its last words.
+      echo "round $r, $label: bench-dispatch failed:" >&2
+      grep -v '^progress' "$work/err" | tail -5 >&2
+      echo "$r" >> "$work/failed-$label"
+    fi
     out="$work/river-$label-$r"
     start=$(date +%s.%N)
     LEAP_WORKER="$bin/worker" "$bin/coordinator" submit jobs/river.toml --out "$out" --workers 2 "${flags[@]}" >/dev/null 2>&1
@@ -30,6 +37,7 @@ for ((r = 1; r <= rounds; r++)); do
   done
 done
 
+for f in "$work"/failed-*; do [ -e "$f" ] && echo "$(basename "$f") in rounds: $(tr "\n" " " < "$f")"; done
 for f in "$work"/dispatch-* "$work"/river-tcp "$work"/river-tls; do echo "$(basename "$f"): $(tr "\n" " " < "$f")"; done
 echo "medians of $rounds rounds (alternating tcp/tls):"
 printf '%-4s %16s %16s\n' "" "dispatch jobs/s" "river build s"

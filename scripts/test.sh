@@ -21,7 +21,7 @@ if [ "$(cat "$checkout_mark" 2>/dev/null)" != "$PWD" ]; then
     echo "$PWD" > "$checkout_mark"
 fi
 
-echo "== cargo fmt --check"
+echo "== [${SECONDS}s] cargo fmt --check"
 cargo fmt --all -- --check
 # The LeRobot reader's venv (minutes on a fresh machine: torch, lerobot) needs
 # nothing built: it is set up in the background while the Rust builds run.
@@ -29,36 +29,49 @@ lerobot_log="$(mktemp)"
 scripts/python-env.sh lerobot > "$lerobot_log.python" 2> "$lerobot_log" &
 lerobot_setup=$!
 trap 'kill "$lerobot_setup" 2>/dev/null || true; rm -f "$lerobot_log" "$lerobot_log.python"' EXIT
-# The trainer links the tests venv's PyTorch (tch, LIBTORCH_USE_PYTORCH): set the
-# venv up first (first run only: about 5 GB with torch), then build against it.
-echo "== python venv (pyarrow, pandas, HF datasets, torch 2.13.0 for the trainer)"
+# The trainer links the tests venv's PyTorch (tch, LIBTORCH_USE_PYTORCH); that
+# venv (first run only: about 5 GB with torch) downloads while every other
+# crate is linted, then the trainer is linted and everything built against it.
+echo "== [${SECONDS}s] python venv (pyarrow, pandas, HF datasets, torch 2.13.0 for the trainer), in the background"
+tests_venv_log="$(mktemp)"
+scripts/python-env.sh > /dev/null 2> "$tests_venv_log" &
+tests_venv_setup=$!
+trap 'kill "$lerobot_setup" "$tests_venv_setup" 2>/dev/null || true; rm -f "$lerobot_log" "$lerobot_log.python" "$tests_venv_log"' EXIT
+echo "== [${SECONDS}s] cargo clippy --all-targets -D warnings (all but the trainer)"
+cargo clippy --workspace --exclude leap-trainer --all-targets --quiet -- -D warnings
+if ! wait "$tests_venv_setup"; then
+    cat "$tests_venv_log" >&2
+    echo "cannot set up the tests venv (scripts/python-env.sh)" >&2
+    exit 1
+fi
+cat "$tests_venv_log" >&2
 . scripts/torch-env.sh
-echo "== cargo clippy --all-targets -D warnings"
-cargo clippy --workspace --all-targets --quiet -- -D warnings
-echo "== dependency rules"
+echo "== [${SECONDS}s] cargo clippy -p leap-trainer --all-targets -D warnings"
+cargo clippy -p leap-trainer --all-targets --quiet -- -D warnings
+echo "== [${SECONDS}s] dependency rules"
 scripts/check-deps.sh
 # The status page's end-to-end test loads it in headless Chromium (Debian's package).
-echo "== chromium (for the status page test)"
+echo "== [${SECONDS}s] chromium (for the status page test)"
 if ! command -v chromium >/dev/null; then
     apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null
 fi
-echo "== cargo test --workspace"
+echo "== [${SECONDS}s] cargo test --workspace"
 cargo test --workspace
 # The binaries `cargo test` just built (for tests/); building them again with
 # `cargo build` would resolve other features and recompile arrow and parquet.
 export LEAP_BIN_DIR="$CARGO_TARGET_DIR/debug"
 # The root package declares both binaries, so cargo hands the coordinator's
 # link the worker's crates too: check that none of the simulator is linked in.
-echo "== the coordinator program links no simulator"
+echo "== [${SECONDS}s] the coordinator program links no simulator"
 if nm -C "$LEAP_BIN_DIR/coordinator" | grep -q -e ' rapier3d::' -e ' leap_sim::'; then
     echo "the coordinator program links rapier3d or leap-sim" >&2
     exit 1
 fi
 # The LeRobot reader needs Python 3.12 (pyenv provides it on these machines,
 # selected or not); without one this step fails rather than passing unseen.
-echo "== scripts/python-env.sh finds Python 3.12 behind a failing pyenv shim"
+echo "== [${SECONDS}s] scripts/python-env.sh finds Python 3.12 behind a failing pyenv shim"
 tests/scripts/python312_finder.sh
-echo "== LeRobot v3.0 reader (lerobot 0.6.1)"
+echo "== [${SECONDS}s] LeRobot v3.0 reader (lerobot 0.6.1)"
 if ! wait "$lerobot_setup"; then
     cat "$lerobot_log" >&2
     echo "cannot set up the LeRobot venv (scripts/python-env.sh lerobot)" >&2
@@ -69,13 +82,13 @@ lerobot_python="$(cat "$lerobot_log.python")"
 HF_HUB_OFFLINE=1 "$lerobot_python" -m pytest -q -p no:cacheprovider tests/lerobot
 # The Table II pipeline end to end at its smoke-test scale (builds, trainings,
 # evaluations, the report), written to a temporary folder, not docs/.
-echo "== scripts/table2.sh hanoi --scale tiny"
+echo "== [${SECONDS}s] scripts/table2.sh hanoi --scale tiny"
 table2="$(mktemp -d)"
 LEAP_TABLE2_DIR="$table2/work" LEAP_RESULTS="$table2/RESULTS.md" scripts/table2.sh hanoi --scale tiny >/dev/null
 grep -q "| hanoi | state-aware (SMSL) |" "$table2/RESULTS.md"
 grep -q "| hanoi, whole puzzles solved | random placement |" "$table2/RESULTS.md"
 test -s "$table2/results/table2-hanoi-tiny.svg"
 rm -rf "$table2"
-echo "== python checks (pyarrow, pandas, HF datasets, LeRobot fields, trainer checkpoints)"
+echo "== [${SECONDS}s] python checks (pyarrow, pandas, HF datasets, LeRobot fields, trainer checkpoints)"
 python="$(scripts/python-env.sh)"
 "$python" -m pytest -q -p no:cacheprovider tests/python
