@@ -29,6 +29,15 @@ lerobot_log="$(mktemp)"
 scripts/python-env.sh lerobot > "$lerobot_log.python" 2> "$lerobot_log" &
 lerobot_setup=$!
 trap 'kill "$lerobot_setup" 2>/dev/null || true; rm -f "$lerobot_log" "$lerobot_log.python"' EXIT
+# The status page's end-to-end test loads it in headless Chromium (Debian's
+# package): installed in the background too, on a machine that lacks it.
+chromium_log="$(mktemp)"
+if command -v chromium >/dev/null; then
+    true &
+else
+    { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null; } > "$chromium_log" 2>&1 &
+fi
+chromium_setup=$!
 # The trainer links the tests venv's PyTorch (tch, LIBTORCH_USE_PYTORCH); that
 # venv (first run only: about 5 GB with torch) downloads while every other
 # crate is linted, then the trainer is linted and everything built against it.
@@ -36,7 +45,7 @@ echo "== [${SECONDS}s] python venv (pyarrow, pandas, HF datasets, torch 2.13.0 f
 tests_venv_log="$(mktemp)"
 scripts/python-env.sh > /dev/null 2> "$tests_venv_log" &
 tests_venv_setup=$!
-trap 'kill "$lerobot_setup" "$tests_venv_setup" 2>/dev/null || true; rm -f "$lerobot_log" "$lerobot_log.python" "$tests_venv_log"' EXIT
+trap 'kill "$lerobot_setup" "$tests_venv_setup" "$chromium_setup" 2>/dev/null || true; rm -f "$lerobot_log" "$lerobot_log.python" "$tests_venv_log" "$chromium_log"' EXIT
 echo "== [${SECONDS}s] cargo clippy --all-targets -D warnings (all but the trainer)"
 cargo clippy --workspace --exclude leap-trainer --all-targets --quiet -- -D warnings
 if ! wait "$tests_venv_setup"; then
@@ -50,10 +59,11 @@ echo "== [${SECONDS}s] cargo clippy -p leap-trainer --all-targets -D warnings"
 cargo clippy -p leap-trainer --all-targets --quiet -- -D warnings
 echo "== [${SECONDS}s] dependency rules"
 scripts/check-deps.sh
-# The status page's end-to-end test loads it in headless Chromium (Debian's package).
 echo "== [${SECONDS}s] chromium (for the status page test)"
-if ! command -v chromium >/dev/null; then
-    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null
+if ! wait "$chromium_setup"; then
+    cat "$chromium_log" >&2
+    echo "cannot install chromium (apt-get install chromium)" >&2
+    exit 1
 fi
 echo "== [${SECONDS}s] cargo test --workspace"
 cargo test --workspace

@@ -17,7 +17,7 @@ fn a_few_minutes_of_training_beat_random_on_hanoi() {
         "--out",
         path(&model),
         "--steps",
-        "400",
+        "300",
         "--json",
     ]));
     eprintln!("trained in {:.0?}", started.elapsed());
