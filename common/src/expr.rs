@@ -143,6 +143,35 @@ pub struct Scope {
     pub binds_operation: bool,
 }
 
+/// evalexpr reads an integer literal too large for an `i64` as a float, so
+/// `count(x) == 9223372036854775808` would silently compare floats: refuse it.
+fn check_integer_literals(text: &str) -> Result<(), ExprError> {
+    let bytes = text.as_bytes();
+    let mut i = 0;
+    while i < bytes.len() {
+        let starts_number = bytes[i].is_ascii_digit()
+            && (i == 0
+                || !(bytes[i - 1].is_ascii_alphanumeric() || matches!(bytes[i - 1], b'_' | b'.')));
+        if !starts_number {
+            i += 1;
+            continue;
+        }
+        let start = i;
+        while i < bytes.len() && bytes[i].is_ascii_digit() {
+            i += 1;
+        }
+        let is_float = i < bytes.len() && matches!(bytes[i], b'.' | b'e' | b'E');
+        let digits = &text[start..i];
+        if !is_float && digits.parse::<i64>().is_err() {
+            return Err(ExprError::Parse(format!(
+                "{digits} does not fit a 64-bit integer (at most {})",
+                i64::MAX
+            )));
+        }
+    }
+    Ok(())
+}
+
 /// Why an expression was rejected.
 #[derive(Debug, Error, PartialEq)]
 pub enum ExprError {
@@ -329,6 +358,7 @@ impl Expr {
         expect: Ty,
     ) -> Result<Expr, ExprError> {
         check_size(text)?;
+        check_integer_literals(text)?;
         let tree = evalexpr::build_operator_tree::<DefaultNumericTypes>(text)
             .map_err(|e| ExprError::Parse(e.to_string()))?;
         let lowering = Lowering { vocabulary, scope };
@@ -860,6 +890,17 @@ mod tests {
             bindings,
         })
         .expect("evaluates")
+    }
+
+    #[test]
+    fn integer_literals_beyond_i64_are_refused_not_read_as_floats() {
+        assert!(check_integer_literals("count(x) == 9223372036854775807").is_ok());
+        assert!(check_integer_literals("x1 + 2.5e40 + 10000000000000000000.0").is_ok());
+        let err = check_integer_literals("count(x) == 9223372036854775808").expect_err("too large");
+        assert!(
+            err.to_string().contains("does not fit a 64-bit integer"),
+            "{err}"
+        );
     }
 
     #[test]
