@@ -710,6 +710,34 @@ fn a_large_job_file_is_checked_beside_the_loop_within_the_services_limits() {
     );
 }
 
+/// A `--state` on a read-only file system (root ignores permission bits, so a
+/// read-only bind mount in a mount namespace of its own) is named, with what
+/// to do, instead of SQLite's "unable to open database file (code 14)".
+#[test]
+fn a_read_only_state_folder_is_named() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let state = dir.path().join("state");
+    std::fs::create_dir_all(&state).expect("mkdir");
+    let serve = format!(
+        "mount --bind {s} {s} && mount -o remount,bind,ro {s} && exec {bin} serve --state {s} --data {d} --workers 1 --listen tcp/127.0.0.1:{port}",
+        s = path(&state),
+        d = path(&dir.path().join("data")),
+        bin = env!("CARGO_BIN_EXE_coordinator"),
+        port = free_port(),
+    );
+    let out = Command::new("unshare")
+        .args(["--mount", "--propagation", "private", "sh", "-c", &serve])
+        .output()
+        .expect("unshare runs (util-linux)");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains(path(&state)) && stderr.contains("Read-only file system"),
+        "{stderr}"
+    );
+    assert!(!stderr.contains("code 14"), "{stderr}");
+}
+
 /// Each service owns its folders: a second one on the same `--data` (which
 /// would number the same versions and write into the same folders) or the
 /// same `--state` refuses to start, and the first one serves on unharmed.

@@ -196,6 +196,14 @@ impl Store {
     pub fn open(state_dir: &Path) -> anyhow::Result<Store> {
         std::fs::create_dir_all(state_dir)
             .with_context(|| format!("cannot create --state {}", state_dir.display()))?;
+        // SQLite says only "unable to open database file (code 14)" when it
+        // cannot write its journal beside the store: say which folder and why.
+        tempfile::tempfile_in(state_dir).map_err(|e| {
+            anyhow::anyhow!(
+                "--state {} is not writable ({e}); the service keeps its store there: give a folder this user can write to",
+                state_dir.display()
+            )
+        })?;
         let path = state_dir.join("leap.sqlite");
         let store = Store::connect(&path)?;
         store
