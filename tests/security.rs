@@ -15,7 +15,7 @@ use leap_protocol::codec;
 use leap_protocol::keys::{self, Request};
 use leap_protocol::messages::Claim;
 use leap_protocol::rpc;
-use leap_protocol::security::{Identity, Role, Security};
+use leap_protocol::security::{Role, Security};
 use leap_protocol::session;
 
 use crate::support::hosts::Hosts;
@@ -291,10 +291,7 @@ fn each_role_does_only_what_it_may_and_logs_name_who_asked() {
 
     // A client identity cannot claim jobs or send a result: its queries on a
     // build's keys are dropped by access control, unanswered.
-    let reader = Security::Tls {
-        identity: Identity::open(&service.ca.join("reader")).expect("identity"),
-        roster: None,
-    };
+    let reader = Security::connecting(Some(&service.ca.join("reader"))).expect("identity");
     rpc::runtime().expect("runtime").block_on(async {
         let s = session::open(
             session::Role::Worker,

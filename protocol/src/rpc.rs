@@ -32,9 +32,7 @@ pub async fn open_retrying(
     loop {
         match session::open(role, &[], connect, security).await {
             Ok(s) => return Ok(s),
-            Err(e @ (SessionError::Endpoint { .. } | SessionError::Transport { .. })) => {
-                return Err(e);
-            }
+            Err(e) if e.is_usage() => return Err(e),
             Err(e) if Instant::now() >= deadline => return Err(e),
             Err(e) => {
                 tracing::debug!("{connect:?} not reachable yet: {e}");

@@ -230,6 +230,26 @@ pub enum Security {
 }
 
 impl Security {
+    /// The security of a connecting side (a worker, a client): mutual TLS as
+    /// the identity in `folder`, plain without one.
+    pub fn connecting(folder: Option<&Path>) -> Result<Security, SecurityError> {
+        Ok(match folder {
+            Some(folder) => Security::Tls {
+                identity: Identity::open(folder)?,
+                roster: None,
+            },
+            None => Security::Plain,
+        })
+    }
+
+    /// The certificate's name, under TLS.
+    pub fn name(&self) -> Option<&str> {
+        match self {
+            Security::Tls { identity, .. } => Some(identity.name()),
+            Security::Plain => None,
+        }
+    }
+
     /// Whether peers are authenticated.
     pub fn is_tls(&self) -> bool {
         matches!(self, Security::Tls { .. })

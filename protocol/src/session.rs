@@ -33,6 +33,16 @@ pub enum SessionError {
     Open(String),
 }
 
+impl SessionError {
+    /// Whether the endpoint as written is wrong, so trying again cannot help.
+    pub fn is_usage(&self) -> bool {
+        matches!(
+            self,
+            SessionError::Endpoint { .. } | SessionError::Transport { .. }
+        )
+    }
+}
+
 /// How this process joins the network.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Role {
@@ -114,11 +124,7 @@ fn check_endpoint(endpoint: &str) -> Result<(), SessionError> {
     endpoint
         .parse::<zenoh::config::EndPoint>()
         .map_err(|e| bad(e.to_string()))?;
-    let address = endpoint.split(['?', '#']).next().unwrap_or(endpoint);
-    if let Some(hostport) = address
-        .strip_prefix("tcp/")
-        .or_else(|| address.strip_prefix("tls/"))
-    {
+    if let Some(hostport) = host_port(endpoint) {
         let (host, port) = hostport
             .rsplit_once(':')
             .ok_or_else(|| bad("no port".into()))?;
@@ -129,6 +135,31 @@ fn check_endpoint(endpoint: &str) -> Result<(), SessionError> {
             .map_err(|_| bad(format!("`{port}` is not a port number")))?;
     }
     Ok(())
+}
+
+/// The `HOST:PORT` of a `tcp/` or `tls/` endpoint, without its options.
+fn host_port(endpoint: &str) -> Option<&str> {
+    let address = endpoint.split(['?', '#']).next().unwrap_or(endpoint);
+    address
+        .strip_prefix("tcp/")
+        .or_else(|| address.strip_prefix("tls/"))
+}
+
+/// Whether `endpoint` (`tcp/` or `tls/HOST:PORT`) can be reached from this
+/// machine only.
+pub fn is_loopback(endpoint: &str) -> bool {
+    let Some(hostport) = host_port(endpoint) else {
+        return false;
+    };
+    let host = hostport
+        .rsplit_once(':')
+        .map_or(hostport, |(h, _)| h)
+        .trim_start_matches('[')
+        .trim_end_matches(']');
+    host == "localhost"
+        || host
+            .parse::<std::net::IpAddr>()
+            .is_ok_and(|ip| ip.is_loopback())
 }
 
 /// Opens a session with [`config`].
@@ -168,6 +199,26 @@ mod tests {
             "nonsense",
         ] {
             assert!(check_endpoint(bad).is_err(), "{bad}");
+        }
+    }
+
+    #[test]
+    fn loopback_is_told_from_the_network() {
+        for e in [
+            "tcp/127.0.0.1:7447",
+            "tcp/127.8.0.1:1",
+            "tls/[::1]:7447",
+            "tcp/localhost:1",
+        ] {
+            assert!(is_loopback(e), "{e}");
+        }
+        for e in [
+            "tcp/0.0.0.0:7447",
+            "tcp/10.0.0.1:7447",
+            "tls/[::]:1",
+            "tcp/node1:7447",
+        ] {
+            assert!(!is_loopback(e), "{e}");
         }
     }
 

@@ -7,6 +7,7 @@ use std::time::Duration;
 
 use anyhow::{Context, bail};
 use leap_protocol::security::{Identity, Security};
+use leap_protocol::session::is_loopback;
 
 use crate::certs;
 use crate::cli::ClusterArgs;
@@ -96,46 +97,9 @@ fn check_exposure(listen: &[String], security: &Security, insecure: bool) -> any
     Ok(())
 }
 
-/// Whether `endpoint` (tcp/ or tls/HOST:PORT) can be reached from this machine only.
-pub fn is_loopback(endpoint: &str) -> bool {
-    let address = endpoint.split(['?', '#']).next().unwrap_or(endpoint);
-    let Some((_, hostport)) = address.split_once('/') else {
-        return false;
-    };
-    let host = hostport
-        .rsplit_once(':')
-        .map_or(hostport, |(h, _)| h)
-        .trim_start_matches('[')
-        .trim_end_matches(']');
-    host == "localhost"
-        || host
-            .parse::<std::net::IpAddr>()
-            .is_ok_and(|ip| ip.is_loopback())
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn loopback_is_told_from_the_network() {
-        for e in [
-            "tcp/127.0.0.1:7447",
-            "tcp/127.8.0.1:1",
-            "tls/[::1]:7447",
-            "tcp/localhost:1",
-        ] {
-            assert!(is_loopback(e), "{e}");
-        }
-        for e in [
-            "tcp/0.0.0.0:7447",
-            "tcp/10.0.0.1:7447",
-            "tls/[::]:1",
-            "tcp/node1:7447",
-        ] {
-            assert!(!is_loopback(e), "{e}");
-        }
-    }
 
     #[test]
     fn clear_text_beyond_loopback_needs_insecure() {

@@ -3,7 +3,7 @@
 use anyhow::bail;
 
 use crate::cli::ServeArgs;
-use crate::commands::cluster::{self, serve_options};
+use crate::commands::cluster::serve_options;
 use crate::service::prepare::PlanLimits;
 use crate::service::{self, ServiceOptions};
 
@@ -16,8 +16,11 @@ pub fn run(args: &ServeArgs) -> anyhow::Result<()> {
             .push(service::client::DEFAULT_SERVICE.to_string());
     }
     // Listening beyond loopback means a cluster: its workers are elsewhere.
-    let loopback_only =
-        cluster.connect.is_empty() && cluster.listen.iter().all(|e| cluster::is_loopback(e));
+    let loopback_only = cluster.connect.is_empty()
+        && cluster
+            .listen
+            .iter()
+            .all(|e| leap_protocol::session::is_loopback(e));
     let workers = match args.workers {
         Some(n) => n,
         None if loopback_only => std::thread::available_parallelism().map_or(1, |n| n.get()),

@@ -8,8 +8,8 @@ use leap_protocol::codec::{self, DecodeError};
 use leap_protocol::control::{Control, ControlReply};
 use leap_protocol::keys;
 use leap_protocol::rpc;
-use leap_protocol::security::{self, Identity, Security};
-use leap_protocol::session::{self, Role};
+use leap_protocol::security::{self, Security};
+use leap_protocol::session::Role;
 
 /// Where a service listens unless `--to` says otherwise.
 pub const DEFAULT_SERVICE: &str = "tcp/127.0.0.1:7447";
@@ -32,20 +32,8 @@ pub struct Service {
 impl Service {
     /// The service at `to`, asked as the identity in `tls` if given.
     pub fn new(to: &str, tls: Option<&Path>) -> anyhow::Result<Service> {
-        let (security, caller) = match tls {
-            Some(folder) => {
-                let identity = Identity::open(folder)?;
-                let name = identity.name().to_string();
-                (
-                    Security::Tls {
-                        identity,
-                        roster: None,
-                    },
-                    name,
-                )
-            }
-            None => (Security::Plain, login_name()),
-        };
+        let security = Security::connecting(tls)?;
+        let caller = security.name().map_or_else(login_name, str::to_string);
         Ok(Service {
             to: to.to_string(),
             security,
@@ -88,10 +76,7 @@ pub fn request(service: &Service, control: &Control) -> anyhow::Result<ControlRe
         .await
         {
             Ok(s) => s,
-            Err(
-                e @ (session::SessionError::Endpoint { .. }
-                | session::SessionError::Transport { .. }),
-            ) => return Err(e.into()),
+            Err(e) if e.is_usage() => return Err(e.into()),
             Err(e) => bail!(
                 "no coordinator service answers at {to} ({e}); start one with `coordinator serve --listen {to} --state DIR`, or pass --to"
             ),

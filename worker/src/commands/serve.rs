@@ -27,13 +27,7 @@ pub fn run(args: &ServeArgs) -> anyhow::Result<()> {
     if slots == 0 {
         anyhow::bail!("--slots 0 would run nothing; give 1 or more");
     }
-    let security = match &args.tls {
-        Some(folder) => leap_protocol::security::Security::Tls {
-            identity: leap_protocol::security::Identity::open(folder)?,
-            roster: None,
-        },
-        None => leap_protocol::security::Security::Plain,
-    };
+    let security = leap_protocol::security::Security::connecting(args.tls.as_deref())?;
     let host = std::fs::read_to_string("/proc/sys/kernel/hostname")
         .map(|h| h.trim().to_string())
         .unwrap_or_else(|_| "worker".into());

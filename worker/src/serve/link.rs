@@ -8,8 +8,7 @@ use leap_protocol::codec::{self, DecodeError};
 use leap_protocol::keys;
 use leap_protocol::messages::{Hello, HelloReply, Welcome, capability};
 use leap_protocol::rpc;
-use leap_protocol::security::Security;
-use leap_protocol::session::{self, Role};
+use leap_protocol::session::Role;
 
 use super::ServeOptions;
 
@@ -27,9 +26,7 @@ pub(super) async fn connect(options: &ServeOptions) -> anyhow::Result<zenoh::Ses
     .await
     {
         Ok(s) => Ok(s),
-        Err(
-            e @ (session::SessionError::Endpoint { .. } | session::SessionError::Transport { .. }),
-        ) => Err(e.into()),
+        Err(e) if e.is_usage() => Err(e.into()),
         Err(e) => {
             // A TLS listener closes a clear-text link at once (Zenoh's log
             // says "early eof"); its error here says only that none answered.
@@ -102,12 +99,11 @@ pub(super) async fn hello(
         }
         if deadline.is_some_and(|d| Instant::now() >= d) {
             // Access control drops a denied or unknown name's messages unanswered.
-            let admitted = match &options.security {
-                Security::Tls { identity, .. } => format!(
-                    ", and does its roster admit {} as a worker (not denied)?",
-                    identity.name()
-                ),
-                Security::Plain => "?".into(),
+            let admitted = match options.security.name() {
+                Some(name) => {
+                    format!(", and does its roster admit {name} as a worker (not denied)?")
+                }
+                None => "?".into(),
             };
             bail!(
                 "connected to {}, but no coordinator answered hello within {:.0?}; is a build running there{admitted}",
