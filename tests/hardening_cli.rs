@@ -280,6 +280,86 @@ fn verify_and_inspect_catch_damaged_shards() {
     assert_eq!(summary(&verify)["ok"], true);
 }
 
+/// Found by a tester: two services sharing a data folder left a version
+/// whose `job.toml` said seed 100 while its shard held seed 200, with a
+/// manifest vouching for those bytes, and `verify` passed. It reads each
+/// shard's demos against what the dataset's own job file makes.
+#[test]
+fn verify_catches_a_shard_another_build_wrote() {
+    let dir = tempdir();
+    let build = |name: &str, seed: &str| {
+        let out = dir.path().join(name);
+        let mut args = RIVER_SMALL.to_vec();
+        args.extend(["--set", seed]);
+        summary(&submit("jobs/river.toml", &out, &args));
+        out
+    };
+    let ours = build("seed-100", "dataset.seed=100");
+    let theirs = build("seed-200", "dataset.seed=200");
+    let name = "data/chunk-000/file-001.parquet";
+    let foreign = std::fs::read(theirs.join(name)).expect("shard");
+    std::fs::write(ours.join(name), &foreign).expect("write");
+    // The manifest vouches for the foreign bytes, as the other build's did.
+    let manifest_path = ours.join("manifest.json");
+    let mut manifest: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&manifest_path).expect("manifest")).expect("json");
+    let their_manifest: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(theirs.join("manifest.json")).expect("manifest"))
+            .expect("json");
+    let entry = |m: &serde_json::Value| {
+        m["shards"]
+            .as_array()
+            .expect("shards")
+            .iter()
+            .position(|s| s["path"] == name)
+            .expect("listed")
+    };
+    let (at, their_at) = (entry(&manifest), entry(&their_manifest));
+    manifest["shards"][at] = their_manifest["shards"][their_at].clone();
+    std::fs::write(
+        &manifest_path,
+        serde_json::to_vec_pretty(&manifest).expect("json"),
+    )
+    .expect("write");
+    let verify = coordinator(&["verify", path(&ours)]);
+    let msg = refused(&verify);
+    let stdout = String::from_utf8_lossy(&verify.stdout);
+    assert!(
+        stdout.contains(&format!(
+            "{name}: row 0 holds seed 200, its job's seed is 100"
+        )) && stdout.contains("does not match the dataset's job file")
+            && msg.contains("1 of"),
+        "{stdout} {msg}"
+    );
+    // A shard the job file does not make, listed and vouched for, is caught too.
+    let extra = "data/chunk-000/file-999.parquet";
+    std::fs::write(ours.join(extra), &foreign).expect("write");
+    let mut listed = their_manifest["shards"][their_at].clone();
+    listed["path"] = extra.into();
+    manifest["shards"]
+        .as_array_mut()
+        .expect("shards")
+        .push(listed);
+    std::fs::write(
+        &manifest_path,
+        serde_json::to_vec_pretty(&manifest).expect("json"),
+    )
+    .expect("write");
+    let stdout =
+        String::from_utf8_lossy(&coordinator(&["verify", path(&ours)]).stdout).into_owned();
+    assert!(
+        stdout.contains(&format!(
+            "{extra}: listed by the manifest, but the dataset's job file makes no such shard"
+        )),
+        "{stdout}"
+    );
+    // The other build's own folder is whole.
+    assert_eq!(
+        summary(&coordinator(&["verify", path(&theirs), "--json"]))["ok"],
+        true
+    );
+}
+
 #[test]
 fn assets_are_part_of_a_builds_identity() {
     let dir = tempdir();

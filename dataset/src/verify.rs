@@ -3,11 +3,16 @@
 //! the manifest counts. What `coordinator verify` runs, and what `submit`
 //! checks before it calls a dataset complete. A listed path must name a file
 //! of the folder itself: never outside it (`..`, absolute paths) and never
-//! through a symbolic link.
+//! through a symbolic link. Given what the job file says each shard holds
+//! ([`ShardContent`]), every shard's rows must be those demos too: a shard
+//! another build wrote under the same name is caught even when the manifest
+//! vouches for its bytes.
 
 use std::path::{Component, Path};
 
-use parquet::file::reader::{FileReader, SerializedFileReader};
+use arrow_array::{Array, Int64Array, RecordBatch, StringArray};
+use parquet::arrow::ProjectionMask;
+use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 
 use crate::manifest::Manifest;
 use crate::shard::sha256_hex;
@@ -36,14 +41,56 @@ impl std::fmt::Display for Problem {
     }
 }
 
+/// What the job file says one shard holds: the demos of one job, in order.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct ShardContent {
+    /// The shard, relative to the dataset folder.
+    pub path: String,
+    /// The scene seed of every demo in it.
+    pub seed: i64,
+    /// Its demos, in row order.
+    pub demos: Vec<ExpectedDemo>,
+}
+
+/// One demo a shard must hold.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct ExpectedDemo {
+    /// Global episode index.
+    pub episode_index: i64,
+    /// Transition id (-1 in random-placement mode).
+    pub transition: i64,
+    /// The language goal recorded with it.
+    pub goal: String,
+}
+
 /// Every problem of the files `manifest` lists in `dir`, in manifest order.
 pub fn verify(dir: &Path, manifest: &Manifest, depth: Depth) -> Vec<Problem> {
+    verify_with(dir, manifest, depth, None)
+}
+
+/// [`verify`], and with [`Depth::Checksums`] and `expected` (every shard the
+/// job file makes), each shard's rows against the demos its job records, and
+/// the manifest's shards against the job's.
+pub fn verify_with(
+    dir: &Path,
+    manifest: &Manifest,
+    depth: Depth,
+    expected: Option<&[ShardContent]>,
+) -> Vec<Problem> {
     let mut problems = Vec::new();
     let rows: std::collections::BTreeMap<&str, u64> = manifest
         .shards
         .iter()
         .map(|s| (s.path.as_str(), s.rows))
         .collect();
+    let contents: std::collections::BTreeMap<&str, &ShardContent> = expected
+        .unwrap_or_default()
+        .iter()
+        .map(|c| (c.path.as_str(), c))
+        .collect();
+    if let Some(expected) = expected {
+        problems.extend(shard_lists(manifest, expected));
+    }
     for (path, sha256, bytes) in manifest.listed() {
         let problem = |what: String| Problem {
             path: path.to_string(),
@@ -91,18 +138,119 @@ pub fn verify(dir: &Path, manifest: &Manifest, depth: Depth) -> Vec<Problem> {
             continue;
         }
         if let Some(&want) = rows.get(path) {
-            match SerializedFileReader::new(bytes::Bytes::from(content)) {
-                Ok(reader) => {
-                    let got = reader.metadata().file_metadata().num_rows();
-                    if u64::try_from(got).ok() != Some(want) {
-                        problems.push(problem(format!("{got} rows, the manifest says {want}")));
-                    }
-                }
-                Err(e) => problems.push(problem(format!("not a readable Parquet file: {e}"))),
+            if let Err(what) = shard_rows(content, want, contents.get(path).copied()) {
+                problems.push(problem(what));
             }
         }
     }
     problems
+}
+
+/// The manifest's shards against the job's: none missing, none extra.
+fn shard_lists(manifest: &Manifest, expected: &[ShardContent]) -> Vec<Problem> {
+    let listed: std::collections::BTreeSet<&str> =
+        manifest.shards.iter().map(|s| s.path.as_str()).collect();
+    let made: std::collections::BTreeSet<&str> = expected.iter().map(|c| c.path.as_str()).collect();
+    let missing = made.difference(&listed).map(|path| Problem {
+        path: path.to_string(),
+        what: "the job file makes this shard but the manifest does not list it".into(),
+    });
+    let extra = listed.difference(&made).map(|path| Problem {
+        path: path.to_string(),
+        what: "listed by the manifest, but the dataset's job file makes no such shard".into(),
+    });
+    missing.chain(extra).collect()
+}
+
+/// A shard's row count against the manifest's, and its demos against the job's.
+fn shard_rows(content: Vec<u8>, want: u64, job: Option<&ShardContent>) -> Result<(), String> {
+    let builder = ParquetRecordBatchReaderBuilder::try_new(bytes::Bytes::from(content))
+        .map_err(|e| format!("not a readable Parquet file: {e}"))?;
+    let got = builder.metadata().file_metadata().num_rows();
+    if u64::try_from(got).ok() != Some(want) {
+        return Err(format!("{got} rows, the manifest says {want}"));
+    }
+    let Some(job) = job else { return Ok(()) };
+    if job.demos.len() as u64 != want {
+        return Err(format!(
+            "{want} demos, but its job records {} (the shard was written by another build)",
+            job.demos.len()
+        ));
+    }
+    const COLUMNS: [&str; 4] = ["seed", "episode_index", "transition", "goal"];
+    let roots: Vec<usize> = builder
+        .schema()
+        .fields()
+        .iter()
+        .enumerate()
+        .filter(|(_, f)| COLUMNS.contains(&f.name().as_str()))
+        .map(|(i, _)| i)
+        .collect();
+    let mask = ProjectionMask::roots(builder.parquet_schema(), roots);
+    let reader = builder
+        .with_projection(mask)
+        .build()
+        .map_err(|e| format!("not a readable Parquet file: {e}"))?;
+    let mut row = 0usize;
+    for batch in reader {
+        let batch = batch.map_err(|e| format!("cannot decode: {e}"))?;
+        let seed = int_column(&batch, "seed")?;
+        let episode = int_column(&batch, "episode_index")?;
+        let transition = int_column(&batch, "transition")?;
+        let goal = batch
+            .column_by_name("goal")
+            .and_then(|c| c.as_any().downcast_ref::<StringArray>())
+            .ok_or("has no string column goal (not a leap shard)")?;
+        for i in 0..batch.num_rows() {
+            let demo = job
+                .demos
+                .get(row)
+                .ok_or("holds more rows than its footer counts")?;
+            let differs = if seed.value(i) != job.seed {
+                Some(format!(
+                    "seed {}, its job's seed is {}",
+                    seed.value(i),
+                    job.seed
+                ))
+            } else if episode.value(i) != demo.episode_index {
+                Some(format!(
+                    "episode {}, its job's is {}",
+                    episode.value(i),
+                    demo.episode_index
+                ))
+            } else if transition.value(i) != demo.transition {
+                Some(format!(
+                    "transition {}, its job's is {}",
+                    transition.value(i),
+                    demo.transition
+                ))
+            } else if goal.value(i) != demo.goal {
+                Some(format!(
+                    "goal {:?}, its job's is {:?}",
+                    goal.value(i),
+                    demo.goal
+                ))
+            } else {
+                None
+            };
+            if let Some(what) = differs {
+                return Err(format!(
+                    "row {row} holds {what}: the shard does not match the dataset's job file (another build wrote it)"
+                ));
+            }
+            row += 1;
+        }
+    }
+    Ok(())
+}
+
+/// A non-null int64 column of a shard's batch.
+fn int_column<'a>(batch: &'a RecordBatch, name: &str) -> Result<&'a Int64Array, String> {
+    batch
+        .column_by_name(name)
+        .and_then(|c| c.as_any().downcast_ref::<Int64Array>())
+        .filter(|c| c.null_count() == 0)
+        .ok_or_else(|| format!("has no int64 column {name} (not a leap shard)"))
 }
 
 /// Whether `path` names a file of `dir` itself: relative, plain components
