@@ -109,7 +109,8 @@ impl Service {
         loop {
             let builds: Vec<serde_json::Value> = ids.iter().map(|id| self.build(id)).collect();
             if builds.iter().all(|b| {
-                ["done", "failed", "cancelled"].contains(&b["state"].as_str().unwrap_or(""))
+                ["done", "failed", "cancelled", "removed"]
+                    .contains(&b["state"].as_str().unwrap_or(""))
             }) {
                 return builds;
             }
@@ -406,6 +407,65 @@ fn a_schedule_fires_twice_and_its_second_version_runs_nothing() {
     );
     assert!(service.ask(&["schedule", "list"]).contains("no schedules"));
 }
+
+/// Found by a tester: `cron = "* * * * * *"` made 18 versions in 15 s and
+/// nothing ever deleted one. `[schedule] keep_last` bounds the folders.
+#[test]
+fn a_job_file_keeps_its_last_versions_and_the_older_ones_are_deleted() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let service = Service::start(dir.path(), free_port(), 2);
+    let schedule = |keep: u32| {
+        format!(
+            "{}\n[schedule]\ncron = \"0 2 * * *\"\nkeep_last = {keep}\n",
+            river_text()
+        )
+    };
+    let zero = river_with(dir.path(), "zero.toml", &schedule(0));
+    let why = service.refused(&["submit", path(&zero)]);
+    assert!(
+        why.contains("schedule.keep_last = 0 would delete every version"),
+        "{why}"
+    );
+    let job = river_with(dir.path(), "kept.toml", &schedule(2));
+    let mut versions = Vec::new();
+    // The third with another seed count: a changed version beside reused ones.
+    for seeds in ["1", "1", "2"] {
+        let mut args = RIVER_SMALL_ARGS.to_vec();
+        let set = format!("dataset.demos_per_transition={seeds}");
+        args.extend(["--set", &set]);
+        let id = service.submit(path(&job), &args);
+        ended_ok(&service.wait_all(&[&id])[0]);
+        versions.push(id);
+    }
+    let v = |n: u32| service.data.join(format!("river/v{n}"));
+    assert!(!v(1).exists(), "v1 is beyond the last 2 and still there");
+    assert!(v(2).join("manifest.json").exists() && v(3).join("manifest.json").exists());
+    let first = service.build(&versions[0]);
+    assert_eq!(first["state"], "removed", "{first}");
+    let logs = service.ask(&["logs", &versions[0]]);
+    assert!(
+        logs.contains("deleted: its job file keeps the last 2 done versions"),
+        "{logs}"
+    );
+    for id in &versions[1..] {
+        assert_eq!(service.build(id)["state"], "done");
+    }
+    assert_eq!(
+        std::fs::read_link(service.data.join("river/latest")).expect("latest"),
+        Path::new("v3")
+    );
+    // What is kept still verifies: its reused shards are its own hard links.
+    for n in [2, 3] {
+        let out = coordinator(&["verify", path(&v(n))]);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+}
+
+const RIVER_SMALL_ARGS: &[&str] = &["--set", "dataset.transitions_per_shard=40"];
 
 /// River with its operation block split in two; `landing` words the second's goal.
 fn two_blocks(landing: &str) -> String {

@@ -92,6 +92,11 @@ pub struct ScheduleSpec {
     /// An IANA zone name, e.g. `UTC` or `Europe/Berlin`.
     #[serde(default = "utc")]
     pub timezone: String,
+    /// How many done versions of the task a service keeps: when one more is
+    /// done, older versions (done, failed or cancelled) are deleted. Unset:
+    /// every version is kept.
+    #[serde(default)]
+    pub keep_last: Option<u32>,
 }
 
 fn utc() -> String {

@@ -18,6 +18,14 @@ pub(crate) fn job(job: &JobFile) -> Result<(), JobError> {
     if let Some(scene) = &job.spec.scene {
         scene_numbers(job, scene)?;
     }
+    if let Some(keep) = job.spec.schedule.as_ref().and_then(|s| s.keep_last) {
+        require(
+            job,
+            keep > 0,
+            "schedule.keep_last",
+            "schedule.keep_last = 0 would delete every version, the newest too: keep 1 or more, or leave it out to keep all".into(),
+        )?;
+    }
     if let Some(train) = &job.spec.train {
         // The trainer's own rules, so a bad setting is refused before any demo runs.
         train.configs().map_err(|e| {

@@ -133,17 +133,21 @@ pub enum BuildState {
     Failed,
     /// Stopped by a user.
     Cancelled,
+    /// Ended, and its folder deleted since: its schedule keeps only the last
+    /// versions (`[schedule] keep_last`).
+    Removed,
 }
 
 impl BuildState {
     /// Every state, in the order of a build's life.
-    pub const ALL: [BuildState; 6] = [
+    pub const ALL: [BuildState; 7] = [
         BuildState::Preparing,
         BuildState::Running,
         BuildState::Training,
         BuildState::Done,
         BuildState::Failed,
         BuildState::Cancelled,
+        BuildState::Removed,
     ];
 
     /// Its lower-case name.
@@ -155,6 +159,7 @@ impl BuildState {
             BuildState::Done => "done",
             BuildState::Failed => "failed",
             BuildState::Cancelled => "cancelled",
+            BuildState::Removed => "removed",
         }
     }
 
@@ -163,11 +168,11 @@ impl BuildState {
         BuildState::ALL.into_iter().find(|s| s.name() == name)
     }
 
-    /// Whether it has ended (done, failed or cancelled) and will not change.
+    /// Whether it has ended (done, failed, cancelled or removed since).
     pub fn has_ended(self) -> bool {
         matches!(
             self,
-            BuildState::Done | BuildState::Failed | BuildState::Cancelled
+            BuildState::Done | BuildState::Failed | BuildState::Cancelled | BuildState::Removed
         )
     }
 }
@@ -332,11 +337,13 @@ pub enum EventKind {
     Cancelled,
     /// A schedule could not start its build (an event of the service).
     ScheduleFailed,
+    /// An old version's folder was deleted (`[schedule] keep_last`).
+    Removed,
 }
 
 impl EventKind {
     /// Every kind.
-    pub const ALL: [EventKind; 11] = [
+    pub const ALL: [EventKind; 12] = [
         EventKind::Submitted,
         EventKind::Reused,
         EventKind::Resumed,
@@ -348,6 +355,7 @@ impl EventKind {
         EventKind::Failed,
         EventKind::Cancelled,
         EventKind::ScheduleFailed,
+        EventKind::Removed,
     ];
 
     /// Its name, as stored and shown by `coordinator logs`.
@@ -364,6 +372,7 @@ impl EventKind {
             EventKind::Failed => "failed",
             EventKind::Cancelled => "cancelled",
             EventKind::ScheduleFailed => "schedule-failed",
+            EventKind::Removed => "removed",
         }
     }
 
@@ -431,7 +440,12 @@ mod tests {
             .collect();
         assert_eq!(
             ended,
-            [BuildState::Done, BuildState::Failed, BuildState::Cancelled]
+            [
+                BuildState::Done,
+                BuildState::Failed,
+                BuildState::Cancelled,
+                BuildState::Removed
+            ]
         );
     }
 }

@@ -502,7 +502,6 @@ impl Service {
             self.to_train.push((serving, manifest));
             return Ok(());
         }
-        self.complete(build, &manifest.task)?;
         self.store.event(
             Some(build),
             EventKind::Done,
@@ -515,7 +514,7 @@ impl Service {
             ),
         )?;
         tracing::info!(build = %build, demos = c.demos, jobs_run, "done");
-        Ok(())
+        self.complete(build, &manifest.task, keep_last(&serving))
     }
 
     /// Whether a version is being prepared, built or trained.
@@ -526,11 +525,45 @@ impl Service {
     }
 
     /// A version is done: `latest` names the newest complete one, whichever
-    /// finished last.
-    fn complete(&mut self, build: &str, task: &str) -> anyhow::Result<()> {
+    /// finished last; with `keep_last`, older versions beyond it are deleted.
+    fn complete(&mut self, build: &str, task: &str, keep_last: Option<u32>) -> anyhow::Result<()> {
         self.store.set_build_state(build, BuildState::Done, None)?;
         if let Some((_, version)) = self.store.latest_done(task)? {
             point_latest(&self.data.join(task), version)?;
+        }
+        if let Some(keep) = keep_last {
+            self.remove_beyond(task, keep)?;
+        }
+        Ok(())
+    }
+
+    /// Deletes the folders of `task`'s ended versions older than its `keep`
+    /// newest done ones (`[schedule] keep_last`); later builds reuse shards
+    /// by hard links, so none depends on an old folder.
+    fn remove_beyond(&mut self, task: &str, keep: u32) -> anyhow::Result<()> {
+        for (old, dir) in self.store.beyond_the_last(task, keep)? {
+            if self.in_flight(&old) {
+                continue;
+            }
+            match std::fs::remove_dir_all(&dir) {
+                Ok(()) => {}
+                Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+                Err(e) => {
+                    // Kept as it was: the next completed version tries again.
+                    tracing::warn!(build = %old, "cannot remove {}: {e}", dir.display());
+                    continue;
+                }
+            }
+            self.store.set_removed(&old)?;
+            self.store.event(
+                Some(&old),
+                EventKind::Removed,
+                &format!(
+                    "{} deleted: its job file keeps the last {keep} done versions ([schedule] keep_last)",
+                    dir.display()
+                ),
+            )?;
+            tracing::info!(build = %old, keep, "old version removed");
         }
         Ok(())
     }
@@ -549,7 +582,6 @@ impl Service {
         match eval {
             Err(why) => self.fail(build, &why.to_string())?,
             Ok(eval) => {
-                self.complete(build, &serving.checked.smsl.task)?;
                 self.store.event(
                     Some(build),
                     EventKind::Done,
@@ -560,6 +592,7 @@ impl Service {
                         serving.dir.join("model").display()
                     ),
                 )?;
+                self.complete(build, &serving.checked.smsl.task, keep_last(serving))?;
             }
         }
         Ok(())
@@ -613,6 +646,11 @@ impl Service {
         }
         Ok(())
     }
+}
+
+/// How many done versions the build's job file keeps, if it says.
+fn keep_last(serving: &Serving) -> Option<u32> {
+    serving.checked.job.spec.schedule.as_ref()?.keep_last
 }
 
 /// Points `TASK_DIR/latest` at `v<version>` atomically (a new link renamed over it).

@@ -357,6 +357,37 @@ impl Store {
         Ok(())
     }
 
+    /// Ended versions of `task` older than its `keep` newest done ones (what
+    /// `[schedule] keep_last` deletes), oldest first: (build, folder).
+    pub fn beyond_the_last(
+        &self,
+        task: &str,
+        keep: u32,
+    ) -> anyhow::Result<Vec<(BuildId, PathBuf)>> {
+        let mut stmt = self.conn.prepare(
+            "SELECT id, dir FROM builds WHERE task = ?1 AND state IN ('done', 'failed', 'cancelled')
+               AND version < (SELECT version FROM builds WHERE task = ?1 AND state = 'done'
+                              ORDER BY version DESC LIMIT 1 OFFSET ?2)
+             ORDER BY version",
+        )?;
+        let rows = stmt.query_map(params![task, i64::from(keep.max(1)) - 1], |r| {
+            Ok((
+                BuildId::named(&r.get::<_, String>(0)?),
+                PathBuf::from(r.get::<_, String>(1)?),
+            ))
+        })?;
+        Ok(rows.collect::<Result<_, _>>()?)
+    }
+
+    /// An ended build whose folder is deleted; its end time stays.
+    pub fn set_removed(&self, build: &str) -> anyhow::Result<()> {
+        self.conn.execute(
+            "UPDATE builds SET state = ?2 WHERE id = ?1",
+            params![build, BuildState::Removed.name()],
+        )?;
+        Ok(())
+    }
+
     /// Records committed jobs of `build`, in one transaction.
     pub fn append_jobs(&mut self, build: &str, rows: &[JobRow]) -> anyhow::Result<()> {
         if rows.is_empty() {
