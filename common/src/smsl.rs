@@ -23,7 +23,9 @@ use crate::task::{Layout, Occupancy, Task, sort_stack};
 #[derive(Debug, Error)]
 pub enum PlanError {
     /// A constraint could not be evaluated on some state.
-    #[error("{constraint} ({location}) fails on state {state}: {source}")]
+    // `why` is said in the message, so it is not also the error's source
+    // (a report of the chain would say it twice).
+    #[error("{constraint} ({location}) fails on state {state}: {why}")]
     Eval {
         /// Which constraint.
         constraint: String,
@@ -32,7 +34,7 @@ pub enum PlanError {
         /// The readable state name.
         state: String,
         /// Why.
-        source: EvalError,
+        why: EvalError,
     },
     /// The candidate space is larger than `[plan] max_candidates` (counted before
     /// enumerating anything).
@@ -380,13 +382,13 @@ fn eval_error(
     c: &crate::task::Constraint,
     pos: &[u8],
     level: &[u8],
-    source: EvalError,
+    why: EvalError,
 ) -> PlanError {
     PlanError::Eval {
         constraint: c.name.clone(),
         location: c.location.clone(),
         state: state_name(task, &stacks_of(task, pos, level)),
-        source,
+        why,
     }
 }
 

@@ -27,19 +27,32 @@ fn load_error(text: &str, overrides: &[&str]) -> String {
     }
 }
 
-/// Loads, compiles and plans; the error of whichever step refuses.
+/// An error with its sources, as `anyhow`'s `{:#}` prints it to a user.
+fn with_sources(e: &dyn std::error::Error) -> String {
+    let mut out = e.to_string();
+    let mut at = e.source();
+    while let Some(s) = at {
+        out.push_str(": ");
+        out.push_str(&s.to_string());
+        at = s.source();
+    }
+    out
+}
+
+/// Loads, compiles and plans; the error of whichever step refuses, with its
+/// sources.
 fn plan_error(text: &str) -> String {
     let job = match load(text, &[]) {
         Ok(job) => job,
-        Err(e) => return e.to_string(),
+        Err(e) => return with_sources(&e),
     };
     let task = match job.compile() {
         Ok(task) => task,
-        Err(e) => return e.to_string(),
+        Err(e) => return with_sources(&e),
     };
     match smsl::plan(&task) {
         Ok(_) => panic!("planned:\n{text}"),
-        Err(e) => e.to_string(),
+        Err(e) => with_sources(&e),
     }
 }
 
@@ -217,8 +230,10 @@ fn integer_overflow_in_a_constraint_is_an_error() {
             &format!("capacity = \"{expr} && count(boat) <= 2 &&"),
         );
         let msg = plan_error(&text);
+        // Said once: the clause was repeated by the error's source chain.
         assert!(
-            msg.contains(&format!("integer overflow in `{op}`")) && msg.contains("capacity"),
+            msg.matches(&format!("integer overflow in `{op}`")).count() == 1
+                && msg.contains("capacity"),
             "{expr}: {msg}"
         );
     }

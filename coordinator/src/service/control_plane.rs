@@ -134,7 +134,7 @@ pub enum ControlError {
         owner: String,
     },
     /// The store failed.
-    #[error("{0:#}")]
+    #[error(transparent)]
     Store(#[from] anyhow::Error),
 }
 
