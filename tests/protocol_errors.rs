@@ -96,6 +96,7 @@ fn an_unreachable_endpoint_is_an_error_in_bounded_time() {
             "--connect-timeout",
             "2",
         ])
+        .env_remove("RUST_LOG")
         .output()
         .expect("runs");
     let msg = String::from_utf8_lossy(&out.stderr);
@@ -107,6 +108,26 @@ fn an_unreachable_endpoint_is_an_error_in_bounded_time() {
         "{msg}"
     );
     assert!(started.elapsed() < Duration::from_secs(30));
+    // Zenoh retried every few hundred ms, each time with a warning naming
+    // its source files (40-100 lines): now each reason once, readable.
+    let quiet = |msg: &str| {
+        assert!(
+            msg.lines().count() <= 4 && msg.contains("Connection refused") && !msg.contains(".rs:"),
+            "{msg}"
+        );
+    };
+    quiet(&msg);
+    let out = Command::new(env!("CARGO_BIN_EXE_coordinator"))
+        .args(["status", "--to", &format!("tcp/127.0.0.1:{port}")])
+        .env_remove("RUST_LOG")
+        .output()
+        .expect("runs");
+    let msg = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && msg.contains("no coordinator service answers"),
+        "{msg}"
+    );
+    quiet(&msg);
     let dir = tempfile::tempdir().expect("temp dir");
     let out = Command::new(env!("CARGO_BIN_EXE_coordinator"))
         .args([

@@ -14,6 +14,7 @@ pub mod build_id;
 pub mod codec;
 pub mod control;
 pub mod keys;
+pub mod logging;
 pub mod messages;
 pub mod rpc;
 pub mod security;

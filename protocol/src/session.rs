@@ -172,7 +172,7 @@ pub async fn open(
     let c = config(role, listen, connect, security)?;
     zenoh::open(c)
         .await
-        .map_err(|e| SessionError::Open(e.to_string()))
+        .map_err(|e| SessionError::Open(crate::logging::without_locations(&e.to_string())))
 }
 
 /// A free TCP port on 127.0.0.1, for the embedded default's loopback endpoint.

@@ -5,18 +5,7 @@ use std::process::ExitCode;
 use clap::Parser;
 
 fn main() -> ExitCode {
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn")),
-        )
-        .without_time()
-        // Colour codes only where a person reads them.
-        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
-        .with_writer(std::io::stderr)
-        // A closed stderr loses log lines; reporting that would panic.
-        .log_internal_errors(false)
-        .init();
+    leap_protocol::logging::init();
     let cli = leap_worker::cli::Cli::parse();
     match leap_worker::cli::run(cli) {
         Ok(()) => ExitCode::SUCCESS,
