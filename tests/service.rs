@@ -41,6 +41,17 @@ impl Service {
     }
 
     fn start_with(dir: &Path, port: u16, workers: usize, extra: &[&str]) -> Service {
+        Service::start_with_env(dir, port, workers, extra, &[])
+    }
+
+    /// With `env` set for the service (and so its local workers).
+    fn start_with_env(
+        dir: &Path,
+        port: u16,
+        workers: usize,
+        extra: &[&str],
+        env: &[(&str, &str)],
+    ) -> Service {
         let to = format!("tcp/127.0.0.1:{port}");
         let (state, data) = (dir.join("state"), dir.join("data"));
         let mut cmd = Command::new(env!("CARGO_BIN_EXE_coordinator"));
@@ -48,6 +59,7 @@ impl Service {
             .arg(&data)
             .args(["--workers", &workers.to_string()])
             .args(extra)
+            .envs(env.iter().copied())
             .current_dir(repo());
         let process = Watched::spawn(&mut cmd);
         process.wait_for("serving:", Duration::from_secs(60));
@@ -406,6 +418,54 @@ fn a_schedule_fires_twice_and_its_second_version_runs_nothing() {
         Path::new(&format!("v{newest}"))
     );
     assert!(service.ask(&["schedule", "list"]).contains("no schedules"));
+}
+
+/// Found by a tester: a cancelled build's worker went on computing its job
+/// for 30 s and more, holding its slot. It now stops before its next demo.
+#[test]
+fn a_cancelled_build_stops_the_jobs_its_workers_run() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    // One shard of all 92 transitions, each demo 0.2 s slower: 18 s at least.
+    let service = Service::start_with_env(
+        dir.path(),
+        free_port(),
+        1,
+        &[],
+        &[
+            ("LEAP_FAULT_SLOW_JOB", "file-000"),
+            ("RUST_LOG", "warn,leap_worker=info"),
+        ],
+    );
+    let id = service.submit(
+        "jobs/river.toml",
+        &[
+            "--set",
+            "dataset.demos_per_transition=1",
+            "--set",
+            "dataset.transitions_per_shard=1000",
+        ],
+    );
+    service
+        .process
+        .wait_for("output=data/chunk-000/file-000.parquet", LONG);
+    let cancelled = service.ask(&["cancel", &id]);
+    assert!(cancelled.contains("cancel"), "{cancelled}");
+    let line = service
+        .process
+        .wait_for("abandoned after", Duration::from_secs(120));
+    let done: u64 = line
+        .split("abandoned after ")
+        .nth(1)
+        .and_then(|rest| rest.split(' ').next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("{line}"));
+    assert!(
+        done < 92 && line.contains("of 92 demos") && line.contains("file-000.parquet"),
+        "{line}"
+    );
+    assert_eq!(service.wait_all(&[&id])[0]["state"], "cancelled");
+    let folder = service.data.join("river/v1");
+    assert!(!folder.join("data/chunk-000/file-000.parquet").exists());
 }
 
 /// Found by a tester: `cron = "* * * * * *"` made 18 versions in 15 s and

@@ -74,6 +74,7 @@ pub fn run_stage(
                     spec: &job.spec.dataset,
                     tasks: &tasks,
                     on_demo: &on_demo,
+                    abandoned: &|| false,
                 };
                 loop {
                     let i = next.fetch_add(1, Ordering::Relaxed);

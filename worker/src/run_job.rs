@@ -67,7 +67,34 @@ pub struct JobContext<'a> {
     pub tasks: &'a [String],
     /// Called after each demo (progress).
     pub on_demo: &'a (dyn Fn() + Sync),
+    /// Whether the job is no longer wanted (its build cancelled or over, its
+    /// lease lost): asked before each demo and each coverage walk, and the job
+    /// stops with [`Abandoned`].
+    pub abandoned: &'a (dyn Fn() -> bool + Sync),
 }
+
+/// A job stopped because nobody wants its output any more.
+#[derive(Debug)]
+pub struct Abandoned {
+    /// Units (demos or coverage walks) done.
+    pub done: u64,
+    /// Units in all.
+    pub of: u64,
+    /// What they are.
+    pub unit: &'static str,
+}
+
+impl std::fmt::Display for Abandoned {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "abandoned after {} of {} {}: nobody wants its output any more",
+            self.done, self.of, self.unit
+        )
+    }
+}
+
+impl std::error::Error for Abandoned {}
 
 /// A job's input files by path (inside the dataset folder).
 pub type Inputs<'a> = &'a dyn Fn(&str) -> anyhow::Result<std::sync::Arc<Vec<u8>>>;
@@ -110,7 +137,16 @@ fn state_configs(ctx: &JobContext<'_>, job: &Job, seed: u64) -> anyhow::Result<J
         initial.0,
         (ConfigSource::Walk, settled(sim.stacks(initial))?),
     );
-    for path in &machine.coverage.paths {
+    let walks = machine.coverage.paths.len() as u64;
+    for (k, path) in machine.coverage.paths.iter().enumerate() {
+        if (ctx.abandoned)() {
+            return Err(Abandoned {
+                done: k as u64,
+                of: walks,
+                unit: "coverage walks",
+            }
+            .into());
+        }
         let mut at = initial.0;
         for t in &path.transitions {
             let to = machine.transitions[t.0 as usize].to.0;
@@ -217,6 +253,14 @@ fn demos(
             })?;
         let simulated = (|| -> anyhow::Result<()> {
             for (k, t) in (first..first + count).enumerate() {
+                if (ctx.abandoned)() {
+                    return Err(Abandoned {
+                        done: k as u64,
+                        of: u64::from(count),
+                        unit: "demos",
+                    }
+                    .into());
+                }
                 let mut observation = free.recv().context("the encoding thread stopped")?;
                 let row = simulate_demo(
                     ctx,

@@ -3,7 +3,8 @@
 
 use std::collections::HashMap;
 use std::sync::Arc;
-use std::time::Instant;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
 use leap_common::jobs::JobKind;
@@ -13,13 +14,15 @@ use leap_protocol::keys::{self, Request};
 use leap_protocol::messages::{Assignment, Fetch, FetchReply, JobResult};
 use tokio::sync::mpsc;
 
-use crate::run_job::{JobContext, run_job};
+use crate::run_job::{Abandoned, JobContext, run_job};
 
 use super::REQUEST_TIMEOUT;
 use super::link::request;
 use super::work::{Build, CACHED_INPUTS, InputCache};
 
-/// Fetches a job's inputs, then runs it on a blocking thread.
+/// Fetches a job's inputs, then runs it on a blocking thread; `abandon`, once
+/// set, stops it before its next demo.
+#[allow(clippy::too_many_arguments)]
 pub(super) fn start(
     session: zenoh::Session,
     build_id: BuildId,
@@ -28,6 +31,7 @@ pub(super) fn start(
     build: Arc<Build>,
     cache: InputCache,
     done: mpsc::UnboundedSender<JobResult>,
+    abandon: Arc<AtomicBool>,
 ) {
     // The job's lines name the worker too: its span's parent is the worker's.
     let worker_span = tracing::Span::current();
@@ -44,13 +48,16 @@ pub(super) fn start(
                     fetch(&session, &build_id, me, path, sha, &cache).await?,
                 );
             }
-            let run = tokio::task::spawn_blocking(move || run_assignment(&build, &a, &inputs));
+            let run = tokio::task::spawn_blocking(move || {
+                run_assignment(&build, &a, &inputs, &|| abandon.load(Ordering::Relaxed))
+            });
             run.await.context("the job thread")?
         }
         .await;
         let _e = span.enter();
         match &outcome {
             Ok(_) => tracing::info!("finished in {:.2} s", started.elapsed().as_secs_f64()),
+            Err(e) if e.downcast_ref::<Abandoned>().is_some() => tracing::warn!("job {e}"),
             Err(e) => tracing::warn!("job failed: {e:#}"),
         }
         let _ = done.send(JobResult {
@@ -64,6 +71,7 @@ pub(super) fn run_assignment(
     build: &Build,
     a: &Assignment,
     inputs: &HashMap<String, Arc<Vec<u8>>>,
+    abandoned: &(dyn Fn() -> bool + Sync),
 ) -> anyhow::Result<leap_protocol::messages::JobOutput> {
     if build
         .faults
@@ -93,12 +101,22 @@ pub(super) fn run_assignment(
             "this worker cannot simulate: the job file has no [scene], or it is a training worker"
         );
     };
-    let on_demo = || {};
+    let slow = build
+        .faults
+        .slow
+        .as_deref()
+        .is_some_and(|f| a.job.output.contains(f));
+    let on_demo = || {
+        if slow {
+            std::thread::sleep(Duration::from_millis(200));
+        }
+    };
     let ctx = JobContext {
         sim,
         spec: &build.spec,
         tasks: &build.tasks,
         on_demo: &on_demo,
+        abandoned,
     };
     let get = |path: &str| {
         inputs

@@ -1,8 +1,9 @@
 //! One build's work loop: claims sized to the free slots, results batched back,
 //! leases renewed, and the end (finished, stopped, forgotten, moved).
 
-use std::collections::{HashMap, HashSet};
+use std::collections::HashMap;
 use std::path::Path;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
@@ -102,7 +103,13 @@ pub(super) async fn work(
     renew_tick.tick().await;
     let cache: InputCache = Arc::default();
     let (done_tx, mut done_rx) = mpsc::unbounded_channel::<JobResult>();
-    let mut running: HashSet<u64> = HashSet::new();
+    // Held attempts, each with the flag that stops it when nobody wants it.
+    let mut running: HashMap<u64, Arc<AtomicBool>> = HashMap::new();
+    let abandon_all = |running: &HashMap<u64, Arc<AtomicBool>>| {
+        running
+            .values()
+            .for_each(|f| f.store(true, Ordering::Relaxed));
+    };
     let mut outbox: Vec<JobResult> = Vec::new();
     let mut claim: Option<tokio::task::JoinHandle<anyhow::Result<Option<ClaimReply>>>> = None;
     let mut ending = (*stop.borrow() > 0).then_some(Ended::Stopped);
@@ -153,8 +160,9 @@ pub(super) async fn work(
                     Ok(Some(ClaimReply::Jobs(assignments))) => {
                         silent_since = None;
                         for a in assignments {
-                            running.insert(a.attempt);
-                            start(session.clone(), build_id.clone(), me, a, build.clone(), cache.clone(), done_tx.clone());
+                            let abandon = Arc::new(AtomicBool::new(false));
+                            running.insert(a.attempt, abandon.clone());
+                            start(session.clone(), build_id.clone(), me, a, build.clone(), cache.clone(), done_tx.clone(), abandon);
                         }
                     }
                     Ok(Some(ClaimReply::Nothing)) => silent_since = None,
@@ -169,8 +177,16 @@ pub(super) async fn work(
                             tokio::time::sleep(Duration::from_millis(200)).await;
                         }
                     }
-                    Ok(Some(ClaimReply::Finished)) => ending = ending.max(Some(Ended::Finished)),
-                    Ok(Some(ClaimReply::Unknown)) => ending = ending.max(Some(Ended::Forgotten)),
+                    // The build is over (finished or cancelled): what still
+                    // runs is nobody's any more.
+                    Ok(Some(ClaimReply::Finished)) => {
+                        abandon_all(&running);
+                        ending = ending.max(Some(Ended::Finished));
+                    }
+                    Ok(Some(ClaimReply::Unknown)) => {
+                        abandon_all(&running);
+                        ending = ending.max(Some(Ended::Forgotten));
+                    }
                     Ok(Some(ClaimReply::Moved)) => ending = ending.max(Some(Ended::Moved)),
                     Err(e) => {
                         tracing::warn!("claim failed: {e:#}");
@@ -179,23 +195,33 @@ pub(super) async fn work(
                 }
             }
             Some(result) = done_rx.recv() => {
-                running.remove(&result.attempt);
-                outbox.push(result);
+                // An abandoned attempt's result (stopped or not) has no taker.
+                let mut keep = |r: JobResult| {
+                    if running.remove(&r.attempt).is_some_and(|f| !f.load(Ordering::Relaxed)) {
+                        outbox.push(r);
+                    }
+                };
+                keep(result);
                 // Batch what else finished meanwhile into the same message.
                 while let Ok(more) = done_rx.try_recv() {
-                    running.remove(&more.attempt);
-                    outbox.push(more);
+                    keep(more);
                 }
             }
             _ = renew_tick.tick(), if !running.is_empty() => {
-                let message = codec::encode(&Renew { worker: me, attempts: running.iter().copied().collect() });
+                let message = codec::encode(&Renew { worker: me, attempts: running.keys().copied().collect() });
                 match request::<RenewReply>(session, &keys::build_key(&build_id, Request::Renew), message, REQUEST_TIMEOUT).await {
                     Ok(Some(r)) => {
+                        // Unknown: the build is over (cancelled, finished) or its
+                        // coordinator restarted; either way no one takes these results.
                         if !r.known {
+                            abandon_all(&running);
                             ending = ending.max(Some(Ended::Forgotten));
                         }
                         for lost in r.lost {
-                            tracing::warn!(attempt = lost, "lease lost: the job went to another worker; its result will be dropped");
+                            tracing::warn!(attempt = lost, "lease lost: the job went to another worker; stopping it");
+                            if let Some(f) = running.get(&lost) {
+                                f.store(true, Ordering::Relaxed);
+                            }
                         }
                     }
                     Ok(None) => tracing::warn!("no answer to a lease renewal"),
@@ -210,7 +236,7 @@ pub(super) async fn work(
                 // Training runs for long and resumes from its checkpoint: a
                 // training worker hands its job back at the first signal.
                 if *stop.borrow() >= 2 || options.trainer.is_some() {
-                    let attempts: Vec<u64> = running.iter().copied().collect();
+                    let attempts: Vec<u64> = running.keys().copied().collect();
                     tracing::warn!("handing back {} jobs and leaving", attempts.len());
                     let message = codec::encode(&Renew { worker: me, attempts });
                     let key = keys::build_key(&build_id, Request::Release);
