@@ -858,6 +858,80 @@ fn a_read_only_state_folder_is_named() {
     assert!(!stderr.contains("code 14"), "{stderr}");
 }
 
+/// Found by a tester: a full `--state` disk ended the whole service
+/// ("database or disk is full"). Now it takes no new work, answers status,
+/// and once there is space the build it was running finishes whole.
+#[test]
+fn a_full_state_disk_pauses_the_service_and_space_resumes_it() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let (state, data) = (dir.path().join("state"), dir.path().join("data"));
+    std::fs::create_dir_all(&state).expect("mkdir");
+    let port = free_port();
+    let to = format!("tcp/127.0.0.1:{port}");
+    // The store on a 4 MB disk of its own, in a mount namespace of its own.
+    let serve = format!(
+        "mount -t tmpfs -o size=4m tmpfs {s} && exec {bin} serve --state {s} --data {d} --workers 1 --listen {to}",
+        s = path(&state),
+        d = path(&data),
+        bin = env!("CARGO_BIN_EXE_coordinator"),
+    );
+    let mut cmd = Command::new("unshare");
+    cmd.args(["--mount", "--propagation", "private", "sh", "-c", &serve])
+        .env("LEAP_FAULT_SLOW_JOB", "file-001")
+        .env("RUST_LOG", "warn,leap_worker=info");
+    let process = Watched::spawn(&mut cmd);
+    process.wait_for("serving:", Duration::from_secs(60));
+    let service = Service {
+        process,
+        to,
+        state: state.clone(),
+        data,
+    };
+    let id = service.submit("jobs/river.toml", RIVER_SMALL_SHARDS);
+    service
+        .process
+        .wait_for("output=data/chunk-000/file-001.parquet", LONG);
+    // Fill the service's disk, seen through its own root.
+    let filler = PathBuf::from(format!("/proc/{}/root", service.process.pid()))
+        .join(state.strip_prefix("/").expect("absolute"))
+        .join("filler");
+    {
+        use std::io::Write;
+        let mut f = std::fs::File::create(&filler).expect("filler");
+        for chunk in [1 << 16, 512] {
+            let block = vec![0u8; chunk];
+            while f.write_all(&block).is_ok() {}
+        }
+        let _ = f.sync_all();
+    }
+    let why = service.refused(&["submit", "jobs/river.toml"]);
+    assert!(why.contains("--state disk is full"), "{why}");
+    // The slow shard's commit waits for space; status still answers meanwhile.
+    service
+        .process
+        .wait_for("cannot record committed jobs", LONG);
+    assert_eq!(service.build(&id)["state"], "running");
+    std::fs::remove_file(&filler).expect("space again");
+    let built = service.wait_all(&[&id]);
+    ended_ok(&built[0]);
+    let out = coordinator(&["verify", path(&service.data.join("river/v1"))]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let again = service.submit("jobs/river.toml", RIVER_SMALL_SHARDS);
+    ended_ok(&service.wait_all(&[&again])[0]);
+}
+
+/// River, one seed, three shards.
+const RIVER_SMALL_SHARDS: &[&str] = &[
+    "--set",
+    "dataset.demos_per_transition=1",
+    "--set",
+    "dataset.transitions_per_shard=40",
+];
+
 /// Each service owns its folders: a second one on the same `--data` (which
 /// would number the same versions and write into the same folders) or the
 /// same `--state` refuses to start, and the first one serves on unharmed.

@@ -190,6 +190,11 @@ impl Watched {
         }
     }
 
+    /// Its process id.
+    pub fn pid(&self) -> i32 {
+        self.pid
+    }
+
     /// Every stderr line so far.
     pub fn stderr(&self) -> String {
         self.lines.0.lock().expect("lines").join("\n")

@@ -14,6 +14,9 @@ use tokio::sync::mpsc;
 
 use crate::hub::job_table::JobTable;
 
+/// How often a commit that found its table's disk full tries again.
+const DISK_FULL_RETRY: std::time::Duration = std::time::Duration::from_secs(1);
+
 /// A result on its way to durable storage.
 pub struct CommitRequest {
     /// The job's index in the build.
@@ -101,9 +104,27 @@ pub fn commit_loop(
             records.push((r.job.clone(), r.output.report.clone()));
             done.push((r.index, r.output.report));
         }
-        if let Err(e) = table.append(&records) {
-            send(Committed::Fatal(format!("{e:#}")));
-            return;
+        // A full disk under the table (a service's --state) is waited out:
+        // the outputs are written, and the workers' results queue meanwhile.
+        let mut waiting = false;
+        loop {
+            match table.append(&records) {
+                Ok(()) => break,
+                Err(e) if crate::hub::job_table::is_disk_full(&e) => {
+                    if !waiting {
+                        tracing::error!("cannot record committed jobs ({e:#}); waiting for space");
+                        waiting = true;
+                    }
+                    std::thread::sleep(DISK_FULL_RETRY);
+                }
+                Err(e) => {
+                    send(Committed::Fatal(format!("{e:#}")));
+                    return;
+                }
+            }
+        }
+        if waiting {
+            tracing::warn!("space again: committed jobs recorded");
         }
         for (index, report) in done {
             send(Committed::Done {

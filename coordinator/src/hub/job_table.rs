@@ -11,6 +11,18 @@ use leap_protocol::messages::JobReport;
 
 use crate::hub::journal::Journal;
 
+/// Whether `e` says a disk is full: SQLite's `SQLITE_FULL`, or `ENOSPC` from
+/// a file write. A full disk is waited out (space may come back); other
+/// errors stop what failed.
+pub fn is_disk_full(e: &anyhow::Error) -> bool {
+    e.chain().any(|c| {
+        c.downcast_ref::<rusqlite::Error>()
+            .is_some_and(|r| r.sqlite_error_code() == Some(rusqlite::ErrorCode::DiskFull))
+            || c.downcast_ref::<std::io::Error>()
+                .is_some_and(|io| io.raw_os_error() == Some(nix::libc::ENOSPC))
+    })
+}
+
 /// A build's record of committed jobs.
 pub trait JobTable: Send + 'static {
     /// Records a batch of committed jobs, durably, before it returns.

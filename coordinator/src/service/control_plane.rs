@@ -133,6 +133,11 @@ pub enum ControlError {
         /// Who added it.
         owner: String,
     },
+    /// The store cannot be written: its disk is full.
+    #[error(
+        "the service's --state disk is full ({0}): it takes no new work until there is space there; status and logs still answer, and running builds go on once there is space"
+    )]
+    DiskFull(String),
     /// The store failed.
     #[error(transparent)]
     Store(#[from] anyhow::Error),
@@ -182,6 +187,12 @@ impl PendingCheck {
 }
 
 fn refused(e: ControlError) -> ControlReply {
+    let e = match e {
+        ControlError::Store(e) if crate::hub::job_table::is_disk_full(&e) => {
+            ControlError::DiskFull(format!("{e:#}"))
+        }
+        e => e,
+    };
     ControlReply::Refused(e.to_string())
 }
 
@@ -202,6 +213,11 @@ impl Service {
                 request: control.name(),
                 caller: caller.label(),
             }));
+        }
+        if let Some(why) = &self.disk_full
+            && control.changes()
+        {
+            return Answer::Now(refused(ControlError::DiskFull(why.clone())));
         }
         self.control(hub, control, &caller)
             .unwrap_or_else(|e| Answer::Now(refused(e)))

@@ -4,7 +4,7 @@
 //! `latest`; or failed or cancelled, with why. Schedules submit on their own.
 //! Every step is recorded in the store first, so a restarted service resumes.
 
-use std::collections::{BTreeMap, HashSet};
+use std::collections::{BTreeMap, HashSet, VecDeque};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
@@ -64,6 +64,11 @@ pub struct Service {
     pub(super) min_schedule_interval_s: u64,
     /// How far a submitted job file's plan may grow.
     pub(super) plan_limits: PlanLimits,
+    /// Why the store cannot be written (its disk is full), while it cannot:
+    /// no new work is taken, status still answers.
+    pub(super) disk_full: Option<String>,
+    /// Events of the hub not yet in the store (it was full), oldest first.
+    unsaved_events: VecDeque<(BuildId, EventKind, String)>,
 }
 
 /// Why a build's version did not become `latest` (its failed jobs are in its events).
@@ -124,7 +129,23 @@ impl Service {
             to_train: Vec::new(),
             min_schedule_interval_s: 60,
             plan_limits: PlanLimits::default(),
+            disk_full: None,
+            unsaved_events: VecDeque::new(),
         }
+    }
+
+    /// Notes that a store write found the disk full; `Err` for any other error.
+    pub fn on_store_error(&mut self, e: anyhow::Error) -> anyhow::Result<()> {
+        if !crate::hub::job_table::is_disk_full(&e) {
+            return Err(e);
+        }
+        if self.disk_full.is_none() {
+            tracing::error!(
+                "the --state disk is full ({e:#}): taking no new work until there is space; status still answers"
+            );
+        }
+        self.disk_full = Some(format!("{e:#}"));
+        Ok(())
     }
 
     /// Records that `build` failed, and why.
@@ -409,8 +430,33 @@ impl Service {
     /// fired, the status page and the workers' rows refreshed.
     pub fn on_tick(&mut self, hub: &mut Hub) -> anyhow::Result<()> {
         for (build, event) in hub.drain_events() {
+            self.unsaved_events
+                .push_back((build, event.kind(), event.message()));
+        }
+        match self.save(hub) {
+            Ok(()) => {
+                if self.disk_full.take().is_some() {
+                    leap_common::note!("the --state disk has space again: taking new work");
+                }
+            }
+            Err(e) => self.on_store_error(e)?,
+        }
+        self.refresh_page(hub);
+        Ok(())
+    }
+
+    /// What a tick writes: the hub's events, ended builds finished, schedules
+    /// fired, the workers' rows. Events go first and stay queued while the
+    /// disk is full, so nothing after them runs on a store that cannot write.
+    fn save(&mut self, hub: &mut Hub) -> anyhow::Result<()> {
+        while let Some((build, kind, message)) = self.unsaved_events.front() {
+            self.store.event(Some(build), *kind, message)?;
+            self.unsaved_events.pop_front();
+        }
+        if self.disk_full.is_some() {
+            // Written above: the store takes writes again.
             self.store
-                .event(Some(&build), event.kind(), &event.message())?;
+                .event(None, EventKind::Resumed, "the --state disk has space again")?;
         }
         for build in hub.ended() {
             let Some(served) = hub.take(&build) else {
@@ -422,6 +468,11 @@ impl Service {
             self.end(serving, served)?;
         }
         self.fire_schedules()?;
+        self.flush_workers(hub)
+    }
+
+    /// The status page's data, at most twice a second (reads only).
+    fn refresh_page(&mut self, hub: &Hub) {
         if let Some(page) = &self.page
             && self.last_page.elapsed() > Duration::from_millis(500)
         {
@@ -439,6 +490,10 @@ impl Service {
                 }
             }
         }
+    }
+
+    /// The workers' rows that changed, once a second.
+    fn flush_workers(&mut self, hub: &mut Hub) -> anyhow::Result<()> {
         if self.last_worker_flush.elapsed() > Duration::from_secs(1) {
             self.last_worker_flush = Instant::now();
             let dirty: Vec<WorkerRow> = hub

@@ -154,7 +154,9 @@ async fn serve(options: ServiceOptions, store: Store) -> anyhow::Result<()> {
                     local.supervise(false)?;
                     trainer.supervise(false)?;
                     service.on_tick(&mut hub)?;
-                    service.start_training(&session, &mut hub).await?;
+                    if let Err(e) = service.start_training(&session, &mut hub).await {
+                        service.on_store_error(e)?;
+                    }
                 }
             }
             Some(q) = control_rx.recv() => {
@@ -179,7 +181,13 @@ async fn serve(options: ServiceOptions, store: Store) -> anyhow::Result<()> {
                 let reply = service.on_checked(done);
                 rpc::answer(&q, codec::encode(&reply)).await;
             }
-            Some(done) = prepared_rx.recv() => service.on_prepared(&session, &mut hub, done).await?,
+            Some(done) = prepared_rx.recv() => {
+                // Not lost on a full disk: the store still says preparing,
+                // and the next start prepares it again.
+                if let Err(e) = service.on_prepared(&session, &mut hub, done).await {
+                    service.on_store_error(e)?;
+                }
+            }
             _ = term.recv() => break,
             _ = tokio::signal::ctrl_c() => break,
         }
