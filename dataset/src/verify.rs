@@ -137,10 +137,10 @@ pub fn verify_with(
             ));
             continue;
         }
-        if let Some(&want) = rows.get(path) {
-            if let Err(what) = shard_rows(content, want, contents.get(path).copied()) {
-                problems.push(problem(what));
-            }
+        if let Some(&want) = rows.get(path)
+            && let Err(what) = shard_rows(content, want, contents.get(path).copied())
+        {
+            problems.push(problem(what));
         }
     }
     problems
