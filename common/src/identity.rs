@@ -31,8 +31,10 @@ pub struct Identity {
 }
 
 /// Keys that guard resources or tell where files are; they never change an output byte.
-const NOT_OUTPUT: [&[&str]; 7] = [
+const NOT_OUTPUT: [&[&str]; 8] = [
     &["schedule"],
+    // What a whole puzzle must reach: evaluation reads it, no demo does.
+    &["goal"],
     // Training reads the dataset; it never changes it.
     &["train"],
     &["plan", "max_candidates"],

@@ -63,6 +63,9 @@ pub struct JobSpec {
     pub adjacency: AdjacencySpec,
     /// The initial state: position name -> entities, bottom to top.
     pub initial: Spanned<BTreeMap<String, Vec<Spanned<String>>>>,
+    /// The state a whole puzzle must reach, written like `[initial]`.
+    #[serde(default)]
+    pub goal: Option<Spanned<BTreeMap<String, Vec<Spanned<String>>>>>,
     /// State and transition constraints.
     #[serde(default)]
     pub constraints: ConstraintsSpec,

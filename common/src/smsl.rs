@@ -73,6 +73,20 @@ pub enum PlanError {
         "internal error: the initial state was not enumerated; please report it with the job file"
     )]
     InitialMissing,
+    /// `[goal]` is a valid state that no sequence of operations reaches.
+    #[error(
+        "{location}: the goal state {goal} cannot be reached from the initial state; fix [goal], [initial] or the constraints ({reachable} of {states} states are reachable)"
+    )]
+    GoalUnreachable {
+        /// Where `[goal]` is written.
+        location: String,
+        /// Its readable name.
+        goal: String,
+        /// States reachable from the initial one.
+        reachable: usize,
+        /// Valid states.
+        states: usize,
+    },
 }
 
 /// A state of the machine.
@@ -131,6 +145,9 @@ pub struct Smsl {
     pub positions: Vec<String>,
     /// The initial state.
     pub initial_state: StateId,
+    /// The state a whole puzzle must reach (`[goal]`), if named.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub goal_state: Option<StateId>,
     /// All valid states.
     pub states: Vec<SmslState>,
     /// All operations.
@@ -145,6 +162,56 @@ pub struct Smsl {
 pub const SMSL_VERSION: u32 = 1;
 
 impl Smsl {
+    /// The shortest sequence of transitions from `from` to `to`, if any
+    /// (breadth first, the first found in transition order).
+    pub fn shortest_path(&self, from: StateId, to: StateId) -> Option<Vec<TransitionId>> {
+        let (distance, parent) = self.breadth_first(from);
+        if distance[to.0 as usize] == usize::MAX {
+            return None;
+        }
+        Some(walk_back(&parent, to.0 as usize))
+    }
+
+    /// The whole puzzle: the shortest solution from the initial state to
+    /// `[goal]`; for a job file without one, to the reachable state farthest
+    /// from the initial state (the first such in state order).
+    pub fn whole_puzzle(&self) -> Vec<TransitionId> {
+        let start = self.initial_state;
+        if let Some(goal) = self.goal_state {
+            return self.shortest_path(start, goal).unwrap_or_default();
+        }
+        let (distance, parent) = self.breadth_first(start);
+        let far = (0..self.states.len())
+            .filter(|&s| distance[s] != usize::MAX)
+            .max_by_key(|&s| (distance[s], std::cmp::Reverse(s)))
+            .unwrap_or(start.0 as usize);
+        walk_back(&parent, far)
+    }
+
+    /// Distances from `from` and the transition that first reached each state.
+    fn breadth_first(&self, from: StateId) -> (Vec<usize>, Vec<Option<(usize, TransitionId)>>) {
+        let n = self.states.len();
+        let mut outgoing: Vec<Vec<&SmslTransition>> = vec![Vec::new(); n];
+        for t in &self.transitions {
+            outgoing[t.from.0 as usize].push(t);
+        }
+        let mut distance = vec![usize::MAX; n];
+        let mut parent = vec![None; n];
+        distance[from.0 as usize] = 0;
+        let mut queue = std::collections::VecDeque::from([from.0 as usize]);
+        while let Some(s) = queue.pop_front() {
+            for t in &outgoing[s] {
+                let to = t.to.0 as usize;
+                if distance[to] == usize::MAX {
+                    distance[to] = distance[s] + 1;
+                    parent[to] = Some((s, t.id));
+                    queue.push_back(to);
+                }
+            }
+        }
+        (distance, parent)
+    }
+
     /// Number of transitions along all coverage paths.
     pub fn path_steps(&self) -> usize {
         self.coverage
@@ -269,6 +336,10 @@ pub fn plan(task: &Task) -> Result<Smsl, PlanError> {
         successors[from as usize].push((to, t as u32));
     }
     let coverage = coverage::plan(&successors, initial, task.plan.search_steps);
+    let goal_state = match &task.goal {
+        Some(goal) => Some(goal_state(task, &table, &successors, initial, goal)?),
+        None => None,
+    };
 
     let states = (0..table.len())
         .map(|id| {
@@ -320,6 +391,7 @@ pub fn plan(task: &Task) -> Result<Smsl, PlanError> {
             .map(|p| p.named.name.clone())
             .collect(),
         initial_state: StateId(initial),
+        goal_state,
         states,
         operations: task
             .operations
@@ -338,6 +410,17 @@ pub fn plan(task: &Task) -> Result<Smsl, PlanError> {
         transitions,
         coverage,
     })
+}
+
+/// The transitions that lead to `at`, first to last.
+fn walk_back(parent: &[Option<(usize, TransitionId)>], mut at: usize) -> Vec<TransitionId> {
+    let mut path = Vec::new();
+    while let Some((from, t)) = parent[at] {
+        path.push(t);
+        at = from;
+    }
+    path.reverse();
+    path
 }
 
 /// Per position, entities bottom to top.
@@ -389,6 +472,37 @@ fn eval_error(
         location: c.location.clone(),
         state: state_name(task, &stacks_of(task, pos, level)),
         why,
+    }
+}
+
+/// The goal's state id, if the initial state reaches it.
+fn goal_state(
+    task: &Task,
+    table: &StateTable,
+    successors: &[Vec<(u32, u32)>],
+    initial: u32,
+    goal: &crate::task::Goal,
+) -> Result<StateId, PlanError> {
+    let (pos, level) = task.encode(&goal.stacks);
+    let key: Vec<u8> = [pos, level].concat();
+    let mut reached = vec![false; table.len()];
+    reached[initial as usize] = true;
+    let mut stack = vec![initial];
+    while let Some(s) = stack.pop() {
+        for &(to, _) in &successors[s as usize] {
+            if !std::mem::replace(&mut reached[to as usize], true) {
+                stack.push(to);
+            }
+        }
+    }
+    match table.index.get(key.as_slice()) {
+        Some(&id) if reached[id as usize] => Ok(StateId(id)),
+        _ => Err(PlanError::GoalUnreachable {
+            location: goal.location.clone(),
+            goal: state_name(task, &goal.stacks),
+            reachable: reached.iter().filter(|r| **r).count(),
+            states: table.len(),
+        }),
     }
 }
 

@@ -42,6 +42,15 @@ pub struct Position {
     pub layout: Layout,
 }
 
+/// The state a whole puzzle must reach, and where `[goal]` is written.
+#[derive(Clone, Debug)]
+pub struct Goal {
+    /// Per position, entities bottom to top.
+    pub stacks: Vec<Vec<u8>>,
+    /// `path:line:column` of `[goal]`.
+    pub location: String,
+}
+
 /// A named boolean constraint and where it was written.
 #[derive(Clone, Debug)]
 pub struct Constraint {
@@ -86,6 +95,8 @@ pub struct Task {
     pub vocabulary: Vocabulary,
     /// The initial state: per position, entities bottom to top.
     pub initial: Vec<Vec<u8>>,
+    /// The state a whole puzzle must reach (`[goal]`), if the job file names one.
+    pub goal: Option<Goal>,
     /// Every state satisfies these.
     pub state_constraints: Vec<Constraint>,
     /// Every transition satisfies these.
@@ -328,56 +339,70 @@ impl Task {
             });
         }
 
-        // Initial state: every entity exactly once, stacks consistent with their order.
-        let mut initial: Vec<Vec<u8>> = vec![Vec::new(); n];
-        let mut placed = vec![false; entity_names.len()];
-        let initial_span = spec.initial.span();
-        for (position, entities) in spec.initial.get_ref() {
-            let p = position_names
-                .iter()
-                .position(|x| x == position)
-                .ok_or_else(|| {
-                    at(
-                        initial_span.clone(),
-                        format!(
-                            "[initial] names unknown position `{position}`; positions: {}",
-                            position_names.join(", ")
-                        ),
-                    )
-                })?;
-            for e in entities {
-                let i = entity_index(e)?;
-                if std::mem::replace(&mut placed[usize::from(i)], true) {
-                    return Err(at(
-                        e.span(),
-                        format!("entity `{}` is placed twice in [initial]", e.get_ref()),
-                    ));
+        // A placement ([initial], [goal]): every entity exactly once, stacks
+        // consistent with their order.
+        type PlacementSpec =
+            toml::Spanned<std::collections::BTreeMap<String, Vec<toml::Spanned<String>>>>;
+        let placement = |section: &str, spec: &PlacementSpec| -> Result<Vec<Vec<u8>>, JobError> {
+            let mut stacks: Vec<Vec<u8>> = vec![Vec::new(); n];
+            let mut placed = vec![false; entity_names.len()];
+            let span = spec.span();
+            for (position, entities) in spec.get_ref() {
+                let p = position_names
+                    .iter()
+                    .position(|x| x == position)
+                    .ok_or_else(|| {
+                        at(
+                            span.clone(),
+                            format!(
+                                "[{section}] names unknown position `{position}`; positions: {}",
+                                position_names.join(", ")
+                            ),
+                        )
+                    })?;
+                for e in entities {
+                    let i = entity_index(e)?;
+                    if std::mem::replace(&mut placed[usize::from(i)], true) {
+                        return Err(at(
+                            e.span(),
+                            format!("entity `{}` is placed twice in [{section}]", e.get_ref()),
+                        ));
+                    }
+                    stacks[p].push(i);
                 }
-                initial[p].push(i);
-            }
-            if let Layout::SortedStack(attr) = positions[p].layout {
-                let mut sorted = initial[p].clone();
-                sort_stack(&mut sorted, &vocabulary.entity_attrs[attr]);
-                if sorted != initial[p] {
-                    return Err(at(
-                        initial_span.clone(),
-                        format!(
-                            "[initial] {position}: a stack ordered by `{}` lists entities bottom to top, largest first",
-                            vocabulary.entity_attrs[attr].name
-                        ),
-                    ));
+                if let Layout::SortedStack(attr) = positions[p].layout {
+                    let mut sorted = stacks[p].clone();
+                    sort_stack(&mut sorted, &vocabulary.entity_attrs[attr]);
+                    if sorted != stacks[p] {
+                        return Err(at(
+                            span.clone(),
+                            format!(
+                                "[{section}] {position}: a stack ordered by `{}` lists entities bottom to top, largest first",
+                                vocabulary.entity_attrs[attr].name
+                            ),
+                        ));
+                    }
                 }
             }
-        }
-        if let Some(e) = placed.iter().position(|p| !p) {
-            return Err(at(
-                initial_span,
-                format!(
-                    "[initial] does not place entity `{}`; every entity needs a position",
-                    entity_names[e]
-                ),
-            ));
-        }
+            if let Some(e) = placed.iter().position(|p| !p) {
+                return Err(at(
+                    span,
+                    format!(
+                        "[{section}] does not place entity `{}`; every entity needs a position",
+                        entity_names[e]
+                    ),
+                ));
+            }
+            Ok(stacks)
+        };
+        let initial = placement("initial", &spec.initial)?;
+        let goal = match &spec.goal {
+            Some(g) => Some(Goal {
+                stacks: placement("goal", g)?,
+                location: location(g.span()),
+            }),
+            None => None,
+        };
 
         let compile = |name: &str,
                        text: &toml::Spanned<String>,
@@ -530,28 +555,35 @@ impl Task {
             positions,
             vocabulary,
             initial,
+            goal,
             state_constraints,
             transition_constraints,
             operations,
             plan: spec.plan.clone(),
         };
-        let (position_of, level_of) = task.encode(&task.initial);
-        if let Some(violated) = task
-            .violated_state_constraint(&position_of, &level_of)
-            .map_err(|(c, e)| {
-                at(
-                    spec.initial.span(),
-                    format!("the initial state: {} ({}): {e}", c.name, c.location),
-                )
-            })?
-        {
-            return Err(at(
-                spec.initial.span(),
-                format!(
-                    "the initial state violates {} ({}); fix [initial] or the constraint",
-                    violated.name, violated.location
-                ),
-            ));
+        let mut placements = vec![("initial", &task.initial, spec.initial.span())];
+        if let (Some(goal), Some(written)) = (&task.goal, &spec.goal) {
+            placements.push(("goal", &goal.stacks, written.span()));
+        }
+        for (section, stacks, span) in placements {
+            let (position_of, level_of) = task.encode(stacks);
+            if let Some(violated) = task
+                .violated_state_constraint(&position_of, &level_of)
+                .map_err(|(c, e)| {
+                    at(
+                        span.clone(),
+                        format!("the {section} state: {} ({}): {e}", c.name, c.location),
+                    )
+                })?
+            {
+                return Err(at(
+                    span,
+                    format!(
+                        "the {section} state violates {} ({}); fix [{section}] or the constraint",
+                        violated.name, violated.location
+                    ),
+                ));
+            }
         }
         Ok(task)
     }

@@ -270,3 +270,125 @@ fn hanoi_plan_matches_the_golden_file() {
         "the plan changed; review and re-bless with LEAP_BLESS=1"
     );
 }
+
+/// The loader's error for a job file text, with its sources.
+fn goal_error(text: &str) -> String {
+    let job = match JobFile::parse(Path::new("goal.toml"), text, &[]) {
+        Ok(job) => job,
+        Err(e) => return e.to_string(),
+    };
+    let task = match job.compile() {
+        Ok(task) => task,
+        Err(e) => return e.to_string(),
+    };
+    match smsl::plan(&task) {
+        Ok(_) => panic!("planned:\n{text}"),
+        Err(e) => e.to_string(),
+    }
+}
+
+fn line_of(text: &str, needle: &str) -> usize {
+    text.lines().position(|l| l.contains(needle)).expect("line") + 1
+}
+
+/// Every shipped job file names the state its whole puzzle must reach, and
+/// the planner's shortest solution gets there one transition after another.
+#[test]
+fn every_shipped_job_file_has_a_reachable_goal() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../jobs");
+    let mut seen = 0;
+    for entry in std::fs::read_dir(&dir).expect("jobs") {
+        let name = entry.expect("entry").file_name();
+        let name = name.to_str().expect("utf-8");
+        if !name.ends_with(".toml") {
+            continue;
+        }
+        let m = plan_file(name);
+        let goal = m
+            .goal_state
+            .unwrap_or_else(|| panic!("{name} names no [goal]"));
+        let steps = m.whole_puzzle();
+        assert!(!steps.is_empty(), "{name}: the goal is the initial state");
+        let mut at = m.initial_state;
+        for t in &steps {
+            let t = &m.transitions[t.0 as usize];
+            assert_eq!(t.from, at, "{name}: broken chain");
+            at = t.to;
+        }
+        assert_eq!(at, goal, "{name}");
+        // Shortest: nothing reaches the goal in fewer steps.
+        assert_eq!(
+            m.shortest_path(m.initial_state, goal).map(|p| p.len()),
+            Some(steps.len())
+        );
+        seen += 1;
+    }
+    assert!(seen >= 5, "{seen} job files");
+    // The paper's puzzles: 2^3 - 1 Hanoi moves; River's 7 crossings, each a
+    // boarding and a landing, plus the human's boarding and last landing.
+    assert_eq!(plan_file("hanoi.toml").whole_puzzle().len(), 7);
+    let river = plan_file("river.toml");
+    assert_eq!(
+        river.states[river.goal_state.expect("goal").0 as usize].name,
+        "red_land{} boat{} green_land{human,sheep,wolf,grass}"
+    );
+}
+
+/// A goal that is no state, or no state the initial one reaches, is refused
+/// at load with the line of `[goal]`.
+#[test]
+fn bad_goals_are_refused_with_their_line() {
+    let river =
+        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("../jobs/river.toml"))
+            .expect("river");
+    let goal_line = line_of(&river, "[goal]");
+    let with_goal = |goal: &str| {
+        let start = river.find("[goal]\n").expect("a goal");
+        let end = start + river[start..].find("\n\n").expect("its end");
+        format!("{}[goal]\n{goal}{}", &river[..start], &river[end..])
+    };
+    let cases = [
+        (
+            "green_land = [\"human\", \"sheep\", \"wolf\"]",
+            "[goal] does not place entity `grass`",
+        ),
+        (
+            "green_land = [\"human\", \"sheep\", \"wolf\", \"grass\", \"grass\"]",
+            "entity `grass` is placed twice in [goal]",
+        ),
+        (
+            "moon = [\"human\", \"sheep\", \"wolf\", \"grass\"]",
+            "[goal] names unknown position `moon`",
+        ),
+        (
+            "green_land = [\"sheep\", \"wolf\"]\nred_land = [\"human\", \"grass\"]",
+            "the goal state violates state constraint `safety`",
+        ),
+    ];
+    for (goal, why) in cases {
+        let msg = goal_error(&with_goal(goal));
+        // A name placed twice is pointed at itself, on the line under [goal].
+        let line = goal_line + usize::from(why.contains("twice"));
+        assert!(
+            msg.contains(why) && msg.starts_with(&format!("goal.toml:{line}:")),
+            "{goal}: {msg}"
+        );
+    }
+    // A valid state no operation reaches: the boat never lands on green_land.
+    let stranded = with_goal("green_land = [\"human\", \"sheep\", \"wolf\", \"grass\"]").replace(
+        "[constraints.transition]\n",
+        "[constraints.transition]\nno_landing = \"to != green_land\"\n",
+    );
+    let msg = goal_error(&stranded);
+    assert!(
+        msg.starts_with(&format!("goal.toml:{goal_line}:"))
+            && msg.contains("cannot be reached from the initial state"),
+        "{msg}"
+    );
+    // Without [goal], a whole puzzle runs to the farthest state, as before.
+    let start = river.find("[goal]\n").expect("a goal");
+    let end = start + river[start..].find("\n\n").expect("its end");
+    let none = plan_text(&format!("{}{}", &river[..start], &river[end + 2..]));
+    assert_eq!(none.goal_state, None);
+    assert!(!none.whole_puzzle().is_empty());
+}

@@ -98,7 +98,8 @@ pub struct EvalFlags {
     #[arg(long, value_name = "FILE.png")]
     pub plot: Option<PathBuf>,
     /// Also roll the policy out over N whole puzzles (the shortest solution from
-    /// the initial state to the farthest state, each step from the last one's scene).
+    /// the initial state to the job file's [goal], or without one to the
+    /// farthest state; each step from the last one's scene).
     #[arg(long, default_value_t = 0, value_name = "N")]
     pub rollouts: u32,
     /// Device and threads.

@@ -187,43 +187,10 @@ struct Score {
     failures: BTreeMap<String, u32>,
 }
 
-/// The whole puzzle: the planner's shortest solution from the initial state to
-/// the reachable state farthest from it (the first such in state order; for
-/// Hanoi, every ring on another stand). A job file names no goal state, so the
-/// farthest one stands for "the whole puzzle".
+/// The whole puzzle: the shortest solution from the initial state to the job
+/// file's `[goal]` (or, without one, to the reachable state farthest from it).
 pub fn puzzle(machine: &leap_common::smsl::Smsl) -> Vec<TransitionId> {
-    let n = machine.states.len();
-    let start = machine.initial_state.0 as usize;
-    let mut parent: Vec<Option<(usize, TransitionId)>> = vec![None; n];
-    let mut distance = vec![usize::MAX; n];
-    let mut outgoing: Vec<Vec<&leap_common::smsl::SmslTransition>> = vec![Vec::new(); n];
-    for t in &machine.transitions {
-        outgoing[t.from.0 as usize].push(t);
-    }
-    distance[start] = 0;
-    let mut queue = std::collections::VecDeque::from([start]);
-    while let Some(s) = queue.pop_front() {
-        for t in &outgoing[s] {
-            let to = t.to.0 as usize;
-            if distance[to] == usize::MAX {
-                distance[to] = distance[s] + 1;
-                parent[to] = Some((s, t.id));
-                queue.push_back(to);
-            }
-        }
-    }
-    let far = (0..n)
-        .filter(|&s| distance[s] != usize::MAX)
-        .max_by_key(|&s| (distance[s], std::cmp::Reverse(s)))
-        .unwrap_or(start);
-    let mut path = Vec::new();
-    let mut at = far;
-    while let Some((from, t)) = parent[at] {
-        path.push(t);
-        at = from;
-    }
-    path.reverse();
-    path
+    machine.whole_puzzle()
 }
 
 /// How the whole-puzzle rollouts went.
@@ -434,7 +401,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn the_hanoi_puzzle_is_the_shortest_solution_to_the_farthest_state() {
+    fn the_hanoi_puzzle_is_the_shortest_solution_to_its_goal() {
         let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../jobs/hanoi.toml");
         let job = JobFile::load(&path, &[]).expect("hanoi");
         let machine = leap_common::smsl::plan(&job.compile().expect("compiles")).expect("plans");
@@ -447,6 +414,6 @@ mod tests {
             assert_eq!(t.from, at);
             at = t.to;
         }
-        assert_ne!(at, machine.initial_state);
+        assert_eq!(Some(at), machine.goal_state);
     }
 }

@@ -143,6 +143,12 @@ fn the_expert_scores_one_and_random_picks_about_zero() {
         // Whole puzzles, each step from the scene the last one left: the expert solves them.
         let rolled = &expert["rollouts"];
         assert_eq!(rolled["solved"], 2, "{job}: {rolled}");
+        // To the job file's [goal]: the tower on another stand, everyone across.
+        let goal = match job {
+            "jobs/hanoi.toml" => "blue[green,yellow,gray] red[] brown[]",
+            _ => "red_land{} boat{} green_land{human,sheep,wolf,grass}",
+        };
+        assert_eq!(rolled["target"], goal, "{job}: {rolled}");
         assert!(
             rolled["steps_per_puzzle"].as_u64() > Some(1),
             "{job}: {rolled}"

@@ -128,6 +128,8 @@ fn summary(m: &Smsl, seconds: f64, args: &PlanArgs) -> serde_json::Value {
         "path_steps": m.path_steps(),
         "covered_states": m.coverage.covered_states,
         "unreachable_states": m.coverage.unreachable_states.len(),
+        "goal_state": m.goal_state,
+        "solution_steps": m.goal_state.map(|_| m.whole_puzzle().len()),
         "seconds": seconds,
         "out": args.out,
         "svg": args.svg,
@@ -155,6 +157,16 @@ fn print_text(m: &Smsl, seconds: f64, args: &PlanArgs) -> std::io::Result<()> {
         m.coverage.covered_states,
         m.coverage.unreachable_states.len()
     )?;
+    match m.goal_state {
+        Some(goal) => leap_common::say!(
+            "goal: {}, solved in {} steps at the shortest",
+            m.states[goal.0 as usize].name,
+            m.whole_puzzle().len()
+        )?,
+        None => leap_common::say!(
+            "goal: none named ([goal]); a whole puzzle runs to the farthest state"
+        )?,
+    }
     for written in [&args.out, &args.svg].into_iter().flatten() {
         leap_common::say!("wrote {}", written.display())?;
     }
