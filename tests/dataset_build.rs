@@ -193,6 +193,46 @@ fn random_placement_matches_demos_per_operation() {
     );
 }
 
+/// A dry run sends a real build's jobs through the coordinator and its
+/// workers, none of which simulates: a job file without `[scene]` runs, and
+/// the dataset it writes holds no shard and verifies.
+#[test]
+fn a_dry_run_runs_every_job_and_simulates_nothing() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let out = dir.path().join("dry");
+    let seeds_and_chunks = [
+        "--set",
+        "dataset.demos_per_transition=3",
+        "--set",
+        "dataset.transitions_per_shard=10",
+        "--set",
+        "dataset.mode=dry-run",
+    ];
+    let r = summary(&submit("jobs/river.toml", &out, &seeds_and_chunks));
+    // 3 seeds x ceil(92 / 10) chunks, no stage 1.
+    assert_eq!(r["jobs_run"], 30, "{r}");
+    assert_eq!(r["mode"], "dry-run");
+    assert_eq!(r["demos"], 0, "{r}");
+    assert!(!out.join("data").exists() && !out.join("states").exists());
+    let verify = crate::support::coordinator(&["verify", out.to_str().expect("utf-8")]);
+    assert!(
+        verify.status.success(),
+        "{}",
+        String::from_utf8_lossy(&verify.stderr)
+    );
+    // No [scene] needed.
+    let text = std::fs::read_to_string(repo().join("jobs/river.toml")).expect("river");
+    let sceneless = text[..text.find("[scene]").expect("a scene")].to_string();
+    let job = dir.path().join("sceneless.toml");
+    std::fs::write(&job, sceneless).expect("write");
+    let r = summary(&submit(
+        job.to_str().expect("utf-8"),
+        &dir.path().join("sceneless"),
+        &seeds_and_chunks,
+    ));
+    assert_eq!(r["jobs_run"], 30, "{r}");
+}
+
 #[test]
 fn inspect_summarises_and_draws_a_contact_sheet() {
     let dir = tempfile::tempdir().expect("temp dir");

@@ -385,6 +385,11 @@ pub enum DatasetMode {
     /// The control condition (GenSim/Ravens): every demo starts from all objects
     /// spawned at random on the table; same number of demos per operation.
     RandomPlacement,
+    /// No simulation: each job a real build would run is a no-op that workers
+    /// answer at once. Checks a cluster (connections, certificates, dispatch,
+    /// the service under load) at a real build's job count, and writes a
+    /// dataset with no shards. Needs no `[scene]`.
+    DryRun,
 }
 
 /// `[dataset]`

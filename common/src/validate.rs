@@ -26,6 +26,14 @@ pub(crate) fn job(job: &JobFile) -> Result<(), JobError> {
             "schedule.keep_last = 0 would delete every version, the newest too: keep 1 or more, or leave it out to keep all".into(),
         )?;
     }
+    if job.spec.train.is_some() {
+        require(
+            job,
+            job.spec.dataset.mode != crate::job_file::DatasetMode::DryRun,
+            "dataset.mode",
+            "dataset.mode = \"dry-run\" makes no demos, so [train] has nothing to train on: drop one of them".into(),
+        )?;
+    }
     if let Some(train) = &job.spec.train {
         // The trainer's own rules, so a bad setting is refused before any demo runs.
         train.configs().map_err(|e| {

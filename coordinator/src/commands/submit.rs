@@ -35,9 +35,12 @@ pub fn run(args: &SubmitArgs) -> anyhow::Result<()> {
     let task = job.compile()?;
     let smsl = leap_common::smsl::plan(&task)
         .with_context(|| format!("planning {}", args.job.job.display()))?;
-    // The scene is checked here, without physics: workers would refuse it later.
-    let model = leap_scene::model::SceneModel::new(&job, &task)?;
-    leap_scene::model::check_capacity(&job, &model, &smsl)?;
+    // The scene is checked here, without physics: workers would refuse it
+    // later. A dry run simulates nothing.
+    if job.spec.dataset.mode != leap_common::job_file::DatasetMode::DryRun {
+        let model = leap_scene::model::SceneModel::new(&job, &task)?;
+        leap_scene::model::check_capacity(&job, &model, &smsl)?;
+    }
     expand::check_size(&job, &smsl)?;
     let spec = &job.spec.dataset;
     let jobs = expand::expand(&identity.jobs, &smsl, spec);

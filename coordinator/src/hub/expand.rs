@@ -79,6 +79,14 @@ pub fn expand(basis: &str, smsl: &Smsl, spec: &DatasetSpec) -> Vec<Job> {
             let first = c * chunk;
             let count = chunk.min(transitions - first);
             let file_index = k * shards_per_seed + c;
+            if spec.mode == DatasetMode::DryRun {
+                // The same jobs, none of which simulates or writes.
+                let kind = JobKind::Noop {
+                    index: u64::from(file_index),
+                };
+                stage2.push(Job::new(job_hash, kind, Vec::new(), String::new(), ""));
+                continue;
+            }
             let kind = JobKind::Demos {
                 seed,
                 first,

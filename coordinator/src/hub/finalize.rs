@@ -117,6 +117,7 @@ pub fn finalize(
         mode: match spec.mode {
             DatasetMode::Smsl => "smsl".into(),
             DatasetMode::RandomPlacement => "random-placement".into(),
+            DatasetMode::DryRun => "dry-run".into(),
         },
         job_file: "job.toml".into(),
         job_hash: job_hash.to_string(),

@@ -112,9 +112,11 @@ pub fn check_job(job: JobFile, assets: &[Asset]) -> anyhow::Result<Checked> {
     let identity = Identity::of_assets(&job, &bytes)?;
     let task = job.compile()?;
     let smsl = leap_common::smsl::plan(&task).with_context(|| format!("planning {job_name}"))?;
-    let model =
-        leap_scene::model::SceneModel::with_assets(&job, &task, &AssetSource::Memory(bytes))?;
-    leap_scene::model::check_capacity(&job, &model, &smsl)?;
+    if job.spec.dataset.mode != leap_common::job_file::DatasetMode::DryRun {
+        let model =
+            leap_scene::model::SceneModel::with_assets(&job, &task, &AssetSource::Memory(bytes))?;
+        leap_scene::model::check_capacity(&job, &model, &smsl)?;
+    }
     expand::check_size(&job, &smsl)?;
     Ok(Checked {
         job,

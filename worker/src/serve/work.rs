@@ -76,8 +76,11 @@ pub(super) async fn work(
     let build = tokio::task::spawn_blocking(move || -> anyhow::Result<Build> {
         // A job file without a scene (the dispatch benchmark's) runs no-op jobs
         // only; a training worker simulates only through the trainer.
+        let dry_run = job.spec.dataset.mode == leap_common::job_file::DatasetMode::DryRun;
         let sim = match job.spec.scene {
-            Some(_) if training.is_none() => Some(Simulator::with_assets(&job, &assets)?),
+            Some(_) if training.is_none() && !dry_run => {
+                Some(Simulator::with_assets(&job, &assets)?)
+            }
             _ => None,
         };
         let tasks = sim
