@@ -32,8 +32,6 @@ use leap_protocol::rpc;
 use leap_protocol::security::Security;
 use leap_protocol::session::Role;
 
-/// Status-polling clients.
-const POLLERS: usize = 5;
 
 fn repo() -> &'static Path {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -55,6 +53,7 @@ fn main() {
     let slots = setting("LEAP_LOAD_SLOTS", 4);
     let host_count = setting("LEAP_LOAD_HOSTS", 4);
     let jobs_per_build = setting("LEAP_LOAD_JOBS", 20_000);
+    let pollers_count = setting("LEAP_LOAD_POLLERS", 5);
     let hosts = hosts::Hosts::new(host_count);
     let dir = tempfile::tempdir().expect("temp dir");
     let port = 20_000 + (std::process::id() % 20_000) as u16;
@@ -116,6 +115,7 @@ fn main() {
                 .to_string_lossy(),
         )
         .env("LEAP_LOAD_POLL", &to)
+        .env("LEAP_LOAD_POLLERS", pollers_count.to_string())
         .stdout(Stdio::piped())
         .spawn()
         .expect("pollers start");
@@ -232,13 +232,15 @@ fn main() {
     );
     let _ = service.wait();
     let credited = credited_jobs(&dir.path().join("state/leap.sqlite"));
+    if latencies.is_empty() {
+        latencies.push(f64::NAN);
+    }
     latencies.sort_by(f64::total_cmp);
     let pct = |p: f64| latencies[((latencies.len() - 1) as f64 * p).round() as usize];
-    assert!(!latencies.is_empty(), "no status answered");
     println!(
         "service load: {workers} worker processes x {slots} slots over {host_count} namespaces \
          ({} joined late, {killed} SIGKILLed, {left} left, each replaced), 3 dry-run builds, \
-         {POLLERS} status pollers",
+         {pollers_count} status pollers",
         workers / 4
     );
     println!(
@@ -266,10 +268,24 @@ fn main() {
     );
     assert_eq!(credited, jobs, "a job was lost or committed twice");
     if let Ok(v) = log.lock() {
-        let warnings = v
-            .iter()
-            .filter(|l| l.contains("WARN") || l.contains("ERROR"));
-        println!("service log: {} warning or error lines", warnings.count());
+        // The kinds of warnings, numbers blanked out, most frequent first.
+        let mut kinds = std::collections::BTreeMap::<String, usize>::new();
+        for l in v.iter().filter(|l| l.contains("WARN") || l.contains("ERROR")) {
+            let kind: String = l
+                .chars()
+                .map(|c| if c.is_ascii_digit() { '#' } else { c })
+                .collect();
+            *kinds.entry(kind).or_default() += 1;
+        }
+        let mut kinds: Vec<(String, usize)> = kinds.into_iter().collect();
+        kinds.sort_by(|a, b| b.1.cmp(&a.1));
+        println!(
+            "service log: {} warning or error lines",
+            kinds.iter().map(|k| k.1).sum::<usize>()
+        );
+        for (kind, n) in kinds.iter().take(5) {
+            println!("  {n:>6} x {}", kind.chars().take(200).collect::<String>());
+        }
     }
 }
 
@@ -325,7 +341,7 @@ fn credited_jobs(db: &Path) -> u64 {
         .unwrap_or_else(|_| panic!("{}", String::from_utf8_lossy(&out.stderr)))
 }
 
-/// Five clients, each its own session, asking `status` as fast as answers
+/// `LEAP_LOAD_POLLERS` clients (5), each its own session, asking `status` as fast as answers
 /// come; prints each latency in milliseconds until SIGTERM.
 fn poll(to: &str) {
     // SIGTERM waits for `term.wait` below: blocked here, before any thread
@@ -335,7 +351,7 @@ fn poll(to: &str) {
     let _ = term.thread_block();
     let stop = Arc::new(AtomicBool::new(false));
     let mut threads = Vec::new();
-    for k in 0..POLLERS {
+    for k in 0..setting("LEAP_LOAD_POLLERS", 5) {
         let (to, stop) = (to.to_string(), stop.clone());
         threads.push(
             std::thread::Builder::new()

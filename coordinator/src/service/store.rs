@@ -36,6 +36,8 @@ CREATE TABLE IF NOT EXISTS builds (
     jobs INTEGER NOT NULL DEFAULT 0,
     demos INTEGER NOT NULL DEFAULT 0,
     error TEXT,
+    jobs_reused INTEGER NOT NULL DEFAULT 0,
+    jobs_run INTEGER NOT NULL DEFAULT 0,
     UNIQUE (task, version)
 );
 CREATE TABLE IF NOT EXISTS blobs (
@@ -229,6 +231,22 @@ impl Store {
                 [],
             )?;
         }
+        // Committed-job counts kept per build (status read them with a scan
+        // of every job row, which slowed dispatch under polling clients).
+        let has_counts: bool = self.conn.query_row(
+            "SELECT COUNT(*) > 0 FROM pragma_table_info('builds') WHERE name = 'jobs_run'",
+            [],
+            |r| r.get(0),
+        )?;
+        if !has_counts {
+            self.conn.execute_batch(
+                "ALTER TABLE builds ADD COLUMN jobs_reused INTEGER NOT NULL DEFAULT 0;
+                 ALTER TABLE builds ADD COLUMN jobs_run INTEGER NOT NULL DEFAULT 0;
+                 UPDATE builds SET
+                   jobs_reused = (SELECT COALESCE(SUM(reused), 0) FROM jobs WHERE jobs.build = builds.id),
+                   jobs_run = (SELECT COALESCE(SUM(1 - reused), 0) FROM jobs WHERE jobs.build = builds.id);",
+            )?;
+        }
         Ok(())
     }
 
@@ -394,20 +412,32 @@ impl Store {
             return Ok(());
         }
         let tx = self.conn.transaction()?;
+        // (reused, run) added; a job recorded again keeps its last report.
+        let mut added = [0i64; 2];
         {
-            let mut stmt = tx.prepare_cached(
-                "INSERT OR REPLACE INTO jobs (build, job, output, report, reused) VALUES (?1, ?2, ?3, ?4, ?5)",
+            let mut insert = tx.prepare_cached(
+                "INSERT OR IGNORE INTO jobs (build, job, output, report, reused) VALUES (?1, ?2, ?3, ?4, ?5)",
+            )?;
+            let mut was = tx.prepare_cached("SELECT reused FROM jobs WHERE build = ?1 AND job = ?2")?;
+            let mut update = tx.prepare_cached(
+                "UPDATE jobs SET output = ?3, report = ?4, reused = ?5 WHERE build = ?1 AND job = ?2",
             )?;
             for row in rows {
-                stmt.execute(params![
-                    build,
-                    row.job.0,
-                    row.output,
-                    serde_json::to_string(&row.report)?,
-                    row.reused
-                ])?;
+                let report = serde_json::to_string(&row.report)?;
+                let values = params![build, row.job.0, row.output, report, row.reused];
+                if insert.execute(values)? == 0 {
+                    let before: bool =
+                        was.query_row(params![build, row.job.0], |r| r.get(0))?;
+                    added[usize::from(!before)] -= 1;
+                    update.execute(values)?;
+                }
+                added[usize::from(!row.reused)] += 1;
             }
         }
+        tx.execute(
+            "UPDATE builds SET jobs_reused = jobs_reused + ?2, jobs_run = jobs_run + ?3 WHERE id = ?1",
+            params![build, added[0], added[1]],
+        )?;
         tx.commit()?;
         Ok(())
     }
@@ -479,7 +509,7 @@ impl Store {
     /// (`status` and the page ask for all builds at once, twice a second).
     pub fn job_counts(&self) -> anyhow::Result<HashMap<String, (u64, u64)>> {
         let mut stmt = self.conn.prepare_cached(
-            "SELECT build, SUM(reused), SUM(1 - reused) FROM jobs GROUP BY build",
+            "SELECT id, jobs_reused, jobs_run FROM builds WHERE jobs_reused + jobs_run > 0",
         )?;
         let rows = stmt.query_map([], |r| {
             Ok((
@@ -693,6 +723,33 @@ mod tests {
             demos: 0,
             error: None,
         }
+    }
+
+    /// Status reads each build's committed-job counts from its row; they
+    /// follow every append, a job recorded again counting once.
+    #[test]
+    fn job_counts_follow_appends_and_count_a_job_once() {
+        let dir = tempfile::tempdir().expect("temp dir");
+        let mut store = Store::open(dir.path()).expect("opens");
+        store
+            .insert_build(&build("river-v1", "river", 1), &[])
+            .expect("inserts");
+        let row = |job: &str, reused: bool| JobRow {
+            job: JobId(job.into()),
+            output: format!("data/{job}.parquet"),
+            report: JobReport::empty(&JobId(job.into())),
+            reused,
+        };
+        store
+            .append_jobs("river-v1", &[row("a", true), row("b", false)])
+            .expect("appends");
+        assert_eq!(store.job_counts().expect("counts")["river-v1"], (1, 1));
+        // Recorded again (a restart), once run instead of reused.
+        store
+            .append_jobs("river-v1", &[row("a", false), row("c", false)])
+            .expect("appends");
+        assert_eq!(store.job_counts().expect("counts")["river-v1"], (0, 3));
+        assert_eq!(store.jobs_of("river-v1").expect("jobs").len(), 3);
     }
 
     #[test]
