@@ -32,7 +32,6 @@ use leap_protocol::rpc;
 use leap_protocol::security::Security;
 use leap_protocol::session::Role;
 
-
 fn repo() -> &'static Path {
     Path::new(env!("CARGO_MANIFEST_DIR"))
 }
@@ -270,7 +269,10 @@ fn main() {
     if let Ok(v) = log.lock() {
         // The kinds of warnings, numbers blanked out, most frequent first.
         let mut kinds = std::collections::BTreeMap::<String, usize>::new();
-        for l in v.iter().filter(|l| l.contains("WARN") || l.contains("ERROR")) {
+        for l in v
+            .iter()
+            .filter(|l| l.contains("WARN") || l.contains("ERROR"))
+        {
             let kind: String = l
                 .chars()
                 .map(|c| if c.is_ascii_digit() { '#' } else { c })

@@ -418,7 +418,8 @@ impl Store {
             let mut insert = tx.prepare_cached(
                 "INSERT OR IGNORE INTO jobs (build, job, output, report, reused) VALUES (?1, ?2, ?3, ?4, ?5)",
             )?;
-            let mut was = tx.prepare_cached("SELECT reused FROM jobs WHERE build = ?1 AND job = ?2")?;
+            let mut was =
+                tx.prepare_cached("SELECT reused FROM jobs WHERE build = ?1 AND job = ?2")?;
             let mut update = tx.prepare_cached(
                 "UPDATE jobs SET output = ?3, report = ?4, reused = ?5 WHERE build = ?1 AND job = ?2",
             )?;
@@ -426,8 +427,7 @@ impl Store {
                 let report = serde_json::to_string(&row.report)?;
                 let values = params![build, row.job.0, row.output, report, row.reused];
                 if insert.execute(values)? == 0 {
-                    let before: bool =
-                        was.query_row(params![build, row.job.0], |r| r.get(0))?;
+                    let before: bool = was.query_row(params![build, row.job.0], |r| r.get(0))?;
                     added[usize::from(!before)] -= 1;
                     update.execute(values)?;
                 }
