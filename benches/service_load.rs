@@ -280,7 +280,7 @@ fn main() {
             *kinds.entry(kind).or_default() += 1;
         }
         let mut kinds: Vec<(String, usize)> = kinds.into_iter().collect();
-        kinds.sort_by(|a, b| b.1.cmp(&a.1));
+        kinds.sort_by_key(|k| std::cmp::Reverse(k.1));
         println!(
             "service log: {} warning or error lines",
             kinds.iter().map(|k| k.1).sum::<usize>()
