@@ -190,10 +190,13 @@ fn a_stopped_worker_loses_its_lease_and_its_late_result_is_dropped() {
     a.signal(Signal::SIGCONT);
     let s = finished_ok(&mut coordinator);
     assert_eq!(s["demos"], 184);
+    // Dropped by the coordinator, or (when a's renewal came first) by a itself:
+    // told the lease is lost, it stops the job and sends nothing.
     let log = coordinator.stderr();
+    let worker_log = a.stderr();
     assert!(
-        log.contains("result dropped"),
-        "the late result was not dropped:\n{log}"
+        log.contains("result dropped") || worker_log.contains("lease lost"),
+        "the late result was not dropped:\n{log}\nworker a:\n{worker_log}"
     );
     assert_same_files(&out, reference());
 }
