@@ -332,3 +332,65 @@ fn a_service_trains_each_version_and_resumes_training_after_a_kill() {
     );
     drop(second);
 }
+
+/// Cancelling a build in its training step stops the trainer at once: the
+/// worker abandons the job (it went on training, holding its slot, before).
+#[test]
+fn cancelling_a_training_step_stops_its_trainer() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let job = job_with_training(dir.path());
+    // Long enough that only a stop ends it before the cancel is seen.
+    let text = std::fs::read_to_string(&job).expect("job");
+    std::fs::write(
+        &job,
+        text.replace(
+            "steps = 30
+",
+            "steps = 300
+",
+        ),
+    )
+    .expect("job");
+    let (state, data) = (dir.path().join("state"), dir.path().join("data"));
+    let to = format!("tcp/127.0.0.1:{}", free_port());
+    let (_service, rx) = service(&state, &data, &to);
+    let mut seen = Vec::new();
+    wait_line(&rx, "serving:", &mut seen);
+    let assets = format!("scene.assets=\"{}\"", path(&repo().join("assets")));
+    let client = |args: &[&str]| {
+        let o = Command::new(bin("coordinator"))
+            .args(args)
+            .args(["--to", &to])
+            .current_dir(repo())
+            .output()
+            .expect("client runs");
+        assert!(
+            o.status.success(),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        String::from_utf8(o.stdout).expect("utf-8")
+    };
+    let build = client(&["submit", path(&job), "--set", &assets])
+        .trim()
+        .to_string();
+    wait_line(&rx, "step 10:", &mut seen);
+    client(&["cancel", &build]);
+    let deadline = Instant::now() + Duration::from_secs(120);
+    let line = loop {
+        let line = rx
+            .recv_timeout(deadline.saturating_duration_since(Instant::now()))
+            .unwrap_or_else(|_| panic!("no abandoned trainer; stderr:\n{}", seen.join("\n")));
+        seen.push(line.clone());
+        if line.contains("job abandoned after") {
+            break line;
+        }
+    };
+    assert!(line.contains("s of train"), "{line}");
+    // Stopped, not finished: the trainer never reached its last step.
+    assert!(
+        !seen.iter().any(|l| l.starts_with("step 300:")),
+        "{}",
+        seen.join("\n")
+    );
+}

@@ -76,20 +76,25 @@ pub struct JobContext<'a> {
 /// A job stopped because nobody wants its output any more.
 #[derive(Debug)]
 pub struct Abandoned {
-    /// Units (demos or coverage walks) done.
-    pub done: u64,
-    /// Units in all.
-    pub of: u64,
-    /// What they are.
-    pub unit: &'static str,
+    /// How far it got: `3 of 92 demos`, `12.5 s of training`.
+    pub after: String,
+}
+
+impl Abandoned {
+    /// Stopped after `done` of `of` `unit`.
+    pub fn after(done: u64, of: u64, unit: &str) -> Abandoned {
+        Abandoned {
+            after: format!("{done} of {of} {unit}"),
+        }
+    }
 }
 
 impl std::fmt::Display for Abandoned {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(
             f,
-            "abandoned after {} of {} {}: nobody wants its output any more",
-            self.done, self.of, self.unit
+            "abandoned after {}: nobody wants its output any more",
+            self.after
         )
     }
 }
@@ -140,12 +145,7 @@ fn state_configs(ctx: &JobContext<'_>, job: &Job, seed: u64) -> anyhow::Result<J
     let walks = machine.coverage.paths.len() as u64;
     for (k, path) in machine.coverage.paths.iter().enumerate() {
         if (ctx.abandoned)() {
-            return Err(Abandoned {
-                done: k as u64,
-                of: walks,
-                unit: "coverage walks",
-            }
-            .into());
+            return Err(Abandoned::after(k as u64, walks, "coverage walks").into());
         }
         let mut at = initial.0;
         for t in &path.transitions {
@@ -254,12 +254,7 @@ fn demos(
         let simulated = (|| -> anyhow::Result<()> {
             for (k, t) in (first..first + count).enumerate() {
                 if (ctx.abandoned)() {
-                    return Err(Abandoned {
-                        done: k as u64,
-                        of: u64::from(count),
-                        unit: "demos",
-                    }
-                    .into());
+                    return Err(Abandoned::after(k as u64, u64::from(count), "demos").into());
                 }
                 let mut observation = free.recv().context("the encoding thread stopped")?;
                 let row = simulate_demo(

@@ -13,6 +13,7 @@ use std::io::Read;
 use std::path::{Component, Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use anyhow::{Context, bail};
 use leap_common::jobs::{EVAL_JSON, EVAL_PLOT, Job, MODEL_CONFIG, MODEL_STATE, MODEL_WEIGHTS};
@@ -47,6 +48,7 @@ impl Trainer {
         spec: &TrainSpec,
         job: &Job,
         inputs: &Inputs,
+        abandoned: &(dyn Fn() -> bool + Sync),
     ) -> anyhow::Result<JobOutput> {
         let work = self.work(&build.build, job)?;
         let dataset = work.join("dataset");
@@ -72,7 +74,7 @@ impl Trainer {
         if model.join("config.json").exists() {
             args.push("--resume".into());
         }
-        self.run(&args)?;
+        self.run(&args, abandoned)?;
         output(
             job,
             &[
@@ -85,7 +87,13 @@ impl Trainer {
 
     /// Scores the fetched model closed-loop in the simulator, in the scene of
     /// the build's job file and assets.
-    pub fn eval(&self, build: &Welcome, job: &Job, inputs: &Inputs) -> anyhow::Result<JobOutput> {
+    pub fn eval(
+        &self,
+        build: &Welcome,
+        job: &Job,
+        inputs: &Inputs,
+        abandoned: &(dyn Fn() -> bool + Sync),
+    ) -> anyhow::Result<JobOutput> {
         let leap_common::jobs::JobKind::Eval { episodes, rollouts } = job.kind else {
             bail!("not an eval job");
         };
@@ -122,7 +130,7 @@ impl Trainer {
             plot.display().to_string(),
             "--json".into(),
         ];
-        let stdout = self.run(&args)?;
+        let stdout = self.run(&args, abandoned)?;
         leap_dataset::atomic::write(&json, &stdout)
             .with_context(|| format!("cannot write {}", json.display()))?;
         output(job, &[(EVAL_JSON, json), (EVAL_PLOT, plot)])
@@ -130,8 +138,14 @@ impl Trainer {
 
     /// Runs the trainer; its stdout. Its stderr (progress, losses) is this
     /// worker's. It exits when this process does: its stdin is a pipe that
-    /// closes with us (`--exit-on-stdin-close`).
-    fn run(&self, args: &[String]) -> anyhow::Result<Vec<u8>> {
+    /// closes with us (`--exit-on-stdin-close`); and it is stopped (SIGTERM;
+    /// its checkpoint stays for a later attempt) once `abandoned` says nobody
+    /// wants the job any more.
+    fn run(
+        &self,
+        args: &[String],
+        abandoned: &(dyn Fn() -> bool + Sync),
+    ) -> anyhow::Result<Vec<u8>> {
         let mut child = Command::new(&self.program)
             .args(args)
             .arg("--exit-on-stdin-close")
@@ -146,12 +160,39 @@ impl Trainer {
                 )
             })?;
         tracing::info!(pid = child.id(), "trainer {}", args[0]);
-        let mut stdout = Vec::new();
-        if let Some(mut out) = child.stdout.take() {
-            out.read_to_end(&mut stdout)
-                .context("cannot read the trainer's output")?;
+        let pid = nix::unistd::Pid::from_raw(child.id() as i32);
+        let started = std::time::Instant::now();
+        let (ended, stopped) = (AtomicBool::new(false), AtomicBool::new(false));
+        let (stdout, status) = std::thread::scope(|scope| -> anyhow::Result<_> {
+            std::thread::Builder::new()
+                .name("trainer-watch".into())
+                .spawn_scoped(scope, || {
+                    while !ended.load(Ordering::Relaxed) {
+                        if abandoned() {
+                            stopped.store(true, Ordering::Relaxed);
+                            let _ = nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGTERM);
+                            return;
+                        }
+                        std::thread::sleep(std::time::Duration::from_millis(200));
+                    }
+                })
+                .context("cannot watch the trainer")?;
+            let mut stdout = Vec::new();
+            let read = match child.stdout.take() {
+                Some(mut out) => out.read_to_end(&mut stdout).map(|_| ()),
+                None => Ok(()),
+            };
+            let status = child.wait();
+            ended.store(true, Ordering::Relaxed);
+            read.context("cannot read the trainer's output")?;
+            Ok((stdout, status.context("cannot wait for the trainer")?))
+        })?;
+        if stopped.load(Ordering::Relaxed) {
+            return Err(crate::run_job::Abandoned {
+                after: format!("{:.1} s of {}", started.elapsed().as_secs_f64(), args[0]),
+            }
+            .into());
         }
-        let status = child.wait().context("cannot wait for the trainer")?;
         if !status.success() {
             use std::os::unix::process::ExitStatusExt;
             match status.signal() {

@@ -91,8 +91,12 @@ pub(super) fn run_assignment(
     // Training jobs go to the trainer; on a simulation worker `run_job` refuses them.
     if let Some(t) = &build.training {
         match a.job.kind {
-            JobKind::Train { .. } => return t.trainer.train(&t.welcome, &t.spec, &a.job, inputs),
-            JobKind::Eval { .. } => return t.trainer.eval(&t.welcome, &a.job, inputs),
+            JobKind::Train { .. } => {
+                return t
+                    .trainer
+                    .train(&t.welcome, &t.spec, &a.job, inputs, abandoned);
+            }
+            JobKind::Eval { .. } => return t.trainer.eval(&t.welcome, &a.job, inputs, abandoned),
             _ => {}
         }
     }
