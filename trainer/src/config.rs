@@ -35,8 +35,40 @@ pub struct Saved {
     pub train_seeds: Vec<i64>,
     /// The seeds validated on.
     pub validation_seeds: Vec<i64>,
-    /// The dataset trained on.
-    pub dataset: String,
+    /// The dataset trained on, by identity: a path would be the training
+    /// machine's own folder (a worker's work folder). Empty in model folders
+    /// from before it was kept (they named the path, under `dataset`).
+    #[serde(default)]
+    pub dataset_identity: DatasetIdentity,
+}
+
+/// Which dataset a model was trained on, wherever it lies.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct DatasetIdentity {
+    /// SHA-256 of its `manifest.json`, which vouches for every file in it.
+    pub manifest_sha256: String,
+    /// The build's identity (the manifest's `job_hash`): the same job file and
+    /// assets give the same one.
+    pub job_hash: String,
+    /// Demos in it.
+    pub demos: u64,
+}
+
+impl DatasetIdentity {
+    /// The identity of the dataset in `dir`.
+    pub fn of(dir: &std::path::Path) -> anyhow::Result<DatasetIdentity> {
+        use anyhow::Context;
+        let path = dir.join("manifest.json");
+        let bytes =
+            std::fs::read(&path).with_context(|| format!("cannot read {}", path.display()))?;
+        let manifest: leap_dataset::manifest::Manifest = serde_json::from_slice(&bytes)
+            .with_context(|| format!("{} is not a leap manifest", path.display()))?;
+        Ok(DatasetIdentity {
+            manifest_sha256: leap_dataset::shard::sha256_hex(&bytes),
+            job_hash: manifest.job_hash,
+            demos: manifest.counts.demos,
+        })
+    }
 }
 
 /// `config.json`'s current version.

@@ -292,7 +292,7 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
                 train: args.train.clone(),
                 train_seeds,
                 validation_seeds,
-                dataset: args.dataset.display().to_string(),
+                dataset_identity: crate::config::DatasetIdentity::of(&args.dataset)?,
             },
             State::default(),
         )

@@ -108,6 +108,19 @@ fn a_killed_and_resumed_run_gives_the_uninterrupted_weights() {
     resume.extend(["--resume".into(), "--json".into()]);
     let resume: Vec<&str> = resume.iter().map(String::as_str).collect();
     assert_eq!(json(&trainer(&resume))["steps"], 20);
+    // The model names its dataset by identity, not by this machine's path.
+    let config = std::fs::read_to_string(whole.join("config.json")).expect("config.json");
+    let config: serde_json::Value = serde_json::from_str(&config).expect("JSON");
+    let manifest = std::fs::read(data.join("manifest.json")).expect("manifest");
+    assert_eq!(
+        config["dataset_identity"]["manifest_sha256"],
+        leap_dataset::shard::sha256_hex(&manifest)
+    );
+    assert!(config.get("dataset").is_none(), "{config}");
+    assert!(
+        !config.to_string().contains(path(data)),
+        "the dataset's path is in config.json: {config}"
+    );
     let (a, b) = (weights(&whole), weights(&killed));
     assert_eq!(a.keys().collect::<Vec<_>>(), b.keys().collect::<Vec<_>>());
     for (name, t) in &a {
