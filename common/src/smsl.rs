@@ -337,7 +337,7 @@ pub fn plan(task: &Task) -> Result<Smsl, PlanError> {
     }
     let coverage = coverage::plan(&successors, initial, task.plan.search_steps);
     let goal_state = match &task.goal {
-        Some(goal) => Some(goal_state(task, &table, &successors, initial, goal)?),
+        Some(goal) => Some(goal_state(task, &table, &coverage, goal)?),
         None => None,
     };
 
@@ -479,28 +479,25 @@ fn eval_error(
 fn goal_state(
     task: &Task,
     table: &StateTable,
-    successors: &[Vec<(u32, u32)>],
-    initial: u32,
+    coverage: &Coverage,
     goal: &crate::task::Goal,
 ) -> Result<StateId, PlanError> {
     let (pos, level) = task.encode(&goal.stacks);
     let key: Vec<u8> = [pos, level].concat();
-    let mut reached = vec![false; table.len()];
-    reached[initial as usize] = true;
-    let mut stack = vec![initial];
-    while let Some(s) = stack.pop() {
-        for &(to, _) in &successors[s as usize] {
-            if !std::mem::replace(&mut reached[to as usize], true) {
-                stack.push(to);
-            }
-        }
-    }
+    // The coverage plan already knows which states the initial one reaches.
     match table.index.get(key.as_slice()) {
-        Some(&id) if reached[id as usize] => Ok(StateId(id)),
+        Some(&id)
+            if coverage
+                .unreachable_states
+                .binary_search(&StateId(id))
+                .is_err() =>
+        {
+            Ok(StateId(id))
+        }
         _ => Err(PlanError::GoalUnreachable {
             location: goal.location.clone(),
             goal: state_name(task, &goal.stacks),
-            reachable: reached.iter().filter(|r| **r).count(),
+            reachable: coverage.covered_states,
             states: table.len(),
         }),
     }
