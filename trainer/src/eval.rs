@@ -187,12 +187,6 @@ struct Score {
     failures: BTreeMap<String, u32>,
 }
 
-/// The whole puzzle: the shortest solution from the initial state to the job
-/// file's `[goal]` (or, without one, to the reachable state farthest from it).
-pub fn puzzle(machine: &leap_common::smsl::Smsl) -> Vec<TransitionId> {
-    machine.whole_puzzle()
-}
-
 /// How the whole-puzzle rollouts went.
 struct Rollouts {
     puzzles: u32,
@@ -211,7 +205,8 @@ fn roll_out(
     first_seed: u64,
     device: Device,
 ) -> anyhow::Result<Rollouts> {
-    let path = puzzle(&sim.machine);
+    // Initial -> [goal] (without one, the farthest state).
+    let path = sim.machine.whole_puzzle();
     let target = path
         .last()
         .map(|t| sim.machine.transitions[t.0 as usize].to)
@@ -405,7 +400,7 @@ mod tests {
         let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../jobs/hanoi.toml");
         let job = JobFile::load(&path, &[]).expect("hanoi");
         let machine = leap_common::smsl::plan(&job.compile().expect("compiles")).expect("plans");
-        let steps = puzzle(&machine);
+        let steps = machine.whole_puzzle();
         // Three rings: 2^3 - 1 moves, one transition after another.
         assert_eq!(steps.len(), 7);
         let mut at = machine.initial_state;
