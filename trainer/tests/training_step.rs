@@ -11,14 +11,12 @@ use std::time::{Duration, Instant};
 
 use crate::support::{bin, path, repo};
 
-/// Hanoi with a `[train]` section: a few steps, a checkpoint every 5.
-fn job_with_training(dir: &Path) -> std::path::PathBuf {
+/// Hanoi with a `[train]` section of `steps` steps, a checkpoint every 5.
+fn job_with_training(dir: &Path, steps: u64) -> std::path::PathBuf {
     let mut text = std::fs::read_to_string(repo().join("jobs/hanoi.toml")).expect("hanoi");
+    text.push_str(&format!("\n[train]\nsteps = {steps}\n"));
     text.push_str(
-        r#"
-[train]
-steps = 30
-batch = 4
+        r#"batch = 4
 episodes = 1
 rollouts = 1
 
@@ -70,7 +68,7 @@ fn trainer_of(out: &Path) -> Option<i32> {
 #[test]
 fn a_train_section_trains_and_evaluates_and_a_killed_trainer_resumes() {
     let dir = tempfile::tempdir().expect("temp dir");
-    let job = job_with_training(dir.path());
+    let job = job_with_training(dir.path(), 30);
     let out = dir.path().join("hanoi");
     let mut child = submit(&job, &out, &[])
         .stdout(Stdio::piped())
@@ -150,7 +148,7 @@ fn a_train_section_trains_and_evaluates_and_a_killed_trainer_resumes() {
 #[test]
 fn bad_train_sections_are_refused_before_any_demo_runs() {
     let dir = tempfile::tempdir().expect("temp dir");
-    let job = job_with_training(dir.path());
+    let job = job_with_training(dir.path(), 30);
     for (setting, expected) in [
         ("train.set.x=1", "needs a table"),
         ("train.episodes=0", "train.episodes is 0"),
@@ -209,6 +207,22 @@ fn service(state: &Path, data: &Path, to: &str) -> (Killed, mpsc::Receiver<Strin
     (Killed(child), rx)
 }
 
+/// `coordinator ARGS --to TO`, which must succeed; its stdout.
+fn client(to: &str, args: &[&str]) -> String {
+    let o = Command::new(bin("coordinator"))
+        .args(args)
+        .args(["--to", to])
+        .current_dir(repo())
+        .output()
+        .expect("client runs");
+    assert!(
+        o.status.success(),
+        "{args:?}: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    String::from_utf8(o.stdout).expect("utf-8")
+}
+
 /// The steps the trainer said it resumed from, in `log`'s order.
 fn resumed_steps(log: &str) -> Vec<u64> {
     log.lines()
@@ -252,27 +266,14 @@ fn wait_line(rx: &mpsc::Receiver<String>, prefix: &str, seen: &mut Vec<String>) 
 #[test]
 fn a_service_trains_each_version_and_resumes_training_after_a_kill() {
     let dir = tempfile::tempdir().expect("temp dir");
-    let job = job_with_training(dir.path());
+    let job = job_with_training(dir.path(), 30);
     let (state, data) = (dir.path().join("state"), dir.path().join("data"));
     let to = format!("tcp/127.0.0.1:{}", free_port());
     let (first, rx) = service(&state, &data, &to);
     let mut seen = Vec::new();
     wait_line(&rx, "serving:", &mut seen);
     let assets = format!("scene.assets=\"{}\"", path(&repo().join("assets")));
-    let client = |args: &[&str]| {
-        let o = Command::new(bin("coordinator"))
-            .args(args)
-            .args(["--to", &to])
-            .current_dir(repo())
-            .output()
-            .expect("client runs");
-        assert!(
-            o.status.success(),
-            "{args:?}: {}",
-            String::from_utf8_lossy(&o.stderr)
-        );
-        String::from_utf8(o.stdout).expect("utf-8")
-    };
+    let client = |args: &[&str]| client(&to, args);
     let build = client(&[
         "submit",
         path(&job),
@@ -338,39 +339,15 @@ fn a_service_trains_each_version_and_resumes_training_after_a_kill() {
 #[test]
 fn cancelling_a_training_step_stops_its_trainer() {
     let dir = tempfile::tempdir().expect("temp dir");
-    let job = job_with_training(dir.path());
     // Long enough that only a stop ends it before the cancel is seen.
-    let text = std::fs::read_to_string(&job).expect("job");
-    std::fs::write(
-        &job,
-        text.replace(
-            "steps = 30
-",
-            "steps = 300
-",
-        ),
-    )
-    .expect("job");
+    let job = job_with_training(dir.path(), 300);
     let (state, data) = (dir.path().join("state"), dir.path().join("data"));
     let to = format!("tcp/127.0.0.1:{}", free_port());
     let (_service, rx) = service(&state, &data, &to);
     let mut seen = Vec::new();
     wait_line(&rx, "serving:", &mut seen);
     let assets = format!("scene.assets=\"{}\"", path(&repo().join("assets")));
-    let client = |args: &[&str]| {
-        let o = Command::new(bin("coordinator"))
-            .args(args)
-            .args(["--to", &to])
-            .current_dir(repo())
-            .output()
-            .expect("client runs");
-        assert!(
-            o.status.success(),
-            "{args:?}: {}",
-            String::from_utf8_lossy(&o.stderr)
-        );
-        String::from_utf8(o.stdout).expect("utf-8")
-    };
+    let client = |args: &[&str]| client(&to, args);
     let build = client(&["submit", path(&job), "--set", &assets])
         .trim()
         .to_string();
