@@ -56,3 +56,19 @@ pub fn sha256_hex(bytes: &[u8]) -> String {
         .map(|b| format!("{b:02x}"))
         .collect()
 }
+
+/// The top-level columns of a shard named in `names`, as a projection: a
+/// reader that needs a few scalars leaves the images on disk.
+pub fn only_columns<T>(
+    builder: &parquet::arrow::arrow_reader::ArrowReaderBuilder<T>,
+    names: &[&str],
+) -> parquet::arrow::ProjectionMask {
+    let roots = builder
+        .schema()
+        .fields()
+        .iter()
+        .enumerate()
+        .filter(|(_, f)| names.contains(&f.name().as_str()))
+        .map(|(i, _)| i);
+    parquet::arrow::ProjectionMask::roots(builder.parquet_schema(), roots)
+}

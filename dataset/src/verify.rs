@@ -11,7 +11,6 @@
 use std::path::{Component, Path};
 
 use arrow_array::{Array, Int64Array, RecordBatch, StringArray};
-use parquet::arrow::ProjectionMask;
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 
 use crate::manifest::Manifest;
@@ -177,16 +176,8 @@ fn shard_rows(content: Vec<u8>, want: u64, job: Option<&ShardContent>) -> Result
             job.demos.len()
         ));
     }
-    const COLUMNS: [&str; 4] = ["seed", "episode_index", "transition", "goal"];
-    let roots: Vec<usize> = builder
-        .schema()
-        .fields()
-        .iter()
-        .enumerate()
-        .filter(|(_, f)| COLUMNS.contains(&f.name().as_str()))
-        .map(|(i, _)| i)
-        .collect();
-    let mask = ProjectionMask::roots(builder.parquet_schema(), roots);
+    let mask =
+        crate::shard::only_columns(&builder, &["seed", "episode_index", "transition", "goal"]);
     let reader = builder
         .with_projection(mask)
         .build()

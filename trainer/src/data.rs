@@ -16,7 +16,6 @@ use arrow_array::{
     StructArray,
 };
 use leap_dataset::manifest::Manifest;
-use parquet::arrow::ProjectionMask;
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use rand_chacha::ChaCha8Rng;
 use rand_chacha::rand_core::{Rng, SeedableRng};
@@ -147,15 +146,7 @@ pub fn load(dir: &Path) -> anyhow::Result<Dataset> {
             )
         })?;
         // Only the columns the trainer reads: camera views stay on disk.
-        let roots: Vec<usize> = builder
-            .schema()
-            .fields()
-            .iter()
-            .enumerate()
-            .filter(|(_, f)| WANTED.contains(&f.name().as_str()))
-            .map(|(i, _)| i)
-            .collect();
-        let mask = ProjectionMask::roots(builder.parquet_schema(), roots);
+        let mask = leap_dataset::shard::only_columns(&builder, &WANTED);
         for batch in builder.with_projection(mask).build()? {
             let batch = batch.with_context(|| format!("cannot read {}", path.display()))?;
             let colour = image_bytes(&batch, "observation.image", &path)?;
