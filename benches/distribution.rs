@@ -10,6 +10,8 @@
 //! protocol build from 1 to 2 worker processes. Run in release:
 //! `cargo bench --bench distribution` (docs/BENCHMARKS.md keeps the figures).
 
+// Shared with the service benchmarks, which use `serving`.
+#[allow(dead_code)]
 mod support;
 
 use std::time::{Duration, Instant};

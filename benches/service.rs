@@ -5,14 +5,13 @@
 //! own (submitted to finished). Run in release:
 //! `cargo bench --bench service` (docs/BENCHMARKS.md keeps the figures).
 
-use std::io::{BufRead, BufReader};
-use std::path::Path;
-use std::process::{Command, Stdio};
+use std::process::Command;
 
-/// The repository root (job files are named relative to it).
-fn repo() -> &'static Path {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-}
+// Shared with the build benchmarks, which use the rest of it.
+#[allow(dead_code)]
+mod support;
+
+use support::{repo, serving};
 
 fn main() {
     let dir = tempfile::tempdir().expect("temp dir");
@@ -21,27 +20,14 @@ fn main() {
         .expect("a port")
         .port();
     let to = format!("tcp/127.0.0.1:{port}");
-    let mut service = Command::new(env!("CARGO_BIN_EXE_coordinator"))
-        .args(["serve", "--listen", &to, "--workers", "2", "--state"])
-        .arg(dir.path().join("state"))
-        .arg("--data")
-        .arg(dir.path().join("data"))
-        .current_dir(repo())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("serve starts");
-    let stderr = service.stderr.take().expect("piped");
-    let mut lines = BufReader::new(stderr).lines();
-    for line in lines.by_ref() {
-        if line.expect("stderr").contains("serving:") {
-            break;
-        }
-    }
-    // Keep draining the service's log so it never blocks on a full pipe.
-    std::thread::Builder::new()
-        .name("serve-log".into())
-        .spawn(move || for _ in lines {})
-        .expect("a thread");
+    let (mut service, _log) = serving(
+        Command::new(env!("CARGO_BIN_EXE_coordinator"))
+            .args(["serve", "--listen", &to, "--workers", "2", "--state"])
+            .arg(dir.path().join("state"))
+            .arg("--data")
+            .arg(dir.path().join("data"))
+            .current_dir(repo()),
+    );
     let build = |label: &str| {
         let out = Command::new(env!("CARGO_BIN_EXE_coordinator"))
             .args(["submit", "jobs/river.toml", "--to", &to, "--wait", "--json"])

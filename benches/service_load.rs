@@ -17,12 +17,15 @@
 #[path = "../tests/support/hosts.rs"]
 #[allow(dead_code)]
 mod hosts;
+// Shared with the build benchmarks, which use the rest of it.
+#[allow(dead_code)]
+mod support;
 
 use std::io::{BufRead, BufReader};
 use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use leap_protocol::codec;
@@ -31,10 +34,7 @@ use leap_protocol::keys;
 use leap_protocol::rpc;
 use leap_protocol::security::Security;
 use leap_protocol::session::Role;
-
-fn repo() -> &'static Path {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-}
+use support::{repo, serving};
 
 fn setting(name: &str, default: usize) -> usize {
     std::env::var(name)
@@ -56,37 +56,16 @@ fn main() {
     let hosts = hosts::Hosts::new(host_count);
     let dir = tempfile::tempdir().expect("temp dir");
     let port = 20_000 + (std::process::id() % 20_000) as u16;
-    let mut service = hosts
-        .command(0, env!("CARGO_BIN_EXE_coordinator"))
-        .args(["serve", "--listen", &format!("tcp/0.0.0.0:{port}")])
-        .args(["--insecure", "--workers", "0", "--state"])
-        .arg(dir.path().join("state"))
-        .arg("--data")
-        .arg(dir.path().join("data"))
-        .current_dir(repo())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("serve starts");
-    let mut lines = BufReader::new(service.stderr.take().expect("piped")).lines();
-    for line in lines.by_ref() {
-        if line.expect("stderr").contains("serving:") {
-            break;
-        }
-    }
-    let log = Arc::new(Mutex::new(Vec::<String>::new()));
-    {
-        let log = log.clone();
-        std::thread::Builder::new()
-            .name("serve-log".into())
-            .spawn(move || {
-                for l in lines.map_while(Result::ok) {
-                    if let Ok(mut v) = log.lock() {
-                        v.push(l);
-                    }
-                }
-            })
-            .expect("a thread");
-    }
+    let (mut service, log) = serving(
+        hosts
+            .command(0, env!("CARGO_BIN_EXE_coordinator"))
+            .args(["serve", "--listen", &format!("tcp/0.0.0.0:{port}")])
+            .args(["--insecure", "--workers", "0", "--state"])
+            .arg(dir.path().join("state"))
+            .arg("--data")
+            .arg(dir.path().join("data"))
+            .current_dir(repo()),
+    );
     let start_worker = |k: usize| -> Child {
         let host = 1 + k % host_count;
         hosts

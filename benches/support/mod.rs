@@ -18,6 +18,39 @@ pub fn repo() -> &'static Path {
     Path::new(env!("CARGO_MANIFEST_DIR"))
 }
 
+/// Starts `serve` (a `coordinator serve` command line) with its stderr piped,
+/// waits for its `serving:` line, and keeps reading its log meanwhile (so it
+/// never blocks on a full pipe); the lines after `serving:` collect in the log.
+pub fn serving(
+    serve: &mut std::process::Command,
+) -> (std::process::Child, Arc<Mutex<Vec<String>>>) {
+    use std::io::BufRead;
+    let mut child = serve
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("serve starts");
+    let stderr = child.stderr.take().expect("piped");
+    let mut lines = std::io::BufReader::new(stderr).lines();
+    for line in lines.by_ref() {
+        if line.expect("stderr").contains("serving:") {
+            break;
+        }
+    }
+    let log = Arc::new(Mutex::new(Vec::new()));
+    let kept = log.clone();
+    std::thread::Builder::new()
+        .name("serve-log".into())
+        .spawn(move || {
+            for l in lines.map_while(Result::ok) {
+                if let Ok(mut v) = kept.lock() {
+                    v.push(l);
+                }
+            }
+        })
+        .expect("a thread");
+    (child, log)
+}
+
 /// `coordinator submit JOB --json --workers N [--set S]... --out DIR`; its JSON summary.
 pub fn submit(job: &str, workers: usize, sets: &[String], dir: &Path) -> serde_json::Value {
     let mut cmd = std::process::Command::new(env!("CARGO_BIN_EXE_coordinator"));
