@@ -569,7 +569,7 @@ impl Service {
             ),
         )?;
         tracing::info!(build = %build, demos = c.demos, jobs_run, "done");
-        self.complete(build, &manifest.task, keep_last(&serving))
+        self.complete(&serving)
     }
 
     /// Whether a version is being prepared, built or trained.
@@ -580,13 +580,23 @@ impl Service {
     }
 
     /// A version is done: `latest` names the newest complete one, whichever
-    /// finished last; with `keep_last`, older versions beyond it are deleted.
-    fn complete(&mut self, build: &str, task: &str, keep_last: Option<u32>) -> anyhow::Result<()> {
-        self.store.set_build_state(build, BuildState::Done, None)?;
+    /// finished last; with its job file's `[schedule] keep_last`, older
+    /// versions beyond it are deleted.
+    fn complete(&mut self, serving: &Serving) -> anyhow::Result<()> {
+        let task = &serving.checked.smsl.task;
+        self.store
+            .set_build_state(&serving.version, BuildState::Done, None)?;
         if let Some((_, version)) = self.store.latest_done(task)? {
             point_latest(&self.data.join(task), version)?;
         }
-        if let Some(keep) = keep_last {
+        if let Some(keep) = serving
+            .checked
+            .job
+            .spec
+            .schedule
+            .as_ref()
+            .and_then(|s| s.keep_last)
+        {
             self.remove_beyond(task, keep)?;
         }
         Ok(())
@@ -647,7 +657,7 @@ impl Service {
                         serving.dir.join("model").display()
                     ),
                 )?;
-                self.complete(build, &serving.checked.smsl.task, keep_last(serving))?;
+                self.complete(serving)?;
             }
         }
         Ok(())
@@ -701,11 +711,6 @@ impl Service {
         }
         Ok(())
     }
-}
-
-/// How many done versions the build's job file keeps, if it says.
-fn keep_last(serving: &Serving) -> Option<u32> {
-    serving.checked.job.spec.schedule.as_ref()?.keep_last
 }
 
 /// Points `TASK_DIR/latest` at `v<version>` atomically (a new link renamed over it).
