@@ -34,7 +34,7 @@ case "$scale" in
   # Seeds (demos per transition) per column; training steps; episodes per
 # operation; whole puzzles rolled out (the row the paper does not have).
   tiny) per_op="" seeds="2" steps=10 episodes=1 rollouts=1 model_sets="--set model.width=4 --set model.depth=2" ;;
-  small) per_op="" seeds="3 8" steps=800 episodes=10 rollouts=10 model_sets="" ;;
+  small) per_op="" seeds="3 8 20" steps=800 episodes=10 rollouts=10 model_sets="" ;;
   paper) per_op="200 500 1000" seeds="" steps=20000 episodes=50 rollouts=50 model_sets="--set model.scale=1 --set model.width=32 --set model.rotations=36 --set model.crop=64" ;;
   *) echo "--scale is tiny, small or paper, not $scale" >&2; exit 2 ;;
 esac
@@ -72,6 +72,9 @@ fi
 # --seeds: only these columns (e.g. when time allows only some).
 if [ -n "$only_seeds" ]; then seeds="$only_seeds"; per_op=""; fi
 
+# The report names the commit it was made at (and says when the tree was not clean).
+LEAP_TABLE2_COMMIT="$(git describe --always --dirty 2>/dev/null || echo unknown)"
+export LEAP_TABLE2_COMMIT
 eval_seed=100000   # far beyond every training seed, the same for both methods
 results="$work/results.jsonl"
 : > "$results"

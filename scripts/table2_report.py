@@ -32,11 +32,13 @@ try:
             break
 except OSError:
     pass
+# The commit the binaries were built from (table2.sh passes it; a dirty tree says so).
+commit = os.environ.get("LEAP_TABLE2_COMMIT", "unknown")
 hardware = f"{os.cpu_count()} cores ({cpu}), {platform.system()}, no GPU used"
 
 lines = []
 lines.append(f"### {task}, {scale} scale\n")
-lines.append(f"Measured {datetime.date.today().isoformat()} on {hardware}. "
+lines.append(f"Measured {datetime.date.today().isoformat()} at commit {commit} on {hardware}. "
              f"{steps} training steps per model (batch 8, {model}), "
              f"{episodes} evaluation episodes per operation from seed {eval_seed} on "
              f"(never trained on), the same seeds and reachable states for both methods. "
@@ -60,8 +62,9 @@ for mode, label in methods:
 lines.append("")
 first = next((r["eval"].get("rollouts") for r in rows if r["eval"].get("rollouts")), None)
 if first:
+    to = "the job's goal" if first.get("to_goal") else "the farthest state (the job names no goal)"
     lines.append(f"Whole puzzles: the planner's shortest solution from the initial state to "
-                 f"the farthest state (`{first['target']}`, {first['steps_per_puzzle']} steps), "
+                 f"{to} (`{first['target']}`, {first['steps_per_puzzle']} steps), "
                  f"each step from the scene the previous one left; solved only if every step succeeds.\n")
 lines.append("Per run: demos built (failed), training seconds, final loss and validation loss.\n")
 lines.append("| method | seeds | demos | failed | train s | loss | validation |")

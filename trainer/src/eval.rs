@@ -194,6 +194,8 @@ struct Rollouts {
     steps: usize,
     done_steps: u64,
     target: String,
+    /// Whether `target` is the job's `[goal]` (else the farthest state).
+    to_goal: bool,
 }
 
 /// Rolls the policy out over whole puzzles: each step from the scene the
@@ -217,6 +219,7 @@ fn roll_out(
         steps: path.len(),
         done_steps: 0,
         target: sim.machine.states[target.0 as usize].name.clone(),
+        to_goal: sim.machine.goal_state.is_some(),
     };
     for r in 0..u64::from(count) {
         let mut dict = sim.spawn(sim.machine.initial_state, first_seed + r)?;
@@ -359,7 +362,8 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
         let rolled = rollouts.as_ref().map(|r| {
             json!({"puzzles": r.puzzles, "solved": r.solved,
                    "solved_fraction": f64::from(r.solved) / f64::from(r.puzzles.max(1)),
-                   "steps_per_puzzle": r.steps, "steps_done": r.done_steps, "target": r.target})
+                   "steps_per_puzzle": r.steps, "steps_done": r.done_steps, "target": r.target,
+                   "to_goal": r.to_goal})
         });
         println!(
             "{}",
