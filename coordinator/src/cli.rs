@@ -25,6 +25,8 @@ pub enum Command {
     Submit(SubmitArgs),
     /// Summarise a built dataset; optionally write a contact sheet of observations.
     Inspect(InspectArgs),
+    /// Write a dataset in another project's layout (Ravens / CLIPort episodes).
+    Export(ExportArgs),
     /// Check every file a dataset's manifest lists (sizes, SHA-256, Parquet rows).
     Verify(VerifyArgs),
     /// Measure the protocol: no-op jobs through real worker processes.
@@ -367,6 +369,38 @@ pub struct InspectArgs {
     pub json: bool,
 }
 
+/// `coordinator export`.
+#[derive(Debug, Args)]
+pub struct ExportArgs {
+    /// The dataset folder (built with `dataset.cameras = true`).
+    pub dir: PathBuf,
+    /// The layout to write.
+    #[arg(long, value_enum, default_value = "ravens")]
+    pub format: ExportFormat,
+    /// The folder to write into; the episodes go to OUT/NAME-SPLIT/.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// The task name of the folder (default: the dataset's task).
+    #[arg(long)]
+    pub name: Option<String>,
+    /// The split of the folder: CLIPort's train.py reads NAME-train and NAME-val.
+    #[arg(long, default_value = "train")]
+    pub split: String,
+    /// Export the first N successful demos only.
+    #[arg(long)]
+    pub limit: Option<usize>,
+    /// Print one JSON object on stdout instead of text.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Layouts `coordinator export` writes.
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+pub enum ExportFormat {
+    /// Ravens / CLIPort: color, depth, action, reward, info pickles per episode.
+    Ravens,
+}
+
 /// Flags every subcommand that reads a job file shares.
 #[derive(Debug, Args)]
 pub struct JobArgs {
@@ -402,6 +436,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Submit(args) if args.to.is_some() => commands::remote::submit(&args),
         Command::Submit(args) => commands::submit::run(&args),
         Command::Inspect(args) => commands::inspect::run(&args),
+        Command::Export(args) => commands::export::run(&args),
         Command::Verify(args) => commands::verify::run(&args),
         Command::BenchDispatch(args) => commands::bench_dispatch::run(&args),
         Command::Serve(args) => commands::serve::run(&args),

@@ -1,10 +1,13 @@
 //! leap's dataset format: Parquet shards of demo rows ([`shard`], [`schema`]),
 //! LeRobot v3.0 metadata ([`lerobot`]), statistics ([`stats`]) and the manifest
 //! that readers trust ([`manifest`]). Everything is written atomically ([`atomic`]).
+//! [`ravens`] lays demos out as Ravens / CLIPort episodes (pickles, [`pickle`]).
 
 pub mod atomic;
 pub mod lerobot;
 pub mod manifest;
+pub mod pickle;
+pub mod ravens;
 pub mod schema;
 pub mod shard;
 pub mod stats;

@@ -210,13 +210,8 @@ pub fn contact_sheet(dir: &std::path::Path, m: &Manifest) -> anyhow::Result<Vec<
     let decoded: Vec<(usize, usize, Vec<u8>, String)> = samples
         .into_iter()
         .map(|(png_bytes, goal)| {
-            let decoder = png::Decoder::new(std::io::Cursor::new(png_bytes));
-            let bad = || format!("a colour map of `{goal}` is not a readable PNG");
-            let mut reader = decoder.read_info().with_context(bad)?;
-            let mut buf = vec![0; reader.output_buffer_size().unwrap_or(0)];
-            let info = reader.next_frame(&mut buf).with_context(bad)?;
-            buf.truncate(info.buffer_size());
-            Ok((info.width as usize, info.height as usize, buf, goal))
+            let image = super::images::decode(&png_bytes, &format!("a colour map of `{goal}`"))?;
+            Ok((image.width, image.height, image.samples, goal))
         })
         .collect::<anyhow::Result<_>>()?;
     let (tw, th) = (decoded[0].0, decoded[0].1);
