@@ -131,6 +131,16 @@ pub const EVAL_JSON: &str = "model/eval.json";
 /// Its bar chart of success per operation.
 pub const EVAL_PLOT: &str = "model/eval.png";
 
+/// The trainer's files a train job resumes from, in the order they are
+/// written (the trainer writes `state.json` last, so it vouches for the rest).
+pub const CHECKPOINT_FILES: [&str; 3] = ["config.json", "checkpoint.safetensors", "state.json"];
+
+/// Where the coordinator keeps the last checkpoint of train job `job`, inside
+/// the dataset folder (never part of the dataset: the manifest does not list it).
+pub fn checkpoint_dir(job: &JobId) -> String {
+    format!(".leap/checkpoints/{}", job.0)
+}
+
 /// Where stage 1 of `seed` stores its state dictionary (`states/seed-NNNNNN.json`).
 pub fn state_config_path(seed: u64) -> String {
     format!("states/seed-{seed:06}.json")

@@ -46,16 +46,19 @@ pub enum Request {
     Release,
     /// [`crate::messages::Fetch`]: an earlier job's output, as an input.
     Input,
+    /// [`crate::messages::Checkpoint`]: a running train job's last checkpoint.
+    Checkpoint,
 }
 
 impl Request {
     /// Every request, in the order the coordinator declares them.
-    pub const ALL: [Request; 5] = [
+    pub const ALL: [Request; 6] = [
         Request::Claim,
         Request::Done,
         Request::Renew,
         Request::Release,
         Request::Input,
+        Request::Checkpoint,
     ];
 
     /// The last part of its key.
@@ -66,6 +69,7 @@ impl Request {
             Request::Renew => "renew",
             Request::Release => "release",
             Request::Input => "input",
+            Request::Checkpoint => "checkpoint",
         }
     }
 }

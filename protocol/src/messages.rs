@@ -8,6 +8,7 @@
 //! | [`Renew`] (`renew`)      | [`RenewReply`]         | extend the leases of the jobs a worker holds |
 //! | [`Release`] (`release`)  | [`RenewReply`]         | hand jobs back unstarted (a worker stopping) |
 //! | [`Fetch`] (`input`)      | [`FetchReply`]         | a job's input file (a seed's stage-1 state configurations, a dataset to train on, a model to evaluate) |
+//! | [`Checkpoint`] (`checkpoint`) | [`CheckpointReply`] | a running train job's last checkpoint, kept so the job resumes from it on any worker |
 
 use std::collections::BTreeMap;
 
@@ -304,4 +305,26 @@ pub enum FetchReply {
     Bytes(#[serde(with = "serde_bytes")] Vec<u8>),
     /// Not available; why.
     Missing(String),
+}
+
+/// A running train job's last checkpoint (key `leap/build/<id>/checkpoint`):
+/// the coordinator keeps it beside the dataset and lists it as the job's
+/// inputs, so whichever worker runs the job next resumes from it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Checkpoint {
+    /// The worker.
+    pub worker: u64,
+    /// The attempt it holds.
+    pub attempt: u64,
+    /// The trainer's files, by name ([`leap_common::jobs::CHECKPOINT_FILES`]).
+    pub files: Vec<Asset>,
+}
+
+/// The answer to a [`Checkpoint`].
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub enum CheckpointReply {
+    /// Kept: the next attempt starts from it.
+    Stored,
+    /// Not kept; why (the attempt is not the worker's, not a train job's, ...).
+    Refused(String),
 }

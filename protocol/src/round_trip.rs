@@ -169,6 +169,13 @@ fn every_worker_message_round_trips() {
     round_trip(FetchReply::Bytes(vec![0; 300]));
     round_trip(FetchReply::Missing("not committed yet".into()));
     round_trip(JobReport::empty(&JobId("x".into())));
+    round_trip(Checkpoint {
+        worker: 7,
+        attempt: 3,
+        files: vec![asset()],
+    });
+    round_trip(CheckpointReply::Stored);
+    round_trip(CheckpointReply::Refused("not this worker's attempt".into()));
 }
 
 #[test]

@@ -31,12 +31,24 @@ rollouts = 1
 }
 
 fn submit(job: &Path, out: &Path, extra: &[&str]) -> Command {
+    submit_on(job, out, "2", extra)
+}
+
+/// `submit` with `workers` local workers.
+fn submit_on(job: &Path, out: &Path, workers: &str, extra: &[&str]) -> Command {
     let assets = format!("scene.assets=\"{}\"", path(&repo().join("assets")));
     let mut c = Command::new(bin("coordinator"));
-    c.args(["submit", path(job), "--out", path(out), "--workers", "2"])
-        .args(["--set", &assets, "--set", "dataset.demos_per_transition=2"])
-        .args(extra)
-        .current_dir(repo());
+    c.args([
+        "submit",
+        path(job),
+        "--out",
+        path(out),
+        "--workers",
+        workers,
+    ])
+    .args(["--set", &assets, "--set", "dataset.demos_per_transition=2"])
+    .args(extra)
+    .current_dir(repo());
     c
 }
 
@@ -369,5 +381,106 @@ fn cancelling_a_training_step_stops_its_trainer() {
         !seen.iter().any(|l| l.starts_with("step 300:")),
         "{}",
         seen.join("\n")
+    );
+}
+
+/// `worker --connect tcp/127.0.0.1:PORT ARGS`, its stderr lines on a channel.
+fn remote_worker(port: u16, args: &[&str]) -> (Killed, mpsc::Receiver<String>) {
+    let mut child = Command::new(bin("worker"))
+        .args(["--connect", &format!("tcp/127.0.0.1:{port}")])
+        .args(args)
+        .current_dir(repo())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("worker starts");
+    let rx = stderr_lines(&mut child);
+    (Killed(child), rx)
+}
+
+#[test]
+fn a_train_job_resumes_on_another_machine_from_the_checkpoint_its_first_worker_sent() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let job = job_with_training(dir.path(), 30);
+    let out = dir.path().join("hanoi");
+    let port = free_port();
+    // No local workers: one simulation worker builds the dataset, and two
+    // training workers with folders of their own (two machines) train.
+    let listen = format!("tcp/127.0.0.1:{port}");
+    let mut coordinator = submit_on(&job, &out, "0", &["--listen", &listen])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("coordinator starts");
+    let coordinator_log = stderr_lines(&mut coordinator);
+    let _sim = remote_worker(port, &[]);
+    let (first_dir, second_dir) = (dir.path().join("machine-a"), dir.path().join("machine-b"));
+    let (mut first, first_log) = remote_worker(port, &["--train", "--train-dir", path(&first_dir)]);
+    let mut seen = Vec::new();
+    // The second checkpoint is written (and sent); then the machine dies.
+    wait_line(&first_log, "step 10:", &mut seen);
+    let kept = out.join(".leap/checkpoints");
+    let deadline = Instant::now() + Duration::from_secs(60);
+    let kept_step = || -> Option<u64> {
+        let job = std::fs::read_dir(&kept).ok()?.flatten().next()?;
+        let state = std::fs::read(job.path().join("state.json")).ok()?;
+        serde_json::from_slice::<serde_json::Value>(&state).ok()?["step"].as_u64()
+    };
+    while kept_step().is_none_or(|step| step < 10) {
+        assert!(
+            Instant::now() < deadline,
+            "no checkpoint of step 10 reached the coordinator"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    nix::sys::signal::kill(
+        nix::unistd::Pid::from_raw(first.0.id() as i32),
+        nix::sys::signal::Signal::SIGKILL,
+    )
+    .expect("kill the first training worker");
+    let _ = first.0.wait();
+
+    let (_second, second_log) = remote_worker(port, &["--train", "--train-dir", path(&second_dir)]);
+    let output = coordinator.wait_with_output().expect("coordinator ends");
+    let log: Vec<String> = coordinator_log.try_iter().collect();
+    assert!(output.status.success(), "coordinator:\n{}", log.join("\n"));
+    let mut second_lines = Vec::new();
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while let Ok(line) = second_log.recv_timeout(deadline.saturating_duration_since(Instant::now()))
+    {
+        second_lines.push(line);
+        if second_lines
+            .iter()
+            .any(|l| l.contains("resuming from the checkpoint at step"))
+        {
+            break;
+        }
+    }
+    let second_text = second_lines.join("\n");
+    let resumed = resumed_steps(&second_text);
+    assert!(
+        resumed.len() == 1 && resumed[0] >= 10,
+        "the second machine resumes from the first one's checkpoint, not from step 0: {resumed:?}\n{second_text}"
+    );
+    assert!(
+        second_text.contains("resuming from the checkpoint the coordinator kept"),
+        "{second_text}"
+    );
+    let state: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("model/state.json")).expect("state"))
+            .expect("JSON");
+    assert_eq!(state["step"], 30, "trained to the end: {state}");
+    assert!(
+        !kept.exists() || std::fs::read_dir(&kept).is_ok_and(|mut d| d.next().is_none()),
+        "the committed job's checkpoint is removed"
+    );
+    // Nothing of the checkpoint is part of the dataset.
+    let verify = Command::new(bin("coordinator"))
+        .args(["verify", path(&out)])
+        .output()
+        .expect("verify");
+    assert!(
+        verify.status.success(),
+        "{}",
+        String::from_utf8_lossy(&verify.stdout)
     );
 }

@@ -6,7 +6,9 @@
 //! stays out of the worker, and a crash in training is a failed attempt, not a
 //! dead worker. Each job has its own work folder (`DIR/<build>/<job id>/`),
 //! kept after an attempt fails, so the next attempt on this machine resumes
-//! from the trainer's last checkpoint instead of starting over.
+//! from the trainer's last checkpoint instead of starting over. Each new
+//! checkpoint also goes to the coordinator (`on_checkpoint`), which lists it as
+//! the job's inputs: an attempt on another machine resumes from it too.
 
 use std::collections::HashMap;
 use std::io::Read;
@@ -16,7 +18,10 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use anyhow::{Context, bail};
-use leap_common::jobs::{EVAL_JSON, EVAL_PLOT, Job, MODEL_CONFIG, MODEL_STATE, MODEL_WEIGHTS};
+use leap_common::jobs::{
+    CHECKPOINT_FILES, EVAL_JSON, EVAL_PLOT, Job, MODEL_CONFIG, MODEL_STATE, MODEL_WEIGHTS,
+    checkpoint_dir,
+};
 use leap_common::training::TrainSpec;
 use leap_protocol::messages::{Asset, FileReport, JobOutput, JobReport, Welcome};
 
@@ -40,8 +45,9 @@ impl Trainer {
         Ok(dir)
     }
 
-    /// Trains on the fetched dataset as `spec` says, resuming from this
-    /// folder's checkpoint.
+    /// Trains on the fetched dataset as `spec` says, resuming from the newer
+    /// of this folder's checkpoint and the one the coordinator sent; hands
+    /// each new checkpoint to `on_checkpoint`.
     pub fn train(
         &self,
         build: &Welcome,
@@ -49,13 +55,25 @@ impl Trainer {
         job: &Job,
         inputs: &Inputs,
         abandoned: &(dyn Fn() -> bool + Sync),
+        on_checkpoint: &(dyn Fn(Vec<Asset>) + Sync),
     ) -> anyhow::Result<JobOutput> {
         let work = self.work(&build.build, job)?;
         let dataset = work.join("dataset");
-        for (path, bytes) in inputs {
-            write_inside(&dataset, path, bytes)?;
-        }
         let model = work.join("model");
+        let sent_prefix = format!("{}/", checkpoint_dir(&job.id));
+        let mut sent = Vec::new();
+        for (path, bytes) in inputs {
+            match path.strip_prefix(&sent_prefix) {
+                Some(name) => sent.push(Asset {
+                    path: name.to_string(),
+                    bytes: bytes.to_vec(),
+                }),
+                None => write_inside(&dataset, path, bytes)?,
+            }
+        }
+        if !sent.is_empty() {
+            adopt_checkpoint(&model, &sent)?;
+        }
         let mut args: Vec<String> = vec![
             "train".into(),
             "--dataset".into(),
@@ -74,7 +92,13 @@ impl Trainer {
         if model.join("config.json").exists() {
             args.push("--resume".into());
         }
-        self.run(&args, abandoned)?;
+        let last_sent = std::sync::Mutex::new(None::<Vec<u8>>);
+        let poll = || {
+            if let Some(files) = new_checkpoint(&model, spec.steps, &last_sent) {
+                on_checkpoint(files);
+            }
+        };
+        self.run(&args, abandoned, &poll)?;
         output(
             job,
             &[
@@ -130,7 +154,7 @@ impl Trainer {
             plot.display().to_string(),
             "--json".into(),
         ];
-        let stdout = self.run(&args, abandoned)?;
+        let stdout = self.run(&args, abandoned, &|| {})?;
         leap_dataset::atomic::write(&json, &stdout)
             .with_context(|| format!("cannot write {}", json.display()))?;
         output(job, &[(EVAL_JSON, json), (EVAL_PLOT, plot)])
@@ -140,11 +164,12 @@ impl Trainer {
     /// worker's. It exits when this process does: its stdin is a pipe that
     /// closes with us (`--exit-on-stdin-close`); and it is stopped (SIGTERM;
     /// its checkpoint stays for a later attempt) once `abandoned` says nobody
-    /// wants the job any more.
+    /// wants the job any more. `poll` runs at each look at it (5 a second).
     fn run(
         &self,
         args: &[String],
         abandoned: &(dyn Fn() -> bool + Sync),
+        poll: &(dyn Fn() + Sync),
     ) -> anyhow::Result<Vec<u8>> {
         let mut child = Command::new(&self.program)
             .args(args)
@@ -173,6 +198,7 @@ impl Trainer {
                             let _ = nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGTERM);
                             return;
                         }
+                        poll();
                         std::thread::sleep(std::time::Duration::from_millis(200));
                     }
                 })
@@ -202,6 +228,69 @@ impl Trainer {
         }
         Ok(stdout)
     }
+}
+
+/// The step a model folder's `state.json` (`bytes`) names.
+fn step_of(bytes: &[u8]) -> Option<u64> {
+    serde_json::from_slice::<serde_json::Value>(bytes).ok()?["step"].as_u64()
+}
+
+/// The trainer's checkpoint in `model` if it is new since `last` and not the
+/// last one (`steps`: the job ends there, and its model is the output).
+/// `state.json` is read first: the trainer writes it last, so the checkpoint
+/// read after it is at least as new (a resume takes its step from there).
+fn new_checkpoint(
+    model: &Path,
+    steps: u64,
+    last: &std::sync::Mutex<Option<Vec<u8>>>,
+) -> Option<Vec<Asset>> {
+    let state = std::fs::read(model.join("state.json")).ok()?;
+    let mut last = last.lock().ok()?;
+    if last.as_ref() == Some(&state) || step_of(&state)? >= steps {
+        return None;
+    }
+    let mut files = Vec::new();
+    for name in CHECKPOINT_FILES {
+        let bytes = if name == "state.json" {
+            state.clone()
+        } else {
+            std::fs::read(model.join(name)).ok()?
+        };
+        files.push(Asset {
+            path: name.to_string(),
+            bytes,
+        });
+    }
+    *last = Some(state);
+    Some(files)
+}
+
+/// Puts the coordinator's checkpoint `files` into `model` unless the folder
+/// already holds one as new (an earlier attempt on this machine).
+fn adopt_checkpoint(model: &Path, files: &[Asset]) -> anyhow::Result<()> {
+    let file = |name: &str| files.iter().find(|f| f.path == name);
+    let sent_step = file("state.json").and_then(|f| step_of(&f.bytes));
+    let local_step = std::fs::read(model.join("state.json"))
+        .ok()
+        .and_then(|b| step_of(&b))
+        .filter(|_| model.join("checkpoint.safetensors").exists());
+    let Some(sent_step) = sent_step else {
+        bail!("the coordinator sent a checkpoint without a step");
+    };
+    if local_step.is_some_and(|local| local >= sent_step) {
+        return Ok(());
+    }
+    leap_common::note!(
+        "resuming from the checkpoint the coordinator kept (step {sent_step}): another worker wrote it"
+    );
+    // In the trainer's order, state.json last: a kill in between leaves a
+    // folder whose state is older than its checkpoint, which a resume allows.
+    for name in CHECKPOINT_FILES {
+        let f =
+            file(name).with_context(|| format!("the coordinator's checkpoint has no {name}"))?;
+        write_inside(model, name, &f.bytes)?;
+    }
+    Ok(())
 }
 
 /// The job's output (the first file) and its extra files, with their report.
@@ -246,6 +335,64 @@ fn write_inside(root: &Path, path: &str, bytes: &[u8]) -> anyhow::Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn checkpoint(step: u64) -> Vec<Asset> {
+        CHECKPOINT_FILES
+            .iter()
+            .map(|name| Asset {
+                path: name.to_string(),
+                bytes: if *name == "state.json" {
+                    format!("{{\"step\": {step}}}").into_bytes()
+                } else {
+                    format!("{name} {step}").into_bytes()
+                },
+            })
+            .collect()
+    }
+
+    fn write(model: &Path, files: &[Asset]) {
+        std::fs::create_dir_all(model).expect("mkdir");
+        for f in files {
+            std::fs::write(model.join(&f.path), &f.bytes).expect("write");
+        }
+    }
+
+    #[test]
+    fn each_new_checkpoint_is_sent_once_but_not_the_last() {
+        let dir = tempfile::tempdir().expect("temp dir");
+        let last = std::sync::Mutex::new(None);
+        assert!(new_checkpoint(dir.path(), 30, &last).is_none(), "none yet");
+        write(dir.path(), &checkpoint(10));
+        assert_eq!(new_checkpoint(dir.path(), 30, &last), Some(checkpoint(10)));
+        assert!(
+            new_checkpoint(dir.path(), 30, &last).is_none(),
+            "sent already"
+        );
+        write(dir.path(), &checkpoint(20));
+        assert_eq!(new_checkpoint(dir.path(), 30, &last), Some(checkpoint(20)));
+        write(dir.path(), &checkpoint(30));
+        assert!(
+            new_checkpoint(dir.path(), 30, &last).is_none(),
+            "the end is the output"
+        );
+    }
+
+    #[test]
+    fn the_newer_of_the_local_and_the_sent_checkpoint_is_resumed() {
+        let dir = tempfile::tempdir().expect("temp dir");
+        let model = dir.path().join("model");
+        let state = || std::fs::read_to_string(model.join("state.json")).expect("state");
+        adopt_checkpoint(&model, &checkpoint(20)).expect("adopted into an empty folder");
+        assert_eq!(state(), "{\"step\": 20}");
+        adopt_checkpoint(&model, &checkpoint(10)).expect("an older one is ignored");
+        assert_eq!(state(), "{\"step\": 20}");
+        adopt_checkpoint(&model, &checkpoint(25)).expect("a newer one replaces it");
+        assert_eq!(state(), "{\"step\": 25}");
+        assert_eq!(
+            std::fs::read(model.join("checkpoint.safetensors")).expect("checkpoint"),
+            b"checkpoint.safetensors 25"
+        );
+    }
 
     #[test]
     fn inputs_cannot_leave_the_work_folder() {

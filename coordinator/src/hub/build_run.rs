@@ -12,10 +12,12 @@ use std::time::{Duration, Instant};
 use anyhow::Context;
 use leap_common::jobs::{Job, JobId, JobKind};
 use leap_protocol::messages::{
-    Assignment, Claim, ClaimReply, Done, DoneReply, Fetch, FetchReply, JobReport, Renew, RenewReply,
+    Assignment, Checkpoint, CheckpointReply, Claim, ClaimReply, Done, DoneReply, Fetch, FetchReply,
+    JobReport, Renew, RenewReply,
 };
 use zenoh::query::Query;
 
+use crate::hub::checkpoints;
 use crate::hub::commit::{CommitRequest, Committed};
 use crate::hub::dispatch::{Dispatcher, JobFailure};
 use crate::hub::events::BuildEvent;
@@ -42,8 +44,11 @@ pub struct BuildRun {
     pub(super) waiters: Vec<Waiter>,
     /// Files of committed jobs: id -> [(path, SHA-256)]; what inputs may be fetched.
     outputs: HashMap<JobId, Vec<(String, String)>>,
-    /// Their paths.
+    /// Their paths, and those of the checkpoints: what a worker may fetch.
     output_paths: HashSet<String>,
+    /// The last checkpoint of each train job not committed yet: listed as the
+    /// job's inputs, so its next attempt resumes from it on any worker.
+    checkpoints: HashMap<JobId, checkpoints::Stored>,
     pub(super) reports: Vec<Option<JobReport>>,
     pub(super) failures: Vec<(Job, JobFailure)>,
     /// Outputs sent to the committer and not back yet.
@@ -83,6 +88,14 @@ impl BuildRun {
                 outputs.insert(j.id.clone(), r.written(&j.output));
             }
         }
+        // Checkpoints a run before this one stored (a restarted coordinator).
+        let checkpoints: HashMap<JobId, checkpoints::Stored> = plan
+            .jobs
+            .iter()
+            .zip(&plan.done)
+            .filter(|(j, d)| d.is_none() && matches!(j.kind, JobKind::Train { .. }))
+            .filter_map(|(j, _)| Some((j.id.clone(), checkpoints::stored(&dir, &j.id)?)))
+            .collect();
         let units_done = plan
             .units
             .iter()
@@ -95,8 +108,10 @@ impl BuildRun {
                 .values()
                 .flatten()
                 .chain(&plan.train_inputs)
+                .chain(checkpoints.values().flatten())
                 .map(|(p, _)| p.clone())
                 .collect(),
+            checkpoints,
             reports: plan.done.clone(),
             plan,
             seq,
@@ -177,6 +192,12 @@ impl BuildRun {
                     .extend(files.iter().map(|(p, _)| p.clone()));
                 self.outputs.insert(job.id.clone(), files);
                 tracing::debug!(job = %job.id, output = %job.output, "committed");
+                if let Some(stale) = self.checkpoints.remove(&job.id) {
+                    for (path, _) in stale {
+                        self.output_paths.remove(&path);
+                    }
+                    checkpoints::remove(&self.dir, &job.id);
+                }
                 if matches!(job.kind, JobKind::StateConfigs { .. }) {
                     self.progress.seed_done();
                 } else {
@@ -252,7 +273,8 @@ impl BuildRun {
         let mut replies = Vec::new();
         let mut kept = Vec::new();
         for w in std::mem::take(&mut self.waiters) {
-            let (outputs, train_inputs) = (&self.outputs, &self.plan.train_inputs);
+            let (outputs, train_inputs, checkpoints) =
+                (&self.outputs, &self.plan.train_inputs, &self.checkpoints);
             let inputs = |a: &Assignment| {
                 let mut inputs: Vec<(String, String)> = a
                     .job
@@ -264,6 +286,7 @@ impl BuildRun {
                     .collect();
                 if matches!(a.job.kind, JobKind::Train { .. }) {
                     inputs.extend(train_inputs.iter().cloned());
+                    inputs.extend(checkpoints.get(&a.job.id).into_iter().flatten().cloned());
                 }
                 inputs
             };
@@ -332,6 +355,33 @@ impl BuildRun {
     /// `renew`, or `release` when `release`.
     pub fn on_renew(&mut self, renew: &Renew, release: bool) -> RenewReply {
         handlers::renew(&mut self.dispatcher, renew, release, Instant::now())
+    }
+
+    /// `checkpoint`: a running train job's checkpoint, kept if its worker
+    /// holds the attempt. Written here, on the hub's loop: one every
+    /// `train.every` steps of one job, a few MB.
+    pub fn on_checkpoint(&mut self, checkpoint: &Checkpoint) -> CheckpointReply {
+        let index = match handlers::checkpoint_job(&self.dispatcher, checkpoint) {
+            Ok(i) => i,
+            Err(why) => return CheckpointReply::Refused(why),
+        };
+        let job = self.plan.jobs[index].id.clone();
+        match checkpoints::store(&self.dir, &job, &checkpoint.files) {
+            Ok((stored, step)) => {
+                tracing::info!(job = %job, step, "checkpoint kept: the job resumes from it anywhere");
+                if let Some(old) = self.checkpoints.insert(job, stored.clone()) {
+                    for (path, _) in old {
+                        self.output_paths.remove(&path);
+                    }
+                }
+                self.output_paths.extend(stored.into_iter().map(|(p, _)| p));
+                CheckpointReply::Stored
+            }
+            Err(e) => {
+                tracing::warn!(job = %job, "checkpoint not kept: {e:#}");
+                CheckpointReply::Refused(format!("{e:#}"))
+            }
+        }
     }
 
     /// `input`: a committed output's bytes.

@@ -7,10 +7,10 @@ use std::collections::HashSet;
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-use leap_common::jobs::Job;
+use leap_common::jobs::{Job, JobKind};
 use leap_protocol::messages::{
-    Assignment, Claim, ClaimReply, Done, DoneReply, Fetch, FetchReply, Hello, JobOutput, Renew,
-    RenewReply, capability,
+    Assignment, Checkpoint, Claim, ClaimReply, Done, DoneReply, Fetch, FetchReply, Hello,
+    JobOutput, Renew, RenewReply, capability,
 };
 
 use crate::hub::dispatch::{Dispatcher, JobFailure};
@@ -255,6 +255,24 @@ pub fn renew(
     RenewReply { lost, known }
 }
 
+/// `checkpoint`: the job whose checkpoint a worker sends, if the worker holds
+/// that attempt now and it is a train job's; else why not.
+pub fn checkpoint_job(dispatcher: &Dispatcher, checkpoint: &Checkpoint) -> Result<usize, String> {
+    let Some(worker) = dispatcher.worker(checkpoint.worker) else {
+        return Err("a worker this coordinator does not know".into());
+    };
+    if !worker.held.contains(&checkpoint.attempt) {
+        return Err("an attempt the worker does not hold (its lease was lost or it ended)".into());
+    }
+    let Some(i) = dispatcher.job_of(checkpoint.attempt) else {
+        return Err("an attempt this coordinator did not hand out".into());
+    };
+    if !matches!(dispatcher.jobs()[i].kind, JobKind::Train { .. }) {
+        return Err("only train jobs have checkpoints".into());
+    }
+    Ok(i)
+}
+
 /// `input`: a committed output of this build (`committed`, paths relative to
 /// `dir`), read from the dataset folder; nothing else of the folder is served.
 pub fn input(committed: &HashSet<String>, dir: &Path, fetch: &Fetch) -> FetchReply {
@@ -371,6 +389,47 @@ mod tests {
         let again = d.claim(w, 1, now);
         assert_eq!(again.len(), 1, "free again at once");
         assert_eq!(again[0].try_number, 1, "a release is not a try");
+    }
+
+    #[test]
+    fn a_checkpoint_is_taken_only_from_the_holder_of_a_train_attempt() {
+        let now = Instant::now();
+        let jobs = vec![
+            Job::new(
+                "b",
+                JobKind::Train { steps: 10 },
+                vec![],
+                "model".into(),
+                "",
+            ),
+            Job::new("b", JobKind::Noop { index: 1 }, vec![], "n1".into(), ""),
+        ];
+        let policy = Policy {
+            lease: Duration::from_secs(10),
+            max_attempts: 3,
+            backoff: Duration::from_millis(100),
+        };
+        let mut d = Dispatcher::new(jobs, &[false, false], policy, 1);
+        let (a, b) = (d.add_worker("a", "h", 1), d.add_worker("b", "h", 1));
+        let train = d.claim(a, 1, now)[0].attempt;
+        let noop = d.claim(b, 1, now)[0].attempt;
+        let sent = |d: &Dispatcher, worker, attempt| {
+            checkpoint_job(
+                d,
+                &Checkpoint {
+                    worker,
+                    attempt,
+                    files: vec![],
+                },
+            )
+        };
+        assert_eq!(sent(&d, a, train), Ok(0));
+        assert!(sent(&d, b, train).unwrap_err().contains("does not hold"));
+        assert!(sent(&d, b, noop).unwrap_err().contains("only train jobs"));
+        assert!(sent(&d, 99, train).unwrap_err().contains("does not know"));
+        // Its lease expired: the attempt is no longer a's to checkpoint.
+        d.expire(now + Duration::from_secs(30));
+        assert!(sent(&d, a, train).unwrap_err().contains("does not hold"));
     }
 
     #[test]

@@ -5,10 +5,11 @@
 //! [`transport`], the request rules in [`handlers`], who runs what in
 //! [`dispatch`], the workers seen in [`roster`], what `status` shows in
 //! [`views`] and [`events`]; [`local_workers`] for the embedded default), recorded in the job journal ([`journal`], behind
-//! [`job_table`]) and finished into LeRobot metadata and the manifest
+//! [`job_table`]; a running train job's last checkpoint in [`checkpoints`]) and finished into LeRobot metadata and the manifest
 //! ([`finalize`]), in a folder claimed by one build of one job file ([`folder`]).
 
 pub mod build_run;
+pub mod checkpoints;
 pub mod commit;
 pub mod dispatch;
 pub mod events;

@@ -22,8 +22,8 @@ use leap_common::jobs::{Job, JobKind};
 use leap_protocol::build_id::BuildId;
 use leap_protocol::keys::Request;
 use leap_protocol::messages::{
-    Asset, Claim, ClaimReply, Done, DoneReply, Fetch, FetchReply, Hello, HelloReply, JobReport,
-    Renew, RenewReply, Welcome,
+    Asset, Checkpoint, CheckpointReply, Claim, ClaimReply, Done, DoneReply, Fetch, FetchReply,
+    Hello, HelloReply, JobReport, Renew, RenewReply, Welcome,
 };
 use tokio::sync::mpsc;
 use zenoh::query::{Query, Queryable};
@@ -434,6 +434,14 @@ impl Hub {
                         };
                         transport::reply(&query, &b.on_input(&fetch)).await;
                     }
+                    Request::Checkpoint => {
+                        let Some(checkpoint) =
+                            transport::decode::<Checkpoint>(&query, "checkpoint").await
+                        else {
+                            return;
+                        };
+                        transport::reply(&query, &b.on_checkpoint(&checkpoint)).await;
+                    }
                 }
             }
         }
@@ -466,6 +474,10 @@ impl Hub {
             }
             Request::Input => {
                 transport::reply(&q, &FetchReply::Missing("the build is over".into())).await;
+            }
+            Request::Checkpoint => {
+                let reply = CheckpointReply::Refused("the build is over".into());
+                transport::reply(&q, &reply).await;
             }
         }
     }

@@ -11,7 +11,9 @@ use leap_common::jobs::JobKind;
 use leap_protocol::build_id::BuildId;
 use leap_protocol::codec;
 use leap_protocol::keys::{self, Request};
-use leap_protocol::messages::{Assignment, Fetch, FetchReply, JobResult};
+use leap_protocol::messages::{
+    Asset, Assignment, Checkpoint, CheckpointReply, Fetch, FetchReply, JobResult,
+};
 use tokio::sync::mpsc;
 
 use crate::run_job::{Abandoned, JobContext, run_job};
@@ -48,8 +50,16 @@ pub(super) fn start(
                     fetch(&session, &build_id, me, path, sha, &cache).await?,
                 );
             }
+            // The latest checkpoint of a train job goes to the coordinator
+            // (the newest only, if sending lags the trainer).
+            let (checkpoints, latest) = tokio::sync::watch::channel(None);
+            send_checkpoints(session.clone(), build_id.clone(), me, attempt, latest);
+            let on_checkpoint = move |files| {
+                let _ = checkpoints.send(Some(files));
+            };
             let run = tokio::task::spawn_blocking(move || {
-                run_assignment(&build, &a, &inputs, &|| abandon.load(Ordering::Relaxed))
+                let abandoned = || abandon.load(Ordering::Relaxed);
+                run_assignment(&build, &a, &inputs, &abandoned, &on_checkpoint)
             });
             run.await.context("the job thread")?
         }
@@ -67,11 +77,46 @@ pub(super) fn start(
     });
 }
 
+/// Sends each checkpoint `latest` receives as attempt `attempt`'s, until the
+/// job ends (its sender is dropped).
+fn send_checkpoints(
+    session: zenoh::Session,
+    build_id: BuildId,
+    me: u64,
+    attempt: u64,
+    mut latest: tokio::sync::watch::Receiver<Option<Vec<Asset>>>,
+) {
+    tokio::spawn(async move {
+        while latest.changed().await.is_ok() {
+            let Some(files) = latest.borrow_and_update().clone() else {
+                continue;
+            };
+            let message = codec::encode(&Checkpoint {
+                worker: me,
+                attempt,
+                files,
+            });
+            let key = keys::build_key(&build_id, Request::Checkpoint);
+            match request::<CheckpointReply>(&session, &key, message, REQUEST_TIMEOUT).await {
+                Ok(Some(CheckpointReply::Stored)) => {
+                    tracing::debug!("checkpoint kept by the coordinator")
+                }
+                Ok(Some(CheckpointReply::Refused(why))) => {
+                    tracing::warn!("checkpoint not kept by the coordinator: {why}");
+                }
+                Ok(None) => tracing::warn!("no answer to a checkpoint"),
+                Err(e) => tracing::warn!("checkpoint not sent: {e:#}"),
+            }
+        }
+    });
+}
+
 pub(super) fn run_assignment(
     build: &Build,
     a: &Assignment,
     inputs: &HashMap<String, Arc<Vec<u8>>>,
     abandoned: &(dyn Fn() -> bool + Sync),
+    on_checkpoint: &(dyn Fn(Vec<Asset>) + Sync),
 ) -> anyhow::Result<leap_protocol::messages::JobOutput> {
     if build
         .faults
@@ -92,9 +137,14 @@ pub(super) fn run_assignment(
     if let Some(t) = &build.training {
         match a.job.kind {
             JobKind::Train { .. } => {
-                return t
-                    .trainer
-                    .train(&t.welcome, &t.spec, &a.job, inputs, abandoned);
+                return t.trainer.train(
+                    &t.welcome,
+                    &t.spec,
+                    &a.job,
+                    inputs,
+                    abandoned,
+                    on_checkpoint,
+                );
             }
             JobKind::Eval { .. } => return t.trainer.eval(&t.welcome, &a.job, inputs, abandoned),
             _ => {}
