@@ -7,6 +7,7 @@ mod support;
 mod cli_plan;
 mod dataset_build;
 mod distribution;
+mod draft;
 mod hardening_cli;
 mod mesh_assets;
 mod multi_host;

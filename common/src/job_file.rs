@@ -8,6 +8,7 @@ use std::collections::BTreeMap;
 use std::ops::Range;
 use std::path::{Path, PathBuf};
 
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 use toml::Spanned;
@@ -49,7 +50,7 @@ pub enum JobError {
 
 /// The whole job file, as written. Sections for scenes, clusters and schedules join
 /// as the features that read them land; until then they are unknown keys (an error).
-#[derive(Clone, Debug, Deserialize, Serialize)]
+#[derive(Clone, Debug, Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct JobSpec {
     /// Name and description.
@@ -62,9 +63,11 @@ pub struct JobSpec {
     #[serde(default)]
     pub adjacency: AdjacencySpec,
     /// The initial state: position name -> entities, bottom to top.
+    #[schemars(with = "BTreeMap<String, Vec<String>>")]
     pub initial: Spanned<BTreeMap<String, Vec<Spanned<String>>>>,
     /// The state a whole puzzle must reach, written like `[initial]`.
     #[serde(default)]
+    #[schemars(with = "Option<BTreeMap<String, Vec<String>>>")]
     pub goal: Option<Spanned<BTreeMap<String, Vec<Spanned<String>>>>>,
     /// State and transition constraints.
     #[serde(default)]
@@ -87,7 +90,7 @@ pub struct JobSpec {
 
 /// `[schedule]`: a cron expression (5 fields, or 6 with seconds first) read in
 /// a time zone. `coordinator schedule add` checks both.
-#[derive(Clone, Debug, Deserialize, Serialize)]
+#[derive(Clone, Debug, Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct ScheduleSpec {
     /// E.g. `0 2 * * *` (02:00 every day).
@@ -107,7 +110,7 @@ fn utc() -> String {
 }
 
 /// `[scene]`: how symbolic positions map to geometry.
-#[derive(Clone, Debug, Deserialize, Serialize)]
+#[derive(Clone, Debug, Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct SceneSpec {
     /// Folder of the URDF assets, relative to the job file.
@@ -140,7 +143,7 @@ fn default_assets() -> String {
 }
 
 /// `[scene.tolerance]`
-#[derive(Clone, Copy, Debug, Deserialize, Serialize)]
+#[derive(Clone, Copy, Debug, Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct ToleranceSpec {
     /// Allowed x/y error of a placed entity, metres.
@@ -150,7 +153,7 @@ pub struct ToleranceSpec {
 }
 
 /// `[scene.spawn]`
-#[derive(Clone, Copy, Debug, Deserialize, Serialize)]
+#[derive(Clone, Copy, Debug, Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct SpawnSpec {
     /// x range, metres.
@@ -170,7 +173,7 @@ impl Default for SpawnSpec {
 }
 
 /// `[[scene.fixed]]`
-#[derive(Clone, Debug, Deserialize, Serialize)]
+#[derive(Clone, Debug, Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct FixedSpec {
     /// Name used by `[scene.positions]` and in pose dictionaries.
@@ -189,7 +192,7 @@ pub struct FixedSpec {
 }
 
 /// `[scene.entities.NAME]`
-#[derive(Clone, Debug, Deserialize, Serialize)]
+#[derive(Clone, Debug, Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct EntityAssetSpec {
     /// URDF file inside the assets folder.
@@ -203,7 +206,7 @@ pub struct EntityAssetSpec {
 }
 
 /// How a mesh collides: `collision = { shape = "decomposition", resolution = 64 }`.
-#[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct CollisionSpec {
     /// The collider of a mesh part.
@@ -222,7 +225,7 @@ pub struct CollisionSpec {
 }
 
 /// What a mesh part collides as.
-#[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq, JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum ColliderKind {
     /// A moving entity: its convex hull where the mesh is convex, else a convex
@@ -238,7 +241,7 @@ pub enum ColliderKind {
 }
 
 /// `[scene.positions.NAME]`
-#[derive(Clone, Debug, Deserialize, Serialize)]
+#[derive(Clone, Debug, Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct SlotSpec {
     /// The fixed object the position belongs to.
@@ -249,10 +252,11 @@ pub struct SlotSpec {
 }
 
 /// `[task]`
-#[derive(Clone, Debug, Deserialize, Serialize)]
+#[derive(Clone, Debug, Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct TaskSpec {
     /// Short name; names output folders.
+    #[schemars(with = "String")]
     pub name: Spanned<String>,
     /// Free text.
     #[serde(default)]
@@ -260,20 +264,22 @@ pub struct TaskSpec {
 }
 
 /// `[[entities]]`
-#[derive(Clone, Debug, Deserialize, Serialize)]
+#[derive(Clone, Debug, Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct EntitySpec {
     /// Identifier used in expressions and state names.
+    #[schemars(with = "String")]
     pub name: Spanned<String>,
     /// Words used in language goals (default: the name with `_` as spaces).
     pub label: Option<String>,
     /// Attributes readable in expressions as functions: `radius(gray)`.
     #[serde(default)]
+    #[schemars(with = "BTreeMap<String, crate::schema::AttrValue>")]
     pub attrs: BTreeMap<String, Spanned<toml::Value>>,
 }
 
 /// How a position holds its entities.
-#[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq, Eq, JsonSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum PositionKind {
     /// Unordered, like a river bank.
@@ -283,10 +289,11 @@ pub enum PositionKind {
 }
 
 /// `[[positions]]`
-#[derive(Clone, Debug, Deserialize, Serialize)]
+#[derive(Clone, Debug, Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct PositionSpec {
     /// Identifier used in expressions and state names.
+    #[schemars(with = "String")]
     pub name: Spanned<String>,
     /// Words used in language goals (default: the name with `_` as spaces).
     pub label: Option<String>,
@@ -295,18 +302,21 @@ pub struct PositionSpec {
     /// Stacks only: the order is fixed by this entity attribute, largest at the
     /// bottom (Hanoi), so each assignment of entities gives one state instead of
     /// one per permutation.
+    #[schemars(with = "Option<String>")]
     pub order_by: Option<Spanned<String>>,
     /// Attributes readable in expressions: `impassable(b0)`.
     #[serde(default)]
+    #[schemars(with = "BTreeMap<String, crate::schema::AttrValue>")]
     pub attrs: BTreeMap<String, Spanned<toml::Value>>,
 }
 
 /// `[adjacency]`
-#[derive(Clone, Debug, Default, Deserialize, Serialize)]
+#[derive(Clone, Debug, Default, Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct AdjacencySpec {
     /// Pairs of position names.
     #[serde(default)]
+    #[schemars(with = "Vec<(String, String)>")]
     pub pairs: Vec<Spanned<(String, String)>>,
     /// Whether `[a, b]` connects only a to b (default: both ways).
     #[serde(default)]
@@ -314,40 +324,49 @@ pub struct AdjacencySpec {
 }
 
 /// `[constraints]`: named boolean expressions (see `docs/job-format.md`).
-#[derive(Clone, Debug, Default, Deserialize, Serialize)]
+#[derive(Clone, Debug, Default, Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct ConstraintsSpec {
     /// Every state must satisfy all of these.
     #[serde(default)]
+    #[schemars(with = "BTreeMap<String, String>")]
     pub state: BTreeMap<String, Spanned<String>>,
     /// Every transition must satisfy all of these, read on its source state with
     /// `entity`, `from` and `to` bound.
     #[serde(default)]
+    #[schemars(with = "BTreeMap<String, String>")]
     pub transition: BTreeMap<String, Spanned<String>>,
 }
 
 /// `[[operations]]`: a template expanded over its parameter lists.
-#[derive(Clone, Debug, Deserialize, Serialize)]
+#[derive(Clone, Debug, Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct OperationSpec {
     /// Name template, e.g. `move_{entity}_to_{to}`; names must come out unique.
+    #[schemars(with = "String")]
     pub name: Spanned<String>,
     /// Entities the operation may move (default: all).
+    #[schemars(with = "Option<Vec<String>>")]
     pub entity: Option<Vec<Spanned<String>>>,
     /// Source positions; when given, the operation also requires `at(entity) == from`.
+    #[schemars(with = "Option<Vec<String>>")]
     pub from: Option<Vec<Spanned<String>>>,
     /// Destination positions (default: all).
+    #[schemars(with = "Option<Vec<String>>")]
     pub to: Option<Vec<Spanned<String>>>,
     /// Static filter over the parameters, e.g. `adjacent(from, to)`; cannot read states.
+    #[schemars(with = "Option<String>")]
     pub only: Option<Spanned<String>>,
     /// Precondition read on the source state.
+    #[schemars(with = "Option<String>")]
     pub requires: Option<Spanned<String>>,
     /// Language goal template with `{entity}`, `{from}`, `{to}` (filled with labels).
+    #[schemars(with = "String")]
     pub goal: Spanned<String>,
 }
 
 /// `[plan]`
-#[derive(Clone, Debug, Deserialize, Serialize)]
+#[derive(Clone, Debug, Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct PlanSpec {
     /// Edge expansions the single-path depth-first search may make before falling
@@ -377,7 +396,7 @@ impl Default for PlanSpec {
 }
 
 /// How scenes of a dataset are laid out.
-#[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq, Eq, JsonSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum DatasetMode {
     /// The paper's method: demos start from stored configurations of SMSL states.
@@ -393,7 +412,7 @@ pub enum DatasetMode {
 }
 
 /// `[dataset]`
-#[derive(Clone, Debug, Deserialize, Serialize)]
+#[derive(Clone, Debug, Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct DatasetSpec {
     /// Demonstrations recorded per transition (= seeds).

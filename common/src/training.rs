@@ -5,6 +5,7 @@
 
 use std::collections::BTreeMap;
 
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 /// Most optimiser steps (CLIPort trains 200,000).
@@ -24,7 +25,7 @@ pub const HEIGHTMAP_COLS: usize = 160;
 /// `[train]`: training and closed-loop evaluation as steps of a build. After the
 /// dataset is committed, the coordinator hands a `train` job and then an `eval`
 /// job to a worker that offers the `train` capability (`worker --train`).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct TrainSpec {
     /// Optimiser steps.

@@ -29,6 +29,11 @@ pub enum Command {
     Export(ExportArgs),
     /// Check every file a dataset's manifest lists (sizes, SHA-256, Parquet rows).
     Verify(VerifyArgs),
+    /// Print the job file's JSON Schema (for TOML editors and drafting clients).
+    Schema(SchemaArgs),
+    /// Draft a job file from a description with a language model, checked by
+    /// the loader, the planner and the simulator until it passes.
+    Draft(DraftArgs),
     /// Measure the protocol: no-op jobs through real worker processes.
     BenchDispatch(BenchDispatchArgs),
     /// Run a long-lived coordinator service: builds from anywhere, schedules, versions.
@@ -411,6 +416,72 @@ pub struct JobArgs {
     pub overrides: Vec<String>,
 }
 
+/// `coordinator schema`.
+#[derive(Debug, Args)]
+pub struct SchemaArgs {
+    /// Write it to this file instead of stdout.
+    #[arg(long, value_name = "FILE")]
+    pub out: Option<PathBuf>,
+}
+
+/// `coordinator draft`.
+#[derive(Debug, Args)]
+pub struct DraftArgs {
+    /// The task in words, e.g. "Towers of Hanoi with four rings".
+    pub description: String,
+    /// The job file to write (only once a draft passes every check).
+    #[arg(long, value_name = "FILE")]
+    pub out: PathBuf,
+    /// An OpenAI-compatible API's base URL (a hosted API, vLLM, llama.cpp's
+    /// server, Ollama): chat completions are posted to URL/chat/completions.
+    #[arg(
+        long,
+        env = "LEAP_DRAFT_ENDPOINT",
+        default_value = "http://127.0.0.1:8000/v1"
+    )]
+    pub endpoint: String,
+    /// The model's name as the endpoint knows it.
+    #[arg(long, env = "LEAP_DRAFT_MODEL")]
+    pub model: String,
+    /// The environment variable holding the API key (sent as a bearer token;
+    /// never logged). Unset: no key is sent (local servers).
+    #[arg(long, value_name = "VAR", default_value = "LEAP_DRAFT_API_KEY")]
+    pub api_key_env: String,
+    /// Drafts the model may write before giving up.
+    #[arg(long, default_value_t = 5, value_parser = clap::value_parser!(u32).range(1..=50))]
+    pub rounds: u32,
+    /// Job files shown to the model as examples (comma-separated; default:
+    /// the shipped Hanoi and River).
+    #[arg(long, value_delimiter = ',', value_name = "FILES")]
+    pub examples: Vec<PathBuf>,
+    /// The assets folder the job may name (default: ../assets from the output's
+    /// folder, as `scene.assets` defaults).
+    #[arg(long, value_name = "DIR")]
+    pub assets: Option<PathBuf>,
+    /// Every request and answer as JSON lines, the key redacted (default:
+    /// beside the output, NAME.transcript.jsonl).
+    #[arg(long, value_name = "FILE")]
+    pub transcript: Option<PathBuf>,
+    /// When no draft passes, write the last one to NAME.failed.toml for a person to finish.
+    #[arg(long)]
+    pub keep_failed: bool,
+    /// Transitions the expert runs per draft (spread over the plan).
+    #[arg(long, default_value_t = 6, value_parser = clap::value_parser!(u32).range(1..=1000))]
+    pub sample: u32,
+    /// Seeds (scenes) per sampled transition.
+    #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u32).range(1..=100))]
+    pub seeds: u32,
+    /// Seconds one request may take.
+    #[arg(long, default_value_t = 300, value_parser = clap::value_parser!(u64).range(1..=3600))]
+    pub timeout: u64,
+    /// Tries after a request fails (a timeout, 429, 5xx), with backoff.
+    #[arg(long, default_value_t = 4, value_parser = clap::value_parser!(u32).range(0..=20))]
+    pub retries: u32,
+    /// Print one JSON object on stdout instead of text.
+    #[arg(long)]
+    pub json: bool,
+}
+
 /// `coordinator plan`.
 #[derive(Debug, Args)]
 pub struct PlanArgs {
@@ -438,6 +509,8 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Inspect(args) => commands::inspect::run(&args),
         Command::Export(args) => commands::export::run(&args),
         Command::Verify(args) => commands::verify::run(&args),
+        Command::Schema(args) => commands::schema::run(&args),
+        Command::Draft(args) => crate::draft::run(&args),
         Command::BenchDispatch(args) => commands::bench_dispatch::run(&args),
         Command::Serve(args) => commands::serve::run(&args),
         Command::Status(args) => commands::remote::status(&args),

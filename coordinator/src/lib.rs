@@ -3,6 +3,7 @@
 //! only parses flags and calls [`cli::run`].
 
 pub mod certs;
+pub mod draft;
 pub mod graph;
 pub mod hub;
 

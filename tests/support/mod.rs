@@ -4,6 +4,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
+pub mod chat_server;
 pub mod hosts;
 
 /// The repository root (job files are given relative to it).

@@ -8,6 +8,7 @@ pub mod images;
 pub mod inspect;
 pub mod plan;
 pub mod remote;
+pub mod schema;
 pub mod serve;
 pub mod submit;
 pub mod verify;
