@@ -25,6 +25,15 @@ pub enum Stage {
 }
 
 impl Stage {
+    /// Its name, as `--json` and the transcript give it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Stage::Load => "load",
+            Stage::Plan => "plan",
+            Stage::Expert => "expert",
+        }
+    }
+
     fn title(self) -> &'static str {
         match self {
             Stage::Load => "check 1 of 3 (the loader)",

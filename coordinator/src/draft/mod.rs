@@ -28,7 +28,7 @@ use transcript::Transcript;
 struct Round {
     round: u32,
     /// `answer` (no job file in it), or the stage its draft reached.
-    stage: String,
+    stage: &'static str,
     passed: bool,
     feedback: String,
     counts: Option<checks::Counts>,
@@ -185,12 +185,7 @@ pub fn run(args: &DraftArgs) -> anyhow::Result<()> {
         };
         let report = Round {
             round,
-            stage: verdict.as_ref().map_or("answer".into(), |v| {
-                serde_json::to_value(v.stage)
-                    .ok()
-                    .and_then(|s| s.as_str().map(str::to_string))
-                    .unwrap_or_default()
-            }),
+            stage: verdict.as_ref().map_or("answer", |v| v.stage.name()),
             passed: verdict.as_ref().is_some_and(|v| v.passed),
             feedback: feedback.clone(),
             counts: verdict.as_ref().and_then(|v| v.counts.clone()),

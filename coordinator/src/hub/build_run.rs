@@ -193,9 +193,7 @@ impl BuildRun {
                 self.outputs.insert(job.id.clone(), files);
                 tracing::debug!(job = %job.id, output = %job.output, "committed");
                 if let Some(stale) = self.checkpoints.remove(&job.id) {
-                    for (path, _) in stale {
-                        self.output_paths.remove(&path);
-                    }
+                    unlist(&mut self.output_paths, stale);
                     checkpoints::remove(&self.dir, &job.id);
                 }
                 if matches!(job.kind, JobKind::StateConfigs { .. }) {
@@ -370,9 +368,7 @@ impl BuildRun {
             Ok((stored, step)) => {
                 tracing::info!(job = %job, step, "checkpoint kept: the job resumes from it anywhere");
                 if let Some(old) = self.checkpoints.insert(job, stored.clone()) {
-                    for (path, _) in old {
-                        self.output_paths.remove(&path);
-                    }
+                    unlist(&mut self.output_paths, old);
                 }
                 self.output_paths.extend(stored.into_iter().map(|(p, _)| p));
                 CheckpointReply::Stored
@@ -387,5 +383,12 @@ impl BuildRun {
     /// `input`: a committed output's bytes.
     pub fn on_input(&self, fetch: &Fetch) -> FetchReply {
         handlers::input(&self.output_paths, &self.dir, fetch)
+    }
+}
+
+/// A replaced or committed checkpoint's files are no longer served.
+fn unlist(output_paths: &mut HashSet<String>, stored: checkpoints::Stored) {
+    for (path, _) in stored {
+        output_paths.remove(&path);
     }
 }
