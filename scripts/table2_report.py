@@ -11,7 +11,7 @@ import re
 import sys
 
 task, scale, results_path, steps, episodes, eval_seed, path, model_sets = sys.argv[1:9]
-model = ("the trainer's default model with " + model_sets.replace("--set ", "")) if model_sets.strip() else "the trainer's default model"
+model = ("the trainer's default model with " + model_sets.strip().replace("--set ", "")) if model_sets.strip() else "the trainer's default model"
 out_dir = os.path.dirname(path) or "."
 rows = [json.loads(line) for line in open(results_path) if line.strip()]
 methods = [("smsl", "state-aware (SMSL)"), ("random-placement", "random placement")]

@@ -66,7 +66,11 @@ if ! wait "$chromium_setup"; then
     exit 1
 fi
 echo "== [${SECONDS}s] cargo test --workspace"
-cargo test --workspace
+# The harness runs two tests at once, and the trainer's tests each start
+# trainers: libtorch's OpenMP threads spin while they wait, so two trainers of
+# two threads each on two cores run several times slower than one. One libtorch
+# thread per process keeps the cores busy without that.
+OMP_NUM_THREADS=1 cargo test --workspace
 # The binaries `cargo test` just built (for tests/); building them again with
 # `cargo build` would resolve other features and recompile arrow and parquet.
 export LEAP_BIN_DIR="$CARGO_TARGET_DIR/debug"
