@@ -38,27 +38,26 @@ else
     { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null; } > "$chromium_log" 2>&1 &
 fi
 chromium_setup=$!
-# The trainer links the tests venv's PyTorch (tch, LIBTORCH_USE_PYTORCH); that
-# venv (first run only: about 5 GB with torch) downloads while every other
-# crate is linted, then the trainer is linted and everything built against it.
-echo "== [${SECONDS}s] python venv (pyarrow, pandas, HF datasets, torch 2.13.0 for the trainer), in the background"
-tests_venv_log="$(mktemp)"
-scripts/python-env.sh > /dev/null 2> "$tests_venv_log" &
-tests_venv_setup=$!
-trap 'kill "$lerobot_setup" "$tests_venv_setup" "$chromium_setup" 2>/dev/null || true; rm -f "$lerobot_log" "$lerobot_log.python" "$tests_venv_log" "$chromium_log"' EXIT
-echo "== [${SECONDS}s] cargo clippy --all-targets -D warnings (all but the trainer)"
-cargo clippy --workspace --exclude leap-trainer --all-targets --quiet -- -D warnings
-if ! wait "$tests_venv_setup"; then
-    cat "$tests_venv_log" >&2
-    echo "cannot set up the tests venv (scripts/python-env.sh)" >&2
-    exit 1
-fi
-cat "$tests_venv_log" >&2
+trap 'kill "$lerobot_setup" "$chromium_setup" 2>/dev/null || true; rm -f "$lerobot_log" "$lerobot_log.python" "$chromium_log"' EXIT
+# The trainer links the tests venv's PyTorch (tch, LIBTORCH_USE_PYTORCH), and
+# building without it would resolve other features (the trainer's crates add
+# some to half, anyhow, matrixmultiply, which zenoh, arrow and nalgebra use):
+# the build waits for that venv (first run only: about 5 GB with torch).
+echo "== [${SECONDS}s] python venv (pyarrow, pandas, HF datasets, torch 2.13.0 for the trainer)"
+scripts/python-env.sh > /dev/null
 . scripts/torch-env.sh
-echo "== [${SECONDS}s] cargo clippy -p leap-trainer --all-targets -D warnings"
-cargo clippy -p leap-trainer --all-targets --quiet -- -D warnings
 echo "== [${SECONDS}s] dependency rules"
 scripts/check-deps.sh
+# Clippy's lints run as the workspace's crates compile for the tests (the
+# driver cargo clippy uses, as cargo's wrapper for workspace members): one
+# compile of everything instead of clippy's check build and then the test
+# build (a fresh machine's check build alone took about 9 minutes).
+# `--all-targets` builds the benchmarks and examples too, as clippy checked them.
+clippy_driver="$(rustc --print sysroot)/bin/clippy-driver"
+export RUSTC_WORKSPACE_WRAPPER="$clippy_driver"
+export CLIPPY_ARGS="-D__CLIPPY_HACKERY__warnings__CLIPPY_HACKERY__"
+echo "== [${SECONDS}s] cargo test --workspace --all-targets --no-run, linted by clippy (-D warnings)"
+cargo test --workspace --all-targets --no-run --quiet
 echo "== [${SECONDS}s] chromium (for the status page test)"
 if ! wait "$chromium_setup"; then
     cat "$chromium_log" >&2
