@@ -51,14 +51,14 @@ scripts/check-deps.sh
 # Clippy's lints run as the workspace's crates compile for the tests (the
 # driver cargo clippy uses, as cargo's wrapper for workspace members): one
 # compile of everything instead of clippy's check build and then the test
-# build (a fresh machine's check build alone took about 9 minutes). The ten
-# benchmarks are not built here (each links most of the workspace); lint them
-# with `cargo clippy --workspace --all-targets` when they change.
+# build (a fresh machine's check build alone took about 9 minutes).
+# `--all-targets` builds the benchmarks too, as clippy checked them: leaving
+# them out saved nothing measurable from empty caches (docs/BENCHMARKS.md).
 clippy_driver="$(rustc --print sysroot)/bin/clippy-driver"
 export RUSTC_WORKSPACE_WRAPPER="$clippy_driver"
 export CLIPPY_ARGS="-D__CLIPPY_HACKERY__warnings__CLIPPY_HACKERY__"
-echo "== [${SECONDS}s] cargo test --workspace --no-run, linted by clippy (-D warnings)"
-cargo test --workspace --no-run
+echo "== [${SECONDS}s] cargo test --workspace --all-targets --no-run, linted by clippy (-D warnings)"
+cargo test --workspace --all-targets --no-run
 echo "== [${SECONDS}s] chromium (for the status page test)"
 if ! wait "$chromium_setup"; then
     cat "$chromium_log" >&2
