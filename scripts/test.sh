@@ -42,9 +42,9 @@ trap 'kill "$lerobot_setup" "$chromium_setup" 2>/dev/null || true; rm -f "$lerob
 # The trainer links the tests venv's PyTorch (tch, LIBTORCH_USE_PYTORCH), and
 # building without it would resolve other features (the trainer's crates add
 # some to half, anyhow, matrixmultiply, which zenoh, arrow and nalgebra use):
-# the build waits for that venv (first run only: about 5 GB with torch).
+# the build waits for that venv (first run only: about 5 GB with torch), which
+# torch-env.sh sets up.
 echo "== [${SECONDS}s] python venv (pyarrow, pandas, HF datasets, torch 2.13.0 for the trainer)"
-scripts/python-env.sh > /dev/null
 . scripts/torch-env.sh
 echo "== [${SECONDS}s] dependency rules"
 scripts/check-deps.sh
