@@ -25,6 +25,18 @@ struct Prepared {
     depth_rows: Vec<u8>,
     rgb_backdrop: Backdrop<u8>,
     depth_backdrop: Backdrop<u16>,
+    /// Working copies of the table's depth, each equal to it but for the
+    /// spans of the image it last held: an image writes its spans into one and
+    /// puts the table back where the last one drew, instead of copying the
+    /// whole view (two copies and fresh pages cost more than its spans' work).
+    scratch: Mutex<Vec<DepthScratch>>,
+}
+
+/// A view's depth in millimetres and as a PNG's bytes, the table's outside `spans`.
+struct DepthScratch {
+    mm: Vec<u16>,
+    be: Vec<u8>,
+    spans: Vec<[usize; 2]>,
 }
 
 /// Prepared table views, shared by a process's encoding threads.
@@ -47,6 +59,7 @@ fn prepared(table: &Arc<TableImage>, width: usize) -> Arc<Prepared> {
         rgb_backdrop: Backdrop::new(&table.rgb, width, 3),
         depth_backdrop: Backdrop::new(&depth_mm, width, 1),
         depth_mm,
+        scratch: Mutex::new(Vec::new()),
     });
     cache.push(Arc::clone(&entry));
     entry
@@ -72,8 +85,28 @@ pub fn encode_camera(
         };
     };
     let table = prepared(&over.table, w);
-    // The table's depth in millimetres (and as a PNG's bytes), the spans converted.
-    let (mut depth, mut depth_be) = (table.depth_mm.clone(), table.depth_be.clone());
+    let taken = table
+        .scratch
+        .lock()
+        .unwrap_or_else(|e| e.into_inner())
+        .pop();
+    let mut scratch = taken.unwrap_or_else(|| DepthScratch {
+        mm: table.depth_mm.clone(),
+        be: table.depth_be.clone(),
+        spans: Vec::new(),
+    });
+    let DepthScratch {
+        mm: depth,
+        be: depth_be,
+        spans,
+    } = &mut scratch;
+    // The table back where the last image drew, then this image's spans.
+    for (y, &[x0, x1]) in spans.iter().enumerate() {
+        let (i0, i1) = (y * w + x0, y * w + x1.max(x0));
+        depth[i0..i1].copy_from_slice(&table.depth_mm[i0..i1]);
+        depth_be[2 * i0..2 * i1].copy_from_slice(&table.depth_be[2 * i0..2 * i1]);
+    }
+    spans.clone_from(&over.spans);
     for (y, &[x0, x1]) in over.spans.iter().enumerate() {
         let (i0, i1) = (y * w + x0, y * w + x1.max(x0));
         encode::units_into(&image.depth[i0..i1], 1e-3, &mut depth[i0..i1]);
@@ -85,12 +118,18 @@ pub fn encode_camera(
         }
     }
     rgb_stats.add_image_over(&image.rgb, &over.spans, &table.rgb_backdrop, 1.0 / 255.0);
-    depth_stats.add_image_over(&depth, &over.spans, &table.depth_backdrop, 1.0);
-    CameraImages {
+    depth_stats.add_image_over(depth, &over.spans, &table.depth_backdrop, 1.0);
+    let encoded = CameraImages {
         name: name.to_string(),
         rgb_png: encode::png_rgb_over(w, &image.rgb, &table.rgb_rows, &over.spans),
-        depth_png: encode::png_bytes_over(w, &depth_be, &table.depth_rows, &over.spans),
-    }
+        depth_png: encode::png_bytes_over(w, depth_be, &table.depth_rows, &over.spans),
+    };
+    table
+        .scratch
+        .lock()
+        .unwrap_or_else(|e| e.into_inner())
+        .push(scratch);
+    encoded
 }
 
 #[cfg(test)]
