@@ -28,7 +28,6 @@ cargo fmt --all -- --check
 lerobot_log="$(mktemp)"
 scripts/python-env.sh lerobot > "$lerobot_log.python" 2> "$lerobot_log" &
 lerobot_setup=$!
-trap 'kill "$lerobot_setup" 2>/dev/null || true; rm -f "$lerobot_log" "$lerobot_log.python"' EXIT
 # The status page's end-to-end test loads it in headless Chromium (Debian's
 # package): installed in the background too, on a machine that lacks it.
 chromium_log="$(mktemp)"
@@ -38,6 +37,7 @@ else
     { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null; } > "$chromium_log" 2>&1 &
 fi
 chromium_setup=$!
+# Neither background setup outlives the script, nor do their logs.
 trap 'kill "$lerobot_setup" "$chromium_setup" 2>/dev/null || true; rm -f "$lerobot_log" "$lerobot_log.python" "$chromium_log"' EXIT
 # The trainer links the tests venv's PyTorch (tch, LIBTORCH_USE_PYTORCH), and
 # building without it would resolve other features (the trainer's crates add
@@ -104,5 +104,5 @@ grep -q "| hanoi, whole puzzles solved | random placement |" "$table2/RESULTS.md
 test -s "$table2/results/table2-hanoi-tiny.svg"
 rm -rf "$table2"
 echo "== [${SECONDS}s] python checks (pyarrow, pandas, HF datasets, LeRobot fields, trainer checkpoints)"
-python="$(scripts/python-env.sh)"
-"$python" -m pytest -q -p no:cacheprovider tests/python
+# The tests venv's python: torch-env.sh activated it above.
+"$VIRTUAL_ENV/bin/python" -m pytest -q -p no:cacheprovider tests/python
