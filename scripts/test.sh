@@ -28,6 +28,9 @@ cargo fmt --all -- --check
 lerobot_log="$(mktemp)"
 scripts/python-env.sh lerobot > "$lerobot_log.python" 2> "$lerobot_log" &
 lerobot_setup=$!
+# Neither background setup outlives the script, nor do their logs (set from
+# here, before the second one starts).
+trap 'kill "$lerobot_setup" ${chromium_setup:+"$chromium_setup"} 2>/dev/null || true; rm -f "$lerobot_log" "$lerobot_log.python" ${chromium_log:+"$chromium_log"}' EXIT
 # The status page's end-to-end test loads it in headless Chromium (Debian's
 # package): installed in the background too, on a machine that lacks it.
 chromium_log="$(mktemp)"
@@ -37,8 +40,6 @@ else
     { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null; } > "$chromium_log" 2>&1 &
 fi
 chromium_setup=$!
-# Neither background setup outlives the script, nor do their logs.
-trap 'kill "$lerobot_setup" "$chromium_setup" 2>/dev/null || true; rm -f "$lerobot_log" "$lerobot_log.python" "$chromium_log"' EXIT
 # The trainer links the tests venv's PyTorch (tch, LIBTORCH_USE_PYTORCH), and
 # building without it would resolve other features (the trainer's crates add
 # some to half, anyhow, matrixmultiply, which zenoh, arrow and nalgebra use):
