@@ -9,11 +9,14 @@
 //! docs/BENCHMARKS.md). Decoders see ordinary PNGs.
 //!
 //! A camera view is mostly its table view, the same in every demo: [`png_over`]
-//! writes the same file from the table's filtered rows ([`paeth_rows`], once)
-//! and refilters only what the scene drew, driving fdeflate row by row as the
-//! png crate does (the bytes are tested equal).
+//! writes the same file from the table's filtered and coded rows
+//! ([`coded_base`], once) and filters and codes again only what the scene
+//! drew, as fdeflate codes the rows the png crate gives it (the bytes are
+//! tested equal; [`crate::deflate_rows`]).
 
 pub use png::{DeflateCompression, Filter};
+
+use crate::deflate_rows::CodedRows;
 
 /// How a PNG is compressed: the DEFLATE coder and the row filter.
 #[derive(Clone, Copy, Debug)]
@@ -139,26 +142,26 @@ pub fn big_endian(samples: &[u16]) -> Vec<u8> {
     data
 }
 
-/// [`png_rgb`] of an image drawn over one whose [`paeth_rows`] are
-/// `base_rows` in `spans` (see [`png_over`]).
-pub fn png_rgb_over(width: usize, rgb: &[u8], base_rows: &[u8], spans: &[[usize; 2]]) -> Vec<u8> {
+/// [`png_rgb`] of an image drawn over `base` ([`coded_base`] of its
+/// colours) in `spans` (see [`png_over`]).
+pub fn png_rgb_over(width: usize, rgb: &[u8], base: &CodedRows, spans: &[[usize; 2]]) -> Vec<u8> {
     png_over(
         width,
         png::ColorType::Rgb,
         png::BitDepth::Eight,
         rgb,
-        base_rows,
+        base,
         spans,
     )
 }
 
 /// [`png_units`] of 16-bit samples, given as their [`big_endian`] bytes,
-/// drawn over others whose [`paeth_rows`] are `base_rows` in `spans` (see
+/// drawn over `base` ([`coded_base`] of others' bytes) in `spans` (see
 /// [`png_over`]).
 pub fn png_bytes_over(
     width: usize,
     samples_be: &[u8],
-    base_rows: &[u8],
+    base: &CodedRows,
     spans: &[[usize; 2]],
 ) -> Vec<u8> {
     png_over(
@@ -166,9 +169,15 @@ pub fn png_bytes_over(
         png::ColorType::Grayscale,
         png::BitDepth::Sixteen,
         samples_be,
-        base_rows,
+        base,
         spans,
     )
+}
+
+/// A base image of `width` pixels of `bpp` bytes for [`png_over`]: its
+/// [`paeth_rows`], DEFLATE-coded once.
+pub fn coded_base(width: usize, bpp: usize, data: &[u8]) -> CodedRows {
+    CodedRows::new(paeth_rows(width, bpp, data), width * bpp + 1)
 }
 
 /// Paeth-filtered rows of a raw image of `width` pixels of `bpp` bytes, each
@@ -194,7 +203,8 @@ pub fn paeth_rows(width: usize, bpp: usize, data: &[u8]) -> Vec<u8> {
 }
 
 /// The Paeth filter (PNG specification, section 9.2) of bytes `range` of a
-/// row `cur` below `prev` (none for the first row) into `out`.
+/// row `cur` below `prev` (none for the first row) into `out`, which holds
+/// those bytes only.
 fn paeth(
     bpp: usize,
     prev: Option<&[u8]>,
@@ -229,13 +239,13 @@ fn paeth(
     let (start, end) = (range.start, range.end);
     // The first pixel has no left neighbour: a and c are 0.
     for i in start..end.min(bpp) {
-        out[i] = cur[i].wrapping_sub(predict(0, prev[i], 0));
+        out[i - start] = cur[i].wrapping_sub(predict(0, prev[i], 0));
     }
     let from = start.max(bpp);
     if from < end {
         // No dependence between iterations: the loop vectorises.
         let (left, up_left) = (&cur[from - bpp..end - bpp], &prev[from - bpp..end - bpp]);
-        for ((((o, &x), &b), &a), &c) in out[from..end]
+        for ((((o, &x), &b), &a), &c) in out[from - start..end - start]
             .iter_mut()
             .zip(&cur[from..end])
             .zip(&prev[from..end])
@@ -248,16 +258,18 @@ fn paeth(
 }
 
 /// The PNG of `data` (rows of `width` pixels of `color` at `depth`) when it
-/// equals an image whose [`paeth_rows`] are `base_rows` but for the pixels
+/// equals the image `base` was coded from ([`coded_base`]) but for the pixels
 /// `spans[y] = [start, end)` of each row `y`: the same bytes as encoding it
-/// whole at [`SETTING`], with only the touched pixels filtered again (a pixel's
-/// filtered value depends on it, its left neighbour and the two above them).
+/// whole at [`SETTING`], with only the touched pixels filtered and coded again
+/// (a pixel's filtered value depends on it, its left neighbour and the two
+/// above them; DEFLATE's bits elsewhere are the base's, see
+/// [`crate::deflate_rows`]).
 pub fn png_over(
     width: usize,
     color: png::ColorType,
     depth: png::BitDepth,
     data: &[u8],
-    base_rows: &[u8],
+    base: &CodedRows,
     spans: &[[usize; 2]],
 ) -> Vec<u8> {
     // The rows are written as the png crate writes them at this setting: one
@@ -266,12 +278,10 @@ pub fn png_over(
     let bpp = color.samples() * (depth as usize).div_ceil(8);
     let row = width * bpp;
     let height = spans.len();
-    assert!(data.len() == row * height && base_rows.len() == (row + 1) * height);
-    let mut compressor =
-        fdeflate::Compressor::new(std::io::Cursor::new(Vec::new())).expect("into memory");
-    let mut scratch = vec![0u8; row + 1];
+    assert!(data.len() == row * height && base.rows().len() == (row + 1) * height);
+    let mut stream = base.stream();
+    let mut window = Vec::with_capacity(row + 1);
     for y in 0..height {
-        let base = &base_rows[y * (row + 1)..(y + 1) * (row + 1)];
         let touched = |s: [usize; 2]| (s[0] < s[1]).then_some([s[0], (s[1] + 1).min(width)]);
         let here = touched(spans[y]);
         let above = y.checked_sub(1).and_then(|p| touched(spans[p]));
@@ -280,21 +290,25 @@ pub fn png_over(
             (a, b) => a.or(b),
         };
         let Some([x0, x1]) = span else {
-            compressor.write_data(base).expect("into memory");
+            stream.row(y);
             continue;
         };
-        scratch.copy_from_slice(base);
+        // Bytes of the filtered row, after its filter byte.
+        let changed = 1 + x0 * bpp..1 + x1 * bpp;
+        let coded = base.window(changed.clone());
+        window.clear();
+        window.extend_from_slice(&base.rows()[y * (row + 1)..][coded.clone()]);
         let prev = y.checked_sub(1).map(|p| &data[p * row..y * row]);
         paeth(
             bpp,
             prev,
             &data[y * row..(y + 1) * row],
-            &mut scratch[1..],
+            &mut window[changed.start - coded.start..changed.end - coded.start],
             x0 * bpp..x1 * bpp,
         );
-        compressor.write_data(&scratch).expect("into memory");
+        stream.row_over(y, coded.start, &window);
     }
-    let mut zlib = compressor.finish().expect("into memory").into_inner();
+    let mut zlib = stream.finish();
     if zlib.len() > fdeflate::StoredOnlyCompressor::<()>::compressed_size((row + 1) * height) {
         let mut stored = fdeflate::StoredOnlyCompressor::new(std::io::Cursor::new(Vec::new()))
             .expect("into memory");
@@ -429,7 +443,7 @@ mod tests {
                         *v = ((a + i) * 7919 % 251) as u8;
                     }
                 }
-                let over = png_over(w, color, depth, &image, &paeth_rows(w, bpp, &base), &spans);
+                let over = png_over(w, color, depth, &image, &coded_base(w, bpp, &base), &spans);
                 assert_eq!(
                     over,
                     encode(w, h, color, depth, &image, SETTING),
@@ -448,7 +462,7 @@ mod tests {
             png::ColorType::Rgb,
             png::BitDepth::Eight,
             &noise,
-            &paeth_rows(w, 3, &vec![0; w * h * 3]),
+            &coded_base(w, 3, &vec![0; w * h * 3]),
             &spans,
         );
         assert_eq!(over, png_rgb(w, h, &noise));

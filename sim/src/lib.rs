@@ -9,6 +9,7 @@ pub use leap_scene::{assets, classify, kinematics, model, pose, surface};
 
 pub mod collider;
 
+pub mod deflate_rows;
 pub mod encode;
 pub mod expert;
 pub mod primitive;

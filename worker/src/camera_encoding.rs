@@ -4,15 +4,16 @@
 //! Every view of a build is its camera's view of the bare table with the
 //! scene drawn over some spans of rows (`render::Image::over`, about a tenth
 //! of the pixels). The table's view is prepared once per process (its depth in
-//! millimetres, its Paeth-filtered rows, its statistics backdrop); each image
-//! then converts, filters and sums only its spans. The bytes and statistics
-//! are those of encoding the whole image (tested against it below); only the
-//! DEFLATE pass still reads every row.
+//! millimetres, its Paeth-filtered rows and their DEFLATE code, its statistics
+//! backdrop); each image then converts, filters, codes and sums only its spans
+//! (`leap_sim::deflate_rows`). The bytes and statistics are those of encoding
+//! the whole image (tested against it below).
 
 use std::sync::{Arc, Mutex};
 
 use leap_dataset::schema::CameraImages;
 use leap_dataset::stats::{Backdrop, Moments};
+use leap_sim::deflate_rows::CodedRows;
 use leap_sim::encode;
 use leap_sim::render::{Image, TableImage};
 
@@ -21,8 +22,8 @@ struct Prepared {
     table: Arc<TableImage>,
     depth_mm: Vec<u16>,
     depth_be: Vec<u8>,
-    rgb_rows: Vec<u8>,
-    depth_rows: Vec<u8>,
+    rgb_rows: CodedRows,
+    depth_rows: CodedRows,
     rgb_backdrop: Backdrop<u8>,
     depth_backdrop: Backdrop<u16>,
     /// Working copies of the table's depth, each equal to it but for the
@@ -53,8 +54,8 @@ fn prepared(table: &Arc<TableImage>, width: usize) -> Arc<Prepared> {
     let depth_be = encode::big_endian(&depth_mm);
     let entry = Arc::new(Prepared {
         table: Arc::clone(table),
-        rgb_rows: encode::paeth_rows(width, 3, &table.rgb),
-        depth_rows: encode::paeth_rows(width, 2, &depth_be),
+        rgb_rows: encode::coded_base(width, 3, &table.rgb),
+        depth_rows: encode::coded_base(width, 2, &depth_be),
         depth_be,
         rgb_backdrop: Backdrop::new(&table.rgb, width, 3),
         depth_backdrop: Backdrop::new(&depth_mm, width, 1),
