@@ -401,7 +401,17 @@ mod tests {
     fn units_round_and_clamp() {
         let metres: Vec<f32> = (0..200_000)
             .map(|i| (i as f32 * 0.000_371).rem_euclid(3.0) - 0.01)
-            .chain([f32::NAN, -1.0, 0.0004999, 0.0005, 70.0, 65.535])
+            .chain([
+                f32::NAN,
+                f32::INFINITY,
+                f32::NEG_INFINITY,
+                -1.0,
+                0.0004999,
+                0.0005,
+                70.0,
+                65.535,
+                0.0625,
+            ])
             .collect();
         let expected: Vec<u16> = metres
             .iter()
