@@ -163,19 +163,16 @@ impl Moments {
         let mut hi = vec![0u32; c];
         // The spans' values gathered at their own slots (value index modulo
         // BLOCK), gaps filled: one kernel pass over the image's values and
-        // one over the backdrop's, whatever the number of spans. Zeros in the
-        // gaps add nothing to a sum and lower no maximum; for the minima a
-        // third copy fills them with the highest value.
+        // one over the backdrop's, whatever the number of spans. A gap holds,
+        // in both, values of the next span's first pixel, each at a slot of
+        // its own channel: they cancel from the sums and are among the
+        // image's values of that channel, so they move no extreme either.
         let dirty: usize = spans
             .iter()
             .map(|&[x0, x1]| x1.min(w).saturating_sub(x0))
             .sum();
         let room = dirty * c + spans.len() * BLOCK;
-        let (mut drawn, mut under, mut drawn_lo) = (
-            Vec::with_capacity(room),
-            Vec::with_capacity(room),
-            Vec::with_capacity(room),
-        );
+        let (mut drawn, mut under) = (Vec::with_capacity(room), Vec::with_capacity(room));
         for (y, &[x0, x1]) in spans.iter().enumerate() {
             let x1 = x1.min(w);
             let x0 = x0.min(x1);
@@ -193,25 +190,23 @@ impl Moments {
             }
             let (a, b) = ((y * w + x0) * c, (y * w + x1) * c);
             let gap = (a + BLOCK - drawn.len() % BLOCK) % BLOCK;
-            drawn.resize(drawn.len() + gap, T::LOWEST);
-            under.resize(under.len() + gap, T::LOWEST);
-            drawn_lo.resize(drawn_lo.len() + gap, T::HIGHEST);
+            // `a` is a pixel's first value, so position k's channel is k % c.
+            for k in drawn.len()..drawn.len() + gap {
+                let fill = pixels[a + k % c];
+                drawn.push(fill);
+                under.push(fill);
+            }
             drawn.extend_from_slice(&pixels[a..b]);
             under.extend_from_slice(&backdrop.pixels[a..b]);
-            drawn_lo.extend_from_slice(&pixels[a..b]);
         }
         if !drawn.is_empty() {
-            let (d, u, l) = (
-                T::moments(&drawn),
-                T::moments(&under),
-                T::moments(&drawn_lo),
-            );
+            let (d, u) = (T::moments(&drawn), T::moments(&under));
             for i in 0..BLOCK.min(drawn.len()) {
                 let slot = &mut slots[i];
                 // Exact integers: the backdrop's values there out, the image's in.
                 slot.sum = slot.sum + d[i].sum - u[i].sum;
                 slot.sum_sq = slot.sum_sq + d[i].sum_sq - u[i].sum_sq;
-                lo[i % c] = lo[i % c].min(l[i].lo);
+                lo[i % c] = lo[i % c].min(d[i].lo);
                 hi[i % c] = hi[i % c].max(d[i].hi);
             }
         }
@@ -440,6 +435,24 @@ mod tests {
                 }
                 check(&table, &frame, w, c, &spans);
                 check(&table8, &frame8, w, c, &spans);
+                // A flat table and each channel drawn in a band of its own,
+                // away from the table's value and from the other channels':
+                // what fills the gaps between spans must move no channel's
+                // extremes.
+                let (flat, flat8) = (vec![30000u16; w * h * c], vec![128u8; w * h * c]);
+                let (mut banded, mut banded8) = (flat.clone(), flat8.clone());
+                for (y, &[x0, x1]) in spans.iter().enumerate() {
+                    for x in x0..x1.max(x0) {
+                        for ch in 0..c {
+                            let i = (y * w + x) * c + ch;
+                            let step = (x * 13 % 50) as u16;
+                            banded[i] = [40000 + step, 10000 + step, 50000 + step][ch];
+                            banded8[i] = [160 + step as u8, 20 + step as u8, 200 + step as u8][ch];
+                        }
+                    }
+                }
+                check(&flat, &banded, w, c, &spans);
+                check(&flat8, &banded8, w, c, &spans);
                 // Only the table's extremes outside the spans count.
                 let mut hidden = table8.clone();
                 hidden[(w + 5) * c] = 0;
