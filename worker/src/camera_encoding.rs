@@ -9,7 +9,7 @@
 //! (`leap_sim::deflate_rows`). The bytes and statistics are those of encoding
 //! the whole image (tested against it below).
 
-use std::sync::{Arc, Mutex};
+use std::sync::{Arc, Mutex, MutexGuard};
 
 use leap_dataset::schema::CameraImages;
 use leap_dataset::stats::{Backdrop, Moments};
@@ -43,8 +43,14 @@ struct DepthScratch {
 /// Prepared table views, shared by a process's encoding threads.
 static PREPARED: Mutex<Vec<Arc<Prepared>>> = Mutex::new(Vec::new());
 
+/// The lock's contents even if a thread panicked holding it: both locks here
+/// guard caches whose every state is usable.
+fn lock<T>(mutex: &Mutex<T>) -> MutexGuard<'_, T> {
+    mutex.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 fn prepared(table: &Arc<TableImage>, width: usize) -> Arc<Prepared> {
-    let mut cache = PREPARED.lock().unwrap_or_else(|e| e.into_inner());
+    let mut cache = lock(&PREPARED);
     if let Some(found) = cache.iter().find(|p| Arc::ptr_eq(&p.table, table)) {
         return Arc::clone(found);
     }
@@ -86,11 +92,7 @@ pub fn encode_camera(
         };
     };
     let table = prepared(&over.table, w);
-    let taken = table
-        .scratch
-        .lock()
-        .unwrap_or_else(|e| e.into_inner())
-        .pop();
+    let taken = lock(&table.scratch).pop();
     let mut scratch = taken.unwrap_or_else(|| DepthScratch {
         mm: table.depth_mm.clone(),
         be: table.depth_be.clone(),
@@ -125,11 +127,7 @@ pub fn encode_camera(
         rgb_png: encode::png_rgb_over(w, &image.rgb, &table.rgb_rows, &over.spans),
         depth_png: encode::png_bytes_over(w, depth_be, &table.depth_rows, &over.spans),
     };
-    table
-        .scratch
-        .lock()
-        .unwrap_or_else(|e| e.into_inner())
-        .push(scratch);
+    lock(&table.scratch).push(scratch);
     encoded
 }
 
