@@ -191,7 +191,8 @@ impl Moments {
             let (a, b) = ((y * w + x0) * c, (y * w + x1) * c);
             let gap = (a + BLOCK - drawn.len() % BLOCK) % BLOCK;
             // `a` is a pixel's first value, so position k's channel is k % c.
-            for k in drawn.len()..drawn.len() + gap {
+            let from = drawn.len();
+            for k in from..from + gap {
                 let fill = pixels[a + k % c];
                 drawn.push(fill);
                 under.push(fill);
