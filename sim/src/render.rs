@@ -37,9 +37,10 @@ pub struct Mesh {
     pub cullable: Vec<bool>,
     /// Whether back faces may be skipped at all ([`scene_mesh`] sets it; `false` draws all).
     pub closed: bool,
-    /// How many leading triangles are the table ([`scene_mesh`] puts it first):
-    /// the same in every scene, so a camera draws it once per thread and
-    /// starts each frame from a copy (0: draw everything).
+    /// How many leading triangles are the same from scene to scene: the table,
+    /// and the arm when it is at home, as every observation of a build has it
+    /// ([`scene_mesh`] puts them first). A camera draws them once per thread
+    /// and starts each frame from a copy (0: draw everything).
     pub background: usize,
 }
 
@@ -191,10 +192,22 @@ fn table() -> Mesh {
         .clone()
 }
 
-/// Triangles of the whole scene: table, fixed objects, entities and the arm at `joints`.
+/// Triangles of the whole scene: table, the arm at `joints`, fixed objects and entities.
 pub fn scene_mesh(model: &SceneModel, poses: &PoseDict, joints: &Joints) -> Mesh {
     let mut mesh = table();
     mesh.background = mesh.triangles.len();
+    // The arm next: at home it is the same in every scene (fixed objects move
+    // with the layout), and two thirds of what a camera draws over the table.
+    let links = model.arm.link_poses(joints);
+    for (link, pose) in model.arm.links.iter().zip(&links) {
+        let world = world_from_base() * pose;
+        for part in &link.visuals {
+            mesh.add_part(&world, part);
+        }
+    }
+    if joints.map(f64::to_bits) == model.home_joints().map(f64::to_bits) {
+        mesh.background = mesh.triangles.len();
+    }
     for f in &model.fixed {
         if let Some(p) = poses.get(&f.name) {
             for part in &f.asset.body().visuals {
@@ -207,13 +220,6 @@ pub fn scene_mesh(model: &SceneModel, poses: &PoseDict, joints: &Joints) -> Mesh
             for part in &e.asset.body().visuals {
                 mesh.add_part(&p.isometry(), part);
             }
-        }
-    }
-    let links = model.arm.link_poses(joints);
-    for (link, pose) in model.arm.links.iter().zip(&links) {
-        let world = world_from_base() * pose;
-        for part in &link.visuals {
-            mesh.add_part(&world, part);
         }
     }
     mesh.closed = true;
@@ -279,8 +285,9 @@ pub struct Image {
     pub rgb: Vec<u8>,
     /// Depth along the optical axis, metres (0 where nothing was hit).
     pub depth: Vec<f32>,
-    /// Where the image differs from its camera's view of the bare table, when
-    /// it was drawn over that view: encoders redo only those pixels. Whoever
+    /// Where the image differs from its camera's view of the scene's
+    /// background (the bare table, with the arm when at home), when it was
+    /// drawn over that view: encoders redo only those pixels. Whoever
     /// changes `rgb` or `depth` must clear it.
     pub over: Option<Overlay>,
 }
@@ -295,17 +302,18 @@ impl PartialEq for Image {
     }
 }
 
-/// An image drawn over a camera's view of the bare table: which pixels may differ.
+/// An image drawn over a camera's view of the background: which pixels may differ.
 #[derive(Clone, Debug)]
 pub struct Overlay {
-    /// The table alone, as this camera sees it (one per camera and thread).
+    /// The background alone, as this camera sees it (kept per camera and thread).
     pub table: Arc<TableImage>,
-    /// Per row, the pixels `[start, end)` drawn over the table (empty where
-    /// `start >= end`); every pixel outside them is the table's.
+    /// Per row, the pixels `[start, end)` drawn over the background (empty
+    /// where `start >= end`); every pixel outside them is the background's.
     pub spans: Vec<[usize; 2]>,
 }
 
-/// The finished image of the bare table from one camera.
+/// The finished image of a scene's background (the bare table, with the arm
+/// when at home) from one camera.
 #[derive(Debug)]
 pub struct TableImage {
     /// RGB, row-major.
@@ -541,8 +549,8 @@ pub fn render_camera_into(mesh: &Mesh, camera: &Camera, image: &mut Image) {
     let background = mesh.background.min(mesh.triangles.len());
     let depth_of = |v: f32| depth_from_inverse(v, camera);
     if cull && background > 0 {
-        // The table as this camera sees it, drawn as a full pass would have
-        // drawn it first: only what the other triangles cover is redone, and
+        // The background as this camera sees it, drawn as a full pass would
+        // have drawn it first: only what the other triangles cover is redone, and
         // only those pixels are written into the image and put back after.
         table_view(mesh, background, camera, &to_camera, |table| {
             let mut spans = vec![[usize::MAX, 0]; h];
@@ -632,14 +640,21 @@ fn depth_from_inverse(v: f32, camera: &Camera) -> f32 {
 }
 
 thread_local! {
-    /// Per camera, its view of the table (see [`table_view`]).
+    /// Per camera, its views of the background (see [`table_view`]).
     static TABLE_VIEWS: RefCell<Vec<(Vec<u64>, TableView)>> = const { RefCell::new(Vec::new()) };
 }
 
-/// The table as one camera sees it: what drawing it leaves in the buffers
-/// (kept bare, and a working copy that renders draw over and put back), and
-/// the image and depth that finishing it gives.
+/// Background views kept per camera and thread: the table with the arm at
+/// home for a build, the table alone for scenes with the arm elsewhere.
+const VIEWS_PER_CAMERA: usize = 2;
+
+/// The background as one camera sees it: what drawing it leaves in the
+/// buffers (kept bare, and a working copy that renders draw over and put
+/// back), and the image and depth that finishing it gives.
 struct TableView {
+    /// The triangles drawn, compared with a scene's background before reuse:
+    /// the arm's pose is part of it, and a process may serve several job files.
+    mesh: Mesh,
     bare_inv_depth: Vec<f32>,
     bare_colors: Vec<u32>,
     inv_depth: Vec<f32>,
@@ -647,8 +662,22 @@ struct TableView {
     finished: Arc<TableImage>,
 }
 
-/// Runs `f` with the table (the first `background` triangles of `mesh`) as
-/// `camera` sees it with back faces skipped, drawn on this thread's first use.
+/// Whether `view` holds the first `n` triangles of `mesh`, bit for bit.
+fn same_background(view: &Mesh, mesh: &Mesh, n: usize) -> bool {
+    let bits = |t: &[Point3<f64>; 3]| t.map(|p| [p.x, p.y, p.z].map(f64::to_bits));
+    view.triangles.len() == n
+        && view.colors[..] == mesh.colors[..n]
+        && view.cullable[..] == mesh.cullable[..n.min(mesh.cullable.len())]
+        && view
+            .triangles
+            .iter()
+            .zip(&mesh.triangles)
+            .all(|(a, b)| bits(a) == bits(b))
+}
+
+/// Runs `f` with the background (the first `background` triangles of `mesh`)
+/// as `camera` sees it with back faces skipped, drawn on this thread's first
+/// use of that background.
 fn table_view(
     mesh: &Mesh,
     background: usize,
@@ -674,14 +703,21 @@ fn table_view(
     ]
     .iter()
     .map(|v| v.to_bits())
-    .chain([camera.width as u64, camera.height as u64, background as u64])
+    .chain([camera.width as u64, camera.height as u64])
     .collect();
     TABLE_VIEWS.with_borrow_mut(|views| {
-        let found = views.iter().position(|(k, _)| *k == key);
+        let found = views
+            .iter()
+            .position(|(k, v)| *k == key && same_background(&v.mesh, mesh, background));
         let index = found.unwrap_or_else(|| {
+            // The oldest view of this camera makes room.
+            if views.iter().filter(|(k, _)| *k == key).count() >= VIEWS_PER_CAMERA {
+                let oldest = views.iter().position(|(k, _)| *k == key);
+                views.remove(oldest.expect("a view of this camera"));
+            }
             let n = camera.width * camera.height;
             let (mut inv_depth, mut colors) = (vec![0.0; n], vec![0u32; n]);
-            let table = Mesh {
+            let drawn = Mesh {
                 triangles: mesh.triangles[..background].to_vec(),
                 colors: mesh.colors[..background].to_vec(),
                 cullable: mesh.cullable[..background.min(mesh.cullable.len())].to_vec(),
@@ -689,7 +725,7 @@ fn table_view(
                 background: 0,
             };
             draw_camera(
-                &table,
+                &drawn,
                 0,
                 camera,
                 to_camera,
@@ -707,6 +743,7 @@ fn table_view(
             views.push((
                 key,
                 TableView {
+                    mesh: drawn,
                     bare_inv_depth: inv_depth.clone(),
                     bare_colors: colors.clone(),
                     inv_depth,
@@ -1043,6 +1080,39 @@ mod tests {
         let d = image.depth[v * 640 + u];
         assert!((f64::from(d) - p.z).abs() < 0.01, "depth {d} vs {}", p.z);
         assert_eq!(image.rgb[(v * 640 + u) * 3 + 1], 0, "the block is red");
+    }
+
+    /// A background is reused only when its triangles are the same, bit for
+    /// bit: one as long as the cached one but moved is drawn anew, and each
+    /// camera keeps at most [`VIEWS_PER_CAMERA`] views.
+    #[test]
+    fn a_moved_background_is_not_taken_for_the_cached_one() {
+        let [front, ..] = ravens_cameras();
+        let scene = |x: f64| {
+            let mut mesh = block_mesh(x, 0.0, 0.05);
+            mesh.background = mesh.triangles.len();
+            let other = block_mesh(0.45, 0.1, 0.03);
+            mesh.triangles.extend(other.triangles);
+            mesh.colors.extend(other.colors);
+            mesh.cullable.extend(other.cullable);
+            mesh.closed = true;
+            mesh
+        };
+        for x in [0.5, 0.55, 0.5, 0.6, 0.55] {
+            let mesh = scene(x);
+            let fast = render_camera(&mesh, &front);
+            assert!(fast.over.is_some(), "drawn over its background");
+            let plain = render_camera(
+                &Mesh {
+                    background: 0,
+                    ..mesh.clone()
+                },
+                &front,
+            );
+            assert!(fast == plain, "the background at x = {x}");
+        }
+        let kept = TABLE_VIEWS.with_borrow(|views| views.len());
+        assert_eq!(kept, VIEWS_PER_CAMERA);
     }
 
     /// Back-face culling relies on it: every primitive is closed and wound

@@ -303,8 +303,9 @@ fn depth_pngs_are_in_millimetres() {
     assert_eq!(at(0.4, -0.2), 0, "the table");
 }
 
-/// A camera starts from its cached view of the table: the same pixels, bit for
-/// bit, as drawing the table with everything else (every task, mesh assets too).
+/// A camera starts from its cached view of the background (the table, with
+/// the arm when at home): the same pixels, bit for bit, as drawing it with
+/// everything else (every task, mesh assets too).
 #[test]
 fn the_cached_table_gives_the_same_pixels() {
     for name in ["hanoi", "river", "chess", "hanoi-ravens"] {
@@ -315,9 +316,11 @@ fn the_cached_table_gives_the_same_pixels() {
         let poses = world.poses(&sim.model);
         let home = world.joints;
         let low = reaching(&home, 0.5, 0.05, 0.06);
+        let mut backgrounds = Vec::new();
         for joints in [home, low] {
             let cached = render::scene_mesh(&sim.model, &poses, &joints);
             assert!(cached.background > 0);
+            backgrounds.push(cached.background);
             let plain = Mesh {
                 background: 0,
                 ..cached.clone()
@@ -331,6 +334,8 @@ fn the_cached_table_gives_the_same_pixels() {
                 }
             }
         }
+        // The arm joins the table at home only: elsewhere it moves from scene to scene.
+        assert!(backgrounds[0] > backgrounds[1], "{name}: {backgrounds:?}");
     }
 }
 

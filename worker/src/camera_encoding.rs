@@ -1,11 +1,12 @@
 //! A camera view into its row's PNGs and the feature statistics, at the cost
-//! of what the scene drew over the table.
+//! of what the scene drew over its background.
 //!
-//! Every view of a build is its camera's view of the bare table with the
-//! scene drawn over some spans of rows (`render::Image::over`, about a tenth
-//! of the pixels). The table's view is prepared once per process (its depth in
-//! millimetres, its Paeth-filtered rows and their DEFLATE code, its statistics
-//! backdrop); each image then converts, filters, codes and sums only its spans
+//! Every view of a build is its camera's view of the scene's background (the
+//! bare table and the arm at home) with the rest drawn over some spans of rows
+//! (`render::Image::over`, a few percent of the pixels). The background's view
+//! is prepared once per process (its depth in millimetres, its Paeth-filtered
+//! rows and their DEFLATE code, its statistics backdrop); each image then
+//! converts, filters, codes and sums only its spans
 //! (`leap_sim::deflate_rows`). The bytes and statistics are those of encoding
 //! the whole image (tested against it below).
 
