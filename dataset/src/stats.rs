@@ -157,10 +157,38 @@ impl Moments {
         );
         self.ensure(c);
         let mut slots = backdrop.totals;
-        // Per channel, the extremes of the backdrop outside the spans, from
-        // its prefix and suffix extremes per row.
-        let mut lo = vec![u32::MAX; c];
-        let mut hi = vec![0u32; c];
+        let span = |y: usize| {
+            let x1 = spans[y][1].min(w);
+            [spans[y][0].min(x1), x1]
+        };
+        // Per channel, the extremes of the backdrop outside the spans: its
+        // own where one of the pixels holding them is outside, else from its
+        // prefix and suffix extremes per row.
+        let outside = |e: &Extreme<T>| {
+            e.at.iter().any(|&p| {
+                let ([x0, x1], x) = (span(p / w), p % w);
+                x < x0 || x >= x1
+            })
+        };
+        let seen = (0..c).all(|ch| outside(&backdrop.lowest[ch]) && outside(&backdrop.highest[ch]));
+        let mut lo: Vec<u32> = backdrop.lowest.iter().map(|e| e.value.into()).collect();
+        let mut hi: Vec<u32> = backdrop.highest.iter().map(|e| e.value.into()).collect();
+        if !seen {
+            lo.fill(u32::MAX);
+            hi.fill(0);
+            for y in 0..spans.len() {
+                let [x0, x1] = span(y);
+                let at = |x: usize| (y * (w + 1) + x) * c;
+                for ch in 0..c {
+                    let outside_lo =
+                        backdrop.prefix_lo[at(x0) + ch].min(backdrop.suffix_lo[at(x1) + ch]);
+                    let outside_hi =
+                        backdrop.prefix_hi[at(x0) + ch].max(backdrop.suffix_hi[at(x1) + ch]);
+                    lo[ch] = lo[ch].min(outside_lo.into());
+                    hi[ch] = hi[ch].max(outside_hi.into());
+                }
+            }
+        }
         // The spans' values gathered at their own slots (value index modulo
         // BLOCK), gaps filled: one kernel pass over the image's values and
         // one over the backdrop's, whatever the number of spans. A gap holds,
@@ -173,27 +201,16 @@ impl Moments {
             .sum();
         let room = dirty * c + spans.len() * BLOCK;
         let (mut drawn, mut under) = (Vec::with_capacity(room), Vec::with_capacity(room));
-        for (y, &[x0, x1]) in spans.iter().enumerate() {
-            let x1 = x1.min(w);
-            let x0 = x0.min(x1);
-            let at = |x: usize| (y * (w + 1) + x) * c;
-            for ch in 0..c {
-                let outside_lo =
-                    backdrop.prefix_lo[at(x0) + ch].min(backdrop.suffix_lo[at(x1) + ch]);
-                let outside_hi =
-                    backdrop.prefix_hi[at(x0) + ch].max(backdrop.suffix_hi[at(x1) + ch]);
-                lo[ch] = lo[ch].min(outside_lo.into());
-                hi[ch] = hi[ch].max(outside_hi.into());
-            }
+        for y in 0..spans.len() {
+            let [x0, x1] = span(y);
             if x0 == x1 {
                 continue;
             }
             let (a, b) = ((y * w + x0) * c, (y * w + x1) * c);
             let gap = (a + BLOCK - drawn.len() % BLOCK) % BLOCK;
-            // `a` is a pixel's first value, so position k's channel is k % c.
-            let from = drawn.len();
-            for k in from..from + gap {
-                let fill = pixels[a + k % c];
+            // Whole pixels so far, so the gap starts at channel 0 as `a` does.
+            debug_assert!(drawn.len().is_multiple_of(c));
+            for &fill in pixels[a..a + c].iter().cycle().take(gap) {
                 drawn.push(fill);
                 under.push(fill);
             }
@@ -281,12 +298,46 @@ pub struct Backdrop<T> {
     width: usize,
     pixels: Vec<T>,
     totals: [SlotMoments; BLOCK],
+    /// Per channel, the lowest and the highest value.
+    lowest: Vec<Extreme<T>>,
+    highest: Vec<Extreme<T>>,
     // Per row `y` and pixel boundary `x` (`w + 1` of them), per channel: the
     // extremes of the row's pixels before `x` and from `x` on.
     prefix_lo: Vec<T>,
     prefix_hi: Vec<T>,
     suffix_lo: Vec<T>,
     suffix_hi: Vec<T>,
+}
+
+/// A channel's extreme value in a backdrop and a few of the pixels that hold
+/// it, spread over the image: a frame that leaves one of them alone has it too.
+struct Extreme<T> {
+    value: T,
+    at: Vec<usize>,
+}
+
+impl<T: Sample> Extreme<T> {
+    /// Pixels kept per extreme.
+    const KEPT: usize = 8;
+
+    /// The extreme of channel `ch` that `better` prefers.
+    fn of(pixels: &[T], channels: usize, ch: usize, better: impl Fn(T, T) -> bool) -> Extreme<T> {
+        let values = || pixels.iter().skip(ch).step_by(channels);
+        let value = values()
+            .copied()
+            .reduce(|a, b| if better(b, a) { b } else { a })
+            .expect("a backdrop has pixels");
+        let holding: Vec<usize> = values()
+            .enumerate()
+            .filter(|&(_, &v)| v == value)
+            .map(|(p, _)| p)
+            .collect();
+        let step = holding.len().div_ceil(Self::KEPT);
+        Extreme {
+            value,
+            at: holding.into_iter().step_by(step).collect(),
+        }
+    }
 }
 
 impl<T: Sample> Backdrop<T> {
@@ -327,6 +378,12 @@ impl<T: Sample> Backdrop<T> {
             width,
             pixels: pixels.to_vec(),
             totals: T::moments(pixels),
+            lowest: (0..channels)
+                .map(|ch| Extreme::of(pixels, channels, ch, |a, b| a < b))
+                .collect(),
+            highest: (0..channels)
+                .map(|ch| Extreme::of(pixels, channels, ch, |a, b| a > b))
+                .collect(),
             prefix_lo,
             prefix_hi,
             suffix_lo,
