@@ -11,7 +11,8 @@
 //! shard job (simulation, and encoding beside it), so it is CPU time per demo
 //! and `submit`, wall time, falls below it where encoding overlaps
 //! simulation. Per task, a last line gives the build with cameras against the
-//! one without, in wall time and in CPU time. Run in release: `cargo bench
+//! one without, in wall time and in CPU time; `kB/demo` is the submit's
+//! Parquet shards (`data/`) per demo. Run in release: `cargo bench
 //! --bench build_profile` (docs/BENCHMARKS.md keeps the figures). `LEAP_BENCH_SEEDS` (default 4) sets
 //! the demos per transition, `LEAP_BENCH_TASKS` (default `hanoi,river,chess`)
 //! the job files.
@@ -49,6 +50,22 @@ fn cpu(who: Who) -> Duration {
     micros(usage.user_time()) + micros(usage.system_time())
 }
 
+/// Bytes of the files under `dir`, its folders' included.
+fn bytes_under(dir: &std::path::Path) -> u64 {
+    std::fs::read_dir(dir)
+        .expect("output folder")
+        .map(|entry| {
+            let entry = entry.expect("folder entry");
+            let meta = entry.metadata().expect("metadata");
+            if meta.is_dir() {
+                bytes_under(&entry.path())
+            } else {
+                meta.len()
+            }
+        })
+        .sum()
+}
+
 fn main() {
     let seeds: u32 = std::env::var("LEAP_BENCH_SEEDS")
         .ok()
@@ -60,8 +77,8 @@ fn main() {
         print!(" {:>8}", s.name());
     }
     println!(
-        " {:>8} {:>8} {:>8} {:>8} {:>8} {:>9} {:>9}",
-        "sim", "in-proc", "proc-cpu", "submit", "sub-cpu", "/in-proc", "/sim"
+        " {:>8} {:>8} {:>8} {:>8} {:>8} {:>9} {:>9} {:>8}",
+        "sim", "in-proc", "proc-cpu", "submit", "sub-cpu", "/in-proc", "/sim", "kB/demo"
     );
     let tasks = std::env::var("LEAP_BENCH_TASKS").unwrap_or_else(|_| "hanoi,river,chess".into());
     for task in tasks.split(',') {
@@ -115,6 +132,7 @@ fn main() {
             );
             let whole = started.elapsed();
             let submit_cpu = cpu(Who::Children) - children_before;
+            let shard_bytes = bytes_under(&out.path().join(task).join("data"));
             print!(
                 "{task:<6} {:<5} {demos:>5} {:>7.2}",
                 if cameras { "3" } else { "none" },
@@ -125,14 +143,15 @@ fn main() {
             }
             let in_process = stage1 + split.iter().sum::<Duration>();
             println!(
-                " {:>8.2} {:>8.2} {:>8.2} {:>8.2} {:>8.2} {:>8.2}x {:>8.2}x",
+                " {:>8.2} {:>8.2} {:>8.2} {:>8.2} {:>8.2} {:>8.2}x {:>8.2}x {:>8.1}",
                 ms(simulation),
                 ms(in_process),
                 ms(process_cpu),
                 ms(whole),
                 ms(submit_cpu),
                 whole.as_secs_f64() / in_process.as_secs_f64(),
-                whole.as_secs_f64() / simulation.as_secs_f64()
+                whole.as_secs_f64() / simulation.as_secs_f64(),
+                shard_bytes as f64 / demos / 1e3
             );
             costs.push([whole, in_process, process_cpu, submit_cpu].map(|d| d.as_secs_f64()));
         }
