@@ -4,7 +4,11 @@
 //! A second table takes the three camera views alone, RGB and depth apart,
 //! against the alternatives to a 16-bit depth PNG: the samples raw under zstd
 //! (what a `uint16` array column of a zstd Parquet shard would cost), and
-//! other row filters per kind of image.
+//! other row filters per kind of image, and for colour two other lossless
+//! codecs that Pillow (so HF `datasets` and LeRobot) decodes: QOI and WebP
+//! (lossless; 8-bit only, so depth stays a PNG). Whole images here: a build
+//! encodes only what its scene drew over the background (`cargo bench -p
+//! leap-worker --bench camera_encoding`).
 //! Run: `cargo bench -p leap-sim --bench encode`.
 
 use std::path::Path;
@@ -78,11 +82,21 @@ fn encode_all(obs: &Observation, compression: Setting) -> (f64, usize) {
     (started.elapsed().as_secs_f64(), bytes)
 }
 
-/// The three views of an observation: RGB as PNG at `rgb`, depth as a 16-bit
-/// PNG at `depth`, or (`None`) raw little-endian samples under zstd at `level`.
+/// How the colour views are coded.
+#[derive(Clone, Copy)]
+enum Colour {
+    Png(Setting),
+    Qoi,
+    /// WebP lossless, the encoder's default parameters.
+    Webp,
+}
+
+/// The three views of an observation: RGB as `rgb` codes it, depth as a
+/// 16-bit PNG at `depth`, or (`None`) raw little-endian samples under zstd at
+/// `level`.
 fn encode_views(
     obs: &Observation,
-    rgb: Setting,
+    rgb: Colour,
     depth: Option<Setting>,
     level: i32,
 ) -> (f64, usize) {
@@ -91,7 +105,21 @@ fn encode_views(
     let mut bytes = 0;
     for (_, image) in &obs.cameras {
         let (w, h) = (image.width, image.height);
-        bytes += encode::encode(w, h, ColorType::Rgb, BitDepth::Eight, &image.rgb, rgb).len();
+        bytes += match rgb {
+            Colour::Png(setting) => {
+                encode::encode(w, h, ColorType::Rgb, BitDepth::Eight, &image.rgb, setting).len()
+            }
+            Colour::Qoi => qoi::encode_to_vec(&image.rgb, w as u32, h as u32)
+                .expect("qoi")
+                .len(),
+            Colour::Webp => {
+                let mut out = Vec::new();
+                image_webp::WebPEncoder::new(&mut out)
+                    .encode(&image.rgb, w as u32, h as u32, image_webp::ColorType::Rgb8)
+                    .expect("webp");
+                out.len()
+            }
+        };
         let units = encode::depth_units(&image.depth, 1e-3);
         bytes += match depth {
             Some(d) => {
@@ -119,24 +147,22 @@ fn views_table() {
     );
     for name in ["hanoi", "river", "chess", "hanoi-ravens"] {
         let obs = observations(name, 20);
+        let png = Colour::Png(paeth);
         for (label, rgb, depth, level) in [
-            ("png paeth / png paeth (used)", paeth, Some(paeth), 0),
-            ("png paeth / png up", paeth, Some(with(png::Filter::Up)), 0),
-            (
-                "png paeth / png sub",
-                paeth,
-                Some(with(png::Filter::Sub)),
-                0,
-            ),
+            ("png paeth / png paeth (used)", png, Some(paeth), 0),
+            ("png paeth / png up", png, Some(with(png::Filter::Up)), 0),
+            ("png paeth / png sub", png, Some(with(png::Filter::Sub)), 0),
             (
                 "png sub / png up",
-                with(png::Filter::Sub),
+                Colour::Png(with(png::Filter::Sub)),
                 Some(with(png::Filter::Up)),
                 0,
             ),
-            ("png paeth / raw u16 + zstd 1", paeth, None, 1),
-            ("png paeth / raw u16 + zstd 3", paeth, None, 3),
-            ("png paeth / raw u16 + zstd -3", paeth, None, -3),
+            ("png paeth / raw u16 + zstd 1", png, None, 1),
+            ("png paeth / raw u16 + zstd 3", png, None, 3),
+            ("png paeth / raw u16 + zstd -3", png, None, -3),
+            ("qoi / png paeth", Colour::Qoi, Some(paeth), 0),
+            ("webp lossless / png paeth", Colour::Webp, Some(paeth), 0),
         ] {
             let (mut secs, mut bytes) = (0.0, 0usize);
             for o in &obs {
