@@ -197,7 +197,7 @@ pub fn scene_mesh(model: &SceneModel, poses: &PoseDict, joints: &Joints) -> Mesh
     let mut mesh = table();
     mesh.background = mesh.triangles.len();
     // The arm next: at home it is the same in every scene (fixed objects move
-    // with the layout), and two thirds of what a camera draws over the table.
+    // with the layout), and most of what a camera draws over the table.
     let links = model.arm.link_poses(joints);
     for (link, pose) in model.arm.links.iter().zip(&links) {
         let world = world_from_base() * pose;
@@ -306,7 +306,7 @@ impl PartialEq for Image {
 #[derive(Clone, Debug)]
 pub struct Overlay {
     /// The background alone, as this camera sees it (kept per camera and thread).
-    pub table: Arc<TableImage>,
+    pub background: Arc<BackgroundImage>,
     /// Per row, the pixels `[start, end)` drawn over the background (empty
     /// where `start >= end`); every pixel outside them is the background's.
     pub spans: Vec<[usize; 2]>,
@@ -315,7 +315,7 @@ pub struct Overlay {
 /// The finished image of a scene's background (the bare table, with the arm
 /// when at home) from one camera.
 #[derive(Debug)]
-pub struct TableImage {
+pub struct BackgroundImage {
     /// RGB, row-major.
     pub rgb: Vec<u8>,
     /// Depth, metres.
@@ -552,7 +552,7 @@ pub fn render_camera_into(mesh: &Mesh, camera: &Camera, image: &mut Image) {
         // The background as this camera sees it, drawn as a full pass would
         // have drawn it first: only what the other triangles cover is redone, and
         // only those pixels are written into the image and put back after.
-        table_view(mesh, background, camera, &to_camera, |table| {
+        background_view(mesh, background, camera, &to_camera, |view| {
             let mut spans = vec![[usize::MAX, 0]; h];
             draw_camera(
                 mesh,
@@ -560,8 +560,8 @@ pub fn render_camera_into(mesh: &Mesh, camera: &Camera, image: &mut Image) {
                 camera,
                 &to_camera,
                 cull,
-                &mut table.inv_depth,
-                &mut table.colors,
+                &mut view.inv_depth,
+                &mut view.colors,
                 &mut spans,
             );
             for span in &mut spans {
@@ -569,11 +569,11 @@ pub fn render_camera_into(mesh: &Mesh, camera: &Camera, image: &mut Image) {
                     *span = [0, 0];
                 }
             }
-            let finished = &table.finished;
-            // The image is the table's view but for the spans of its last
+            let finished = &view.finished;
+            // The image is the background's view but for the spans of its last
             // render over the same view: put those back, else copy it whole.
             let previous = image.over.take().filter(|o| {
-                Arc::ptr_eq(&o.table, finished)
+                Arc::ptr_eq(&o.background, finished)
                     && image.rgb.len() == 3 * w * h
                     && image.depth.len() == w * h
             });
@@ -595,20 +595,20 @@ pub fn render_camera_into(mesh: &Mesh, camera: &Camera, image: &mut Image) {
             for (y, &[x0, x1]) in spans.iter().enumerate() {
                 let (i0, i1) = (y * w + x0, y * w + x1);
                 unpack(
-                    &table.colors[i0..i1],
-                    &table.inv_depth[i0..i1],
+                    &view.colors[i0..i1],
+                    &view.inv_depth[i0..i1],
                     |v| v > 0.0,
                     &mut image.rgb[3 * i0..3 * i1],
                 );
-                for (d, &v) in image.depth[i0..i1].iter_mut().zip(&table.inv_depth[i0..i1]) {
+                for (d, &v) in image.depth[i0..i1].iter_mut().zip(&view.inv_depth[i0..i1]) {
                     *d = depth_of(v);
                 }
-                // The buffers go back to the table alone for the next render.
-                table.inv_depth[i0..i1].copy_from_slice(&table.bare_inv_depth[i0..i1]);
-                table.colors[i0..i1].copy_from_slice(&table.bare_colors[i0..i1]);
+                // The buffers go back to the background alone for the next render.
+                view.inv_depth[i0..i1].copy_from_slice(&view.bare_inv_depth[i0..i1]);
+                view.colors[i0..i1].copy_from_slice(&view.bare_colors[i0..i1]);
             }
             image.over = Some(Overlay {
-                table: Arc::clone(finished),
+                background: Arc::clone(finished),
                 spans,
             });
         });
@@ -640,8 +640,8 @@ fn depth_from_inverse(v: f32, camera: &Camera) -> f32 {
 }
 
 thread_local! {
-    /// Per camera, its views of the background (see [`table_view`]).
-    static TABLE_VIEWS: RefCell<Vec<(Vec<u64>, TableView)>> = const { RefCell::new(Vec::new()) };
+    /// Per camera, its views of the background (see [`background_view`]).
+    static BACKGROUND_VIEWS: RefCell<Vec<(Vec<u64>, BackgroundView)>> = const { RefCell::new(Vec::new()) };
 }
 
 /// Background views kept per camera and thread: the table with the arm at
@@ -651,7 +651,7 @@ const VIEWS_PER_CAMERA: usize = 2;
 /// The background as one camera sees it: what drawing it leaves in the
 /// buffers (kept bare, and a working copy that renders draw over and put
 /// back), and the image and depth that finishing it gives.
-struct TableView {
+struct BackgroundView {
     /// The triangles drawn, compared with a scene's background before reuse:
     /// the arm's pose is part of it, and a process may serve several job files.
     mesh: Mesh,
@@ -659,7 +659,7 @@ struct TableView {
     bare_colors: Vec<u32>,
     inv_depth: Vec<f32>,
     colors: Vec<u32>,
-    finished: Arc<TableImage>,
+    finished: Arc<BackgroundImage>,
 }
 
 /// Whether `view` holds the first `n` triangles of `mesh`, bit for bit.
@@ -678,12 +678,12 @@ fn same_background(view: &Mesh, mesh: &Mesh, n: usize) -> bool {
 /// Runs `f` with the background (the first `background` triangles of `mesh`)
 /// as `camera` sees it with back faces skipped, drawn on this thread's first
 /// use of that background.
-fn table_view(
+fn background_view(
     mesh: &Mesh,
     background: usize,
     camera: &Camera,
     to_camera: &impl Fn(&Point3<f64>) -> Vector3<f64>,
-    f: impl FnOnce(&mut TableView),
+    f: impl FnOnce(&mut BackgroundView),
 ) {
     let pose = camera.world_from_camera;
     let key: Vec<u64> = [
@@ -705,7 +705,7 @@ fn table_view(
     .map(|v| v.to_bits())
     .chain([camera.width as u64, camera.height as u64])
     .collect();
-    TABLE_VIEWS.with_borrow_mut(|views| {
+    BACKGROUND_VIEWS.with_borrow_mut(|views| {
         let found = views
             .iter()
             .position(|(k, v)| *k == key && same_background(&v.mesh, mesh, background));
@@ -742,13 +742,13 @@ fn table_view(
                 .collect();
             views.push((
                 key,
-                TableView {
+                BackgroundView {
                     mesh: drawn,
                     bare_inv_depth: inv_depth.clone(),
                     bare_colors: colors.clone(),
                     inv_depth,
                     colors,
-                    finished: Arc::new(TableImage { rgb, depth }),
+                    finished: Arc::new(BackgroundImage { rgb, depth }),
                 },
             ));
             views.len() - 1
@@ -1111,7 +1111,7 @@ mod tests {
             );
             assert!(fast == plain, "the background at x = {x}");
         }
-        let kept = TABLE_VIEWS.with_borrow(|views| views.len());
+        let kept = BACKGROUND_VIEWS.with_borrow(|views| views.len());
         assert_eq!(kept, VIEWS_PER_CAMERA);
     }
 

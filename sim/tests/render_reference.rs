@@ -369,8 +369,11 @@ fn an_image_drawn_into_again_matches_a_fresh_one() {
             for (y, &[x0, x1]) in over.spans.iter().enumerate() {
                 for x in (0..x0).chain(x1.max(x0)..w) {
                     let i = y * w + x;
-                    assert_eq!(kept.rgb[3 * i..3 * i + 3], over.table.rgb[3 * i..3 * i + 3]);
-                    assert_eq!(kept.depth[i].to_bits(), over.table.depth[i].to_bits());
+                    assert_eq!(
+                        kept.rgb[3 * i..3 * i + 3],
+                        over.background.rgb[3 * i..3 * i + 3]
+                    );
+                    assert_eq!(kept.depth[i].to_bits(), over.background.depth[i].to_bits());
                 }
             }
             scenes += 1;

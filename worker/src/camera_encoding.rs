@@ -16,32 +16,32 @@ use leap_dataset::schema::CameraImages;
 use leap_dataset::stats::{Backdrop, Moments};
 use leap_sim::deflate_rows::CodedRows;
 use leap_sim::encode;
-use leap_sim::render::{Image, TableImage};
+use leap_sim::render::{BackgroundImage, Image};
 
-/// One camera's table view, prepared for the images drawn over it.
+/// One camera's view of a background, prepared for the images drawn over it.
 struct Prepared {
-    table: Arc<TableImage>,
+    background: Arc<BackgroundImage>,
     depth_mm: Vec<u16>,
     depth_be: Vec<u8>,
     rgb_rows: CodedRows,
     depth_rows: CodedRows,
     rgb_backdrop: Backdrop<u8>,
     depth_backdrop: Backdrop<u16>,
-    /// Working copies of the table's depth, each equal to it but for the
+    /// Working copies of the background's depth, each equal to it but for the
     /// spans of the image it last held: an image writes its spans into one and
-    /// puts the table back where the last one drew, instead of copying the
+    /// puts the background back where the last one drew, instead of copying the
     /// whole view (two copies and fresh pages cost more than its spans' work).
     scratch: Mutex<Vec<DepthScratch>>,
 }
 
-/// A view's depth in millimetres and as a PNG's bytes, the table's outside `spans`.
+/// A view's depth in millimetres and as a PNG's bytes, the background's outside `spans`.
 struct DepthScratch {
     mm: Vec<u16>,
     be: Vec<u8>,
     spans: Vec<[usize; 2]>,
 }
 
-/// Prepared table views, shared by a process's encoding threads.
+/// Prepared background views, shared by a process's encoding threads.
 static PREPARED: Mutex<Vec<Arc<Prepared>>> = Mutex::new(Vec::new());
 
 /// The lock's contents even if a thread panicked holding it: both locks here
@@ -50,21 +50,24 @@ fn lock<T>(mutex: &Mutex<T>) -> MutexGuard<'_, T> {
     mutex.lock().unwrap_or_else(|e| e.into_inner())
 }
 
-fn prepared(table: &Arc<TableImage>, width: usize) -> Arc<Prepared> {
+fn prepared(background: &Arc<BackgroundImage>, width: usize) -> Arc<Prepared> {
     let mut cache = lock(&PREPARED);
-    if let Some(found) = cache.iter().find(|p| Arc::ptr_eq(&p.table, table)) {
+    if let Some(found) = cache
+        .iter()
+        .find(|p| Arc::ptr_eq(&p.background, background))
+    {
         return Arc::clone(found);
     }
     // A view no renderer holds any more (its thread ended) is not asked for again.
-    cache.retain(|p| Arc::strong_count(&p.table) > 1);
-    let depth_mm = encode::units(&table.depth, 1e-3);
+    cache.retain(|p| Arc::strong_count(&p.background) > 1);
+    let depth_mm = encode::units(&background.depth, 1e-3);
     let depth_be = encode::big_endian(&depth_mm);
     let entry = Arc::new(Prepared {
-        table: Arc::clone(table),
-        rgb_rows: encode::coded_base(width, 3, &table.rgb),
+        background: Arc::clone(background),
+        rgb_rows: encode::coded_base(width, 3, &background.rgb),
         depth_rows: encode::coded_base(width, 2, &depth_be),
         depth_be,
-        rgb_backdrop: Backdrop::new(&table.rgb, width, 3),
+        rgb_backdrop: Backdrop::new(&background.rgb, width, 3),
         depth_backdrop: Backdrop::new(&depth_mm, width, 1),
         depth_mm,
         scratch: Mutex::new(Vec::new()),
@@ -92,11 +95,11 @@ pub fn encode_camera(
             depth_png: encode::png_units(w, h, &depth),
         };
     };
-    let table = prepared(&over.table, w);
-    let taken = lock(&table.scratch).pop();
+    let view = prepared(&over.background, w);
+    let taken = lock(&view.scratch).pop();
     let mut scratch = taken.unwrap_or_else(|| DepthScratch {
-        mm: table.depth_mm.clone(),
-        be: table.depth_be.clone(),
+        mm: view.depth_mm.clone(),
+        be: view.depth_be.clone(),
         spans: Vec::new(),
     });
     let DepthScratch {
@@ -104,11 +107,11 @@ pub fn encode_camera(
         be: depth_be,
         spans,
     } = &mut scratch;
-    // The table back where the last image drew, then this image's spans.
+    // The background back where the last image drew, then this image's spans.
     for (y, &[x0, x1]) in spans.iter().enumerate() {
         let (i0, i1) = (y * w + x0, y * w + x1.max(x0));
-        depth[i0..i1].copy_from_slice(&table.depth_mm[i0..i1]);
-        depth_be[2 * i0..2 * i1].copy_from_slice(&table.depth_be[2 * i0..2 * i1]);
+        depth[i0..i1].copy_from_slice(&view.depth_mm[i0..i1]);
+        depth_be[2 * i0..2 * i1].copy_from_slice(&view.depth_be[2 * i0..2 * i1]);
     }
     spans.clone_from(&over.spans);
     for (y, &[x0, x1]) in over.spans.iter().enumerate() {
@@ -121,14 +124,14 @@ pub fn encode_camera(
             out.copy_from_slice(&v.to_be_bytes());
         }
     }
-    rgb_stats.add_image_over(&image.rgb, &over.spans, &table.rgb_backdrop, 1.0 / 255.0);
-    depth_stats.add_image_over(depth, &over.spans, &table.depth_backdrop, 1.0);
+    rgb_stats.add_image_over(&image.rgb, &over.spans, &view.rgb_backdrop, 1.0 / 255.0);
+    depth_stats.add_image_over(depth, &over.spans, &view.depth_backdrop, 1.0);
     let encoded = CameraImages {
         name: name.to_string(),
-        rgb_png: encode::png_rgb_over(w, &image.rgb, &table.rgb_rows, &over.spans),
-        depth_png: encode::png_bytes_over(w, depth_be, &table.depth_rows, &over.spans),
+        rgb_png: encode::png_rgb_over(w, &image.rgb, &view.rgb_rows, &over.spans),
+        depth_png: encode::png_bytes_over(w, depth_be, &view.depth_rows, &over.spans),
     };
-    lock(&table.scratch).push(scratch);
+    lock(&view.scratch).push(scratch);
     encoded
 }
 
@@ -139,7 +142,7 @@ mod tests {
     use leap_sim::render;
     use leap_sim::runner::Simulator;
 
-    /// Views drawn over the table encode to the bytes and statistics of the
+    /// Views drawn over their background encode to the bytes and statistics of the
     /// same views encoded whole (their overlay dropped), scene after scene.
     #[test]
     fn views_over_the_table_encode_as_whole_images() {
@@ -155,7 +158,7 @@ mod tests {
             let poses = world.poses(&sim.model);
             render::observe_into(&sim.model, &poses, &world.joints, true, &mut observation);
             for (name, image) in &observation.cameras {
-                assert!(image.over.is_some(), "drawn over the table");
+                assert!(image.over.is_some(), "drawn over the background");
                 let [r, d] = &mut fast;
                 let a = encode_camera(name, image, r, d);
                 let plain = Image {
