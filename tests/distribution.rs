@@ -227,6 +227,91 @@ fn a_worker_whose_coordinator_vanishes_stops_asking_and_exits() {
     assert!(log.contains("no coordinator answered hello"), "{log}");
 }
 
+/// A worker that claims only after the build ended still hears that it is
+/// over (else it would wait out its silence and then look for a coordinator
+/// for its whole connect timeout): the coordinator stays while a worker of
+/// the build holds its token, and leaves once none does.
+#[test]
+fn a_worker_that_claims_after_the_end_hears_the_build_is_over() {
+    use leap_protocol::messages::{Claim, ClaimReply, Hello, HelloReply};
+    use leap_protocol::{codec, keys, rpc, security::Security, session};
+
+    let dir = tempfile::tempdir().expect("temp dir");
+    let port = free_port();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let mut coordinator = listening_coordinator(&dir.path().join("out"), port, &[]);
+    coordinator.wait_for("serving build", LONG);
+    let runtime = leap_protocol::rpc::runtime().expect("runtime");
+    // A worker of the build that says hello, holds its token and claims nothing yet.
+    let (late, welcome, token) = runtime.block_on(async {
+        let s = session::open(
+            session::Role::Worker,
+            &[],
+            std::slice::from_ref(&endpoint),
+            &Security::Plain,
+        )
+        .await
+        .expect("connects");
+        let hello = codec::encode(&Hello {
+            leap_version: env!("CARGO_PKG_VERSION").into(),
+            name: "late".into(),
+            host: "test".into(),
+            pid: std::process::id(),
+            slots: 1,
+            capabilities: vec!["sim".into()],
+            build: None,
+        });
+        let welcome = loop {
+            // Routes to the coordinator may take a moment after connecting.
+            let reply = rpc::ask(&s, keys::HELLO, hello.clone(), Duration::from_secs(2))
+                .await
+                .expect("asks");
+            if let Some(bytes) = reply {
+                match codec::decode::<HelloReply>(&bytes).expect("a hello reply") {
+                    HelloReply::Welcome(w) => break w,
+                    HelloReply::Refused(why) => panic!("refused: {why}"),
+                }
+            }
+        };
+        let token = s
+            .liveliness()
+            .declare_token(keys::worker_token(welcome.build.as_str(), welcome.worker))
+            .await
+            .expect("token");
+        (s, welcome, token)
+    });
+    // Another runs every job and leaves when it hears the build is over.
+    let mut busy = remote_worker(&endpoint, "busy", &dir.path().join("busy"));
+    let (status, _) = busy.finish(LONG);
+    assert!(status.success(), "{}", busy.stderr());
+    assert!(
+        busy.stderr().contains("the build is finished"),
+        "{}",
+        busy.stderr()
+    );
+    let claim = codec::encode(&Claim {
+        worker: welcome.worker,
+        max: 1,
+        wait_ms: 0,
+    });
+    let key = keys::build_key(welcome.build.as_str(), keys::Request::Claim);
+    let reply = runtime
+        .block_on(rpc::ask(&late, &key, claim, Duration::from_secs(10)))
+        .expect("asks")
+        .expect("an answer from the coordinator, still there");
+    assert_eq!(
+        codec::decode::<ClaimReply>(&reply).expect("a claim reply"),
+        ClaimReply::Finished
+    );
+    // With no worker of the build left, the coordinator leaves.
+    runtime.block_on(async {
+        drop(token);
+        let _ = late.close().await;
+    });
+    let (status, _) = coordinator.finish(LONG);
+    assert!(status.success(), "{}", coordinator.stderr());
+}
+
 #[test]
 fn a_killed_coordinator_resumes_without_redoing_anything() {
     let dir = tempfile::tempdir().expect("temp dir");

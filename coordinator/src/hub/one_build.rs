@@ -5,12 +5,19 @@ use std::path::Path;
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
+use leap_protocol::keys;
 use leap_protocol::messages::capability;
 use leap_protocol::session::{self, Role};
 
 use crate::hub::job_table::JobTable;
 use crate::hub::local_workers::LocalWorkers;
 use crate::hub::server::{BuildPlan, Hub, ServeOptions, Served};
+
+/// How long a finished build's coordinator stays to tell its workers: each
+/// hears it at its next claim, answered at once, and leaves; one that claimed
+/// after the coordinator had gone would hear nothing, wait out its silence
+/// and then look for a coordinator for its whole connect timeout.
+const LINGER: Duration = Duration::from_secs(10);
 
 /// Runs one build's jobs on whoever connects, until each is committed or failed.
 pub fn serve(
@@ -83,14 +90,32 @@ async fn serve_one(
         if served.is_none() && hub.ended().contains(&build) {
             served = hub.take(&build);
         }
-        if served.is_some() {
+        if served.is_some() && tick {
             let at = *finished_at.get_or_insert_with(Instant::now);
-            // Local workers learn it from their next claim and exit; give them a moment.
-            if local.all_exited() || at.elapsed() > Duration::from_secs(3) {
+            // Workers, local or not, learn it from their next claim and exit.
+            if at.elapsed() > LINGER
+                || (local.all_exited() && !workers_remain(session, &build).await)
+            {
                 break;
             }
         }
     }
     local.stop();
     served.context("the build vanished")
+}
+
+/// Whether a worker of `build` still holds its liveliness token.
+async fn workers_remain(session: &zenoh::Session, build: &str) -> bool {
+    let asked = session
+        .liveliness()
+        .get(keys::worker_tokens(build))
+        .timeout(Duration::from_millis(500))
+        .await;
+    match asked {
+        Ok(replies) => replies
+            .recv_async()
+            .await
+            .is_ok_and(|reply| reply.result().is_ok()),
+        Err(_) => false,
+    }
 }
