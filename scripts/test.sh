@@ -6,20 +6,7 @@
 # Usage: scripts/test.sh   (CI runs exactly this through .ci/run)
 set -euo pipefail
 cd "$(dirname "$0")/.."
-# A shared target dir outside the clone, so CI and fresh clones reuse builds.
-export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$HOME/.cache/leap/target}"
-export CARGO_TERM_COLOR=never
-# Test binaries bake their checkout's path in (env!("CARGO_MANIFEST_DIR")), and
-# cargo reuses a binary built from another clone of the same sources: when the
-# shared target dir was last used by another checkout, mark our sources as
-# changed so that the workspace's crates (not the dependencies) are rebuilt here.
-mkdir -p "$CARGO_TARGET_DIR"
-checkout_mark="$CARGO_TARGET_DIR/.leap-checkout"
-if [ "$(cat "$checkout_mark" 2>/dev/null)" != "$PWD" ]; then
-    { git ls-files -z '*.rs' 2>/dev/null || find . -name '*.rs' -not -path './target/*' -print0; } |
-        xargs -0 touch
-    echo "$PWD" > "$checkout_mark"
-fi
+. scripts/cargo-env.sh
 
 echo "== [${SECONDS}s] cargo fmt --check"
 cargo fmt --all -- --check
@@ -49,15 +36,12 @@ echo "== [${SECONDS}s] python venv (pyarrow, pandas, HF datasets, torch 2.13.0 f
 . scripts/torch-env.sh
 echo "== [${SECONDS}s] dependency rules"
 scripts/check-deps.sh
-# Clippy's lints run as the workspace's crates compile for the tests (the
-# driver cargo clippy uses, as cargo's wrapper for workspace members): one
+# Clippy's lints run as the workspace's crates compile for the tests: one
 # compile of everything instead of clippy's check build and then the test
 # build (a fresh machine's check build alone took about 9 minutes).
 # `--all-targets` builds the benchmarks too, as clippy checked them: leaving
 # them out saved nothing measurable from empty caches (docs/BENCHMARKS.md).
-clippy_driver="$(rustc --print sysroot)/bin/clippy-driver"
-export RUSTC_WORKSPACE_WRAPPER="$clippy_driver"
-export CLIPPY_ARGS="-D__CLIPPY_HACKERY__warnings__CLIPPY_HACKERY__"
+lint_while_compiling
 echo "== [${SECONDS}s] cargo test --workspace --all-targets --no-run, linted by clippy (-D warnings)"
 cargo test --workspace --all-targets --no-run
 echo "== [${SECONDS}s] chromium (for the status page test)"
