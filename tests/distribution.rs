@@ -11,7 +11,9 @@ use std::time::Duration;
 
 use nix::sys::signal::Signal;
 
-use crate::support::{Watched, assert_same_files, files, free_port, repo, submit, summary};
+use crate::support::{
+    Watched, assert_same_files, files, free_port, raw_client, repo, submit, summary,
+};
 
 // The thread executor the benchmarks keep: the build's jobs on threads of this
 // process through `run_job`, the bytes the protocol build must equal.
@@ -233,8 +235,8 @@ fn a_worker_whose_coordinator_vanishes_stops_asking_and_exits() {
 /// the build holds its token, and leaves once none does.
 #[test]
 fn a_worker_that_claims_after_the_end_hears_the_build_is_over() {
-    use leap_protocol::messages::{Claim, ClaimReply, Hello, HelloReply};
-    use leap_protocol::{codec, keys, rpc, security::Security, session};
+    use leap_protocol::messages::{Claim, ClaimReply, HelloReply};
+    use leap_protocol::{codec, keys, rpc};
 
     let dir = tempfile::tempdir().expect("temp dir");
     let port = free_port();
@@ -244,34 +246,12 @@ fn a_worker_that_claims_after_the_end_hears_the_build_is_over() {
     let runtime = leap_protocol::rpc::runtime().expect("runtime");
     // A worker of the build that says hello, holds its token and claims nothing yet.
     let (late, welcome, token) = runtime.block_on(async {
-        let s = session::open(
-            session::Role::Worker,
-            &[],
-            std::slice::from_ref(&endpoint),
-            &Security::Plain,
-        )
-        .await
-        .expect("connects");
-        let hello = codec::encode(&Hello {
-            leap_version: env!("CARGO_PKG_VERSION").into(),
-            name: "late".into(),
-            host: "test".into(),
-            pid: std::process::id(),
-            slots: 1,
-            capabilities: vec!["sim".into()],
-            build: None,
-        });
-        let welcome = loop {
-            // Routes to the coordinator may take a moment after connecting.
-            let reply = rpc::ask(&s, keys::HELLO, hello.clone(), Duration::from_secs(2))
-                .await
-                .expect("asks");
-            if let Some(bytes) = reply {
-                match codec::decode::<HelloReply>(&bytes).expect("a hello reply") {
-                    HelloReply::Welcome(w) => break w,
-                    HelloReply::Refused(why) => panic!("refused: {why}"),
-                }
-            }
+        let s = raw_client::open(&endpoint).await;
+        let hello = codec::encode(&raw_client::hello(env!("CARGO_PKG_VERSION"), "late"));
+        let reply = raw_client::ask_answered(&s, keys::HELLO, hello, LONG).await;
+        let welcome = match codec::decode::<HelloReply>(&reply).expect("a hello reply") {
+            HelloReply::Welcome(w) => w,
+            HelloReply::Refused(why) => panic!("refused: {why}"),
         };
         let token = s
             .liveliness()

@@ -14,7 +14,7 @@ use leap_protocol::security::Security;
 use leap_protocol::session::{self, Role};
 use leap_protocol::{PROTOCOL_VERSION, keys};
 
-use crate::support::{Watched, free_port, repo};
+use crate::support::{Watched, free_port, raw_client, repo};
 
 const LIMIT: Duration = Duration::from_secs(60);
 
@@ -46,39 +46,15 @@ fn waiting_coordinator(out: &Path, port: u16) -> (Watched, String) {
 }
 
 fn hello() -> Hello {
-    Hello {
-        leap_version: "0.0.0-test".into(),
-        name: "foreign".into(),
-        host: "test".into(),
-        pid: std::process::id(),
-        slots: 1,
-        capabilities: vec!["sim".into()],
-        build: None,
-    }
+    raw_client::hello("0.0.0-test", "foreign")
 }
 
 /// One request from a raw client session: the first reply's bytes.
 async fn ask(port: u16, key: &str, payload: Vec<u8>) -> Vec<u8> {
-    let s = session::open(
-        Role::Worker,
-        &[],
-        &[format!("tcp/127.0.0.1:{port}")],
-        &Security::Plain,
-    )
-    .await
-    .expect("connects");
-    let deadline = Instant::now() + LIMIT;
-    loop {
-        let reply = rpc::ask(&s, key, payload.clone(), Duration::from_secs(2))
-            .await
-            .expect("sends");
-        if let Some(bytes) = reply {
-            let _ = s.close().await;
-            return bytes;
-        }
-        // Routes to the coordinator's queryable may take a moment after connecting.
-        assert!(Instant::now() < deadline, "no reply on {key}");
-    }
+    let s = raw_client::open(&format!("tcp/127.0.0.1:{port}")).await;
+    let bytes = raw_client::ask_answered(&s, key, payload, LIMIT).await;
+    let _ = s.close().await;
+    bytes
 }
 
 fn runtime() -> tokio::runtime::Runtime {

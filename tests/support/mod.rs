@@ -6,6 +6,7 @@ use std::process::{Command, Output};
 
 pub mod chat_server;
 pub mod hosts;
+pub mod raw_client;
 
 /// The repository root (job files are given relative to it).
 pub fn repo() -> PathBuf {
