@@ -15,6 +15,7 @@ use leap_scene::model::SceneModel;
 use leap_scene::pose::{Pose, PoseDict, at_yaw};
 
 use crate::profile::{self, Stage};
+use crate::trajectory::align;
 use crate::world::World;
 
 /// Joint position control: the most a joint moves in one step.
@@ -105,7 +106,13 @@ pub fn execute(
     let place = tip_pose(place_point.coords, target_yaw);
 
     let fail = |world: &mut World, why: String, pick: &Isometry3<f64>, place: &Isometry3<f64>| {
+        // A recorded demo releases on a frame and ends on one.
+        align(world);
         release(world);
+        if world.recorder.is_some() {
+            hold(world, 1);
+            align(world);
+        }
         Outcome {
             success: false,
             failure: Some(why),
@@ -120,7 +127,7 @@ pub fn execute(
 
     let above = |p: &Isometry3<f64>| Isometry3::translation(0.0, 0.0, APPROACH_M) * p;
     // 1. Above the pick, 2. down until the tip touches the entity.
-    if let Motion::Stuck(why) = move_tip(world, &above(&pick), FREE_SPEED_M, Contact::None, start) {
+    if let Motion::Stuck(why) = segment(world, &above(&pick), FREE_SPEED_M, Contact::None, start) {
         return fail(world, format!("approaching the pick: {why}"), &pick, &place);
     }
     let touch = descend(
@@ -138,6 +145,8 @@ pub fn execute(
         );
     }
     attach(world, entity);
+    // A recorded demo's next frame shows the grip where it happened.
+    align(world);
     // The recorded action is where the suction actually gripped and released.
     let pick = current_tip(world);
     // Place so the entity, as actually held, lands on the target (the oracle keeps yaw only).
@@ -149,7 +158,7 @@ pub fn execute(
     // 3. Lift, 4. above the place.
     let lift = above(&current_tip(world));
     for (goal, what) in [(lift, "lifting"), (above(&place), "carrying")] {
-        if let Motion::Stuck(why) = move_tip(world, &goal, FREE_SPEED_M, Contact::None, start) {
+        if let Motion::Stuck(why) = segment(world, &goal, FREE_SPEED_M, Contact::None, start) {
             return fail(world, format!("{what}: {why}"), &pick, &place);
         }
     }
@@ -163,12 +172,12 @@ pub fn execute(
     let clearance = (fixed_top - target.translation.z).max(0.0) + SLOW_ZONE_M;
     let mut goal = place;
     let hover = Isometry3::translation(0.0, 0.0, clearance) * goal;
-    if let Motion::Stuck(why) = move_tip(world, &hover, FREE_SPEED_M, Contact::None, start) {
+    if let Motion::Stuck(why) = segment(world, &hover, FREE_SPEED_M, Contact::None, start) {
         return fail(world, format!("placing: {why}"), &pick, &place);
     }
     hold(world, HOLD_STEPS);
     let near = |goal: &Isometry3<f64>| Isometry3::translation(0.0, 0.0, SLOW_ZONE_M) * goal;
-    if let Motion::Stuck(why) = move_tip(world, &near(&goal), FREE_SPEED_M, Contact::Carried, start)
+    if let Motion::Stuck(why) = segment(world, &near(&goal), FREE_SPEED_M, Contact::Carried, start)
     {
         return fail(world, format!("placing: {why}"), &pick, &place);
     }
@@ -176,7 +185,7 @@ pub fn execute(
         hold(world, HOLD_STEPS);
         let error = target.translation.vector - world.entity_pose(entity).translation.vector;
         goal = Isometry3::translation(error.x, error.y, 0.0) * goal;
-        if let Motion::Stuck(why) = move_tip(
+        if let Motion::Stuck(why) = segment(
             world,
             &near(&goal),
             CONTACT_SPEED_M,
@@ -191,14 +200,16 @@ pub fn execute(
         return fail(world, format!("placing: {why}"), &pick, &place);
     }
     // 6. Release and lift away; 7. let everything settle.
+    align(world);
     let place = current_tip(world);
     release(world);
     world.sleep_once_resting();
     let retreat = above(&current_tip(world));
-    if let Motion::Stuck(why) = move_tip(world, &retreat, FREE_SPEED_M, Contact::None, start) {
+    if let Motion::Stuck(why) = segment(world, &retreat, FREE_SPEED_M, Contact::None, start) {
         return fail(world, format!("retreating: {why}"), &pick, &place);
     }
     world.settle(5, 600);
+    align(world);
 
     let poses = world.poses(model);
     let observed = profile::time(Stage::Classify, || classify::observe(model, &poses));
@@ -259,6 +270,20 @@ fn rotation_distance(a: &UnitQuaternion<f64>, b: &UnitQuaternion<f64>) -> f64 {
 
 pub(crate) fn current_tip(world: &World) -> Isometry3<f64> {
     world_tip(&world.joints)
+}
+
+/// One straight-line motion of the expert ([`move_tip`]); in a recorded world
+/// it starts on a frame, so that every frame interval holds the end of at most
+/// one motion, and the frames' joints joined linearly retrace the path.
+pub(crate) fn segment(
+    world: &mut World,
+    goal: &Isometry3<f64>,
+    speed: f64,
+    contact: Contact,
+    start: u64,
+) -> Motion {
+    align(world);
+    move_tip(world, goal, speed, contact, start)
 }
 
 /// Moves the tip in a straight line to `goal` at `speed` metres per step.
@@ -339,14 +364,14 @@ pub(crate) fn descend(
     start: u64,
 ) -> Motion {
     let near = Isometry3::translation(0.0, 0.0, SLOW_ZONE_M) * goal;
-    if let Motion::Stuck(why) = move_tip(world, &near, FREE_SPEED_M, contact, start) {
+    if let Motion::Stuck(why) = segment(world, &near, FREE_SPEED_M, contact, start) {
         return Motion::Stuck(why);
     }
     if contact.made(world) {
         return Motion::Contact;
     }
     let past = Isometry3::translation(0.0, 0.0, -0.02) * goal;
-    move_tip(world, &past, CONTACT_SPEED_M, contact, start)
+    segment(world, &past, CONTACT_SPEED_M, contact, start)
 }
 
 /// What ends a motion early: the tip touching one entity, or any, or what
@@ -381,6 +406,8 @@ pub(crate) fn touched_entity(world: &World) -> Option<usize> {
 /// Descends slowly from where the tip is until the carried entity presses on
 /// something, at most 2 cm past `goal`.
 pub(crate) fn descend_carrying(world: &mut World, goal: &Isometry3<f64>, start: u64) -> Motion {
+    // One motion, however many small steps it takes.
+    align(world);
     let past = Isometry3::translation(0.0, 0.0, -0.02) * goal;
     let mut commanded = current_tip(world);
     while commanded.translation.z > past.translation.z {

@@ -16,4 +16,5 @@ pub mod primitive;
 pub mod profile;
 pub mod render;
 pub mod runner;
+pub mod trajectory;
 pub mod world;

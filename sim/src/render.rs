@@ -274,6 +274,43 @@ pub fn ravens_cameras() -> [Camera; 3] {
     ]
 }
 
+/// The Ravens views at `width` x `height` pixels: the same poses and field
+/// of view, the intrinsics scaled (trajectory frames at a policy's size).
+pub fn ravens_cameras_at(width: usize, height: usize) -> [Camera; 3] {
+    ravens_cameras().map(|mut c| {
+        let sx = width as f64 / c.width as f64;
+        let sy = height as f64 / c.height as f64;
+        c.fx *= sx;
+        c.cx *= sx;
+        c.fy *= sy;
+        c.cy *= sy;
+        c.width = width;
+        c.height = height;
+        c
+    })
+}
+
+/// The views of `cameras` of a scene with the arm at `joints` into `views`
+/// (one per camera, in order), reusing their buffers.
+pub fn views_into(
+    model: &SceneModel,
+    poses: &PoseDict,
+    joints: &Joints,
+    cameras: &[Camera],
+    views: &mut Vec<(&'static str, Image)>,
+) {
+    let mesh = scene_mesh(model, poses, joints);
+    views.truncate(cameras.len());
+    for (k, camera) in cameras.iter().enumerate() {
+        if k == views.len() {
+            views.push((camera.name, Image::default()));
+        }
+        let (name, image) = &mut views[k];
+        *name = camera.name;
+        render_camera_into(&mesh, camera, image);
+    }
+}
+
 /// An RGB-D image.
 #[derive(Clone, Debug, Default)]
 pub struct Image {

@@ -13,6 +13,7 @@ use leap_scene::pose::PoseDict;
 use crate::expert::{self, Outcome};
 use crate::primitive::{self, Action};
 use crate::profile::{self, Stage};
+use crate::trajectory::{self, Frame, Recorder};
 use crate::world::World;
 
 /// Why a simulator could not be set up.
@@ -178,6 +179,61 @@ impl Simulator {
             &self.model.task.operations[transition.operation.0 as usize],
             transition,
         ))
+    }
+
+    /// Like [`Simulator::execute`] (or, with `to_state` false,
+    /// [`Simulator::execute_operation`]), recording a frame every
+    /// `steps_per_frame` physics steps from the start: the demo as a trajectory.
+    pub fn execute_recorded(
+        &self,
+        t: TransitionId,
+        mut world: World,
+        steps_per_frame: u64,
+        to_state: bool,
+    ) -> Result<(Outcome, Vec<Frame>), SimError> {
+        Recorder::install(&mut world, steps_per_frame);
+        let transition = self.transition(t)?;
+        let op = &self.model.task.operations[transition.operation.0 as usize];
+        let settle_steps = world.steps;
+        let expected = to_state.then(|| self.stacks(transition.to));
+        let mut outcome = profile::time(Stage::Execute, || {
+            expert::execute(
+                &self.model,
+                &mut world,
+                usize::from(op.entity),
+                usize::from(op.to),
+                expected,
+            )
+        });
+        outcome.sim_steps += settle_steps;
+        Ok((outcome, world.take_frames()))
+    }
+
+    /// Replays a trajectory's actions in the settled world of `dict`, one
+    /// frame of `steps_per_frame` steps each, then lets the scene settle;
+    /// returns the world (its poses and what the classifier sees of them are
+    /// the replay's end state).
+    pub fn replay(
+        &self,
+        dict: &PoseDict,
+        actions: &[trajectory::Action],
+        steps_per_frame: u64,
+    ) -> World {
+        let mut world = self.world(dict);
+        for a in actions {
+            trajectory::apply_action(&mut world, a, steps_per_frame);
+        }
+        world.settle(5, 600);
+        world
+    }
+
+    fn transition(&self, t: TransitionId) -> Result<&leap_common::smsl::SmslTransition, SimError> {
+        self.machine.transitions.get(t.0 as usize).ok_or_else(|| {
+            SimError::NoSuch(format!(
+                "transition {t} does not exist (the task has {})",
+                self.machine.transitions.len()
+            ))
+        })
     }
 
     fn run_operation(

@@ -16,7 +16,7 @@ const STATIC: Group = Group::GROUP_2;
 const TIP: Group = Group::GROUP_3;
 
 /// Physics rate, as in the Ravens scripts.
-pub const HZ: f32 = 480.0;
+pub const HZ: f32 = leap_common::job_file::PHYSICS_HZ as f32;
 
 /// How far apart two shapes start producing (speculative) contacts: one and a
 /// half steps of the fastest commanded tip motion, so nothing the arm moves
@@ -51,6 +51,8 @@ pub struct World {
     resting_for: Option<u64>,
     /// Physics units per metre (see [`physics_scale`]).
     pub scale: f32,
+    /// Keeps trajectory frames while a demo is recorded (`None`: not recorded).
+    pub recorder: Option<crate::trajectory::Recorder>,
 }
 
 /// Physics units per metre of a scene with meshes. parry's GJK takes support
@@ -241,6 +243,7 @@ impl World {
             held: None,
             resting_for: None,
             scale: s,
+            recorder: None,
         }
     }
 
@@ -248,6 +251,9 @@ impl World {
     pub fn step(&mut self) {
         self.physics.step();
         self.steps += 1;
+        if self.recorder.is_some() {
+            self.record();
+        }
         if let Some(resting) = self.resting_for {
             let resting = if self.at_rest() { resting + 1 } else { 0 };
             if resting >= RESTING_STEPS {
