@@ -14,4 +14,5 @@ mod multi_host;
 mod protocol_errors;
 mod security;
 mod service;
+mod trajectory;
 mod worker_sim;

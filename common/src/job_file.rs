@@ -428,6 +428,104 @@ pub struct DatasetSpec {
     /// A build whose failed demos exceed this fraction exits non-zero (the
     /// dataset is still written, failures and all).
     pub max_failed_fraction: f64,
+    /// What one demo records: `primitive` (the paper's one frame with a pick
+    /// and a place pose) or `trajectory` (frames of robot state, joint actions
+    /// and camera views at `fps`, for LeRobot's policies).
+    #[serde(skip_serializing_if = "Record::is_primitive")]
+    pub record: Record,
+    /// Trajectory frames per second: a divisor of the physics rate (480 Hz)
+    /// between 1 and 50, so every frame falls on a physics step.
+    #[serde(skip_serializing_if = "is_default_fps")]
+    pub fps: u32,
+    /// Trajectory camera frames, `[width, height]` in pixels: the Ravens
+    /// views scaled to this size (at most 640x480, their own).
+    #[serde(skip_serializing_if = "is_default_resolution")]
+    pub resolution: [u32; 2],
+    /// Trajectory depth frames beside the colour ones (16-bit PNG, millimetres).
+    #[serde(skip_serializing_if = "is_true")]
+    pub depth: bool,
+    /// Keep failed trajectory demos, flagged in `meta/episodes` (`success`,
+    /// `failure`); `false` leaves them out of the dataset.
+    #[serde(skip_serializing_if = "is_true")]
+    pub keep_failed: bool,
+    /// How trajectory camera frames are stored: `images` (PNG in the data
+    /// Parquet files). Videos are not written yet.
+    #[serde(skip_serializing_if = "Frames::is_images")]
+    pub frames: Frames,
+}
+
+/// `[dataset] record`: what one demo records.
+#[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq, JsonSchema)]
+#[serde(rename_all = "kebab-case")]
+pub enum Record {
+    /// One frame: the observation before the action, and the pick and place poses.
+    #[default]
+    Primitive,
+    /// Frames at `fps`: robot state, the expert's joint targets, camera views.
+    Trajectory,
+}
+
+impl Record {
+    fn is_primitive(&self) -> bool {
+        *self == Record::Primitive
+    }
+}
+
+/// `[dataset] frames`: where trajectory camera frames are stored.
+#[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq, JsonSchema)]
+#[serde(rename_all = "kebab-case")]
+pub enum Frames {
+    /// PNG images inside the data Parquet files (LeRobot `image` features).
+    #[default]
+    Images,
+    /// LeRobot v3.0 videos (`videos/KEY/chunk-*/file-*.mp4`): not written yet,
+    /// refused at load.
+    Video,
+}
+
+impl Frames {
+    fn is_images(&self) -> bool {
+        *self == Frames::Images
+    }
+}
+
+/// The simulator's physics rate, steps per second: trajectory frames fall on
+/// its steps.
+pub const PHYSICS_HZ: u32 = 480;
+
+impl DatasetSpec {
+    /// Whether demos are recorded as trajectories.
+    pub fn trajectory(&self) -> bool {
+        self.record == Record::Trajectory
+    }
+
+    /// Whether workers render the three camera views (trajectories always do).
+    pub fn renders_cameras(&self) -> bool {
+        self.cameras || self.trajectory()
+    }
+
+    /// Physics steps between two trajectory frames.
+    pub fn steps_per_frame(&self) -> u64 {
+        u64::from(PHYSICS_HZ / self.fps.max(1))
+    }
+}
+
+/// Default trajectory frame rate.
+pub const DEFAULT_FPS: u32 = 10;
+/// Default trajectory camera resolution, `[width, height]`: the Ravens views
+/// at 0.4 of their size, within the 224-256 px a side policies take.
+pub const DEFAULT_RESOLUTION: [u32; 2] = [256, 192];
+
+fn is_default_fps(v: &u32) -> bool {
+    *v == DEFAULT_FPS
+}
+
+fn is_default_resolution(v: &[u32; 2]) -> bool {
+    *v == DEFAULT_RESOLUTION
+}
+
+fn is_true(v: &bool) -> bool {
+    *v
 }
 
 impl Default for DatasetSpec {
@@ -439,6 +537,12 @@ impl Default for DatasetSpec {
             cameras: false,
             transitions_per_shard: 64,
             max_failed_fraction: 0.25,
+            record: Record::Primitive,
+            fps: DEFAULT_FPS,
+            resolution: DEFAULT_RESOLUTION,
+            depth: true,
+            keep_failed: true,
+            frames: Frames::Images,
         }
     }
 }

@@ -109,6 +109,49 @@ fn dataset(job: &JobFile) -> Result<(), JobError> {
             format!("max_failed_fraction is {f}; it must be a fraction between 0 and 1"),
         ));
     }
+    trajectory(job)
+}
+
+/// The trajectory settings, checked whatever `record` says, so a typo is
+/// caught before someone switches it on.
+fn trajectory(job: &JobFile) -> Result<(), JobError> {
+    use crate::job_file::{Frames, PHYSICS_HZ};
+    let d = &job.spec.dataset;
+    let fps = d.fps;
+    if !(1..=50).contains(&fps) || !PHYSICS_HZ.is_multiple_of(fps) {
+        let rates: Vec<String> = (1..=50)
+            .filter(|r| PHYSICS_HZ.is_multiple_of(*r))
+            .map(|r| r.to_string())
+            .collect();
+        return Err(job.error_at_key(
+            "dataset.fps",
+            format!(
+                "fps is {fps}; it must divide the physics rate ({PHYSICS_HZ} Hz) so every frame falls on a step: one of {}",
+                rates.join(", ")
+            ),
+        ));
+    }
+    let [w, h] = d.resolution;
+    if !(16..=640).contains(&w) || !(16..=480).contains(&h) {
+        return Err(job.error_at_key(
+            "dataset.resolution",
+            format!(
+                "resolution is [{w}, {h}]; width must be 16-640 and height 16-480 pixels (the Ravens cameras' own size is [640, 480]; policies usually take [256, 192] or [224, 224])"
+            ),
+        ));
+    }
+    if d.frames == Frames::Video {
+        return Err(job.error_at_key(
+            "dataset.frames",
+            "frames = \"video\" is not written yet: use frames = \"images\" (PNG frames inside the data Parquet files, which LeRobot reads as image features)",
+        ));
+    }
+    if d.trajectory() && d.mode == crate::job_file::DatasetMode::DryRun {
+        return Err(job.error_at_key(
+            "dataset.record",
+            "record = \"trajectory\" records simulated frames, and mode = \"dry-run\" simulates nothing: drop one of them",
+        ));
+    }
     Ok(())
 }
 

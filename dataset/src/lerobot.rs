@@ -67,29 +67,166 @@ fn write_json(path: &Path, value: &Value) -> Result<(), DatasetError> {
     crate::atomic::write(path, &bytes).map_err(|e| DatasetError::Io(path.display().to_string(), e))
 }
 
-/// `meta/info.json`.
+/// `meta/info.json` of a dataset of one-frame demos.
 pub fn write_info(
     dir: &Path,
     episodes: u64,
     tasks: u64,
     cameras: bool,
 ) -> Result<(), DatasetError> {
+    write_info_of(
+        dir,
+        Totals {
+            episodes,
+            frames: episodes,
+            tasks,
+            fps: 1,
+        },
+        lerobot_features(cameras),
+    )
+}
+
+/// What `meta/info.json` counts.
+#[derive(Clone, Copy, Debug)]
+pub struct Totals {
+    /// Episodes.
+    pub episodes: u64,
+    /// Frames, over all episodes.
+    pub frames: u64,
+    /// Tasks (goals).
+    pub tasks: u64,
+    /// Frames per second.
+    pub fps: u32,
+}
+
+/// `meta/info.json` with these totals and features.
+pub fn write_info_of(dir: &Path, totals: Totals, features: Value) -> Result<(), DatasetError> {
     let info = json!({
         "codebase_version": "v3.0",
         "robot_type": "ur5_suction",
-        "total_episodes": episodes,
-        "total_frames": episodes,
-        "total_tasks": tasks,
+        "total_episodes": totals.episodes,
+        "total_frames": totals.frames,
+        "total_tasks": totals.tasks,
         "chunks_size": CHUNKS_SIZE,
         "data_files_size_in_mb": 100,
         "video_files_size_in_mb": 500,
-        "fps": 1,
-        "splits": {"train": format!("0:{episodes}")},
+        "fps": totals.fps,
+        "splits": {"train": format!("0:{}", totals.episodes)},
         "data_path": "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet",
         "video_path": null,
-        "features": lerobot_features(cameras),
+        "features": features,
     });
     write_json(&dir.join("meta/info.json"), &info)
+}
+
+/// One trajectory episode's entry in `meta/episodes`: LeRobot's columns,
+/// then what leap knows of the demo.
+#[derive(Clone, Debug)]
+pub struct TrajectoryEpisode {
+    /// Global episode index.
+    pub index: i64,
+    /// Its goal.
+    pub task: String,
+    /// Frames.
+    pub length: i64,
+    /// Data file number.
+    pub file_index: i64,
+    /// Its first frame's `index`.
+    pub from_index: i64,
+    /// Operation name.
+    pub operation: String,
+    /// Transition id (-1 in random-placement mode).
+    pub transition: i64,
+    /// Source state id (-1 in random-placement mode).
+    pub from_state: i64,
+    /// Target state id (-1 in random-placement mode).
+    pub to_state: i64,
+    /// Source state name.
+    pub from_name: String,
+    /// Target state name.
+    pub to_name: String,
+    /// Scene seed.
+    pub seed: i64,
+    /// Whether the expert reached the target state within tolerance.
+    pub success: bool,
+    /// Why not; empty on success.
+    pub failure: String,
+}
+
+/// `meta/episodes/chunk-000/file-000.parquet` of a trajectory dataset.
+pub fn write_trajectory_episodes(
+    dir: &Path,
+    episodes: &[TrajectoryEpisode],
+) -> Result<(), DatasetError> {
+    let int = |name: &str| Field::new(name, DataType::Int64, false);
+    let text = |name: &str| Field::new(name, DataType::Utf8, false);
+    let schema = Schema::new(vec![
+        int("episode_index"),
+        Field::new(
+            "tasks",
+            DataType::List(Arc::new(Field::new("item", DataType::Utf8, true))),
+            false,
+        ),
+        int("length"),
+        int("data/chunk_index"),
+        int("data/file_index"),
+        int("dataset_from_index"),
+        int("dataset_to_index"),
+        int("meta/episodes/chunk_index"),
+        int("meta/episodes/file_index"),
+        text("operation"),
+        int("transition"),
+        int("from_state"),
+        int("to_state"),
+        text("from_name"),
+        text("to_name"),
+        int("seed"),
+        Field::new("success", DataType::Boolean, false),
+        text("failure"),
+    ]);
+    let column = |f: &dyn Fn(&TrajectoryEpisode) -> i64| -> ArrayRef {
+        let mut b = Int64Builder::new();
+        episodes.iter().for_each(|e| b.append_value(f(e)));
+        Arc::new(b.finish())
+    };
+    let strings = |f: &dyn Fn(&TrajectoryEpisode) -> &str| -> ArrayRef {
+        let mut b = StringBuilder::new();
+        episodes.iter().for_each(|e| b.append_value(f(e)));
+        Arc::new(b.finish())
+    };
+    let mut tasks = ListBuilder::new(StringBuilder::new());
+    for e in episodes {
+        tasks.values().append_value(&e.task);
+        tasks.append(true);
+    }
+    let mut success = arrow_array::builder::BooleanBuilder::new();
+    episodes
+        .iter()
+        .for_each(|e| success.append_value(e.success));
+    let columns: Vec<ArrayRef> = vec![
+        column(&|e| e.index),
+        Arc::new(tasks.finish()),
+        column(&|e| e.length),
+        column(&|e| e.file_index / CHUNKS_SIZE as i64),
+        column(&|e| e.file_index % CHUNKS_SIZE as i64),
+        column(&|e| e.from_index),
+        column(&|e| e.from_index + e.length),
+        column(&|_| 0),
+        column(&|_| 0),
+        strings(&|e| &e.operation),
+        column(&|e| e.transition),
+        column(&|e| e.from_state),
+        column(&|e| e.to_state),
+        strings(&|e| &e.from_name),
+        strings(&|e| &e.to_name),
+        column(&|e| e.seed),
+        Arc::new(success.finish()),
+        strings(&|e| &e.failure),
+    ];
+    write_parquet(
+        &dir.join("meta/episodes/chunk-000/file-000.parquet"),
+        &RecordBatch::try_new(Arc::new(schema), columns)?,
+    )
 }
 
 /// `meta/tasks.parquet`: a pandas frame indexed by the task string.

@@ -1,6 +1,7 @@
 //! leap's dataset format: Parquet shards of demo rows ([`shard`], [`schema`]),
 //! LeRobot v3.0 metadata ([`lerobot`]), statistics ([`stats`]) and the manifest
 //! that readers trust ([`manifest`]). Everything is written atomically ([`atomic`]).
+//! Trajectory datasets (frames of state, action and camera views) in [`trajectory`].
 //! [`ravens`] lays demos out as Ravens / CLIPort episodes (pickles, [`pickle`]).
 
 pub mod atomic;
@@ -11,6 +12,7 @@ pub mod ravens;
 pub mod schema;
 pub mod shard;
 pub mod stats;
+pub mod trajectory;
 pub mod verify;
 
 use thiserror::Error;

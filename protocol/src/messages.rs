@@ -38,6 +38,14 @@ pub struct JobReport {
     pub demos_per_operation: BTreeMap<String, u64>,
     /// (episode index, goal) of every demo, in row order.
     pub episodes: Vec<(i64, String)>,
+    /// Frames of every demo, in row order, when the shard holds trajectories
+    /// (empty for one-frame demos).
+    #[serde(default)]
+    pub frames: Vec<u64>,
+    /// Per-feature moments of every trajectory demo, in row order (what
+    /// leaving failed demos out of a dataset's statistics needs).
+    #[serde(default)]
+    pub episode_stats: Vec<BTreeMap<String, Moments>>,
     /// Files of a train or eval job: the first is the job's output, the
     /// others travel in [`JobOutput::extra`].
     #[serde(default)]
@@ -77,6 +85,8 @@ impl JobReport {
             stats: BTreeMap::new(),
             demos_per_operation: BTreeMap::new(),
             episodes: Vec::new(),
+            frames: Vec::new(),
+            episode_stats: Vec::new(),
             files: Vec::new(),
         }
     }
@@ -143,7 +153,7 @@ pub mod capability {
 
     /// What a worker needs to build a dataset of `spec`.
     pub fn of_dataset(spec: &leap_common::job_file::DatasetSpec) -> &'static str {
-        if spec.cameras { CAMERAS } else { SIM }
+        if spec.renders_cameras() { CAMERAS } else { SIM }
     }
 }
 

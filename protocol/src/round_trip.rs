@@ -68,9 +68,11 @@ fn report() -> JobReport {
             seed: 1,
             reason: "the entity landed turned 40 degrees".into(),
         }],
+        episode_stats: vec![stats.clone()],
         stats,
         demos_per_operation: BTreeMap::from([("move".to_string(), 11)]),
         episodes: vec![(0, "move the wolf".into())],
+        frames: vec![41],
         files: vec![FileReport::of("model.safetensors", b"weights")],
     }
 }

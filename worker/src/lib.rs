@@ -9,3 +9,4 @@ pub mod commands;
 pub mod run_job;
 pub mod serve;
 pub mod train_job;
+pub mod trajectory_job;

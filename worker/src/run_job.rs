@@ -200,6 +200,74 @@ fn pose7(p: &leap_sim::pose::Pose) -> [f32; 7] {
     [x, y, z, qx, qy, qz, qw].map(|v| v as f32)
 }
 
+/// A seed's stored state configurations (none in random-placement mode,
+/// whose scenes are spawned per demo).
+fn stage1(
+    ctx: &JobContext<'_>,
+    inputs: Inputs<'_>,
+    seed: u64,
+) -> anyhow::Result<Option<StateConfigs>> {
+    if ctx.spec.mode == DatasetMode::RandomPlacement {
+        return Ok(None);
+    }
+    let path = state_config_path(seed);
+    let bytes = inputs(&path).with_context(|| format!("cannot read the stage-1 output {path}"))?;
+    Ok(Some(
+        serde_json::from_slice(&bytes).with_context(|| format!("{path} is corrupt"))?,
+    ))
+}
+
+/// The scene a demo of transition `t` starts from: the source state's stored
+/// configuration, or in random-placement mode a fresh random scene per
+/// (seed, transition), as GenSim resets per demo.
+pub(crate) fn start_scene(
+    sim: &Simulator,
+    configs: Option<&StateConfigs>,
+    seed: u64,
+    t: u32,
+) -> anyhow::Result<PoseDict> {
+    let transition = &sim.machine.transitions[t as usize];
+    Ok(match configs {
+        Some(c) => c.states[transition.from.0 as usize].poses.clone(),
+        None => sim
+            .model
+            .spawn_random_placement(seed.wrapping_mul(1_000_003).wrapping_add(u64::from(t)))?,
+    })
+}
+
+/// A demo's outcome in the shard's report: its failure if it failed, its
+/// operation's count, its episode and goal. Returns the goal's task index.
+pub(crate) fn book_demo(
+    ctx: &JobContext<'_>,
+    report: &mut JobReport,
+    random: bool,
+    seed: u64,
+    t: u32,
+    episode: i64,
+    outcome: &leap_sim::expert::Outcome,
+) -> i64 {
+    let sim = ctx.sim;
+    let transition = &sim.machine.transitions[t as usize];
+    let op = &sim.machine.operations[transition.operation.0 as usize];
+    let goal = transition.goal.clone();
+    let task_index = ctx.tasks.iter().position(|g| *g == goal).unwrap_or(0) as i64;
+    if !outcome.success {
+        report.failures.push(Failure {
+            episode_index: episode,
+            transition: if random { -1 } else { i64::from(t) },
+            operation: op.name.clone(),
+            seed: seed as i64,
+            reason: outcome.failure.clone().unwrap_or_default(),
+        });
+    }
+    *report
+        .demos_per_operation
+        .entry(op.name.clone())
+        .or_default() += 1;
+    report.episodes.push((episode, goal));
+    task_index
+}
+
 /// Stage 2: one shard of demos.
 ///
 /// Simulation and encoding run as a pipeline of two threads: demo k's PNGs and
@@ -216,15 +284,18 @@ fn demos(
     count: u32,
     first_episode: u64,
 ) -> anyhow::Result<JobOutput> {
-    let random = ctx.spec.mode == DatasetMode::RandomPlacement;
-    let configs: Option<StateConfigs> = if random {
-        None
-    } else {
-        let path = state_config_path(seed);
-        let bytes =
-            inputs(&path).with_context(|| format!("cannot read the stage-1 output {path}"))?;
-        Some(serde_json::from_slice(&bytes).with_context(|| format!("{path} is corrupt"))?)
-    };
+    let configs = stage1(ctx, inputs, seed)?;
+    if ctx.spec.trajectory() {
+        return crate::trajectory_job::demos(
+            ctx,
+            job,
+            configs.as_ref(),
+            seed,
+            first,
+            count,
+            first_episode,
+        );
+    }
     let mut report = empty_report(job);
     let (to_encode, encode_queue) = mpsc::channel::<(render::Observation, DemoRow)>();
     let (give_back, free) = mpsc::channel::<render::Observation>();
@@ -310,13 +381,7 @@ fn simulate_demo(
     let random = configs.is_none();
     let transition = &sim.machine.transitions[t as usize];
     let op = &sim.machine.operations[transition.operation.0 as usize];
-    let dict = match configs {
-        Some(c) => c.states[transition.from.0 as usize].poses.clone(),
-        // A fresh random scene per (seed, transition), as GenSim resets per demo.
-        None => sim
-            .model
-            .spawn_random_placement(seed.wrapping_mul(1_000_003).wrapping_add(u64::from(t)))?,
-    };
+    let dict = start_scene(sim, configs, seed, t)?;
     let world = sim.world(&dict);
     profile::time(Stage::Render, || {
         render::observe_into(
@@ -334,24 +399,10 @@ fn simulate_demo(
     };
     let episode = episode as i64;
     let goal = transition.goal.clone();
-    let task_index = ctx.tasks.iter().position(|g| *g == goal).unwrap_or(0) as i64;
+    let task_index = book_demo(ctx, report, random, seed, t, episode, &outcome);
     let mut action = [0f32; ACTION_LEN];
     action[..7].copy_from_slice(&pose7(&outcome.pick));
     action[7..].copy_from_slice(&pose7(&outcome.place));
-    if !outcome.success {
-        report.failures.push(Failure {
-            episode_index: episode,
-            transition: if random { -1 } else { i64::from(t) },
-            operation: op.name.clone(),
-            seed: seed as i64,
-            reason: outcome.failure.clone().unwrap_or_default(),
-        });
-    }
-    *report
-        .demos_per_operation
-        .entry(op.name.clone())
-        .or_default() += 1;
-    report.episodes.push((episode, goal.clone()));
     let state_name = |s: StateId| sim.machine.states[s.0 as usize].name.clone();
     Ok(DemoRow {
         episode_index: episode,

@@ -21,7 +21,7 @@ pub fn run(args: &VerifyArgs) -> anyhow::Result<()> {
     };
     // Without a job file that loads, the files are still checked byte for byte.
     let (expected, unplanned) = match shard_contents(&args.dir, &m) {
-        Ok(expected) => (Some(expected), None),
+        Ok(expected) => (expected, None),
         Err(e) => (
             None,
             Some(leap_dataset::verify::Problem {
@@ -70,9 +70,17 @@ pub fn run(args: &VerifyArgs) -> anyhow::Result<()> {
 
 /// What each shard of the dataset in `dir` must hold, from its stored job
 /// file and state machine (both checked by SHA-256 against the manifest).
-fn shard_contents(dir: &std::path::Path, m: &Manifest) -> anyhow::Result<Vec<ShardContent>> {
+/// `None` for a trajectory dataset: its data files hold frames, renumbered
+/// at finalize, and are checked byte for byte only.
+fn shard_contents(
+    dir: &std::path::Path,
+    m: &Manifest,
+) -> anyhow::Result<Option<Vec<ShardContent>>> {
     let job = JobFile::load(&dir.join(&m.job_file), &[])
         .context("the dataset's own job file does not load")?;
+    if job.spec.dataset.trajectory() {
+        return Ok(None);
+    }
     let smsl_path = dir.join(&m.smsl);
     let smsl: Smsl = serde_json::from_slice(
         &std::fs::read(&smsl_path)
@@ -81,27 +89,28 @@ fn shard_contents(dir: &std::path::Path, m: &Manifest) -> anyhow::Result<Vec<Sha
     .with_context(|| format!("{} is not a state machine", smsl_path.display()))?;
     let random = job.spec.dataset.mode == DatasetMode::RandomPlacement;
     let jobs = crate::hub::expand::expand("", &smsl, &job.spec.dataset);
-    Ok(jobs
-        .into_iter()
-        .filter_map(|j| match j.kind {
-            JobKind::Demos {
-                seed,
-                first,
-                count,
-                first_episode,
-                ..
-            } => Some(ShardContent {
-                path: j.output,
-                seed: seed as i64,
-                demos: (first..first + count)
-                    .map(|t| ExpectedDemo {
-                        episode_index: (first_episode + u64::from(t - first)) as i64,
-                        transition: if random { -1 } else { i64::from(t) },
-                        goal: smsl.transitions[t as usize].goal.clone(),
-                    })
-                    .collect(),
-            }),
-            _ => None,
-        })
-        .collect())
+    Ok(Some(
+        jobs.into_iter()
+            .filter_map(|j| match j.kind {
+                JobKind::Demos {
+                    seed,
+                    first,
+                    count,
+                    first_episode,
+                    ..
+                } => Some(ShardContent {
+                    path: j.output,
+                    seed: seed as i64,
+                    demos: (first..first + count)
+                        .map(|t| ExpectedDemo {
+                            episode_index: (first_episode + u64::from(t - first)) as i64,
+                            transition: if random { -1 } else { i64::from(t) },
+                            goal: smsl.transitions[t as usize].goal.clone(),
+                        })
+                        .collect(),
+                }),
+                _ => None,
+            })
+            .collect(),
+    ))
 }

@@ -94,11 +94,18 @@ pub fn expand(basis: &str, smsl: &Smsl, spec: &DatasetSpec) -> Vec<Job> {
                 file_index,
                 first_episode: u64::from(k) * u64::from(transitions) + u64::from(first),
             };
+            // A trajectory shard is renumbered into data/ at finalize; the
+            // worker's own stays where a later version can reuse it.
+            let output = if spec.trajectory() {
+                leap_dataset::trajectory::shard_path(u64::from(file_index))
+            } else {
+                data_path(u64::from(file_index))
+            };
             stage2.push(Job::new(
                 job_hash,
                 kind,
                 inputs.clone(),
-                data_path(u64::from(file_index)),
+                output,
                 &content(first, count),
             ));
         }

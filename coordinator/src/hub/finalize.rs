@@ -84,10 +84,15 @@ pub fn finalize(
     for (name, m) in SCALARS.into_iter().zip(scalar_stats) {
         stats.entry(name.to_string()).or_default().merge(&m);
     }
-    lerobot::write_info(dir, demos, tasks.len() as u64, spec.cameras)?;
+    if spec.trajectory() {
+        // The workers' shards renumbered into data/, which the manifest lists.
+        shards = trajectory_meta(dir, job, smsl, jobs, reports, &tasks, &failures)?;
+    } else {
+        lerobot::write_info(dir, demos, tasks.len() as u64, spec.cameras)?;
+        lerobot::write_episodes(dir, &episodes)?;
+        lerobot::write_stats(dir, &stats, &image_columns(spec.cameras))?;
+    }
     lerobot::write_tasks(dir, &tasks)?;
-    lerobot::write_episodes(dir, &episodes)?;
-    lerobot::write_stats(dir, &stats, &image_columns(spec.cameras))?;
     let mut meta = Vec::new();
     for path in [
         "meta/info.json",
@@ -142,4 +147,158 @@ pub fn finalize(
     };
     manifest.write(dir)?;
     Ok(manifest)
+}
+
+/// A trajectory dataset's data files and `meta/*` (but the tasks): every
+/// worker's shard renumbered, in job order, into `data/` (episodes contiguous
+/// from 0, frames too; failed demos left out unless `dataset.keep_failed`),
+/// the episodes with what leap knows of them, statistics over the kept
+/// episodes. Returns the data files.
+fn trajectory_meta(
+    dir: &Path,
+    job: &JobFile,
+    smsl: &Smsl,
+    jobs: &[Job],
+    reports: &[JobReport],
+    tasks: &[String],
+    failures: &[leap_dataset::manifest::Failure],
+) -> anyhow::Result<Vec<leap_dataset::shard::ShardInfo>> {
+    use leap_common::jobs::JobKind;
+    use leap_dataset::lerobot::{Totals, TrajectoryEpisode};
+    let spec = &job.spec.dataset;
+    let random = spec.mode == DatasetMode::RandomPlacement;
+    let failed: BTreeMap<i64, &str> = failures
+        .iter()
+        .map(|f| (f.episode_index, f.reason.as_str()))
+        .collect();
+    let task_index: BTreeMap<&str, usize> = tasks
+        .iter()
+        .enumerate()
+        .map(|(i, t)| (t.as_str(), i))
+        .collect();
+    let mut episodes = Vec::new();
+    let mut stats: BTreeMap<String, Moments> = BTreeMap::new();
+    let mut scalars: [Moments; 5] = Default::default();
+    let mut data = Vec::new();
+    let mut frames = 0i64;
+    for (j, r) in jobs.iter().zip(reports) {
+        let JobKind::Demos {
+            seed,
+            first,
+            file_index,
+            ..
+        } = j.kind
+        else {
+            continue;
+        };
+        if r.frames.len() != r.episodes.len() || r.episode_stats.len() != r.episodes.len() {
+            anyhow::bail!(
+                "the report of {} lists {} episodes, {} frame counts and {} statistics; run the build again",
+                j.output,
+                r.episodes.len(),
+                r.frames.len(),
+                r.episode_stats.len()
+            );
+        }
+        let mut renumbered = Vec::with_capacity(r.episodes.len());
+        let from_index = frames;
+        for (k, ((global, goal), &length)) in r.episodes.iter().zip(&r.frames).enumerate() {
+            let failure = failed.get(global).copied();
+            if failure.is_some() && !spec.keep_failed {
+                renumbered.push(None);
+                continue;
+            }
+            let index = episodes.len() as i64;
+            renumbered.push(Some(index));
+            let t = &smsl.transitions[(first as usize) + k];
+            let state_name = |s: leap_common::ids::StateId| smsl.states[s.0 as usize].name.clone();
+            let length = length as i64;
+            episodes.push(TrajectoryEpisode {
+                index,
+                task: goal.clone(),
+                length,
+                file_index: i64::from(file_index),
+                from_index: frames,
+                operation: smsl.operations[t.operation.0 as usize].name.clone(),
+                transition: if random { -1 } else { i64::from(t.id.0) },
+                from_state: if random { -1 } else { i64::from(t.from.0) },
+                to_state: if random { -1 } else { i64::from(t.to.0) },
+                from_name: if random {
+                    "random placement".into()
+                } else {
+                    state_name(t.from)
+                },
+                to_name: if random {
+                    String::new()
+                } else {
+                    state_name(t.to)
+                },
+                seed: seed as i64,
+                success: failure.is_none(),
+                failure: failure.unwrap_or_default().to_string(),
+            });
+            for (name, m) in &r.episode_stats[k] {
+                stats.entry(name.clone()).or_default().merge(m);
+            }
+            let task = task_index.get(goal.as_str()).copied().unwrap_or(0) as f64;
+            for f in 0..length {
+                let values = [
+                    f as f64 / f64::from(spec.fps),
+                    f as f64,
+                    index as f64,
+                    (frames + f) as f64,
+                    task,
+                ];
+                for (m, v) in scalars.iter_mut().zip(values) {
+                    m.add_vector(&[v]);
+                }
+            }
+            frames += length;
+        }
+        if frames == from_index {
+            continue;
+        }
+        let raw = std::fs::read(dir.join(&j.output))
+            .with_context(|| format!("cannot read the shard {}", j.output))?;
+        let out = leap_dataset::trajectory::reindex(&raw, &renumbered, from_index)
+            .with_context(|| format!("cannot renumber the shard {}", j.output))?;
+        let path = leap_dataset::lerobot::data_path(u64::from(file_index));
+        leap_dataset::atomic::write(&dir.join(&path), &out.bytes)
+            .with_context(|| format!("cannot write {path}"))?;
+        data.push(leap_dataset::shard::ShardInfo {
+            path,
+            rows: out.rows,
+            bytes: out.bytes.len() as u64,
+            sha256: sha256_hex(&out.bytes),
+        });
+    }
+    for (name, m) in [
+        "timestamp",
+        "frame_index",
+        "episode_index",
+        "index",
+        "task_index",
+    ]
+    .into_iter()
+    .zip(scalars)
+    {
+        stats.insert(name.to_string(), m);
+    }
+    lerobot::write_info_of(
+        dir,
+        Totals {
+            episodes: episodes.len() as u64,
+            frames: frames as u64,
+            tasks: tasks.len() as u64,
+            fps: spec.fps,
+        },
+        leap_dataset::trajectory::lerobot_features(spec.resolution, spec.depth),
+    )?;
+    lerobot::write_trajectory_episodes(dir, &episodes)?;
+    lerobot::write_stats(
+        dir,
+        &stats,
+        &leap_dataset::trajectory::image_columns(spec.depth),
+    )?;
+    Ok(data)
 }
