@@ -153,27 +153,26 @@ pub struct TrajectoryEpisode {
     pub failure: String,
 }
 
-/// `meta/episodes/chunk-000/file-000.parquet` of a trajectory dataset.
+/// `meta/episodes/chunk-000/file-000.parquet` of a trajectory dataset:
+/// LeRobot's columns, then what leap knows of each demo.
 pub fn write_trajectory_episodes(
     dir: &Path,
     episodes: &[TrajectoryEpisode],
 ) -> Result<(), DatasetError> {
+    let spans: Vec<Span<'_>> = episodes
+        .iter()
+        .map(|e| Span {
+            index: e.index,
+            task: &e.task,
+            length: e.length,
+            file_index: e.file_index,
+            from_index: e.from_index,
+        })
+        .collect();
+    let (mut fields, mut columns) = lerobot_episode_columns(&spans);
     let int = |name: &str| Field::new(name, DataType::Int64, false);
     let text = |name: &str| Field::new(name, DataType::Utf8, false);
-    let schema = Schema::new(vec![
-        int("episode_index"),
-        Field::new(
-            "tasks",
-            DataType::List(Arc::new(Field::new("item", DataType::Utf8, true))),
-            false,
-        ),
-        int("length"),
-        int("data/chunk_index"),
-        int("data/file_index"),
-        int("dataset_from_index"),
-        int("dataset_to_index"),
-        int("meta/episodes/chunk_index"),
-        int("meta/episodes/file_index"),
+    fields.extend([
         text("operation"),
         int("transition"),
         int("from_state"),
@@ -194,25 +193,11 @@ pub fn write_trajectory_episodes(
         episodes.iter().for_each(|e| b.append_value(f(e)));
         Arc::new(b.finish())
     };
-    let mut tasks = ListBuilder::new(StringBuilder::new());
-    for e in episodes {
-        tasks.values().append_value(&e.task);
-        tasks.append(true);
-    }
     let mut success = arrow_array::builder::BooleanBuilder::new();
     episodes
         .iter()
         .for_each(|e| success.append_value(e.success));
-    let columns: Vec<ArrayRef> = vec![
-        column(&|e| e.index),
-        Arc::new(tasks.finish()),
-        column(&|e| e.length),
-        column(&|e| e.file_index / CHUNKS_SIZE as i64),
-        column(&|e| e.file_index % CHUNKS_SIZE as i64),
-        column(&|e| e.from_index),
-        column(&|e| e.from_index + e.length),
-        column(&|_| 0),
-        column(&|_| 0),
+    columns.extend([
         strings(&|e| &e.operation),
         column(&|e| e.transition),
         column(&|e| e.from_state),
@@ -220,12 +205,12 @@ pub fn write_trajectory_episodes(
         strings(&|e| &e.from_name),
         strings(&|e| &e.to_name),
         column(&|e| e.seed),
-        Arc::new(success.finish()),
+        Arc::new(success.finish()) as ArrayRef,
         strings(&|e| &e.failure),
-    ];
+    ]);
     write_parquet(
         &dir.join("meta/episodes/chunk-000/file-000.parquet"),
-        &RecordBatch::try_new(Arc::new(schema), columns)?,
+        &RecordBatch::try_new(Arc::new(Schema::new(fields)), columns)?,
     )
 }
 
@@ -265,8 +250,37 @@ pub fn write_tasks(dir: &Path, tasks: &[String]) -> Result<(), DatasetError> {
 
 /// `meta/episodes/chunk-000/file-000.parquet`.
 pub fn write_episodes(dir: &Path, episodes: &[Episode]) -> Result<(), DatasetError> {
+    let spans: Vec<Span<'_>> = episodes
+        .iter()
+        .map(|e| Span {
+            index: e.index,
+            task: &e.task,
+            length: 1,
+            file_index: e.file_index,
+            from_index: e.index,
+        })
+        .collect();
+    let (fields, columns) = lerobot_episode_columns(&spans);
+    write_parquet(
+        &dir.join("meta/episodes/chunk-000/file-000.parquet"),
+        &RecordBatch::try_new(Arc::new(Schema::new(fields)), columns)?,
+    )
+}
+
+/// Where one episode lies: what LeRobot's own `meta/episodes` columns say.
+struct Span<'a> {
+    index: i64,
+    task: &'a str,
+    length: i64,
+    file_index: i64,
+    from_index: i64,
+}
+
+/// LeRobot's own `meta/episodes` columns (episode, tasks, length, data file,
+/// frame range, the episodes file) with their fields.
+fn lerobot_episode_columns(spans: &[Span<'_>]) -> (Vec<Field>, Vec<ArrayRef>) {
     let int = |name: &str| Field::new(name, DataType::Int64, false);
-    let schema = Schema::new(vec![
+    let fields = vec![
         int("episode_index"),
         Field::new(
             "tasks",
@@ -280,32 +294,29 @@ pub fn write_episodes(dir: &Path, episodes: &[Episode]) -> Result<(), DatasetErr
         int("dataset_to_index"),
         int("meta/episodes/chunk_index"),
         int("meta/episodes/file_index"),
-    ]);
-    let column = |f: &dyn Fn(&Episode) -> i64| -> ArrayRef {
+    ];
+    let column = |f: &dyn Fn(&Span<'_>) -> i64| -> ArrayRef {
         let mut b = Int64Builder::new();
-        episodes.iter().for_each(|e| b.append_value(f(e)));
+        spans.iter().for_each(|e| b.append_value(f(e)));
         Arc::new(b.finish())
     };
     let mut tasks = ListBuilder::new(StringBuilder::new());
-    for e in episodes {
-        tasks.values().append_value(&e.task);
+    for e in spans {
+        tasks.values().append_value(e.task);
         tasks.append(true);
     }
     let columns: Vec<ArrayRef> = vec![
         column(&|e| e.index),
         Arc::new(tasks.finish()),
-        column(&|_| 1),
+        column(&|e| e.length),
         column(&|e| e.file_index / CHUNKS_SIZE as i64),
         column(&|e| e.file_index % CHUNKS_SIZE as i64),
-        column(&|e| e.index),
-        column(&|e| e.index + 1),
+        column(&|e| e.from_index),
+        column(&|e| e.from_index + e.length),
         column(&|_| 0),
         column(&|_| 0),
     ];
-    write_parquet(
-        &dir.join("meta/episodes/chunk-000/file-000.parquet"),
-        &RecordBatch::try_new(Arc::new(schema), columns)?,
-    )
+    (fields, columns)
 }
 
 /// `meta/stats.json` from merged per-feature moments; `images` names image features.

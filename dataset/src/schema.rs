@@ -126,7 +126,7 @@ const SCALARS: [(&str, DataType); 17] = [
 ];
 
 /// The dtype name LeRobot and HF `datasets` share for a scalar column.
-fn dtype_name(ty: &DataType) -> &'static str {
+pub(crate) fn dtype_name(ty: &DataType) -> &'static str {
     match ty {
         DataType::Float32 => "float32",
         DataType::Int64 => "int64",

@@ -26,7 +26,7 @@ use serde_json::{Value, json};
 use leap_common::robot::{ACTION_LEN, ACTION_NAMES, STATE_LEN, STATE_NAMES};
 
 use crate::DatasetError;
-use crate::schema::{CAMERAS, CameraImages};
+use crate::schema::{CAMERAS, CameraImages, dtype_name};
 
 /// Where a worker's trajectory shard `file_index` is kept in the dataset
 /// folder: `.leap/frames/chunk-XXX/file-YYY.parquet` (its renumbered copy is
@@ -72,13 +72,13 @@ pub fn image_columns(depth: bool) -> Vec<String> {
     cols
 }
 
-/// Index columns, after the images and the two vectors.
-const INDICES: [&str; 5] = [
-    "timestamp",
-    "frame_index",
-    "episode_index",
-    "index",
-    "task_index",
+/// Index columns with their Arrow types, after the images and the two vectors.
+const INDICES: [(&str, DataType); 5] = [
+    ("timestamp", DataType::Float32),
+    ("frame_index", DataType::Int64),
+    ("episode_index", DataType::Int64),
+    ("index", DataType::Int64),
+    ("task_index", DataType::Int64),
 ];
 
 fn image_fields() -> Fields {
@@ -118,15 +118,10 @@ pub fn lerobot_features(resolution: [u32; 2], depth: bool) -> Value {
         "action".into(),
         json!({"dtype": "float32", "shape": [ACTION_LEN], "names": ACTION_NAMES}),
     );
-    for name in INDICES {
-        let dtype = if name == "timestamp" {
-            "float32"
-        } else {
-            "int64"
-        };
+    for (name, ty) in &INDICES {
         f.insert(
-            name.into(),
-            json!({"dtype": dtype, "shape": [1], "names": null}),
+            (*name).into(),
+            json!({"dtype": dtype_name(ty), "shape": [1], "names": null}),
         );
     }
     Value::Object(f)
@@ -144,13 +139,11 @@ fn hf_features(depth: bool) -> Value {
             json!({"feature": {"dtype": "float32", "_type": "Value"}, "length": len, "_type": "Sequence"}),
         );
     }
-    for name in INDICES {
-        let dtype = if name == "timestamp" {
-            "float32"
-        } else {
-            "int64"
-        };
-        f.insert(name.into(), json!({"dtype": dtype, "_type": "Value"}));
+    for (name, ty) in &INDICES {
+        f.insert(
+            (*name).into(),
+            json!({"dtype": dtype_name(ty), "_type": "Value"}),
+        );
     }
     json!({"info": {"features": f}})
 }
@@ -163,12 +156,7 @@ pub fn schema(depth: bool) -> Arc<Schema> {
         .collect();
     fields.push(Field::new("observation.state", vector(STATE_LEN), false));
     fields.push(Field::new("action", vector(ACTION_LEN), false));
-    for name in INDICES {
-        let ty = if name == "timestamp" {
-            DataType::Float32
-        } else {
-            DataType::Int64
-        };
+    for (name, ty) in INDICES {
         fields.push(Field::new(name, ty, false));
     }
     let metadata: HashMap<String, String> =

@@ -114,14 +114,18 @@ impl Simulator {
 
     /// Executes transition `t` in an already built world; success means reaching
     /// its target state.
-    pub fn execute(&self, t: TransitionId, world: World) -> Result<Outcome, SimError> {
-        self.run_operation(t, world, true)
+    pub fn execute(&self, t: TransitionId, mut world: World) -> Result<Outcome, SimError> {
+        self.run_operation(t, &mut world, true)
     }
 
     /// Executes transition `t`'s operation in a random-placement scene (no state
     /// to reach: success is the entity landing on its destination).
-    pub fn execute_operation(&self, t: TransitionId, world: World) -> Result<Outcome, SimError> {
-        self.run_operation(t, world, false)
+    pub fn execute_operation(
+        &self,
+        t: TransitionId,
+        mut world: World,
+    ) -> Result<Outcome, SimError> {
+        self.run_operation(t, &mut world, false)
     }
 
     /// The scripted expert's pick and place for transition `t` in `world`, as a
@@ -169,12 +173,7 @@ impl Simulator {
         ),
         SimError,
     > {
-        let transition = self.machine.transitions.get(t.0 as usize).ok_or_else(|| {
-            SimError::NoSuch(format!(
-                "transition {t} does not exist (the task has {})",
-                self.machine.transitions.len()
-            ))
-        })?;
+        let transition = self.transition(t)?;
         Ok((
             &self.model.task.operations[transition.operation.0 as usize],
             transition,
@@ -192,20 +191,7 @@ impl Simulator {
         to_state: bool,
     ) -> Result<(Outcome, Vec<Frame>), SimError> {
         Recorder::install(&mut world, steps_per_frame);
-        let transition = self.transition(t)?;
-        let op = &self.model.task.operations[transition.operation.0 as usize];
-        let settle_steps = world.steps;
-        let expected = to_state.then(|| self.stacks(transition.to));
-        let mut outcome = profile::time(Stage::Execute, || {
-            expert::execute(
-                &self.model,
-                &mut world,
-                usize::from(op.entity),
-                usize::from(op.to),
-                expected,
-            )
-        });
-        outcome.sim_steps += settle_steps;
+        let outcome = self.run_operation(t, &mut world, to_state)?;
         Ok((outcome, world.take_frames()))
     }
 
@@ -239,22 +225,17 @@ impl Simulator {
     fn run_operation(
         &self,
         t: TransitionId,
-        mut world: World,
+        world: &mut World,
         to_state: bool,
     ) -> Result<Outcome, SimError> {
-        let transition = self.machine.transitions.get(t.0 as usize).ok_or_else(|| {
-            SimError::NoSuch(format!(
-                "transition {t} does not exist (the task has {})",
-                self.machine.transitions.len()
-            ))
-        })?;
+        let transition = self.transition(t)?;
         let op = &self.model.task.operations[transition.operation.0 as usize];
         let settle_steps = world.steps;
         let expected = to_state.then(|| self.stacks(transition.to));
         let mut outcome = profile::time(Stage::Execute, || {
             expert::execute(
                 &self.model,
-                &mut world,
+                world,
                 usize::from(op.entity),
                 usize::from(op.to),
                 expected,

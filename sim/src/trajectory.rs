@@ -67,15 +67,8 @@ pub fn state(frame: &Frame) -> [f32; STATE_LEN] {
     let p = tip.translation.vector;
     let q = tip.rotation.coords;
     let sign = if q.x < 0.0 { -1.0 } else { 1.0 };
-    let j = frame.joints;
-    [
-        j[0],
-        j[1],
-        j[2],
-        j[3],
-        j[4],
-        j[5],
-        f64::from(u8::from(frame.suction)),
+    let robot = joints_and_suction(&frame.joints, frame.suction);
+    let tip = [
         p.x,
         p.y,
         p.z,
@@ -83,8 +76,25 @@ pub fn state(frame: &Frame) -> [f32; STATE_LEN] {
         sign * q.y,
         sign * q.z,
         sign * q.w,
-    ]
-    .map(|v| v as f32)
+    ];
+    std::array::from_fn(|i| {
+        if i < ACTION_LEN {
+            robot[i]
+        } else {
+            tip[i - ACTION_LEN] as f32
+        }
+    })
+}
+
+// The state is the action's joints and suction, then the tip's seven numbers.
+const _: () = assert!(STATE_LEN == ACTION_LEN + 7);
+
+/// Joints then suction (0 or 1): the head of the state and the whole action.
+fn joints_and_suction(joints: &Joints, suction: bool) -> [f32; ACTION_LEN] {
+    std::array::from_fn(|i| match joints.get(i) {
+        Some(&j) => j as f32,
+        None => f32::from(u8::from(suction)),
+    })
 }
 
 /// What moves the robot from one frame to the next.
@@ -100,17 +110,7 @@ pub struct Action {
 impl Action {
     /// As the dataset's `action` vector: joints, then suction as 0 or 1.
     pub fn vector(&self) -> [f32; ACTION_LEN] {
-        let j = self.joints;
-        [
-            j[0],
-            j[1],
-            j[2],
-            j[3],
-            j[4],
-            j[5],
-            f64::from(u8::from(self.suction)),
-        ]
-        .map(|v| v as f32)
+        joints_and_suction(&self.joints, self.suction)
     }
 }
 

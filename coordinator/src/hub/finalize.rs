@@ -86,7 +86,7 @@ pub fn finalize(
     }
     if spec.trajectory() {
         // The workers' shards renumbered into data/, which the manifest lists.
-        shards = trajectory_meta(dir, job, smsl, jobs, reports, &tasks, &failures)?;
+        shards = trajectory_meta(dir, job, smsl, jobs, reports, &task_index, &failures)?;
     } else {
         lerobot::write_info(dir, demos, tasks.len() as u64, spec.cameras)?;
         lerobot::write_episodes(dir, &episodes)?;
@@ -160,7 +160,7 @@ fn trajectory_meta(
     smsl: &Smsl,
     jobs: &[Job],
     reports: &[JobReport],
-    tasks: &[String],
+    task_index: &BTreeMap<&str, usize>,
     failures: &[leap_dataset::manifest::Failure],
 ) -> anyhow::Result<Vec<leap_dataset::shard::ShardInfo>> {
     use leap_common::jobs::JobKind;
@@ -170,11 +170,6 @@ fn trajectory_meta(
     let failed: BTreeMap<i64, &str> = failures
         .iter()
         .map(|f| (f.episode_index, f.reason.as_str()))
-        .collect();
-    let task_index: BTreeMap<&str, usize> = tasks
-        .iter()
-        .enumerate()
-        .map(|(i, t)| (t.as_str(), i))
         .collect();
     let mut episodes = Vec::new();
     let mut stats: BTreeMap<String, Moments> = BTreeMap::new();
@@ -289,7 +284,7 @@ fn trajectory_meta(
         Totals {
             episodes: episodes.len() as u64,
             frames: frames as u64,
-            tasks: tasks.len() as u64,
+            tasks: task_index.len() as u64,
             fps: spec.fps,
         },
         leap_dataset::trajectory::lerobot_features(spec.resolution, spec.depth),
