@@ -75,6 +75,50 @@ pub struct DemoRow {
     pub sim_steps: i64,
 }
 
+/// Where a demo comes from in the state machine, as a dataset records it:
+/// in random-placement mode there is no state, so the ids are -1 and the
+/// names `random placement` and empty.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Provenance {
+    /// Transition id.
+    pub transition: i64,
+    /// Source state id.
+    pub from_state: i64,
+    /// Target state id.
+    pub to_state: i64,
+    /// Source state name.
+    pub from_name: String,
+    /// Target state name.
+    pub to_name: String,
+}
+
+impl Provenance {
+    /// The provenance of a demo of transition `t` of `smsl`.
+    pub fn of(
+        smsl: &leap_common::smsl::Smsl,
+        t: &leap_common::smsl::SmslTransition,
+        random: bool,
+    ) -> Provenance {
+        if random {
+            return Provenance {
+                transition: -1,
+                from_state: -1,
+                to_state: -1,
+                from_name: "random placement".into(),
+                to_name: String::new(),
+            };
+        }
+        let name = |s: leap_common::ids::StateId| smsl.states[s.0 as usize].name.clone();
+        Provenance {
+            transition: i64::from(t.id.0),
+            from_state: i64::from(t.from.0),
+            to_state: i64::from(t.to.0),
+            from_name: name(t.from),
+            to_name: name(t.to),
+        }
+    }
+}
+
 /// Camera names a dataset with cameras carries, in column order.
 pub const CAMERAS: [&str; 3] = ["front", "left", "right"];
 

@@ -13,7 +13,7 @@ use leap_common::job_file::{DatasetMode, DatasetSpec};
 pub use leap_common::jobs::state_config_path;
 use leap_common::jobs::{Job, JobKind};
 use leap_dataset::manifest::{Artifact, Failure};
-use leap_dataset::schema::{ACTION_LEN, DemoRow};
+use leap_dataset::schema::{ACTION_LEN, DemoRow, Provenance};
 use leap_dataset::shard::{ShardInfo, ShardWriter, sha256_hex};
 use leap_dataset::stats::Moments;
 pub use leap_protocol::messages::{JobOutput, JobReport};
@@ -403,7 +403,13 @@ fn simulate_demo(
     let mut action = [0f32; ACTION_LEN];
     action[..7].copy_from_slice(&pose7(&outcome.pick));
     action[7..].copy_from_slice(&pose7(&outcome.place));
-    let state_name = |s: StateId| sim.machine.states[s.0 as usize].name.clone();
+    let Provenance {
+        transition: transition_id,
+        from_state,
+        to_state,
+        from_name,
+        to_name,
+    } = Provenance::of(&sim.machine, transition, random);
     Ok(DemoRow {
         episode_index: episode,
         task_index,
@@ -412,29 +418,13 @@ fn simulate_demo(
         heightmap_png: Vec::new(),
         cameras: Vec::new(),
         action,
-        transition: if random { -1 } else { i64::from(t) },
+        transition: transition_id,
         operation_id: i64::from(op.id.0),
         operation: op.name.clone(),
-        from_state: if random {
-            -1
-        } else {
-            i64::from(transition.from.0)
-        },
-        to_state: if random {
-            -1
-        } else {
-            i64::from(transition.to.0)
-        },
-        from_name: if random {
-            "random placement".into()
-        } else {
-            state_name(transition.from)
-        },
-        to_name: if random {
-            String::new()
-        } else {
-            state_name(transition.to)
-        },
+        from_state,
+        to_state,
+        from_name,
+        to_name,
         seed: seed as i64,
         success: outcome.success,
         failure: outcome.failure.unwrap_or_default(),

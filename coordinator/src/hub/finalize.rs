@@ -206,7 +206,7 @@ fn trajectory_meta(
             let index = episodes.len() as i64;
             renumbered.push(Some(index));
             let t = &smsl.transitions[(first as usize) + k];
-            let state_name = |s: leap_common::ids::StateId| smsl.states[s.0 as usize].name.clone();
+            let from = leap_dataset::schema::Provenance::of(smsl, t, random);
             let length = length as i64;
             episodes.push(TrajectoryEpisode {
                 index,
@@ -215,19 +215,11 @@ fn trajectory_meta(
                 file_index: i64::from(file_index),
                 from_index: frames,
                 operation: smsl.operations[t.operation.0 as usize].name.clone(),
-                transition: if random { -1 } else { i64::from(t.id.0) },
-                from_state: if random { -1 } else { i64::from(t.from.0) },
-                to_state: if random { -1 } else { i64::from(t.to.0) },
-                from_name: if random {
-                    "random placement".into()
-                } else {
-                    state_name(t.from)
-                },
-                to_name: if random {
-                    String::new()
-                } else {
-                    state_name(t.to)
-                },
+                transition: from.transition,
+                from_state: from.from_state,
+                to_state: from.to_state,
+                from_name: from.from_name,
+                to_name: from.to_name,
                 seed: seed as i64,
                 success: failure.is_none(),
                 failure: failure.unwrap_or_default().to_string(),
