@@ -17,16 +17,20 @@ scripts/python-env.sh lerobot > "$lerobot_log.python" 2> "$lerobot_log" &
 lerobot_setup=$!
 # Neither background setup outlives the script, nor do their logs (set from
 # here, before the second one starts).
-trap 'kill "$lerobot_setup" ${chromium_setup:+"$chromium_setup"} 2>/dev/null || true; rm -f "$lerobot_log" "$lerobot_log.python" ${chromium_log:+"$chromium_log"}' EXIT
-# The status page's end-to-end test loads it in headless Chromium (Debian's
-# package): installed in the background too, on a machine that lacks it.
-chromium_log="$(mktemp)"
-if command -v chromium >/dev/null; then
+trap 'kill "$lerobot_setup" ${debian_setup:+"$debian_setup"} 2>/dev/null || true; rm -f "$lerobot_log" "$lerobot_log.python" ${debian_log:+"$debian_log"}' EXIT
+# The status page's end-to-end test loads it in headless Chromium, and
+# lerobot's torchcodec decodes videos with FFmpeg's shared libraries (Debian's
+# packages both): installed in the background too, on a machine that lacks them.
+debian_log="$(mktemp)"
+debian_packages=()
+command -v chromium >/dev/null || debian_packages+=(chromium)
+command -v ffmpeg >/dev/null || debian_packages+=(ffmpeg)
+if [ ${#debian_packages[@]} -eq 0 ]; then
     true &
 else
-    { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null; } > "$chromium_log" 2>&1 &
+    { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq "${debian_packages[@]}" >/dev/null; } > "$debian_log" 2>&1 &
 fi
-chromium_setup=$!
+debian_setup=$!
 # The trainer links the tests venv's PyTorch (tch, LIBTORCH_USE_PYTORCH), and
 # building without it would resolve other features (the trainer's crates add
 # some to half, anyhow, matrixmultiply, which zenoh, arrow and nalgebra use):
@@ -44,10 +48,10 @@ scripts/check-deps.sh
 lint_while_compiling
 echo "== [${SECONDS}s] cargo test --workspace --all-targets --no-run, linted by clippy (-D warnings)"
 cargo test --workspace --all-targets --no-run
-echo "== [${SECONDS}s] chromium (for the status page test)"
-if ! wait "$chromium_setup"; then
-    cat "$chromium_log" >&2
-    echo "cannot install chromium (apt-get install chromium)" >&2
+echo "== [${SECONDS}s] chromium and ffmpeg (the status page test, torchcodec)"
+if ! wait "$debian_setup"; then
+    cat "$debian_log" >&2
+    echo "cannot install Debian's packages (apt-get install chromium ffmpeg)" >&2
     exit 1
 fi
 echo "== [${SECONDS}s] cargo test --workspace"

@@ -51,9 +51,19 @@ fn a_trajectory_build_is_the_same_whatever_the_workers_and_a_kill() {
         info["features"]["observation.state"]["names"][0],
         "shoulder_pan"
     );
+    let front = &info["features"]["observation.images.front"];
+    assert_eq!(front["shape"], serde_json::json!([48, 64, 3]));
+    // Colour frames are videos by default (depth stays PNG images).
+    assert_eq!(front["dtype"], "video");
+    assert_eq!(front["info"]["video.codec"], "h264");
     assert_eq!(
-        info["features"]["observation.images.front"]["shape"],
-        serde_json::json!([48, 64, 3])
+        info["features"]["observation.depth.front"]["dtype"],
+        "image"
+    );
+    assert!(
+        info["video_path"]
+            .as_str()
+            .is_some_and(|p| p.contains("{video_key}"))
     );
     // The data files hold every frame once; the workers' shards stay in .leap.
     let manifest = read_json(&one.join("manifest.json"));
@@ -67,6 +77,22 @@ fn a_trajectory_build_is_the_same_whatever_the_workers_and_a_kill() {
         })
         .sum();
     assert_eq!(rows, frames);
+    // One video per camera and data file, every frame in each.
+    let videos = manifest["videos"].as_array().expect("videos");
+    assert_eq!(
+        videos.len(),
+        3 * manifest["shards"].as_array().map_or(0, Vec::len)
+    );
+    for camera in ["front", "left", "right"] {
+        let path = format!("videos/observation.images.{camera}/chunk-000/file-000.mp4");
+        assert!(one.join(&path).is_file(), "{path}");
+        let frames_in: u64 = videos
+            .iter()
+            .filter(|v| v["path"].as_str().is_some_and(|p| p.contains(camera)))
+            .map(|v| v["rows"].as_u64().expect("rows"))
+            .sum();
+        assert_eq!(frames_in, frames, "{camera}");
+    }
     assert!(
         one.join(".leap/frames/chunk-000/file-000.parquet")
             .is_file()
@@ -77,6 +103,28 @@ fn a_trajectory_build_is_the_same_whatever_the_workers_and_a_kill() {
         "{}",
         String::from_utf8_lossy(&verified.stdout)
     );
+
+    // What reads one-frame records says it does not read these.
+    let sheet = dir.path().join("sheet.png");
+    let inspect = coordinator(&[
+        "inspect",
+        one.to_str().expect("utf-8"),
+        "--contact-sheet",
+        sheet.to_str().expect("utf-8"),
+    ]);
+    assert!(refused(&inspect).contains("is a trajectory dataset"));
+    assert!(!sheet.exists());
+    let exported = dir.path().join("ravens");
+    let export = coordinator(&[
+        "export",
+        one.to_str().expect("utf-8"),
+        "--format",
+        "ravens",
+        "--out",
+        exported.to_str().expect("utf-8"),
+    ]);
+    assert!(refused(&export).contains("lerobot-train"));
+    assert!(!exported.exists());
 
     // Killed in stage 2, then resumed: the same bytes.
     let killed = dir.path().join("killed");
@@ -105,14 +153,10 @@ fn a_trajectory_build_is_the_same_whatever_the_workers_and_a_kill() {
 
 #[test]
 fn trajectory_settings_out_of_range_are_refused_with_their_line() {
-    let cases: [(&str, &str); 4] = [
+    let cases: [(&str, &str); 3] = [
         ("dataset.fps=7", "fps is 7; it must divide the physics rate"),
         ("dataset.fps=60", "one of 1, 2, 3, 4, 5, 6, 8, 10"),
         ("dataset.resolution=[1024, 768]", "width must be 16-640"),
-        (
-            "dataset.frames=\"video\"",
-            "frames = \"video\" is not written yet",
-        ),
     ];
     for (set, message) in cases {
         let out = coordinator(&["plan", "jobs/river.toml", "--set", set]);
@@ -129,4 +173,26 @@ fn trajectory_settings_out_of_range_are_refused_with_their_line() {
         "dataset.mode=\"dry-run\"",
     ]);
     assert!(refused(&dry).contains("simulates nothing"));
+    // H.264's 4:2:0 frames have an even size; PNG images need not.
+    let odd = [
+        "plan",
+        "jobs/river.toml",
+        "--set",
+        "dataset.record=\"trajectory\"",
+        "--set",
+        "dataset.resolution=[65, 48]",
+    ];
+    let stderr = refused(&coordinator(&odd));
+    assert!(
+        stderr.contains("use [66, 48], or frames = \"images\""),
+        "{stderr}"
+    );
+    let images = coordinator(&[&odd[..], &["--set", "dataset.frames=\"images\""]].concat());
+    assert!(
+        images.status.success(),
+        "{}",
+        String::from_utf8_lossy(&images.stderr)
+    );
+    let codec = coordinator(&[&odd[..4], &["--set", "dataset.frames=\"av1\""]].concat());
+    assert!(refused(&codec).contains("frames"), "names the key");
 }

@@ -448,9 +448,10 @@ pub struct DatasetSpec {
     /// `failure`); `false` leaves them out of the dataset.
     #[serde(skip_serializing_if = "is_true")]
     pub keep_failed: bool,
-    /// How trajectory camera frames are stored: `images` (PNG in the data
-    /// Parquet files). Videos are not written yet.
-    #[serde(skip_serializing_if = "Frames::is_images")]
+    /// How trajectory colour frames are stored: `video` (H.264 MP4 files,
+    /// LeRobot video features) or `images` (PNG in the data Parquet files).
+    /// Depth frames are PNG images either way.
+    #[serde(skip_serializing_if = "Frames::is_video")]
     pub frames: Frames,
 }
 
@@ -471,21 +472,22 @@ impl Record {
     }
 }
 
-/// `[dataset] frames`: where trajectory camera frames are stored.
+/// `[dataset] frames`: where trajectory colour frames are stored.
 #[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq, JsonSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum Frames {
-    /// PNG images inside the data Parquet files (LeRobot `image` features).
+    /// LeRobot v3.0 videos (`videos/KEY/chunk-*/file-*.mp4`, H.264), one per
+    /// camera and data file.
     #[default]
-    Images,
-    /// LeRobot v3.0 videos (`videos/KEY/chunk-*/file-*.mp4`): not written yet,
-    /// refused at load.
     Video,
+    /// PNG images inside the data Parquet files (LeRobot `image` features):
+    /// larger, but no video to decode while training.
+    Images,
 }
 
 impl Frames {
-    fn is_images(&self) -> bool {
-        *self == Frames::Images
+    fn is_video(&self) -> bool {
+        *self == Frames::Video
     }
 }
 
@@ -542,7 +544,7 @@ impl Default for DatasetSpec {
             resolution: DEFAULT_RESOLUTION,
             depth: true,
             keep_failed: true,
-            frames: Frames::Images,
+            frames: Frames::Video,
         }
     }
 }

@@ -140,10 +140,14 @@ fn trajectory(job: &JobFile) -> Result<(), JobError> {
             ),
         ));
     }
-    if d.frames == Frames::Video {
+    if d.trajectory() && d.frames == Frames::Video && (w % 2 == 1 || h % 2 == 1) {
         return Err(job.error_at_key(
-            "dataset.frames",
-            "frames = \"video\" is not written yet: use frames = \"images\" (PNG frames inside the data Parquet files, which LeRobot reads as image features)",
+            "dataset.resolution",
+            format!(
+                "resolution is [{w}, {h}]; H.264 video (frames = \"video\") needs an even width and height: use [{}, {}], or frames = \"images\"",
+                w + w % 2,
+                h + h % 2
+            ),
         ));
     }
     if d.trajectory() && d.mode == crate::job_file::DatasetMode::DryRun {

@@ -81,6 +81,7 @@ pub fn write_info(
             frames: episodes,
             tasks,
             fps: 1,
+            videos: false,
         },
         lerobot_features(cameras),
     )
@@ -97,6 +98,8 @@ pub struct Totals {
     pub tasks: u64,
     /// Frames per second.
     pub fps: u32,
+    /// Whether camera frames are videos (`video_path` is set).
+    pub videos: bool,
 }
 
 /// `meta/info.json` with these totals and features.
@@ -113,7 +116,9 @@ pub fn write_info_of(dir: &Path, totals: Totals, features: Value) -> Result<(), 
         "fps": totals.fps,
         "splits": {"train": format!("0:{}", totals.episodes)},
         "data_path": "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet",
-        "video_path": null,
+        "video_path": totals.videos.then_some(
+            "videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.mp4"
+        ),
         "features": features,
     });
     write_json(&dir.join("meta/info.json"), &info)
@@ -151,6 +156,11 @@ pub struct TrajectoryEpisode {
     pub success: bool,
     /// Why not; empty on success.
     pub failure: String,
+    /// In a video layout, its first frame's time in its video files and the
+    /// time after its last (the same in every camera's).
+    pub video: Option<(f64, f64)>,
+    /// Its frames' statistics per feature (`stats/KEY/STAT` columns).
+    pub stats: BTreeMap<String, crate::stats::Moments>,
 }
 
 /// `meta/episodes/chunk-000/file-000.parquet` of a trajectory dataset:
@@ -158,6 +168,8 @@ pub struct TrajectoryEpisode {
 pub fn write_trajectory_episodes(
     dir: &Path,
     episodes: &[TrajectoryEpisode],
+    video_keys: &[String],
+    camera_features: &[String],
 ) -> Result<(), DatasetError> {
     let spans: Vec<Span<'_>> = episodes
         .iter()
@@ -208,10 +220,125 @@ pub fn write_trajectory_episodes(
         Arc::new(success.finish()) as ArrayRef,
         strings(&|e| &e.failure),
     ]);
+    // Where each episode's frames lie in its videos: the data file's numbers.
+    if !video_keys.is_empty() {
+        let spans = episodes
+            .iter()
+            .map(|e| {
+                e.video.ok_or_else(|| {
+                    DatasetError::Invalid(format!("episode {} has no place in the videos", e.index))
+                })
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        let seconds = |end: bool| -> ArrayRef {
+            Arc::new(arrow_array::Float64Array::from_iter_values(
+                spans.iter().map(|s| if end { s.1 } else { s.0 }),
+            ))
+        };
+        for key in video_keys {
+            fields.push(int(&format!("videos/{key}/chunk_index")));
+            columns.push(column(&|e| e.file_index / CHUNKS_SIZE as i64));
+            fields.push(int(&format!("videos/{key}/file_index")));
+            columns.push(column(&|e| e.file_index % CHUNKS_SIZE as i64));
+            for (name, end) in [("from_timestamp", false), ("to_timestamp", true)] {
+                fields.push(Field::new(
+                    format!("videos/{key}/{name}"),
+                    DataType::Float64,
+                    false,
+                ));
+                columns.push(seconds(end));
+            }
+        }
+    }
+    let (stat_fields, stat_columns) = episode_stats_columns(episodes, camera_features)?;
+    fields.extend(stat_fields);
+    columns.extend(stat_columns);
     write_parquet(
         &dir.join("meta/episodes/chunk-000/file-000.parquet"),
         &RecordBatch::try_new(Arc::new(Schema::new(fields)), columns)?,
     )
+}
+
+/// Each episode's statistics as lerobot writes them beside its episodes:
+/// `stats/KEY/{min,max,mean,std}` lists of float64 (nested `[[v]]` per
+/// channel for camera features, as in `meta/stats.json`) and
+/// `stats/KEY/count` (frames).
+fn episode_stats_columns(
+    episodes: &[TrajectoryEpisode],
+    camera_features: &[String],
+) -> Result<(Vec<Field>, Vec<ArrayRef>), DatasetError> {
+    use arrow_array::builder::Float64Builder;
+    let mut fields = Vec::new();
+    let mut columns: Vec<ArrayRef> = Vec::new();
+    let Some(first) = episodes.first() else {
+        return Ok((fields, columns));
+    };
+    let item = |t: DataType| Arc::new(Field::new("item", t, true));
+    for key in first.stats.keys() {
+        let image = camera_features.contains(key);
+        let stats = episodes
+            .iter()
+            .map(|e| {
+                e.stats.get(key).map(|m| m.to_json(image)).ok_or_else(|| {
+                    DatasetError::Invalid(format!("episode {} has no statistics of {key}", e.index))
+                })
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        for stat in ["min", "max", "mean", "std"] {
+            let values = |v: &Value| -> Vec<f64> {
+                v.as_array()
+                    .map(|a| {
+                        a.iter()
+                            .map(|x| x.as_f64().or_else(|| x[0][0].as_f64()).unwrap_or(f64::NAN))
+                            .collect()
+                    })
+                    .unwrap_or_default()
+            };
+            let name = format!("stats/{key}/{stat}");
+            if image {
+                let mut b =
+                    ListBuilder::new(ListBuilder::new(ListBuilder::new(Float64Builder::new())));
+                for s in &stats {
+                    for v in values(&s[stat]) {
+                        b.values().values().values().append_value(v);
+                        b.values().values().append(true);
+                        b.values().append(true);
+                    }
+                    b.append(true);
+                }
+                let t = DataType::List(item(DataType::List(item(DataType::List(item(
+                    DataType::Float64,
+                ))))));
+                fields.push(Field::new(name, t, false));
+                columns.push(Arc::new(b.finish()));
+            } else {
+                let mut b = ListBuilder::new(Float64Builder::new());
+                for s in &stats {
+                    b.values().append_slice(&values(&s[stat]));
+                    b.append(true);
+                }
+                fields.push(Field::new(
+                    name,
+                    DataType::List(item(DataType::Float64)),
+                    false,
+                ));
+                columns.push(Arc::new(b.finish()));
+            }
+        }
+        let mut count = ListBuilder::new(Int64Builder::new());
+        for e in episodes {
+            let frames = e.stats.get(key).map_or(0, |m| m.frames as i64);
+            count.values().append_value(frames);
+            count.append(true);
+        }
+        fields.push(Field::new(
+            format!("stats/{key}/count"),
+            DataType::List(item(DataType::Int64)),
+            false,
+        ));
+        columns.push(Arc::new(count.finish()));
+    }
+    Ok((fields, columns))
 }
 
 /// `meta/tasks.parquet`: a pandas frame indexed by the task string.

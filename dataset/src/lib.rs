@@ -14,6 +14,7 @@ pub mod shard;
 pub mod stats;
 pub mod trajectory;
 pub mod verify;
+pub mod video;
 
 use thiserror::Error;
 

@@ -75,12 +75,20 @@ pub struct Manifest {
     pub smsl: String,
     /// Whether camera views are recorded.
     pub cameras: bool,
+    /// What a demo records: `trajectory` (frames), or absent for the
+    /// paper's one-frame `primitive` record.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub record: Option<String>,
     /// Counts.
     pub counts: Counts,
     /// Demos per operation name.
     pub demos_per_operation: BTreeMap<String, u64>,
     /// Every shard.
     pub shards: Vec<ShardInfo>,
+    /// A trajectory dataset's camera videos (`rows`: their frames); absent
+    /// from datasets without.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub videos: Vec<ShardInfo>,
     /// Stage-1 state configurations (one per seed).
     pub state_configs: Vec<Artifact>,
     /// LeRobot metadata files.
@@ -92,13 +100,30 @@ pub struct Manifest {
 }
 
 impl Manifest {
+    /// Whether demos are trajectories (LeRobot episodes of frames), not the
+    /// paper's one-frame pick-and-place records.
+    pub fn is_trajectory(&self) -> bool {
+        self.record.as_deref() == Some("trajectory")
+    }
+
+    /// Refuses a trajectory dataset for `what`, which reads one-frame records.
+    pub fn require_primitive(&self, dir: &Path, what: &str) -> Result<(), DatasetError> {
+        if self.is_trajectory() {
+            return Err(DatasetError::Invalid(format!(
+                "{} is a trajectory dataset (dataset.record = \"trajectory\"): {what} reads the paper's one-frame pick-and-place records. Train LeRobot policies on it with lerobot-train (README, \"Training LeRobot policies on leap data\"), or build with record = \"primitive\" for {what}",
+                dir.display()
+            )));
+        }
+        Ok(())
+    }
+
     /// Every file the manifest vouches for, with its SHA-256 and (for shards) size.
     pub fn listed(&self) -> Vec<(&str, &str, Option<u64>)> {
         let mut out: Vec<(&str, &str, Option<u64>)> = Vec::new();
         for a in self.plan_files.iter().chain(&self.state_configs) {
             out.push((&a.path, &a.sha256, None));
         }
-        for s in &self.shards {
+        for s in self.shards.iter().chain(&self.videos) {
             out.push((&s.path, &s.sha256, Some(s.bytes)));
         }
         for a in &self.lerobot {

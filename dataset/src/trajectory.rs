@@ -1,13 +1,14 @@
 //! Trajectory shards: one row per frame, the robot's state and the expert's
-//! action as vectors, the three camera views as PNG images, and LeRobot's
-//! index columns; one Parquet row group per episode (what lerobot's
-//! `aggregate` expects of a data file).
+//! action as vectors, the three camera views (as PNG images, or as the H.264
+//! access units of their videos), and LeRobot's index columns; one Parquet
+//! row group per episode (what lerobot's `aggregate` expects of a data file).
 //!
 //! A worker cannot know how many frames the episodes before its shard hold,
 //! so it writes its shard with episode and frame indices counted from its
 //! own start ([`encode`]); the coordinator renumbers them into the dataset's
 //! data files once every shard is in ([`reindex`]), leaving out failed
-//! episodes when the job file says so.
+//! episodes when the job file says so, and takes the access units out of
+//! the rows for the videos (`crate::video`).
 
 use std::collections::HashMap;
 use std::sync::Arc;
@@ -38,12 +39,45 @@ pub fn shard_path(file_index: u64) -> String {
     )
 }
 
+/// How a trajectory dataset stores its camera frames.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Layout {
+    /// Depth views beside the colour ones (16-bit PNG images, millimetres).
+    pub depth: bool,
+    /// Colour views as videos (`videos/`), not PNG images in the data files.
+    pub video: bool,
+}
+
+impl Layout {
+    /// The layout a job file's `[dataset]` asks for.
+    pub fn of(spec: &leap_common::job_file::DatasetSpec) -> Layout {
+        Layout {
+            depth: spec.depth,
+            video: spec.frames == leap_common::job_file::Frames::Video,
+        }
+    }
+}
+
+/// A worker shard's column of one camera's H.264 access units (video
+/// layouts only; not in the dataset's data files).
+pub fn access_unit_column(camera: &str) -> String {
+    format!("h264.{camera}")
+}
+
+/// The LeRobot feature of a camera's colour frames, image or video.
+pub fn colour_key(camera: &str) -> String {
+    format!("observation.images.{camera}")
+}
+
 /// One frame of a trajectory.
 #[derive(Clone, Debug, PartialEq)]
 pub struct FrameRow {
     /// The three views (`front`, `left`, `right`), PNGs; depth empty when
-    /// the dataset records none.
+    /// the dataset records none, colour empty when it records videos.
     pub cameras: Vec<CameraImages>,
+    /// In a video layout, each camera's H.264 access unit, in [`CAMERAS`]
+    /// order; empty otherwise.
+    pub video: Vec<Vec<u8>>,
     /// `observation.state` ([`STATE_NAMES`]).
     pub state: [f32; STATE_LEN],
     /// `action` ([`ACTION_NAMES`]): the next frame's joints and suction.
@@ -60,16 +94,36 @@ pub struct FrameRow {
     pub task_index: i64,
 }
 
-/// Image column names: per camera the colour view, then (with `depth`) the depth.
-pub fn image_columns(depth: bool) -> Vec<String> {
+/// The data files' image columns: per camera the colour view (unless it is
+/// a video), then the depth (if recorded).
+pub fn image_columns(layout: Layout) -> Vec<String> {
     let mut cols = Vec::new();
     for c in CAMERAS {
-        cols.push(format!("observation.images.{c}"));
-        if depth {
+        if !layout.video {
+            cols.push(colour_key(c));
+        }
+        if layout.depth {
             cols.push(format!("observation.depth.{c}"));
         }
     }
     cols
+}
+
+/// The video features (`videos/KEY/...`): every camera's colour view in a
+/// video layout, none otherwise.
+pub fn video_keys(layout: Layout) -> Vec<String> {
+    if layout.video {
+        CAMERAS.iter().map(|c| colour_key(c)).collect()
+    } else {
+        Vec::new()
+    }
+}
+
+/// Every camera feature, image or video (their statistics are per channel).
+pub fn camera_features(layout: Layout) -> Vec<String> {
+    let mut keys = image_columns(layout);
+    keys.extend(video_keys(layout));
+    keys
 }
 
 /// Index columns with their Arrow types, after the images and the two vectors.
@@ -97,10 +151,33 @@ fn vector(len: usize) -> DataType {
 
 /// LeRobot v3.0 `features` of a trajectory dataset's `meta/info.json`;
 /// `resolution` is `[width, height]`.
-pub fn lerobot_features(resolution: [u32; 2], depth: bool) -> Value {
+pub fn lerobot_features(resolution: [u32; 2], fps: u32, layout: Layout) -> Value {
     let [w, h] = resolution;
     let mut f = serde_json::Map::new();
-    for col in image_columns(depth) {
+    for key in video_keys(layout) {
+        // What lerobot's `get_video_info` reads from the stream, and that
+        // no audio and no depth come with it.
+        f.insert(
+            key,
+            json!({
+                "dtype": "video",
+                "shape": [h, w, 3],
+                "names": ["height", "width", "channels"],
+                "info": {
+                    "video.height": h,
+                    "video.width": w,
+                    "video.codec": "h264",
+                    "video.pix_fmt": "yuv420p",
+                    "video.fps": fps,
+                    "video.channels": 3,
+                    "video.g": crate::video::KEYFRAME_INTERVAL,
+                    "has_audio": false,
+                    "is_depth_map": false,
+                },
+            }),
+        );
+    }
+    for col in image_columns(layout) {
         let mut feature = json!({"dtype": "image", "names": ["height", "width", "channels"]});
         if col.contains("depth") {
             feature["shape"] = json!([h, w, 1]);
@@ -128,9 +205,9 @@ pub fn lerobot_features(resolution: [u32; 2], depth: bool) -> Value {
 }
 
 /// HF `datasets` features, under the `huggingface` schema metadata key.
-fn hf_features(depth: bool) -> Value {
+fn hf_features(layout: Layout) -> Value {
     let mut f = serde_json::Map::new();
-    for col in image_columns(depth) {
+    for col in image_columns(layout) {
         f.insert(col, json!({"_type": "Image"}));
     }
     for (name, len) in [("observation.state", STATE_LEN), ("action", ACTION_LEN)] {
@@ -149,28 +226,63 @@ fn hf_features(depth: bool) -> Value {
 }
 
 /// The Arrow schema of a trajectory data file.
-pub fn schema(depth: bool) -> Arc<Schema> {
-    let mut fields: Vec<Field> = image_columns(depth)
-        .into_iter()
-        .map(|c| Field::new(c, DataType::Struct(image_fields()), true))
-        .collect();
+pub fn schema(layout: Layout) -> Arc<Schema> {
+    with_access_units(layout, false)
+}
+
+/// The Arrow schema of a worker's shard: a data file's, with the access
+/// unit columns first in a video layout.
+fn shard_schema(layout: Layout) -> Arc<Schema> {
+    with_access_units(layout, layout.video)
+}
+
+fn with_access_units(layout: Layout, units: bool) -> Arc<Schema> {
+    let mut fields: Vec<Field> = Vec::new();
+    if units {
+        for c in CAMERAS {
+            fields.push(Field::new(access_unit_column(c), DataType::Binary, false));
+        }
+    }
+    fields.extend(
+        image_columns(layout)
+            .into_iter()
+            .map(|c| Field::new(c, DataType::Struct(image_fields()), true)),
+    );
     fields.push(Field::new("observation.state", vector(STATE_LEN), false));
     fields.push(Field::new("action", vector(ACTION_LEN), false));
     for (name, ty) in INDICES {
         fields.push(Field::new(name, ty, false));
     }
     let metadata: HashMap<String, String> =
-        [("huggingface".to_string(), hf_features(depth).to_string())].into();
+        [("huggingface".to_string(), hf_features(layout).to_string())].into();
     Arc::new(Schema::new(fields).with_metadata(metadata))
 }
 
-/// The record batch of `rows`.
-pub fn record_batch(rows: &[FrameRow], depth: bool) -> Result<RecordBatch, DatasetError> {
+/// The record batch of a worker shard's `rows`.
+fn record_batch(rows: &[FrameRow], layout: Layout) -> Result<RecordBatch, DatasetError> {
     let mut columns: Vec<ArrayRef> = Vec::new();
+    if layout.video {
+        for (k, c) in CAMERAS.iter().enumerate() {
+            let mut b = BinaryBuilder::new();
+            for r in rows {
+                let unit = r.video.get(k).ok_or_else(|| {
+                    DatasetError::Invalid(format!("a video frame without the {c} camera's"))
+                })?;
+                b.append_value(unit);
+            }
+            columns.push(Arc::new(b.finish()));
+        }
+    }
     for c in CAMERAS {
         let camera = |r: &'_ FrameRow| r.cameras.iter().find(|v| v.name == c).cloned();
-        let kinds: &[bool] = if depth { &[false, true] } else { &[false] };
-        for &is_depth in kinds {
+        let mut kinds = Vec::new();
+        if !layout.video {
+            kinds.push(false);
+        }
+        if layout.depth {
+            kinds.push(true);
+        }
+        for is_depth in kinds {
             let mut b = StructBuilder::new(
                 image_fields(),
                 vec![
@@ -221,7 +333,7 @@ pub fn record_batch(rows: &[FrameRow], depth: bool) -> Result<RecordBatch, Datas
     columns.push(int(&|r| r.episode_index));
     columns.push(int(&|r| r.index));
     columns.push(int(&|r| r.task_index));
-    Ok(RecordBatch::try_new(schema(depth), columns)?)
+    Ok(RecordBatch::try_new(shard_schema(layout), columns)?)
 }
 
 fn properties() -> Result<WriterProperties, DatasetError> {
@@ -261,8 +373,17 @@ fn episode_column(batch: &RecordBatch) -> Result<Int64Array, DatasetError> {
 
 /// A worker's shard: `rows` (episodes in order, their frames in order) as
 /// zstd Parquet, one row group per episode.
-pub fn encode(rows: &[FrameRow], depth: bool) -> Result<Vec<u8>, DatasetError> {
-    write_by_episode(&record_batch(rows, depth)?)
+pub fn encode(rows: &[FrameRow], layout: Layout) -> Result<Vec<u8>, DatasetError> {
+    write_by_episode(&record_batch(rows, layout)?)
+}
+
+/// One camera's access units of the kept episodes, for its video file.
+#[derive(Debug, Default)]
+pub struct CameraUnits {
+    /// The video feature (`observation.images.front`, ...).
+    pub key: String,
+    /// Per kept episode, in order, its frames' access units.
+    pub episodes: Vec<Vec<Vec<u8>>>,
 }
 
 /// What [`reindex`] made of a shard.
@@ -272,13 +393,18 @@ pub struct Reindexed {
     pub bytes: Vec<u8>,
     /// Frames it holds.
     pub rows: u64,
+    /// In a video layout, every camera's access units (taken out of the
+    /// rows); empty otherwise.
+    pub videos: Vec<CameraUnits>,
 }
 
 /// A worker's shard as a dataset data file: its `k`-th episode becomes
 /// episode `episodes[k]` (`None`: left out), and its kept frames are numbered
-/// from `first_index` on. Every other byte of every row is kept.
+/// from `first_index` on. Every other byte of every row is kept, but the
+/// access units of a video layout, which come back beside the file.
 pub fn reindex(
     shard: &[u8],
+    layout: Layout,
     episodes: &[Option<i64>],
     first_index: i64,
 ) -> Result<Reindexed, DatasetError> {
@@ -317,14 +443,33 @@ pub fn reindex(
         }
     }
     let kept = arrow_select::filter::filter_record_batch(&batch, &BooleanArray::from(keep))?;
-    let mut columns = kept.columns().to_vec();
-    let position = |name: &str| {
-        schema
-            .index_of(name)
-            .map_err(|_| DatasetError::Invalid(format!("a trajectory shard has no {name}")))
+    let renumbered_episodes = new_episode.finish();
+    let videos = if layout.video {
+        access_units(&kept, &renumbered_episodes)?
+    } else {
+        Vec::new()
     };
-    columns[position("episode_index")?] = Arc::new(new_episode.finish());
-    columns[position("index")?] = Arc::new(new_index.finish());
+    let mut by_name: HashMap<&str, ArrayRef> = schema
+        .fields()
+        .iter()
+        .zip(kept.columns())
+        .map(|(f, c)| (f.name().as_str(), Arc::clone(c)))
+        .collect();
+    by_name.insert("episode_index", Arc::new(renumbered_episodes));
+    by_name.insert("index", Arc::new(new_index.finish()));
+    let schema = self::schema(layout);
+    let columns = schema
+        .fields()
+        .iter()
+        .map(|f| {
+            by_name.get(f.name().as_str()).cloned().ok_or_else(|| {
+                DatasetError::Invalid(format!(
+                    "a trajectory shard has no {} (it was written for another layout of frames)",
+                    f.name()
+                ))
+            })
+        })
+        .collect::<Result<Vec<_>, _>>()?;
     let rows = kept.num_rows() as u64;
     let batch = RecordBatch::try_new(schema.clone(), columns)?;
     let bytes = if rows == 0 {
@@ -335,13 +480,57 @@ pub fn reindex(
     } else {
         write_by_episode(&batch)?
     };
-    Ok(Reindexed { bytes, rows })
+    Ok(Reindexed {
+        bytes,
+        rows,
+        videos,
+    })
+}
+
+/// Every camera's access units of the kept rows, grouped by episode.
+fn access_units(
+    kept: &RecordBatch,
+    episodes: &Int64Array,
+) -> Result<Vec<CameraUnits>, DatasetError> {
+    let mut out = Vec::new();
+    for c in CAMERAS {
+        let name = access_unit_column(c);
+        let column = kept
+            .column_by_name(&name)
+            .and_then(|a| a.as_any().downcast_ref::<arrow_array::BinaryArray>())
+            .ok_or_else(|| {
+                DatasetError::Invalid(format!("a video trajectory shard has no {name} column"))
+            })?;
+        let mut camera = CameraUnits {
+            key: colour_key(c),
+            episodes: Vec::new(),
+        };
+        for row in 0..kept.num_rows() {
+            if row == 0 || episodes.value(row) != episodes.value(row - 1) {
+                camera.episodes.push(Vec::new());
+            }
+            if let Some(e) = camera.episodes.last_mut() {
+                e.push(column.value(row).to_vec());
+            }
+        }
+        out.push(camera);
+    }
+    Ok(out)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use arrow_array::cast::AsArray;
+
+    const IMAGES: Layout = Layout {
+        depth: false,
+        video: false,
+    };
+    const DEPTH: Layout = Layout {
+        depth: true,
+        video: false,
+    };
 
     fn rows(episodes: &[usize]) -> Vec<FrameRow> {
         let mut out = Vec::new();
@@ -357,6 +546,7 @@ mod tests {
                             depth_png: vec![9],
                         })
                         .collect(),
+                    video: CAMERAS.iter().map(|_| vec![e as u8, f as u8]).collect(),
                     state: [f as f32; STATE_LEN],
                     action: [e as f32; ACTION_LEN],
                     timestamp: f as f32 / 10.0,
@@ -399,7 +589,7 @@ mod tests {
 
     #[test]
     fn a_shard_has_one_row_group_per_episode() {
-        let bytes = encode(&rows(&[3, 1, 2]), true).expect("encodes");
+        let bytes = encode(&rows(&[3, 1, 2]), DEPTH).expect("encodes");
         let (batch, groups) = read(&bytes);
         assert_eq!(groups, 3);
         assert_eq!(batch.num_rows(), 6);
@@ -408,8 +598,8 @@ mod tests {
 
     #[test]
     fn reindexing_numbers_kept_frames_from_the_offset_and_drops_the_rest() {
-        let bytes = encode(&rows(&[3, 1, 2]), false).expect("encodes");
-        let out = reindex(&bytes, &[Some(10), None, Some(11)], 100).expect("reindexes");
+        let bytes = encode(&rows(&[3, 1, 2]), IMAGES).expect("encodes");
+        let out = reindex(&bytes, IMAGES, &[Some(10), None, Some(11)], 100).expect("reindexes");
         assert_eq!(out.rows, 5);
         let (batch, groups) = read(&out.bytes);
         assert_eq!(groups, 2);
@@ -429,22 +619,49 @@ mod tests {
         assert_eq!(images, vec![2, 0]);
         assert_eq!(
             out.bytes,
-            reindex(&bytes, &[Some(10), None, Some(11)], 100)
+            reindex(&bytes, IMAGES, &[Some(10), None, Some(11)], 100)
                 .expect("again")
                 .bytes
         );
+        assert!(out.videos.is_empty());
+    }
+
+    #[test]
+    fn a_video_shard_gives_its_access_units_back_by_kept_episode() {
+        let layout = Layout {
+            depth: true,
+            video: true,
+        };
+        let bytes = encode(&rows(&[2, 1, 2]), layout).expect("encodes");
+        let out = reindex(&bytes, layout, &[Some(4), None, Some(5)], 0).expect("reindexes");
+        assert_eq!(out.rows, 4);
+        assert_eq!(out.videos.len(), CAMERAS.len());
+        assert_eq!(out.videos[0].key, "observation.images.front");
+        assert_eq!(
+            out.videos[2].episodes,
+            [vec![vec![0, 0], vec![0, 1]], vec![vec![2, 0], vec![2, 1]]]
+        );
+        // The data file holds neither the access units nor colour images,
+        // and is what a data file of the layout is.
+        let (batch, _) = read(&out.bytes);
+        assert_eq!(batch.schema().fields(), schema(layout).fields());
+        assert!(batch.column_by_name("h264.front").is_none());
+        assert!(batch.column_by_name("observation.images.front").is_none());
+        assert!(batch.column_by_name("observation.depth.front").is_some());
+        let err = reindex(&bytes, IMAGES, &[Some(0), None, Some(1)], 0).expect_err("refused");
+        assert!(err.to_string().contains("another layout"), "{err}");
     }
 
     #[test]
     fn an_episode_the_report_does_not_know_is_refused() {
-        let bytes = encode(&rows(&[1, 1]), false).expect("encodes");
-        let err = reindex(&bytes, &[Some(0)], 0).expect_err("refused");
+        let bytes = encode(&rows(&[1, 1]), IMAGES).expect("encodes");
+        let err = reindex(&bytes, IMAGES, &[Some(0)], 0).expect_err("refused");
         assert!(err.to_string().contains("episode 1"), "{err}");
     }
 
     #[test]
     fn features_name_every_vector_component() {
-        let f = lerobot_features([256, 192], true);
+        let f = lerobot_features([256, 192], 10, DEPTH);
         assert_eq!(
             f["observation.state"]["names"].as_array().map(Vec::len),
             Some(STATE_LEN)
@@ -456,9 +673,19 @@ mod tests {
         assert_eq!(f["observation.images.left"]["shape"], json!([192, 256, 3]));
         assert_eq!(f["observation.depth.left"]["shape"], json!([192, 256, 1]));
         assert!(
-            lerobot_features([256, 192], false)
+            lerobot_features([256, 192], 10, IMAGES)
                 .get("observation.depth.front")
                 .is_none()
         );
+        let video = lerobot_features(
+            [256, 192],
+            10,
+            Layout {
+                depth: false,
+                video: true,
+            },
+        );
+        assert_eq!(video["observation.images.left"]["dtype"], "video");
+        assert_eq!(video["observation.images.left"]["info"]["video.fps"], 10);
     }
 }

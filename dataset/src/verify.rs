@@ -289,9 +289,11 @@ mod tests {
             job_hash: String::new(),
             smsl: "smsl.json".into(),
             cameras: false,
+            record: None,
             counts: Counts::default(),
             demos_per_operation: Default::default(),
             shards: Vec::new(),
+            videos: Vec::new(),
             state_configs: Vec::new(),
             lerobot: Vec::new(),
             plan_files: files

@@ -1,8 +1,10 @@
 """A leap trajectory dataset (`dataset.record = "trajectory"`) as LeRobot's
 own code uses it (lerobot 0.6.1): `LeRobotDataset` with `delta_timestamps`
-returns the recorded action chunks, state and action line up in time, and
-`lerobot-train` trains ACT and Diffusion Policy on it for a few steps on CPU
-and writes a checkpoint. scripts/test.sh runs it from the LeRobot venv."""
+returns the recorded action chunks, state and action line up in time, its
+videos decode through pyav and torchcodec to the frames an image build
+stores, and `lerobot-train` trains ACT and Diffusion Policy on it for a few
+steps on CPU and writes a checkpoint. scripts/test.sh runs it from the
+LeRobot venv."""
 
 import json
 import os
@@ -40,12 +42,29 @@ def river(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def river_colour(tmp_path_factory):
+def river_images(tmp_path_factory):
+    # The same demos with colour frames as PNG images in the data files.
+    out = tmp_path_factory.mktemp("river-trajectory-images")
+    build(out, "dataset.frames=images")
+    return out
+
+
+def colour_only(tmp_path_factory, frames):
     # What ACT and Diffusion Policy take: colour views (their image backbones
     # read three channels) and the state.
-    out = tmp_path_factory.mktemp("river-trajectory-colour")
-    build(out, "dataset.depth=false")
+    out = tmp_path_factory.mktemp(f"river-trajectory-colour-{frames}")
+    build(out, "dataset.depth=false", f"dataset.frames={frames}")
     return out
+
+
+@pytest.fixture(scope="module")
+def river_colour(tmp_path_factory):
+    return colour_only(tmp_path_factory, "video")
+
+
+@pytest.fixture(scope="module")
+def river_colour_images(tmp_path_factory):
+    return colour_only(tmp_path_factory, "images")
 
 
 def frames_of(out):
@@ -91,6 +110,19 @@ def test_episodes_and_frames_are_contiguous_over_every_data_file(river):
     stats = json.loads((river / "meta/stats.json").read_text())
     assert len(stats["observation.state"]["mean"]) == 14
     assert stats["index"]["max"] == [len(frames) - 1]
+    # Each episode's statistics beside it, as lerobot writes them.
+    states = np.stack(frames["observation.state"].to_numpy())
+    for e in [0, 50]:
+        row = episodes.iloc[e]
+        mine = states[int(row["dataset_from_index"]):int(row["dataset_to_index"])]
+        np.testing.assert_allclose(row["stats/observation.state/mean"], mine.astype(np.float64).mean(0),
+                                   rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(row["stats/observation.state/max"], mine.max(0))
+        assert list(row["stats/observation.state/count"]) == [len(mine)]
+        assert list(row["stats/frame_index/max"]) == [len(mine) - 1]
+        table = pq.read_table(river / "meta/episodes/chunk-000/file-000.parquet")
+        image_mean = table.column("stats/observation.images.front/mean")[e].as_py()
+        assert np.array(image_mean).shape == (3, 1, 1)
 
 
 def test_delta_timestamps_give_the_recorded_action_chunks(river):
@@ -128,10 +160,56 @@ def test_state_and_action_agree_in_time(river):
     assert set(np.unique(grips)) == {0.0, 1.0}
 
 
-@pytest.mark.parametrize("policy", ["act", "diffusion"])
-def test_lerobot_train_runs_a_policy_and_writes_a_checkpoint(river_colour, tmp_path, policy):
+def psnr(a, b):
+    mse = float(((a.float() - b.float()) ** 2).mean())
+    return 10 * np.log10(1.0 / max(mse, 1e-12))
+
+
+@pytest.mark.parametrize("backend", ["pyav", "torchcodec"])
+def test_videos_decode_to_the_frames_an_image_build_stores(river, river_images, backend):
+    from lerobot.datasets.video_utils import get_video_info
+    info = json.loads((river / "meta/info.json").read_text())
+    assert info["video_path"] == "videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.mp4"
+    for camera in ["front", "left", "right"]:
+        key = f"observation.images.{camera}"
+        feature = info["features"][key]
+        assert feature["dtype"] == "video"
+        # What lerobot reads from the stream is what info.json says.
+        probed = get_video_info(river / f"videos/{key}/chunk-000/file-000.mp4")
+        for k in ["video.height", "video.width", "video.codec", "video.pix_fmt", "video.fps",
+                  "video.channels", "has_audio"]:
+            assert probed[k] == feature["info"][k], (key, k, probed[k])
+    videos = LeRobotDataset("leap/river", root=river, video_backend=backend,
+                            delta_timestamps={"observation.images.front": [-1 / FPS, 0.0]})
+    images = LeRobotDataset("leap/river", root=river_images)
+    assert images.meta.video_keys == [] and len(videos.meta.video_keys) == 3
+    episodes = pq.read_table(river / "meta/episodes/chunk-000/file-000.parquet").to_pandas()
+    # Episodes in every data file, first and last frames, and a keyframe's
+    # neighbour: each decoded frame is its image's (H.264 at 35 dB or more).
+    for e in [0, 29, 30, 61, 91]:
+        start, end = int(episodes["dataset_from_index"][e]), int(episodes["dataset_to_index"][e])
+        for i in [start, start + 1, (start + end) // 2, end - 1]:
+            v, im = videos[i], images[i]
+            for camera in ["left", "right"]:
+                key = f"observation.images.{camera}"
+                assert v[key].shape == im[key].shape == (3, 72, 96)
+                assert psnr(v[key], im[key]) > 30, (e, i, key, psnr(v[key], im[key]))
+            # The frame before, in the same episode, through the video's timestamps.
+            prev = images[max(i - 1, start)]["observation.images.front"]
+            assert psnr(v["observation.images.front"][0], prev) > 30
+            assert psnr(v["observation.images.front"][1], im["observation.images.front"]) > 30
+            assert bool(v["observation.images.front_is_pad"][0]) == (i == start)
+            assert torch.equal(v["observation.state"], im["observation.state"])
+            assert torch.equal(v["action"], im["action"])
+
+
+@pytest.mark.parametrize("policy,frames", [("act", "video"), ("diffusion", "video"),
+                                           ("act", "images")])
+def test_lerobot_train_runs_a_policy_and_writes_a_checkpoint(river_colour, river_colour_images,
+                                                             tmp_path, policy, frames):
     out = tmp_path / policy
-    args = ["lerobot-train", "--dataset.repo_id=leap/river", f"--dataset.root={river_colour}",
+    root = river_colour if frames == "video" else river_colour_images
+    args = ["lerobot-train", "--dataset.repo_id=leap/river", f"--dataset.root={root}",
             f"--policy.type={policy}", "--policy.device=cpu", "--policy.push_to_hub=false",
             "--steps=3", "--batch_size=2", "--num_workers=0", "--save_freq=3",
             "--wandb.enable=false", f"--output_dir={out}", "--log_freq=1"]

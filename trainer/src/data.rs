@@ -121,6 +121,7 @@ pub fn load(dir: &Path) -> anyhow::Result<Dataset> {
             dir.display()
         );
     };
+    manifest.require_primitive(dir, "trainer")?;
     let smsl_path = dir.join(&manifest.smsl);
     let smsl: leap_common::smsl::Smsl = serde_json::from_slice(
         &std::fs::read(&smsl_path)

@@ -245,3 +245,30 @@ fn bad_input_is_refused_and_nothing_is_written() {
     let r = trainer(&["eval", "--job", "jobs/hanoi.toml"]);
     assert!(String::from_utf8_lossy(&r.stderr).contains("--policy model needs --model"));
 }
+
+#[test]
+fn a_trajectory_dataset_is_refused_naming_what_trains_on_it() {
+    // The manifest says what a demo records: the trainer reads one-frame
+    // pick-and-place records, and says so before reading anything else.
+    let dir = tempfile::tempdir().expect("temp dir");
+    let data = dir.path().join("trajectory");
+    std::fs::create_dir(&data).expect("folder");
+    let mut manifest: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(hanoi(2).join("manifest.json")).expect("manifest"))
+            .expect("JSON");
+    manifest["record"] = "trajectory".into();
+    std::fs::write(
+        data.join("manifest.json"),
+        serde_json::to_vec(&manifest).expect("JSON"),
+    )
+    .expect("written");
+    let out = dir.path().join("m");
+    let run = trainer(&["train", "--dataset", path(&data), "--out", path(&out)]);
+    assert!(!run.status.success());
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(
+        stderr.contains("is a trajectory dataset") && stderr.contains("lerobot-train"),
+        "{stderr}"
+    );
+    assert!(!out.exists(), "nothing written");
+}

@@ -1,8 +1,9 @@
 //! A stage-2 job of a trajectory dataset: each demo recorded frame by frame
 //! (the robot's state, the expert's next joint targets and suction, the three
-//! camera views at the job file's resolution) into one Parquet shard whose
-//! episodes and frames are counted from its own start; the coordinator
-//! renumbers them into the dataset (`leap_dataset::trajectory::reindex`).
+//! camera views at the job file's resolution, as PNGs or as H.264 access
+//! units) into one Parquet shard whose episodes and frames are counted from
+//! its own start; the coordinator renumbers them into the dataset and muxes
+//! the access units into its videos (`leap_dataset::trajectory::reindex`).
 //!
 //! As for one-frame demos, simulation and encoding are two threads: demo k's
 //! frames are drawn and encoded while demo k+1 simulates, and rows come in
@@ -14,10 +15,11 @@ use std::sync::mpsc;
 use anyhow::Context;
 use leap_common::ids::TransitionId;
 use leap_common::jobs::Job;
+use leap_dataset::schema::CAMERAS;
 use leap_dataset::schema::CameraImages;
 use leap_dataset::shard::{ShardInfo, sha256_hex};
 use leap_dataset::stats::Moments;
-use leap_dataset::trajectory::{self, FrameRow};
+use leap_dataset::trajectory::{self, FrameRow, Layout};
 use leap_protocol::messages::{JobOutput, JobReport};
 use leap_sim::encode;
 use leap_sim::pose::PoseDict;
@@ -27,6 +29,7 @@ use leap_sim::trajectory::{Frame, actions, state};
 
 use crate::camera_encoding;
 use crate::run_job::{Abandoned, JobContext, StateConfigs, book_demo, start_scene};
+use crate::video_encoding::EpisodeVideo;
 
 /// One simulated demo, waiting for its frames to be drawn.
 struct Simulated {
@@ -62,10 +65,15 @@ pub fn demos(
                 profile::enable(profiled);
                 let mut drawn = Drawn::default();
                 let mut views = Vec::new();
+                let mut result = Ok(());
                 for (episode, demo) in draw_queue.into_iter().enumerate() {
-                    drawn.add(ctx, cameras, episode as i64, &demo, &mut views);
+                    result = drawn.add(ctx, cameras, episode as i64, &demo, &mut views);
+                    if result.is_err() {
+                        // Dropping the queue stops the simulation's thread.
+                        break;
+                    }
                 }
-                (drawn, profile::take())
+                (result.map(|()| drawn), profile::take())
             })?;
         let simulated = (|| -> anyhow::Result<()> {
             for (k, t) in (first..first + count).enumerate() {
@@ -99,6 +107,8 @@ pub fn demos(
             .join()
             .map_err(|_| anyhow::anyhow!("the encoding thread panicked"))?;
         profile::add(times);
+        // The encoder's error first: it is why the simulation stopped.
+        let drawn = drawn?;
         simulated?;
         Ok(drawn)
     })?;
@@ -108,7 +118,8 @@ pub fn demos(
         }
     }
     report.episode_stats = drawn.stats;
-    let bytes = profile::time(Stage::Write, || trajectory::encode(&drawn.rows, spec.depth))?;
+    let layout = Layout::of(spec);
+    let bytes = profile::time(Stage::Write, || trajectory::encode(&drawn.rows, layout))?;
     report.shard = Some(ShardInfo {
         path: job.output.clone(),
         rows: drawn.rows.len() as u64,
@@ -134,10 +145,18 @@ impl Drawn {
         episode: i64,
         demo: &Simulated,
         views: &mut Vec<(&'static str, Image)>,
-    ) {
+    ) -> anyhow::Result<()> {
         let sim = ctx.sim;
         let fps = ctx.spec.fps as f32;
-        let depth = ctx.spec.depth;
+        let layout = Layout::of(ctx.spec);
+        let [w, h] = ctx.spec.resolution.map(|v| v as usize);
+        // One encoder per camera and episode: each video episode is whole.
+        let mut videos = Vec::new();
+        if layout.video {
+            for _ in CAMERAS {
+                videos.push(EpisodeVideo::new(w, h, ctx.spec.fps)?);
+            }
+        }
         let mut stats: BTreeMap<String, Moments> = BTreeMap::new();
         for (k, (frame, action)) in demo.frames.iter().zip(actions(&demo.frames)).enumerate() {
             let poses = frame.poses(&sim.model, &demo.start);
@@ -147,9 +166,17 @@ impl Drawn {
             let images = profile::time(Stage::Encode, || {
                 views
                     .iter()
-                    .map(|(name, image)| encode_view(name, image, depth, &mut stats))
+                    .map(|(name, image)| encode_view(name, image, layout, &mut stats))
                     .collect()
             });
+            let mut video = Vec::with_capacity(videos.len());
+            for (camera, encoder) in CAMERAS.iter().zip(&mut videos) {
+                let (_, image) = views
+                    .iter()
+                    .find(|(name, _)| name == camera)
+                    .ok_or_else(|| anyhow::anyhow!("the {camera} camera drew no view"))?;
+                video.push(profile::time(Stage::Encode, || encoder.encode(&image.rgb))?);
+            }
             let state = state(frame);
             let action = action.vector();
             stats
@@ -162,6 +189,7 @@ impl Drawn {
                 .add_vector(&action.map(f64::from));
             self.rows.push(FrameRow {
                 cameras: images,
+                video,
                 state,
                 action,
                 // Exact for the frame rates allowed (divisors of 480).
@@ -173,24 +201,31 @@ impl Drawn {
             });
         }
         self.stats.push(stats);
+        Ok(())
     }
 }
 
-/// One view's PNGs (depth only if recorded) and their statistics.
+/// One view's PNGs (colour unless it goes to a video, depth if recorded)
+/// and their statistics.
 fn encode_view(
     name: &str,
     image: &Image,
-    depth: bool,
+    layout: Layout,
     stats: &mut BTreeMap<String, Moments>,
 ) -> CameraImages {
-    let rgb_key = format!("observation.images.{name}");
-    if depth {
+    let rgb_key = trajectory::colour_key(name);
+    if layout.depth {
         let depth_key = format!("observation.depth.{name}");
         let mut rgb = stats.remove(&rgb_key).unwrap_or_default();
         let mut d = stats.remove(&depth_key).unwrap_or_default();
-        let images = camera_encoding::encode_camera(name, image, &mut rgb, &mut d);
+        // The colour PNG comes with the depth's at the cost of what the
+        // scene drew over its background (camera_encoding), used or not.
+        let mut images = camera_encoding::encode_camera(name, image, &mut rgb, &mut d);
         stats.insert(rgb_key, rgb);
         stats.insert(depth_key, d);
+        if layout.video {
+            images.rgb_png.clear();
+        }
         images
     } else {
         stats
@@ -199,7 +234,11 @@ fn encode_view(
             .add_image(&image.rgb, 3, 1.0 / 255.0);
         CameraImages {
             name: name.to_string(),
-            rgb_png: encode::png_rgb(image.width, image.height, &image.rgb),
+            rgb_png: if layout.video {
+                Vec::new()
+            } else {
+                encode::png_rgb(image.width, image.height, &image.rgb)
+            },
             depth_png: Vec::new(),
         }
     }

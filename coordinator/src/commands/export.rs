@@ -36,6 +36,7 @@ pub fn run(args: &ExportArgs) -> anyhow::Result<()> {
             args.dir.display()
         );
     };
+    m.require_primitive(&args.dir, "the Ravens export")?;
     let problems = leap_dataset::verify::verify(&args.dir, &m, leap_dataset::verify::Depth::Sizes);
     if let Some(p) = problems.first() {
         bail!(

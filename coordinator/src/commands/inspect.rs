@@ -203,6 +203,7 @@ fn samples(dir: &std::path::Path, m: &Manifest) -> anyhow::Result<Vec<(Vec<u8>, 
 
 /// Tiles colour maps in a grid with each goal written underneath (8x8 bitmap font).
 pub fn contact_sheet(dir: &std::path::Path, m: &Manifest) -> anyhow::Result<Vec<u8>> {
+    m.require_primitive(dir, "the contact sheet")?;
     let samples = samples(dir, m)?;
     if samples.is_empty() {
         bail!("the dataset has no demos to show");

@@ -18,6 +18,15 @@ use leap_protocol::messages::JobReport;
 
 pub use leap_dataset::lerobot::tasks;
 
+/// LeRobot's index columns, whose statistics follow from the indices alone.
+const SCALARS: [&str; 5] = [
+    "timestamp",
+    "frame_index",
+    "episode_index",
+    "index",
+    "task_index",
+];
+
 /// Writes `meta/*` and `manifest.json` (last) for a build whose jobs are all done.
 pub fn finalize(
     dir: &Path,
@@ -66,13 +75,6 @@ pub fn finalize(
         .enumerate()
         .map(|(i, t)| (t.as_str(), i))
         .collect();
-    const SCALARS: [&str; 5] = [
-        "timestamp",
-        "frame_index",
-        "episode_index",
-        "index",
-        "task_index",
-    ];
     let mut scalar_stats: [Moments; 5] = Default::default();
     for e in &episodes {
         let task = task_index.get(e.task.as_str()).copied().unwrap_or(0) as f64;
@@ -84,9 +86,11 @@ pub fn finalize(
     for (name, m) in SCALARS.into_iter().zip(scalar_stats) {
         stats.entry(name.to_string()).or_default().merge(&m);
     }
+    let mut videos = Vec::new();
     if spec.trajectory() {
-        // The workers' shards renumbered into data/, which the manifest lists.
-        shards = trajectory_meta(dir, job, smsl, jobs, reports, &task_index, &failures)?;
+        // The workers' shards renumbered into data/ (and their access units
+        // muxed into videos/), which the manifest lists.
+        (shards, videos) = trajectory_meta(dir, job, smsl, jobs, reports, &task_index, &failures)?;
     } else {
         lerobot::write_info(dir, demos, tasks.len() as u64, spec.cameras)?;
         lerobot::write_episodes(dir, &episodes)?;
@@ -128,6 +132,7 @@ pub fn finalize(
         job_hash: job_hash.to_string(),
         smsl: "smsl.json".into(),
         cameras: spec.cameras,
+        record: spec.trajectory().then(|| "trajectory".to_string()),
         counts: Counts {
             states: smsl.states.len() as u64,
             operations: smsl.operations.len() as u64,
@@ -140,6 +145,7 @@ pub fn finalize(
         },
         demos_per_operation: per_op,
         shards,
+        videos,
         state_configs,
         lerobot: meta,
         plan_files,
@@ -152,8 +158,11 @@ pub fn finalize(
 /// A trajectory dataset's data files and `meta/*` (but the tasks): every
 /// worker's shard renumbered, in job order, into `data/` (episodes contiguous
 /// from 0, frames too; failed demos left out unless `dataset.keep_failed`),
-/// the episodes with what leap knows of them, statistics over the kept
-/// episodes. Returns the data files.
+/// in a video layout its access units muxed into one video per camera beside
+/// it (`videos/KEY/chunk-XXX/file-YYY.mp4`, the data file's numbers), the
+/// episodes with what leap knows of them, statistics over the kept
+/// episodes. Returns the data files and the videos.
+#[allow(clippy::type_complexity)]
 fn trajectory_meta(
     dir: &Path,
     job: &JobFile,
@@ -162,10 +171,16 @@ fn trajectory_meta(
     reports: &[JobReport],
     task_index: &BTreeMap<&str, usize>,
     failures: &[leap_dataset::manifest::Failure],
-) -> anyhow::Result<Vec<leap_dataset::shard::ShardInfo>> {
+) -> anyhow::Result<(
+    Vec<leap_dataset::shard::ShardInfo>,
+    Vec<leap_dataset::shard::ShardInfo>,
+)> {
     use leap_common::jobs::JobKind;
     use leap_dataset::lerobot::{Totals, TrajectoryEpisode};
+    use leap_dataset::trajectory::Layout;
     let spec = &job.spec.dataset;
+    let layout = Layout::of(spec);
+    let mut videos = Vec::new();
     let random = spec.mode == DatasetMode::RandomPlacement;
     let failed: BTreeMap<i64, &str> = failures
         .iter()
@@ -223,11 +238,14 @@ fn trajectory_meta(
                 seed: seed as i64,
                 success: failure.is_none(),
                 failure: failure.unwrap_or_default().to_string(),
+                video: None,
+                stats: r.episode_stats[k].clone(),
             });
             for (name, m) in &r.episode_stats[k] {
                 stats.entry(name.clone()).or_default().merge(m);
             }
             let task = task_index.get(goal.as_str()).copied().unwrap_or(0) as f64;
+            let mut own: [Moments; 5] = Default::default();
             for f in 0..length {
                 let values = [
                     f as f64 / f64::from(spec.fps),
@@ -236,8 +254,14 @@ fn trajectory_meta(
                     (frames + f) as f64,
                     task,
                 ];
-                for (m, v) in scalars.iter_mut().zip(values) {
+                for (m, v) in own.iter_mut().zip(values) {
                     m.add_vector(&[v]);
+                }
+            }
+            for ((name, m), all) in SCALARS.into_iter().zip(own).zip(scalars.iter_mut()) {
+                all.merge(&m);
+                if let Some(e) = episodes.last_mut() {
+                    e.stats.insert(name.to_string(), m);
                 }
             }
             frames += length;
@@ -247,8 +271,17 @@ fn trajectory_meta(
         }
         let raw = std::fs::read(dir.join(&j.output))
             .with_context(|| format!("cannot read the shard {}", j.output))?;
-        let out = leap_dataset::trajectory::reindex(&raw, &renumbered, from_index)
+        let out = leap_dataset::trajectory::reindex(&raw, layout, &renumbered, from_index)
             .with_context(|| format!("cannot renumber the shard {}", j.output))?;
+        let first_kept = episodes.len() - out.videos.first().map_or(0, |v| v.episodes.len());
+        for camera in &out.videos {
+            let file = write_video(dir, spec, camera, u64::from(file_index))?;
+            // Every camera has every frame: their spans are the same.
+            for (e, span) in episodes[first_kept..].iter_mut().zip(&file.spans) {
+                e.video = Some(*span);
+            }
+            videos.push(file.info);
+        }
         let path = leap_dataset::lerobot::data_path(u64::from(file_index));
         leap_dataset::atomic::write(&dir.join(&path), &out.bytes)
             .with_context(|| format!("cannot write {path}"))?;
@@ -259,16 +292,7 @@ fn trajectory_meta(
             sha256: sha256_hex(&out.bytes),
         });
     }
-    for (name, m) in [
-        "timestamp",
-        "frame_index",
-        "episode_index",
-        "index",
-        "task_index",
-    ]
-    .into_iter()
-    .zip(scalars)
-    {
+    for (name, m) in SCALARS.into_iter().zip(scalars) {
         stats.insert(name.to_string(), m);
     }
     lerobot::write_info_of(
@@ -278,14 +302,63 @@ fn trajectory_meta(
             frames: frames as u64,
             tasks: task_index.len() as u64,
             fps: spec.fps,
+            videos: layout.video,
         },
-        leap_dataset::trajectory::lerobot_features(spec.resolution, spec.depth),
+        leap_dataset::trajectory::lerobot_features(spec.resolution, spec.fps, layout),
     )?;
-    lerobot::write_trajectory_episodes(dir, &episodes)?;
+    lerobot::write_trajectory_episodes(
+        dir,
+        &episodes,
+        &leap_dataset::trajectory::video_keys(layout),
+        &leap_dataset::trajectory::camera_features(layout),
+    )?;
     lerobot::write_stats(
         dir,
         &stats,
-        &leap_dataset::trajectory::image_columns(spec.depth),
+        &leap_dataset::trajectory::camera_features(layout),
     )?;
-    Ok(data)
+    Ok((data, videos))
+}
+
+/// A written video file and its episodes' spans in it.
+struct VideoFile {
+    info: leap_dataset::shard::ShardInfo,
+    spans: Vec<(f64, f64)>,
+}
+
+/// One camera's video of data file `file_index`.
+fn write_video(
+    dir: &Path,
+    spec: &leap_common::job_file::DatasetSpec,
+    camera: &leap_dataset::trajectory::CameraUnits,
+    file_index: u64,
+) -> anyhow::Result<VideoFile> {
+    use leap_dataset::video::{self, VideoTrack};
+    let [width, height] = spec.resolution;
+    let episodes: Vec<Vec<&[u8]>> = camera
+        .episodes
+        .iter()
+        .map(|e| e.iter().map(Vec::as_slice).collect())
+        .collect();
+    let path = video::video_path(&camera.key, file_index);
+    let muxed = video::mux(
+        VideoTrack {
+            width,
+            height,
+            fps: spec.fps,
+        },
+        &episodes,
+    )
+    .with_context(|| format!("cannot mux {path}"))?;
+    leap_dataset::atomic::write(&dir.join(&path), &muxed.bytes)
+        .with_context(|| format!("cannot write {path}"))?;
+    Ok(VideoFile {
+        info: leap_dataset::shard::ShardInfo {
+            path,
+            rows: episodes.iter().map(|e| e.len() as u64).sum(),
+            bytes: muxed.bytes.len() as u64,
+            sha256: sha256_hex(&muxed.bytes),
+        },
+        spans: muxed.spans,
+    })
 }

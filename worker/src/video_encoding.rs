@@ -1,0 +1,113 @@
+//! A camera's colour frames of one episode as H.264 (OpenH264, the Constrained
+//! Baseline profile that pyav's and torchcodec's FFmpeg decode), one access
+//! unit per frame, for the coordinator to put into the dataset's MP4 files
+//! (`leap_dataset::video`).
+//!
+//! Every episode gets an encoder of its own, so its first frame is an IDR
+//! frame with the parameter sets and its bytes depend on its frames alone
+//! (not on which episodes a worker encoded before). Settings are pinned: one
+//! encoder thread, no skipped frames, a keyframe every [`KEYFRAME_INTERVAL`]
+//! frames, no rate control (OpenH264's constant quantiser, 26), so a frame's
+//! bytes do not depend on a clock; colour is converted by OpenH264's scalar
+//! path, as its SIMD path is chosen by the CPU it runs on.
+
+use anyhow::Context;
+use openh264::OpenH264API;
+use openh264::Timestamp;
+use openh264::encoder::{
+    Complexity, Encoder, EncoderConfig, FrameRate, FrameType, IntraFramePeriod, RateControlMode,
+    UsageType,
+};
+use openh264::formats::{RgbSliceU8, YUVBuffer, YUVSource};
+
+use leap_dataset::video::KEYFRAME_INTERVAL;
+
+/// One camera's encoder for one episode.
+pub struct EpisodeVideo {
+    encoder: Encoder,
+    yuv: YUVBuffer,
+    fps: u32,
+    frames: u64,
+}
+
+impl EpisodeVideo {
+    /// An encoder for frames of `width` x `height` (both even) at `fps`.
+    pub fn new(width: usize, height: usize, fps: u32) -> anyhow::Result<EpisodeVideo> {
+        let config = EncoderConfig::new()
+            .usage_type(UsageType::CameraVideoRealTime)
+            .rate_control_mode(RateControlMode::Off)
+            .max_frame_rate(FrameRate::from_hz(fps as f32))
+            .skip_frames(false)
+            .num_threads(1)
+            .complexity(Complexity::Medium)
+            .intra_frame_period(IntraFramePeriod::from_num_frames(KEYFRAME_INTERVAL));
+        let encoder = Encoder::with_api_config(OpenH264API::from_source(), config)
+            .context("cannot start the H.264 encoder")?;
+        Ok(EpisodeVideo {
+            encoder,
+            yuv: YUVBuffer::new(width, height),
+            fps,
+            frames: 0,
+        })
+    }
+
+    /// The next frame (`rgb`, row-major RGB8) as one Annex-B access unit; a
+    /// keyframe carries the parameter sets before its slice.
+    pub fn encode(&mut self, rgb: &[u8]) -> anyhow::Result<Vec<u8>> {
+        let (w, h) = self.yuv.dimensions();
+        self.yuv.read_rgb(RgbSliceU8::new(rgb, (w, h)));
+        let at = Timestamp::from_millis(self.frames * 1000 / u64::from(self.fps));
+        self.frames += 1;
+        let stream = self
+            .encoder
+            .encode_at(&self.yuv, at)
+            .context("the H.264 encoder failed on a frame")?;
+        // Frame skipping is off: every frame must come out as a picture.
+        if matches!(stream.frame_type(), FrameType::Skip | FrameType::Invalid) {
+            anyhow::bail!(
+                "the H.264 encoder produced no picture for frame {}",
+                self.frames - 1
+            );
+        }
+        Ok(stream.to_vec())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use leap_dataset::video::{AccessUnit, NalKind};
+
+    /// A moving gradient: frames that differ, as a demo's do.
+    fn frame(w: usize, h: usize, t: usize) -> Vec<u8> {
+        let mut rgb = Vec::with_capacity(w * h * 3);
+        for y in 0..h {
+            for x in 0..w {
+                rgb.extend([((x + 3 * t) % 256) as u8, (y % 256) as u8, 128]);
+            }
+        }
+        rgb
+    }
+
+    fn episode(n: usize) -> Vec<Vec<u8>> {
+        let mut video = EpisodeVideo::new(64, 48, 10).expect("encoder");
+        (0..n)
+            .map(|t| video.encode(&frame(64, 48, t)).expect("frame"))
+            .collect()
+    }
+
+    #[test]
+    fn episodes_start_on_a_keyframe_with_parameter_sets_and_repeat_bit_for_bit() {
+        let units = episode(5);
+        let first = AccessUnit::parse(&units[0]).expect("first");
+        assert!(first.is_keyframe());
+        assert!(first.nals.iter().any(|n| n.kind() == NalKind::Sps));
+        assert!(first.nals.iter().any(|n| n.kind() == NalKind::Pps));
+        let keyframes: Vec<bool> = units
+            .iter()
+            .map(|u| AccessUnit::parse(u).expect("unit").is_keyframe())
+            .collect();
+        assert_eq!(keyframes, [true, false, true, false, true]);
+        assert_eq!(units, episode(5));
+    }
+}
