@@ -15,9 +15,8 @@ use mp4::{AvcConfig, MediaConfig, Mp4Config, Mp4Sample, Mp4Writer, TrackConfig, 
 
 use crate::DatasetError;
 
-/// Frames from one keyframe to the next, as the workers encode them:
-/// lerobot's own encoder uses 2 (its `g`), so that a frame looked up at
-/// random decodes after at most one other.
+/// Frames from one keyframe to the next, as the workers encode them
+/// (`leap_sim::h264`, which a test holds to this).
 pub const KEYFRAME_INTERVAL: u32 = 2;
 
 /// Ticks per frame of the video track's clock.

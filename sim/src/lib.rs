@@ -12,6 +12,7 @@ pub mod collider;
 pub mod deflate_rows;
 pub mod encode;
 pub mod expert;
+pub mod h264;
 pub mod primitive;
 pub mod profile;
 pub mod render;

@@ -228,3 +228,21 @@ def test_lerobot_train_runs_a_policy_and_writes_a_checkpoint(river_colour, river
     assert result.returncode == 0, result.stdout[-4000:] + result.stderr[-4000:]
     checkpoints = list(out.glob("checkpoints/*/pretrained_model/model.safetensors"))
     assert checkpoints, sorted(str(p) for p in out.rglob("*"))[:50]
+
+
+def test_lerobot_dataset_viz_saves_an_episode_rerun_reads(river, tmp_path):
+    # lerobot's viewer (rerun) over one of our episodes: every camera, the
+    # state and the action, saved as an .rrd that rerun loads back.
+    exe = Path(os.sys.executable).parent / "lerobot-dataset-viz"
+    env = dict(os.environ, HF_HUB_OFFLINE="1", HF_DATASETS_OFFLINE="1")
+    result = subprocess.run([str(exe), "--repo-id", "leap/river", "--root", str(river),
+                             "--episode-index", "3", "--mode", "local", "--save", "1",
+                             "--output-dir", str(tmp_path), "--num-workers", "0"],
+                            capture_output=True, text=True, env=env, check=False, timeout=600)
+    assert result.returncode == 0, result.stderr[-4000:]
+    from rerun.experimental import RrdReader
+    store = RrdReader(str(tmp_path / "leap_river_episode_3.rrd")).store()
+    paths = set(store.schema().entity_paths())
+    for camera in ["front", "left", "right"]:
+        assert f"/observation.images.{camera}" in paths and f"/observation.depth.{camera}" in paths
+    assert {"/state", "/action"} <= paths

@@ -10,4 +10,3 @@ pub mod run_job;
 pub mod serve;
 pub mod train_job;
 pub mod trajectory_job;
-pub mod video_encoding;

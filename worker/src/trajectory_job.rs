@@ -22,6 +22,7 @@ use leap_dataset::stats::Moments;
 use leap_dataset::trajectory::{self, FrameRow, Layout};
 use leap_protocol::messages::{JobOutput, JobReport};
 use leap_sim::encode;
+use leap_sim::h264::EpisodeVideo;
 use leap_sim::pose::PoseDict;
 use leap_sim::profile::{self, Stage};
 use leap_sim::render::{self, Camera, Image};
@@ -29,7 +30,9 @@ use leap_sim::trajectory::{Frame, actions, state};
 
 use crate::camera_encoding;
 use crate::run_job::{Abandoned, JobContext, StateConfigs, book_demo, start_scene};
-use crate::video_encoding::EpisodeVideo;
+
+// The keyframe interval the dataset's metadata states is the encoder's.
+const _: () = assert!(leap_sim::h264::KEYFRAME_INTERVAL == leap_dataset::video::KEYFRAME_INTERVAL);
 
 /// One simulated demo, waiting for its frames to be drawn.
 struct Simulated {

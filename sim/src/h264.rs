@@ -1,7 +1,9 @@
 //! A camera's colour frames of one episode as H.264 (OpenH264, the Constrained
 //! Baseline profile that pyav's and torchcodec's FFmpeg decode), one access
 //! unit per frame, for the coordinator to put into the dataset's MP4 files
-//! (`leap_dataset::video`).
+//! (`leap_dataset::video`). Here beside the PNG encoders ([`crate::encode`])
+//! so that its pixel loops, generic in OpenH264's crate, are compiled as
+//! optimised as the renderer's.
 //!
 //! Every episode gets an encoder of its own, so its first frame is an IDR
 //! frame with the parameter sets and its bytes depend on its frames alone
@@ -11,7 +13,6 @@
 //! bytes do not depend on a clock; colour is converted by OpenH264's scalar
 //! path, as its SIMD path is chosen by the CPU it runs on.
 
-use anyhow::Context;
 use openh264::OpenH264API;
 use openh264::Timestamp;
 use openh264::encoder::{
@@ -20,7 +21,15 @@ use openh264::encoder::{
 };
 use openh264::formats::{RgbSliceU8, YUVBuffer, YUVSource};
 
-use leap_dataset::video::KEYFRAME_INTERVAL;
+/// Frames from one keyframe to the next (`leap_dataset::video` says so in
+/// `meta/info.json`): lerobot's own encoder uses 2 (its `g`), so that a frame
+/// looked up at random decodes after at most one other.
+pub const KEYFRAME_INTERVAL: u32 = 2;
+
+/// Why the encoder stopped.
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct H264Error(String);
 
 /// One camera's encoder for one episode.
 pub struct EpisodeVideo {
@@ -32,7 +41,7 @@ pub struct EpisodeVideo {
 
 impl EpisodeVideo {
     /// An encoder for frames of `width` x `height` (both even) at `fps`.
-    pub fn new(width: usize, height: usize, fps: u32) -> anyhow::Result<EpisodeVideo> {
+    pub fn new(width: usize, height: usize, fps: u32) -> Result<EpisodeVideo, H264Error> {
         let config = EncoderConfig::new()
             .usage_type(UsageType::CameraVideoRealTime)
             .rate_control_mode(RateControlMode::Off)
@@ -42,7 +51,7 @@ impl EpisodeVideo {
             .complexity(Complexity::Medium)
             .intra_frame_period(IntraFramePeriod::from_num_frames(KEYFRAME_INTERVAL));
         let encoder = Encoder::with_api_config(OpenH264API::from_source(), config)
-            .context("cannot start the H.264 encoder")?;
+            .map_err(|e| H264Error(format!("cannot start the H.264 encoder: {e}")))?;
         Ok(EpisodeVideo {
             encoder,
             yuv: YUVBuffer::new(width, height),
@@ -53,7 +62,7 @@ impl EpisodeVideo {
 
     /// The next frame (`rgb`, row-major RGB8) as one Annex-B access unit; a
     /// keyframe carries the parameter sets before its slice.
-    pub fn encode(&mut self, rgb: &[u8]) -> anyhow::Result<Vec<u8>> {
+    pub fn encode(&mut self, rgb: &[u8]) -> Result<Vec<u8>, H264Error> {
         let (w, h) = self.yuv.dimensions();
         self.yuv.read_rgb(RgbSliceU8::new(rgb, (w, h)));
         let at = Timestamp::from_millis(self.frames * 1000 / u64::from(self.fps));
@@ -61,13 +70,13 @@ impl EpisodeVideo {
         let stream = self
             .encoder
             .encode_at(&self.yuv, at)
-            .context("the H.264 encoder failed on a frame")?;
+            .map_err(|e| H264Error(format!("the H.264 encoder failed on a frame: {e}")))?;
         // Frame skipping is off: every frame must come out as a picture.
         if matches!(stream.frame_type(), FrameType::Skip | FrameType::Invalid) {
-            anyhow::bail!(
+            return Err(H264Error(format!(
                 "the H.264 encoder produced no picture for frame {}",
                 self.frames - 1
-            );
+            )));
         }
         Ok(stream.to_vec())
     }
@@ -76,7 +85,17 @@ impl EpisodeVideo {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use leap_dataset::video::{AccessUnit, NalKind};
+
+    /// NAL unit types in an Annex-B access unit.
+    fn nal_types(unit: &[u8]) -> Vec<u8> {
+        let mut types = Vec::new();
+        for i in 0..unit.len().saturating_sub(3) {
+            if unit[i..i + 3] == [0, 0, 1] {
+                types.push(unit[i + 3] & 0x1f);
+            }
+        }
+        types
+    }
 
     /// A moving gradient: frames that differ, as a demo's do.
     fn frame(w: usize, h: usize, t: usize) -> Vec<u8> {
@@ -99,14 +118,13 @@ mod tests {
     #[test]
     fn episodes_start_on_a_keyframe_with_parameter_sets_and_repeat_bit_for_bit() {
         let units = episode(5);
-        let first = AccessUnit::parse(&units[0]).expect("first");
-        assert!(first.is_keyframe());
-        assert!(first.nals.iter().any(|n| n.kind() == NalKind::Sps));
-        assert!(first.nals.iter().any(|n| n.kind() == NalKind::Pps));
-        let keyframes: Vec<bool> = units
-            .iter()
-            .map(|u| AccessUnit::parse(u).expect("unit").is_keyframe())
-            .collect();
+        // Sequence and picture parameter sets (7, 8), then an IDR slice (5).
+        let first = nal_types(&units[0]);
+        assert!(
+            first.contains(&7) && first.contains(&8) && first.contains(&5),
+            "{first:?}"
+        );
+        let keyframes: Vec<bool> = units.iter().map(|u| nal_types(u).contains(&5)).collect();
         assert_eq!(keyframes, [true, false, true, false, true]);
         assert_eq!(units, episode(5));
     }
