@@ -10,14 +10,14 @@
 //! (not on which episodes a worker encoded before). Settings are pinned: one
 //! encoder thread, no skipped frames, a keyframe every [`KEYFRAME_INTERVAL`]
 //! frames, no rate control (OpenH264's constant quantiser, 26), so a frame's
-//! bytes do not depend on a clock; colour is converted by OpenH264's scalar
+//! bytes do not depend on a clock, low effort ([`Settings::PINNED`]); colour is converted by OpenH264's scalar
 //! path, as its SIMD path is chosen by the CPU it runs on.
 
 use openh264::OpenH264API;
 use openh264::Timestamp;
+pub use openh264::encoder::Complexity;
 use openh264::encoder::{
-    Complexity, Encoder, EncoderConfig, FrameRate, FrameType, IntraFramePeriod, RateControlMode,
-    UsageType,
+    Encoder, EncoderConfig, FrameRate, FrameType, IntraFramePeriod, RateControlMode, UsageType,
 };
 use openh264::formats::{RgbSliceU8, YUVBuffer, YUVSource};
 
@@ -31,6 +31,31 @@ pub const KEYFRAME_INTERVAL: u32 = 2;
 #[error("{0}")]
 pub struct H264Error(String);
 
+/// The encoder's settings: [`Settings::PINNED`] in every build (a dataset's
+/// bytes depend on them); the others exist for `cargo bench --bench h264`.
+#[derive(Clone, Copy, Debug)]
+pub struct Settings {
+    /// Frames from one keyframe to the next.
+    pub keyframe_interval: u32,
+    /// OpenH264's motion search and mode decision effort.
+    pub complexity: Complexity,
+    /// Scene-change and background detection and adaptive quantisation
+    /// (OpenH264's pre-analysis of each frame).
+    pub analysis: bool,
+}
+
+impl Settings {
+    /// What the workers encode with: OpenH264's low effort and no
+    /// pre-analysis cost a third less time per frame than its defaults for
+    /// the same quality (36.8 dB) and 2% more bytes on our frames (`cargo
+    /// bench -p leap-sim --bench h264`, docs/BENCHMARKS.md).
+    pub const PINNED: Settings = Settings {
+        keyframe_interval: KEYFRAME_INTERVAL,
+        complexity: Complexity::Low,
+        analysis: false,
+    };
+}
+
 /// One camera's encoder for one episode.
 pub struct EpisodeVideo {
     encoder: Encoder,
@@ -42,14 +67,29 @@ pub struct EpisodeVideo {
 impl EpisodeVideo {
     /// An encoder for frames of `width` x `height` (both even) at `fps`.
     pub fn new(width: usize, height: usize, fps: u32) -> Result<EpisodeVideo, H264Error> {
+        EpisodeVideo::with(width, height, fps, Settings::PINNED)
+    }
+
+    /// An encoder of other settings (benchmarks).
+    pub fn with(
+        width: usize,
+        height: usize,
+        fps: u32,
+        settings: Settings,
+    ) -> Result<EpisodeVideo, H264Error> {
         let config = EncoderConfig::new()
             .usage_type(UsageType::CameraVideoRealTime)
             .rate_control_mode(RateControlMode::Off)
             .max_frame_rate(FrameRate::from_hz(fps as f32))
             .skip_frames(false)
             .num_threads(1)
-            .complexity(Complexity::Medium)
-            .intra_frame_period(IntraFramePeriod::from_num_frames(KEYFRAME_INTERVAL));
+            .complexity(settings.complexity)
+            .scene_change_detect(settings.analysis)
+            .background_detection(settings.analysis)
+            .adaptive_quantization(settings.analysis)
+            .intra_frame_period(IntraFramePeriod::from_num_frames(
+                settings.keyframe_interval,
+            ));
         let encoder = Encoder::with_api_config(OpenH264API::from_source(), config)
             .map_err(|e| H264Error(format!("cannot start the H.264 encoder: {e}")))?;
         Ok(EpisodeVideo {

@@ -84,6 +84,18 @@ pub fn encode_camera(
     rgb_stats: &mut Moments,
     depth_stats: &mut Moments,
 ) -> CameraImages {
+    encode_camera_with(name, image, rgb_stats, depth_stats, true)
+}
+
+/// [`encode_camera`], the colour PNG left empty unless `colour_png` (a
+/// trajectory's colour frames may go to a video instead).
+pub fn encode_camera_with(
+    name: &str,
+    image: &Image,
+    rgb_stats: &mut Moments,
+    depth_stats: &mut Moments,
+    colour_png: bool,
+) -> CameraImages {
     let (w, h) = (image.width, image.height);
     let Some(over) = image.over.as_ref().filter(|o| o.spans.len() == h && w > 0) else {
         let depth = encode::units(&image.depth, 1e-3);
@@ -91,7 +103,11 @@ pub fn encode_camera(
         depth_stats.add_image(&depth, 1, 1.0);
         return CameraImages {
             name: name.to_string(),
-            rgb_png: encode::png_rgb(w, h, &image.rgb),
+            rgb_png: if colour_png {
+                encode::png_rgb(w, h, &image.rgb)
+            } else {
+                Vec::new()
+            },
             depth_png: encode::png_units(w, h, &depth),
         };
     };
@@ -128,7 +144,11 @@ pub fn encode_camera(
     depth_stats.add_image_over(depth, &over.spans, &view.depth_backdrop, 1.0);
     let encoded = CameraImages {
         name: name.to_string(),
-        rgb_png: encode::png_rgb_over(w, &image.rgb, &view.rgb_rows, &over.spans),
+        rgb_png: if colour_png {
+            encode::png_rgb_over(w, &image.rgb, &view.rgb_rows, &over.spans)
+        } else {
+            Vec::new()
+        },
         depth_png: encode::png_bytes_over(w, depth_be, &view.depth_rows, &over.spans),
     };
     lock(&view.scratch).push(scratch);

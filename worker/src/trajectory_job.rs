@@ -221,14 +221,10 @@ fn encode_view(
         let depth_key = format!("observation.depth.{name}");
         let mut rgb = stats.remove(&rgb_key).unwrap_or_default();
         let mut d = stats.remove(&depth_key).unwrap_or_default();
-        // The colour PNG comes with the depth's at the cost of what the
-        // scene drew over its background (camera_encoding), used or not.
-        let mut images = camera_encoding::encode_camera(name, image, &mut rgb, &mut d);
+        let images =
+            camera_encoding::encode_camera_with(name, image, &mut rgb, &mut d, !layout.video);
         stats.insert(rgb_key, rgb);
         stats.insert(depth_key, d);
-        if layout.video {
-            images.rgb_png.clear();
-        }
         images
     } else {
         stats
