@@ -264,3 +264,81 @@ fn a_convex_mesh_entity_builds_through_a_package_path() {
     assert_eq!(s["demos"], 6);
     assert_eq!(s["failed"], 0, "the expert moves a hull-collider cube");
 }
+
+/// `submit` of `job` with one worker into a fresh folder under `dir`.
+fn submit_into(job: &str, dir: &Path) -> Output {
+    let out = tempfile::tempdir_in(dir).expect("temp dir");
+    Command::new(env!("CARGO_BIN_EXE_coordinator"))
+        .args(["submit", job, "--workers", "1", "--out"])
+        .arg(out.path().join("out"))
+        .current_dir(repo())
+        .output()
+        .expect("coordinator runs")
+}
+
+/// A one-triangle COLLADA file whose geometry sits `levels` nodes deep.
+fn nested_dae(levels: usize) -> String {
+    let mut dae = String::from(
+        r##"<?xml version="1.0" encoding="utf-8"?>
+<COLLADA xmlns="http://www.collada.org/2005/11/COLLADASchema" version="1.4.1">
+  <library_geometries><geometry id="g"><mesh>
+    <source id="p"><float_array id="pa" count="9">0 0 0 1 0 0 0 1 0</float_array>
+      <technique_common><accessor source="#pa" count="3" stride="3"><param name="X" type="float"/><param name="Y" type="float"/><param name="Z" type="float"/></accessor></technique_common></source>
+    <vertices id="v"><input semantic="POSITION" source="#p"/></vertices>
+    <triangles count="1"><input semantic="VERTEX" source="#v" offset="0"/><p>0 1 2</p></triangles>
+  </mesh></geometry></library_geometries>
+  <library_visual_scenes><visual_scene id="s">
+"##,
+    );
+    dae.push_str(&"<node>".repeat(levels));
+    dae.push_str("<instance_geometry url=\"#g\"/>");
+    dae.push_str(&"</node>".repeat(levels));
+    dae.push_str("\n  </visual_scene></library_visual_scenes>\n  <scene><instance_visual_scene url=\"#s\"/></scene>\n</COLLADA>\n");
+    dae
+}
+
+#[test]
+fn deeply_nested_xml_is_refused_at_its_line_before_any_parser_recurses() {
+    // Thousands of levels overflowed the parsers' stacks and aborted `submit`
+    // (and a service with its running builds): refused with the line instead.
+    let dir = tempfile::tempdir().expect("temp dir");
+    let mut deep = String::from("<robot name=\"thing\">\n  <link name=\"base\">\n");
+    deep.push_str(&"<x>".repeat(10_000));
+    deep.push_str(&"</x>".repeat(10_000));
+    deep.push_str("\n  </link>\n</robot>\n");
+    let job = mesh_job(&dir.path().join("urdf"), &deep, &[], "");
+    let out = submit_into(&job, dir.path());
+    let stderr = refused(&out);
+    assert!(
+        stderr.contains("objs/thing.urdf:3") && stderr.contains("nest more than 256 levels"),
+        "{stderr}"
+    );
+    let dae = nested_dae(3_000);
+    let job = mesh_job(
+        &dir.path().join("dae"),
+        &thing_urdf("thing.dae"),
+        &[("objs/thing.dae", dae.as_bytes())],
+        "",
+    );
+    let out = submit_into(&job, dir.path());
+    let stderr = refused(&out);
+    assert!(
+        stderr.contains("thing.dae")
+            && stderr.contains("line 10")
+            && stderr.contains("nest more than"),
+        "{stderr}"
+    );
+    // The same file a few levels deep is an ordinary mesh.
+    let job = mesh_job(
+        &dir.path().join("shallow"),
+        &thing_urdf("thing.dae"),
+        &[("objs/thing.dae", nested_dae(3).as_bytes())],
+        "",
+    );
+    let out = submit_into(&job, dir.path());
+    assert!(
+        !String::from_utf8_lossy(&out.stderr).contains("nest more than"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}

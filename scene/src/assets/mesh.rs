@@ -15,7 +15,7 @@ use std::path::Path;
 use sha2::{Digest, Sha256};
 
 use super::Rgb;
-use super::source::{Files, LoadOptions, resolve};
+use super::source::{Files, LoadOptions, MAX_TEXT_BYTES, resolve};
 use super::texture::{self, Texture};
 
 /// Where triangle `t` is in texture coordinates.
@@ -114,20 +114,17 @@ pub fn load(
             }
         ));
     }
-    let bytes = files.read(name).map_err(|e| match e.kind() {
+    let max_bytes = options.max_triangles.saturating_mul(BYTES_PER_TRIANGLE);
+    let bytes = files.read(name, max_bytes).map_err(|e| match e.kind() {
         std::io::ErrorKind::NotFound => format!(
             "not found ({e}); put it at {name} inside the assets folder or fix the filename"
         ),
+        std::io::ErrorKind::FileTooLarge => format!(
+            "{e}: more than a mesh of at most {} triangles takes; simplify it or raise [scene] max_mesh_triangles",
+            options.max_triangles
+        ),
         _ => format!("cannot read it: {e}"),
     })?;
-    let max_bytes = options.max_triangles.saturating_mul(BYTES_PER_TRIANGLE);
-    if bytes.len() as u64 > max_bytes {
-        return Err(format!(
-            "the file is {:.1} MB, more than a mesh of at most {} triangles takes; simplify it or raise [scene] max_mesh_triangles",
-            bytes.len() as f64 / 1e6,
-            options.max_triangles
-        ));
-    }
     let (scene, mtls) = parse(files, name, &extension, &bytes)?;
     let maps = diffuse_maps(&mtls);
     let mut vertices = Vec::new();
@@ -199,6 +196,12 @@ pub fn load(
             options.max_triangles
         ));
     }
+    if area(&vertices, &triangles) == 0.0 {
+        return Err(format!(
+            "its {} triangles all have zero area (their corners coincide or lie on a line): nothing to draw or collide with; the file is damaged or the scale too small",
+            triangles.len()
+        ));
+    }
     let closed = is_closed(&vertices, &triangles);
     if closed && signed_volume(&vertices, &triangles) < 0.0 {
         for t in &mut triangles {
@@ -257,6 +260,20 @@ fn parse(
     extension: &str,
     bytes: &[u8],
 ) -> Result<(mesh_loader::Scene, Vec<Mtl>), String> {
+    if extension == "dae" {
+        // The nesting is checked on the text mesh-loader would parse: UTF-8
+        // only (it would also decode UTF-16, unchecked).
+        let text = bytes.strip_prefix(b"\xEF\xBB\xBF").unwrap_or(bytes);
+        let text = std::str::from_utf8(text).map_err(|e| {
+            format!("not UTF-8 text ({e}): leap reads COLLADA files saved as UTF-8")
+        })?;
+        if let Err((line, reason)) = super::xml_depth::check(text) {
+            return Err(format!("line {line}: {reason}"));
+        }
+    }
+    if extension == "stl" {
+        binary_stl_length(bytes)?;
+    }
     let loader = mesh_loader::Loader::default();
     let path = Path::new(name);
     let mtls = std::cell::RefCell::new(Vec::new());
@@ -266,7 +283,7 @@ fn parse(
         "obj" => loader.load_obj_from_slice_with_reader(bytes, path, |mtl: &Path| {
             let mtl = resolve("", &mtl.to_string_lossy(), &BTreeMap::new())
                 .map_err(std::io::Error::other)?;
-            let bytes = files.read(&mtl)?;
+            let bytes = files.read(&mtl, MAX_TEXT_BYTES)?;
             mtls.borrow_mut().push((mtl, bytes.clone()));
             Ok(bytes)
         }),
@@ -280,6 +297,53 @@ fn parse(
             "not a readable .{extension} file (its parser gave up on it)"
         )),
     }
+}
+
+/// A binary STL's header counts its 50-byte triangle records: a count the
+/// file's length disagrees with is refused (a header claiming four billion
+/// over one record was read as one all-zero triangle). ASCII STL starts with
+/// `solid` and is not of that length.
+fn binary_stl_length(bytes: &[u8]) -> Result<(), String> {
+    let Some(count) = bytes.get(80..84) else {
+        return if bytes.starts_with(b"solid") {
+            Ok(())
+        } else {
+            Err(format!(
+                "{} bytes: too short for a binary STL's 84-byte header and not ASCII STL (`solid ...`); the file is damaged",
+                bytes.len()
+            ))
+        };
+    };
+    let count = u64::from(u32::from_le_bytes(count.try_into().expect("four bytes")));
+    let expected = 84 + 50 * count;
+    let len = bytes.len() as u64;
+    if len == expected || bytes.starts_with(b"solid") {
+        return Ok(());
+    }
+    Err(format!(
+        "its binary STL header claims {count} triangles ({expected} bytes), but the file has {len} bytes ({} records); the file is damaged or cut short: export it again",
+        len.saturating_sub(84) / 50
+    ))
+}
+
+/// The surface area, square metres.
+fn area(vertices: &[[f64; 3]], triangles: &[[u32; 3]]) -> f64 {
+    triangles
+        .iter()
+        .map(|t| {
+            let [a, b, c] = t.map(|i| vertices[i as usize]);
+            let (u, v) = (
+                [0, 1, 2].map(|k| b[k] - a[k]),
+                [0, 1, 2].map(|k| c[k] - a[k]),
+            );
+            let n = [
+                u[1] * v[2] - u[2] * v[1],
+                u[2] * v[0] - u[0] * v[2],
+                u[0] * v[1] - u[1] * v[0],
+            ];
+            0.5 * (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt()
+        })
+        .sum()
 }
 
 /// Six times the signed volume enclosed, over 6 (divergence theorem).
@@ -464,7 +528,32 @@ mod tests {
             ascii.push_str("  endloop\n endfacet\n");
         }
         ascii.push_str("endsolid t\n");
-        let src = files(&[("b.stl", &binary), ("a.stl", ascii.as_bytes())]);
+        // A header claiming four billion triangles over one all-zero record.
+        let mut claims = vec![0u8; 80];
+        claims.extend_from_slice(&u32::MAX.to_le_bytes());
+        claims.extend_from_slice(&[0u8; 50]);
+        let mut flat = vec![0u8; 80];
+        flat.extend_from_slice(&1u32.to_le_bytes());
+        flat.extend_from_slice(&[0u8; 50]);
+        let src = files(&[
+            ("b.stl", &binary),
+            ("a.stl", ascii.as_bytes()),
+            ("claims.stl", &claims),
+            ("flat.stl", &flat),
+            ("short.stl", &[1, 2, 3]),
+        ]);
+        let err = |name| load(&src, name, [1.0; 3], &LoadOptions::default()).unwrap_err();
+        assert!(
+            err("claims.stl").contains("claims 4294967295 triangles"),
+            "{}",
+            err("claims.stl")
+        );
+        assert!(err("flat.stl").contains("zero area"), "{}", err("flat.stl"));
+        assert!(
+            err("short.stl").contains("too short"),
+            "{}",
+            err("short.stl")
+        );
         let b = load(&src, "b.stl", [0.02; 3], &LoadOptions::default()).expect("binary");
         let a = load(&src, "a.stl", [0.02; 3], &LoadOptions::default()).expect("ascii");
         assert_eq!(a.triangles.len(), 4);

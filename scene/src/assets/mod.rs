@@ -18,6 +18,7 @@ pub mod mesh;
 pub mod source;
 pub mod texture;
 pub mod urdf;
+pub mod xml_depth;
 
 pub use generate::{CHESS_IMPASSABLE, chess_block, generate, write_all};
 pub use mesh::{DEFAULT_MAX_TRIANGLES, MeshShape};

@@ -28,8 +28,61 @@ pub enum AssetSource {
 
 /// What reads asset files by their name inside the assets folder.
 pub trait Files {
-    /// The bytes of `name` (already resolved, see [`resolve`]).
-    fn read(&self, name: &str) -> std::io::Result<Vec<u8>>;
+    /// The bytes of `name` (already resolved, see [`resolve`]), refused
+    /// without reading them where there are more than `max_bytes`.
+    fn read(&self, name: &str, max_bytes: u64) -> std::io::Result<Vec<u8>>;
+}
+
+/// Bytes a URDF or an MTL file may have: the largest robot description
+/// shipped (a UR5 with its materials) has under 20 kB.
+pub const MAX_TEXT_BYTES: u64 = 16 << 20;
+
+/// Reads `path` if it is a regular file of at most `max_bytes`: a device
+/// (`/dev/zero`), a FIFO or an oversized file is refused before a byte of it
+/// is read, and what is read stops at the cap even if the file grows.
+pub fn read_capped(path: &Path, max_bytes: u64) -> std::io::Result<Vec<u8>> {
+    use std::io::Read;
+    // Before opening: opening a FIFO waits for a writer.
+    regular_within(&std::fs::metadata(path)?, max_bytes)?;
+    let file = std::fs::File::open(path)?;
+    // Again on what was opened, should the name now lead elsewhere.
+    let len = regular_within(&file.metadata()?, max_bytes)?;
+    let mut bytes = Vec::with_capacity(len as usize);
+    file.take(max_bytes + 1).read_to_end(&mut bytes)?;
+    if bytes.len() as u64 > max_bytes {
+        return Err(too_large(bytes.len() as u64, max_bytes));
+    }
+    Ok(bytes)
+}
+
+/// The length of a regular file within `max_bytes`, else why not.
+fn regular_within(meta: &std::fs::Metadata, max_bytes: u64) -> std::io::Result<u64> {
+    if !meta.is_file() {
+        let what = if meta.is_dir() {
+            "a folder"
+        } else {
+            "a device, FIFO or socket"
+        };
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::InvalidInput,
+            format!("it is {what}, not a regular file; leap reads asset files only"),
+        ));
+    }
+    if meta.len() > max_bytes {
+        return Err(too_large(meta.len(), max_bytes));
+    }
+    Ok(meta.len())
+}
+
+fn too_large(len: u64, max_bytes: u64) -> std::io::Error {
+    std::io::Error::new(
+        std::io::ErrorKind::FileTooLarge,
+        format!(
+            "it has {:.1} MB, more than the {:.1} MB such a file may have",
+            len as f64 / 1e6,
+            max_bytes as f64 / 1e6
+        ),
+    )
 }
 
 /// How a job file asks for its assets to be read.
@@ -84,15 +137,14 @@ impl AssetSource {
 }
 
 impl Files for AssetSource {
-    fn read(&self, name: &str) -> std::io::Result<Vec<u8>> {
+    fn read(&self, name: &str, max_bytes: u64) -> std::io::Result<Vec<u8>> {
         match self {
             AssetSource::Dir(dir) => {
                 let path = dir.join(name);
-                let bytes = std::fs::read(&path)?;
-                // A symbolic link inside the folder must not lead out of it.
-                if let (Ok(root), Ok(file)) = (dir.canonicalize(), path.canonicalize())
-                    && !file.starts_with(&root)
-                {
+                // A symbolic link inside the folder must not lead out of it;
+                // checked before anything is opened.
+                let (root, file) = (dir.canonicalize()?, path.canonicalize()?);
+                if !file.starts_with(&root) {
                     return Err(std::io::Error::new(
                         std::io::ErrorKind::PermissionDenied,
                         format!(
@@ -102,14 +154,20 @@ impl Files for AssetSource {
                         ),
                     ));
                 }
-                Ok(bytes)
+                read_capped(&file, max_bytes)
             }
-            AssetSource::Memory(files) => files.get(name).cloned().ok_or_else(|| {
-                std::io::Error::new(
-                    std::io::ErrorKind::NotFound,
-                    "not among the assets the coordinator sent",
-                )
-            }),
+            AssetSource::Memory(files) => {
+                let bytes = files.get(name).ok_or_else(|| {
+                    std::io::Error::new(
+                        std::io::ErrorKind::NotFound,
+                        "not among the assets the coordinator sent",
+                    )
+                })?;
+                if bytes.len() as u64 > max_bytes {
+                    return Err(too_large(bytes.len() as u64, max_bytes));
+                }
+                Ok(bytes.clone())
+            }
         }
     }
 }
@@ -137,11 +195,11 @@ impl<'a> Recorded<'a> {
 }
 
 impl Files for Recorded<'_> {
-    fn read(&self, name: &str) -> std::io::Result<Vec<u8>> {
+    fn read(&self, name: &str, max_bytes: u64) -> std::io::Result<Vec<u8>> {
         if let Some(bytes) = self.files.borrow().get(name) {
             return Ok(bytes.clone());
         }
-        let bytes = self.source.read(name)?;
+        let bytes = self.source.read(name, max_bytes)?;
         self.files
             .borrow_mut()
             .insert(name.to_string(), bytes.clone());
@@ -283,5 +341,55 @@ mod tests {
             );
         }
         assert!(resolve("d.urdf", "a/..", &packages()).is_err());
+    }
+
+    /// A folder of its own under the system's temporary folder.
+    fn scratch(name: &str) -> std::path::PathBuf {
+        let dir = std::env::temp_dir().join(format!("leap-source-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).expect("scratch folder");
+        dir
+    }
+
+    #[test]
+    fn only_regular_files_within_the_cap_are_read() {
+        let dir = scratch("capped");
+        std::fs::write(dir.join("small.urdf"), b"<robot/>").expect("write");
+        assert_eq!(
+            read_capped(&dir.join("small.urdf"), 8).expect("fits"),
+            b"<robot/>"
+        );
+        let err = read_capped(&dir.join("small.urdf"), 7).unwrap_err();
+        assert_eq!(err.kind(), std::io::ErrorKind::FileTooLarge, "{err}");
+
+        // A sparse file of 64 GiB is refused by its size, not after reading it.
+        let sparse = std::fs::File::create(dir.join("huge.stl")).expect("create");
+        sparse.set_len(64 << 30).expect("sparse length");
+        let err = read_capped(&dir.join("huge.stl"), MAX_TEXT_BYTES).unwrap_err();
+        assert_eq!(err.kind(), std::io::ErrorKind::FileTooLarge, "{err}");
+        assert!(err.to_string().contains("68719.5 MB"), "{err}");
+
+        // A device never ends; a FIFO would block the reader forever.
+        let err = read_capped(Path::new("/dev/zero"), MAX_TEXT_BYTES).unwrap_err();
+        assert!(err.to_string().contains("not a regular file"), "{err}");
+        let fifo = dir.join("pipe.urdf");
+        let made = std::process::Command::new("mkfifo").arg(&fifo).status();
+        if made.is_ok_and(|s| s.success()) {
+            let err = read_capped(&fifo, MAX_TEXT_BYTES).unwrap_err();
+            assert!(err.to_string().contains("not a regular file"), "{err}");
+        }
+        let err = read_capped(&dir, MAX_TEXT_BYTES).unwrap_err();
+        assert!(err.to_string().contains("a folder"), "{err}");
+        std::fs::remove_dir_all(&dir).expect("clean up");
+    }
+
+    #[test]
+    fn a_link_out_of_the_assets_folder_is_refused_before_it_is_opened() {
+        let dir = scratch("links");
+        std::os::unix::fs::symlink("/dev/zero", dir.join("zero.stl")).expect("link");
+        let source = AssetSource::Dir(dir.clone());
+        let err = source.read("zero.stl", MAX_TEXT_BYTES).unwrap_err();
+        assert_eq!(err.kind(), std::io::ErrorKind::PermissionDenied, "{err}");
+        std::fs::remove_dir_all(&dir).expect("clean up");
     }
 }

@@ -14,6 +14,14 @@ use super::source::Files;
 /// The largest texture side read, pixels.
 const MAX_SIDE: usize = 16_384;
 
+/// The most pixels a texture may decode to (4096 x 4096): a few kilobytes of
+/// PNG or JPEG can claim gigabytes of pixels, and one colour per triangle never
+/// needs more.
+const MAX_PIXELS: usize = 4096 * 4096;
+
+/// The largest texture file read, bytes.
+const MAX_FILE_BYTES: u64 = 64 << 20;
+
 /// A decoded texture, 8-bit RGB rows from the top.
 #[derive(Clone, Debug)]
 pub struct Texture {
@@ -39,12 +47,18 @@ impl Texture {
 
 /// Reads texture `name` (a name inside the assets folder).
 pub fn load(files: &dyn Files, name: &str) -> Result<Texture, String> {
-    let bytes = files.read(name).map_err(|e| match e.kind() {
-        std::io::ErrorKind::NotFound => {
-            format!("texture {name} not found ({e}); put it there or remove the <texture>")
-        }
-        _ => format!("texture {name}: cannot read it: {e}"),
-    })?;
+    let bytes = files
+        .read(name, MAX_FILE_BYTES)
+        .map_err(|e| match e.kind() {
+            std::io::ErrorKind::NotFound => {
+                format!("texture {name} not found ({e}); put it there or remove the <texture>")
+            }
+            std::io::ErrorKind::FileTooLarge => format!(
+                "texture {name}: {e}; leap reads textures up to {} MiB, scale it down",
+                MAX_FILE_BYTES >> 20
+            ),
+            _ => format!("texture {name}: cannot read it: {e}"),
+        })?;
     let lower = name.to_ascii_lowercase();
     let texture = if lower.ends_with(".png") {
         png_texture(&bytes)
@@ -70,11 +84,7 @@ fn png_texture(bytes: &[u8]) -> Result<Texture, String> {
         let info = reader.info();
         (info.width as usize, info.height as usize)
     };
-    if width > MAX_SIDE || height > MAX_SIDE {
-        return Err(format!(
-            "{width}x{height} pixels, more than {MAX_SIDE} a side"
-        ));
-    }
+    within_limits(width, height)?;
     let mut buffer = vec![0; reader.output_buffer_size().ok_or("too large to decode")?];
     let frame = reader
         .next_frame(&mut buffer)
@@ -90,12 +100,32 @@ fn png_texture(bytes: &[u8]) -> Result<Texture, String> {
     Ok(Texture { width, height, rgb })
 }
 
+/// Refuses a size before any pixel buffer is allocated for it.
+fn within_limits(width: usize, height: usize) -> Result<(), String> {
+    if width > MAX_SIDE || height > MAX_SIDE {
+        return Err(format!(
+            "{width}x{height} pixels, more than {MAX_SIDE} a side; scale it down"
+        ));
+    }
+    if width * height > MAX_PIXELS {
+        return Err(format!(
+            "{width}x{height} pixels, more than {MAX_PIXELS} in all; scale it down to 4096x4096 or less"
+        ));
+    }
+    Ok(())
+}
+
 fn jpeg_texture(bytes: &[u8]) -> Result<Texture, String> {
     let options = DecoderOptions::default()
         .jpeg_set_out_colorspace(ColorSpace::RGB)
         .set_max_width(MAX_SIDE)
         .set_max_height(MAX_SIDE);
     let mut decoder = zune_jpeg::JpegDecoder::new_with_options(ZCursor::new(bytes), options);
+    decoder
+        .decode_headers()
+        .map_err(|e| format!("not a readable JPEG: {e:?}"))?;
+    let info = decoder.info().ok_or("not a readable JPEG")?;
+    within_limits(usize::from(info.width), usize::from(info.height))?;
     let rgb = decoder
         .decode()
         .map_err(|e| format!("not a readable JPEG: {e:?}"))?;
@@ -144,6 +174,27 @@ pub(crate) mod tests {
             load(&broken, "t.jpg")
                 .unwrap_err()
                 .contains("not a readable JPEG")
+        );
+    }
+
+    #[test]
+    fn a_small_png_claiming_too_many_pixels_is_refused_before_decoding() {
+        // 8192 x 8192 of zeros compresses to ~200 kB and would decode to 200 MB.
+        let side = 8192;
+        let mut out = Vec::new();
+        let mut e = png::Encoder::new(&mut out, side, side);
+        e.set_color(png::ColorType::Rgb);
+        e.set_compression(png::Compression::Fast);
+        let mut w = e.write_header().expect("header");
+        w.write_image_data(&vec![0; 3 * (side * side) as usize])
+            .expect("data");
+        drop(w);
+        assert!(out.len() < 2 << 20, "the bomb is small: {}", out.len());
+        let src = AssetSource::Memory([("bomb.png".to_string(), out)].into());
+        let err = load(&src, "bomb.png").unwrap_err();
+        assert!(
+            err.contains("8192x8192") && err.contains("scale it down"),
+            "{err}"
         );
     }
 }

@@ -15,7 +15,7 @@ use std::sync::Arc;
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 
 use super::mesh::{self, MeshShape};
-use super::source::{AssetSource, Files, LoadOptions, resolve};
+use super::source::{AssetSource, Files, LoadOptions, MAX_TEXT_BYTES, resolve};
 use super::{Asset, AssetError, Inertial, Joint, Link, Part, Rgb, Shape};
 
 /// Largest dimension a primitive may have, metres: everything stands on a 1 m table.
@@ -49,10 +49,12 @@ pub fn load_asset(
         path: name.to_string(),
         reason: std::io::Error::new(std::io::ErrorKind::InvalidInput, reason),
     })?;
-    let bytes = files.read(&name).map_err(|reason| AssetError::Io {
-        path: name.clone(),
-        reason,
-    })?;
+    let bytes = files
+        .read(&name, MAX_TEXT_BYTES)
+        .map_err(|reason| AssetError::Io {
+            path: name.clone(),
+            reason,
+        })?;
     let text = String::from_utf8(bytes).map_err(|e| AssetError::Urdf {
         path: name.clone(),
         reason: format!("not UTF-8 text: {e}"),
@@ -78,6 +80,10 @@ pub fn parse_with(
     files: &dyn Files,
     options: &LoadOptions,
 ) -> Result<Asset, AssetError> {
+    super::xml_depth::check(text).map_err(|(line, reason)| AssetError::Urdf {
+        path: format!("{name}:{line}"),
+        reason,
+    })?;
     let lines = Lines::of(text, name)?;
     let text = lines.commas_as_spaces(text);
     let robot = urdf_rs::read_from_string(&text).map_err(|e| AssetError::Urdf {
