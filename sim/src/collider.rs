@@ -10,11 +10,13 @@
 //! parameters and kept on disk, named by a hash of both ([`cache_dir`]); the
 //! hulls are stored as the exact f32 points and faces VHACD returned, and the
 //! collider is always built from those, so a cached decomposition gives the
-//! same bytes as a fresh one and the cache is never part of a dataset. Shapes
+//! same bytes as a fresh one and the cache is never part of a dataset. A
+//! cached file is used only when it is sound (see `read_cached`): a damaged
+//! or planted one is computed again. Shapes
 //! are also kept in memory per process, since a world is rebuilt per demo.
 
 use std::collections::BTreeMap;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex, OnceLock};
 
 use leap_common::job_file::{ColliderKind, CollisionSpec};
@@ -305,8 +307,17 @@ pub fn cache_dir() -> Option<PathBuf> {
 
 /// The decomposition of `mesh`: read from the cache, else computed and stored.
 pub fn decomposition(mesh: &MeshShape, p: &VHACDParameters, key: &str) -> Arc<Hulls> {
-    let file = cache_dir().map(|d| d.join(format!("{key}.json")));
-    if let Some(hulls) = file.as_ref().and_then(|f| read_cached(f, key)) {
+    decomposition_in(cache_dir().as_deref(), mesh, p, key)
+}
+
+fn decomposition_in(
+    dir: Option<&Path>,
+    mesh: &MeshShape,
+    p: &VHACDParameters,
+    key: &str,
+) -> Arc<Hulls> {
+    let file = dir.map(|d| d.join(format!("{key}.json")));
+    if let Some(hulls) = file.as_ref().and_then(|f| read_cached(f, key, mesh)) {
         return Arc::new(hulls);
     }
     let points = points(mesh, 1.0);
@@ -324,22 +335,178 @@ pub fn decomposition(mesh: &MeshShape, p: &VHACDParameters, key: &str) -> Arc<Hu
     Arc::new(hulls)
 }
 
-/// The file: its key, then the hulls as JSON (f32 round-trips exactly).
-fn read_cached(file: &std::path::Path, key: &str) -> Option<Hulls> {
-    let text = std::fs::read_to_string(file).ok()?;
-    let (first, rest) = text.split_once('\n')?;
-    if first != key {
+/// The most bytes a cached decomposition is read to: far above what the
+/// largest mesh a job may load decomposes into.
+const MAX_CACHED_BYTES: u64 = 256 << 20;
+
+/// The file: its key, the SHA-256 of the rest, then the hulls as JSON (f32
+/// round-trips exactly). Trusted only where the cache folder is writable by
+/// its owner alone, the hash matches, faces are in range and every hull point
+/// lies on the mesh's surface (VHACD's exact hulls are made of the mesh's
+/// points and of points where its cuts cross the mesh's triangles): anything
+/// else is computed again, so a damaged or planted file (hulls scaled, moved)
+/// can cost time but never change a collider.
+fn read_cached(file: &Path, key: &str, mesh: &MeshShape) -> Option<Hulls> {
+    use std::os::unix::fs::PermissionsExt;
+    let dir = std::fs::metadata(file.parent()?).ok()?;
+    if dir.permissions().mode() & 0o022 != 0 {
         return None;
     }
-    serde_json::from_str(rest).ok()
+    let bytes = leap_scene::assets::source::read_capped(file, MAX_CACHED_BYTES).ok()?;
+    let text = std::str::from_utf8(&bytes).ok()?;
+    let (first, rest) = text.split_once('\n')?;
+    let (hash, json) = rest.split_once('\n')?;
+    if first != key || hash != content_hash(json) {
+        return None;
+    }
+    let hulls: Hulls = serde_json::from_str(json).ok()?;
+    let own = points(mesh, 1.0);
+    let surface = SharedShape::trimesh(own.clone(), mesh.triangles.clone()).ok()?;
+    // Far below any change that moves a collider, far above f32 rounding.
+    let (lo, hi) = own
+        .iter()
+        .fold((own[0], own[0]), |(lo, hi), p| (lo.min(*p), hi.max(*p)));
+    let tolerance = 1e-5 * (hi - lo).length() + 1e-7;
+    let sound = hulls.iter().all(|(points, faces)| {
+        faces.iter().flatten().all(|&i| (i as usize) < points.len())
+            && points.iter().all(|p| {
+                let p = Vector::new(p[0], p[1], p[2]);
+                surface.0.distance_to_local_point(p, false) <= tolerance
+            })
+    });
+    sound.then_some(hulls)
 }
 
-fn write_cached(file: &std::path::Path, key: &str, hulls: &Hulls) -> std::io::Result<()> {
-    let dir = file.parent().unwrap_or(std::path::Path::new("."));
-    std::fs::create_dir_all(dir)?;
-    let text = format!("{key}\n{}", serde_json::to_string(hulls)?);
-    // Written whole, then renamed: a reader never sees half a file.
+fn content_hash(json: &str) -> String {
+    leap_common::identity::hex(&Sha256::digest(json.as_bytes()))
+}
+
+fn write_cached(file: &Path, key: &str, hulls: &Hulls) -> std::io::Result<()> {
+    use std::io::Write;
+    use std::os::unix::fs::DirBuilderExt;
+    let dir = file.parent().unwrap_or(Path::new("."));
+    // The owner's alone: read_cached trusts no other folder.
+    std::fs::DirBuilder::new()
+        .recursive(true)
+        .mode(0o700)
+        .create(dir)?;
+    let json = serde_json::to_string(hulls)?;
+    let text = format!("{key}\n{}\n{json}", content_hash(&json));
+    // Written whole, then renamed: a reader never sees half a file. A fresh
+    // name, never a link someone left in its place.
     let tmp = dir.join(format!(".{key}.{}.tmp", std::process::id()));
-    std::fs::write(&tmp, text)?;
+    let _ = std::fs::remove_file(&tmp);
+    let mut out = std::fs::OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .open(&tmp)?;
+    out.write_all(text.as_bytes())?;
+    drop(out);
     std::fs::rename(&tmp, file)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A closed L-shaped prism: concave, so VHACD cuts it.
+    fn l_prism() -> MeshShape {
+        let outline = [
+            [0.0, 0.0],
+            [0.04, 0.0],
+            [0.04, 0.02],
+            [0.02, 0.02],
+            [0.02, 0.04],
+            [0.0, 0.04],
+        ];
+        let mut vertices: Vec<[f64; 3]> = outline.iter().map(|p| [p[0], p[1], 0.0]).collect();
+        vertices.extend(outline.iter().map(|p| [p[0], p[1], 0.02]));
+        let n = outline.len() as u32;
+        // The L as two quads (a fan would cross the notch), bottom down, top up.
+        let caps = [[0, 1, 2], [0, 2, 3], [0, 3, 4], [0, 4, 5]];
+        let mut triangles = Vec::new();
+        for [a, b, c] in caps {
+            triangles.push([a, c, b]);
+            triangles.push([a + n, b + n, c + n]);
+        }
+        for i in 0..n {
+            let j = (i + 1) % n;
+            triangles.push([i, j, j + n]);
+            triangles.push([i, j + n, i + n]);
+        }
+        MeshShape {
+            file: "l.obj".into(),
+            vertices,
+            triangles,
+            colors: None,
+            closed: true,
+            digest: "l-prism".into(),
+            uvs: None,
+        }
+    }
+
+    fn cache(name: &str) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("leap-collider-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        dir.join("decompositions")
+    }
+
+    #[test]
+    fn a_cached_decomposition_is_used_only_when_it_is_sound() {
+        let (mesh, p) = (
+            l_prism(),
+            VHACDParameters {
+                resolution: 16,
+                ..Default::default()
+            },
+        );
+        let key = decomposition_key(&mesh, &p);
+        let dir = cache("sound");
+        let fresh = decomposition_in(Some(&dir), &mesh, &p, &key);
+        let file = dir.join(format!("{key}.json"));
+        assert_eq!(
+            read_cached(&file, &key, &mesh).as_ref(),
+            Some(&*fresh),
+            "kept"
+        );
+        use std::os::unix::fs::PermissionsExt;
+        let mode = std::fs::metadata(&dir).expect("made").permissions().mode();
+        assert_eq!(mode & 0o077, 0, "the owner's alone: {mode:o}");
+
+        // A planted hull point that is not the mesh's, with its hash made right.
+        let mut planted = (*fresh).clone();
+        planted[0].0[0] = [1.0, 1.0, 1.0];
+        write_cached(&file, &key, &planted).expect("written");
+        assert_eq!(
+            read_cached(&file, &key, &mesh),
+            None,
+            "not the mesh's points"
+        );
+        let mut out_of_range = (*fresh).clone();
+        out_of_range[0].1[0] = [0, 1, 9999];
+        write_cached(&file, &key, &out_of_range).expect("written");
+        assert_eq!(
+            read_cached(&file, &key, &mesh),
+            None,
+            "a face past the points"
+        );
+        // A damaged byte fails the hash.
+        write_cached(&file, &key, &fresh).expect("written");
+        let mut text = std::fs::read_to_string(&file).expect("read");
+        let at = text.rfind(']').expect("json") - 1;
+        text.replace_range(at..at + 1, "7");
+        std::fs::write(&file, text).expect("damaged");
+        assert_eq!(read_cached(&file, &key, &mesh), None, "hash mismatch");
+
+        // Rebuilt from scratch after the damage: the same hulls as the first time.
+        assert_eq!(*decomposition_in(Some(&dir), &mesh, &p, &key), *fresh);
+        // A folder others may write to is not trusted, even with a sound file.
+        std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o777)).expect("chmod");
+        assert_eq!(
+            read_cached(&file, &key, &mesh),
+            None,
+            "world-writable folder"
+        );
+        std::fs::remove_dir_all(dir.parent().expect("scratch")).expect("clean up");
+    }
 }
