@@ -469,7 +469,8 @@ fn a_cancelled_build_stops_the_jobs_its_workers_run() {
 }
 
 /// Found by a tester: `cron = "* * * * * *"` made 18 versions in 15 s and
-/// nothing ever deleted one. `[schedule] keep_last` bounds the folders.
+/// nothing ever deleted one. `[schedule] keep_last` bounds the folders, of
+/// the versions from the same submitter or schedule only.
 #[test]
 fn a_job_file_keeps_its_last_versions_and_the_older_ones_are_deleted() {
     let dir = tempfile::tempdir().expect("temp dir");
@@ -487,6 +488,25 @@ fn a_job_file_keeps_its_last_versions_and_the_older_ones_are_deleted() {
         "{why}"
     );
     let job = river_with(dir.path(), "kept.toml", &schedule(2));
+    // Another user's version of the same task, first: a tester's keep_last
+    // deleted everyone's versions; it keeps only its own origin's.
+    let mut theirs = Command::new(env!("CARGO_BIN_EXE_coordinator"));
+    theirs
+        .args(["submit", "jobs/river.toml", "--to", &service.to])
+        .args(RIVER_SMALL_ARGS)
+        .env("USER", "someone-else")
+        .current_dir(repo());
+    let out = theirs.output().expect("runs");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let other = String::from_utf8(out.stdout)
+        .expect("utf-8")
+        .trim()
+        .to_string();
+    ended_ok(&service.wait_all(&[&other])[0]);
     let mut versions = Vec::new();
     // The third with another seed count: a changed version beside reused ones.
     for seeds in ["1", "1", "2"] {
@@ -498,13 +518,19 @@ fn a_job_file_keeps_its_last_versions_and_the_older_ones_are_deleted() {
         versions.push(id);
     }
     let v = |n: u32| service.data.join(format!("river/v{n}"));
-    assert!(!v(1).exists(), "v1 is beyond the last 2 and still there");
-    assert!(v(2).join("manifest.json").exists() && v(3).join("manifest.json").exists());
+    assert!(!v(2).exists(), "v2 is beyond the last 2 and still there");
+    assert!(v(3).join("manifest.json").exists() && v(4).join("manifest.json").exists());
+    assert_eq!(
+        service.build(&other)["state"],
+        "done",
+        "someone else's version"
+    );
+    assert!(v(1).join("manifest.json").exists(), "someone else's folder");
     let first = service.build(&versions[0]);
     assert_eq!(first["state"], "removed", "{first}");
     let logs = service.ask(&["logs", &versions[0]]);
     assert!(
-        logs.contains("deleted: its job file keeps the last 2 done versions"),
+        logs.contains("deleted: its job file keeps the last 2 done versions of submit by"),
         "{logs}"
     );
     for id in &versions[1..] {
@@ -512,10 +538,10 @@ fn a_job_file_keeps_its_last_versions_and_the_older_ones_are_deleted() {
     }
     assert_eq!(
         std::fs::read_link(service.data.join("river/latest")).expect("latest"),
-        Path::new("v3")
+        Path::new("v4")
     );
     // What is kept still verifies: its reused shards are its own hard links.
-    for n in [2, 3] {
+    for n in [1, 3, 4] {
         let out = coordinator(&["verify", path(&v(n))]);
         assert!(
             out.status.success(),
@@ -732,6 +758,130 @@ fn bad_requests_are_refused_clearly_and_create_nothing() {
     );
 }
 
+/// A submission of `job` named `name` with the files its scene reads, as
+/// `submit --to` would send it.
+fn submission_of(job: &Path, name: &str) -> Submission {
+    let file = leap_common::job_file::JobFile::load(job, &[]).expect("loads");
+    Submission {
+        job_name: name.into(),
+        job_text: std::fs::read_to_string(job).expect("text"),
+        assets: leap_sim::assets::read_assets(&file)
+            .expect("assets")
+            .into_iter()
+            .map(|(path, bytes)| Asset { path, bytes })
+            .collect(),
+        priority: 1,
+    }
+}
+
+/// Sends `submission` as a client that checks nothing itself would (`submit
+/// --to` checks the job file locally first), on a thread of its own: the
+/// service's reply.
+fn raw_submit(to: &str, submission: Control) -> std::thread::JoinHandle<ControlReply> {
+    let to = to.to_string();
+    std::thread::Builder::new()
+        .name("raw-client".into())
+        .spawn(move || {
+            rpc::runtime().expect("runtime").block_on(async move {
+                let s = session::open(Role::Worker, &[], &[to], &Security::Plain)
+                    .await
+                    .expect("connects");
+                let deadline = Instant::now() + LONG;
+                loop {
+                    let reply = rpc::ask(
+                        &s,
+                        &keys::control_operate("tester"),
+                        codec::encode(&submission),
+                        LONG,
+                    )
+                    .await
+                    .expect("sends");
+                    if let Some(bytes) = reply {
+                        return codec::decode::<ControlReply>(&bytes).expect("a reply");
+                    }
+                    // Routes to the service may take a moment after connecting.
+                    assert!(Instant::now() < deadline, "no reply");
+                }
+            })
+        })
+        .expect("a thread")
+}
+
+/// A URDF nested thousands of levels deep overflowed the stack of the
+/// service's check and aborted it, every running build with it. Now it is
+/// refused before any parser sees it, and the running build goes on.
+#[test]
+fn a_deeply_nested_asset_is_refused_while_the_running_build_goes_on() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let service = Service::start(dir.path(), free_port(), 1);
+    let running = service.submit("jobs/river.toml", RIVER);
+    // River's own files, one of them 3,000 levels of unknown elements deep.
+    let mut deep = String::from("<robot name=\"boat\">\n<link name=\"base\">\n");
+    deep.push_str(&"<x>".repeat(3_000));
+    deep.push_str(&"</x>".repeat(3_000));
+    deep.push_str("\n</link>\n</robot>\n");
+    let mut submission = submission_of(&repo().join("jobs/river.toml"), "river.toml");
+    let boat = submission
+        .assets
+        .iter_mut()
+        .find(|a| a.path.ends_with("river/boat.urdf"))
+        .expect("the boat");
+    boat.bytes = deep.into_bytes();
+    let reply = raw_submit(&service.to, Control::Submit(submission))
+        .join()
+        .expect("the client");
+    let ControlReply::Refused(why) = reply else {
+        panic!("not refused: {reply:?}");
+    };
+    assert!(
+        why.contains("river/boat.urdf:3") && why.contains("nest more than"),
+        "{why}"
+    );
+    let builds = service.wait_all(&[&running]);
+    ended_ok(&builds[0]);
+    assert_eq!(service.status()["builds"].as_array().map(Vec::len), Some(1));
+}
+
+/// A tester's submission carried 5 MB beside River's 44 kB of assets, and the
+/// service kept all of it in its store, once per build and schedule. Now only
+/// the files the scene reads are kept. Its job name's terminal controls,
+/// printed raw by `logs`, are shown escaped.
+#[test]
+fn files_sent_beside_a_job_file_but_not_read_by_its_scene_are_not_kept() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let service = Service::start(dir.path(), free_port(), 1);
+    // Terminal controls in the name: retitle the window, clear the screen.
+    let mut submission = submission_of(
+        &repo().join("jobs/river.toml"),
+        "river\u{1b}]0;owned\u{7}\u{1b}[2J.toml",
+    );
+    let used: u64 = submission.assets.iter().map(|a| a.bytes.len() as u64).sum();
+    submission.assets.push(Asset {
+        path: "river/unused.bin".into(),
+        bytes: vec![0x5a; 5 << 20],
+    });
+    let reply = raw_submit(&service.to, Control::Submit(submission))
+        .join()
+        .expect("the client");
+    let ControlReply::Submitted { build, .. } = reply else {
+        panic!("not submitted: {reply:?}");
+    };
+    ended_ok(&service.wait_all(&[build.as_str()])[0]);
+    let logs = service.ask(&["logs", &build]);
+    assert!(
+        !logs.contains('\u{1b}') && logs.contains("river\\u{1b}]0;owned\\u{7}"),
+        "printed raw: {logs:?}"
+    );
+    let stored: u64 = std::fs::read_dir(&service.state)
+        .expect("state folder")
+        .map(|e| e.expect("entry").metadata().expect("metadata").len())
+        .sum();
+    assert!(
+        stored < 4 << 20,
+        "the store has {stored} bytes for {used} bytes of assets read"
+    );
+}
+
 /// A tester's three submits of a 12-ring Hanoi froze the service for 20 s:
 /// the job file was planned on its loop. Now a submission is checked beside
 /// it, `status` answers meanwhile, and the plan may grow only to the
@@ -761,45 +911,8 @@ fn a_large_job_file_is_checked_beside_the_loop_within_the_services_limits() {
     let job = river_with(dir.path(), "hanoi-14.toml", &text);
     // Sent as a client that checks nothing itself would (`submit --to` plans
     // locally first, and would spend the time on the client).
-    let file = leap_common::job_file::JobFile::load(&job, &[]).expect("loads");
-    let assets = leap_sim::assets::read_assets(&file)
-        .expect("assets")
-        .into_iter()
-        .map(|(path, bytes)| Asset { path, bytes })
-        .collect();
-    let submission = Control::Submit(Submission {
-        job_name: "hanoi-14.toml".into(),
-        job_text: text,
-        assets,
-        priority: 1,
-    });
-    let to = service.to.clone();
-    let big = std::thread::Builder::new()
-        .name("raw-client".into())
-        .spawn(move || {
-            rpc::runtime().expect("runtime").block_on(async move {
-                let s = session::open(Role::Worker, &[], &[to], &Security::Plain)
-                    .await
-                    .expect("connects");
-                let deadline = Instant::now() + LONG;
-                loop {
-                    let reply = rpc::ask(
-                        &s,
-                        &keys::control_operate("tester"),
-                        codec::encode(&submission),
-                        LONG,
-                    )
-                    .await
-                    .expect("sends");
-                    if let Some(bytes) = reply {
-                        return codec::decode::<ControlReply>(&bytes).expect("a reply");
-                    }
-                    // Routes to the service may take a moment after connecting.
-                    assert!(Instant::now() < deadline, "no reply");
-                }
-            })
-        })
-        .expect("a thread");
+    let submission = Control::Submit(submission_of(&job, "hanoi-14.toml"));
+    let big = raw_submit(&service.to, submission);
     let mut answered_meanwhile = 0;
     while !big.is_finished() {
         let _ = service.status();

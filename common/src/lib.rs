@@ -36,6 +36,7 @@ pub mod identity;
 pub mod ids;
 pub mod job_file;
 pub mod jobs;
+pub mod printable;
 pub mod robot;
 pub mod schema;
 pub mod smsl;

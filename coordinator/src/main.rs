@@ -19,7 +19,9 @@ fn main() -> ExitCode {
             ExitCode::SUCCESS
         }
         Err(e) => {
-            leap_common::note!("error: {e:#}");
+            // Errors may quote a service's or a job file's text.
+            let text = format!("{e:#}");
+            leap_common::note!("error: {}", leap_common::printable::printable(&text));
             ExitCode::FAILURE
         }
     }

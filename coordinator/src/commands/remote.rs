@@ -18,6 +18,14 @@ use crate::service::client::{Service, request};
 use crate::service::prepare;
 use crate::service::schedule::Schedule;
 
+/// A line of what the service answered, its names and messages printable
+/// (a job named with terminal controls must not drive the terminal).
+macro_rules! show {
+    ($($arg:tt)*) => {
+        leap_common::say!("{}", leap_common::printable::printable(&format!($($arg)*)))
+    };
+}
+
 /// Reads and checks a job file and its assets into a submission.
 fn submission(job: &JobArgs, priority: u32) -> anyhow::Result<(Submission, JobFile)> {
     let file = JobFile::load(&job.job, &job.overrides)?;
@@ -58,9 +66,9 @@ pub fn submit(args: &SubmitArgs) -> anyhow::Result<()> {
     };
     if !args.wait {
         if args.json {
-            leap_common::say!("{}", serde_json::json!({ "build": build, "dir": dir }))?;
+            show!("{}", serde_json::json!({ "build": build, "dir": dir }))?;
         } else {
-            leap_common::say!("{build}")?;
+            show!("{build}")?;
             leap_common::note!(
                 "submitted {build} -> {dir}; follow it with `coordinator status {build} --to {to}`"
             );
@@ -80,11 +88,11 @@ pub fn submit(args: &SubmitArgs) -> anyhow::Result<()> {
         }
         if b.state.has_ended() {
             if args.json {
-                leap_common::say!("{}", serde_json::to_string(&b)?)?;
+                show!("{}", serde_json::to_string(&b)?)?;
             } else {
-                leap_common::say!("{build}: {} -> {}", b.state, b.dir)?;
+                show!("{build}: {} -> {}", b.state, b.dir)?;
                 if let Some(m) = b.mean_success {
-                    leap_common::say!("{build}: trained policy: mean success {m:.3}")?;
+                    show!("{build}: trained policy: mean success {m:.3}")?;
                 }
             }
             return match b.state {
@@ -127,7 +135,7 @@ pub fn status(args: &StatusArgs) -> anyhow::Result<()> {
         other => bail!("an unexpected answer from the service: {other:?}"),
     };
     if args.json {
-        leap_common::say!("{}", serde_json::to_string_pretty(&status)?)?;
+        show!("{}", serde_json::to_string_pretty(&status)?)?;
     } else {
         print_status(&status)?;
     }
@@ -135,15 +143,15 @@ pub fn status(args: &StatusArgs) -> anyhow::Result<()> {
 }
 
 fn print_status(s: &ServiceStatus) -> std::io::Result<()> {
-    leap_common::say!("builds:")?;
+    show!("builds:")?;
     if s.builds.is_empty() {
-        leap_common::say!("  none yet")?;
+        show!("  none yet")?;
     }
     for b in &s.builds {
         let eta = b
             .eta_s
             .map_or_else(String::new, |e| format!(", eta {e:.0} s"));
-        leap_common::say!(
+        show!(
             "  {:<20} {:<10} {:>7}/{:<7} demos  {:>5}/{:<5} jobs ({} reused)  {:.1} demos/s{eta}  {} workers  {}",
             b.id,
             b.state,
@@ -157,7 +165,7 @@ fn print_status(s: &ServiceStatus) -> std::io::Result<()> {
             b.dir
         )?;
         for f in &b.failures {
-            leap_common::say!(
+            show!(
                 "      failed: job {} ({}) after {} tries: {}",
                 f.job,
                 f.output,
@@ -166,21 +174,21 @@ fn print_status(s: &ServiceStatus) -> std::io::Result<()> {
             )?;
         }
         if let Some(m) = b.mean_success {
-            leap_common::say!(
+            show!(
                 "      trained policy: mean success {m:.3} ({}/model)",
                 b.dir
             )?;
         }
         if let Some(e) = &b.error {
-            leap_common::say!("      {e}")?;
+            show!("      {e}")?;
         }
     }
-    leap_common::say!("workers:")?;
+    show!("workers:")?;
     if s.workers.is_empty() {
-        leap_common::say!("  none seen")?;
+        show!("  none seen")?;
     }
     for w in &s.workers {
-        leap_common::say!(
+        show!(
             "  {:<16} {:<16} {} slots  {:<12} {} running  {} jobs  {} demos  {:.1} demos/s  {}",
             w.name,
             w.host,
@@ -194,9 +202,9 @@ fn print_status(s: &ServiceStatus) -> std::io::Result<()> {
         )?;
     }
     if !s.schedules.is_empty() {
-        leap_common::say!("schedules:")?;
+        show!("schedules:")?;
         for sc in &s.schedules {
-            leap_common::say!(
+            show!(
                 "  {:<16} {:<16} {}  next {}",
                 sc.name,
                 sc.cron,
@@ -226,7 +234,7 @@ pub fn cancel(args: &BuildArgs) -> anyhow::Result<()> {
         },
     )? {
         ControlReply::Cancelled { build } => {
-            leap_common::say!("cancelled {build}")?;
+            show!("cancelled {build}")?;
             Ok(())
         }
         other => bail!("an unexpected answer from the service: {other:?}"),
@@ -245,10 +253,10 @@ pub fn logs(args: &BuildArgs) -> anyhow::Result<()> {
         other => bail!("an unexpected answer from the service: {other:?}"),
     };
     if args.json {
-        leap_common::say!("{}", serde_json::to_string_pretty(&events)?)?;
+        show!("{}", serde_json::to_string_pretty(&events)?)?;
     } else {
         for e in &events {
-            leap_common::say!("{}  {:<12} {}", when(Some(e.at_ms)), e.kind, e.message)?;
+            show!("{}  {:<12} {}", when(Some(e.at_ms)), e.kind, e.message)?;
         }
     }
     Ok(())
@@ -272,9 +280,9 @@ pub fn schedule(cmd: &ScheduleCommand) -> anyhow::Result<()> {
             match request(&service(&args.to)?, &add)? {
                 ControlReply::ScheduleAdded(sc) => {
                     if args.json {
-                        leap_common::say!("{}", serde_json::to_string(&sc)?)?;
+                        show!("{}", serde_json::to_string(&sc)?)?;
                     } else {
-                        leap_common::say!(
+                        show!(
                             "scheduled {} ({} {}), next {}",
                             sc.name,
                             sc.cron,
@@ -291,12 +299,12 @@ pub fn schedule(cmd: &ScheduleCommand) -> anyhow::Result<()> {
             match request(&service(&args.to)?, &Control::ScheduleList)? {
                 ControlReply::Schedules(list) => {
                     if args.json {
-                        leap_common::say!("{}", serde_json::to_string_pretty(&list)?)?;
+                        show!("{}", serde_json::to_string_pretty(&list)?)?;
                     } else if list.is_empty() {
-                        leap_common::say!("no schedules")?;
+                        show!("no schedules")?;
                     } else {
                         for sc in &list {
-                            leap_common::say!(
+                            show!(
                                 "{:<16} {:<16} {:<14} next {}  last {}  by {}",
                                 sc.name,
                                 sc.cron,
@@ -319,7 +327,7 @@ pub fn schedule(cmd: &ScheduleCommand) -> anyhow::Result<()> {
             },
         )? {
             ControlReply::ScheduleRemoved { name } => {
-                leap_common::say!("removed schedule {name}")?;
+                show!("removed schedule {name}")?;
                 Ok(())
             }
             other => bail!("an unexpected answer from the service: {other:?}"),

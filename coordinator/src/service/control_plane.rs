@@ -11,6 +11,7 @@ use leap_protocol::control::{BuildState, Control, ControlReply, EventKind, Submi
 use leap_protocol::keys;
 
 use crate::hub::server::Hub;
+use crate::service::isolate::isolated;
 use crate::service::lifecycle::Service;
 use crate::service::prepare::{self, Checked, PlanLimits};
 use crate::service::schedule::Schedule;
@@ -173,17 +174,41 @@ pub struct CheckedRequest {
 impl PendingCheck {
     /// Parses and plans the job file: seconds for a large task, so on a
     /// blocking thread, never on the loop.
+    /// Isolated ([`isolated`]): a check that fails inside leap refuses this
+    /// request and nothing else.
     pub fn run(self) -> CheckedRequest {
+        let limits = self.limits;
         let s = match &self.request {
             Checking::Submit(s) | Checking::ScheduleAdd(s, _) => s,
         };
-        let checked = prepare::check_within(&s.job_name, &s.job_text, &s.assets, self.limits);
+        let (name, text, assets) = (s.job_name.clone(), s.job_text.clone(), s.assets.clone());
+        let checked = isolated("check", move || {
+            prepare::check_within(&name, &text, &assets, limits)
+        });
         CheckedRequest {
             request: self.request,
             checked,
             caller: self.caller,
         }
     }
+}
+
+/// The most bytes of assets one submission may carry: Ravens' largest scene
+/// sends under 10 MB, and every build and schedule keeps its files in the store.
+pub const MAX_SUBMISSION_BYTES: u64 = 512 << 20;
+
+/// Refuses a submission too large to check and keep, before it is parsed.
+fn within_size(s: &Submission) -> Result<(), ControlError> {
+    let total: u64 = s.assets.iter().map(|a| a.bytes.len() as u64).sum();
+    if total > MAX_SUBMISSION_BYTES {
+        return Err(ControlError::Invalid(anyhow::anyhow!(
+            "{}: its assets have {:.0} MB, more than the {} MB a submission may carry; send only the files its scene names (`coordinator submit` does)",
+            s.job_name,
+            total as f64 / 1e6,
+            MAX_SUBMISSION_BYTES >> 20
+        )));
+    }
+    Ok(())
 }
 
 fn refused(e: ControlError) -> ControlReply {
@@ -225,20 +250,29 @@ impl Service {
 
     /// Answers a request whose job file was checked.
     pub fn on_checked(&mut self, done: CheckedRequest) -> ControlReply {
+        let caller = done.caller;
         let result = done
             .checked
             .map_err(ControlError::Invalid)
-            .and_then(|checked| match &done.request {
-                Checking::Submit(s) => {
-                    let origin = format!("submit by {}", done.caller.label());
-                    let (build, dir) = self.record_submission(&checked.smsl.task, s, &origin)?;
-                    Ok(ControlReply::Submitted {
-                        build,
-                        dir: dir.display().to_string(),
-                    })
-                }
-                Checking::ScheduleAdd(s, replace) => {
-                    self.schedule_add(s, &checked, &done.caller, *replace)
+            .and_then(|mut checked| {
+                // Only what the scene read is kept: files sent beside it would
+                // otherwise fill the state store with every build and schedule.
+                let used = std::mem::take(&mut checked.assets);
+                match done.request {
+                    Checking::Submit(mut s) => {
+                        s.assets = used;
+                        let origin = format!("submit by {}", caller.label());
+                        let (build, dir) =
+                            self.record_submission(&checked.smsl.task, &s, &origin)?;
+                        Ok(ControlReply::Submitted {
+                            build,
+                            dir: dir.display().to_string(),
+                        })
+                    }
+                    Checking::ScheduleAdd(mut s, replace) => {
+                        s.assets = used;
+                        self.schedule_add(&s, &checked, &caller, replace)
+                    }
                 }
             });
         result.unwrap_or_else(refused)
@@ -258,11 +292,17 @@ impl Service {
             }))
         };
         Ok(Answer::Now(match control {
-            Control::Submit(s) => return check(Checking::Submit(s)),
+            Control::Submit(s) => {
+                within_size(&s)?;
+                return check(Checking::Submit(s));
+            }
             Control::ScheduleAdd {
                 submission,
                 replace,
-            } => return check(Checking::ScheduleAdd(submission, replace)),
+            } => {
+                within_size(&submission)?;
+                return check(Checking::ScheduleAdd(submission, replace));
+            }
             Control::Status { build } => ControlReply::Status(status::status(
                 &self.store,
                 hub,
@@ -398,5 +438,32 @@ impl Service {
             .find(|x| x.name == row.name)
             .map(ControlReply::ScheduleAdded)
             .ok_or_else(|| ControlError::UnknownSchedule(row.name.clone()))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use leap_protocol::messages::Asset;
+
+    #[test]
+    fn a_submission_over_the_size_limit_is_refused_naming_it() {
+        let submission = |bytes: usize| Submission {
+            job_name: "big.toml".into(),
+            job_text: String::new(),
+            assets: vec![Asset {
+                path: "big.bin".into(),
+                // Zeroed pages are not touched: no memory is spent here.
+                bytes: vec![0; bytes],
+            }],
+            priority: 1,
+        };
+        assert!(within_size(&submission(MAX_SUBMISSION_BYTES as usize)).is_ok());
+        let err = within_size(&submission(MAX_SUBMISSION_BYTES as usize + 1)).unwrap_err();
+        let text = err.to_string();
+        assert!(
+            text.contains("big.toml") && text.contains("512 MB"),
+            "{text}"
+        );
     }
 }

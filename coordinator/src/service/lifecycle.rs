@@ -18,6 +18,7 @@ use tokio::sync::mpsc;
 use crate::hub::server::{Hub, Served};
 use crate::hub::{finalize, training};
 use crate::service::control_plane::ControlError;
+use crate::service::isolate::isolated;
 use crate::service::prepare::{self, PlanLimits, Prepared};
 use crate::service::schedule::Schedule;
 use crate::service::store::{BuildRow, Store, WorkerRow, now_ms};
@@ -242,7 +243,10 @@ impl Service {
         let (tx, limits) = (self.prepared_tx.clone(), self.plan_limits);
         let b = b.clone();
         tokio::task::spawn_blocking(move || {
-            let result = prepare::prepare(&mut store, &b, assets, limits);
+            let row = b.clone();
+            let result = isolated("prepare", move || {
+                prepare::prepare(&mut store, &row, assets, limits)
+            });
             let _ = tx.send(PrepareDone {
                 build: b.id.clone(),
                 result,
@@ -581,7 +585,8 @@ impl Service {
 
     /// A version is done: `latest` names the newest complete one, whichever
     /// finished last; with its job file's `[schedule] keep_last`, older
-    /// versions beyond it are deleted.
+    /// versions of the same origin (its submitter, or its schedule and that
+    /// schedule's owner) beyond it are deleted.
     fn complete(&mut self, serving: &Serving) -> anyhow::Result<()> {
         let task = &serving.checked.smsl.task;
         self.store
@@ -597,16 +602,17 @@ impl Service {
             .as_ref()
             .and_then(|s| s.keep_last)
         {
-            self.remove_beyond(task, keep)?;
+            let origin = self.store.origin(&serving.version)?;
+            self.remove_beyond(task, &origin, keep)?;
         }
         Ok(())
     }
 
-    /// Deletes the folders of `task`'s ended versions older than its `keep`
-    /// newest done ones (`[schedule] keep_last`); later builds reuse shards
-    /// by hard links, so none depends on an old folder.
-    fn remove_beyond(&mut self, task: &str, keep: u32) -> anyhow::Result<()> {
-        for (old, dir) in self.store.beyond_the_last(task, keep)? {
+    /// Deletes the folders of `task`'s ended versions from `origin` older
+    /// than its `keep` newest done ones (`[schedule] keep_last`); later
+    /// builds reuse shards by hard links, so none depends on an old folder.
+    fn remove_beyond(&mut self, task: &str, origin: &str, keep: u32) -> anyhow::Result<()> {
+        for (old, dir) in self.store.beyond_the_last(task, origin, keep)? {
             if self.in_flight(&old) {
                 continue;
             }
@@ -624,7 +630,7 @@ impl Service {
                 Some(&old),
                 EventKind::Removed,
                 &format!(
-                    "{} deleted: its job file keeps the last {keep} done versions ([schedule] keep_last)",
+                    "{} deleted: its job file keeps the last {keep} done versions of {origin} ([schedule] keep_last)",
                     dir.display()
                 ),
             )?;

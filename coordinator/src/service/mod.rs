@@ -14,6 +14,7 @@
 pub mod client;
 pub mod control_plane;
 pub mod http;
+pub mod isolate;
 pub mod lifecycle;
 pub mod prepare;
 pub mod schedule;

@@ -36,6 +36,9 @@ pub struct Checked {
     pub identity: Identity,
     /// Its machine.
     pub smsl: Smsl,
+    /// The submitted files loading the scene read, by path: what the
+    /// service keeps of a submission (anything else sent is dropped).
+    pub assets: Vec<Asset>,
 }
 
 /// How far a service lets a submitted job file's plan grow, whatever its own
@@ -63,6 +66,19 @@ impl Default for PlanLimits {
     }
 }
 
+impl PlanLimits {
+    /// Lowers `plan`'s limits to these where it asks for more; whether it did.
+    pub fn clamp(&self, plan: &mut leap_common::job_file::PlanSpec) -> bool {
+        let capped = plan.max_candidates > self.max_candidates
+            || plan.max_states > self.max_states
+            || plan.max_transitions > self.max_transitions;
+        plan.max_candidates = plan.max_candidates.min(self.max_candidates);
+        plan.max_states = plan.max_states.min(self.max_states);
+        plan.max_transitions = plan.max_transitions.min(self.max_transitions);
+        capped
+    }
+}
+
 /// Parses, plans and checks a submitted job file (errors name its lines).
 pub fn check(job_name: &str, job_text: &str, assets: &[Asset]) -> anyhow::Result<Checked> {
     check_job(JobFile::parse(Path::new(job_name), job_text, &[])?, assets)
@@ -77,13 +93,7 @@ pub fn check_within(
     limits: PlanLimits,
 ) -> anyhow::Result<Checked> {
     let mut job = JobFile::parse(Path::new(job_name), job_text, &[])?;
-    let plan = &mut job.spec.plan;
-    let capped = plan.max_candidates > limits.max_candidates
-        || plan.max_states > limits.max_states
-        || plan.max_transitions > limits.max_transitions;
-    plan.max_candidates = plan.max_candidates.min(limits.max_candidates);
-    plan.max_states = plan.max_states.min(limits.max_states);
-    plan.max_transitions = plan.max_transitions.min(limits.max_transitions);
+    let capped = limits.clamp(&mut job.spec.plan);
     check_job(job, assets).map_err(|e| {
         let too_large = e
             .chain()
@@ -110,6 +120,13 @@ pub fn check_job(job: JobFile, assets: &[Asset]) -> anyhow::Result<Checked> {
     // submission lacks is refused here); nothing else counts.
     let bytes = leap_scene::assets::read_assets_in(&job, &AssetSource::Memory(sent))?;
     let identity = Identity::of_assets(&job, &bytes)?;
+    let used = bytes
+        .iter()
+        .map(|(path, bytes)| Asset {
+            path: path.clone(),
+            bytes: bytes.clone(),
+        })
+        .collect();
     let task = job.compile()?;
     let smsl = leap_common::smsl::plan(&task).with_context(|| format!("planning {job_name}"))?;
     if job.spec.dataset.mode != leap_common::job_file::DatasetMode::DryRun {
@@ -122,6 +139,7 @@ pub fn check_job(job: JobFile, assets: &[Asset]) -> anyhow::Result<Checked> {
         job,
         identity,
         smsl,
+        assets: used,
     })
 }
 

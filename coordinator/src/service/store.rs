@@ -375,26 +375,39 @@ impl Store {
         Ok(())
     }
 
-    /// Ended versions of `task` older than its `keep` newest done ones (what
-    /// `[schedule] keep_last` deletes), oldest first: (build, folder).
+    /// Ended versions of `task` from `origin` (one submitter, or one
+    /// schedule of one owner) older than that origin's `keep` newest done
+    /// ones (what `[schedule] keep_last` deletes), oldest first: (build,
+    /// folder). Versions others built are never among them.
     pub fn beyond_the_last(
         &self,
         task: &str,
+        origin: &str,
         keep: u32,
     ) -> anyhow::Result<Vec<(BuildId, PathBuf)>> {
         let mut stmt = self.conn.prepare(
-            "SELECT id, dir FROM builds WHERE task = ?1 AND state IN ('done', 'failed', 'cancelled')
-               AND version < (SELECT version FROM builds WHERE task = ?1 AND state = 'done'
+            "SELECT id, dir FROM builds WHERE task = ?1 AND origin = ?3
+               AND state IN ('done', 'failed', 'cancelled')
+               AND version < (SELECT version FROM builds WHERE task = ?1 AND origin = ?3 AND state = 'done'
                               ORDER BY version DESC LIMIT 1 OFFSET ?2)
              ORDER BY version",
         )?;
-        let rows = stmt.query_map(params![task, i64::from(keep.max(1)) - 1], |r| {
+        let rows = stmt.query_map(params![task, i64::from(keep.max(1)) - 1, origin], |r| {
             Ok((
                 BuildId::named(&r.get::<_, String>(0)?),
                 PathBuf::from(r.get::<_, String>(1)?),
             ))
         })?;
         Ok(rows.collect::<Result<_, _>>()?)
+    }
+
+    /// Where `build` came from (`submit by ...`, `schedule ... of ...`).
+    pub fn origin(&self, build: &str) -> anyhow::Result<String> {
+        Ok(self.conn.query_row(
+            "SELECT origin FROM builds WHERE id = ?1",
+            params![build],
+            |r| r.get(0),
+        )?)
     }
 
     /// An ended build whose folder is deleted; its end time stays.
