@@ -146,6 +146,11 @@ fn every_checks_findings_reach_the_next_request_until_a_draft_passes() {
     let transcript = std::fs::read_to_string(dir.path().join("jobs/hanoi4.transcript.jsonl"))
         .expect("transcript");
     assert!(!transcript.contains(KEY), "the key is redacted");
+    assert_eq!(
+        transcript.matches("You write job files for leap").count(),
+        1,
+        "the system prompt, sent with every request, is kept once"
+    );
     // Kept for docs/draft-transcript.md (an example made with this scripted server).
     let _ = std::fs::write(
         Path::new(env!("CARGO_TARGET_TMPDIR")).join("draft-example.transcript.jsonl"),

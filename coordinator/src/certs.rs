@@ -80,7 +80,20 @@ impl RosterFile {
 
 /// The roster a listener with identity `folder` enforces (`folder/roster.toml`).
 pub fn listener_roster(folder: &Path) -> anyhow::Result<Roster> {
-    RosterFile::read(&folder.join(ROSTER_FILE))?.roster()
+    let path = folder.join(ROSTER_FILE);
+    leap_protocol::security::check_not_writable_by_others(&path)?;
+    RosterFile::read(&path)?.roster()
+}
+
+/// Creates `dir` (and missing parents) for the owner alone, whatever the
+/// umask: a CA or identity folder others could write to is refused at use.
+fn create_private_dir(dir: &Path) -> anyhow::Result<()> {
+    use std::os::unix::fs::DirBuilderExt;
+    std::fs::DirBuilder::new()
+        .recursive(true)
+        .mode(0o700)
+        .create(dir)
+        .with_context(|| format!("cannot create {}", dir.display()))
 }
 
 /// `coordinator certs init DIR`: a new CA, valid for `days`.
@@ -91,7 +104,7 @@ pub fn init(dir: &Path, days: u32) -> anyhow::Result<()> {
             dir.display()
         );
     }
-    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    create_private_dir(dir)?;
     let key = KeyPair::generate()?;
     let mut params = CertificateParams::default();
     params.distinguished_name = rcgen::DistinguishedName::new();
@@ -179,8 +192,7 @@ pub fn issue(dir: &Path, request: &IssueRequest) -> anyhow::Result<PathBuf> {
     let cert = params.signed_by(&key, &issuer)?;
 
     let folder = dir.join(&request.name);
-    std::fs::create_dir_all(&folder)
-        .with_context(|| format!("cannot create {}", folder.display()))?;
+    create_private_dir(&folder)?;
     write_atomically(
         &folder.join(KEY_FILE),
         key.serialize_pem().as_bytes(),
@@ -332,6 +344,40 @@ mod tests {
             .expect("chmod");
         let err = Identity::open(&w).expect_err("a readable key").to_string();
         assert!(err.contains("chmod 600"), "{err}");
+    }
+
+    /// Under umask 000 the folders were 0777: another user could swap ca.pem
+    /// or roster.toml. They are made the owner's, and refused when writable.
+    #[test]
+    fn identity_folders_are_the_owners_and_refused_when_others_may_write() {
+        use std::os::unix::fs::PermissionsExt;
+        let dir = tempfile::tempdir().expect("temp dir");
+        let ca = dir.path().join("ca");
+        init(&ca, 365).expect("init");
+        let coord = issue(&ca, &request("coord", Role::Coordinator)).expect("issue");
+        let mode = |p: &Path| std::fs::metadata(p).expect("meta").permissions().mode() & 0o777;
+        assert_eq!((mode(&ca), mode(&coord)), (0o700, 0o700));
+        let open = |p: &Path, m: u32| {
+            std::fs::set_permissions(p, std::fs::Permissions::from_mode(m)).expect("chmod")
+        };
+        open(&coord, 0o777);
+        let err = Identity::open(&coord)
+            .expect_err("a writable folder")
+            .to_string();
+        assert!(err.contains("chmod go-w"), "{err}");
+        open(&coord, 0o755);
+        assert!(Identity::open(&coord).is_ok(), "readable by others is fine");
+        open(&coord.join(CA_FILE), 0o666);
+        assert!(Identity::open(&coord).is_err(), "a writable ca.pem");
+        open(&coord.join(CA_FILE), 0o644);
+        open(&coord.join(ROSTER_FILE), 0o646);
+        let err = listener_roster(&coord)
+            .expect_err("a writable roster")
+            .to_string();
+        assert!(
+            err.contains("roster.toml") && err.contains("chmod go-w"),
+            "{err}"
+        );
     }
 
     #[test]

@@ -128,6 +128,11 @@ impl Identity {
                 reason: e.to_string(),
             })?;
         }
+        // Whoever may replace ca.pem or cert.pem decides whom this trusts.
+        check_not_writable_by_others(folder)?;
+        for file in [CA_FILE, CERT_FILE] {
+            check_not_writable_by_others(&folder.join(file))?;
+        }
         let key = folder.join(KEY_FILE);
         check_private(&key)?;
         let cert = folder.join(CERT_FILE);
@@ -157,21 +162,35 @@ impl Identity {
 
 /// A key others can read is a key others can use: refuse it, as ssh does.
 fn check_private(key: &Path) -> Result<(), SecurityError> {
+    refuse_mode(key, 0o077, |mode| {
+        format!("the private key is readable by others (mode {mode:o}); `chmod 600` it")
+    })
+}
+
+/// An identity folder, its certificates or a roster that others may write
+/// to lets them swap whom it trusts: refused, as ssh refuses such a folder.
+pub fn check_not_writable_by_others(path: &Path) -> Result<(), SecurityError> {
+    refuse_mode(path, 0o022, |mode| {
+        format!(
+            "others may write to it (mode {mode:o}), and so change whom it trusts; `chmod go-w` it"
+        )
+    })
+}
+
+/// Refuses `path` where its mode has any of the bits in `mask`; `why` words it.
+fn refuse_mode(path: &Path, mask: u32, why: impl Fn(u32) -> String) -> Result<(), SecurityError> {
     use std::os::unix::fs::PermissionsExt;
-    let mode = std::fs::metadata(key)
+    let mode = std::fs::metadata(path)
         .map_err(|e| SecurityError::File {
-            path: key.to_path_buf(),
+            path: path.to_path_buf(),
             reason: e.to_string(),
         })?
         .permissions()
         .mode();
-    if mode & 0o077 != 0 {
+    if mode & mask != 0 {
         return Err(SecurityError::File {
-            path: key.to_path_buf(),
-            reason: format!(
-                "the private key is readable by others (mode {:o}); `chmod 600` it",
-                mode & 0o777
-            ),
+            path: path.to_path_buf(),
+            reason: why(mode & 0o777),
         });
     }
     Ok(())

@@ -170,3 +170,24 @@ def test_a_dataset_without_views_is_refused_with_what_to_do(tmp_path):
     assert result.returncode != 0
     assert "dataset.cameras=true" in result.stderr, result.stderr
     assert not (tmp_path / "out" / "hanoi-train").exists()
+
+
+def test_a_failed_export_leaves_nothing_behind(export, tmp_path):
+    """A tester's export that failed midway left OUT/.NAME-SPLIT.partial/."""
+    data, _, _ = export
+    damaged = tmp_path / "damaged"
+    subprocess.run(["cp", "-r", str(data), str(damaged)], check=True)
+    m = json.loads((damaged / "manifest.json").read_text())
+    # Same size, so the export's size check passes; the Parquet pages do not decode.
+    shard = damaged / m["shards"][0]["path"]
+    raw = bytearray(shard.read_bytes())
+    middle = len(raw) // 2
+    raw[middle - 4096:middle + 4096] = bytes(8192)
+    shard.write_bytes(bytes(raw))
+    out = tmp_path / "out"
+    result = subprocess.run([str(BIN / "coordinator"), "export", str(damaged), "--out", str(out)],
+                            cwd=REPO, capture_output=True, text=True)
+    assert result.returncode != 0, result.stdout
+    assert "error:" in result.stderr
+    left = sorted(p.name for p in out.iterdir()) if out.exists() else []
+    assert left == [], left

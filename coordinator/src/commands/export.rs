@@ -67,6 +67,34 @@ pub fn run(args: &ExportArgs) -> anyhow::Result<()> {
         std::fs::remove_dir_all(&partial)
             .with_context(|| format!("cannot remove the stopped export {}", partial.display()))?;
     }
+    // A failed export removes what it wrote: nothing half-written is left.
+    let (written, failed_skipped) = write_partial(args, &m, &partial).inspect_err(|_| {
+        let _ = std::fs::remove_dir_all(&partial);
+    })?;
+    std::fs::rename(&partial, &target)
+        .with_context(|| format!("cannot move {} to {}", partial.display(), target.display()))?;
+    if args.json {
+        leap_common::say!(
+            "{}",
+            json!({"format": "ravens", "folder": target, "episodes": written,
+                   "failed_skipped": failed_skipped, "steps_per_episode": 2})
+        )?;
+    } else {
+        leap_common::say!(
+            "{}: {written} episodes (Ravens / CLIPort layout){}",
+            target.display(),
+            if failed_skipped > 0 {
+                format!("; {failed_skipped} failed demos left out")
+            } else {
+                String::new()
+            }
+        )?;
+    }
+    Ok(())
+}
+
+/// Writes every episode asked for into `partial`: (written, failed demos skipped).
+fn write_partial(args: &ExportArgs, m: &Manifest, partial: &Path) -> anyhow::Result<(usize, u64)> {
     for field in FIELDS {
         std::fs::create_dir_all(partial.join(field))
             .with_context(|| format!("cannot create {}", partial.join(field).display()))?;
@@ -88,33 +116,14 @@ pub fn run(args: &ExportArgs) -> anyhow::Result<()> {
                     failed_skipped += 1;
                     continue;
                 };
-                write_episode(&partial, written, &episode)?;
+                write_episode(partial, written, &episode)?;
                 written += 1;
                 progress.inc(1);
             }
         }
     }
     progress.finish_and_clear();
-    std::fs::rename(&partial, &target)
-        .with_context(|| format!("cannot move {} to {}", partial.display(), target.display()))?;
-    if args.json {
-        leap_common::say!(
-            "{}",
-            json!({"format": "ravens", "folder": target, "episodes": written,
-                   "failed_skipped": failed_skipped, "steps_per_episode": 2})
-        )?;
-    } else {
-        leap_common::say!(
-            "{}: {written} episodes (Ravens / CLIPort layout){}",
-            target.display(),
-            if failed_skipped > 0 {
-                format!("; {failed_skipped} failed demos left out")
-            } else {
-                String::new()
-            }
-        )?;
-    }
-    Ok(())
+    Ok((written, failed_skipped))
 }
 
 fn progress_bar(total: u64) -> ProgressBar {

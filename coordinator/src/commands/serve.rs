@@ -28,7 +28,7 @@ pub fn run(args: &ServeArgs) -> anyhow::Result<()> {
     };
     if workers == 0 && loopback_only {
         bail!(
-            "--workers 0 on a loopback-only service leaves no way for a worker to join from elsewhere: give --workers 1 or more, or --listen tcp/0.0.0.0:7447"
+            "--workers 0 on a loopback-only service leaves no way for a worker to join from elsewhere: give --workers 1 or more, or --listen tls/0.0.0.0:7447 with --tls FOLDER (or --insecure on a network you trust)"
         );
     }
     let serve = serve_options(&cluster, workers)?;

@@ -262,7 +262,7 @@ fn local_workers(args: &SubmitArgs) -> anyhow::Result<usize> {
     let open = !args.cluster.listen.is_empty() || !args.cluster.connect.is_empty();
     match args.workers {
         Some(0) if !open => bail!(
-            "--workers 0 starts no local worker, and without --listen or --connect no other worker can join: give 1 or more, or add --listen tcp/0.0.0.0:7447"
+            "--workers 0 starts no local worker, and without --listen or --connect no other worker can join: give 1 or more, or add --listen tls/0.0.0.0:7447 with --tls FOLDER (or --insecure on a network you trust)"
         ),
         Some(n) => Ok(n),
         None => Ok(std::thread::available_parallelism().map_or(1, |n| n.get())),

@@ -12,6 +12,8 @@ use leap_common::job_file::JobFile;
 use leap_common::smsl::{self, Smsl};
 use serde::Serialize;
 
+use crate::service::prepare::PlanLimits;
+
 /// The stages, in order.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "lowercase")]
@@ -100,6 +102,14 @@ pub struct Checker {
     pub seeds: u64,
     /// The longest one expert run may take.
     pub run_timeout: Duration,
+    /// The assets folder drafts may use (`--assets`), canonical: a draft
+    /// naming another is not checked against the machine's files.
+    pub assets: PathBuf,
+    /// How the job file names it (`scene.assets = "..."`), for feedback.
+    pub assets_setting: String,
+    /// How far a draft's plan may grow, whatever its `[plan]` says: a
+    /// service's limits.
+    pub limits: PlanLimits,
 }
 
 /// The scratch file goes when the check is over, whatever happened.
@@ -125,6 +135,8 @@ impl Checker {
             Ok(job) => job,
             Err(e) => return Ok(Verdict::failed(Stage::Load, shown(e.to_string()), None)),
         };
+        let mut job = job;
+        let capped = self.limits.clamp(&mut job.spec.plan);
         let task = match job.compile() {
             Ok(task) => task,
             Err(e) => return Ok(Verdict::failed(Stage::Load, shown(e.to_string()), None)),
@@ -133,7 +145,23 @@ impl Checker {
         let started = Instant::now();
         let machine = match smsl::plan(&task) {
             Ok(m) => m,
-            Err(e) => return Ok(Verdict::failed(Stage::Plan, shown(format!("{e:#}")), None)),
+            Err(e) => {
+                let limits = if capped {
+                    format!(
+                        " Drafts are planned within {} candidates, {} states and {} transitions, whatever [plan] says: make the task smaller.",
+                        self.limits.max_candidates,
+                        self.limits.max_states,
+                        self.limits.max_transitions
+                    )
+                } else {
+                    String::new()
+                };
+                return Ok(Verdict::failed(
+                    Stage::Plan,
+                    format!("{}{limits}", shown(format!("{e:#}"))),
+                    None,
+                ));
+            }
         };
         let counts = counts(&machine);
         let mut findings = plan_findings(&machine);
@@ -161,6 +189,17 @@ impl Checker {
                 format!(
                     "{summary}. The job has no [scene]: the simulator needs one (fixed objects, \
                      entity assets, positions' slots, tolerance).{}",
+                    bullets(&findings)
+                ),
+                Some(counts),
+            ));
+        }
+        if !self.within_assets(&job) {
+            return Ok(Verdict::failed(
+                Stage::Expert,
+                format!(
+                    "{summary}. [scene] assets must be \"{}\", the only folder this draft may name assets in; set it so and name only the listed assets.{}",
+                    self.assets_setting,
                     bullets(&findings)
                 ),
                 Some(counts),
@@ -220,6 +259,19 @@ impl Checker {
             counts: Some(counts),
             demos: Some((passed_demos, runs.len())),
         })
+    }
+
+    /// Whether the draft's `scene.assets` is the allowed folder or inside it.
+    /// Whether another folder exists is not said: that would tell the model
+    /// about the machine's files.
+    fn within_assets(&self, job: &JobFile) -> bool {
+        let leap_scene::assets::AssetSource::Dir(dir) =
+            leap_scene::assets::AssetSource::of_job(job)
+        else {
+            return false;
+        };
+        dir.canonicalize()
+            .is_ok_and(|d| d.starts_with(&self.assets))
     }
 
     /// (transition, seed) pairs: `sample` transitions spread evenly over the
@@ -426,7 +478,59 @@ mod tests {
             sample: 4,
             seeds: 2,
             run_timeout: Duration::from_secs(5),
+            assets: repo_assets().canonicalize().expect("the assets folder"),
+            assets_setting: repo_assets().display().to_string(),
+            limits: PlanLimits::default(),
         }
+    }
+
+    fn repo_assets() -> PathBuf {
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets")
+    }
+
+    /// Hanoi naming the repository's assets by their absolute path.
+    fn hanoi_here() -> String {
+        hanoi().replace(
+            "[scene]\n",
+            &format!("[scene]\nassets = \"{}\"\n", repo_assets().display()),
+        )
+    }
+
+    /// A tester's draft named `assets = "/etc"` and was checked against the
+    /// machine's files; one raising `plan.max_states` had a 14-ring Hanoi
+    /// planned for 95 s. Drafts stay inside --assets and the service's limits.
+    #[test]
+    fn a_draft_stays_inside_its_assets_folder_and_the_services_limits() {
+        let dir = tempfile::tempdir().expect("temp dir");
+        for elsewhere in ["/etc", "/", "/nonexistent"] {
+            let text =
+                hanoi().replace("[scene]\n", &format!("[scene]\nassets = \"{elsewhere}\"\n"));
+            let v = checker(dir.path()).check(&text).expect("checked");
+            assert_eq!(
+                (v.stage, v.passed),
+                (Stage::Expert, false),
+                "{}",
+                v.feedback
+            );
+            assert!(
+                v.feedback
+                    .contains("the only folder this draft may name assets in")
+                    && !v.feedback.contains("cannot start"),
+                "{elsewhere}: {}",
+                v.feedback
+            );
+        }
+        let mut small = checker(dir.path());
+        small.limits.max_states = 20;
+        let raised = hanoi_here().replace("[plan]\n", "[plan]\nmax_states = 100000\n");
+        let v = small.check(&raised).expect("checked");
+        assert_eq!((v.stage, v.passed), (Stage::Plan, false), "{}", v.feedback);
+        assert!(
+            v.feedback
+                .contains("Drafts are planned within 10000000 candidates, 20 states"),
+            "{}",
+            v.feedback
+        );
     }
 
     fn hanoi() -> String {
@@ -494,7 +598,7 @@ mod tests {
     #[test]
     fn a_worker_that_cannot_run_stops_the_expert_check() {
         let dir = tempfile::tempdir().expect("temp dir");
-        let v = checker(dir.path()).check(&hanoi()).expect("checked");
+        let v = checker(dir.path()).check(&hanoi_here()).expect("checked");
         assert_eq!((v.stage, v.passed), (Stage::Expert, false));
         assert!(
             v.feedback.contains("cannot start /nonexistent/worker"),

@@ -19,6 +19,7 @@ use serde::Serialize;
 use serde_json::json;
 
 use crate::cli::DraftArgs;
+use crate::service::prepare::PlanLimits;
 use chat::{Chat, Message};
 use checks::{Checker, Verdict};
 use transcript::Transcript;
@@ -83,6 +84,7 @@ pub fn run(args: &DraftArgs) -> anyhow::Result<()> {
         Duration::from_secs(args.timeout),
         args.retries,
     );
+    let assets_setting = prompt::relative(&assets, &out_dir).display().to_string();
     let checker = Checker {
         worker: crate::commands::submit::worker_program()?,
         scratch: out_dir.join(format!(".{stem}.draft-{}.toml", std::process::id())),
@@ -90,10 +92,14 @@ pub fn run(args: &DraftArgs) -> anyhow::Result<()> {
         sample: args.sample as usize,
         seeds: u64::from(args.seeds),
         run_timeout: Duration::from_secs(300),
+        assets: assets
+            .canonicalize()
+            .with_context(|| format!("cannot resolve {}", assets.display()))?,
+        assets_setting: assets_setting.clone(),
+        limits: PlanLimits::default(),
     };
     let catalogue = prompt::catalogue(&assets)?;
     let examples = prompt::examples(&args.examples)?;
-    let assets_setting = prompt::relative(&assets, &out_dir).display().to_string();
     let system = prompt::system(
         &leap_common::schema::job_schema_text(),
         &examples,
@@ -118,6 +124,9 @@ pub fn run(args: &DraftArgs) -> anyhow::Result<()> {
         }),
     )?;
 
+    // Each request repeats the whole conversation: the transcript holds
+    // every message once, in the first exchange that sent it.
+    let mut messages_logged = 0;
     let mut rounds: Vec<Round> = Vec::new();
     let mut last_draft: Option<String> = None;
     for round in 1..=args.rounds {
@@ -132,11 +141,7 @@ pub fn run(args: &DraftArgs) -> anyhow::Result<()> {
             let written = transcript.write(
                 "exchange",
                 round,
-                json!({
-                    "request": exchange.request,
-                    "status": exchange.status,
-                    "response": exchange.response,
-                }),
+                transcript::exchange(exchange, &mut messages_logged),
             );
             if let Err(e) = written {
                 log_error.get_or_insert(e);

@@ -36,10 +36,12 @@ pub fn start(addr: &str, data: Shared) -> anyhow::Result<String> {
     let addr = &bind_address(addr);
     let server =
         Server::http(addr).map_err(|e| anyhow::anyhow!("cannot serve --http {addr}: {e}"))?;
-    let bound = server
-        .server_addr()
-        .to_ip()
-        .map_or_else(|| addr.to_string(), |a| a.to_string());
+    let ip = server.server_addr().to_ip();
+    if let Some(warning) = ip.and_then(exposure_warning) {
+        leap_common::note!("warning: {warning}");
+        tracing::warn!("{warning}");
+    }
+    let bound = ip.map_or_else(|| addr.to_string(), |a| a.to_string());
     std::thread::Builder::new()
         .name("leap-http".into())
         .spawn(move || {
@@ -65,6 +67,16 @@ fn bind_address(addr: &str) -> String {
         Ok(port) => format!("127.0.0.1:{port}"),
         Err(_) => addr.to_string(),
     }
+}
+
+/// What to say when the page is bound beyond loopback, as `--insecure` says
+/// of the Zenoh endpoint: said, not refused, since that is what the address asked.
+fn exposure_warning(bound: std::net::SocketAddr) -> Option<String> {
+    (!bound.ip().is_loopback()).then(|| {
+        format!(
+            "--http {bound}: the status page has no authentication and reaches beyond this machine: anyone who reaches it reads every build's job file, folders and progress, which over TLS only client identities may; bind loopback (--http PORT) and tunnel to it"
+        )
+    })
 }
 
 const HTML: &str = "text/html; charset=utf-8";
@@ -111,12 +123,18 @@ fn route(url: &str, data: &Shared) -> (u16, &'static str, Vec<u8>) {
     }
 }
 
+/// The most characters of a missing path the 404 page repeats: a 2 MB path
+/// asked for must not get a 2 MB answer.
+const ECHOED_PATH_CHARS: usize = 120;
+
 fn not_found(path: &str) -> (u16, &'static str, Vec<u8>) {
+    let shown: String = path.chars().take(ECHOED_PATH_CHARS).collect();
+    let cut = if shown.len() < path.len() { "..." } else { "" };
     let body = page(
         "not found",
         &format!(
-            "<p>Nothing at {}. <a href=\"/\">Back to the builds</a>.</p>",
-            Xml(path)
+            "<p>Nothing at {}{cut}. <a href=\"/\">Back to the builds</a>.</p>",
+            Xml(&shown)
         ),
     );
     (404, HTML, body.into_bytes())
@@ -281,7 +299,36 @@ fn build_page(b: &BuildStatus, data: &PageData) -> String {
 
 #[cfg(test)]
 mod tests {
-    use super::bind_address;
+    use super::{bind_address, exposure_warning, not_found};
+
+    #[test]
+    fn a_page_beyond_loopback_is_warned_of() {
+        let open = exposure_warning("0.0.0.0:8080".parse().expect("addr")).expect("warned");
+        assert!(open.contains("no authentication"), "{open}");
+        assert_eq!(
+            exposure_warning("127.0.0.1:8080".parse().expect("addr")),
+            None
+        );
+        assert_eq!(exposure_warning("[::1]:8080".parse().expect("addr")), None);
+    }
+
+    #[test]
+    fn a_missing_page_repeats_only_the_start_of_a_long_path() {
+        let (code, _, body) = not_found(&format!("/build/{}", "a".repeat(2 << 20)));
+        assert_eq!(code, 404);
+        let body = String::from_utf8(body).expect("utf-8");
+        assert!(
+            body.len() < 4096 && body.contains("aaa..."),
+            "{} bytes",
+            body.len()
+        );
+        let (_, _, short) = not_found("/nope<");
+        assert!(
+            String::from_utf8(short)
+                .expect("utf-8")
+                .contains("/nope&lt;.")
+        );
+    }
 
     #[test]
     fn a_bare_port_binds_loopback() {
