@@ -14,8 +14,12 @@
 # They exit when the build is finished; a worker that dies only re-queues its job.
 # For a long-lived `coordinator serve`, add --stay so a worker serves build after
 # build (the service moves workers between builds as they need them).
+# Each task's slots are the CPUs Slurm grants it: ask for more with
+# `sbatch --cpus-per-task=8 ...` where the nodes have them.
+# The worker binary: LEAP_WORKER_BIN, else `worker` on PATH (after `cargo
+# build --release --bin worker` it is target/release/worker; copy it to a
+# folder every node reads).
 #SBATCH --job-name=leap-workers
-#SBATCH --cpus-per-task=8
 #SBATCH --mem=8G
 #SBATCH --time=04:00:00
 #SBATCH --output=leap-worker-%A_%a.log
@@ -26,11 +30,20 @@ set -euo pipefail
 case "$LEAP_COORDINATOR" in
   tls/*) : "${LEAP_TLS:?set LEAP_TLS to the workers identity folder (coordinator certs issue)}" ;;
 esac
-# Slurm sends SIGTERM 120 s before the time limit (`B:` sends it to this batch
-# shell, which `exec` made the worker; without it only job steps get it): the
-# worker finishes its jobs and leaves; a second SIGTERM hands them back at once.
+worker_bin="${LEAP_WORKER_BIN:-$(command -v worker || true)}"
+if [[ -z "$worker_bin" || -d "$worker_bin" || ! -x "$worker_bin" ]]; then
+  echo "error: no worker program at '${worker_bin:-worker on PATH}': set LEAP_WORKER_BIN to the worker binary (cargo build --release --bin worker writes target/release/worker), or put it on PATH" >&2
+  exit 2
+fi
+# The CPUs this task may use: what Slurm granted (nproc follows its cpuset).
+slots="${SLURM_CPUS_PER_TASK:-$(nproc)}"
+# At the time limit (120 s before it: --signal above; `B:` sends it to this
+# batch shell, which `exec` made the worker) and on `scancel`, the worker gets
+# SIGTERM, finishes its jobs and leaves; a second SIGTERM hands them back at
+# once. After `scancel` Slurm waits its KillWait (30 s unless the cluster sets
+# it) before SIGKILL, not the 120 s: a job cut there is only re-queued.
 # For training workers add --train (they hand their job back at the first).
-exec worker --connect "$LEAP_COORDINATOR" \
-  --slots "${SLURM_CPUS_PER_TASK:-1}" \
+exec "$worker_bin" --connect "$LEAP_COORDINATOR" \
+  --slots "$slots" \
   --name "slurm-${SLURM_ARRAY_JOB_ID:-0}-${SLURM_ARRAY_TASK_ID:-0}" \
   --connect-timeout 300

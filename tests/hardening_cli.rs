@@ -833,3 +833,57 @@ fn run_one_never_writes_into_a_dataset() {
     assert!(msg.contains("is a dataset's folder"), "{msg}");
     assert_eq!(files(&out), before, "the dataset is untouched");
 }
+
+/// Found on a real Slurm: submitted from the repository root, the script's
+/// `worker` was the `worker/` crate folder ("cannot execute: Is a
+/// directory"), and its fixed `--cpus-per-task=8` failed on smaller nodes.
+/// Now the binary comes from LEAP_WORKER_BIN or PATH with a clear error, and
+/// the slots are what Slurm granted. (The script itself is run; `echo`
+/// stands in for the worker to show the command it would start.)
+#[test]
+fn the_slurm_script_names_a_missing_worker_and_takes_the_granted_cpus() {
+    let script = repo().join("deploy/slurm-workers.sbatch");
+    let text = std::fs::read_to_string(&script).expect("script");
+    assert!(
+        !text.contains("--cpus-per-task=8\n#SBATCH") && !text.contains("#SBATCH --cpus-per-task"),
+        "no fixed CPU request"
+    );
+    let run = |bin: &str, cpus: Option<&str>| {
+        let mut cmd = Command::new("bash");
+        cmd.arg(&script)
+            .env("LEAP_COORDINATOR", "tcp/127.0.0.1:7447")
+            .env("LEAP_WORKER_BIN", bin)
+            .env("SLURM_ARRAY_JOB_ID", "12")
+            .env("SLURM_ARRAY_TASK_ID", "3")
+            .env_remove("SLURM_CPUS_PER_TASK")
+            .current_dir(repo());
+        if let Some(cpus) = cpus {
+            cmd.env("SLURM_CPUS_PER_TASK", cpus);
+        }
+        cmd.output().expect("bash runs")
+    };
+    for bad in ["worker", "/nonexistent/worker"] {
+        let out = run(bad, None);
+        assert_eq!(out.status.code(), Some(2), "{bad}");
+        let why = String::from_utf8_lossy(&out.stderr);
+        assert!(why.contains("set LEAP_WORKER_BIN"), "{bad}: {why}");
+    }
+    let out = run("/bin/echo", Some("3"));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let line = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        line.contains("--connect tcp/127.0.0.1:7447 --slots 3 --name slurm-12-3"),
+        "{line}"
+    );
+    let out = run("/bin/echo", None);
+    let nproc =
+        String::from_utf8(Command::new("nproc").output().expect("nproc").stdout).expect("utf-8");
+    assert!(
+        String::from_utf8_lossy(&out.stdout).contains(&format!("--slots {}", nproc.trim())),
+        "without SLURM_CPUS_PER_TASK the CPUs it may use"
+    );
+}

@@ -145,10 +145,14 @@ fn stop_signal() -> anyhow::Result<tokio::sync::watch::Receiver<u32>> {
                 _ = int.recv() => {}
             }
             let n = *tx.borrow() + 1;
+            // Said at the default level: on `scancel` this is what the
+            // operator reads in the task's log, not a crash.
             if n == 1 {
-                tracing::info!(
-                    "stopping: finishing the jobs held (signal again to hand them back)"
+                leap_common::note!(
+                    "worker: stopping on a signal: finishing the jobs held, then leaving (signal again to hand them back)"
                 );
+            } else if n == 2 {
+                leap_common::note!("worker: handing the jobs held back and leaving now");
             }
             if tx.send(n).is_err() {
                 return;
