@@ -134,9 +134,17 @@ pub fn load(
     let mut uvs: Option<Vec<[f32; 2]>> = Some(Vec::new());
     for (k, m) in scene.meshes.iter().enumerate() {
         let material = scene.materials.get(k);
-        let diffuse = material
-            .and_then(|mat| mat.color.diffuse)
-            .map(|c| [f64::from(c[0]), f64::from(c[1]), f64::from(c[2])]);
+        // Within 0..1, as the renderer reads colours: an MTL may say `Kd nan` or `Kd 9`.
+        let diffuse = material.and_then(|mat| mat.color.diffuse).map(|c| {
+            [0, 1, 2].map(|k| {
+                let v = f64::from(c[k]);
+                if v.is_finite() {
+                    v.clamp(0.0, 1.0)
+                } else {
+                    0.6
+                }
+            })
+        });
         // An MTL's map_Kd, where it and the coordinates are there (an MTL is
         // optional: so are its textures).
         let coords = (m.texcoords[0].len() == m.vertices.len()).then_some(&m.texcoords[0]);
