@@ -776,8 +776,12 @@ fn submission_of(job: &Path, name: &str) -> Submission {
 
 /// Sends `submission` as a client that checks nothing itself would (`submit
 /// --to` checks the job file locally first), on a thread of its own: the
-/// service's reply.
+/// service's reply. It presents the loopback credential, as this user's
+/// `coordinator` does.
 fn raw_submit(to: &str, submission: Control) -> std::thread::JoinHandle<ControlReply> {
+    let credential =
+        session::port_of(to).and_then(leap_coordinator::service::local_credential::presented);
+    assert!(credential.is_some(), "the service wrote its credential");
     let to = to.to_string();
     std::thread::Builder::new()
         .name("raw-client".into())
@@ -788,10 +792,11 @@ fn raw_submit(to: &str, submission: Control) -> std::thread::JoinHandle<ControlR
                     .expect("connects");
                 let deadline = Instant::now() + LONG;
                 loop {
-                    let reply = rpc::ask(
+                    let reply = rpc::ask_with(
                         &s,
                         &keys::control_operate("tester"),
                         codec::encode(&submission),
+                        credential.clone(),
                         LONG,
                     )
                     .await
@@ -840,6 +845,54 @@ fn a_deeply_nested_asset_is_refused_while_the_running_build_goes_on() {
     let builds = service.wait_all(&[&running]);
     ended_ok(&builds[0]);
     assert_eq!(service.status()["builds"].as_array().map(Vec::len), Some(1));
+}
+
+/// On loopback without TLS, `USER=uid-0 coordinator schedule remove` by
+/// another local user removed root's schedule: a login name proves nothing.
+/// The service now takes changes only from clients of the user who started
+/// it (a credential only that user can read); others may still read.
+#[test]
+fn another_local_user_may_read_a_loopback_service_but_not_change_it() {
+    use std::os::unix::fs::PermissionsExt;
+    use std::os::unix::process::CommandExt;
+    let dir = tempfile::tempdir().expect("temp dir");
+    let service = Service::start(dir.path(), free_port(), 1);
+    let build = service.submit("jobs/river.toml", RIVER);
+    // The other user's copy of the program: ours sits under root's 0700 home.
+    let theirs = tempfile::tempdir().expect("temp dir");
+    std::fs::set_permissions(theirs.path(), std::fs::Permissions::from_mode(0o755)).expect("chmod");
+    let program = theirs.path().join("coordinator");
+    std::fs::copy(env!("CARGO_BIN_EXE_coordinator"), &program).expect("copy");
+    let as_nobody = |args: &[&str]| {
+        Command::new(&program)
+            .args(args)
+            .args(["--to", &service.to])
+            .uid(65534)
+            .gid(65534)
+            .env("USER", "root")
+            .current_dir(theirs.path())
+            .output()
+            .expect("runs as nobody")
+    };
+    let status = as_nobody(&["status", "--json"]);
+    assert!(
+        status.status.success(),
+        "{}",
+        String::from_utf8_lossy(&status.stderr)
+    );
+    let cancel = as_nobody(&["cancel", &build]);
+    let why = String::from_utf8_lossy(&cancel.stderr);
+    assert!(
+        !cancel.status.success(),
+        "another user cancelled root's build"
+    );
+    assert!(
+        why.contains("takes changes only from the user who started it"),
+        "{why}"
+    );
+    ended_ok(&service.wait_all(&[&build])[0]);
+    let logs = service.ask(&["logs", &build]);
+    assert!(!logs.contains("cancel"), "{logs}");
 }
 
 /// A tester's submission carried 5 MB beside River's 44 kB of assets, and the

@@ -59,10 +59,22 @@ pub async fn ask(
     payload: Vec<u8>,
     timeout: Duration,
 ) -> Result<Option<Vec<u8>>, String> {
-    let replies = session
-        .get(key)
-        .payload(payload)
-        .timeout(timeout)
+    ask_with(session, key, payload, None, timeout).await
+}
+
+/// [`ask`] with `attachment` beside the payload (a credential, say).
+pub async fn ask_with(
+    session: &zenoh::Session,
+    key: &str,
+    payload: Vec<u8>,
+    attachment: Option<Vec<u8>>,
+    timeout: Duration,
+) -> Result<Option<Vec<u8>>, String> {
+    let mut get = session.get(key).payload(payload).timeout(timeout);
+    if let Some(a) = attachment {
+        get = get.attachment(a);
+    }
+    let replies = get
         .await
         .map_err(|e| format!("cannot send to {key}: {e}"))?;
     Ok(replies.recv_async().await.ok().map(|r| reply_bytes(&r)))

@@ -145,6 +145,11 @@ fn host_port(endpoint: &str) -> Option<&str> {
         .or_else(|| address.strip_prefix("tls/"))
 }
 
+/// The port of a `tcp/` or `tls/HOST:PORT` endpoint.
+pub fn port_of(endpoint: &str) -> Option<u16> {
+    host_port(endpoint)?.rsplit_once(':')?.1.parse().ok()
+}
+
 /// Whether `endpoint` (`tcp/` or `tls/HOST:PORT`) can be reached from this
 /// machine only.
 pub fn is_loopback(endpoint: &str) -> bool {
@@ -200,6 +205,14 @@ mod tests {
         ] {
             assert!(check_endpoint(bad).is_err(), "{bad}");
         }
+    }
+
+    #[test]
+    fn ports_are_read_from_endpoints() {
+        assert_eq!(port_of("tcp/127.0.0.1:7447"), Some(7447));
+        assert_eq!(port_of("tls/[::1]:1?x=y"), Some(1));
+        assert_eq!(port_of("udp/127.0.0.1:7447"), None);
+        assert_eq!(port_of("tcp/localhost"), None);
     }
 
     #[test]

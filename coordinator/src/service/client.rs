@@ -9,7 +9,9 @@ use leap_protocol::control::{Control, ControlReply};
 use leap_protocol::keys;
 use leap_protocol::rpc;
 use leap_protocol::security::{self, Security};
-use leap_protocol::session::Role;
+use leap_protocol::session::{self, Role};
+
+use crate::service::local_credential;
 
 /// Where a service listens unless `--to` says otherwise.
 pub const DEFAULT_SERVICE: &str = "tcp/127.0.0.1:7447";
@@ -81,8 +83,13 @@ pub fn request(service: &Service, control: &Control) -> anyhow::Result<ControlRe
                 "no coordinator service answers at {to} ({e}); start one with `coordinator serve --listen {to} --state DIR`, or pass --to"
             ),
         };
+        // A loopback service in clear text takes changes from its user's
+        // clients only: they present the credential it wrote for them.
+        let credential = (control.changes() && !service.security.is_tls() && session::is_loopback(to))
+            .then(|| session::port_of(to).and_then(local_credential::presented))
+            .flatten();
         let who = (service.security.is_tls(), service.caller.as_str());
-        let result = ask(&session, to, &key, control, deadline, who).await;
+        let result = ask(&session, to, &key, control, credential, deadline, who).await;
         let _ = session.close().await;
         result
     })
@@ -93,15 +100,22 @@ async fn ask(
     to: &str,
     key: &str,
     control: &Control,
+    credential: Option<Vec<u8>>,
     deadline: Instant,
     (secured, caller): (bool, &str),
 ) -> anyhow::Result<ControlReply> {
     let payload = codec::encode(control);
     loop {
         // Right after connecting, routes may not exist yet: no reply means ask again.
-        let reply = rpc::ask(session, key, payload.clone(), ANSWER_WITHIN)
-            .await
-            .map_err(anyhow::Error::msg)?;
+        let reply = rpc::ask_with(
+            session,
+            key,
+            payload.clone(),
+            credential.clone(),
+            ANSWER_WITHIN,
+        )
+        .await
+        .map_err(anyhow::Error::msg)?;
         if let Some(bytes) = reply {
             return match codec::decode::<ControlReply>(&bytes) {
                 Ok(ControlReply::Refused(why)) => bail!("{why}"),

@@ -33,6 +33,9 @@ pub enum Caller {
         /// Whether access control holds the sender to it.
         verified: bool,
     },
+    /// On an operator's key of a loopback service, without the credential
+    /// of the user who started it ([`super::local_credential`]): reads only.
+    Unproven(String),
     /// On a key under the control prefix that means nothing.
     Unknown(String),
 }
@@ -64,6 +67,7 @@ impl Caller {
                 verified: false,
             } => format!("{name} (unverified)"),
             Caller::Reader => "a reader".into(),
+            Caller::Unproven(name) => format!("{name} (not the service's user)"),
             Caller::Unknown(key) => format!("someone on {key}"),
         }
     }
@@ -84,6 +88,16 @@ pub enum ControlError {
         request: &'static str,
         /// Who sent it.
         caller: String,
+    },
+    /// A change on a loopback service from a client without its user's credential.
+    #[error(
+        "{request} changes this service, which takes changes only from the user who started it (their clients present the credential in {credential}); run the client as that user, or start the service with --tls and a roster for several users"
+    )]
+    NotTheServicesUser {
+        /// The request's name.
+        request: &'static str,
+        /// Where the credential is.
+        credential: String,
     },
     /// The job file does not check (the error names its line).
     #[error("{0:#}")]
@@ -231,6 +245,13 @@ impl Service {
         let allowed = match &caller {
             Caller::Operator { .. } => true,
             Caller::Reader => !control.changes(),
+            Caller::Unproven(_) if control.changes() => {
+                return Answer::Now(refused(ControlError::NotTheServicesUser {
+                    request: control.name(),
+                    credential: self.local_credential.clone().unwrap_or_default(),
+                }));
+            }
+            Caller::Unproven(_) => true,
             Caller::Unknown(_) => false,
         };
         if !allowed {

@@ -68,6 +68,9 @@ pub struct Service {
     /// Why the store cannot be written (its disk is full), while it cannot:
     /// no new work is taken, status still answers.
     pub(super) disk_full: Option<String>,
+    /// Where a loopback service's credential is, for refusals; `None` where
+    /// none is asked ([`super::local_credential`]).
+    pub(super) local_credential: Option<String>,
     /// Events of the hub not yet in the store (it was full), oldest first.
     unsaved_events: VecDeque<(BuildId, EventKind, String)>,
 }
@@ -131,6 +134,7 @@ impl Service {
             min_schedule_interval_s: 60,
             plan_limits: PlanLimits::default(),
             disk_full: None,
+            local_credential: None,
             unsaved_events: VecDeque::new(),
         }
     }

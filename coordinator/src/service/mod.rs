@@ -16,6 +16,7 @@ pub mod control_plane;
 pub mod http;
 pub mod isolate;
 pub mod lifecycle;
+pub mod local_credential;
 pub mod prepare;
 pub mod schedule;
 pub mod status;
@@ -38,6 +39,7 @@ use crate::hub::server::{Hub, ServeOptions};
 use crate::hub::training;
 use crate::service::control_plane::{Answer, Caller, CheckedRequest};
 use crate::service::lifecycle::{PrepareDone, Service};
+use crate::service::local_credential::LocalCredential;
 use crate::service::store::Store;
 
 /// How the service runs.
@@ -102,8 +104,10 @@ async fn serve(options: ServiceOptions, store: Store) -> anyhow::Result<()> {
         })
         .await
         .map_err(|e| anyhow::anyhow!("cannot declare {}/**: {e}", keys::CONTROL))?;
-    // Under access control the key a request came on says who sent it.
+    // Under access control the key a request came on says who sent it; on
+    // loopback in clear text the credential says the user started us.
     let verified = o.security.is_tls();
+    let credential = local_credential(o)?;
     let (prepared_tx, mut prepared_rx) = mpsc::unbounded_channel::<PrepareDone>();
     let page = match &options.http {
         Some(addr) => {
@@ -115,6 +119,7 @@ async fn serve(options: ServiceOptions, store: Store) -> anyhow::Result<()> {
         None => None,
     };
     let mut service = Service::new(store, options.data.clone(), prepared_tx, page);
+    service.local_credential = credential.as_ref().map(LocalCredential::shown);
     service.min_schedule_interval_s = options.min_schedule_interval_s;
     service.plan_limits = options.plan_limits;
     let (checked_tx, mut checked_rx) = mpsc::unbounded_channel::<(Query, CheckedRequest)>();
@@ -162,7 +167,13 @@ async fn serve(options: ServiceOptions, store: Store) -> anyhow::Result<()> {
             }
             Some(q) = control_rx.recv() => {
                 let body = q.payload().map(|p| p.to_bytes().into_owned()).unwrap_or_default();
-                let caller = Caller::of_key(q.key_expr().as_str(), verified);
+                let mut caller = Caller::of_key(q.key_expr().as_str(), verified);
+                if let (Some(c), Caller::Operator { name, .. }) = (&credential, &caller) {
+                    let presented = q.attachment().map(|a| a.to_bytes().into_owned());
+                    if !c.admits(presented.as_deref()) {
+                        caller = Caller::Unproven(name.clone());
+                    }
+                }
                 match service.on_control(&mut hub, &body, caller) {
                     Answer::Now(reply) => rpc::answer(&q, codec::encode(&reply)).await,
                     Answer::Check(pending) => {
@@ -198,4 +209,24 @@ async fn serve(options: ServiceOptions, store: Store) -> anyhow::Result<()> {
     trainer.stop();
     let _ = session.close().await;
     Ok(())
+}
+
+/// The credential a service in clear text on loopback only writes for its
+/// user's clients; `None` with TLS (the roster decides), with `--connect`
+/// (others reach it through the router) or beyond loopback (`--insecure`
+/// said so).
+fn local_credential(o: &ServeOptions) -> anyhow::Result<Option<LocalCredential>> {
+    let loopback_only = !o.security.is_tls()
+        && o.connect.is_empty()
+        && !o.listen.is_empty()
+        && o.listen.iter().all(|e| session::is_loopback(e));
+    if !loopback_only {
+        return Ok(None);
+    }
+    let ports: Vec<u16> = o
+        .listen
+        .iter()
+        .filter_map(|e| session::port_of(e))
+        .collect();
+    Ok(Some(LocalCredential::create(&ports)?))
 }
