@@ -340,6 +340,38 @@ fn each_role_does_only_what_it_may_and_logs_name_who_asked() {
     assert!(text.contains("cancel asked by alice"), "{text}");
 }
 
+/// Found on a real Slurm: a client identity given to a worker waited the
+/// whole 300 s connect timeout before it was refused. It says so at once.
+#[test]
+fn a_client_identity_cannot_start_a_worker() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let ca = cluster(
+        dir.path(),
+        &[("reader", Role::Client, &[]), ("op", Role::Operator, &[])],
+    );
+    for name in ["reader", "op"] {
+        let started = std::time::Instant::now();
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_worker"))
+            .args([
+                "--connect",
+                "tls/127.0.0.1:1",
+                "--connect-timeout",
+                "300",
+                "--tls",
+            ])
+            .arg(ca.join(name))
+            .output()
+            .expect("worker runs");
+        let why = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{name} started a worker");
+        assert!(why.contains("--role worker"), "{name}: {why}");
+        assert!(
+            started.elapsed() < std::time::Duration::from_secs(60),
+            "not at once"
+        );
+    }
+}
+
 #[test]
 fn listening_beyond_loopback_in_clear_text_needs_insecure() {
     let dir = tempfile::tempdir().expect("temp dir");

@@ -115,6 +115,7 @@ pub enum SecurityError {
 pub struct Identity {
     folder: PathBuf,
     name: String,
+    role: Option<Role>,
 }
 
 impl Identity {
@@ -136,18 +137,27 @@ impl Identity {
         let key = folder.join(KEY_FILE);
         check_private(&key)?;
         let cert = folder.join(CERT_FILE);
-        let name = common_name(&std::fs::read(&cert).map_err(|e| SecurityError::File {
+        let pem = std::fs::read(&cert).map_err(|e| SecurityError::File {
             path: cert.clone(),
             reason: e.to_string(),
-        })?)
-        .map_err(|reason| SecurityError::Certificate { path: cert, reason })?;
+        })?;
+        let name = common_name(&pem)
+            .map_err(|reason| SecurityError::Certificate { path: cert, reason })?;
+        let role = issued_role(&pem);
         let folder = std::path::absolute(folder).unwrap_or_else(|_| folder.to_path_buf());
-        Ok(Identity { folder, name })
+        Ok(Identity { folder, name, role })
     }
 
     /// The certificate's common name.
     pub fn name(&self) -> &str {
         &self.name
+    }
+
+    /// The role `certs issue` wrote into the certificate (its organisational
+    /// unit), where it names one: what the holder says it is, for a clear
+    /// error before connecting. The listener's roster is what is enforced.
+    pub fn role(&self) -> Option<Role> {
+        self.role
     }
 
     /// The folder (absolute), for handing to a child process.
@@ -211,6 +221,19 @@ pub fn common_name(pem: &[u8]) -> Result<String, String> {
         .ok_or("the certificate has no common name")?;
     check_name(name)?;
     Ok(name.to_string())
+}
+
+/// The role in the first certificate's organisational unit, if it names one.
+fn issued_role(pem: &[u8]) -> Option<Role> {
+    let (_, pem) = x509_parser::pem::parse_x509_pem(pem).ok()?;
+    let cert = pem.parse_x509().ok()?;
+    let unit = cert
+        .subject()
+        .iter_organizational_unit()
+        .next()?
+        .as_str()
+        .ok()?;
+    unit.parse().ok()
 }
 
 /// Who a listener lets in, by certificate common name: each name's role, and

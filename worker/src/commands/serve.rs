@@ -28,6 +28,7 @@ pub fn run(args: &ServeArgs) -> anyhow::Result<()> {
         anyhow::bail!("--slots 0 would run nothing; give 1 or more");
     }
     let security = leap_protocol::security::Security::connecting(args.tls.as_deref())?;
+    refuse_other_roles(&security)?;
     let host = std::fs::read_to_string("/proc/sys/kernel/hostname")
         .map(|h| h.trim().to_string())
         .unwrap_or_else(|_| "worker".into());
@@ -44,6 +45,25 @@ pub fn run(args: &ServeArgs) -> anyhow::Result<()> {
         stay: args.stay,
         trainer,
     })
+}
+
+/// An identity issued for a client or an operator cannot be a worker: the
+/// coordinator's access control would drop every message it sends, and it
+/// would wait out --connect-timeout. Said at once instead.
+fn refuse_other_roles(security: &leap_protocol::security::Security) -> anyhow::Result<()> {
+    use leap_protocol::security::{Role, Security};
+    if let Security::Tls { identity, .. } = security
+        && let Some(role) = identity.role()
+        && !matches!(role, Role::Worker | Role::Coordinator)
+    {
+        anyhow::bail!(
+            "{}: {} was issued as a {} (its certificate says so), and a coordinator lets only workers join; issue one for workers (`coordinator certs issue CA NAME --role worker`) and pass that folder to --tls",
+            identity.folder().display(),
+            identity.name(),
+            role.name()
+        );
+    }
+    Ok(())
 }
 
 /// The trainer a `--train` worker drives, and its work folder.
