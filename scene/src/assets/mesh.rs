@@ -125,6 +125,18 @@ pub fn load(
         ),
         _ => format!("cannot read it: {e}"),
     })?;
+    if extension == "stl" {
+        binary_stl_length(&bytes)?;
+    }
+    // Counted before parsing: the parser holds every face of a file in
+    // memory (a 7-million-face OBJ took 1.2 GB before it was refused).
+    let faces = face_count(&extension, &bytes);
+    if faces > options.max_triangles {
+        return Err(format!(
+            "it has {faces} faces, more than {} triangles; simplify it (e.g. a quadric decimation) or raise [scene] max_mesh_triangles",
+            options.max_triangles
+        ));
+    }
     let (scene, mtls) = parse(files, name, &extension, &bytes)?;
     let maps = diffuse_maps(&mtls);
     let mut vertices = Vec::new();
@@ -279,9 +291,6 @@ fn parse(
             return Err(format!("line {line}: {reason}"));
         }
     }
-    if extension == "stl" {
-        binary_stl_length(bytes)?;
-    }
     let loader = mesh_loader::Loader::default();
     let path = Path::new(name);
     let mtls = std::cell::RefCell::new(Vec::new());
@@ -332,6 +341,31 @@ fn binary_stl_length(bytes: &[u8]) -> Result<(), String> {
         "its binary STL header claims {count} triangles ({expected} bytes), but the file has {len} bytes ({} records); the file is damaged or cut short: export it again",
         len.saturating_sub(84) / 50
     ))
+}
+
+/// The faces a file declares, at least one triangle each, counted without
+/// parsing: OBJ `f` lines, ASCII STL `facet`s, a binary STL's header; 0 where
+/// they cannot be counted so (COLLADA: its file size is capped instead).
+fn face_count(extension: &str, bytes: &[u8]) -> u64 {
+    let lines_starting = |word: &[u8]| {
+        bytes
+            .split(|&b| b == b'\n')
+            .filter(|line| {
+                let line = line.trim_ascii_start();
+                line.starts_with(word) && line.get(word.len()).is_none_or(u8::is_ascii_whitespace)
+            })
+            .count() as u64
+    };
+    let header = bytes
+        .get(80..84)
+        .map(|c| u64::from(u32::from_le_bytes(c.try_into().expect("four bytes"))));
+    let binary = header.is_some_and(|n| bytes.len() as u64 == 84 + 50 * n);
+    match extension {
+        "obj" => lines_starting(b"f"),
+        "stl" if binary => header.unwrap_or(0),
+        "stl" => lines_starting(b"facet"),
+        _ => 0,
+    }
 }
 
 /// The surface area, square metres.
@@ -496,6 +530,14 @@ mod tests {
             ..LoadOptions::default()
         };
         assert!(err("cube.obj", [0.01; 3], &small).contains("more than 10 triangles"));
+        let eleven = LoadOptions {
+            max_triangles: 11,
+            ..LoadOptions::default()
+        };
+        // Twelve faces: refused by their count before the parser runs.
+        assert!(
+            err("cube.obj", [0.01; 3], &eleven).contains("it has 12 faces, more than 11 triangles")
+        );
         let tiny = LoadOptions {
             max_triangles: 1,
             ..LoadOptions::default()
