@@ -151,9 +151,13 @@ fn a_build_over_mutual_tls_across_hosts_equals_the_local_one_and_intruders_never
     for why in [
         "certificate expired",
         "did not match any configured ACL subject",
+        // Another CA's client: said as what it is (it read "Hint: increase
+        // the system open file limit").
+        "refused a TLS connection from 10.231.1.2",
     ] {
         assert!(log.contains(why), "the coordinator logs {why:?}:\n{log}");
     }
+    assert!(!log.contains("open file limit"), "{log}");
     for w in &mut workers {
         let (status, _) = w.finish(Duration::from_secs(60));
         assert!(status.success(), "{}", w.stderr());
@@ -341,13 +345,19 @@ fn each_role_does_only_what_it_may_and_logs_name_who_asked() {
 }
 
 /// Found on a real Slurm: a client identity given to a worker waited the
-/// whole 300 s connect timeout before it was refused. It says so at once.
+/// whole 300 s connect timeout before it was refused. It says so at once. And
+/// a coordinator whose certificate lacks the dialed host showed only "Unable
+/// to connect to any of ...".
 #[test]
 fn a_client_identity_cannot_start_a_worker() {
     let dir = tempfile::tempdir().expect("temp dir");
     let ca = cluster(
         dir.path(),
-        &[("reader", Role::Client, &[]), ("op", Role::Operator, &[])],
+        &[
+            ("reader", Role::Client, &[]),
+            ("op", Role::Operator, &[]),
+            ("w", Role::Worker, &[]),
+        ],
     );
     for name in ["reader", "op"] {
         let started = std::time::Instant::now();
@@ -370,6 +380,23 @@ fn a_client_identity_cannot_start_a_worker() {
             "not at once"
         );
     }
+    // A worker's identity is let start; where no TLS coordinator answers, it
+    // says what a TLS dial most often lacks (Zenoh says "Unable to connect").
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_worker"))
+        .args([
+            "--connect",
+            "tls/127.0.0.1:1",
+            "--connect-timeout",
+            "1",
+            "--tls",
+        ])
+        .arg(ca.join("w"))
+        .env_remove("LEAP_TLS")
+        .output()
+        .expect("worker runs");
+    let why = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(why.contains("certificate names 127.0.0.1"), "{why}");
 }
 
 #[test]

@@ -580,6 +580,14 @@ async fn accept_task(
                             tracing::error!("{}-{}: {}", file!(), line!(), e)
                         }
                     }
+                    // leap: a refused handshake (a certificate of another CA,
+                    // none, a timeout) is the peer's doing, not a file limit.
+                    Err(tls_listener::Error::TlsAcceptError { error, peer_addr, .. }) => {
+                        tracing::warn!("refused a TLS connection from {peer_addr}: {error}");
+                    }
+                    Err(tls_listener::Error::HandshakeTimeout { peer_addr, .. }) => {
+                        tracing::warn!("refused a TLS connection from {peer_addr}: no TLS handshake within the timeout");
+                    }
                     Err(e) => {
                         tracing::warn!("{}. Hint: increase the system open file limit.", e);
                         // Throttle the accept loop upon an error

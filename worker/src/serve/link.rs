@@ -30,10 +30,16 @@ pub(super) async fn connect(options: &ServeOptions) -> anyhow::Result<zenoh::Ses
         Err(e) => {
             // A TLS listener closes a clear-text link at once (Zenoh's log
             // says "early eof"); its error here says only that none answered.
-            let hint = if options.connect.starts_with("tcp/") {
-                "; a coordinator with --tls closes clear-text links: connect to tls/HOST:PORT with --tls FOLDER"
-            } else {
-                ""
+            // Zenoh says only "Unable to connect to any of ..."; what a TLS
+            // dial most often lacks is said here.
+            let hint = match options.connect.strip_prefix("tls/") {
+                None => "; a coordinator with --tls closes clear-text links: connect to tls/HOST:PORT with --tls FOLDER".to_string(),
+                Some(address) => {
+                    let host = address.rsplit_once(':').map_or(address, |(h, _)| h);
+                    format!(
+                        "; over TLS, also check that the coordinator's certificate names {host} (`coordinator certs issue CA NAME --role coordinator --host {host}`) and that this identity comes from the coordinator's CA"
+                    )
+                }
             };
             bail!(
                 "no coordinator or router answers at {} within {:.0?} ({e}); start `coordinator submit --listen ...` there, or check the address{hint}",
