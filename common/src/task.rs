@@ -134,6 +134,9 @@ impl Task {
                 JobError::Invalid {
                     path, line, column, ..
                 } => format!("{path}:{line}:{column}"),
+                // Written by an override: named by it, not as an error
+                // with an empty message (it read "--set ...: ").
+                JobError::Override { setting, .. } => format!("--set {setting}"),
                 other => other.to_string(),
             }
         };

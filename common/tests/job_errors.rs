@@ -278,3 +278,23 @@ proptest! {
         }
     }
 }
+
+/// A constraint written by `--set` that fails on a state was located as
+/// "(--set ...: )", an error with an empty message; it is named by its
+/// override.
+#[test]
+fn a_constraint_from_an_override_is_named_by_it_when_it_fails() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../jobs/hanoi.toml");
+    let set = "constraints.state.tops=\"radius(top(blue)) > 0\"".to_string();
+    let job = JobFile::load(&path, std::slice::from_ref(&set)).expect("loads");
+    let err = job
+        .compile()
+        .expect_err("top of the empty stand in the initial state");
+    let text = err.to_string();
+    assert!(
+        text.contains(&format!(
+            "state constraint `tops` (--set {set}): `top` of the empty position"
+        )),
+        "{text}"
+    );
+}
