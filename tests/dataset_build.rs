@@ -255,6 +255,21 @@ fn inspect_summarises_and_draws_a_contact_sheet() {
     assert!(v["bytes_per_demo"].as_f64().expect("number") > 0.0);
     let png = std::fs::read(&sheet).expect("contact sheet written");
     assert_eq!(&png[1..4], b"PNG");
+    // `inspect ... --contact-sheet F | head`: a reader gone before the
+    // summary is printed wrote no sheet and said nothing. The sheet comes first.
+    let headed = dir.path().join("headed.png");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_coordinator"))
+        .args(["inspect", out.to_str().expect("utf-8"), "--contact-sheet"])
+        .arg(&headed)
+        .stdout(Stdio::piped())
+        .spawn()
+        .expect("runs");
+    drop(child.stdout.take());
+    assert!(
+        child.wait().expect("ends").success(),
+        "a closed stdout is no failure"
+    );
+    assert_eq!(std::fs::read(&headed).expect("written anyway"), png);
     let missing = Command::new(env!("CARGO_BIN_EXE_coordinator"))
         .args(["inspect", dir.path().to_str().expect("utf-8")])
         .output()

@@ -47,6 +47,13 @@ pub fn run(args: &InspectArgs) -> anyhow::Result<()> {
         *failures_by_op.entry(f.operation.as_str()).or_default() += 1;
     }
     let model = trained_model(&args.dir)?;
+    // Written before anything is printed: a reader that stops early
+    // (`| head`) must not cost the file asked for.
+    if let Some(path) = &args.contact_sheet {
+        let sheet = contact_sheet(&args.dir, &m)?;
+        leap_dataset::atomic::write(path, &sheet)
+            .with_context(|| format!("cannot write {}", path.display()))?;
+    }
     if args.json {
         leap_common::say!(
             "{}",
@@ -92,13 +99,8 @@ pub fn run(args: &InspectArgs) -> anyhow::Result<()> {
             say_model(model)?;
         }
     }
-    if let Some(path) = &args.contact_sheet {
-        let sheet = contact_sheet(&args.dir, &m)?;
-        leap_dataset::atomic::write(path, &sheet)
-            .with_context(|| format!("cannot write {}", path.display()))?;
-        if !args.json {
-            leap_common::say!("wrote contact sheet {}", path.display())?;
-        }
+    if let Some(path) = args.contact_sheet.as_ref().filter(|_| !args.json) {
+        leap_common::say!("wrote contact sheet {}", path.display())?;
     }
     Ok(())
 }
