@@ -164,11 +164,20 @@ fn killed_after(out: &Path, args: &[&str], delay: std::time::Duration) {
 fn random_placement_matches_demos_per_operation() {
     let dir = tempfile::tempdir().expect("temp dir");
     let (smsl, random) = (dir.path().join("smsl"), dir.path().join("random"));
-    summary(&submit(
+    let built = submit(
         "jobs/chess.toml",
         &smsl,
         &["--set", "dataset.demos_per_transition=1"],
-    ));
+    );
+    summary(&built);
+    // Chess as the paper counts it: states the initial one never reaches are
+    // built too, and the build says so (it said nothing).
+    let said = String::from_utf8_lossy(&built.stderr);
+    assert!(
+        said.contains("note: 48 of 90 states are unreachable from the initial state (")
+            && said.contains("their demos are recorded too"),
+        "{said}"
+    );
     let r = summary(&submit(
         "jobs/chess.toml",
         &random,

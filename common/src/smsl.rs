@@ -162,6 +162,39 @@ pub struct Smsl {
 pub const SMSL_VERSION: u32 = 1;
 
 impl Smsl {
+    /// States the initial one never reaches, as a sentence naming a few and
+    /// the transitions that start from them; `None` where every state is
+    /// reached. Legal, but usually a modelling surprise: `plan` warns, and a
+    /// build says it records those transitions too.
+    pub fn unreachable_report(&self) -> Option<String> {
+        let unreachable = &self.coverage.unreachable_states;
+        if unreachable.is_empty() {
+            return None;
+        }
+        let names: Vec<&str> = unreachable
+            .iter()
+            .take(5)
+            .map(|s| self.states[s.0 as usize].name.as_str())
+            .collect();
+        let more = if unreachable.len() > names.len() {
+            format!(" and {} more", unreachable.len() - names.len())
+        } else {
+            String::new()
+        };
+        let from_them = self
+            .transitions
+            .iter()
+            .filter(|t| unreachable.binary_search(&t.from).is_ok())
+            .count();
+        Some(format!(
+            "{} of {} states are unreachable from the initial state ({from_them} of {} transitions start there): {}{more}",
+            unreachable.len(),
+            self.states.len(),
+            self.transitions.len(),
+            names.join("; ")
+        ))
+    }
+
     /// The shortest sequence of transitions from `from` to `to`, if any
     /// (breadth first, the first found in transition order).
     pub fn shortest_path(&self, from: StateId, to: StateId) -> Option<Vec<TransitionId>> {

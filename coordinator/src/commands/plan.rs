@@ -175,26 +175,9 @@ fn print_text(m: &Smsl, seconds: f64, args: &PlanArgs) -> std::io::Result<()> {
 
 /// Unreachable states are legal but usually a modelling surprise: name a few.
 fn report_unreachable(m: &Smsl) {
-    let unreachable = &m.coverage.unreachable_states;
-    if unreachable.is_empty() {
-        return;
+    if let Some(report) = m.unreachable_report() {
+        tracing::warn!("{report}");
     }
-    let names: Vec<&str> = unreachable
-        .iter()
-        .take(5)
-        .map(|s| m.states[s.0 as usize].name.as_str())
-        .collect();
-    let more = if unreachable.len() > names.len() {
-        format!(" and {} more", unreachable.len() - names.len())
-    } else {
-        String::new()
-    };
-    tracing::warn!(
-        "{} of {} states are unreachable from the initial state: {}{more}",
-        unreachable.len(),
-        m.states.len(),
-        names.join("; ")
-    );
 }
 
 #[cfg(test)]

@@ -42,6 +42,12 @@ pub fn run(args: &SubmitArgs) -> anyhow::Result<()> {
         leap_scene::model::check_capacity(&job, &model, &smsl)?;
     }
     expand::check_size(&job, &smsl)?;
+    if let Some(report) = smsl.unreachable_report() {
+        // Built as the paper's Chess counts them: every valid state's demos.
+        leap_common::note!(
+            "note: {report}; their demos are recorded too, each from a stored configuration of its source state"
+        );
+    }
     let spec = &job.spec.dataset;
     let jobs = expand::expand(&identity.jobs, &smsl, spec);
     let out: PathBuf = args
