@@ -412,6 +412,20 @@ fn a_terminated_worker_finishes_its_job_first() {
         !log.contains("lease expired") && !log.contains("died while"),
         "{log}"
     );
+    // Said as leaving on both sides, at the default level (after a
+    // `scancel` it read like a crash: "worker gone").
+    assert!(
+        log.contains("worker a is leaving (stopped by a signal)")
+            && log.contains("finishes them first")
+            && log.contains("worker left")
+            && !log.contains("liveliness token vanished"),
+        "{log}"
+    );
+    assert!(
+        a.stderr().contains("worker: stopping on a signal"),
+        "{}",
+        a.stderr()
+    );
     assert_same_files(&out, reference());
 }
 

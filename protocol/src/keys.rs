@@ -48,17 +48,20 @@ pub enum Request {
     Input,
     /// [`crate::messages::Checkpoint`]: a running train job's last checkpoint.
     Checkpoint,
+    /// [`crate::messages::Leave`]: a worker stopping on a signal says so.
+    Leave,
 }
 
 impl Request {
     /// Every request, in the order the coordinator declares them.
-    pub const ALL: [Request; 6] = [
+    pub const ALL: [Request; 7] = [
         Request::Claim,
         Request::Done,
         Request::Renew,
         Request::Release,
         Request::Input,
         Request::Checkpoint,
+        Request::Leave,
     ];
 
     /// The last part of its key.
@@ -70,6 +73,7 @@ impl Request {
             Request::Release => "release",
             Request::Input => "input",
             Request::Checkpoint => "checkpoint",
+            Request::Leave => "leave",
         }
     }
 }

@@ -24,7 +24,7 @@ pub mod session;
 mod round_trip;
 
 /// The protocol version; both sides refuse a peer of another one, saying why.
-pub const PROTOCOL_VERSION: u32 = 8;
+pub const PROTOCOL_VERSION: u32 = 9;
 
 /// This build of leap (`CARGO_PKG_VERSION`), reported in hellos.
 pub const LEAP_VERSION: &str = env!("CARGO_PKG_VERSION");

@@ -299,6 +299,26 @@ pub struct RenewReply {
     pub known: bool,
 }
 
+/// A worker stopping on a signal (key `leap/build/<id>/leave`, protocol 9):
+/// its coordinator logs a leaving worker as leaving, not as one that died.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Leave {
+    /// The worker.
+    pub worker: u64,
+    /// The attempts it holds: finished first, unless `handing_back`.
+    pub holding: u32,
+    /// Whether it hands them back (a second signal, or a training worker)
+    /// instead of finishing them.
+    pub handing_back: bool,
+}
+
+/// The answer to a [`Leave`].
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct LeaveReply {
+    /// Whether the coordinator knows the worker.
+    pub known: bool,
+}
+
 /// Ask for a job's input file (key `leap/build/<id>/input`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Fetch {

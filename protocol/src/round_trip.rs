@@ -164,6 +164,12 @@ fn every_worker_message_round_trips() {
         lost: vec![2],
         known: true,
     });
+    round_trip(Leave {
+        worker: 7,
+        holding: 2,
+        handing_back: false,
+    });
+    round_trip(LeaveReply { known: true });
     round_trip(Fetch {
         worker: 7,
         path: "states/seed-4.json".into(),

@@ -474,6 +474,7 @@ mod tests {
         let identity = Identity {
             folder: dir.path().to_path_buf(),
             name: "coord".into(),
+            role: Some(Role::Coordinator),
         };
         let security = Security::Tls {
             identity,

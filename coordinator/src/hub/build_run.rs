@@ -13,7 +13,7 @@ use anyhow::Context;
 use leap_common::jobs::{Job, JobId, JobKind};
 use leap_protocol::messages::{
     Assignment, Checkpoint, CheckpointReply, Claim, ClaimReply, Done, DoneReply, Fetch, FetchReply,
-    JobReport, Renew, RenewReply,
+    JobReport, Leave, LeaveReply, Renew, RenewReply,
 };
 use zenoh::query::Query;
 
@@ -69,6 +69,8 @@ pub struct BuildRun {
     pub(super) cancelled: bool,
     /// What happened, for a service's logs, oldest first.
     pub(super) events: Vec<BuildEvent>,
+    /// Workers that said they are leaving ([`BuildRun::on_leave`]).
+    leaving: HashSet<u64>,
 }
 
 impl BuildRun {
@@ -134,6 +136,7 @@ impl BuildRun {
             fatal: None,
             cancelled: false,
             events: Vec::new(),
+            leaving: HashSet::new(),
         }
     }
 
@@ -160,16 +163,38 @@ impl BuildRun {
             .set_workers(self.dispatcher.workers(), self.failures.len());
     }
 
+    /// `leave`: a worker stopping on a signal, said at the default level so
+    /// that a leaving worker reads as leaving (a `scancel`), not as a crash.
+    pub fn on_leave(&mut self, leave: &Leave) -> LeaveReply {
+        let Some(name) = self.dispatcher.worker(leave.worker).map(|i| i.name.clone()) else {
+            return LeaveReply { known: false };
+        };
+        self.leaving.insert(leave.worker);
+        let event = BuildEvent::WorkerLeaving {
+            name: name.clone(),
+            holding: leave.holding,
+            handing_back: leave.handing_back,
+        };
+        tracing::warn!(worker = %name, build = %self.plan.build, "{}", event.message());
+        self.events.push(event);
+        LeaveReply { known: true }
+    }
+
     /// A worker's token vanished: what it held runs again elsewhere.
     pub fn on_gone(&mut self, worker: u64) {
         let name = self.dispatcher.worker(worker).map(|i| i.name.clone());
         if let Some(name) = name {
-            self.events
-                .push(BuildEvent::WorkerGone { name: name.clone() });
-            if self.dispatcher.finished() {
-                tracing::debug!(worker = %name, "worker left");
+            if self.leaving.remove(&worker) {
+                tracing::warn!(worker = %name, build = %self.plan.build, "worker left");
+                self.events.push(BuildEvent::WorkerLeft { name });
             } else {
-                tracing::warn!(worker = %name, build = %self.plan.build, "worker gone (its liveliness token vanished)");
+                self.events
+                    .push(BuildEvent::WorkerGone { name: name.clone() });
+                if self.dispatcher.finished() {
+                    tracing::debug!(worker = %name, "worker left");
+                } else {
+                    tracing::warn!(worker = %name, build = %self.plan.build, "worker gone (its liveliness token vanished)");
+                }
             }
         }
         let failed = self

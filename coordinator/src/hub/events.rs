@@ -21,6 +21,20 @@ pub enum BuildEvent {
         /// Its name.
         name: String,
     },
+    /// A worker stopping on a signal said it is leaving.
+    WorkerLeaving {
+        /// Its name.
+        name: String,
+        /// The attempts it held.
+        holding: u32,
+        /// Whether it hands them back instead of finishing them.
+        handing_back: bool,
+    },
+    /// A worker that said it was leaving is gone.
+    WorkerLeft {
+        /// Its name.
+        name: String,
+    },
     /// A worker that held nothing left for a build that needs it more.
     WorkerMoved {
         /// Its name (`?` if it was unknown).
@@ -54,6 +68,8 @@ impl BuildEvent {
         match self {
             BuildEvent::WorkerJoined { .. }
             | BuildEvent::WorkerGone { .. }
+            | BuildEvent::WorkerLeaving { .. }
+            | BuildEvent::WorkerLeft { .. }
             | BuildEvent::WorkerMoved { .. } => EventKind::Worker,
             BuildEvent::AttemptFailed { .. } => EventKind::AttemptFailed,
             BuildEvent::JobFailed { .. } => EventKind::JobFailed,
@@ -69,6 +85,21 @@ impl BuildEvent {
             BuildEvent::WorkerGone { name } => {
                 format!("worker {name} gone (its liveliness token vanished)")
             }
+            BuildEvent::WorkerLeaving {
+                name,
+                holding,
+                handing_back,
+            } => {
+                let what = if *handing_back {
+                    "hands them back"
+                } else {
+                    "finishes them first"
+                };
+                format!(
+                    "worker {name} is leaving (stopped by a signal): it holds {holding} jobs and {what}"
+                )
+            }
+            BuildEvent::WorkerLeft { name } => format!("worker {name} left"),
             BuildEvent::WorkerMoved { name } => {
                 format!("worker {name} moved to a build that needs it more")
             }

@@ -23,7 +23,7 @@ use leap_protocol::build_id::BuildId;
 use leap_protocol::keys::Request;
 use leap_protocol::messages::{
     Asset, Checkpoint, CheckpointReply, Claim, ClaimReply, Done, DoneReply, Fetch, FetchReply,
-    Hello, HelloReply, JobReport, Renew, RenewReply, Welcome,
+    Hello, HelloReply, JobReport, Leave, LeaveReply, Renew, RenewReply, Welcome,
 };
 use tokio::sync::mpsc;
 use zenoh::query::{Query, Queryable};
@@ -442,6 +442,12 @@ impl Hub {
                         };
                         transport::reply(&query, &b.on_checkpoint(&checkpoint)).await;
                     }
+                    Request::Leave => {
+                        let Some(leave) = transport::decode::<Leave>(&query, "leave").await else {
+                            return;
+                        };
+                        transport::reply(&query, &b.on_leave(&leave)).await;
+                    }
                 }
             }
         }
@@ -479,6 +485,7 @@ impl Hub {
                 let reply = CheckpointReply::Refused("the build is over".into());
                 transport::reply(&q, &reply).await;
             }
+            Request::Leave => transport::reply(&q, &LeaveReply { known: false }).await,
         }
     }
 

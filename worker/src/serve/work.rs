@@ -12,7 +12,7 @@ use leap_common::job_file::JobFile;
 use leap_protocol::codec;
 use leap_protocol::keys::{self, Request};
 use leap_protocol::messages::{
-    Claim, ClaimReply, Done, DoneReply, JobResult, Renew, RenewReply, Welcome,
+    Claim, ClaimReply, Done, DoneReply, JobResult, Leave, LeaveReply, Renew, RenewReply, Welcome,
 };
 use leap_sim::assets::AssetSource;
 use leap_sim::runner::Simulator;
@@ -238,7 +238,18 @@ pub(super) async fn work(
                 give_up_at.get_or_insert(Instant::now() + DELIVERY_GRACE);
                 // Training runs for long and resumes from its checkpoint: a
                 // training worker hands its job back at the first signal.
-                if *stop.borrow() >= 2 || options.trainer.is_some() {
+                let handing_back = *stop.borrow() >= 2 || options.trainer.is_some();
+                // The coordinator logs a leaving worker as leaving (an
+                // `scancel`), not as one whose token vanished.
+                let leave = codec::encode(&Leave {
+                    worker: me,
+                    holding: running.len() as u32,
+                    handing_back,
+                });
+                let key = keys::build_key(&build_id, Request::Leave);
+                // Briefly: a coordinator of an older leap answers nothing.
+                let _ = request::<LeaveReply>(session, &key, leave, Duration::from_secs(2)).await;
+                if handing_back {
                     let attempts: Vec<u64> = running.keys().copied().collect();
                     tracing::warn!("handing back {} jobs and leaving", attempts.len());
                     let message = codec::encode(&Renew { worker: me, attempts });
