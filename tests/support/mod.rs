@@ -118,6 +118,10 @@ pub fn free_port() -> u16 {
         .expect("a free port")
 }
 
+/// How many times its limit a wait on a [`Watched`] process may last in all
+/// while the process keeps writing lines.
+pub const PROGRESS_CAP: u32 = 5;
+
 /// A child process whose stderr lines are collected as they come, so a test can
 /// wait for a line instead of sleeping.
 pub struct Watched {
@@ -173,19 +177,28 @@ impl Watched {
         }
     }
 
-    /// Waits until a stderr line contains `pattern`; the line. Fails past `limit`.
+    /// Waits until a stderr line contains `pattern`; the line. Fails when
+    /// `limit` passes without a new line (progress, not wall time: a starved
+    /// machine slows a process without stopping it), or past
+    /// [`PROGRESS_CAP`] times `limit` in all.
     pub fn wait_for(&self, pattern: &str, limit: std::time::Duration) -> String {
-        let deadline = std::time::Instant::now() + limit;
+        let started = std::time::Instant::now();
         let (list, ready) = &*self.lines;
         let mut lines = list.lock().expect("lines");
+        let (mut seen, mut last_progress) = (lines.len(), started);
         loop {
             if let Some(l) = lines.iter().find(|l| l.contains(pattern)) {
                 return l.clone();
             }
             let now = std::time::Instant::now();
+            if lines.len() > seen {
+                (seen, last_progress) = (lines.len(), now);
+            }
+            let deadline = (last_progress + limit).min(started + limit * PROGRESS_CAP);
             assert!(
                 now < deadline,
-                "no line with {pattern:?} within {limit:?}; stderr so far:\n{}",
+                "no line with {pattern:?} within {limit:?} of the last line ({:?} in all); stderr so far:\n{}",
+                now - started,
                 lines.join("\n")
             );
             lines = ready.wait_timeout(lines, deadline - now).expect("lines").0;
@@ -210,11 +223,30 @@ impl Watched {
     /// Waits for the exit (killing the process past `limit`): status and stdout.
     pub fn finish(&mut self, limit: std::time::Duration) -> (std::process::ExitStatus, String) {
         if self.status.is_none() {
-            let got = match self.exit.recv_timeout(limit) {
-                Ok(s) => s,
-                Err(_) => {
+            // As `wait_for`: `limit` without a new stderr line, or the cap.
+            let started = std::time::Instant::now();
+            let (mut seen, mut last_progress) =
+                (self.lines.0.lock().expect("lines").len(), started);
+            let got = loop {
+                let now = std::time::Instant::now();
+                let count = self.lines.0.lock().expect("lines").len();
+                if count > seen {
+                    (seen, last_progress) = (count, now);
+                }
+                let deadline = (last_progress + limit).min(started + limit * PROGRESS_CAP);
+                if now >= deadline {
                     self.signal(nix::sys::signal::Signal::SIGKILL);
-                    panic!("the process ran past {limit:?}; stderr:\n{}", self.stderr());
+                    panic!(
+                        "the process ran {limit:?} past its last line ({:?} in all); stderr:\n{}",
+                        now - started,
+                        self.stderr()
+                    );
+                }
+                let slice = (deadline - now).min(std::time::Duration::from_millis(500));
+                match self.exit.recv_timeout(slice) {
+                    Ok(s) => break s,
+                    Err(std::sync::mpsc::RecvTimeoutError::Timeout) => continue,
+                    Err(e) => panic!("the process's waiter is gone: {e}"),
                 }
             };
             self.status = Some(got);

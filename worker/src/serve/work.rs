@@ -172,7 +172,7 @@ pub(super) async fn work(
                     Ok(None) => {
                         let since = *silent_since.get_or_insert_with(Instant::now);
                         if since.elapsed() > SILENCE {
-                            tracing::warn!("no answer to claims for {SILENCE:.0?}; saying hello again");
+                            tracing::warn!("no answer to claims or renewals for {SILENCE:.0?}; saying hello again");
                             ending = ending.max(Some(Ended::Forgotten));
                             // Results nobody takes are dropped after a grace; their jobs run elsewhere.
                             give_up_at.get_or_insert(Instant::now() + DELIVERY_GRACE);
@@ -214,6 +214,9 @@ pub(super) async fn work(
                 let message = codec::encode(&Renew { worker: me, attempts: running.keys().copied().collect() });
                 match request::<RenewReply>(session, &keys::build_key(&build_id, Request::Renew), message, REQUEST_TIMEOUT).await {
                     Ok(Some(r)) => {
+                        // An answered renewal is the coordinator alive, however
+                        // slow its claims: silence counts from the last answer.
+                        silent_since = None;
                         // Unknown: the build is over (cancelled, finished) or its
                         // coordinator restarted; either way no one takes these results.
                         if !r.known {
