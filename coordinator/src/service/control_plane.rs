@@ -185,7 +185,31 @@ pub struct CheckedRequest {
     caller: Caller,
 }
 
+/// A plan of more candidate states than this takes every check slot: two
+/// 12-ring Hanoi checks at once (531,441 states each) held 1.7 GB.
+const LARGE_PLAN_CANDIDATES: f64 = 100_000.0;
+
 impl PendingCheck {
+    /// How many of the service's `slots` concurrent check slots this check
+    /// takes: all of them for a large plan (its candidate states counted
+    /// from the job file before anything is enumerated), else one. Isolated
+    /// like the check: a job file that cannot even be read weighs one.
+    pub fn weight(&self, slots: u32) -> u32 {
+        let s = match &self.request {
+            Checking::Submit(s) | Checking::ScheduleAdd(s, _) => s,
+        };
+        let (name, text) = (s.job_name.clone(), s.job_text.clone());
+        let candidates = isolated("weigh", move || {
+            let job =
+                leap_common::job_file::JobFile::parse(std::path::Path::new(&name), &text, &[])?;
+            Ok(leap_common::smsl::candidate_count(&job.compile()?))
+        });
+        match candidates {
+            Ok(n) if n > LARGE_PLAN_CANDIDATES => slots.max(1),
+            _ => 1,
+        }
+    }
+
     /// Parses and plans the job file: seconds for a large task, so on a
     /// blocking thread, never on the loop.
     /// Isolated ([`isolated`]): a check that fails inside leap refuses this
@@ -466,6 +490,27 @@ impl Service {
 mod tests {
     use super::*;
     use leap_protocol::messages::Asset;
+
+    #[test]
+    fn a_large_plan_takes_every_check_slot() {
+        let check = |text: String| PendingCheck {
+            request: Checking::Submit(Submission {
+                job_name: "h.toml".into(),
+                job_text: text,
+                assets: Vec::new(),
+                priority: 1,
+            }),
+            limits: PlanLimits::default(),
+            caller: Caller::Reader,
+        };
+        assert_eq!(check(leap_fixtures::hanoi::hanoi_job(3)).weight(2), 1);
+        assert_eq!(check(leap_fixtures::hanoi::hanoi_job(12)).weight(2), 2);
+        assert_eq!(
+            check("[task".into()).weight(2),
+            1,
+            "unreadable: the check says why"
+        );
+    }
 
     #[test]
     fn a_submission_over_the_size_limit_is_refused_naming_it() {

@@ -58,7 +58,8 @@ pub struct ServiceOptions {
     pub plan_limits: prepare::PlanLimits,
 }
 
-/// Job files checked at once (each may plan up to the limits' states).
+/// Job files checked at once (each may plan up to the limits' states); a
+/// large one is checked alone ([`control_plane::PendingCheck::weight`]).
 const CONCURRENT_CHECKS: usize = 2;
 
 /// The lock file a service holds in its `--data` folder.
@@ -179,7 +180,17 @@ async fn serve(options: ServiceOptions, store: Store) -> anyhow::Result<()> {
                     Answer::Check(pending) => {
                         let (tx, checks) = (checked_tx.clone(), checks.clone());
                         tokio::spawn(async move {
-                            let Ok(_permit) = checks.acquire_owned().await else {
+                            // A large plan takes every slot: two at once would
+                            // hold twice its memory.
+                            let Ok((pending, weight)) = tokio::task::spawn_blocking(move || {
+                                let weight = pending.weight(CONCURRENT_CHECKS as u32);
+                                (pending, weight)
+                            })
+                            .await
+                            else {
+                                return;
+                            };
+                            let Ok(_permit) = checks.acquire_many_owned(weight).await else {
                                 return;
                             };
                             if let Ok(done) = tokio::task::spawn_blocking(move || pending.run()).await {
