@@ -887,3 +887,39 @@ fn the_slurm_script_names_a_missing_worker_and_takes_the_granted_cpus() {
         "without SLURM_CPUS_PER_TASK the CPUs it may use"
     );
 }
+
+/// `serve --workers 0` on loopback advised `--listen tcp/0.0.0.0:7447`,
+/// which is then refused (clear text beyond loopback needs --insecure). The
+/// advice now is one that starts.
+#[test]
+fn workers_0_on_loopback_advises_a_listener_that_is_accepted() {
+    let dir = tempdir();
+    let state = dir.path().join("state");
+    let data = dir.path().join("data");
+    let serve = coordinator(&[
+        "serve",
+        "--workers",
+        "0",
+        "--state",
+        path(&state),
+        "--data",
+        path(&data),
+    ]);
+    let submit = coordinator(&[
+        "submit",
+        "jobs/river.toml",
+        "--workers",
+        "0",
+        "--out",
+        path(&data),
+    ]);
+    for out in [serve, submit] {
+        let why = refused(&out);
+        assert!(
+            why.contains("--listen tls/0.0.0.0:7447 with --tls FOLDER")
+                && why.contains("--insecure")
+                && !why.contains("tcp/0.0.0.0"),
+            "{why}"
+        );
+    }
+}
