@@ -200,6 +200,12 @@ pub struct EntityAssetSpec {
     /// Whether yaw is irrelevant (rings): then yaw is neither changed nor checked.
     #[serde(default)]
     pub symmetric: bool,
+    /// Rotational order about the vertical axis, 1 to 360: the entity looks
+    /// the same turned by 360/N degrees (a cube's 4, a rectangle's 2); it is
+    /// placed at the equivalent yaw nearest its own and its yaw is checked up
+    /// to the symmetry. Default 1 (yaw checked whole); not with `symmetric`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub symmetry: Option<u32>,
     /// How its meshes collide (default: convex hull where convex, else a decomposition).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub collision: Option<CollisionSpec>,

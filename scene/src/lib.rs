@@ -10,3 +10,4 @@ pub mod kinematics;
 pub mod model;
 pub mod pose;
 pub mod surface;
+pub mod symmetry;

@@ -18,6 +18,7 @@ use crate::assets::{self, Asset, AssetSource};
 use crate::kinematics::{self, Joints};
 use crate::pose::{Pose, PoseDict, at_yaw};
 use crate::surface::Surface;
+use crate::symmetry::Symmetry;
 
 /// Why a scene could not be set up.
 #[derive(Debug, Error)]
@@ -78,8 +79,8 @@ pub struct EntityModel {
     pub bottom_m: f64,
     /// Suction point in the entity frame.
     pub grasp: Vector3<f64>,
-    /// Yaw irrelevant (rings).
-    pub symmetric: bool,
+    /// How its yaw matters (rings: not at all; a cube: up to quarter turns).
+    pub symmetry: Symmetry,
     /// How its meshes collide.
     pub collision: CollisionSpec,
 }
@@ -275,6 +276,22 @@ impl SceneModel {
                         ),
                     ));
                 }
+                let key = format!("scene.entities.{}.symmetry", e.name);
+                match s.symmetry {
+                    Some(_) if s.symmetric => {
+                        return Err(invalid(
+                            &key,
+                            "give `symmetric = true` (yaw never checked) or `symmetry = N` (the same every 360/N degrees), not both".into(),
+                        ));
+                    }
+                    Some(n) if !(1..=360).contains(&n) => {
+                        return Err(invalid(
+                            &key,
+                            format!("symmetry = {n}: the rotational order is 1 (none) to 360; a cube's is 4, a rectangle's 2"),
+                        ));
+                    }
+                    _ => {}
+                }
                 let surface = Surface::of(asset.body());
                 Ok(EntityModel {
                     name: e.name.clone(),
@@ -282,7 +299,7 @@ impl SceneModel {
                     bottom_m: surface.bottom,
                     grasp: surface.grasp(asset.body()),
                     asset,
-                    symmetric: s.symmetric,
+                    symmetry: Symmetry::of(s.symmetric, s.symmetry),
                     collision: s.collision.unwrap_or_default(),
                 })
             })

@@ -92,7 +92,7 @@ pub fn execute(
     };
     let slot = model.slot(&world.layout, to, slot_index);
     let slot_yaw = Pose::from_isometry(&slot).yaw();
-    let target_yaw = if e.symmetric { entity_yaw } else { slot_yaw };
+    let target_yaw = e.symmetry.target_yaw(slot_yaw, entity_yaw);
     // The frame lands where the entity's lowest point rests on what is below.
     let target = at_yaw(
         slot.translation.vector + Vector3::new(0.0, 0.0, below - e.bottom_m),
@@ -217,9 +217,9 @@ pub fn execute(
     let dx = (final_pose.translation.vector - target.translation.vector)
         .xy()
         .norm();
-    let dyaw = kinematics::wrap(Pose::from_isometry(&final_pose).yaw() - target_yaw)
-        .abs()
-        .to_degrees();
+    let dyaw = e
+        .symmetry
+        .yaw_error_deg(Pose::from_isometry(&final_pose).yaw(), target_yaw);
     let state_ok = match expected {
         Some(x) => {
             observed.as_ref().map(|o| classify::normalize(model, o))
@@ -231,12 +231,9 @@ pub fn execute(
         Some("the classifier does not see the expected next state".to_string())
     } else if dx > model.tolerance.position_m {
         Some(format!("the entity landed {dx:.4} m from its target"))
-    } else if !e.symmetric && dyaw > model.tolerance.yaw_deg {
-        Some(format!(
-            "the entity landed turned {dyaw:.1} degrees from its target"
-        ))
     } else {
-        None
+        dyaw.filter(|d| *d > model.tolerance.yaw_deg)
+            .map(|d| format!("the entity landed turned {d:.1} degrees from its target"))
     };
     Outcome {
         success: failure.is_none(),

@@ -55,11 +55,9 @@ pub fn expert_action(
         free_slot(model, world, to, entity)
     };
     let slot = model.slot(&world.layout, to, slot_index);
-    let target_yaw = if e.symmetric {
-        entity_yaw
-    } else {
-        Pose::from_isometry(&slot).yaw()
-    };
+    let target_yaw = e
+        .symmetry
+        .target_yaw(Pose::from_isometry(&slot).yaw(), entity_yaw);
     let below: f64 = expected
         .map_or(&[][..], |x| x[to].as_slice())
         .iter()
@@ -185,10 +183,10 @@ pub fn execute_action(
         .min_by(|a, b| a.0.total_cmp(&b.0))
         .unwrap_or((f64::INFINITY, Isometry3::identity()));
     let e = &model.entities[entity];
-    let dyaw =
-        kinematics::wrap(Pose::from_isometry(&final_pose).yaw() - Pose::from_isometry(&slot).yaw())
-            .abs()
-            .to_degrees();
+    let dyaw = e.symmetry.yaw_error_deg(
+        Pose::from_isometry(&final_pose).yaw(),
+        Pose::from_isometry(&slot).yaw(),
+    );
     let failure = if held != entity {
         Some(format!(
             "it picked `{}`, not `{}`",
@@ -198,12 +196,9 @@ pub fn execute_action(
         Some("the classifier does not see the expected next state".to_string())
     } else if distance > model.tolerance.position_m {
         Some(format!("the entity landed {distance:.4} m from its target"))
-    } else if !e.symmetric && dyaw > model.tolerance.yaw_deg {
-        Some(format!(
-            "the entity landed turned {dyaw:.1} degrees from its target"
-        ))
     } else {
-        None
+        dyaw.filter(|d| *d > model.tolerance.yaw_deg)
+            .map(|d| format!("the entity landed turned {d:.1} degrees from its target"))
     };
     Outcome {
         success: failure.is_none(),

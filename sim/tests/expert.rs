@@ -125,3 +125,43 @@ fn chained_runs_visit_every_state() {
         println!("{name}: chained run visited {} states", visited.len());
     }
 }
+
+/// Chess's star looks the same every 72 degrees: with `symmetry = 5` the
+/// expert turns it at most 36 degrees (to the nearest equivalent of its
+/// slot's yaw) and every transition still lands within tolerance.
+#[test]
+fn a_symmetric_star_is_turned_to_its_nearest_equivalent_yaw() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../jobs/chess.toml");
+    let text = std::fs::read_to_string(&path).expect("chess").replacen(
+        "asset = \"chess/star.urdf\"",
+        "asset = \"chess/star.urdf\"\nsymmetry = 5",
+        1,
+    );
+    let sim = Simulator::new(&JobFile::parse(&path, &text, &[]).expect("loads")).expect("builds");
+    let (mut runs, mut ok, mut largest) = (0, 0, 0.0f64);
+    for t in sim
+        .machine
+        .transitions
+        .iter()
+        .filter(|t| sim.machine.operations[t.operation.0 as usize].entity == "star")
+    {
+        for (seed, turn) in [(0u64, 1.3f64), (1, -2.0), (2, 2.9)] {
+            let mut dict = sim
+                .spawn(t.from, seed * 104_729 + u64::from(t.id.0))
+                .expect("spawns");
+            // Spawned at its slot's yaw; turned in place, so that the way
+            // back to the slot's yaw is long and an equivalent one is near.
+            let p = dict["star"];
+            let turned = leap_sim::pose::at_yaw(p.position.into(), p.yaw() + turn);
+            dict.insert("star".into(), leap_sim::pose::Pose::from_isometry(&turned));
+            let o = sim.run_transition(t.id, &dict).expect("runs");
+            runs += 1;
+            ok += usize::from(o.success);
+            let turn = leap_sim::kinematics::wrap(o.place.yaw() - o.pick.yaw()).abs();
+            largest = largest.max(turn.to_degrees());
+        }
+    }
+    assert!(runs > 100, "{runs} runs");
+    assert!(ok as f64 >= 0.99 * runs as f64, "{ok}/{runs}");
+    assert!(largest <= 36.0 + 1e-6, "turned {largest:.1} degrees");
+}

@@ -163,6 +163,25 @@ fn scene_numbers_are_checked_at_load() {
 }
 
 #[test]
+fn a_symmetry_is_one_order_or_none() {
+    assert_located(
+        "chess.toml",
+        ("symmetric = true", "symmetric = true\nsymmetry = 4"),
+        "give `symmetric = true` (yaw never checked) or `symmetry = N`",
+        "symmetry = 4",
+    );
+    for bad in ["0", "361"] {
+        let line = format!("asset = \"chess/star.urdf\"\nsymmetry = {bad}");
+        assert_located(
+            "chess.toml",
+            ("asset = \"chess/star.urdf\"", &line),
+            "the rotational order is 1 (none) to 360",
+            &format!("symmetry = {bad}"),
+        );
+    }
+}
+
+#[test]
 fn bad_urdf_geometry_is_named() {
     for (urdf, fragment) in [
         ("<robot name=\"x\"></robot>", "declares no <link>"),
