@@ -7,6 +7,8 @@
 //! look-ups by name) cost about a microsecond each; the typed tree costs tens of
 //! nanoseconds and rejects ill-typed constraints before any state is enumerated.
 
+use std::collections::BTreeMap;
+
 use evalexpr::{DefaultNumericTypes, Operator};
 use thiserror::Error;
 
@@ -103,6 +105,9 @@ pub struct Vocabulary {
     pub entity_attrs: Vec<Attribute>,
     /// Numeric or boolean attributes of positions, e.g. `impassable`.
     pub position_attrs: Vec<Attribute>,
+    /// Named sub-expressions (`[define]`): a name used in an expression
+    /// stands for its text, read in the scope of the expression that uses it.
+    pub defines: BTreeMap<String, String>,
 }
 
 /// A named attribute with one value per entity (or per position).
@@ -205,6 +210,17 @@ pub enum ExprError {
     /// `entity`, `from`, `to` used outside an operation.
     #[error("`{0}` is only bound in operation and transition constraints")]
     NeedsOperation(String),
+    /// A `[define]` used here fails where it is used.
+    #[error("in `{name}` ([define]): {error}")]
+    InDefine {
+        /// The define.
+        name: String,
+        /// Why.
+        error: Box<ExprError>,
+    },
+    /// A `[define]` that uses itself, directly or through others.
+    #[error("[define] `{0}` uses itself ({1}); a define may use others, not itself")]
+    DefineCycle(String, String),
     /// More operators or deeper parentheses than an expression may have.
     #[error(
         "the expression is too large: {0}; split it into several named constraints (each must hold)"
@@ -223,6 +239,11 @@ pub const MAX_NESTING: usize = 64;
 /// constraints stay far below these bounds; longer ones split into several
 /// named constraints, which must all hold.
 pub fn check_size(text: &str) -> Result<(), ExprError> {
+    operators_in(text).map(|_| ())
+}
+
+/// The operators `text` holds, refused past the bounds of [`check_size`].
+fn operators_in(text: &str) -> Result<usize, ExprError> {
     let (mut operators, mut depth, mut deepest) = (0usize, 0usize, 0usize);
     let chars: Vec<char> = text.chars().collect();
     let mut i = 0;
@@ -260,8 +281,12 @@ pub fn check_size(text: &str) -> Result<(), ExprError> {
             "parentheses nested {deepest} deep, at most {MAX_NESTING}"
         )));
     }
-    Ok(())
+    Ok(operators)
 }
+
+/// Most operators an expression may hold with its defines expanded: the
+/// bound that keeps the recursion of lowering and evaluation shallow.
+pub const MAX_EXPANDED_OPERATORS: usize = 4 * MAX_OPERATORS;
 
 /// Why evaluating a well-typed expression failed for one state.
 #[derive(Debug, Error, PartialEq, Eq)]
@@ -357,11 +382,16 @@ impl Expr {
         scope: Scope,
         expect: Ty,
     ) -> Result<Expr, ExprError> {
-        check_size(text)?;
+        let operators = operators_in(text)?;
         check_integer_literals(text)?;
         let tree = evalexpr::build_operator_tree::<DefaultNumericTypes>(text)
             .map_err(|e| ExprError::Parse(e.to_string()))?;
-        let lowering = Lowering { vocabulary, scope };
+        let lowering = Lowering {
+            vocabulary,
+            scope,
+            expanding: std::cell::RefCell::new(Vec::new()),
+            operators: std::cell::Cell::new(operators),
+        };
         let (root, ty) = lowering.lower(&tree)?;
         if ty != expect {
             return Err(ExprError::Type(format!(
@@ -391,6 +421,10 @@ impl Expr {
 struct Lowering<'a> {
     vocabulary: &'a Vocabulary,
     scope: Scope,
+    /// The defines being expanded, outermost first (to refuse a cycle).
+    expanding: std::cell::RefCell<Vec<String>>,
+    /// Operators so far, defines' included.
+    operators: std::cell::Cell<usize>,
 }
 
 impl Lowering<'_> {
@@ -545,6 +579,9 @@ impl Lowering<'_> {
         if let Some(i) = self.vocabulary.positions.iter().position(|p| p == name) {
             return Ok((Node::Const(Value::Position(i as u16)), Ty::Position));
         }
+        if let Some(text) = self.vocabulary.defines.get(name) {
+            return self.define(name, text);
+        }
         Err(ExprError::UnknownName {
             name: name.to_string(),
             entities: self.vocabulary.entities.join(", "),
@@ -554,6 +591,37 @@ impl Lowering<'_> {
             } else {
                 String::new()
             },
+        })
+    }
+
+    /// A define's text, lowered where it is used (its scope is the user's).
+    fn define(&self, name: &str, text: &str) -> Result<(Node, Ty), ExprError> {
+        let within = |error: ExprError| ExprError::InDefine {
+            name: name.to_string(),
+            error: Box::new(error),
+        };
+        if self.expanding.borrow().iter().any(|d| d == name) {
+            let mut path = self.expanding.borrow().clone();
+            path.push(name.to_string());
+            return Err(ExprError::DefineCycle(name.to_string(), path.join(" -> ")));
+        }
+        let operators = self.operators.get() + operators_in(text).map_err(within)?;
+        if operators > MAX_EXPANDED_OPERATORS {
+            return Err(ExprError::TooLarge(format!(
+                "{operators} operators with its defines expanded, at most {MAX_EXPANDED_OPERATORS}"
+            )));
+        }
+        self.operators.set(operators);
+        check_integer_literals(text).map_err(within)?;
+        let tree = evalexpr::build_operator_tree::<DefaultNumericTypes>(text)
+            .map_err(|e| within(ExprError::Parse(e.to_string())))?;
+        self.expanding.borrow_mut().push(name.to_string());
+        let lowered = self.lower(&tree);
+        self.expanding.borrow_mut().pop();
+        // A cycle or size error deeper down is said once, not wrapped per level.
+        lowered.map_err(|e| match e {
+            ExprError::DefineCycle(..) | ExprError::TooLarge(_) | ExprError::InDefine { .. } => e,
+            e => within(e),
         })
     }
 
@@ -844,6 +912,7 @@ mod tests {
                 .map(String::from)
                 .to_vec(),
             adjacent,
+            defines: BTreeMap::new(),
             entity_attrs: vec![Attribute {
                 name: "weight".into(),
                 ty: Ty::Float,

@@ -69,6 +69,11 @@ pub struct JobSpec {
     #[serde(default)]
     #[schemars(with = "Option<BTreeMap<String, Vec<String>>>")]
     pub goal: Option<Spanned<BTreeMap<String, Vec<Spanned<String>>>>>,
+    /// Named sub-expressions: `name = "expression"`, usable by name in
+    /// constraints, operations' `requires` and `only`, and other defines.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    #[schemars(with = "BTreeMap<String, String>")]
+    pub define: BTreeMap<String, Spanned<String>>,
     /// State and transition constraints.
     #[serde(default)]
     pub constraints: ConstraintsSpec,

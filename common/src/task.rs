@@ -1,6 +1,7 @@
 //! The compiled task: names resolved to indices, expressions type-checked,
 //! operation templates expanded. Everything the planner needs, nothing it must parse.
 
+use std::collections::BTreeMap;
 use std::sync::Arc;
 
 use crate::expr::{
@@ -273,12 +274,48 @@ impl Task {
             }
         }
 
+        // A define's name must not hide another name, and its text must parse
+        // (a typo in one no expression uses is still said, at its line).
+        for (name, text) in &spec.define {
+            let taken = entity_names.contains(name)
+                || position_names.contains(name)
+                || RESERVED.contains(&name.as_str())
+                || entity_attrs
+                    .iter()
+                    .chain(&position_attrs)
+                    .any(|a| &a.name == name);
+            let plain = name
+                .chars()
+                .next()
+                .is_some_and(|c| c.is_ascii_alphabetic() || c == '_')
+                && name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_');
+            if taken || !plain {
+                return Err(at(
+                    text.span(),
+                    format!(
+                        "[define] `{name}`: a define needs a name of its own (letters, digits, `_`), not an entity, position, attribute, built-in or `entity`/`from`/`to`"
+                    ),
+                ));
+            }
+            crate::expr::check_size(text.get_ref())
+                .and_then(|()| {
+                    evalexpr::build_operator_tree::<evalexpr::DefaultNumericTypes>(text.get_ref())
+                        .map(|_| ())
+                        .map_err(|e| ExprError::Parse(e.to_string()))
+                })
+                .map_err(|e| at(text.span(), format!("[define] `{name}`: {e}")))?;
+        }
         let vocabulary = Vocabulary {
             entities: entity_names.clone(),
             positions: position_names.clone(),
             adjacent,
             entity_attrs,
             position_attrs,
+            defines: spec
+                .define
+                .iter()
+                .map(|(name, text)| (name.clone(), text.get_ref().clone()))
+                .collect(),
         };
 
         let mut positions = Vec::with_capacity(n);
@@ -466,7 +503,7 @@ impl Task {
                 .only
                 .as_ref()
                 .map(|t| {
-                    if template.from.is_none() && mentions_from(t.get_ref()) {
+                    if template.from.is_none() && mentions_from(t.get_ref(), &vocabulary.defines) {
                         return Err(at(
                             t.span(),
                             "`only` reads `from`, but the operation has no `from` list".into(),
@@ -708,13 +745,25 @@ const RESERVED: &[&str] = &[
     "is_top", "height", "on", "adjacent", "abs", "min", "max",
 ];
 
-fn mentions_from(text: &str) -> bool {
-    if crate::expr::check_size(text).is_err() {
-        return false; // compiling it reports the size
+/// Whether `text` reads `from`, itself or through the defines it uses.
+fn mentions_from(text: &str, defines: &BTreeMap<String, String>) -> bool {
+    fn reads(text: &str, defines: &BTreeMap<String, String>, seen: &mut Vec<String>) -> bool {
+        if crate::expr::check_size(text).is_err() {
+            return false; // compiling it reports the size
+        }
+        let Ok(tree) = evalexpr::build_operator_tree::<evalexpr::DefaultNumericTypes>(text) else {
+            return false;
+        };
+        tree.iter_variable_identifiers().any(|v| {
+            v == "from"
+                || (!seen.iter().any(|s| s == v)
+                    && defines.get(v).is_some_and(|d| {
+                        seen.push(v.to_string());
+                        reads(d, defines, seen)
+                    }))
+        })
     }
-    evalexpr::build_operator_tree::<evalexpr::DefaultNumericTypes>(text)
-        .map(|t| t.iter_variable_identifiers().any(|v| v == "from"))
-        .unwrap_or(false)
+    reads(text, defines, &mut Vec::new())
 }
 
 /// Collects typed attributes; every owner must give every attribute, all of one type.

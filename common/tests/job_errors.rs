@@ -298,3 +298,89 @@ fn a_constraint_from_an_override_is_named_by_it_when_it_fails() {
         "{text}"
     );
 }
+
+/// Long rules had no names: the 1,284-character win rule of a tester's game
+/// was one expression. `[define]` names sub-expressions; River written with
+/// them plans to the same machine.
+#[test]
+fn defines_name_sub_expressions_and_are_checked_where_used() {
+    let base = river();
+    let with_defines = base
+        .replace(
+            "[constraints.state]",
+            "[define]\nguarded = \"at(human) == at(sheep)\"\nsheep_safe = \"(at(sheep) != at(wolf) && at(sheep) != at(grass)) || guarded\"\nwith_human = \"at(human) == from || at(human) == to\"\n\n[constraints.state]",
+        )
+        .replace(
+            "safety = \"(at(sheep) != at(wolf) && at(sheep) != at(grass)) || at(human) == at(sheep)\"",
+            "safety = \"sheep_safe\"",
+        )
+        .replace(
+            "escorted = \"entity == human || at(human) == from || at(human) == to\"",
+            "escorted = \"entity == human || with_human\"",
+        );
+    assert_ne!(with_defines, base);
+    let plan = |text: &str| {
+        let job = JobFile::parse(Path::new("river.toml"), text, &[]).expect("loads");
+        smsl::plan(&job.compile().expect("compiles")).expect("plans")
+    };
+    let (a, b) = (plan(&base), plan(&with_defines));
+    assert_eq!(
+        (a.states.len(), a.transitions.len()),
+        (b.states.len(), b.transitions.len())
+    );
+    assert_eq!(a.transitions, b.transitions);
+
+    // Each mistake named, and located.
+    for (define, fragment, line_text) in [
+        (
+            "loop_a = \"loop_b\"\nloop_b = \"loop_a\"\nx = \"loop_a\"",
+            "uses itself (x -> loop_a -> loop_b -> loop_a)",
+            "safety =",
+        ),
+        (
+            "wolf = \"true\"",
+            "a define needs a name of its own",
+            "wolf =",
+        ),
+        (
+            "broken = \"(at(sheep)\"",
+            "[define] `broken`: cannot parse",
+            "broken =",
+        ),
+        (
+            "x = \"count(boat) && true\"",
+            "in `x` ([define]): type error",
+            "safety =",
+        ),
+        (
+            "x = \"count(boat)\"",
+            "has type int, but a bool is needed",
+            "safety =",
+        ),
+        // Each define twice the last: refused by its expanded size, not a stack overflow.
+        (
+            "d0 = \"count(boat) <= 2 && count(boat) >= 0\"\nd1 = \"d0 && d0\"\nd2 = \"d1 && d1\"\nd3 = \"d2 && d2\"\nd4 = \"d3 && d3\"\nd5 = \"d4 && d4\"\nd6 = \"d5 && d5\"\nd7 = \"d6 && d6\"\nd8 = \"d7 && d7\"\nd9 = \"d8 && d8\"\nx = \"d9\"",
+            "operators with its defines expanded, at most 1024",
+            "safety =",
+        ),
+        (
+            "x = \"from == boat\"",
+            "in `x` ([define]): `from` is only bound",
+            "safety =",
+        ),
+    ] {
+        let text = base
+            .replace("[constraints.state]", &format!("[define]\n{define}\n\n[constraints.state]"))
+            .replace(
+                "safety = \"(at(sheep) != at(wolf) && at(sheep) != at(grass)) || at(human) == at(sheep)\"",
+                "safety = \"x\"",
+            );
+        let err = error_of(&text);
+        assert!(err.contains(fragment), "{define}: {err}");
+        let line = line_of(&text, line_text);
+        assert!(
+            err.contains(&format!("river.toml:{line}:")),
+            "{define}: {err} is not at line {line}"
+        );
+    }
+}
