@@ -390,6 +390,28 @@ pub struct PlanSpec {
     pub max_states: u64,
     /// Valid transitions the plan may hold.
     pub max_transitions: u64,
+    /// What becomes of valid states the initial state never reaches: `build`
+    /// (the default, as the paper counts Chess) keeps them and their
+    /// transitions, `skip` leaves them out of the machine.
+    #[serde(skip_serializing_if = "Unreachable::is_build")]
+    pub unreachable: Unreachable,
+}
+
+/// `[plan] unreachable`.
+#[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq, JsonSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum Unreachable {
+    /// Kept: every valid state is a state of the machine.
+    #[default]
+    Build,
+    /// Left out, with the transitions that start from them.
+    Skip,
+}
+
+impl Unreachable {
+    fn is_build(&self) -> bool {
+        *self == Unreachable::Build
+    }
 }
 
 impl Default for PlanSpec {
@@ -402,6 +424,7 @@ impl Default for PlanSpec {
             max_candidates: 50_000_000,
             max_states: 5_000_000,
             max_transitions: 50_000_000,
+            unreachable: Unreachable::Build,
         }
     }
 }

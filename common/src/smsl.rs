@@ -17,6 +17,7 @@ use thiserror::Error;
 use crate::coverage::{self, Coverage};
 use crate::expr::{Bindings, EvalError};
 use crate::ids::{OperationId, StateId, TransitionId};
+use crate::job_file::Unreachable;
 use crate::task::{Layout, Occupancy, Task, sort_stack};
 
 /// Why planning failed.
@@ -364,11 +365,16 @@ pub fn plan(task: &Task) -> Result<Smsl, PlanError> {
         .ok_or(PlanError::InitialMissing)?;
 
     let edges = transitions(task, &table)?;
-    let mut successors: Vec<Vec<(u32, u32)>> = vec![Vec::new(); table.len()];
-    for (t, &(from, _, to)) in edges.iter().enumerate() {
-        successors[from as usize].push((to, t as u32));
-    }
-    let coverage = coverage::plan(&successors, initial, task.plan.search_steps);
+    let mut coverage = cover(&table, &edges, initial, task.plan.search_steps);
+    let (table, edges, initial) =
+        if task.plan.unreachable == Unreachable::Skip && !coverage.unreachable_states.is_empty() {
+            // The reached states alone, in their order, numbered again.
+            let reduced = reachable_only(&table, &edges, initial, &coverage.unreachable_states);
+            coverage = cover(&reduced.0, &reduced.1, reduced.2, task.plan.search_steps);
+            reduced
+        } else {
+            (table, edges, initial)
+        };
     let goal_state = match &task.goal {
         Some(goal) => Some(goal_state(task, &table, &coverage, goal)?),
         None => None,
@@ -506,6 +512,45 @@ fn eval_error(
         state: state_name(task, &stacks_of(task, pos, level)),
         why,
     }
+}
+
+/// Coverage paths over `edges` (from, operation, to) from `initial`.
+fn cover(table: &StateTable, edges: &[(u32, u32, u32)], initial: u32, budget: u64) -> Coverage {
+    let mut successors: Vec<Vec<(u32, u32)>> = vec![Vec::new(); table.len()];
+    for (t, &(from, _, to)) in edges.iter().enumerate() {
+        successors[from as usize].push((to, t as u32));
+    }
+    coverage::plan(&successors, initial, budget)
+}
+
+/// The states not in `unreachable` (sorted) and the transitions between
+/// them, renumbered in their order; the initial state's new id.
+fn reachable_only(
+    table: &StateTable,
+    edges: &[(u32, u32, u32)],
+    initial: u32,
+    unreachable: &[StateId],
+) -> (StateTable, Vec<(u32, u32, u32)>, u32) {
+    let mut kept = StateTable {
+        entities: table.entities,
+        data: Vec::new(),
+        index: FxHashMap::default(),
+    };
+    let mut new_id = vec![u32::MAX; table.len()];
+    for (id, slot) in new_id.iter_mut().enumerate() {
+        if unreachable.binary_search(&StateId(id as u32)).is_err() {
+            *slot = kept.len() as u32;
+            let (pos, level) = table.get(id);
+            kept.push(&[pos, level].concat());
+        }
+    }
+    // A reached state's successors are reached: only `from` needs checking.
+    let edges = edges
+        .iter()
+        .filter(|(from, _, _)| new_id[*from as usize] != u32::MAX)
+        .map(|&(from, op, to)| (new_id[from as usize], op, new_id[to as usize]))
+        .collect();
+    (kept, edges, new_id[initial as usize])
 }
 
 /// The goal's state id, if the initial state reaches it.

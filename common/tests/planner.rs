@@ -392,3 +392,59 @@ fn bad_goals_are_refused_with_their_line() {
     assert_eq!(none.goal_state, None);
     assert!(!none.whole_puzzle().is_empty());
 }
+
+/// `plan.unreachable = "skip"` leaves out the states the initial one never
+/// reaches and the transitions from them; the default keeps the paper's
+/// Chess counts (90 states, 48 unreachable).
+#[test]
+fn unreachable_states_are_built_or_skipped_as_the_job_file_says() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../jobs/chess.toml");
+    let built = plan_file("chess.toml");
+    assert_eq!((built.states.len(), built.transitions.len()), (90, 324));
+    assert_eq!(built.coverage.unreachable_states.len(), 48);
+    let set = ["plan.unreachable=\"skip\"".to_string()];
+    let job = JobFile::load(&path, &set).expect("job loads");
+    let skipped = smsl::plan(&job.compile().expect("compiles")).expect("plans");
+    assert_eq!(skipped.states.len(), 42);
+    assert!(skipped.coverage.unreachable_states.is_empty());
+    assert_paths_cover(&skipped);
+    // The same states and transitions as the reached part of the full machine.
+    let reached: Vec<&str> = built
+        .states
+        .iter()
+        .filter(|s| {
+            built
+                .coverage
+                .unreachable_states
+                .binary_search(&s.id)
+                .is_err()
+        })
+        .map(|s| s.name.as_str())
+        .collect();
+    let names: Vec<&str> = skipped.states.iter().map(|s| s.name.as_str()).collect();
+    assert_eq!(names, reached);
+    let from_reached = built
+        .transitions
+        .iter()
+        .filter(|t| {
+            built
+                .coverage
+                .unreachable_states
+                .binary_search(&t.from)
+                .is_err()
+        })
+        .count();
+    assert_eq!(skipped.transitions.len(), from_reached);
+    assert_eq!(
+        skipped.states[skipped.initial_state.0 as usize].name,
+        built.states[built.initial_state.0 as usize].name
+    );
+    let bad = ["plan.unreachable=\"drop\"".to_string()];
+    let err = JobFile::load(&path, &bad)
+        .expect_err("an unknown choice")
+        .to_string();
+    assert!(
+        err.contains("unknown variant `drop`") && err.contains("build") && err.contains("skip"),
+        "{err}"
+    );
+}

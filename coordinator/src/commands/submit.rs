@@ -45,7 +45,7 @@ pub fn run(args: &SubmitArgs) -> anyhow::Result<()> {
     if let Some(report) = smsl.unreachable_report() {
         // Built as the paper's Chess counts them: every valid state's demos.
         leap_common::note!(
-            "note: {report}; their demos are recorded too, each from a stored configuration of its source state"
+            "note: {report}; their demos are recorded too, each from a stored configuration of its source state (`plan.unreachable = \"skip\"` leaves them out)"
         );
     }
     let spec = &job.spec.dataset;
