@@ -319,6 +319,11 @@ pub struct PositionSpec {
     #[serde(default)]
     #[schemars(with = "BTreeMap<String, crate::schema::AttrValue>")]
     pub attrs: BTreeMap<String, Spanned<toml::Value>>,
+    /// The most entities it holds at once ("a bowl holds one"): a state
+    /// constraint `count(NAME) <= N` written for you, 1 or more.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schemars(with = "Option<u32>")]
+    pub capacity: Option<Spanned<u32>>,
 }
 
 /// `[adjacency]`

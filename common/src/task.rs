@@ -456,12 +456,36 @@ impl Task {
                 location: location(text.span()),
             })
         };
-        let state_constraints = spec
+        let mut state_constraints = spec
             .constraints
             .state
             .iter()
             .map(|(k, v)| compile(&format!("state constraint `{k}`"), v, STATE_SCOPE))
             .collect::<Result<Vec<_>, _>>()?;
+        // A position's capacity is the constraint one would write by hand,
+        // located at the capacity.
+        for p in &spec.positions {
+            let Some(capacity) = &p.capacity else {
+                continue;
+            };
+            let name = p.name.get_ref();
+            if *capacity.get_ref() == 0 {
+                return Err(at(
+                    capacity.span(),
+                    format!(
+                        "capacity 0 would keep `{name}` empty in every state; give 1 or more, or remove the position"
+                    ),
+                ));
+            }
+            let text = format!("count({name}) <= {}", capacity.get_ref());
+            let expr = Expr::compile(&text, &vocabulary, STATE_SCOPE, Ty::Bool)
+                .map_err(|e| at(capacity.span(), format!("capacity of `{name}`: {e}")))?;
+            state_constraints.push(Constraint {
+                name: format!("capacity of `{name}` ({text})"),
+                expr,
+                location: location(capacity.span()),
+            });
+        }
         let transition_constraints = spec
             .constraints
             .transition

@@ -448,3 +448,39 @@ fn unreachable_states_are_built_or_skipped_as_the_job_file_says() {
         "{err}"
     );
 }
+
+/// "A bowl holds one" was a hand-written constraint kept in step with the
+/// slots by hand. `capacity = N` writes it: River's boat with `capacity = 2`
+/// plans to the same machine as its hand-written `count(boat) <= 2`.
+#[test]
+fn a_positions_capacity_is_the_constraint_written_for_it() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../jobs/river.toml");
+    let text = std::fs::read_to_string(&path).expect("river");
+    let with_capacity = text
+        .replacen(
+            "name = \"boat\"\nkind = \"set\"",
+            "name = \"boat\"\nkind = \"set\"\ncapacity = 2",
+            1,
+        )
+        .replace(
+            "capacity = \"count(boat) <= 2 && (count(boat) < 2 || is_at(human, boat))\"",
+            "escorted_boat = \"count(boat) < 2 || is_at(human, boat)\"",
+        );
+    assert_ne!(with_capacity, text);
+    let (a, b) = (plan_text(&text), plan_text(&with_capacity));
+    assert_eq!((a.states.len(), a.transitions.len()), (40, 92));
+    assert_eq!(a.transitions, b.transitions);
+    let zero = text.replacen(
+        "name = \"boat\"\nkind = \"set\"",
+        "name = \"boat\"\nkind = \"set\"\ncapacity = 0",
+        1,
+    );
+    let err = JobFile::parse(Path::new("river.toml"), &zero, &[])
+        .and_then(|j| j.compile().map(|_| ()))
+        .expect_err("capacity 0")
+        .to_string();
+    assert!(
+        err.contains("river.toml:29:") && err.contains("capacity 0 would keep `boat` empty"),
+        "{err}"
+    );
+}

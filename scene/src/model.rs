@@ -126,6 +126,24 @@ pub fn check_capacity(
     machine: &leap_common::smsl::Smsl,
 ) -> Result<(), SceneError> {
     for (p, position) in model.positions.iter().enumerate() {
+        let name = &model.task.positions[p].named.name;
+        let capacity = job
+            .spec
+            .positions
+            .iter()
+            .find(|s| s.name.get_ref() == name)
+            .and_then(|s| s.capacity.as_ref())
+            .map(|c| *c.get_ref() as usize);
+        if let Some(capacity) = capacity.filter(|&c| !position.stacked && position.slots.len() < c)
+        {
+            return Err(SceneError::Job(job.error_at_key(
+                &format!("scene.positions.{name}.slots"),
+                format!(
+                    "position `{name}` holds up to {capacity} (its capacity) but has {} slots; give it {capacity}, or lower the capacity",
+                    position.slots.len()
+                ),
+            )));
+        }
         let most = machine
             .states
             .iter()
@@ -133,7 +151,6 @@ pub fn check_capacity(
             .max()
             .unwrap_or(0);
         if !position.stacked && position.slots.len() < most {
-            let name = &model.task.positions[p].named.name;
             return Err(SceneError::Job(job.error_at_key(
                 &format!("scene.positions.{name}.slots"),
                 format!(

@@ -163,6 +163,19 @@ fn scene_numbers_are_checked_at_load() {
 }
 
 #[test]
+fn a_capacity_needs_its_slots() {
+    assert_located(
+        "river.toml",
+        (
+            "name = \"boat\"\nkind = \"set\"",
+            "name = \"boat\"\nkind = \"set\"\ncapacity = 3",
+        ),
+        "position `boat` holds up to 3 (its capacity) but has 2 slots",
+        "slots = [[0.03, 0.0, 0.01], [-0.03, 0.0, 0.01]]",
+    );
+}
+
+#[test]
 fn a_symmetry_is_one_order_or_none() {
     assert_located(
         "chess.toml",
