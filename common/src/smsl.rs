@@ -403,12 +403,23 @@ pub fn plan(task: &Task) -> Result<Smsl, PlanError> {
         .enumerate()
         .map(|(t, &(from, op, to))| {
             let operation = &task.operations[op as usize];
-            let (pos, _) = table.get(from as usize);
+            let (pos, level) = table.get(from as usize);
             let source = pos[usize::from(operation.entity)];
-            let goal = operation.goal.fill(
+            let to_label = &task.positions[usize::from(operation.to)].named.label;
+            // {onto}: the top of a stack at `to` in the source state (the
+            // entity itself excluded), else the position.
+            let onto = match task.positions[usize::from(operation.to)].layout {
+                Layout::Set => None,
+                Layout::Stack | Layout::SortedStack(_) => (0..pos.len())
+                    .filter(|&e| e != usize::from(operation.entity) && pos[e] == operation.to)
+                    .max_by_key(|&e| level[e])
+                    .map(|e| task.entities[e].label.as_str()),
+            };
+            let goal = operation.goal.fill_onto(
                 &task.entities[usize::from(operation.entity)].label,
                 Some(&task.positions[usize::from(source)].named.label),
-                &task.positions[usize::from(operation.to)].named.label,
+                to_label,
+                onto.unwrap_or(to_label),
             );
             SmslTransition {
                 id: TransitionId(t as u32),

@@ -520,6 +520,9 @@ impl Task {
                 .map_err(|e| at(template.name.span(), format!("operation name: {e}")))?;
             let goal_template = Template::parse(template.goal.get_ref())
                 .map_err(|e| at(template.goal.span(), format!("goal: {e}")))?;
+            if name_template.uses_onto() {
+                return Err(at(template.name.span(), "the name uses {onto}, which depends on the state; use it in `goal` (an operation's name is one for every state)".into()));
+            }
             if template.from.is_none() && name_template.uses_from() {
                 return Err(at(template.name.span(), "the name uses {from}, but the operation has no `from` list; without one, names would repeat".into()));
             }

@@ -1,6 +1,6 @@
-//! Operation name and goal templates: literal text with `{entity}`, `{from}` and
-//! `{to}` slots, parsed once and filled in one pass, so a label that happens to
-//! contain `{to}` stays text.
+//! Operation name and goal templates: literal text with `{entity}`, `{from}`,
+//! `{to}` and (goals only) `{onto}` slots, parsed once and filled in one pass,
+//! so a label that happens to contain `{to}` stays text.
 
 /// One piece of a template.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -9,6 +9,9 @@ enum Piece {
     Entity,
     From,
     To,
+    /// What the entity lands on: the top entity at `to` in the source state,
+    /// else `to` itself (a transition's goal only: it depends on the state).
+    Onto,
 }
 
 /// A parsed template.
@@ -25,14 +28,14 @@ impl Template {
             literal.push_str(&rest[..i]);
             if rest[i..].starts_with('}') {
                 return Err(format!(
-                    "a `}}` without its `{{` at character {}; placeholders are {{entity}}, {{from}} and {{to}}",
+                    "a `}}` without its `{{` at character {}; placeholders are {{entity}}, {{from}}, {{to}} and {{onto}}",
                     text.len() - rest.len() + i + 1
                 ));
             }
             let after = &rest[i + 1..];
             let Some(close) = after.find('}').filter(|&c| !after[..c].contains('{')) else {
                 return Err(format!(
-                    "an unclosed `{{` at character {}; placeholders are {{entity}}, {{from}} and {{to}}",
+                    "an unclosed `{{` at character {}; placeholders are {{entity}}, {{from}}, {{to}} and {{onto}}",
                     text.len() - rest.len() + i + 1
                 ));
             };
@@ -40,9 +43,10 @@ impl Template {
                 "entity" => Piece::Entity,
                 "from" => Piece::From,
                 "to" => Piece::To,
+                "onto" => Piece::Onto,
                 other => {
                     return Err(format!(
-                        "unknown placeholder `{{{other}}}`; use {{entity}}, {{from}} or {{to}}"
+                        "unknown placeholder `{{{other}}}`; use {{entity}}, {{from}}, {{to}} or {{onto}}"
                     ));
                 }
             };
@@ -64,9 +68,20 @@ impl Template {
         self.0.contains(&Piece::From)
     }
 
+    /// Whether `{onto}` appears (it reads the state: goals only).
+    pub fn uses_onto(&self) -> bool {
+        self.0.contains(&Piece::Onto)
+    }
+
     /// The text with every slot filled; `from` is `None` where the operation does
     /// not fix its source (then the slot must not appear, or stays empty).
+    /// `{onto}` reads as `{to}`.
     pub fn fill(&self, entity: &str, from: Option<&str>, to: &str) -> String {
+        self.fill_onto(entity, from, to, to)
+    }
+
+    /// [`Template::fill`] with what the entity lands on for `{onto}`.
+    pub fn fill_onto(&self, entity: &str, from: Option<&str>, to: &str, onto: &str) -> String {
         let mut out = String::new();
         for p in &self.0 {
             out.push_str(match p {
@@ -74,6 +89,7 @@ impl Template {
                 Piece::Entity => entity,
                 Piece::From => from.unwrap_or(""),
                 Piece::To => to,
+                Piece::Onto => onto,
             });
         }
         out
@@ -91,6 +107,20 @@ mod tests {
         assert_eq!(
             t.fill("{to} ring", Some("{from}"), "red stand"),
             "move the {to} ring from {from} to the red stand"
+        );
+    }
+
+    #[test]
+    fn onto_is_what_the_entity_lands_on() {
+        let t = Template::parse("put the {entity} on the {onto}").expect("parses");
+        assert!(t.uses_onto() && !t.uses_from());
+        assert_eq!(
+            t.fill_onto("red block", None, "middle spot", "green block"),
+            "put the red block on the green block"
+        );
+        assert_eq!(
+            t.fill("red block", None, "middle spot"),
+            "put the red block on the middle spot"
         );
     }
 

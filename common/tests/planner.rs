@@ -484,3 +484,60 @@ fn a_positions_capacity_is_the_constraint_written_for_it() {
         "{err}"
     );
 }
+
+/// "Stack the red block on the green block" needed one operation table per
+/// target block. `{onto}` in a goal names what the entity lands on: the top
+/// of the stack at `{to}` in the source state, else the position.
+#[test]
+fn onto_names_what_the_entity_lands_on() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../jobs/blocks.toml");
+    let text = std::fs::read_to_string(&path).expect("blocks").replace(
+        "goal = \"put the {entity} on the {to}\"",
+        "goal = \"put the {entity} on the {onto}\"",
+    );
+    let m = plan_text(&text);
+    let plain = plan_file("blocks.toml");
+    assert_eq!(
+        m.transitions.len(),
+        plain.transitions.len(),
+        "the same machine"
+    );
+    let mut onto_block = 0;
+    for (t, p) in m.transitions.iter().zip(&plain.transitions) {
+        let to = &m.operations[t.operation.0 as usize].to;
+        let below = m.states[t.from.0 as usize].placement[m
+            .positions
+            .iter()
+            .position(|p| p == to)
+            .expect("a position")]
+        .last()
+        .filter(|e| **e != m.operations[t.operation.0 as usize].entity);
+        match below {
+            Some(entity) => {
+                let label = m
+                    .entities
+                    .iter()
+                    .position(|e| e == entity)
+                    .expect("an entity");
+                let label = ["red block", "green block", "blue block"][label];
+                assert_eq!(
+                    t.goal,
+                    p.goal
+                        .replace(&p.goal[p.goal.rfind(" on the ").expect("on") + 8..], label)
+                );
+                onto_block += 1;
+            }
+            None => assert_eq!(t.goal, p.goal, "an empty spot reads as the spot"),
+        }
+    }
+    assert!(onto_block > 0);
+    let in_name = text.replace(
+        "name = \"move_{entity}_to_{to}\"",
+        "name = \"move_{entity}_onto_{onto}\"",
+    );
+    let err = JobFile::parse(Path::new("blocks.toml"), &in_name, &[])
+        .and_then(|j| j.compile().map(|_| ()))
+        .expect_err("{onto} in a name")
+        .to_string();
+    assert!(err.contains("the name uses {onto}"), "{err}");
+}
