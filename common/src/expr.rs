@@ -672,16 +672,21 @@ impl Lowering<'_> {
             }
             _ => {
                 let v = self.vocabulary;
-                if let Some(i) = v.entity_attrs.iter().position(|a| a.name == name) {
-                    signature(&[E])?;
-                    (Builtin::EntityAttr(i as u16), v.entity_attrs[i].ty, false)
-                } else if let Some(i) = v.position_attrs.iter().position(|a| a.name == name) {
+                let of_entities = v.entity_attrs.iter().position(|a| a.name == name);
+                let of_positions = v.position_attrs.iter().position(|a| a.name == name);
+                // An attribute may be declared on entities and on positions
+                // alike (`colour`): the argument's type says which.
+                let on_position = of_positions.is_some() && (of_entities.is_none() || types == [P]);
+                if let (Some(i), true) = (of_positions, on_position) {
                     signature(&[P])?;
                     (
                         Builtin::PositionAttr(i as u16),
                         v.position_attrs[i].ty,
                         false,
                     )
+                } else if let Some(i) = of_entities {
+                    signature(&[E])?;
+                    (Builtin::EntityAttr(i as u16), v.entity_attrs[i].ty, false)
                 } else {
                     let attrs: Vec<&str> = v
                         .entity_attrs

@@ -237,17 +237,8 @@ impl Task {
 
         let entity_attrs = attributes(job, spec.entities.iter().map(|e| (&e.name, &e.attrs)))?;
         let position_attrs = attributes(job, spec.positions.iter().map(|p| (&p.name, &p.attrs)))?;
-        for a in &entity_attrs {
-            if position_attrs.iter().any(|b| b.name == a.name) {
-                return Err(at(
-                    spec.task.name.span(),
-                    format!(
-                        "attribute `{}` is declared on entities and on positions; rename one",
-                        a.name
-                    ),
-                ));
-            }
-        }
+        // Entities' and positions' attributes are two namespaces: a call's
+        // argument says which one it reads (expr.rs).
 
         let n = position_names.len();
         let mut adjacent = vec![false; n * n];

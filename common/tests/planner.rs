@@ -541,3 +541,63 @@ fn onto_names_what_the_entity_lands_on() {
         .to_string();
     assert!(err.contains("the name uses {onto}"), "{err}");
 }
+
+/// "attribute colour is declared on entities and on positions; rename one":
+/// the two are namespaces of their own now, told apart by the argument.
+#[test]
+fn an_attribute_may_be_declared_on_entities_and_on_positions() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../jobs/blocks.toml");
+    // Without its goal: the rule below makes it unreachable.
+    let mut text = std::fs::read_to_string(&path)
+        .expect("blocks")
+        .replace("[goal]\nmiddle = [\"block_c\", \"block_b\", \"block_a\"]\n", "");
+    for (k, (entity, position)) in [
+        ("block_a", "left"),
+        ("block_b", "middle"),
+        ("block_c", "right"),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        text = text
+            .replacen(
+                &format!("name = \"{entity}\"\n"),
+                &format!("name = \"{entity}\"\nattrs = {{ colour = {k} }}\n"),
+                1,
+            )
+            .replacen(
+                &format!("name = \"{position}\"\n"),
+                &format!("name = \"{position}\"\nattrs = {{ colour = {} }}\n", 2 - k),
+                1,
+            );
+    }
+    // Blocks go only onto a spot of their colour or onto another block.
+    let with_rule = text.replacen(
+        "[[operations]]",
+        "[constraints.transition]\nsorted = \"colour(entity) == colour(to) || !is_empty(to)\"\n\n[[operations]]",
+        1,
+    );
+    let all = plan_text(&text);
+    let sorted = plan_text(&with_rule);
+    assert!(sorted.transitions.len() < all.transitions.len());
+    for t in &sorted.transitions {
+        let op = &sorted.operations[t.operation.0 as usize];
+        let to = sorted
+            .positions
+            .iter()
+            .position(|p| *p == op.to)
+            .expect("a position");
+        let entity = sorted
+            .entities
+            .iter()
+            .position(|e| *e == op.entity)
+            .expect("an entity");
+        let empty = sorted.states[t.from.0 as usize].placement[to].is_empty();
+        assert!(
+            !empty || entity == 2 - to,
+            "{} onto an empty {}",
+            op.entity,
+            op.to
+        );
+    }
+}
