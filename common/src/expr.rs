@@ -27,6 +27,9 @@ pub enum Ty {
     Entity,
     /// One of the task's positions.
     Position,
+    /// A word (a string attribute such as `colour = "red"`): compared with
+    /// `==` and `!=` only.
+    Str,
 }
 
 impl Ty {
@@ -37,6 +40,7 @@ impl Ty {
             Ty::Float => "float",
             Ty::Entity => "entity",
             Ty::Position => "position",
+            Ty::Str => "string",
         }
     }
     fn is_numeric(self) -> bool {
@@ -57,6 +61,8 @@ pub enum Value {
     Entity(u16),
     /// A position index.
     Position(u16),
+    /// A word, as its index in [`Vocabulary::strings`].
+    Str(u32),
 }
 
 impl Value {
@@ -66,6 +72,7 @@ impl Value {
             Value::Float(f) => f,
             Value::Bool(b) => f64::from(u8::from(b)),
             Value::Entity(i) | Value::Position(i) => f64::from(i),
+            Value::Str(i) => f64::from(i),
         }
     }
 }
@@ -108,6 +115,8 @@ pub struct Vocabulary {
     /// Named sub-expressions (`[define]`): a name used in an expression
     /// stands for its text, read in the scope of the expression that uses it.
     pub defines: BTreeMap<String, String>,
+    /// Every word a string attribute holds, each once: [`Value::Str`] indexes it.
+    pub strings: Vec<String>,
 }
 
 /// A named attribute with one value per entity (or per position).
@@ -442,9 +451,21 @@ impl Lowering<'_> {
                 evalexpr::Value::Boolean(b) => Ok((Node::Const(Value::Bool(*b)), Ty::Bool)),
                 evalexpr::Value::Int(i) => Ok((Node::Const(Value::Int(*i)), Ty::Int)),
                 evalexpr::Value::Float(f) => Ok((Node::Const(Value::Float(*f)), Ty::Float)),
-                evalexpr::Value::String(s) => Err(ExprError::Unsupported(format!(
-                    "the string literal \"{s}\" (name entities and positions without quotes)"
-                ))),
+                // A word is one some string attribute holds: any other is a typo.
+                evalexpr::Value::String(s) => {
+                    match self.vocabulary.strings.iter().position(|w| w == s) {
+                        Some(i) => Ok((Node::Const(Value::Str(i as u32)), Ty::Str)),
+                        None if self.vocabulary.strings.is_empty() => {
+                            Err(ExprError::Unsupported(format!(
+                                "the string literal \"{s}\" (name entities and positions without quotes; words are for string attributes, and this task has none)"
+                            )))
+                        }
+                        None => Err(ExprError::Type(format!(
+                            "no string attribute holds \"{s}\"; the words they hold: {}",
+                            self.vocabulary.strings.join(", ")
+                        ))),
+                    }
+                }
                 evalexpr::Value::Tuple(_) | evalexpr::Value::Empty => {
                     Err(ExprError::Unsupported("tuples and empty values".into()))
                 }
@@ -768,6 +789,7 @@ fn eval(node: &Node, env: &Env<'_>) -> Result<Value, EvalError> {
                 (Value::Entity(i), Value::Entity(j)) | (Value::Position(i), Value::Position(j)) => {
                     i.cmp(&j)
                 }
+                (Value::Str(i), Value::Str(j)) => i.cmp(&j),
                 _ => x.as_f64().total_cmp(&y.as_f64()),
             };
             Value::Bool(match op {
@@ -918,6 +940,7 @@ mod tests {
                 .to_vec(),
             adjacent,
             defines: BTreeMap::new(),
+            strings: Vec::new(),
             entity_attrs: vec![Attribute {
                 name: "weight".into(),
                 ty: Ty::Float,

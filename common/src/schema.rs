@@ -33,7 +33,8 @@ pub fn job_schema_text() -> String {
 }
 
 /// What an entity's or position's attribute may hold (`radius = 3`,
-/// `impassable = true`): a number or a boolean, as `task.rs` reads them.
+/// `impassable = true`, `colour = "red"`): a number, a boolean or a word,
+/// as `task.rs` reads them.
 pub struct AttrValue;
 
 impl JsonSchema for AttrValue {
@@ -43,8 +44,8 @@ impl JsonSchema for AttrValue {
 
     fn json_schema(_: &mut SchemaGenerator) -> Schema {
         json_schema!({
-            "description": "An attribute readable in expressions: a number or a boolean.",
-            "type": ["number", "boolean"]
+            "description": "An attribute readable in expressions: a number, a boolean or a word (compared with == and != only).",
+            "type": ["number", "boolean", "string"]
         })
     }
 }

@@ -235,8 +235,17 @@ impl Task {
                 })
         };
 
-        let entity_attrs = attributes(job, spec.entities.iter().map(|e| (&e.name, &e.attrs)))?;
-        let position_attrs = attributes(job, spec.positions.iter().map(|p| (&p.name, &p.attrs)))?;
+        let mut strings = Vec::new();
+        let entity_attrs = attributes(
+            job,
+            spec.entities.iter().map(|e| (&e.name, &e.attrs)),
+            &mut strings,
+        )?;
+        let position_attrs = attributes(
+            job,
+            spec.positions.iter().map(|p| (&p.name, &p.attrs)),
+            &mut strings,
+        )?;
         // Entities' and positions' attributes are two namespaces: a call's
         // argument says which one it reads (expr.rs).
 
@@ -307,6 +316,7 @@ impl Task {
                 .iter()
                 .map(|(name, text)| (name.clone(), text.get_ref().clone()))
                 .collect(),
+            strings,
         };
 
         let mut positions = Vec::with_capacity(n);
@@ -742,6 +752,7 @@ fn plain(value: Value) -> String {
         Value::Float(f) => f.to_string(),
         Value::Bool(b) => b.to_string(),
         Value::Entity(i) | Value::Position(i) => i.to_string(),
+        Value::Str(i) => format!("word {i}"),
     }
 }
 
@@ -793,6 +804,7 @@ fn attributes<'a>(
             &'a std::collections::BTreeMap<String, toml::Spanned<toml::Value>>,
         ),
     > + Clone,
+    strings: &mut Vec<String>,
 ) -> Result<Vec<Attribute>, JobError> {
     let mut names: Vec<String> = Vec::new();
     for (_, attrs) in owners.clone() {
@@ -825,10 +837,19 @@ fn attributes<'a>(
                 toml::Value::Integer(i) => (Ty::Int, Value::Int(*i)),
                 toml::Value::Float(f) => (Ty::Float, Value::Float(*f)),
                 toml::Value::Boolean(b) => (Ty::Bool, Value::Bool(*b)),
+                toml::Value::String(word) => {
+                    let i = strings.iter().position(|w| w == word).unwrap_or_else(|| {
+                        strings.push(word.clone());
+                        strings.len() - 1
+                    });
+                    (Ty::Str, Value::Str(i as u32))
+                }
                 _ => {
                     return Err(job.error_at(
                         v.span().start,
-                        format!("attribute `{name}` must be a number or a boolean"),
+                        format!(
+                            "attribute `{name}` must be a number, a boolean or a word (\"red\")"
+                        ),
                     ));
                 }
             };

@@ -548,9 +548,10 @@ fn onto_names_what_the_entity_lands_on() {
 fn an_attribute_may_be_declared_on_entities_and_on_positions() {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../jobs/blocks.toml");
     // Without its goal: the rule below makes it unreachable.
-    let mut text = std::fs::read_to_string(&path)
-        .expect("blocks")
-        .replace("[goal]\nmiddle = [\"block_c\", \"block_b\", \"block_a\"]\n", "");
+    let mut text = std::fs::read_to_string(&path).expect("blocks").replace(
+        "[goal]\nmiddle = [\"block_c\", \"block_b\", \"block_a\"]\n",
+        "",
+    );
     for (k, (entity, position)) in [
         ("block_a", "left"),
         ("block_b", "middle"),
@@ -600,4 +601,68 @@ fn an_attribute_may_be_declared_on_entities_and_on_positions() {
             op.to
         );
     }
+}
+
+/// Colour had to be coded 1, 2, 3. Attributes may be words: compared with
+/// `==` and `!=`, a word no attribute holds refused as the typo it is.
+#[test]
+fn attributes_may_be_words() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../jobs/blocks.toml");
+    let mut text = std::fs::read_to_string(&path).expect("blocks").replace(
+        "[goal]\nmiddle = [\"block_c\", \"block_b\", \"block_a\"]\n",
+        "",
+    );
+    for ((entity, position), (mine, spot)) in [
+        ("block_a", "left"),
+        ("block_b", "middle"),
+        ("block_c", "right"),
+    ]
+    .into_iter()
+    .zip([("red", "blue"), ("green", "green"), ("blue", "red")])
+    {
+        text = text
+            .replacen(
+                &format!("name = \"{entity}\"\n"),
+                &format!("name = \"{entity}\"\nattrs = {{ colour = \"{mine}\" }}\n"),
+                1,
+            )
+            .replacen(
+                &format!("name = \"{position}\"\n"),
+                &format!("name = \"{position}\"\nattrs = {{ colour = \"{spot}\" }}\n"),
+                1,
+            );
+    }
+    let rule = |r: &str| {
+        text.replacen(
+            "[[operations]]",
+            &format!("[constraints.transition]\nsorted = \"{r}\"\n\n[[operations]]"),
+            1,
+        )
+    };
+    let sorted = plan_text(&rule("colour(entity) == colour(to) || !is_empty(to)"));
+    let literal = plan_text(&rule(
+        "!is_empty(to) || (colour(to) == \\\"blue\\\" && entity == block_c) || (colour(to) == \\\"green\\\" && entity == block_b) || (colour(to) == \\\"red\\\" && entity == block_a)",
+    ));
+    assert_eq!(
+        sorted.transitions, literal.transitions,
+        "the words compare as the attributes say"
+    );
+    let refused = |r: &str| {
+        JobFile::parse(Path::new("blocks.toml"), &rule(r), &[])
+            .and_then(|j| j.compile().map(|_| ()))
+            .expect_err(r)
+            .to_string()
+    };
+    let typo = refused("colour(entity) != \\\"purple\\\"");
+    assert!(
+        typo.contains(
+            "no string attribute holds \"purple\"; the words they hold: red, green, blue"
+        ),
+        "{typo}"
+    );
+    let ordered = refused("colour(entity) < colour(to)");
+    assert!(
+        ordered.contains("cannot compare a string with a string by order"),
+        "{ordered}"
+    );
 }

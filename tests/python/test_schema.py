@@ -56,7 +56,7 @@ STRUCTURAL = [
     ("a number written as text", mutate(HANOI, "demos_per_transition = 10", 'demos_per_transition = "ten"')),
     ("a kind that does not exist", mutate(HANOI, 'kind = "stack"', 'kind = "heap"')),
     ("a missing required key", mutate(HANOI, 'name = "hanoi"\n', "")),
-    ("an attribute that is text", mutate(HANOI, "attrs = { radius = 0.030 }", 'attrs = { radius = "small" }')),
+    ("an attribute that is a list", mutate(HANOI, "attrs = { radius = 0.030 }", 'attrs = { radius = [0.03] }')),
     ("a tolerance without its yaw", mutate(HANOI, "tolerance = { position_m = 0.01, yaw_deg = 15.0 }",
                                            "tolerance = { position_m = 0.01 }")),
 ]
