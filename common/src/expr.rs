@@ -119,6 +119,50 @@ pub struct Vocabulary {
     pub strings: Vec<String>,
 }
 
+impl Vocabulary {
+    /// An attribute's value as a template writes it (`red`, `3`, `0.03`):
+    /// `who`'s attribute `name`, the operation moving `entity` from `from`
+    /// to `to`; empty where there is none (the template was checked).
+    pub fn attribute_text(
+        &self,
+        who: crate::template::Who,
+        name: &str,
+        entity: u8,
+        from: u8,
+        to: u8,
+    ) -> String {
+        use crate::template::Who;
+        let (attrs, owner) = match who {
+            Who::Entity => (&self.entity_attrs, entity),
+            Who::From => (&self.position_attrs, from),
+            Who::To => (&self.position_attrs, to),
+        };
+        let Some(value) = attrs
+            .iter()
+            .find(|a| a.name == name)
+            .and_then(|a| a.values.get(usize::from(owner)))
+        else {
+            return String::new();
+        };
+        match *value {
+            Value::Str(i) => self.strings.get(i as usize).cloned().unwrap_or_default(),
+            Value::Int(i) => i.to_string(),
+            Value::Float(f) => f.to_string(),
+            Value::Bool(b) => b.to_string(),
+            Value::Entity(i) => self
+                .entities
+                .get(usize::from(i))
+                .cloned()
+                .unwrap_or_default(),
+            Value::Position(i) => self
+                .positions
+                .get(usize::from(i))
+                .cloned()
+                .unwrap_or_default(),
+        }
+    }
+}
+
 /// A named attribute with one value per entity (or per position).
 #[derive(Clone, Debug)]
 pub struct Attribute {

@@ -415,11 +415,20 @@ pub fn plan(task: &Task) -> Result<Smsl, PlanError> {
                     .max_by_key(|&e| level[e])
                     .map(|e| task.entities[e].label.as_str()),
             };
-            let goal = operation.goal.fill_onto(
+            let goal = operation.goal.fill_all(
                 &task.entities[usize::from(operation.entity)].label,
                 Some(&task.positions[usize::from(source)].named.label),
                 to_label,
                 onto.unwrap_or(to_label),
+                &|who, attr| {
+                    task.vocabulary.attribute_text(
+                        who,
+                        attr,
+                        operation.entity,
+                        source,
+                        operation.to,
+                    )
+                },
             );
             SmslTransition {
                 id: TransitionId(t as u32),

@@ -521,6 +521,32 @@ impl Task {
                 .map_err(|e| at(template.name.span(), format!("operation name: {e}")))?;
             let goal_template = Template::parse(template.goal.get_ref())
                 .map_err(|e| at(template.goal.span(), format!("goal: {e}")))?;
+            // Attribute slots read attributes that exist on their owner's kind.
+            for (t, span) in [
+                (&name_template, template.name.span()),
+                (&goal_template, template.goal.span()),
+            ] {
+                for (who, attr) in t.attributes() {
+                    let (attrs, kind) = match who {
+                        crate::template::Who::Entity => (&vocabulary.entity_attrs, "entities"),
+                        _ => (&vocabulary.position_attrs, "positions"),
+                    };
+                    if !attrs.iter().any(|a| a.name == attr) {
+                        let have: Vec<&str> = attrs.iter().map(|a| a.name.as_str()).collect();
+                        return Err(at(
+                            span.clone(),
+                            format!(
+                                "the template reads attribute `{attr}`, which {kind} do not have (theirs: {})",
+                                if have.is_empty() {
+                                    "none".to_string()
+                                } else {
+                                    have.join(", ")
+                                }
+                            ),
+                        ));
+                    }
+                }
+            }
             if name_template.uses_onto() {
                 return Err(at(template.name.span(), "the name uses {onto}, which depends on the state; use it in `goal` (an operation's name is one for every state)".into()));
             }
@@ -576,10 +602,15 @@ impl Task {
                                 continue;
                             }
                         }
-                        let name = name_template.fill(
+                        let to_name = &position_names[usize::from(to)];
+                        let name = name_template.fill_all(
                             &entity_names[usize::from(entity)],
                             from.map(|f| position_names[usize::from(f)].as_str()),
-                            &position_names[usize::from(to)],
+                            to_name,
+                            to_name,
+                            &|who, attr| {
+                                vocabulary.attribute_text(who, attr, entity, from.unwrap_or(to), to)
+                            },
                         );
                         if operations.iter().any(|o: &Operation| o.name == name) {
                             return Err(at(

@@ -1,6 +1,18 @@
 //! Operation name and goal templates: literal text with `{entity}`, `{from}`,
-//! `{to}` and (goals only) `{onto}` slots, parsed once and filled in one pass,
-//! so a label that happens to contain `{to}` stays text.
+//! `{to}`, (goals only) `{onto}` and attribute slots (`{entity.colour}`,
+//! `{to.size}`), parsed once and filled in one pass, so a label that happens
+//! to contain `{to}` stays text.
+
+/// Whose attribute a slot reads.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Who {
+    /// The moved entity.
+    Entity,
+    /// The position it leaves.
+    From,
+    /// The position it goes to.
+    To,
+}
 
 /// One piece of a template.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -12,6 +24,8 @@ enum Piece {
     /// What the entity lands on: the top entity at `to` in the source state,
     /// else `to` itself (a transition's goal only: it depends on the state).
     Onto,
+    /// An attribute's value, as the job file writes it.
+    Attr(Who, String),
 }
 
 /// A parsed template.
@@ -44,6 +58,20 @@ impl Template {
                 "from" => Piece::From,
                 "to" => Piece::To,
                 "onto" => Piece::Onto,
+                other if other.contains('.') => {
+                    let (who, attr) = other.split_once('.').expect("a dot");
+                    let who = match who {
+                        "entity" => Who::Entity,
+                        "from" => Who::From,
+                        "to" => Who::To,
+                        _ => {
+                            return Err(format!(
+                                "unknown placeholder `{{{other}}}`: attributes are read as {{entity.NAME}}, {{from.NAME}} or {{to.NAME}}"
+                            ));
+                        }
+                    };
+                    Piece::Attr(who, attr.to_string())
+                }
                 other => {
                     return Err(format!(
                         "unknown placeholder `{{{other}}}`; use {{entity}}, {{from}}, {{to}} or {{onto}}"
@@ -63,9 +91,19 @@ impl Template {
         Ok(Template(pieces))
     }
 
-    /// Whether `{from}` appears.
+    /// Whether `{from}` (or an attribute of it) appears.
     pub fn uses_from(&self) -> bool {
-        self.0.contains(&Piece::From)
+        self.0
+            .iter()
+            .any(|p| matches!(p, Piece::From | Piece::Attr(Who::From, _)))
+    }
+
+    /// The attributes its slots read.
+    pub fn attributes(&self) -> impl Iterator<Item = (Who, &str)> {
+        self.0.iter().filter_map(|p| match p {
+            Piece::Attr(who, name) => Some((*who, name.as_str())),
+            _ => None,
+        })
     }
 
     /// Whether `{onto}` appears (it reads the state: goals only).
@@ -82,15 +120,28 @@ impl Template {
 
     /// [`Template::fill`] with what the entity lands on for `{onto}`.
     pub fn fill_onto(&self, entity: &str, from: Option<&str>, to: &str, onto: &str) -> String {
+        self.fill_all(entity, from, to, onto, &|_, _| String::new())
+    }
+
+    /// Every slot filled: labels, `{onto}`, and each attribute slot by `attr`.
+    pub fn fill_all(
+        &self,
+        entity: &str,
+        from: Option<&str>,
+        to: &str,
+        onto: &str,
+        attr: &dyn Fn(Who, &str) -> String,
+    ) -> String {
         let mut out = String::new();
         for p in &self.0 {
-            out.push_str(match p {
-                Piece::Text(t) => t,
-                Piece::Entity => entity,
-                Piece::From => from.unwrap_or(""),
-                Piece::To => to,
-                Piece::Onto => onto,
-            });
+            match p {
+                Piece::Text(t) => out.push_str(t),
+                Piece::Entity => out.push_str(entity),
+                Piece::From => out.push_str(from.unwrap_or("")),
+                Piece::To => out.push_str(to),
+                Piece::Onto => out.push_str(onto),
+                Piece::Attr(who, name) => out.push_str(&attr(*who, name)),
+            }
         }
         out
     }
@@ -122,6 +173,22 @@ mod tests {
             t.fill("red block", None, "middle spot"),
             "put the red block on the middle spot"
         );
+    }
+
+    #[test]
+    fn attribute_slots_are_filled_by_their_owner() {
+        let t = Template::parse("move_{entity.colour}_block_to_{to}").expect("parses");
+        assert_eq!(
+            t.attributes().collect::<Vec<_>>(),
+            vec![(Who::Entity, "colour")]
+        );
+        let filled = t.fill_all("block_a", None, "left", "left", &|who, name| {
+            format!("{who:?}:{name}")
+        });
+        assert_eq!(filled, "move_Entity:colour_block_to_left");
+        assert!(Template::parse("{from.size}").expect("parses").uses_from());
+        let e = Template::parse("{goal.x}").expect_err("not an owner");
+        assert!(e.contains("{entity.NAME}, {from.NAME} or {to.NAME}"), "{e}");
     }
 
     #[test]

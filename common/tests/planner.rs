@@ -647,6 +647,36 @@ fn attributes_may_be_words() {
         sorted.transitions, literal.transitions,
         "the words compare as the attributes say"
     );
+    // Templates read attributes: names stay unique, goals read as words.
+    let named = text
+        .replace(
+            "name = \"move_{entity}_to_{to}\"",
+            "name = \"move_{entity.colour}_to_{to}\"",
+        )
+        .replace(
+            "goal = \"put the {entity} on the {to}\"",
+            "goal = \"put the {entity.colour} block on the {to.colour} spot\"",
+        );
+    let m = plan_text(&named);
+    assert!(
+        m.operations.iter().any(|o| o.name == "move_red_to_middle"),
+        "{:?}",
+        m.operations.iter().map(|o| &o.name).collect::<Vec<_>>()
+    );
+    assert!(
+        m.transitions
+            .iter()
+            .any(|t| t.goal == "put the green block on the red spot")
+    );
+    let missing = named.replace("{to.colour}", "{to.size}");
+    let err = JobFile::parse(Path::new("blocks.toml"), &missing, &[])
+        .and_then(|j| j.compile().map(|_| ()))
+        .expect_err("no size")
+        .to_string();
+    assert!(
+        err.contains("reads attribute `size`, which positions do not have (theirs: colour)"),
+        "{err}"
+    );
     let refused = |r: &str| {
         JobFile::parse(Path::new("blocks.toml"), &rule(r), &[])
             .and_then(|j| j.compile().map(|_| ()))
