@@ -1,8 +1,10 @@
 //! The commit pipeline, on its own thread: a worker's outputs are checked
 //! against their reports, written atomically (extra files first, the job's
 //! output last: it marks the job written), and recorded in the build's
-//! [`JobTable`] a batch at a time with one sync, before the hub tells the worker
-//! "accepted".
+//! [`JobTable`] a batch at a time with one sync. The worker heard "accepted"
+//! before (taken for commit, docs/protocol.md): an output that fails here is
+//! refused after all and its job runs again, so the worker never waits on a
+//! disk.
 
 use std::path::Path;
 use std::sync::mpsc as std_mpsc;

@@ -29,9 +29,7 @@ pub fn run(args: &ServeArgs) -> anyhow::Result<()> {
     }
     let security = leap_protocol::security::Security::connecting(args.tls.as_deref())?;
     refuse_other_roles(&security)?;
-    let host = std::fs::read_to_string("/proc/sys/kernel/hostname")
-        .map(|h| h.trim().to_string())
-        .unwrap_or_else(|_| "worker".into());
+    let host = crate::serve::host_name();
     crate::serve::run(&crate::serve::ServeOptions {
         connect: connect.clone(),
         security,

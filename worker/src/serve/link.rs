@@ -50,7 +50,8 @@ pub(super) async fn connect(options: &ServeOptions) -> anyhow::Result<zenoh::Ses
     }
 }
 
-pub(super) fn host_name() -> String {
+/// This machine's name, as hellos and default worker names give it.
+pub(crate) fn host_name() -> String {
     std::fs::read_to_string("/proc/sys/kernel/hostname")
         .map(|h| h.trim().to_string())
         .unwrap_or_else(|_| "unknown".into())

@@ -13,6 +13,8 @@
 mod execute;
 mod faults;
 mod link;
+
+pub(crate) use link::host_name;
 mod work;
 
 use self::link::{connect, hello};
