@@ -13,9 +13,9 @@
 mod execute;
 mod faults;
 mod link;
+mod work;
 
 pub(crate) use link::host_name;
-mod work;
 
 use self::link::{connect, hello};
 use self::work::work;
