@@ -15,12 +15,13 @@
 # For a long-lived `coordinator serve`, add --stay so a worker serves build after
 # build (the service moves workers between builds as they need them).
 # Each task's slots are the CPUs Slurm grants it: ask for more with
-# `sbatch --cpus-per-task=8 ...` where the nodes have them.
+# `sbatch --cpus-per-task=8 ...` where the nodes have them, and for memory
+# (about 1 GB a slot) with `--mem-per-cpu=1G` where the cluster wants it said;
+# nothing fixed here fails on nodes smaller than it.
 # The worker binary: LEAP_WORKER_BIN, else `worker` on PATH (after `cargo
 # build --release --bin worker` it is target/release/worker; copy it to a
 # folder every node reads).
 #SBATCH --job-name=leap-workers
-#SBATCH --mem=8G
 #SBATCH --time=04:00:00
 #SBATCH --output=leap-worker-%A_%a.log
 #SBATCH --signal=B:TERM@120

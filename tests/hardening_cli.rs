@@ -845,8 +845,8 @@ fn the_slurm_script_names_a_missing_worker_and_takes_the_granted_cpus() {
     let script = repo().join("deploy/slurm-workers.sbatch");
     let text = std::fs::read_to_string(&script).expect("script");
     assert!(
-        !text.contains("--cpus-per-task=8\n#SBATCH") && !text.contains("#SBATCH --cpus-per-task"),
-        "no fixed CPU request"
+        !text.contains("#SBATCH --cpus-per-task") && !text.contains("#SBATCH --mem"),
+        "no fixed CPU or memory request: either fails on smaller nodes"
     );
     let run = |bin: &str, cpus: Option<&str>| {
         let mut cmd = Command::new("bash");
