@@ -113,8 +113,10 @@ pub fn asset_files(job: &JobFile) -> Vec<(String, PathBuf)> {
         .parent()
         .unwrap_or(std::path::Path::new("."))
         .join(&scene.assets);
+    // Library objects are made from the job file, which the identity holds.
     let mut names: Vec<String> = scene.fixed.iter().map(|f| f.asset.clone()).collect();
     names.extend(scene.entities.values().map(|e| e.asset.clone()));
+    names.retain(|n| !n.is_empty());
     names.push(ARM_ASSET.to_string());
     names.sort();
     names.dedup();

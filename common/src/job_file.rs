@@ -183,8 +183,12 @@ impl Default for SpawnSpec {
 pub struct FixedSpec {
     /// Name used by `[scene.positions]` and in pose dictionaries.
     pub name: String,
-    /// URDF file inside the assets folder.
+    /// URDF file inside the assets folder (or `object`).
+    #[serde(default, skip_serializing_if = "String::is_empty")]
     pub asset: String,
+    /// A primitive from the object library instead of a URDF.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub object: Option<ObjectSpec>,
     /// Radius of the disc the object occupies on the table, for collision-free
     /// spawning (default: the farthest point of its geometry from its frame's axis).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -200,8 +204,12 @@ pub struct FixedSpec {
 #[derive(Clone, Debug, Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct EntityAssetSpec {
-    /// URDF file inside the assets folder.
+    /// URDF file inside the assets folder (or `object`).
+    #[serde(default, skip_serializing_if = "String::is_empty")]
     pub asset: String,
+    /// A primitive from the object library instead of a URDF.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub object: Option<ObjectSpec>,
     /// Whether yaw is irrelevant (rings): then yaw is neither changed nor checked.
     #[serde(default)]
     pub symmetric: bool,
@@ -214,6 +222,43 @@ pub struct EntityAssetSpec {
     /// How its meshes collide (default: convex hull where convex, else a decomposition).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub collision: Option<CollisionSpec>,
+}
+
+/// A primitive of the object library (`scene/src/assets/library.rs`):
+/// `object = { kind = "bowl", size_m = [0.12, 0.12, 0.04], colour = "blue" }`.
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct ObjectSpec {
+    /// What it is.
+    pub kind: ObjectKind,
+    /// Its extent x, y, z in metres (round kinds: the diameter twice, then the height).
+    pub size_m: [f64; 3],
+    /// A colour by name (`red`, `blue`, `green`, `yellow`, `gray`, ...).
+    #[serde(default = "gray")]
+    pub colour: String,
+    /// Its mass (default 0.1 kg; a fixed object's is not simulated).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mass_kg: Option<f64>,
+}
+
+fn gray() -> String {
+    "gray".into()
+}
+
+/// The object library's kinds.
+#[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq, Eq, JsonSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum ObjectKind {
+    /// A box.
+    Block,
+    /// An upright cylinder.
+    Cylinder,
+    /// A box at most 1 cm thick, to lie on the table (a land, a spot).
+    Mat,
+    /// A floor with four walls.
+    Tray,
+    /// A round floor with a wall.
+    Bowl,
 }
 
 /// How a mesh collides: `collision = { shape = "decomposition", resolution = 64 }`.

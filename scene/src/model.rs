@@ -190,9 +190,38 @@ impl SceneModel {
                 .load(file, &options)
                 .map_err(|e| invalid(key, e.to_string()))
         };
+        // A URDF file, or a primitive of the object library: exactly one.
+        let load_either = |file: &str,
+                           object: Option<&leap_common::job_file::ObjectSpec>,
+                           key: &str,
+                           name: &str| {
+            let object_key = format!("{}.object", key.trim_end_matches(".asset"));
+            match (file.is_empty(), object) {
+                (false, None) => load(file, key),
+                (true, Some(o)) => {
+                    let text =
+                        assets::library::urdf(name, o).map_err(|e| invalid(&object_key, e))?;
+                    assets::parse_with(&text, &format!("library/{name}"), source, &options)
+                        .map_err(|e| invalid(&object_key, e.to_string()))
+                }
+                (true, None) => Err(invalid(
+                    key.trim_end_matches(".asset"),
+                    format!(
+                        "`{name}` needs `asset = \"FILE.urdf\"` or `object = {{ kind = \"block\", size_m = [0.04, 0.04, 0.04], colour = \"red\" }}`"
+                    ),
+                )),
+                (false, Some(_)) => Err(invalid(
+                    &object_key,
+                    format!("`{name}` gives both `asset` and `object`; keep one"),
+                )),
+            }
+        };
         // A body the scene places must be rigid and have something to collide with.
-        let load_object = |file: &str, key: &str| {
-            let asset = load(file, key)?;
+        let load_object = |file: &str,
+                           object: Option<&leap_common::job_file::ObjectSpec>,
+                           key: &str,
+                           name: &str| {
+            let asset = load_either(file, object, key, name)?;
             if let Some(joint) = &asset.movable_joint {
                 return Err(invalid(
                     key,
@@ -218,7 +247,12 @@ impl SceneModel {
             .iter()
             .enumerate()
             .map(|(i, f)| {
-                let asset = load_object(&f.asset, &format!("scene.fixed.{i}.asset"))?;
+                let asset = load_object(
+                    &f.asset,
+                    f.object.as_ref(),
+                    &format!("scene.fixed.{i}.asset"),
+                    &f.name,
+                )?;
                 let surface = Surface::of(asset.body());
                 let footprint_m = match f.footprint_m {
                     Some(r) => r,
@@ -283,7 +317,7 @@ impl SceneModel {
                     )
                 })?;
                 let key = format!("scene.entities.{}.asset", e.name);
-                let asset = load_object(&s.asset, &key)?;
+                let asset = load_object(&s.asset, s.object.as_ref(), &key, &e.name)?;
                 if asset.body().mass <= 0.0 {
                     return Err(invalid(
                         &key,

@@ -165,3 +165,55 @@ fn a_symmetric_star_is_turned_to_its_nearest_equivalent_yaw() {
     assert!(ok as f64 >= 0.99 * runs as f64, "{ok}/{runs}");
     assert!(largest <= 36.0 + 1e-6, "turned {largest:.1} degrees");
 }
+
+/// River with its lands and tokens from the object library instead of URDF
+/// files (mats and cylinders of the same sizes): every transition still lands,
+/// and the shipped River's assets are not read for them.
+#[test]
+fn river_from_the_object_library_succeeds() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../jobs/river.toml");
+    let mut text = std::fs::read_to_string(&path).expect("river");
+    for (land, colour) in [("red_land", "red"), ("green_land", "green")] {
+        text = text.replacen(
+            &format!("asset = \"river/{land}.urdf\""),
+            &format!(
+                "object = {{ kind = \"mat\", size_m = [0.15, 0.15, 0.01], colour = \"{colour}\" }}"
+            ),
+            1,
+        );
+    }
+    for (token, colour) in [
+        ("human", "orange"),
+        ("sheep", "white"),
+        ("wolf", "charcoal"),
+        ("grass", "lime"),
+    ] {
+        text = text.replacen(
+            &format!("asset = \"river/{token}.urdf\""),
+            &format!("object = {{ kind = \"cylinder\", size_m = [0.036, 0.036, 0.02], colour = \"{colour}\", mass_kg = 0.05 }}"),
+            1,
+        );
+    }
+    assert_eq!(text.matches("object = ").count(), 6);
+    let job = JobFile::parse(&path, &text, &[]).expect("loads");
+    let read = leap_sim::assets::read_assets(&job).expect("assets");
+    assert!(
+        read.keys()
+            .all(|k| !k.contains("land") && !k.contains("human")),
+        "library objects read no files: {:?}",
+        read.keys().collect::<Vec<_>>()
+    );
+    let sim = Simulator::new(&job).expect("builds");
+    let (mut runs, mut ok) = (0, 0);
+    for t in &sim.machine.transitions {
+        for seed in 0..2u64 {
+            let dict = sim
+                .spawn(t.from, seed * 7919 + u64::from(t.id.0))
+                .expect("spawns");
+            let o = sim.run_transition(t.id, &dict).expect("runs");
+            runs += 1;
+            ok += usize::from(o.success);
+        }
+    }
+    assert!(ok as f64 >= 0.99 * runs as f64, "{ok}/{runs}");
+}

@@ -163,6 +163,33 @@ fn scene_numbers_are_checked_at_load() {
 }
 
 #[test]
+fn a_library_object_is_named_by_its_line() {
+    assert_located(
+        "river.toml",
+        (
+            "asset = \"river/red_land.urdf\"",
+            "object = { kind = \"mat\", size_m = [0.15, 0.15, 0.01], colour = \"mauve\" }",
+        ),
+        "no colour `mauve` in the library",
+        "colour = \"mauve\"",
+    );
+    assert_located(
+        "river.toml",
+        (
+            "asset = \"river/red_land.urdf\"",
+            "asset = \"river/red_land.urdf\"\nobject = { kind = \"mat\", size_m = [0.15, 0.15, 0.01] }",
+        ),
+        "gives both `asset` and `object`",
+        "object = {",
+    );
+    let msg = error_of("river.toml", ("asset = \"river/red_land.urdf\"\n", ""));
+    assert!(
+        msg.contains("`red_land` needs `asset = \"FILE.urdf\"` or `object = {"),
+        "{msg}"
+    );
+}
+
+#[test]
 fn a_capacity_needs_its_slots() {
     assert_located(
         "river.toml",

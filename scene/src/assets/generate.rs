@@ -31,7 +31,8 @@ enum Collision {
     Parts(Vec<([f64; 3], [f64; 3], Shape)>),
 }
 
-const COLORS: &[(&str, Rgb)] = &[
+/// The colours generated objects (and the object library) are drawn in, by name.
+pub(super) const COLORS: &[(&str, Rgb)] = &[
     ("blue", [0.078, 0.396, 0.773]),
     ("red", [0.855, 0.173, 0.173]),
     ("brown", [0.545, 0.353, 0.188]),
@@ -128,7 +129,12 @@ fn robot_xml(name: &str, links: &[LinkText], joints: &str) -> String {
     s
 }
 
-fn object(name: &str, mass: f64, parts: Vec<([f64; 3], [f64; 3], Shape, &'static str)>) -> String {
+/// A one-link object drawn and colliding as `parts` (xyz, rpy, shape, colour).
+pub(super) fn object(
+    name: &str,
+    mass: f64,
+    parts: Vec<([f64; 3], [f64; 3], Shape, &'static str)>,
+) -> String {
     robot_xml(
         name,
         &[LinkText {

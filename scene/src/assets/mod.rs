@@ -14,6 +14,7 @@ use nalgebra::{Isometry3, UnitQuaternion, Vector3};
 use thiserror::Error;
 
 pub mod generate;
+pub mod library;
 pub mod mesh;
 pub mod source;
 pub mod texture;
