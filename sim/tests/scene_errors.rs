@@ -251,8 +251,13 @@ fn bad_urdf_geometry_is_named() {
 
 #[test]
 fn a_job_without_a_scene_is_refused_by_the_simulator() {
+    // Blocks without the scene it ships with.
     let path = jobs_dir().join("blocks.toml");
-    let job = JobFile::load(&path, &[]).expect("loads");
+    let text = text_of("blocks.toml");
+    let sceneless = &text[..text
+        .find("\n# Scene, from the object library")
+        .expect("a scene")];
+    let job = JobFile::parse(&path, sceneless, &[]).expect("loads");
     let msg = Simulator::new(&job)
         .err()
         .map(|e| e.to_string())
