@@ -696,3 +696,18 @@ fn attributes_may_be_words() {
         "{ordered}"
     );
 }
+
+/// jobs/sort.toml, counted by hand: every block on the tray or in its own
+/// bowl (2^3 = 8 states), and from each state every block moves one way, in
+/// or out (8 x 3 = 24 transitions); the solution puts the three in, 3 steps.
+#[test]
+fn the_sorting_task_has_its_hand_counts() {
+    let m = plan_file("sort.toml");
+    assert_eq!((m.states.len(), m.transitions.len()), (8, 24));
+    assert_eq!(m.whole_puzzle().len(), 3);
+    assert!(m.transitions.iter().all(|t| {
+        let op = &m.operations[t.operation.0 as usize];
+        op.to == "tray" || op.to == op.entity.replace("_block", "_bowl")
+    }));
+    assert_paths_cover(&m);
+}
