@@ -364,6 +364,13 @@ pub struct PositionSpec {
     #[serde(default)]
     #[schemars(with = "BTreeMap<String, crate::schema::AttrValue>")]
     pub attrs: BTreeMap<String, Spanned<toml::Value>>,
+    /// Which entities it takes: an expression over `entity` and `to` (this
+    /// position) that reads no state, e.g. `colour(entity) == colour(to)`;
+    /// no operation brings another entity here, and `[initial]` and `[goal]`
+    /// may not put one here.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schemars(with = "Option<String>")]
+    pub accepts: Option<Spanned<String>>,
     /// The most entities it holds at once ("a bowl holds one"): a state
     /// constraint `count(NAME) <= N` written for you, 1 or more.
     #[serde(default, skip_serializing_if = "Option::is_none")]

@@ -487,6 +487,56 @@ impl Task {
                 location: location(capacity.span()),
             });
         }
+        // Per position, what it accepts, and a check of a placement against it.
+        let accepts: Vec<Option<(Constraint, std::ops::Range<usize>)>> = spec
+            .positions
+            .iter()
+            .map(|p| {
+                p.accepts
+                    .as_ref()
+                    .map(|a| {
+                        let name = format!("what `{}` accepts", p.name.get_ref());
+                        compile(&name, a, STATIC_SCOPE).map(|c| (c, a.span()))
+                    })
+                    .transpose()
+            })
+            .collect::<Result<_, _>>()?;
+        let takes = |entity: u8, position: u8| -> Result<bool, JobError> {
+            let Some((c, span)) = &accepts[usize::from(position)] else {
+                return Ok(true);
+            };
+            let env = Env {
+                vocabulary: &vocabulary,
+                state: None,
+                bindings: Some(Bindings {
+                    entity: u16::from(entity),
+                    from: u16::from(position),
+                    to: u16::from(position),
+                }),
+            };
+            c.expr
+                .holds(&env)
+                .map_err(|e| at(span.clone(), format!("{}: {e}", c.name)))
+        };
+        for (section, stacks) in
+            std::iter::once(("initial", &initial)).chain(goal.as_ref().map(|g| ("goal", &g.stacks)))
+        {
+            for (p, stack) in stacks.iter().enumerate() {
+                for &e in stack {
+                    if !takes(e, p as u8)? {
+                        let span = accepts[p].as_ref().map(|(_, s)| s.clone()).unwrap_or(0..0);
+                        return Err(at(
+                            span,
+                            format!(
+                                "[{section}] puts `{}` on `{}`, which does not accept it",
+                                entity_names[usize::from(e)],
+                                position_names[p]
+                            ),
+                        ));
+                    }
+                }
+            }
+        }
         let transition_constraints = spec
             .constraints
             .transition
@@ -582,6 +632,10 @@ impl Task {
                 for &from in &froms {
                     for &to in &tos {
                         if from == Some(to) {
+                            continue;
+                        }
+                        // Never into a position that does not take it.
+                        if !takes(entity, to)? {
                             continue;
                         }
                         if let Some(only) = &only {

@@ -711,3 +711,47 @@ fn the_sorting_task_has_its_hand_counts() {
     }));
     assert_paths_cover(&m);
 }
+
+/// `accepts` on a position: what it takes, instead of a transition
+/// constraint kept in step with it. Sorting written with it has the same
+/// transitions, from fewer operations; a placement it forbids is refused.
+#[test]
+fn a_position_accepts_what_its_expression_says() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../jobs/sort.toml");
+    let text = std::fs::read_to_string(&path).expect("sort");
+    let accepting = text
+        .replace("[constraints.transition]\nsorted = \"fits\"\n", "")
+        .replace(
+            "capacity = 1\n",
+            "capacity = 1\naccepts = \"colour(entity) == colour(to)\"\n",
+        );
+    assert_eq!(accepting.matches("accepts =").count(), 3);
+    let (a, b) = (plan_file("sort.toml"), plan_text(&accepting));
+    assert_eq!((b.states.len(), b.transitions.len()), (8, 24));
+    assert_eq!(
+        b.operations.len(),
+        3 * 4 + 3 * 2,
+        "only the moves each bowl accepts"
+    );
+    let goals = |m: &Smsl| {
+        m.transitions
+            .iter()
+            .map(|t| t.goal.clone())
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(goals(&a), goals(&b));
+    let wrong = accepting
+        .replace("red_bowl = [\"red_block\"]", "red_bowl = [\"green_block\"]")
+        .replace(
+            "green_bowl = [\"green_block\"]",
+            "green_bowl = [\"red_block\"]",
+        );
+    let err = JobFile::parse(Path::new("sort.toml"), &wrong, &[])
+        .and_then(|j| j.compile().map(|_| ()))
+        .expect_err("a goal the bowls do not accept")
+        .to_string();
+    assert!(
+        err.contains("[goal] puts `green_block` on `red_bowl`, which does not accept it"),
+        "{err}"
+    );
+}
