@@ -136,27 +136,30 @@ fn hanoi_with_n_rings_follows_the_closed_form() {
 
 /// Blocks world, counted by a separate brute-force model: states are lists of
 /// three ordered stacks; a move takes a top block to another spot.
-#[test]
-fn blocks_world_matches_an_independent_count() {
-    type Arrangement = [Vec<u8>; 3];
-    fn arrangements(blocks: &[u8]) -> Vec<Arrangement> {
-        let Some((&first, rest)) = blocks.split_first() else {
-            return vec![[vec![], vec![], vec![]]];
-        };
-        let mut out = Vec::new();
-        for a in arrangements(rest) {
-            for spot in 0..3 {
-                for at in 0..=a[spot].len() {
-                    let mut b = a.clone();
-                    b[spot].insert(at, first);
-                    out.push(b);
-                }
+type Arrangement = [Vec<u8>; 3];
+
+/// Every way to put `blocks` in three free stacks, each listed bottom to top.
+fn arrangements(blocks: &[u8]) -> Vec<Arrangement> {
+    let Some((&first, rest)) = blocks.split_first() else {
+        return vec![[vec![], vec![], vec![]]];
+    };
+    let mut out = Vec::new();
+    for a in arrangements(rest) {
+        for spot in 0..3 {
+            for at in 0..=a[spot].len() {
+                let mut b = a.clone();
+                b[spot].insert(at, first);
+                out.push(b);
             }
         }
-        out
     }
-    let valid = |a: &Arrangement| a[2].len() <= 2;
-    let states: Vec<Arrangement> = arrangements(&[0, 1, 2]).into_iter().filter(valid).collect();
+    out
+}
+
+/// The states among the arrangements of `blocks` that are `valid`, and the
+/// moves of a top block to another spot between them.
+fn count_stacks(blocks: &[u8], valid: impl Fn(&Arrangement) -> bool) -> (usize, usize) {
+    let states: Vec<Arrangement> = arrangements(blocks).into_iter().filter(&valid).collect();
     let unique: HashSet<Arrangement> = states.iter().cloned().collect();
     assert_eq!(unique.len(), states.len());
     let mut moves = 0;
@@ -175,8 +178,14 @@ fn blocks_world_matches_an_independent_count() {
             }
         }
     }
+    (states.len(), moves)
+}
+
+#[test]
+fn blocks_world_matches_an_independent_count() {
+    let (states, moves) = count_stacks(&[0, 1, 2], |a| a[2].len() <= 2);
     let m = plan_file("blocks.toml");
-    assert_eq!(m.states.len(), states.len());
+    assert_eq!(m.states.len(), states);
     assert_eq!(m.states.len(), 54);
     assert_eq!(m.transitions.len(), moves);
     assert_eq!(m.operations.len(), 9);
@@ -754,4 +763,21 @@ fn a_position_accepts_what_its_expression_says() {
         err.contains("[goal] puts `green_block` on `red_bowl`, which does not accept it"),
         "{err}"
     );
+}
+
+/// jobs/tower.toml against the same independent count: four blocks in free
+/// stacks on three spots, 360 states, every top block to either other spot.
+#[test]
+fn the_tower_matches_an_independent_count() {
+    let (states, moves) = count_stacks(&[0, 1, 2, 3], |_| true);
+    assert_eq!((states, moves), (360, 1440));
+    let m = plan_file("tower.toml");
+    assert_eq!((m.states.len(), m.transitions.len()), (states, moves));
+    assert_eq!(m.whole_puzzle().len(), 5);
+    assert!(
+        m.transitions
+            .iter()
+            .any(|t| t.goal == "put the red block on the green block")
+    );
+    assert_paths_cover(&m);
 }

@@ -89,6 +89,11 @@ fn river_every_transition_succeeds() {
 }
 
 #[test]
+fn tower_every_transition_succeeds() {
+    check_rate("tower");
+}
+
+#[test]
 fn sort_every_transition_succeeds() {
     check_rate("sort");
 }
