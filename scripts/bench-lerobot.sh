@@ -34,7 +34,9 @@ start=$SECONDS
     --policy.pretrained_backbone_weights=null --steps="$steps" --batch_size=8 --num_workers=2 \
     --save_freq="$steps" --log_freq=25 --wandb.enable=false --output_dir="$work/act" \
     > "$work/act.log" 2>&1 || { tail -40 "$work/act.log" >&2; exit 1; }
-# lerobot logs "step:25 ... loss:1.234 ..." every log_freq steps.
-grep -o 'step:[0-9KM.]* .*loss:[0-9.]*' "$work/act.log" | sed -E 's/^(step:[0-9KM.]*).*(loss:[0-9.]*)$/\1 \2/'
+# lerobot logs "step:25 ... loss:1.234 grdn:... l1_loss:... kld_loss:..." every
+# log_freq steps: the total loss (after a space), then ACT's two terms.
+grep -E '^.*step:[0-9KM.]+ ' "$work/act.log" |
+    sed -E 's/.*(step:[0-9KM.]+) .* (loss:[0-9.]+) .*(l1_loss:[0-9.]+) (kld_loss:[0-9.]+).*/\1 \2 \3 \4/'
 echo "$((SECONDS - start)) s for $steps steps"
 ls "$work"/act/checkpoints/*/pretrained_model/model.safetensors > /dev/null

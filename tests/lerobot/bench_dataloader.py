@@ -6,6 +6,7 @@ Usage: python bench_dataloader.py VIDEO_DATASET IMAGES_DATASET
 the figures)."""
 
 import os
+import subprocess
 import sys
 import time
 
@@ -33,14 +34,24 @@ def rate(root, backend, workers):
 
 
 def main():
-    video, images = sys.argv[1:3]
     torch.set_num_threads(1)
-    print(f"{'frames':<8} {'decoder':<11} {'workers':>7} {'samples/s':>10} {'frames/s':>9}")
+    if sys.argv[1] == "--one":
+        # One configuration in a process of its own: lerobot keeps opened
+        # torchcodec decoders in a cache, and a DataLoader worker forked from a
+        # process that already decoded inherits them broken ("Could not push
+        # packet to decoder"), whatever the video. A training run decodes
+        # nothing before its workers start.
+        name, root, backend, workers = sys.argv[2:6]
+        backend = None if backend == "-" else backend
+        samples, frames = rate(root, backend, int(workers))
+        print(f"{name:<8} {backend or 'PNG':<11} {workers:>7} {samples:>10.1f} {frames:>9.1f}", flush=True)
+        return
+    video, images = sys.argv[1:3]
+    print(f"{'frames':<8} {'decoder':<11} {'workers':>7} {'samples/s':>10} {'frames/s':>9}", flush=True)
     for workers in [0, 2]:
         for name, root, backend in [("video", video, "pyav"), ("video", video, "torchcodec"),
-                                    ("images", images, None)]:
-            samples, frames = rate(root, backend, workers)
-            print(f"{name:<8} {backend or 'PNG':<11} {workers:>7} {samples:>10.1f} {frames:>9.1f}")
+                                    ("images", images, "-")]:
+            subprocess.run([sys.executable, __file__, "--one", name, root, backend, str(workers)], check=True)
 
 
 if __name__ == "__main__":
