@@ -55,6 +55,26 @@ pub struct Outcome {
     pub poses: PoseDict,
 }
 
+/// Why a landing fails, first reason first: the classifier not seeing the
+/// expected state, the entity out of position tolerance (`distance`, metres),
+/// or turned past the yaw tolerance (`dyaw`, degrees; `None`: not checked).
+/// The expert and the policy primitive judge a landing alike.
+pub(crate) fn landing_failure(
+    model: &SceneModel,
+    state_ok: bool,
+    distance: f64,
+    dyaw: Option<f64>,
+) -> Option<String> {
+    if !state_ok {
+        Some("the classifier does not see the expected next state".to_string())
+    } else if distance > model.tolerance.position_m {
+        Some(format!("the entity landed {distance:.4} m from its target"))
+    } else {
+        dyaw.filter(|d| *d > model.tolerance.yaw_deg)
+            .map(|d| format!("the entity landed turned {d:.1} degrees from its target"))
+    }
+}
+
 /// The arm's progress through one motion.
 pub(crate) enum Motion {
     Done,
@@ -227,14 +247,7 @@ pub fn execute(
         }
         None => classify::position_of(model, &poses, entity) == Some(to),
     };
-    let failure = if !state_ok {
-        Some("the classifier does not see the expected next state".to_string())
-    } else if dx > model.tolerance.position_m {
-        Some(format!("the entity landed {dx:.4} m from its target"))
-    } else {
-        dyaw.filter(|d| *d > model.tolerance.yaw_deg)
-            .map(|d| format!("the entity landed turned {d:.1} degrees from its target"))
-    };
+    let failure = landing_failure(model, state_ok, dx, dyaw);
     Outcome {
         success: failure.is_none(),
         failure,

@@ -192,13 +192,8 @@ pub fn execute_action(
             "it picked `{}`, not `{}`",
             model.entities[held].name, e.name
         ))
-    } else if !state_ok {
-        Some("the classifier does not see the expected next state".to_string())
-    } else if distance > model.tolerance.position_m {
-        Some(format!("the entity landed {distance:.4} m from its target"))
     } else {
-        dyaw.filter(|d| *d > model.tolerance.yaw_deg)
-            .map(|d| format!("the entity landed turned {d:.1} degrees from its target"))
+        crate::expert::landing_failure(model, state_ok, distance, dyaw)
     };
     Outcome {
         success: failure.is_none(),

@@ -321,7 +321,7 @@ fn parse(
 /// over one record was read as one all-zero triangle). ASCII STL starts with
 /// `solid` and is not of that length.
 fn binary_stl_length(bytes: &[u8]) -> Result<(), String> {
-    let Some(count) = bytes.get(80..84) else {
+    let Some(count) = stl_header_count(bytes) else {
         return if bytes.starts_with(b"solid") {
             Ok(())
         } else {
@@ -331,7 +331,6 @@ fn binary_stl_length(bytes: &[u8]) -> Result<(), String> {
             ))
         };
     };
-    let count = u64::from(u32::from_le_bytes(count.try_into().expect("four bytes")));
     let expected = 84 + 50 * count;
     let len = bytes.len() as u64;
     if len == expected || bytes.starts_with(b"solid") {
@@ -341,6 +340,13 @@ fn binary_stl_length(bytes: &[u8]) -> Result<(), String> {
         "its binary STL header claims {count} triangles ({expected} bytes), but the file has {len} bytes ({} records); the file is damaged or cut short: export it again",
         len.saturating_sub(84) / 50
     ))
+}
+
+/// The triangle count a binary STL's header claims, where the file has a header.
+fn stl_header_count(bytes: &[u8]) -> Option<u64> {
+    bytes
+        .get(80..84)
+        .map(|c| u64::from(u32::from_le_bytes(c.try_into().expect("four bytes"))))
 }
 
 /// The faces a file declares, at least one triangle each, counted without
@@ -356,14 +362,12 @@ fn face_count(extension: &str, bytes: &[u8]) -> u64 {
             })
             .count() as u64
     };
-    let header = bytes
-        .get(80..84)
-        .map(|c| u64::from(u32::from_le_bytes(c.try_into().expect("four bytes"))));
-    let binary = header.is_some_and(|n| bytes.len() as u64 == 84 + 50 * n);
+    // Binary where the header's count fits the length (binary_stl_length
+    // refused one that claims otherwise), else ASCII.
+    let binary = stl_header_count(bytes).filter(|&n| bytes.len() as u64 == 84 + 50 * n);
     match extension {
         "obj" => lines_starting(b"f"),
-        "stl" if binary => header.unwrap_or(0),
-        "stl" => lines_starting(b"facet"),
+        "stl" => binary.unwrap_or_else(|| lines_starting(b"facet")),
         _ => 0,
     }
 }
