@@ -117,6 +117,10 @@ pub struct Vocabulary {
     pub defines: BTreeMap<String, String>,
     /// Every word a string attribute holds, each once: [`Value::Str`] indexes it.
     pub strings: Vec<String>,
+    /// Per entity, the kind of interchangeable pieces it belongs to, if any
+    /// (empty: none has one). Expressions cannot name such a member: a rule
+    /// that tells members apart would count one multiset state as several.
+    pub kinds: Vec<Option<String>>,
 }
 
 impl Vocabulary {
@@ -263,6 +267,16 @@ pub enum ExprError {
     /// `entity`, `from`, `to` used outside an operation.
     #[error("`{0}` is only bound in operation and transition constraints")]
     NeedsOperation(String),
+    /// An identifier names a member of a kind of interchangeable pieces.
+    #[error(
+        "`{name}` is one of the interchangeable `{kind}` pieces, which expressions cannot tell apart; read what they share instead (an attribute such as `side(top(a1)) == \"x\"`, or `count(...)` of a position only they use)"
+    )]
+    KindMember {
+        /// The member.
+        name: String,
+        /// Its kind.
+        kind: String,
+    },
     /// A `[define]` used here fails where it is used.
     #[error("in `{name}` ([define]): {error}")]
     InDefine {
@@ -639,6 +653,12 @@ impl Lowering<'_> {
             return Ok((Node::Var(var), ty));
         }
         if let Some(i) = self.vocabulary.entities.iter().position(|e| e == name) {
+            if let Some(Some(kind)) = self.vocabulary.kinds.get(i) {
+                return Err(ExprError::KindMember {
+                    name: name.to_string(),
+                    kind: kind.clone(),
+                });
+            }
             return Ok((Node::Const(Value::Entity(i as u16)), Ty::Entity));
         }
         if let Some(i) = self.vocabulary.positions.iter().position(|p| p == name) {
@@ -985,6 +1005,7 @@ mod tests {
             adjacent,
             defines: BTreeMap::new(),
             strings: Vec::new(),
+            kinds: Vec::new(),
             entity_attrs: vec![Attribute {
                 name: "weight".into(),
                 ty: Ty::Float,

@@ -332,6 +332,12 @@ pub struct EntitySpec {
     #[serde(default)]
     #[schemars(with = "BTreeMap<String, crate::schema::AttrValue>")]
     pub attrs: BTreeMap<String, Spanned<toml::Value>>,
+    /// The kind of interchangeable pieces it belongs to (`kind = "cross"`):
+    /// entities of one kind are told apart by nothing, so states count them
+    /// as a multiset, operations move "a cross", and any member satisfies a goal.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schemars(with = "Option<String>")]
+    pub kind: Option<Spanned<String>>,
 }
 
 /// How a position holds its entities.

@@ -108,8 +108,12 @@ pub struct SmslOperation {
     pub id: OperationId,
     /// Unique name.
     pub name: String,
-    /// The moved entity.
+    /// The moved entity (for an operation over a kind, its first member; the
+    /// transition says which member moves).
     pub entity: String,
+    /// The kind of interchangeable pieces it moves, if any.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub kind: Option<String>,
     /// The required source position, if fixed.
     pub from: Option<String>,
     /// The destination.
@@ -129,6 +133,11 @@ pub struct SmslTransition {
     pub to: StateId,
     /// The language goal, e.g. "move the gray ring to the blue stand".
     pub goal: String,
+    /// The entity that moves, where the operation moves a piece of a kind
+    /// (whichever member lies at its source in this state); absent otherwise:
+    /// the operation's entity moves.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub moves: Option<String>,
 }
 
 /// The serialised state machine (SMSL as JSON).
@@ -404,19 +413,20 @@ pub fn plan(task: &Task) -> Result<Smsl, PlanError> {
         .map(|(t, &(from, op, to))| {
             let operation = &task.operations[op as usize];
             let (pos, level) = table.get(from as usize);
-            let source = pos[usize::from(operation.entity)];
+            let moved = moved_entity(task, operation, pos, level).unwrap_or(operation.entity);
+            let source = pos[usize::from(moved)];
             let to_label = &task.positions[usize::from(operation.to)].named.label;
             // {onto}: the top of a stack at `to` in the source state (the
             // entity itself excluded), else the position.
             let onto = match task.positions[usize::from(operation.to)].layout {
                 Layout::Set => None,
                 Layout::Stack | Layout::SortedStack(_) => (0..pos.len())
-                    .filter(|&e| e != usize::from(operation.entity) && pos[e] == operation.to)
+                    .filter(|&e| e != usize::from(moved) && pos[e] == operation.to)
                     .max_by_key(|&e| level[e])
-                    .map(|e| task.entities[e].label.as_str()),
+                    .map(|e| task.display_label(e as u8)),
             };
             let goal = operation.goal.fill_all(
-                &task.entities[usize::from(operation.entity)].label,
+                task.display_label(operation.entity),
                 Some(&task.positions[usize::from(source)].named.label),
                 to_label,
                 onto.unwrap_or(to_label),
@@ -436,6 +446,8 @@ pub fn plan(task: &Task) -> Result<Smsl, PlanError> {
                 operation: OperationId(op),
                 to: StateId(to),
                 goal,
+                moves: task.kind_of[usize::from(operation.entity)]
+                    .map(|_| task.entities[usize::from(moved)].name.clone()),
             }
         })
         .collect();
@@ -460,6 +472,8 @@ pub fn plan(task: &Task) -> Result<Smsl, PlanError> {
                 id: OperationId(i as u32),
                 name: o.name.clone(),
                 entity: task.entities[usize::from(o.entity)].name.clone(),
+                kind: task.kind_of[usize::from(o.entity)]
+                    .map(|k| task.kinds[usize::from(k)].named.name.clone()),
                 from: o
                     .from
                     .map(|f| task.positions[usize::from(f)].named.name.clone()),
@@ -512,7 +526,7 @@ pub fn state_name(task: &Task, stacks: &[Vec<u8>]) -> String {
             if i > 0 {
                 name.push(',');
             }
-            name.push_str(&task.entities[usize::from(e)].name);
+            name.push_str(task.display_name(e));
         }
         name.push(close);
     }
@@ -642,9 +656,16 @@ fn enumerate_states(task: &Task) -> Result<StateTable, PlanError> {
                     level[usize::from(e)] = if ordered { l as u8 } else { 0 };
                 }
             }
+            // A multiset state is enumerated once: its members in order.
+            let canonical = task.is_canonical(&pos, &level);
+            let mut valid = canonical;
             occupancy.fill(&pos, &level);
-            let mut valid = true;
-            for c in &task.state_constraints {
+            let constraints = if canonical {
+                &task.state_constraints[..]
+            } else {
+                &[]
+            };
+            for c in constraints {
                 let env = occupancy.env(task, &pos, &level, None);
                 if !c
                     .expr
@@ -696,6 +717,27 @@ fn enumerate_states(task: &Task) -> Result<StateTable, PlanError> {
     }
 }
 
+/// The member that an operation over a kind moves in a state: the top of its
+/// source if that is a member (stacks), else the first member there (sets);
+/// `None` where none is there, or where the operation is over no kind.
+fn moved_entity(task: &Task, op: &crate::task::Operation, pos: &[u8], level: &[u8]) -> Option<u8> {
+    let kind = task.kind_of[usize::from(op.entity)]?;
+    // Compiling refused an operation over a kind without a source.
+    let from = op.from?;
+    let members = &task.kinds[usize::from(kind)].members;
+    let mut there = members
+        .iter()
+        .copied()
+        .filter(|&m| pos[usize::from(m)] == from);
+    if task.positions[usize::from(from)].layout == Layout::Set {
+        return there.next();
+    }
+    let top = (0..pos.len())
+        .filter(|&x| pos[x] == from)
+        .max_by_key(|&x| level[x])?;
+    there.find(|&m| usize::from(m) == top)
+}
+
 /// Rearranges into the next lexicographic permutation; returns false (and sorts
 /// ascending) after the last one.
 fn next_permutation(s: &mut [u8]) -> bool {
@@ -720,7 +762,11 @@ fn transitions(task: &Task, table: &StateTable) -> Result<Vec<(u32, u32, u32)>, 
         let (pos, level) = table.get(s);
         occupancy.fill(pos, level);
         'ops: for (o, op) in task.operations.iter().enumerate() {
-            let e = usize::from(op.entity);
+            let e = match moved_entity(task, op, pos, level) {
+                Some(member) => usize::from(member),
+                None if task.kind_of[usize::from(op.entity)].is_some() => continue,
+                None => usize::from(op.entity),
+            };
             let from = pos[e];
             if op.from.is_some_and(|f| f != from) || op.to == from {
                 continue;
@@ -771,6 +817,10 @@ fn transitions(task: &Task, table: &StateTable) -> Result<Vec<(u32, u32, u32)>, 
                         next[n_e + usize::from(x)] = l as u8;
                     }
                 }
+            }
+            {
+                let (p, l) = next.split_at_mut(n_e);
+                task.canonicalize(p, l);
             }
             if let Some(&target) = table.index.get(next.as_slice()) {
                 if out.len() as u64 >= task.plan.max_transitions {

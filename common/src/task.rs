@@ -81,6 +81,16 @@ pub struct Operation {
     pub goal: Template,
 }
 
+/// A kind of interchangeable pieces (`kind = "cross"` on its entities).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Kind {
+    /// The kind's name and label (its name with `_` as spaces).
+    pub named: Named,
+    /// Its entities, in declaration order: the first stands for all in
+    /// operations.
+    pub members: Vec<u8>,
+}
+
 /// A task ready for planning.
 #[derive(Clone, Debug)]
 pub struct Task {
@@ -90,6 +100,10 @@ pub struct Task {
     pub description: String,
     /// Entities in declaration order.
     pub entities: Vec<Named>,
+    /// Kinds of interchangeable pieces, in order of first declaration.
+    pub kinds: Vec<Kind>,
+    /// Per entity, the index of its kind in [`Task::kinds`], if any.
+    pub kind_of: Vec<Option<u8>>,
     /// Positions in declaration order.
     pub positions: Vec<Position>,
     /// What expressions read.
@@ -249,6 +263,8 @@ impl Task {
         // Entities' and positions' attributes are two namespaces: a call's
         // argument says which one it reads (expr.rs).
 
+        let (kinds, kind_of) = kinds_of(job, &entity_names, &position_names, &entity_attrs)?;
+
         let n = position_names.len();
         let mut adjacent = vec![false; n * n];
         for pair in &spec.adjacency.pairs {
@@ -317,6 +333,10 @@ impl Task {
                 .map(|(name, text)| (name.clone(), text.get_ref().clone()))
                 .collect(),
             strings,
+            kinds: kind_of
+                .iter()
+                .map(|k| k.map(|k| kinds[usize::from(k)].named.name.clone()))
+                .collect(),
         };
 
         let mut positions = Vec::with_capacity(n);
@@ -402,7 +422,31 @@ impl Task {
                         )
                     })?;
                 for e in entities {
-                    let i = entity_index(e)?;
+                    // A kind's name places the next of its members not yet placed.
+                    let next_member =
+                        kinds
+                            .iter()
+                            .find(|k| k.named.name == *e.get_ref())
+                            .map(|k| {
+                                k.members
+                            .iter()
+                            .copied()
+                            .find(|&m| !placed[usize::from(m)])
+                            .ok_or_else(|| {
+                                at(
+                                    e.span(),
+                                    format!(
+                                        "[{section}] places more `{}` pieces than the {} declared",
+                                        e.get_ref(),
+                                        k.members.len()
+                                    ),
+                                )
+                            })
+                            });
+                    let i = match next_member {
+                        Some(member) => member?,
+                        None => entity_index(e)?,
+                    };
                     if std::mem::replace(&mut placed[usize::from(i)], true) {
                         return Err(at(
                             e.span(),
@@ -546,13 +590,38 @@ impl Task {
 
         let mut operations = Vec::new();
         for template in &spec.operations {
-            let entities = match &template.entity {
+            let listed = match &template.entity {
                 Some(list) => list
                     .iter()
-                    .map(entity_index)
+                    .map(|e| {
+                        // A kind's name stands for its members.
+                        match kinds.iter().find(|k| k.named.name == *e.get_ref()) {
+                            Some(k) => Ok(k.members[0]),
+                            None => entity_index(e),
+                        }
+                    })
                     .collect::<Result<Vec<_>, _>>()?,
                 None => (0..entity_names.len() as u8).collect(),
             };
+            // One operation per kind: its first member stands for all.
+            let mut entities: Vec<u8> = Vec::with_capacity(listed.len());
+            for e in listed {
+                let e = kind_of[usize::from(e)].map_or(e, |k| kinds[usize::from(k)].members[0]);
+                if !entities.contains(&e) {
+                    entities.push(e);
+                }
+            }
+            if template.from.is_none()
+                && let Some(k) = entities.iter().find_map(|&e| kind_of[usize::from(e)])
+            {
+                return Err(at(
+                    template.name.span(),
+                    format!(
+                        "the operation moves `{}` pieces, which are interchangeable: give it a `from` list, so that where a piece is says which one moves",
+                        kinds[usize::from(k)].named.name
+                    ),
+                ));
+            }
             let froms: Vec<Option<u8>> = match &template.from {
                 Some(list) => list
                     .iter()
@@ -658,7 +727,10 @@ impl Task {
                         }
                         let to_name = &position_names[usize::from(to)];
                         let name = name_template.fill_all(
-                            &entity_names[usize::from(entity)],
+                            kind_of[usize::from(entity)]
+                                .map_or(&entity_names[usize::from(entity)], |k| {
+                                    &kinds[usize::from(k)].named.name
+                                }),
                             from.map(|f| position_names[usize::from(f)].as_str()),
                             to_name,
                             to_name,
@@ -705,6 +777,8 @@ impl Task {
                     label: label_of(e.name.get_ref(), &e.label),
                 })
                 .collect(),
+            kinds,
+            kind_of,
             positions,
             vocabulary,
             initial,
@@ -752,7 +826,66 @@ impl Task {
                 level_of[usize::from(e)] = if ordered { level as u8 } else { 0 };
             }
         }
+        self.canonicalize(&mut position_of, &mut level_of);
         (position_of, level_of)
+    }
+
+    /// The entity that stands for `e` in operations and comparisons: the
+    /// first member of its kind, or `e` itself.
+    pub fn representative(&self, e: u8) -> u8 {
+        self.kind_of[usize::from(e)].map_or(e, |k| self.kinds[usize::from(k)].members[0])
+    }
+
+    /// Whether `a` and `b` are the same entity or members of one kind.
+    pub fn interchangeable(&self, a: u8, b: u8) -> bool {
+        self.representative(a) == self.representative(b)
+    }
+
+    /// The name states and operations use for `e`: its kind's, if any.
+    pub fn display_name(&self, e: u8) -> &str {
+        match self.kind_of[usize::from(e)] {
+            Some(k) => &self.kinds[usize::from(k)].named.name,
+            None => &self.entities[usize::from(e)].name,
+        }
+    }
+
+    /// The words language goals use for `e`: its kind's label, if any.
+    pub fn display_label(&self, e: u8) -> &str {
+        match self.kind_of[usize::from(e)] {
+            Some(k) => &self.kinds[usize::from(k)].named.label,
+            None => &self.entities[usize::from(e)].label,
+        }
+    }
+
+    /// Gives the members of every kind their places in (position, level)
+    /// order, so that states differing only in which member is where are one
+    /// state (the multiset's representative).
+    pub fn canonicalize(&self, position_of: &mut [u8], level_of: &mut [u8]) {
+        for kind in &self.kinds {
+            if kind.members.len() < 2 {
+                continue;
+            }
+            let mut places: Vec<(u8, u8)> = kind
+                .members
+                .iter()
+                .map(|&m| (position_of[usize::from(m)], level_of[usize::from(m)]))
+                .collect();
+            places.sort_unstable();
+            for (&m, (p, l)) in kind.members.iter().zip(places) {
+                position_of[usize::from(m)] = p;
+                level_of[usize::from(m)] = l;
+            }
+        }
+    }
+
+    /// Whether the members of every kind are in (position, level) order.
+    pub fn is_canonical(&self, position_of: &[u8], level_of: &[u8]) -> bool {
+        self.kinds.iter().all(|kind| {
+            kind.members.windows(2).all(|w| {
+                let (a, b) = (usize::from(w[0]), usize::from(w[1]));
+                (position_of[a], level_of[a]) <= (position_of[b], level_of[b])
+            })
+        })
     }
 
     /// The first state constraint the state violates, if any.
@@ -851,6 +984,72 @@ pub fn sort_stack(stack: &mut [u8], attr: &Attribute) {
         };
         key(b).total_cmp(&key(a))
     });
+}
+
+/// The kinds of interchangeable pieces the entities declare, and each
+/// entity's kind. A kind's name is one of its own (not an entity or position)
+/// and its members share every attribute: what tells them apart would make
+/// them not interchangeable.
+#[allow(clippy::type_complexity)] // reason: the two tables are built together and used apart
+fn kinds_of(
+    job: &JobFile,
+    entity_names: &[String],
+    position_names: &[String],
+    entity_attrs: &[Attribute],
+) -> Result<(Vec<Kind>, Vec<Option<u8>>), JobError> {
+    let mut kinds: Vec<Kind> = Vec::new();
+    let mut kind_of = vec![None; entity_names.len()];
+    for (e, spec) in job.spec.entities.iter().enumerate() {
+        let Some(kind) = &spec.kind else { continue };
+        let name = kind.get_ref();
+        let plain = name.chars().next().is_some_and(|c| c.is_ascii_alphabetic())
+            && name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_');
+        if !plain
+            || entity_names.contains(name)
+            || position_names.contains(name)
+            || RESERVED.contains(&name.as_str())
+        {
+            return Err(job.error_at(
+                kind.span().start,
+                format!(
+                    "kind `{name}` needs a name of its own (ASCII letters, digits and `_`, starting with a letter), not an entity's, a position's or a built-in's"
+                ),
+            ));
+        }
+        let k = match kinds.iter().position(|k| k.named.name == *name) {
+            Some(k) => k,
+            None => {
+                kinds.push(Kind {
+                    named: Named {
+                        name: name.clone(),
+                        label: name.replace('_', " "),
+                    },
+                    members: Vec::new(),
+                });
+                kinds.len() - 1
+            }
+        };
+        let first = kinds[k].members.first().copied();
+        if let Some(first) = first {
+            for attr in entity_attrs {
+                let (a, b) = (attr.values[usize::from(first)], attr.values[e]);
+                if a != b {
+                    return Err(job.error_at(
+                        kind.span().start,
+                        format!(
+                            "`{}` and `{}` are both of kind `{name}` but differ in `{}`; members of a kind are interchangeable, so give them the same attributes or different kinds",
+                            entity_names[usize::from(first)],
+                            entity_names[e],
+                            attr.name
+                        ),
+                    ));
+                }
+            }
+        }
+        kinds[k].members.push(e as u8);
+        kind_of[e] = Some(k as u8);
+    }
+    Ok((kinds, kind_of))
 }
 
 /// Names the expression language keeps for itself.
