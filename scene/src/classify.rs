@@ -57,13 +57,15 @@ pub fn position_of(model: &SceneModel, poses: &PoseDict, e: usize) -> Option<usi
     nearest_position(model, &model.layout_of(poses), &at)
 }
 
-/// Canonical form for comparison: sets sorted by entity, stacks as they are.
+/// Canonical form for comparison: sets sorted by entity, stacks as they are,
+/// and every member of a kind of interchangeable pieces written as its kind's
+/// first member (which cross lies where is not part of a state).
 pub fn normalize(model: &SceneModel, stacks: &[Vec<u8>]) -> Vec<Vec<u8>> {
     stacks
         .iter()
         .zip(&model.positions)
         .map(|(s, p)| {
-            let mut s = s.clone();
+            let mut s: Vec<u8> = s.iter().map(|&e| model.task.representative(e)).collect();
             if !p.stacked {
                 s.sort_unstable();
             }

@@ -288,10 +288,12 @@ impl SceneModel {
             }
         }
         for name in spec.entities.keys() {
-            if !task.entities.iter().any(|e| &e.name == name) {
+            let known = task.entities.iter().any(|e| &e.name == name)
+                || task.kinds.iter().any(|k| &k.named.name == name);
+            if !known {
                 return Err(invalid(
                     &format!("scene.entities.{name}"),
-                    format!("[scene.entities] names unknown entity `{name}`"),
+                    format!("[scene.entities] names unknown entity or kind `{name}`"),
                 ));
             }
         }
@@ -306,17 +308,24 @@ impl SceneModel {
         let entities = task
             .entities
             .iter()
-            .map(|e| {
-                let s = spec.entities.get(&e.name).ok_or_else(|| {
-                    invalid(
-                        "scene.entities",
-                        format!(
-                            "[scene] gives no asset for entity `{}`; add [scene.entities.{}]",
-                            e.name, e.name
-                        ),
-                    )
-                })?;
-                let key = format!("scene.entities.{}.asset", e.name);
+            .enumerate()
+            .map(|(i, e)| {
+                // A member without its own entry looks as its kind's says.
+                let own = task.display_name(i as u8);
+                let (entry, s) = spec
+                    .entities
+                    .get_key_value(&e.name)
+                    .or_else(|| spec.entities.get_key_value(own))
+                    .ok_or_else(|| {
+                        invalid(
+                            "scene.entities",
+                            format!(
+                                "[scene] gives no asset for entity `{}`; add [scene.entities.{}]",
+                                e.name, own
+                            ),
+                        )
+                    })?;
+                let key = format!("scene.entities.{entry}.asset");
                 let asset = load_object(&s.asset, s.object.as_ref(), &key, &e.name)?;
                 if asset.body().mass <= 0.0 {
                     return Err(invalid(
@@ -327,7 +336,7 @@ impl SceneModel {
                         ),
                     ));
                 }
-                let key = format!("scene.entities.{}.symmetry", e.name);
+                let key = format!("scene.entities.{entry}.symmetry");
                 match s.symmetry {
                     Some(_) if s.symmetric => {
                         return Err(invalid(

@@ -169,6 +169,12 @@ pub fn execute_action(
     let observed = classify::observe(model, &poses);
     let state_ok = observed.as_ref().map(|o| classify::normalize(model, o))
         == Some(classify::normalize(model, expected));
+    // Any piece of the entity's kind does what the entity would.
+    let entity = if model.task.interchangeable(held as u8, entity as u8) {
+        held
+    } else {
+        entity
+    };
     // The nearest slot of the destination: where the entity was meant to go.
     let final_pose = world.entity_pose(entity);
     let slots = model.positions[to].slots.len();

@@ -10,6 +10,7 @@ use leap_scene::assets::AssetSource;
 use leap_scene::model::{SceneError, SceneModel, check_capacity};
 use leap_scene::pose::PoseDict;
 
+use crate::classify;
 use crate::expert::{self, Outcome};
 use crate::primitive::{self, Action};
 use crate::profile::{self, Stage};
@@ -132,13 +133,82 @@ impl Simulator {
     /// policy action (what `--policy expert` replays).
     pub fn expert_action(&self, t: TransitionId, world: &World) -> Result<Action, SimError> {
         let (op, transition) = self.operation_of(t)?;
+        let (entity, next) = self.landing(transition, world);
         Ok(primitive::expert_action(
             &self.model,
             world,
-            usize::from(op.entity),
+            entity,
             usize::from(op.to),
-            Some(self.stacks(transition.to)),
+            Some(&next),
         ))
+    }
+
+    /// The entity transition `transition` moves in `world` and the next
+    /// state as it lands. For an operation over a kind that is the member
+    /// the scene holds at the source (the top of a stack, the first in a
+    /// set): a scene reached by earlier moves may hold another member there
+    /// than the planned placement names, as any member may have moved
+    /// before. The next state is the source state with that member moved;
+    /// comparisons treat members alike.
+    fn landing(
+        &self,
+        transition: &leap_common::smsl::SmslTransition,
+        world: &World,
+    ) -> (usize, std::borrow::Cow<'_, [Vec<u8>]>) {
+        let task = &self.model.task;
+        let op = &task.operations[transition.operation.0 as usize];
+        let planned = transition
+            .moves
+            .as_ref()
+            .and_then(|name| task.entities.iter().position(|e| &e.name == name));
+        let (Some(planned), Some(from)) = (planned, op.from) else {
+            return (
+                usize::from(op.entity),
+                std::borrow::Cow::Borrowed(self.stacks(transition.to)),
+            );
+        };
+        let from = usize::from(from);
+        let of_kind = |e: u8| task.interchangeable(e, planned as u8);
+        let seen = classify::observe(&self.model, &world.poses(&self.model));
+        let moved = seen
+            .as_ref()
+            .and_then(|stacks| {
+                let there = &stacks[from];
+                if self.model.positions[from].stacked {
+                    there.last().copied().filter(|&e| of_kind(e))
+                } else {
+                    there.iter().copied().find(|&e| of_kind(e))
+                }
+            })
+            .map_or(planned, usize::from);
+        // The planned source with the two members' names swapped: the same
+        // multiset, with `moved` at the source.
+        let swap = |e: u8| match usize::from(e) {
+            x if x == moved => planned as u8,
+            x if x == planned => moved as u8,
+            _ => e,
+        };
+        let mut next: Vec<Vec<u8>> = self
+            .stacks(transition.from)
+            .iter()
+            .map(|stack| stack.iter().map(|&e| swap(e)).collect())
+            .collect();
+        for stack in &mut next {
+            stack.retain(|&e| usize::from(e) != moved);
+        }
+        for stack in next
+            .iter_mut()
+            .zip(&self.model.positions)
+            .filter(|(_, p)| !p.stacked)
+        {
+            stack.0.sort_unstable();
+        }
+        let to = &mut next[usize::from(op.to)];
+        to.push(moved as u8);
+        if !self.model.positions[usize::from(op.to)].stacked {
+            to.sort_unstable();
+        }
+        (moved, std::borrow::Cow::Owned(next))
     }
 
     /// Executes a policy's `action` for transition `t` and scores it: success
@@ -151,13 +221,14 @@ impl Simulator {
     ) -> Result<Outcome, SimError> {
         let (op, transition) = self.operation_of(t)?;
         let settle_steps = world.steps;
+        let (entity, next) = self.landing(transition, &world);
         let mut outcome = primitive::execute_action(
             &self.model,
             &mut world,
             action,
-            usize::from(op.entity),
+            entity,
             usize::from(op.to),
-            self.stacks(transition.to),
+            &next,
         );
         outcome.sim_steps += settle_steps;
         Ok(outcome)
@@ -231,15 +302,10 @@ impl Simulator {
         let transition = self.transition(t)?;
         let op = &self.model.task.operations[transition.operation.0 as usize];
         let settle_steps = world.steps;
-        let expected = to_state.then(|| self.stacks(transition.to));
+        let (entity, next) = self.landing(transition, world);
+        let expected = to_state.then_some(&*next);
         let mut outcome = profile::time(Stage::Execute, || {
-            expert::execute(
-                &self.model,
-                world,
-                usize::from(op.entity),
-                usize::from(op.to),
-                expected,
-            )
+            expert::execute(&self.model, world, entity, usize::from(op.to), expected)
         });
         outcome.sim_steps += settle_steps;
         Ok(outcome)
