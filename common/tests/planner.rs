@@ -781,3 +781,139 @@ fn the_tower_matches_an_independent_count() {
     );
     assert_paths_cover(&m);
 }
+
+/// jobs/rows.toml, counted by hand in its header: 838 boards, 1593 moves.
+/// A state names its pieces by kind, and every move says which member it
+/// takes: one lying in the side's tray.
+#[test]
+fn the_game_has_its_hand_counts() {
+    let m = plan_file("rows.toml");
+    assert_eq!((m.states.len(), m.transitions.len()), (838, 1593));
+    assert_eq!(m.operations.len(), 18);
+    // The whole game: crosses on a1, a nought, crosses on a2.
+    assert_eq!(m.whole_puzzle().len(), 3);
+    assert!(m.coverage.unreachable_states.is_empty());
+    let tray = |name: &str| m.positions.iter().position(|p| p == name).expect("a tray");
+    for t in &m.transitions {
+        let op = &m.operations[t.operation.0 as usize];
+        let moved = t
+            .moves
+            .as_deref()
+            .expect("a move over a kind names its piece");
+        let kind = op.kind.as_deref().expect("over a kind");
+        let from = m.states[t.from.0 as usize].placement[tray(&format!("{kind}_tray"))].clone();
+        assert!(
+            from.iter().any(|e| e == moved),
+            "{moved} is not in the tray of {t:?}"
+        );
+        assert!(moved.starts_with(kind));
+    }
+    let initial = &m.states[m.initial_state.0 as usize].name;
+    assert!(initial.starts_with("cross_tray{cross,cross} nought_tray{nought,nought}"));
+    assert_paths_cover(&m);
+}
+
+/// Pieces of one kind on three places, counted by hand. Labelled, two
+/// entities on three sets give 3^2 = 9 states and 9 x 2 x 2 = 36 moves; as a
+/// multiset, C(4, 2) = 6 states: from the 3 with both together one source
+/// and two destinations (6 moves), from the 3 apart two sources and two
+/// destinations each (12): 18. On two stacks, labelled: 2 orders in each
+/// stack and 2 splits = 6 states; interchangeable: 3.
+#[test]
+fn interchangeable_pieces_are_counted_as_multisets() {
+    let task = |layout: &str, kind: bool, positions: &[&str]| {
+        let kind = if kind { "kind = \"peg\"\n" } else { "" };
+        let mut text = String::from("[task]\nname = \"pegs\"\n\n");
+        for e in ["peg_1", "peg_2"] {
+            text += &format!("[[entities]]\nname = \"{e}\"\n{kind}\n");
+        }
+        for p in positions {
+            text += &format!("[[positions]]\nname = \"{p}\"\nkind = \"{layout}\"\n\n");
+        }
+        text += &format!(
+            "[initial]\n{} = [\"peg_1\", \"peg_2\"]\n\n[[operations]]\nname = \"move_{{entity}}_from_{{from}}_to_{{to}}\"\nfrom = [{}]\ngoal = \"move a peg from the {{from}} to the {{to}}\"\n",
+            positions[0],
+            positions
+                .iter()
+                .map(|p| format!("\"{p}\""))
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+        plan_text(&text)
+    };
+    let counts = |m: &Smsl| (m.states.len(), m.transitions.len());
+    let three = ["left", "middle", "right"];
+    assert_eq!(counts(&task("set", false, &three)), (9, 36));
+    let multiset = task("set", true, &three);
+    assert_eq!(counts(&multiset), (6, 18));
+    // One operation per (from, to), named by the kind.
+    assert_eq!(multiset.operations.len(), 6);
+    assert!(
+        multiset
+            .operations
+            .iter()
+            .all(|o| o.name.starts_with("move_peg_from_") && o.kind.as_deref() == Some("peg"))
+    );
+    // No two states are one multiset.
+    let names: BTreeSet<&str> = multiset.states.iter().map(|s| s.name.as_str()).collect();
+    assert_eq!(names.len(), 6);
+    assert!(
+        names.contains("left{peg,peg} middle{} right{}"),
+        "{names:?}"
+    );
+    let stacks = ["a", "b"];
+    assert_eq!(task("stack", false, &stacks).states.len(), 6);
+    assert_eq!(task("stack", true, &stacks).states.len(), 3);
+}
+
+/// What would tell the pieces of a kind apart is refused at its line, naming
+/// the way to write it.
+#[test]
+fn kinds_are_refused_where_members_would_differ() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../jobs/rows.toml");
+    let text = std::fs::read_to_string(&path).expect("rows");
+    let error = |text: &str| {
+        JobFile::parse(Path::new("rows.toml"), text, &[])
+            .and_then(|j| j.compile().map(|_| ()))
+            .expect_err("refused")
+            .to_string()
+    };
+    let named = text.replace(
+        "crosses_turn = \"count(cross_tray)",
+        "crosses_turn = \"at(cross_1) == cross_tray && count(cross_tray)",
+    );
+    let e = error(&named);
+    assert!(
+        e.contains("`cross_1` is one of the interchangeable `cross` pieces"),
+        "{e}"
+    );
+    let differ = text.replacen(
+        "name = \"cross_2\"\nkind = \"cross\"\nattrs = { side = \"x\" }",
+        "name = \"cross_2\"\nkind = \"cross\"\nattrs = { side = \"o\" }",
+        1,
+    );
+    let e = error(&differ);
+    assert!(
+        e.contains("rows.toml:")
+            && e.contains("`cross_1` and `cross_2` are both of kind `cross` but differ in `side`"),
+        "{e}"
+    );
+    let sourceless = text.replacen("from = [\"cross_tray\"]\n", "", 1);
+    let e = error(&sourceless);
+    assert!(
+        e.contains("moves `cross` pieces, which are interchangeable: give it a `from` list"),
+        "{e}"
+    );
+    let clash = text.replacen("kind = \"cross\"", "kind = \"a1\"", 1);
+    let e = error(&clash);
+    assert!(e.contains("kind `a1` needs a name of its own"), "{e}");
+    let too_many = text.replace(
+        "cross_tray = [\"cross\", \"cross\"]",
+        "cross_tray = [\"cross\", \"cross\", \"cross\"]",
+    );
+    let e = error(&too_many);
+    assert!(
+        e.contains("places more `cross` pieces than the 2 declared"),
+        "{e}"
+    );
+}

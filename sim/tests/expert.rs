@@ -98,6 +98,13 @@ fn sort_every_transition_succeeds() {
     check_rate("sort");
 }
 
+/// Interchangeable pieces: the expert moves whichever cross lies in the
+/// tray, and the next state is seen as the multiset it is.
+#[test]
+fn rows_every_transition_succeeds() {
+    check_rate("rows");
+}
+
 #[test]
 fn blocks_every_transition_succeeds() {
     check_rate("blocks");
@@ -112,7 +119,9 @@ fn chess_every_transition_succeeds() {
 /// dictionary from step to step (stage 1 of the dataset build).
 #[test]
 fn chained_runs_visit_every_state() {
-    for name in ["hanoi", "river", "chess"] {
+    // Rows: after a few moves the scene may hold either cross where the
+    // planned placement names the other; the move takes the one it finds.
+    for name in ["hanoi", "river", "chess", "rows"] {
         let sim = simulator(name);
         let mut visited = BTreeSet::new();
         let initial = sim.spawn(sim.machine.initial_state, 3).expect("spawns");
