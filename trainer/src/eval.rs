@@ -377,8 +377,14 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
             rated.len(),
             args.episodes
         );
-        for (n, s) in &scores {
+        // Operations no transition uses (states left out as unreachable)
+        // have nothing to score: counted, not listed.
+        for (n, s) in scores.iter().filter(|(_, s)| s.episodes > 0) {
             println!("  {n:<40} {:>3}/{:<3}", s.successes, s.episodes);
+        }
+        let unused = scores.iter().filter(|(_, s)| s.episodes == 0).count();
+        if unused > 0 {
+            println!("  ({unused} operations that no transition uses are not listed)");
         }
         if let Some(r) = &rollouts {
             println!(
