@@ -239,6 +239,16 @@ pub struct ObjectSpec {
     /// Its mass (default 0.1 kg; a fixed object's is not simulated).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub mass_kg: Option<f64>,
+    /// A board's squares, `[rows, columns]` (rows along x, columns along y),
+    /// alternating `colour` (the one at +x, +y) and `second_colour`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub squares: Option<[u32; 2]>,
+    /// A board's other square colour (default `charcoal`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub second_colour: Option<String>,
+    /// A peg stand's peg radius in metres (default 0.006, Hanoi's).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub peg_radius_m: Option<f64>,
 }
 
 fn gray() -> String {
@@ -259,6 +269,12 @@ pub enum ObjectKind {
     Tray,
     /// A round floor with a wall.
     Bowl,
+    /// A mat of squares in two colours (`squares = [rows, columns]`).
+    Board,
+    /// A base plate 1 cm thick with an upright peg in its centre (a Hanoi
+    /// stand); `size_m` gives the plate and the peg's top.
+    #[serde(rename = "peg_stand")]
+    PegStand,
 }
 
 /// How a mesh collides: `collision = { shape = "decomposition", resolution = 64 }`.

@@ -30,18 +30,38 @@ pub fn urdf(name: &str, spec: &ObjectSpec) -> Result<String, String> {
             spec.size_m
         ));
     }
-    let colour = COLORS
-        .iter()
-        .find(|(c, _)| *c == spec.colour)
-        .map(|(c, _)| *c)
-        .ok_or_else(|| {
-            let names: Vec<&str> = COLORS.iter().map(|(c, _)| *c).collect();
-            format!(
-                "no colour `{}` in the library; its colours: {}",
-                spec.colour,
-                names.join(", ")
-            )
-        })?;
+    let colour_named = |name: &str| -> Result<&'static str, String> {
+        COLORS
+            .iter()
+            .find(|(c, _)| *c == name)
+            .map(|(c, _)| *c)
+            .ok_or_else(|| {
+                let names: Vec<&str> = COLORS.iter().map(|(c, _)| *c).collect();
+                format!(
+                    "no colour `{name}` in the library; its colours: {}",
+                    names.join(", ")
+                )
+            })
+    };
+    let colour = colour_named(&spec.colour)?;
+    // Keys that belong to one kind are refused on the others, as typos.
+    let only_for = |key: &str, set: bool, kind: ObjectKind| -> Result<(), String> {
+        if set && spec.kind != kind {
+            return Err(format!("`{key}` is for a {kind:?}, not a {:?}", spec.kind).to_lowercase());
+        }
+        Ok(())
+    };
+    only_for("squares", spec.squares.is_some(), ObjectKind::Board)?;
+    only_for(
+        "second_colour",
+        spec.second_colour.is_some(),
+        ObjectKind::Board,
+    )?;
+    only_for(
+        "peg_radius_m",
+        spec.peg_radius_m.is_some(),
+        ObjectKind::PegStand,
+    )?;
     let mass = spec.mass_kg.unwrap_or(0.1);
     if !(mass.is_finite() && mass > 0.0 && mass <= 10.0) {
         return Err(format!("mass_kg {mass} must be above 0 and at most 10"));
@@ -125,6 +145,59 @@ pub fn urdf(name: &str, spec: &ObjectSpec) -> Result<String, String> {
             }));
             parts
         }
+        ObjectKind::Board => {
+            let [rows, columns] = spec
+                .squares
+                .ok_or("a board needs `squares = [rows, columns]`")?;
+            if !(1..=32).contains(&rows) || !(1..=32).contains(&columns) {
+                return Err(format!(
+                    "squares [{rows}, {columns}] must be 1 to 32 rows and columns"
+                ));
+            }
+            if z > 0.01 {
+                return Err(format!(
+                    "a board is at most 0.01 m thick, not {z}; use blocks"
+                ));
+            }
+            let second = colour_named(spec.second_colour.as_deref().unwrap_or("charcoal"))?;
+            let (sx, sy) = (x / f64::from(rows), y / f64::from(columns));
+            // Square (0, 0) is the board's +x, +y corner (row a, column 1).
+            (0..rows)
+                .flat_map(|r| (0..columns).map(move |c| (r, c)))
+                .map(|(r, c)| {
+                    let cx = x / 2.0 - sx * (f64::from(r) + 0.5);
+                    let cy = y / 2.0 - sy * (f64::from(c) + 0.5);
+                    let shade = if (r + c) % 2 == 0 { colour } else { second };
+                    ([cx, cy, z / 2.0], [0.0; 3], Shape::Box([sx, sy, z]), shade)
+                })
+                .collect()
+        }
+        ObjectKind::PegStand => {
+            const PLATE_M: f64 = 0.01;
+            let radius = spec.peg_radius_m.unwrap_or(0.006);
+            if !(radius.is_finite() && radius > 0.0 && 2.0 * radius < x.min(y)) {
+                return Err(format!(
+                    "peg_radius_m {radius} must be above 0 and leave the peg inside the plate ({x} x {y} m)"
+                ));
+            }
+            if z <= PLATE_M {
+                return Err(format!(
+                    "a peg stand's height {z} must be above its plate's {PLATE_M} m"
+                ));
+            }
+            vec![
+                (at(PLATE_M), [0.0; 3], Shape::Box([x, y, PLATE_M]), colour),
+                (
+                    [0.0, 0.0, PLATE_M + (z - PLATE_M) / 2.0],
+                    [0.0; 3],
+                    Shape::Cylinder {
+                        radius,
+                        length: z - PLATE_M,
+                    },
+                    colour,
+                ),
+            ]
+        }
     };
     Ok(object(name, mass, parts))
 }
@@ -140,6 +213,9 @@ mod tests {
             size_m,
             colour: colour.into(),
             mass_kg: None,
+            squares: None,
+            second_colour: None,
+            peg_radius_m: None,
         }
     }
 
@@ -152,8 +228,14 @@ mod tests {
             (ObjectKind::Mat, [0.15, 0.15, 0.005]),
             (ObjectKind::Tray, [0.16, 0.12, 0.03]),
             (ObjectKind::Bowl, [0.12, 0.12, 0.04]),
+            (ObjectKind::Board, [0.21, 0.21, 0.005]),
+            (ObjectKind::PegStand, [0.1, 0.1, 0.08]),
         ] {
-            let text = urdf("thing", &spec(kind, size, "red")).expect("made");
+            let mut spec = spec(kind, size, "red");
+            if kind == ObjectKind::Board {
+                spec.squares = Some([3, 3]);
+            }
+            let text = urdf("thing", &spec).expect("made");
             let asset = parse_with(&text, "library/thing", &files, &LoadOptions::default())
                 .unwrap_or_else(|e| panic!("{kind:?}: {e}"));
             let body = asset.body();
@@ -179,5 +261,39 @@ mod tests {
         assert!(err(ObjectKind::Bowl, [0.1, 0.12, 0.04], "red").contains("diameter twice"));
         assert!(err(ObjectKind::Mat, [0.1, 0.1, 0.05], "red").contains("use a block"));
         assert!(err(ObjectKind::Tray, [0.008, 0.1, 0.03], "red").contains("for its walls"));
+        assert!(err(ObjectKind::Board, [0.2, 0.2, 0.005], "red").contains("needs `squares"));
+        assert!(err(ObjectKind::PegStand, [0.1, 0.1, 0.005], "red").contains("above its plate's"));
+        let mut block = spec(ObjectKind::Block, [0.04; 3], "red");
+        block.squares = Some([2, 2]);
+        assert_eq!(
+            urdf("x", &block).unwrap_err(),
+            "`squares` is for a board, not a block"
+        );
+    }
+
+    /// A board's squares alternate, (0, 0) at its +x, +y corner in `colour`;
+    /// a peg stand is Hanoi's stand.
+    #[test]
+    fn boards_have_squares_and_stands_a_peg() {
+        let mut board = spec(ObjectKind::Board, [0.3, 0.2, 0.005], "cream");
+        board.squares = Some([3, 2]);
+        board.second_colour = Some("steel".into());
+        let text = urdf("board", &board).expect("made");
+        assert_eq!(text.matches("<visual>").count(), 6, "{text}");
+        let first = text.find("material name=\"cream\"/>").expect("cream");
+        let corner = text
+            .find("xyz=\"0.1 0.05 0.0025\"")
+            .expect("the +x +y square");
+        assert!(corner < first, "{text}");
+        assert!(text.contains("material name=\"steel\"/>"));
+        let stand = urdf(
+            "stand",
+            &spec(ObjectKind::PegStand, [0.1, 0.1, 0.08], "red"),
+        )
+        .expect("made");
+        assert!(
+            stand.contains("<cylinder radius=\"0.006\" length=\"0.07\"/>"),
+            "{stand}"
+        );
     }
 }
