@@ -11,6 +11,7 @@ pub mod collider;
 
 pub mod deflate_rows;
 pub mod encode;
+pub mod episode;
 pub mod expert;
 pub mod h264;
 pub mod primitive;

@@ -175,24 +175,8 @@ pub fn execute_action(
     } else {
         entity
     };
-    // The nearest slot of the destination: where the entity was meant to go.
-    let final_pose = world.entity_pose(entity);
-    let slots = model.positions[to].slots.len();
-    let (distance, slot) = (0..slots)
-        .map(|k| {
-            let s = model.slot(&world.layout, to, k);
-            let d = (final_pose.translation.vector - s.translation.vector)
-                .xy()
-                .norm();
-            (d, s)
-        })
-        .min_by(|a, b| a.0.total_cmp(&b.0))
-        .unwrap_or((f64::INFINITY, Isometry3::identity()));
+    let (distance, dyaw, slot) = slot_error(model, world, entity, to);
     let e = &model.entities[entity];
-    let dyaw = e.symmetry.yaw_error_deg(
-        Pose::from_isometry(&final_pose).yaw(),
-        Pose::from_isometry(&slot).yaw(),
-    );
     let failure = if held != entity {
         Some(format!(
             "it picked `{}`, not `{}`",
@@ -214,4 +198,32 @@ pub fn execute_action(
         sim_steps: world.steps - start,
         poses,
     }
+}
+
+/// How far entity `entity` lies from the nearest slot of position `to`: the
+/// x/y distance in metres, the yaw error in degrees up to its symmetry
+/// (`None`: yaw not checked), and that slot (where it was meant to go).
+pub fn slot_error(
+    model: &SceneModel,
+    world: &World,
+    entity: usize,
+    to: usize,
+) -> (f64, Option<f64>, Isometry3<f64>) {
+    let final_pose = world.entity_pose(entity);
+    let slots = model.positions[to].slots.len();
+    let (distance, slot) = (0..slots)
+        .map(|k| {
+            let s = model.slot(&world.layout, to, k);
+            let d = (final_pose.translation.vector - s.translation.vector)
+                .xy()
+                .norm();
+            (d, s)
+        })
+        .min_by(|a, b| a.0.total_cmp(&b.0))
+        .unwrap_or((f64::INFINITY, Isometry3::identity()));
+    let dyaw = model.entities[entity].symmetry.yaw_error_deg(
+        Pose::from_isometry(&final_pose).yaw(),
+        Pose::from_isometry(&slot).yaw(),
+    );
+    (distance, dyaw, slot)
 }
