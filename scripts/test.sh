@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Runs every check and test: formatting, lints, dependency rules, Rust unit and
 # end-to-end tests (the trainer's included), the LeRobot v3.0 reader on a built
-# dataset, and the Python checks (pyarrow, pandas, HF datasets, LeRobot fields,
+# dataset, the Gymnasium environment (the leap_env wheel), and the Python checks (pyarrow, pandas, HF datasets, LeRobot fields,
 # trainer checkpoints read with safetensors).
 # Usage: scripts/test.sh   (CI runs exactly this through .ci/run)
 set -euo pipefail
@@ -83,6 +83,12 @@ fi
 cat "$lerobot_log" >&2
 lerobot_python="$(cat "$lerobot_log.python")"
 HF_HUB_OFFLINE=1 "$lerobot_python" -m pytest -q -p no:cacheprovider tests/lerobot
+# The Gymnasium environment: the wheel built from the workspace's build (PyO3 +
+# maturin, into $HOME/.cache/leap/wheels), installed into the LeRobot venv,
+# checked by Gymnasium and scored by lerobot-eval.
+echo "== [${SECONDS}s] leap_env wheel and the Gymnasium environment (gymnasium, lerobot-eval)"
+scripts/wheel.sh >/dev/null
+HF_HUB_OFFLINE=1 "$lerobot_python" -m pytest -q -p no:cacheprovider tests/gym
 # The Table II pipeline end to end at its smoke-test scale (builds, trainings,
 # evaluations, the report), written to a temporary folder, not docs/.
 echo "== [${SECONDS}s] scripts/table2.sh hanoi --scale tiny"
