@@ -69,7 +69,7 @@ fn scene_mistakes_are_named_and_located() {
     assert_located(
         hanoi,
         ("[scene.entities.gray]", "[scene.entities.grey]"),
-        "unknown entity `grey`",
+        "unknown entity or kind `grey`",
         "[scene.entities.grey]",
     );
     assert_located(
