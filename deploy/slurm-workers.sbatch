@@ -1,7 +1,7 @@
 #!/bin/bash
 # leap workers as a Slurm array job: one worker per array task, each with the
 # task's cores as slots. The coordinator runs elsewhere and listens over
-# mutual TLS (README section Security):
+# mutual TLS (docs/security.md):
 #   coordinator submit jobs/river.toml --listen tls/0.0.0.0:7447 --tls ca/coord --workers 0
 # Submit with the coordinator's address and the workers' identity folder (from
 # `coordinator certs issue ca workers --role worker`, on a path every node reads,

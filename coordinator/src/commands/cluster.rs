@@ -87,7 +87,7 @@ fn check_exposure(listen: &[String], security: &Security, insecure: bool) -> any
     if !insecure {
         bail!(
             "--listen {open} reaches beyond this machine, and without TLS anyone who reaches it may submit, cancel, claim jobs and send results: \
-             give --tls FOLDER (`coordinator certs init` and `certs issue --role coordinator`, README section Security), \
+             give --tls FOLDER (`coordinator certs init` and `certs issue --role coordinator`, docs/security.md), \
              or --insecure on a network you trust"
         );
     }
