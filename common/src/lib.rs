@@ -31,6 +31,7 @@ macro_rules! note {
 }
 
 pub mod coverage;
+pub mod exit;
 pub mod expr;
 pub mod identity;
 pub mod ids;

@@ -19,11 +19,5 @@ fn main() -> ExitCode {
         .log_internal_errors(false)
         .init();
     let cli = leap_trainer::cli::Cli::parse();
-    match leap_trainer::cli::run(cli) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            leap_common::note!("error: {e:#}");
-            ExitCode::FAILURE
-        }
-    }
+    leap_common::exit::exit_code(leap_trainer::cli::run(cli))
 }

@@ -7,20 +7,5 @@ use clap::Parser;
 fn main() -> ExitCode {
     leap_protocol::logging::init();
     let cli = leap_worker::cli::Cli::parse();
-    match leap_worker::cli::run(cli) {
-        Ok(()) => ExitCode::SUCCESS,
-        // A closed stdout (`| head`) is not a failure.
-        Err(e)
-            if e.chain().any(|c| {
-                c.downcast_ref::<std::io::Error>()
-                    .is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
-            }) =>
-        {
-            ExitCode::SUCCESS
-        }
-        Err(e) => {
-            leap_common::note!("error: {e:#}");
-            ExitCode::FAILURE
-        }
-    }
+    leap_common::exit::exit_code(leap_worker::cli::run(cli))
 }
