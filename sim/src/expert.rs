@@ -23,7 +23,7 @@ pub const MAX_JOINT_STEP_RAD: f64 = 0.04;
 /// Approach height above pick and place poses (Ravens: 0.32 m).
 pub const APPROACH_M: f64 = 0.32;
 /// Tip speed in free space, metres per step.
-pub const FREE_SPEED_M: f64 = 0.004;
+pub const FREE_SPEED_M: f64 = crate::world::MAX_TIP_STEP_M;
 /// Tip speed when close to contact, metres per step (Ravens descends 1 mm at a time).
 pub const CONTACT_SPEED_M: f64 = 0.001;
 /// Height above the expected contact where the slow descent begins.

@@ -24,7 +24,11 @@ pub const HZ: f32 = leap_common::job_file::PHYSICS_HZ as f32;
 /// sized for metre-scale bodies: around centimetre rings it put every ring box
 /// within reach of the boxes of the next ring but one, and the solver spent
 /// most of a Hanoi demo on contacts that never closed.
-pub const PREDICTION_M: f32 = 1.5 * crate::expert::FREE_SPEED_M as f32;
+pub const PREDICTION_M: f32 = 1.5 * MAX_TIP_STEP_M as f32;
+
+/// The farthest the suction tip is driven in one physics step: the expert's
+/// free motion, the fastest it commands (`expert::FREE_SPEED_M` is this).
+pub const MAX_TIP_STEP_M: f64 = 0.004;
 
 /// A live rapier world of one scene.
 pub struct World {
