@@ -14,7 +14,7 @@ use leap_scene::kinematics::Joints;
 use leap_scene::model::SceneModel;
 use leap_scene::pose::{Pose, PoseDict};
 
-use crate::expert::{attach, current_tip, release, touched_entity};
+use crate::expert::{MAX_JOINT_STEP_RAD, attach, current_tip, release, touched_entity};
 use crate::world::World;
 
 pub use leap_common::robot::{ACTION_LEN, ACTION_NAMES, STATE_LEN, STATE_NAMES};
@@ -195,7 +195,10 @@ pub fn align(world: &mut World) {
 
 /// Moves `world` through one frame of `steps` physics steps under `action`:
 /// suction off releases at once; the joints go linearly to the action's; with
-/// suction on, the cup grips the entity it touches.
+/// suction on, the cup grips the entity it touches. No joint moves more than
+/// the expert's [`MAX_JOINT_STEP_RAD`] in a step (the speed the world's
+/// contacts are sized for): a target farther than a frame's worth is reached
+/// in later frames. The expert's own frames never come near it.
 pub fn apply_action(world: &mut World, action: &Action, steps: u64) {
     if !action.suction {
         release(world);
@@ -203,12 +206,21 @@ pub fn apply_action(world: &mut World, action: &Action, steps: u64) {
     let from = world.joints;
     let steps = steps.max(1);
     for i in 1..=steps {
-        world.joints = if i == steps {
-            action.joints
-        } else {
-            let t = i as f64 / steps as f64;
-            std::array::from_fn(|j| from[j] + (action.joints[j] - from[j]) * t)
-        };
+        let previous = world.joints;
+        world.joints = std::array::from_fn(|j| {
+            let want = if i == steps {
+                action.joints[j]
+            } else {
+                let t = i as f64 / steps as f64;
+                from[j] + (action.joints[j] - from[j]) * t
+            };
+            let step = want - previous[j];
+            if step.abs() <= MAX_JOINT_STEP_RAD {
+                want
+            } else {
+                previous[j] + MAX_JOINT_STEP_RAD.copysign(step)
+            }
+        });
         let tip = current_tip(world);
         world.set_tip_target(&tip);
         world.step();

@@ -10,7 +10,8 @@ features of leap's trajectory datasets (`dataset.record = "trajectory"`):
 - `pixels/CAMERA` (`observation.images.CAMERA`): colour, uint8 (H, W, 3);
 - `depth/CAMERA` (`observation.depth.CAMERA`, if asked): uint16 (H, W), mm;
 - the action: six joint targets reached at the end of the frame (radians,
-  kept within +-2 pi), then suction (on above 0.5).
+  kept within +-2 pi; no joint moves faster than the expert's 0.04 rad a
+  physics step), then suction (on above 0.5).
 
 One step is one frame of the job's `dataset.fps`. Reward is 1 on the step
 that reaches the goal (the classifier sees the next state, the entity within
