@@ -9,9 +9,9 @@ use leap_protocol::build_id::BuildId;
 use serde_json::json;
 
 use crate::cli::{BenchDispatchArgs, ClusterArgs};
+use crate::hub::build_run::BuildPlan;
 use crate::hub::journal::Journal;
 use crate::hub::one_build;
-use crate::hub::server::BuildPlan;
 
 /// A job file without a scene: its workers can run no-op jobs only.
 const BENCH_JOB: &str = r#"[task]

@@ -13,11 +13,11 @@ use crate::certs;
 use crate::cli::ClusterArgs;
 use crate::commands::submit::worker_program;
 use crate::hub::dispatch::Policy;
-use crate::hub::server::ServeOptions;
+use crate::hub::server::HubOptions;
 
 /// Endpoints, policy and security from the flags; a free loopback port when
 /// no endpoint is given.
-pub fn serve_options(cluster: &ClusterArgs, local_workers: usize) -> anyhow::Result<ServeOptions> {
+pub fn serve_options(cluster: &ClusterArgs, local_workers: usize) -> anyhow::Result<HubOptions> {
     let security = listener_security(cluster)?;
     let mut listen = cluster.listen.clone();
     if listen.is_empty() && cluster.connect.is_empty() {
@@ -43,7 +43,7 @@ pub fn serve_options(cluster: &ClusterArgs, local_workers: usize) -> anyhow::Res
         // Local workers come in under the coordinator's own name.
         local_args.extend(["--tls".into(), identity.folder().display().to_string()]);
     }
-    Ok(ServeOptions {
+    Ok(HubOptions {
         listen,
         connect: cluster.connect.clone(),
         policy: Policy {

@@ -14,7 +14,7 @@ use leap_protocol::control::{
 use leap_protocol::messages::Asset;
 
 use crate::cli::{BuildArgs, JobArgs, ScheduleCommand, StatusArgs, SubmitArgs, ToArgs};
-use crate::service::client::{Service, request};
+use crate::service::client::{ServiceClient, request};
 use crate::service::prepare;
 use crate::service::schedule::Schedule;
 
@@ -51,14 +51,14 @@ fn submission(job: &JobArgs, priority: u32) -> anyhow::Result<(Submission, JobFi
 }
 
 /// The service `--to` names, asked as `--tls`'s identity.
-fn service(to: &ToArgs) -> anyhow::Result<Service> {
-    Service::new(&to.to, to.tls.as_deref())
+fn service(to: &ToArgs) -> anyhow::Result<ServiceClient> {
+    ServiceClient::new(&to.to, to.tls.as_deref())
 }
 
 /// `coordinator submit JOB --to ENDPOINT [--wait]`.
 pub fn submit(args: &SubmitArgs) -> anyhow::Result<()> {
     let to = args.to.as_deref().context("--to is missing")?;
-    let service = Service::new(to, args.cluster.tls.as_deref())?;
+    let service = ServiceClient::new(to, args.cluster.tls.as_deref())?;
     let (s, _) = submission(&args.job, args.priority)?;
     let (build, dir) = match request(&service, &Control::Submit(s))? {
         ControlReply::Submitted { build, dir } => (build, dir),
@@ -107,7 +107,7 @@ pub fn submit(args: &SubmitArgs) -> anyhow::Result<()> {
     }
 }
 
-fn one_build(service: &Service, build: &str) -> anyhow::Result<BuildStatus> {
+fn one_build(service: &ServiceClient, build: &str) -> anyhow::Result<BuildStatus> {
     match request(
         service,
         &Control::Status {

@@ -20,9 +20,9 @@ use serde_json::json;
 
 use crate::cli::SubmitArgs;
 use crate::commands::cluster;
+use crate::hub::build_run::BuildPlan;
 use crate::hub::journal::Journal;
 use crate::hub::one_build;
-use crate::hub::server::BuildPlan;
 use crate::hub::{expand, finalize, folder, training};
 
 /// Builds (or resumes, or repairs) the dataset.

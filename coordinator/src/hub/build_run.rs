@@ -11,11 +11,11 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use leap_common::jobs::{Job, JobId, JobKind};
+use leap_protocol::build_id::BuildId;
 use leap_protocol::messages::{
-    Assignment, Checkpoint, CheckpointReply, Claim, ClaimReply, Done, DoneReply, Fetch, FetchReply,
-    JobReport, Leave, LeaveReply, Renew, RenewReply,
+    Asset, Assignment, Checkpoint, CheckpointReply, Claim, ClaimReply, Done, DoneReply, Fetch,
+    FetchReply, JobReport, Leave, LeaveReply, Renew, RenewReply,
 };
-use zenoh::query::Query;
 
 use crate::hub::checkpoints;
 use crate::hub::commit::{CommitRequest, Committed};
@@ -23,25 +23,52 @@ use crate::hub::dispatch::{Dispatcher, JobFailure};
 use crate::hub::events::BuildEvent;
 use crate::hub::handlers::{self, ClaimNow};
 use crate::hub::progress::Progress;
-use crate::hub::server::BuildPlan;
-use crate::hub::transport::Registration;
 
-/// A claim held open until jobs are ready or its wait is over.
-pub struct Waiter {
+/// A claim held open until jobs are ready or its wait is over; `R` is how
+/// it is answered (the hub's: a Zenoh query).
+pub struct Waiter<R> {
     /// The claim, answered when its wait ends.
-    pub query: Query,
+    pub query: R,
     worker: u64,
     max: usize,
     until: Instant,
 }
 
-/// One build being served.
-pub struct BuildRun {
+/// What a hub serves: one build's jobs and what its workers need to know.
+pub struct BuildPlan {
+    /// The build's id in keys.
+    pub build: BuildId,
+    /// The job file's name, for workers' messages.
+    pub job_name: String,
+    /// The effective job file text.
+    pub job_text: String,
+    /// The scene's assets.
+    pub assets: Vec<Asset>,
+    /// Every job of the build.
+    pub jobs: Vec<Job>,
+    /// Reports of jobs already committed (a resume), by job index.
+    pub done: Vec<Option<JobReport>>,
+    /// What a worker must offer to serve it ([`leap_protocol::messages::capability`]).
+    pub capability: &'static str,
+    /// Progress units (demos) per job.
+    pub units: Vec<u64>,
+    /// What progress counts (`demos`).
+    pub unit: &'static str,
+    /// Share of a service's workers against other builds (1 = normal).
+    pub priority: u32,
+    /// Files of the dataset folder a train job reads: (path, SHA-256). They are
+    /// fetchable by this build's workers and listed as every train job's inputs.
+    pub train_inputs: Vec<(String, String)>,
+}
+
+/// One build being served; `R` answers its held claims (the hub's: a Zenoh
+/// query; tests: anything).
+pub struct BuildRun<R> {
     pub(super) plan: BuildPlan,
     /// Its place in submission order.
     pub(super) seq: u64,
     pub(super) dispatcher: Dispatcher,
-    pub(super) waiters: Vec<Waiter>,
+    pub(super) waiters: Vec<Waiter<R>>,
     /// Files of committed jobs: id -> [(path, SHA-256)]; what inputs may be fetched.
     outputs: HashMap<JobId, Vec<(String, String)>>,
     /// Their paths, and those of the checkpoints: what a worker may fetch.
@@ -61,7 +88,6 @@ pub struct BuildRun {
     pub(super) last_commit: Option<Instant>,
     pub(super) commit_tx: Option<std_mpsc::Sender<CommitRequest>>,
     pub(super) committer: Option<std::thread::JoinHandle<()>>,
-    pub(super) registration: Registration,
     /// Demos committed, with when (the rate `status` shows).
     pub(super) recent: VecDeque<(Instant, u64)>,
     pub(super) units_done: u64,
@@ -73,8 +99,8 @@ pub struct BuildRun {
     leaving: HashSet<u64>,
 }
 
-impl BuildRun {
-    /// A build to serve: `plan` with its committer and its registration.
+impl<R> BuildRun<R> {
+    /// A build to serve: `plan` with its committer.
     pub fn new(
         plan: BuildPlan,
         seq: u64,
@@ -82,8 +108,7 @@ impl BuildRun {
         progress: Progress,
         dir: PathBuf,
         committer: (std_mpsc::Sender<CommitRequest>, std::thread::JoinHandle<()>),
-        registration: Registration,
-    ) -> BuildRun {
+    ) -> BuildRun<R> {
         let mut outputs = HashMap::new();
         for (j, r) in plan.jobs.iter().zip(&plan.done) {
             if let Some(r) = r {
@@ -130,7 +155,6 @@ impl BuildRun {
             last_commit: None,
             commit_tx: Some(committer.0),
             committer: Some(committer.1),
-            registration,
             recent: VecDeque::new(),
             units_done,
             fatal: None,
@@ -264,9 +288,9 @@ impl BuildRun {
     pub fn on_claim(
         &mut self,
         claim: &Claim,
-        query: Query,
+        query: R,
         over: ClaimReply,
-    ) -> Option<(Query, ClaimReply)> {
+    ) -> Option<(R, ClaimReply)> {
         let ended = self.dispatcher.finished() || self.cancelled || self.fatal.is_some();
         match handlers::claim(
             &self.dispatcher,
@@ -288,7 +312,7 @@ impl BuildRun {
     }
 
     /// Held claims that can get jobs now, or whose wait is over, with their replies.
-    pub fn serve_waiters(&mut self) -> Vec<(Query, ClaimReply)> {
+    pub fn serve_waiters(&mut self) -> Vec<(R, ClaimReply)> {
         if self.waiters.is_empty() {
             return Vec::new();
         }
@@ -415,5 +439,173 @@ impl BuildRun {
 fn unlist(output_paths: &mut HashSet<String>, stored: checkpoints::Stored) {
     for (path, _) in stored {
         output_paths.remove(&path);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use leap_protocol::messages::capability;
+
+    use super::*;
+    use crate::hub::dispatch::Policy;
+
+    /// A build of `n` no-op jobs whose held claims are answered by a number,
+    /// and the committer's end of its channel.
+    fn run(
+        n: usize,
+    ) -> (
+        BuildRun<u32>,
+        std_mpsc::Receiver<CommitRequest>,
+        tempfile::TempDir,
+    ) {
+        let jobs: Vec<Job> = (0..n as u64)
+            .map(|i| Job::new("b", JobKind::Noop { index: i }, vec![], format!("n{i}"), ""))
+            .collect();
+        let policy = Policy {
+            lease: Duration::from_secs(10),
+            max_attempts: 3,
+            // Retries are ready at once: no test waits out a backoff.
+            backoff: Duration::ZERO,
+        };
+        let dispatcher = Dispatcher::new(jobs.clone(), &vec![false; n], policy, 1);
+        let plan = BuildPlan {
+            build: BuildId::named("b"),
+            job_name: "test".into(),
+            job_text: String::new(),
+            assets: Vec::new(),
+            done: vec![None; n],
+            capability: capability::SIM,
+            units: vec![1; n],
+            unit: "demos",
+            priority: 1,
+            train_inputs: Vec::new(),
+            jobs,
+        };
+        let dir = tempfile::tempdir().expect("a folder");
+        let (tx, rx) = std_mpsc::channel();
+        // The test reads the committer's channel itself: this one only ends.
+        let committer = std::thread::Builder::new()
+            .name("test-committer".into())
+            .spawn(|| {})
+            .expect("a thread");
+        let run = BuildRun::new(
+            plan,
+            1,
+            dispatcher,
+            Progress::hidden(0, n as u64, "demos"),
+            dir.path().to_path_buf(),
+            (tx, committer),
+        );
+        (run, rx, dir)
+    }
+
+    fn claim(worker: u64, max: u32, wait_ms: u64) -> Claim {
+        Claim {
+            worker,
+            max,
+            wait_ms,
+        }
+    }
+
+    /// A claim is held, then answered through its own handle with as many
+    /// jobs as it asked for; a second one finds the rest.
+    #[test]
+    fn held_claims_are_answered_through_their_handle_with_ready_jobs() {
+        let (mut run, _rx, _dir) = run(3);
+        let w = run.dispatcher.add_worker("w", "host", 2);
+        assert!(
+            run.on_claim(&claim(w, 2, 1000), 7, ClaimReply::Finished)
+                .is_none()
+        );
+        let replies = run.serve_waiters();
+        assert_eq!(replies.len(), 1);
+        let (handle, reply) = &replies[0];
+        assert_eq!(*handle, 7);
+        let ClaimReply::Jobs(jobs) = reply else {
+            panic!("jobs, not {reply:?}")
+        };
+        assert_eq!(jobs.len(), 2);
+        assert!(run.first_assignment.is_some() && run.waiters.is_empty());
+        assert!(
+            run.on_claim(&claim(w, 2, 1000), 8, ClaimReply::Finished)
+                .is_none()
+        );
+        match &run.serve_waiters()[..] {
+            [(8, ClaimReply::Jobs(rest))] => assert_eq!(rest.len(), 1),
+            other => panic!("the last job, not {other:?}"),
+        }
+    }
+
+    /// Nothing ready: the claim stays held until its wait is over, then
+    /// hears `Nothing`; an unknown worker hears `Unknown` at once, and a
+    /// claim of an ended build the reply it was given for that.
+    #[test]
+    fn claims_without_jobs_wait_and_ended_builds_answer_at_once() {
+        let (mut run, _rx, _dir) = run(1);
+        let (a, b) = (
+            run.dispatcher.add_worker("a", "host", 1),
+            run.dispatcher.add_worker("b", "host", 1),
+        );
+        assert!(
+            run.on_claim(&claim(a, 1, 1000), 1, ClaimReply::Finished)
+                .is_none()
+        );
+        assert!(matches!(
+            &run.serve_waiters()[..],
+            [(1, ClaimReply::Jobs(_))]
+        ));
+        assert!(
+            run.on_claim(&claim(b, 1, 60_000), 2, ClaimReply::Finished)
+                .is_none()
+        );
+        assert!(run.serve_waiters().is_empty(), "held while its wait lasts");
+        assert_eq!(run.waiters.len(), 1);
+        assert!(
+            run.on_claim(&claim(b, 1, 0), 3, ClaimReply::Finished)
+                .is_none()
+        );
+        let over = run.serve_waiters();
+        assert!(
+            over.iter()
+                .any(|(h, r)| *h == 3 && *r == ClaimReply::Nothing),
+            "{over:?}"
+        );
+        assert_eq!(
+            run.on_claim(&claim(99, 1, 1000), 4, ClaimReply::Finished),
+            Some((4, ClaimReply::Unknown))
+        );
+        run.cancelled = true;
+        assert!(run.ended());
+        assert_eq!(
+            run.on_claim(&claim(b, 1, 1000), 5, ClaimReply::Moved),
+            Some((5, ClaimReply::Moved))
+        );
+    }
+
+    /// A worker's token gone: its attempt runs again for another worker,
+    /// and the events say so.
+    #[test]
+    fn a_gone_worker_hands_its_jobs_on() {
+        let (mut run, _rx, _dir) = run(1);
+        let (a, b) = (
+            run.dispatcher.add_worker("a", "host", 1),
+            run.dispatcher.add_worker("b", "host", 1),
+        );
+        run.on_claim(&claim(a, 1, 1000), 1, ClaimReply::Finished);
+        assert!(matches!(
+            &run.serve_waiters()[..],
+            [(1, ClaimReply::Jobs(_))]
+        ));
+        run.on_gone(a);
+        assert!(
+            run.events
+                .iter()
+                .any(|e| matches!(e, BuildEvent::WorkerGone { name } if name == "a"))
+        );
+        run.on_claim(&claim(b, 1, 1000), 2, ClaimReply::Finished);
+        match &run.serve_waiters()[..] {
+            [(2, ClaimReply::Jobs(jobs))] => assert_eq!(jobs[0].try_number, 2),
+            other => panic!("the job again, not {other:?}"),
+        }
     }
 }

@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
 
-use crate::hub::server::ServeOptions;
+use crate::hub::server::HubOptions;
 
 /// Restarts allowed per local worker over a build.
 const RESTARTS_PER_WORKER: usize = 8;
@@ -28,7 +28,7 @@ pub struct LocalWorkers {
 
 /// The endpoint local workers dial: the first listen endpoint, with an
 /// unspecified address replaced by loopback; else the router's.
-fn local_endpoint(options: &ServeOptions) -> Option<String> {
+fn local_endpoint(options: &HubOptions) -> Option<String> {
     options
         .listen
         .first()
@@ -39,7 +39,7 @@ fn local_endpoint(options: &ServeOptions) -> Option<String> {
 impl LocalWorkers {
     /// Starts `options.local_workers` processes, serving only `build` if given,
     /// else every build of a long-lived service, one after another (`--stay`).
-    pub fn start(options: &ServeOptions, build: Option<&str>) -> anyhow::Result<LocalWorkers> {
+    pub fn start(options: &HubOptions, build: Option<&str>) -> anyhow::Result<LocalWorkers> {
         let mut workers = LocalWorkers {
             slots: Vec::new(),
             command: Vec::new(),

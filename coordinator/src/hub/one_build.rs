@@ -9,9 +9,10 @@ use leap_protocol::keys;
 use leap_protocol::messages::capability;
 use leap_protocol::session::{self, Role};
 
+use crate::hub::build_run::BuildPlan;
 use crate::hub::job_table::JobTable;
 use crate::hub::local_workers::LocalWorkers;
-use crate::hub::server::{BuildPlan, Hub, ServeOptions, Served};
+use crate::hub::server::{BuildOutcome, Hub, HubOptions};
 
 /// How long a finished build's coordinator stays to tell its workers: each
 /// hears it at its next claim, answered at once, and leaves; one that claimed
@@ -22,10 +23,10 @@ const LINGER: Duration = Duration::from_secs(10);
 /// Runs one build's jobs on whoever connects, until each is committed or failed.
 pub fn serve(
     plan: BuildPlan,
-    options: &ServeOptions,
+    options: &HubOptions,
     dir: &Path,
     table: impl JobTable,
-) -> anyhow::Result<Served> {
+) -> anyhow::Result<BuildOutcome> {
     let runtime = runtime()?;
     runtime.block_on(async {
         let session = session::open(
@@ -50,10 +51,10 @@ pub fn runtime() -> anyhow::Result<tokio::runtime::Runtime> {
 async fn serve_one(
     session: &zenoh::Session,
     plan: BuildPlan,
-    options: &ServeOptions,
+    options: &HubOptions,
     dir: &Path,
     table: Box<dyn JobTable>,
-) -> anyhow::Result<Served> {
+) -> anyhow::Result<BuildOutcome> {
     let build = plan.build.clone();
     let capability = plan.capability;
     let mut hub = Hub::open(session, options.policy, false).await?;

@@ -22,13 +22,13 @@ use leap_common::jobs::{Job, JobKind};
 use leap_protocol::build_id::BuildId;
 use leap_protocol::keys::Request;
 use leap_protocol::messages::{
-    Asset, Checkpoint, CheckpointReply, Claim, ClaimReply, Done, DoneReply, Fetch, FetchReply,
-    Hello, HelloReply, JobReport, Leave, LeaveReply, Renew, RenewReply, Welcome,
+    Checkpoint, CheckpointReply, Claim, ClaimReply, Done, DoneReply, Fetch, FetchReply, Hello,
+    HelloReply, JobReport, Leave, LeaveReply, Renew, RenewReply, Welcome,
 };
 use tokio::sync::mpsc;
 use zenoh::query::{Query, Queryable};
 
-use crate::hub::build_run::BuildRun;
+use crate::hub::build_run::{BuildPlan, BuildRun};
 use crate::hub::commit::{CommitRequest, Committed, commit_loop};
 use crate::hub::dispatch::{Dispatcher, JobFailure, Policy};
 use crate::hub::events::BuildEvent;
@@ -40,36 +40,9 @@ use crate::hub::transitions::TransitionStatus;
 use crate::hub::transport::{self, Incoming, Registration};
 use crate::hub::views::BuildCounters;
 
-/// What the server serves.
-pub struct BuildPlan {
-    /// The build's id in keys.
-    pub build: BuildId,
-    /// The job file's name, for workers' messages.
-    pub job_name: String,
-    /// The effective job file text.
-    pub job_text: String,
-    /// The scene's assets.
-    pub assets: Vec<Asset>,
-    /// Every job of the build.
-    pub jobs: Vec<Job>,
-    /// Reports of jobs already committed (a resume), by job index.
-    pub done: Vec<Option<JobReport>>,
-    /// What a worker must offer to serve it ([`capability`]).
-    pub capability: &'static str,
-    /// Progress units (demos) per job.
-    pub units: Vec<u64>,
-    /// What progress counts (`demos`).
-    pub unit: &'static str,
-    /// Share of a service's workers against other builds (1 = normal).
-    pub priority: u32,
-    /// Files of the dataset folder a train job reads: (path, SHA-256). They are
-    /// fetchable by this build's workers and listed as every train job's inputs.
-    pub train_inputs: Vec<(String, String)>,
-}
-
 /// How to serve.
 #[derive(Clone, Debug)]
-pub struct ServeOptions {
+pub struct HubOptions {
     /// Endpoints to listen on (the embedded default: one free loopback port).
     pub listen: Vec<String>,
     /// Endpoints to connect to (a `zenohd` router).
@@ -89,7 +62,7 @@ pub struct ServeOptions {
     pub security: leap_protocol::security::Security,
 }
 
-impl ServeOptions {
+impl HubOptions {
     /// Every endpoint it listens on or connects to, for messages.
     pub fn endpoints(&self) -> String {
         self.listen
@@ -102,7 +75,7 @@ impl ServeOptions {
 }
 
 /// How the build went.
-pub struct Served {
+pub struct BuildOutcome {
     /// The build's jobs (what `reports` and `failures` refer to).
     pub jobs: Vec<Job>,
     /// Reports of every committed job, by job index (`None`: not committed).
@@ -138,7 +111,9 @@ impl HubEvent {
 
 /// Builds on one session.
 pub struct Hub {
-    builds: BTreeMap<BuildId, BuildRun>,
+    builds: BTreeMap<BuildId, BuildRun<Query>>,
+    /// Each served build's queryables and token watch (kept while it runs).
+    registrations: BTreeMap<BuildId, Registration>,
     /// Builds that ended, still answering their workers for a while.
     retired: BTreeMap<BuildId, (Instant, Registration)>,
     incoming_tx: mpsc::UnboundedSender<Incoming>,
@@ -176,6 +151,7 @@ impl Hub {
                 .map_or(0, |d| d.subsec_nanos());
         Ok(Hub {
             builds: BTreeMap::new(),
+            registrations: BTreeMap::new(),
             retired: BTreeMap::new(),
             incoming_tx,
             incoming_rx,
@@ -243,8 +219,8 @@ impl Hub {
             progress,
             dir.to_path_buf(),
             (commit_tx, committer),
-            registration,
         );
+        self.registrations.insert(build.clone(), registration);
         self.builds.insert(build, run);
         Ok(open)
     }
@@ -306,7 +282,7 @@ impl Hub {
 
     /// Stops serving a build: its remaining claims are told the build is over,
     /// its committer is joined, and its outcome returned.
-    pub fn take(&mut self, build: &str) -> Option<Served> {
+    pub fn take(&mut self, build: &str) -> Option<BuildOutcome> {
         let (id, mut b) = self.builds.remove_entry(build)?;
         let reply = self.over_reply();
         for w in std::mem::take(&mut b.waiters) {
@@ -319,8 +295,10 @@ impl Hub {
         }
         b.progress.finish();
         self.roster.build_ended(build);
-        self.retired.insert(id, (Instant::now(), b.registration));
-        Some(Served {
+        if let Some(registration) = self.registrations.remove(&id) {
+            self.retired.insert(id, (Instant::now(), registration));
+        }
+        Some(BuildOutcome {
             jobs: b.plan.jobs,
             reports: b.reports,
             failures: b.failures,

@@ -16,9 +16,10 @@ use leap_protocol::build_id::BuildId;
 use leap_protocol::messages::{Asset, JobReport};
 use serde::Serialize;
 
+use crate::hub::build_run::BuildPlan;
 use crate::hub::journal::{Journal, intact};
 use crate::hub::one_build;
-use crate::hub::server::{self, BuildPlan, ServeOptions};
+use crate::hub::server::{self, HubOptions};
 
 /// The two jobs of the training step. A train job's id hashes what the model
 /// depends on: the jobs basis, the `[train]` section and the bytes of the
@@ -141,9 +142,9 @@ pub fn plan(
 /// `trainer` program (`LEAP_TRAINER`, else beside the worker program). When
 /// that program is missing, no local worker, and the path looked for.
 pub fn local_trainer(
-    options: &ServeOptions,
+    options: &HubOptions,
     work: &Path,
-) -> (ServeOptions, Option<std::path::PathBuf>) {
+) -> (HubOptions, Option<std::path::PathBuf>) {
     let program = std::env::var_os("LEAP_TRAINER")
         .map(std::path::PathBuf::from)
         .unwrap_or_else(|| options.worker_bin.with_file_name("trainer"));
@@ -179,7 +180,7 @@ pub fn run(
     step: Step<'_>,
     dir: &Path,
     manifest: &Manifest,
-    options: &ServeOptions,
+    options: &HubOptions,
 ) -> anyhow::Result<Trained> {
     let journal = Journal::open(dir)?;
     let plan = plan(step, dir, manifest, |j| journal.done(dir, j))?;
@@ -212,7 +213,7 @@ pub fn run(
 }
 
 /// Why a served step failed, naming the job and its error.
-pub fn failure(served: &server::Served) -> Option<String> {
+pub fn failure(served: &server::BuildOutcome) -> Option<String> {
     let (job, f) = served.failures.first()?;
     Some(format!(
         "the training step failed: job {} ({}) after {} tries: {}",

@@ -31,7 +31,7 @@ pub struct BuildCounters {
     pub failures: Vec<(Job, JobFailure)>,
 }
 
-impl BuildRun {
+impl<R> BuildRun<R> {
     /// Its counters now.
     pub fn counters(&self) -> BuildCounters {
         let now = Instant::now();

@@ -22,7 +22,7 @@ const ANSWER_WITHIN: Duration = Duration::from_secs(15);
 
 /// A service to ask, and who asks.
 #[derive(Clone, Debug)]
-pub struct Service {
+pub struct ServiceClient {
     /// Its endpoint.
     pub to: String,
     security: Security,
@@ -31,12 +31,12 @@ pub struct Service {
     caller: String,
 }
 
-impl Service {
+impl ServiceClient {
     /// The service at `to`, asked as the identity in `tls` if given.
-    pub fn new(to: &str, tls: Option<&Path>) -> anyhow::Result<Service> {
+    pub fn new(to: &str, tls: Option<&Path>) -> anyhow::Result<ServiceClient> {
         let security = Security::connecting(tls)?;
         let caller = security.name().map_or_else(login_name, str::to_string);
-        Ok(Service {
+        Ok(ServiceClient {
             to: to.to_string(),
             security,
             caller,
@@ -57,7 +57,7 @@ fn login_name() -> String {
 }
 
 /// Sends `control` to `service`; a refusal is an error carrying its reason.
-pub fn request(service: &Service, control: &Control) -> anyhow::Result<ControlReply> {
+pub fn request(service: &ServiceClient, control: &Control) -> anyhow::Result<ControlReply> {
     let to = service.to.as_str();
     let key = if control.changes() {
         keys::control_operate(&service.caller)
@@ -105,36 +105,29 @@ async fn ask(
     (secured, caller): (bool, &str),
 ) -> anyhow::Result<ControlReply> {
     let payload = codec::encode(control);
-    loop {
-        // Right after connecting, routes may not exist yet: no reply means ask again.
-        let reply = rpc::ask_with(
-            session,
-            key,
-            payload.clone(),
-            credential.clone(),
-            ANSWER_WITHIN,
-        )
-        .await
-        .map_err(anyhow::Error::msg)?;
-        if let Some(bytes) = reply {
-            return match codec::decode::<ControlReply>(&bytes) {
-                Ok(ControlReply::Refused(why)) => bail!("{why}"),
-                Ok(reply) => Ok(reply),
-                Err(DecodeError::Refused(why)) => bail!("{why}"),
-                Err(e) => Err(e).context("an unreadable answer from the service"),
-            };
-        }
-        if Instant::now() >= deadline {
-            if secured {
-                bail!(
-                    "connected to {to}, but nothing answered {}: either no `coordinator serve` runs there, or its roster does not let {caller} do this (status, logs and schedule list take a client or operator; submit, cancel and schedule changes an operator)",
-                    control.name()
-                );
-            }
-            bail!(
-                "connected to {to}, but no coordinator service answered; is `coordinator serve` running there (a `coordinator submit --listen` build does not take requests)?"
-            );
-        }
-        tokio::time::sleep(Duration::from_millis(200)).await;
+    let answer = rpc::ask_until(
+        session,
+        key,
+        &payload,
+        credential.as_deref(),
+        ANSWER_WITHIN,
+        deadline,
+    )
+    .await;
+    match answer {
+        Ok(bytes) => match codec::decode::<ControlReply>(&bytes) {
+            Ok(ControlReply::Refused(why)) => bail!("{why}"),
+            Ok(reply) => Ok(reply),
+            Err(DecodeError::Refused(why)) => bail!("{why}"),
+            Err(e) => Err(e).context("an unreadable answer from the service"),
+        },
+        Err(rpc::AskError::Send(why)) => bail!("{why}"),
+        Err(rpc::AskError::Unanswered(_)) if secured => bail!(
+            "connected to {to}, but nothing answered {}: either no `coordinator serve` runs there, or its roster does not let {caller} do this (status, logs and schedule list take a client or operator; submit, cancel and schedule changes an operator)",
+            control.name()
+        ),
+        Err(rpc::AskError::Unanswered(_)) => bail!(
+            "connected to {to}, but no coordinator service answered; is `coordinator serve` running there (a `coordinator submit --listen` build does not take requests)?"
+        ),
     }
 }

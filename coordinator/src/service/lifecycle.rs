@@ -15,7 +15,7 @@ use leap_protocol::control::{BuildState, EventKind, Submission};
 use leap_protocol::messages::{Asset, JobReport};
 use tokio::sync::mpsc;
 
-use crate::hub::server::{Hub, Served};
+use crate::hub::server::{BuildOutcome, Hub};
 use crate::hub::{finalize, training};
 use crate::service::control_plane::ControlError;
 use crate::service::isolate::isolated;
@@ -26,7 +26,7 @@ use crate::service::store_table::StoreTable;
 use crate::service::{http, status};
 
 /// A build on the hub: its checked job file and its version's folder.
-struct Serving {
+struct OnHub {
     checked: prepare::Checked,
     dir: PathBuf,
     /// The version (the store's build id); on the hub, a training step goes
@@ -50,7 +50,7 @@ pub struct Service {
     preparing: HashSet<BuildId>,
     pub(super) cancelled: HashSet<BuildId>,
     /// Builds on the hub: what finalizing needs besides what the hub returns.
-    serving: BTreeMap<BuildId, Serving>,
+    serving: BTreeMap<BuildId, OnHub>,
     prepared_tx: mpsc::UnboundedSender<PrepareDone>,
     pub(super) schedules: BTreeMap<String, (Schedule, Option<u64>)>,
     /// The last build each schedule started.
@@ -60,7 +60,7 @@ pub struct Service {
     page: Option<http::Shared>,
     last_page: Instant,
     /// Versions whose dataset is committed and whose `[train]` step is to start.
-    to_train: Vec<(Serving, Manifest)>,
+    to_train: Vec<(OnHub, Manifest)>,
     /// The shortest time between two runs of a schedule it accepts.
     pub(super) min_schedule_interval_s: u64,
     /// How far a submitted job file's plan may grow.
@@ -163,7 +163,7 @@ impl Service {
 
 /// Finalizes an ended build's version, or says why it failed (the failed
 /// jobs themselves are already in its events).
-fn finish(serving: &Serving, served: Served) -> Result<Manifest, BuildFailure> {
+fn finish(serving: &OnHub, served: BuildOutcome) -> Result<Manifest, BuildFailure> {
     if let Some(fatal) = served.fatal {
         return Err(BuildFailure::Commit(fatal));
     }
@@ -371,7 +371,7 @@ impl Service {
         tracing::info!(build = %build, jobs, to_run = open, reused = prepared.reused, "serving");
         self.serving.insert(
             build.clone(),
-            Serving {
+            OnHub {
                 checked: prepared.checked,
                 dir: prepared.dir,
                 version: build,
@@ -425,7 +425,7 @@ impl Service {
             tracing::info!(build = %version, "training step");
             self.serving.insert(
                 step_id,
-                Serving {
+                OnHub {
                     training: true,
                     ..serving
                 },
@@ -527,7 +527,7 @@ impl Service {
 
     /// A build left the hub: cancelled, failed, or finalized and made `latest`
     /// (after its training step, if it has `[train]`).
-    fn end(&mut self, serving: Serving, served: Served) -> anyhow::Result<()> {
+    fn end(&mut self, serving: OnHub, served: BuildOutcome) -> anyhow::Result<()> {
         let build = serving.version.as_str();
         if self.cancelled.remove(build) {
             self.store
@@ -591,7 +591,7 @@ impl Service {
     /// finished last; with its job file's `[schedule] keep_last`, older
     /// versions of the same origin (its submitter, or its schedule and that
     /// schedule's owner) beyond it are deleted.
-    fn complete(&mut self, serving: &Serving) -> anyhow::Result<()> {
+    fn complete(&mut self, serving: &OnHub) -> anyhow::Result<()> {
         let task = &serving.checked.smsl.task;
         self.store
             .set_build_state(&serving.version, BuildState::Done, None)?;
@@ -644,7 +644,12 @@ impl Service {
     }
 
     /// A training step left the hub.
-    fn trained(&mut self, build: &str, serving: &Serving, served: &Served) -> anyhow::Result<()> {
+    fn trained(
+        &mut self,
+        build: &str,
+        serving: &OnHub,
+        served: &BuildOutcome,
+    ) -> anyhow::Result<()> {
         let why = served.fatal.clone().map(BuildFailure::Commit).or_else(|| {
             training::failure(served)
                 .map(|w| BuildFailure::Training(format!("{w}; submit again to retry it")))

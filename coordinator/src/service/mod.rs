@@ -35,7 +35,7 @@ use zenoh::query::Query;
 
 use crate::hub::folder::lock_file;
 use crate::hub::local_workers::LocalWorkers;
-use crate::hub::server::{Hub, ServeOptions};
+use crate::hub::server::{Hub, HubOptions};
 use crate::hub::training;
 use crate::service::control_plane::{Answer, Caller, CheckedRequest};
 use crate::service::lifecycle::{PrepareDone, Service};
@@ -45,7 +45,7 @@ use crate::service::store::Store;
 /// How the service runs.
 pub struct ServiceOptions {
     /// Endpoints, policy and local workers.
-    pub serve: ServeOptions,
+    pub serve: HubOptions,
     /// The store's folder.
     pub state: PathBuf,
     /// Where dataset versions go.
@@ -226,7 +226,7 @@ async fn serve(options: ServiceOptions, store: Store) -> anyhow::Result<()> {
 /// user's clients; `None` with TLS (the roster decides), with `--connect`
 /// (others reach it through the router) or beyond loopback (`--insecure`
 /// said so).
-fn local_credential(o: &ServeOptions) -> anyhow::Result<Option<LocalCredential>> {
+fn local_credential(o: &HubOptions) -> anyhow::Result<Option<LocalCredential>> {
     let loopback_only = !o.security.is_tls()
         && o.connect.is_empty()
         && !o.listen.is_empty()

@@ -24,8 +24,8 @@ use leap_dataset::shard::sha256_hex;
 use leap_protocol::messages::{Asset, JobReport};
 use leap_scene::assets::AssetSource;
 
+use crate::hub::build_run::BuildPlan;
 use crate::hub::expand;
-use crate::hub::server::BuildPlan;
 use crate::service::store::{BuildRow, JobRow, Store};
 
 /// A job file checked the way `submit` checks it, before anything is written.
