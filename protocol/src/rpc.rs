@@ -80,6 +80,51 @@ pub async fn ask_with(
     Ok(replies.recv_async().await.ok().map(|r| reply_bytes(&r)))
 }
 
+/// Why [`ask_until`] gave up.
+#[derive(Debug, thiserror::Error, PartialEq, Eq)]
+pub enum AskError {
+    /// The query could not be sent.
+    #[error("{0}")]
+    Send(String),
+    /// Nothing answered on the key before the deadline.
+    #[error("nothing answered on {0}")]
+    Unanswered(String),
+}
+
+/// Pause between two tries of [`ask_until`].
+pub const ASK_AGAIN_AFTER: Duration = Duration::from_millis(200);
+
+/// Asks `key` until an answer comes, each try waiting up to `per_try`: right
+/// after connecting no route may exist yet, so silence means ask again (after
+/// [`ASK_AGAIN_AFTER`]), until `deadline`.
+pub async fn ask_until(
+    session: &zenoh::Session,
+    key: &str,
+    payload: &[u8],
+    attachment: Option<&[u8]>,
+    per_try: Duration,
+    deadline: Instant,
+) -> Result<Vec<u8>, AskError> {
+    loop {
+        let reply = ask_with(
+            session,
+            key,
+            payload.to_vec(),
+            attachment.map(<[u8]>::to_vec),
+            per_try,
+        )
+        .await
+        .map_err(AskError::Send)?;
+        if let Some(bytes) = reply {
+            return Ok(bytes);
+        }
+        if Instant::now() >= deadline {
+            return Err(AskError::Unanswered(key.to_string()));
+        }
+        tokio::time::sleep(ASK_AGAIN_AFTER).await;
+    }
+}
+
 /// Answers `query` on its own key; a peer gone meanwhile is only logged.
 pub async fn answer(query: &Query, bytes: Vec<u8>) {
     if let Err(e) = query.reply(query.key_expr().clone(), bytes).await {
@@ -138,23 +183,16 @@ mod tests {
                 wait_ms: 0,
             });
             // Right after connecting a route may not exist yet: ask until one does.
-            let deadline = Instant::now() + Duration::from_secs(10);
-            let bytes = loop {
-                match ask(
-                    &client,
-                    "leap/test/rpc",
-                    claim.clone(),
-                    Duration::from_secs(2),
-                )
-                .await
-                {
-                    Ok(Some(bytes)) => break bytes,
-                    Ok(None) if Instant::now() < deadline => {
-                        tokio::time::sleep(Duration::from_millis(50)).await
-                    }
-                    other => panic!("no answer: {other:?}"),
-                }
-            };
+            let bytes = ask_until(
+                &client,
+                "leap/test/rpc",
+                &claim,
+                None,
+                Duration::from_secs(2),
+                Instant::now() + Duration::from_secs(10),
+            )
+            .await
+            .expect("an answer");
             assert_eq!(codec::decode::<ClaimReply>(&bytes), Ok(ClaimReply::Nothing));
             serving.await.expect("served");
             let silent = ask(
@@ -166,6 +204,19 @@ mod tests {
             .await
             .expect("sent");
             assert_eq!(silent, None);
+            let unanswered = ask_until(
+                &client,
+                "leap/test/nobody",
+                &claim,
+                None,
+                Duration::from_millis(100),
+                Instant::now() + Duration::from_millis(300),
+            )
+            .await;
+            assert_eq!(
+                unanswered,
+                Err(AskError::Unanswered("leap/test/nobody".into()))
+            );
         });
     }
 
