@@ -198,7 +198,7 @@ mod tests {
             let silent = ask(
                 &client,
                 "leap/test/nobody",
-                claim,
+                claim.clone(),
                 Duration::from_millis(300),
             )
             .await
