@@ -609,6 +609,12 @@ impl Frames {
 pub const PHYSICS_HZ: u32 = 480;
 
 impl DatasetSpec {
+    /// Whether `failed` of `demos` is more than `max_failed_fraction` allows:
+    /// such a build keeps its demos but is not a dataset to train on.
+    pub fn too_many_failed(&self, failed: u64, demos: u64) -> bool {
+        failed as f64 > self.max_failed_fraction * demos as f64
+    }
+
     /// Whether demos are recorded as trajectories.
     pub fn trajectory(&self) -> bool {
         self.record == Record::Trajectory

@@ -11,7 +11,6 @@ use std::time::Instant;
 
 use anyhow::{Context, bail};
 use leap_common::job_file::JobFile;
-use leap_common::jobs::JobKind;
 use leap_dataset::manifest::Manifest;
 use leap_dataset::verify::{self, Depth};
 use leap_protocol::build_id::BuildId;
@@ -110,16 +109,7 @@ pub fn run(args: &SubmitArgs) -> anyhow::Result<()> {
                     bytes: bytes.clone(),
                 })
                 .collect(),
-            units: jobs
-                .iter()
-                .map(|j| match j.kind {
-                    JobKind::Demos { count, .. } => u64::from(count),
-                    JobKind::StateConfigs { .. }
-                    | JobKind::Noop { .. }
-                    | JobKind::Train { .. }
-                    | JobKind::Eval { .. } => 0,
-                })
-                .collect(),
+            units: jobs.iter().map(expand::units_of).collect(),
             unit: "demos",
             capability: leap_protocol::messages::capability::of_dataset(spec),
             train_inputs: Vec::new(),
@@ -165,7 +155,7 @@ pub fn run(args: &SubmitArgs) -> anyhow::Result<()> {
         finalize::finalize(&out, &job, &identity.build, &smsl, &jobs, &reports)?
     };
     let c = &manifest.counts;
-    let too_many_failed = c.failed as f64 > spec.max_failed_fraction * c.demos as f64;
+    let too_many_failed = spec.too_many_failed(c.failed, c.demos);
     // Training reads the committed dataset; not one that failed its own bar.
     let trained = match &job.spec.train {
         Some(train) if !too_many_failed => {

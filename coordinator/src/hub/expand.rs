@@ -34,6 +34,18 @@ pub fn check_size(job: &JobFile, smsl: &Smsl) -> Result<(), leap_common::job_fil
     Ok(())
 }
 
+/// Demos a job records: what a build's progress counts (both hosts, the
+/// one-shot `submit` and the service, count them so).
+pub fn units_of(job: &Job) -> u64 {
+    match job.kind {
+        JobKind::Demos { count, .. } => u64::from(count),
+        JobKind::StateConfigs { .. }
+        | JobKind::Noop { .. }
+        | JobKind::Train { .. }
+        | JobKind::Eval { .. } => 0,
+    }
+}
+
 /// All jobs of a build, stage 1 first; `basis` is the job file's
 /// [`leap_common::identity::Identity::jobs`]. Call [`check_size`] first.
 pub fn expand(basis: &str, smsl: &Smsl, spec: &DatasetSpec) -> Vec<Job> {

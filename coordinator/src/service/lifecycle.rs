@@ -186,7 +186,7 @@ fn finish(serving: &OnHub, served: BuildOutcome) -> Result<Manifest, BuildFailur
     .map_err(BuildFailure::Finalize)?;
     let spec = &checked.job.spec.dataset;
     let c = &manifest.counts;
-    if c.failed as f64 > spec.max_failed_fraction * c.demos as f64 {
+    if spec.too_many_failed(c.failed, c.demos) {
         return Err(BuildFailure::TooManyDemosFailed {
             failed: c.failed,
             demos: c.demos,

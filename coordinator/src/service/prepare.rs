@@ -18,7 +18,7 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 use leap_common::identity::Identity;
 use leap_common::job_file::JobFile;
-use leap_common::jobs::{Job, JobKind};
+use leap_common::jobs::JobKind;
 use leap_common::smsl::Smsl;
 use leap_dataset::shard::sha256_hex;
 use leap_protocol::messages::{Asset, JobReport};
@@ -206,7 +206,7 @@ pub fn prepare(
         done.push(found);
     }
     store.append_jobs(build, &linked)?;
-    let units: Vec<u64> = jobs.iter().map(units_of).collect();
+    let units: Vec<u64> = jobs.iter().map(expand::units_of).collect();
     let demos = units.iter().sum();
     let plan = BuildPlan {
         build: build.clone(),
@@ -228,17 +228,6 @@ pub fn prepare(
         reused: linked.len() as u64,
         demos,
     })
-}
-
-/// Demos a job records.
-pub fn units_of(job: &Job) -> u64 {
-    match job.kind {
-        JobKind::Demos { count, .. } => u64::from(count),
-        JobKind::StateConfigs { .. }
-        | JobKind::Noop { .. }
-        | JobKind::Train { .. }
-        | JobKind::Eval { .. } => 0,
-    }
 }
 
 /// Whether the file holds the output `report` vouches for.
