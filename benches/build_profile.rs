@@ -93,7 +93,7 @@ fn main() {
                 .expect("job file");
             let identity = leap_sim::assets::identity(&job).expect("identity");
             let sim = Simulator::new(&job).expect("simulator");
-            let jobs = leap_coordinator::hub::expand::expand(
+            let jobs = leap_coordinator::pipeline::expand::expand(
                 &identity.jobs,
                 &sim.machine,
                 &job.spec.dataset,

@@ -34,7 +34,7 @@ fn main() {
     let sim = Simulator::new(&job).expect("simulator");
     let jobs = {
         let smsl = &sim.machine;
-        leap_coordinator::hub::expand::expand(&identity.jobs, smsl, &job.spec.dataset)
+        leap_coordinator::pipeline::expand::expand(&identity.jobs, smsl, &job.spec.dataset)
     };
     let demos = 920;
     println!(

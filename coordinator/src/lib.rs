@@ -6,6 +6,9 @@ pub mod certs;
 pub mod draft;
 pub mod graph;
 pub mod hub;
+pub mod images;
+pub mod pipeline;
+pub mod sheet;
 
 pub mod cli;
 pub mod commands;

@@ -11,9 +11,9 @@ use leap_protocol::session::is_loopback;
 
 use crate::certs;
 use crate::cli::ClusterArgs;
-use crate::commands::submit::worker_program;
 use crate::hub::dispatch::Policy;
 use crate::hub::server::HubOptions;
+use crate::pipeline::local_workers::worker_program;
 
 /// Endpoints, policy and security from the flags; a free loopback port when
 /// no endpoint is given.

@@ -21,8 +21,8 @@ use leap_dataset::schema::{ACTION_LEN, CAMERAS};
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use serde_json::json;
 
-use super::images;
 use crate::cli::{ExportArgs, ExportFormat};
+use crate::images;
 
 /// Rows decoded at a time: each holds six 640x480 images.
 const BATCH_ROWS: usize = 8;

@@ -4,7 +4,6 @@ pub mod bench_dispatch;
 pub mod certs;
 pub mod cluster;
 pub mod export;
-pub mod images;
 pub mod inspect;
 pub mod plan;
 pub mod remote;

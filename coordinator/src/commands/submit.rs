@@ -22,7 +22,7 @@ use crate::commands::cluster;
 use crate::hub::build_run::BuildPlan;
 use crate::hub::journal::Journal;
 use crate::hub::one_build;
-use crate::hub::{expand, finalize, folder, training};
+use crate::pipeline::{expand, finalize, folder, training};
 
 /// Builds (or resumes, or repairs) the dataset.
 pub fn run(args: &SubmitArgs) -> anyhow::Result<()> {
@@ -263,15 +263,6 @@ fn local_workers(args: &SubmitArgs) -> anyhow::Result<usize> {
         Some(n) => Ok(n),
         None => Ok(std::thread::available_parallelism().map_or(1, |n| n.get())),
     }
-}
-
-/// The `worker` program local workers run: `LEAP_WORKER`, else beside this one.
-pub fn worker_program() -> anyhow::Result<PathBuf> {
-    if let Some(p) = std::env::var_os("LEAP_WORKER") {
-        return Ok(PathBuf::from(p));
-    }
-    let me = std::env::current_exe().context("cannot locate the coordinator program")?;
-    Ok(me.with_file_name("worker"))
 }
 
 /// Why the build is refused although written: how many failed and why, most

@@ -88,7 +88,7 @@ fn shard_contents(
     )
     .with_context(|| format!("{} is not a state machine", smsl_path.display()))?;
     let random = job.spec.dataset.mode == DatasetMode::RandomPlacement;
-    let jobs = crate::hub::expand::expand("", &smsl, &job.spec.dataset);
+    let jobs = crate::pipeline::expand::expand("", &smsl, &job.spec.dataset);
     Ok(Some(
         jobs.into_iter()
             .filter_map(|j| match j.kind {

@@ -86,7 +86,7 @@ pub fn run(args: &DraftArgs) -> anyhow::Result<()> {
     );
     let assets_setting = prompt::relative(&assets, &out_dir).display().to_string();
     let checker = Checker {
-        worker: crate::commands::submit::worker_program()?,
+        worker: crate::pipeline::local_workers::worker_program()?,
         scratch: out_dir.join(format!(".{stem}.draft-{}.toml", std::process::id())),
         shown_as: out.display().to_string(),
         sample: args.sample as usize,

@@ -11,8 +11,8 @@ use leap_protocol::session::{self, Role};
 
 use crate::hub::build_run::BuildPlan;
 use crate::hub::job_table::JobTable;
-use crate::hub::local_workers::LocalWorkers;
 use crate::hub::server::{BuildOutcome, Hub, HubOptions};
+use crate::pipeline::local_workers::LocalWorkers;
 
 /// How long a finished build's coordinator stays to tell its workers: each
 /// hears it at its next claim, answered at once, and leaves; one that claimed

@@ -142,7 +142,7 @@ fn not_found(path: &str) -> (u16, &'static str, Vec<u8>) {
 
 fn contact_sheet(dir: &str) -> Option<Vec<u8>> {
     let m = leap_dataset::manifest::Manifest::read(Path::new(dir)).ok()??;
-    crate::commands::inspect::contact_sheet(Path::new(dir), &m).ok()
+    crate::sheet::contact_sheet(Path::new(dir), &m).ok()
 }
 
 /// A build's machine with its transitions coloured.

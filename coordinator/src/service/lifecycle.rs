@@ -16,7 +16,7 @@ use leap_protocol::messages::{Asset, JobReport};
 use tokio::sync::mpsc;
 
 use crate::hub::server::{BuildOutcome, Hub};
-use crate::hub::{finalize, training};
+use crate::pipeline::{finalize, training};
 use crate::service::control_plane::ControlError;
 use crate::service::isolate::isolated;
 use crate::service::prepare::{self, PlanLimits, Prepared};
@@ -211,7 +211,7 @@ impl Service {
                 )?;
                 // A write the killed service left half done: its job runs again.
                 if b.dir.is_dir() {
-                    crate::hub::folder::remove_temporaries(&b.dir)?;
+                    crate::pipeline::folder::remove_temporaries(&b.dir)?;
                 }
                 let assets = self.store.build_assets(&b.id)?;
                 self.start_preparing(&b, assets)?;

@@ -33,10 +33,10 @@ use leap_protocol::session::{self, Role};
 use tokio::sync::mpsc;
 use zenoh::query::Query;
 
-use crate::hub::folder::lock_file;
-use crate::hub::local_workers::LocalWorkers;
 use crate::hub::server::{Hub, HubOptions};
-use crate::hub::training;
+use crate::pipeline::folder::lock_file;
+use crate::pipeline::local_workers::LocalWorkers;
+use crate::pipeline::training;
 use crate::service::control_plane::{Answer, Caller, CheckedRequest};
 use crate::service::lifecycle::{PrepareDone, Service};
 use crate::service::local_credential::LocalCredential;

@@ -25,7 +25,7 @@ use leap_protocol::messages::{Asset, JobReport};
 use leap_scene::assets::AssetSource;
 
 use crate::hub::build_run::BuildPlan;
-use crate::hub::expand;
+use crate::pipeline::expand;
 use crate::service::store::{BuildRow, JobRow, Store};
 
 /// A job file checked the way `submit` checks it, before anything is written.

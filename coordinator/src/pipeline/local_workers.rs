@@ -163,3 +163,13 @@ impl Drop for LocalWorkers {
         self.stop();
     }
 }
+
+/// The `worker` program local workers run: `LEAP_WORKER`, else beside this one.
+pub fn worker_program() -> anyhow::Result<std::path::PathBuf> {
+    if let Some(p) = std::env::var_os("LEAP_WORKER") {
+        return Ok(std::path::PathBuf::from(p));
+    }
+    let me = std::env::current_exe()
+        .map_err(|e| anyhow::anyhow!("cannot locate the coordinator program: {e}"))?;
+    Ok(me.with_file_name("worker"))
+}
