@@ -31,7 +31,7 @@ for ((r = 1; r <= rounds; r++)); do
   for label in before after; do
     d="$before"; [ "$label" = after ] && d="$after"
     "$d/coordinator" bench-dispatch --jobs 100000 --workers 2 --slots 64 --json 2>/dev/null |
-      python3 -c 'import json,sys; print(json.load(sys.stdin)["jobs_per_second"])' >> "$work/dispatch-$label"
+      python3 scripts/jobs_per_second.py >> "$work/dispatch-$label"
     out="$work/river-$label-$r"
     start=$(date +%s.%N)
     "$d/coordinator" submit jobs/river.toml --out "$out" --workers 2 >/dev/null 2>&1

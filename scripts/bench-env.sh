@@ -15,7 +15,8 @@ fi
 wheel="$(scripts/wheel.sh --no-install)"
 "$venv/bin/pip" install --quiet --disable-pip-version-check --force-reinstall --no-deps "$wheel" >&2
 # The expert's River demos to replay: one per transition, their actions only.
-bin="${LEAP_BIN_DIR:-$HOME/.cache/leap/target/debug}"
+. scripts/target-env.sh
+bin="${LEAP_BIN_DIR:-$CARGO_TARGET_DIR/debug}"
 work="$(mktemp -d)"
 trap 'rm -rf "$work"' EXIT
 "$bin/coordinator" submit jobs/river.toml --out "$work/river" --json \

@@ -9,7 +9,8 @@
 # test command's; docs/BENCHMARKS.md keeps the figures)
 set -euo pipefail
 cd "$(dirname "$0")/.."
-bin="${LEAP_BIN_DIR:-$HOME/.cache/leap/target/debug}"
+. scripts/target-env.sh
+bin="${LEAP_BIN_DIR:-$CARGO_TARGET_DIR/debug}"
 seeds="${LEAP_BENCH_SEEDS:-2}"
 steps="${LEAP_BENCH_STEPS:-300}"
 python="$(scripts/python-env.sh lerobot)"

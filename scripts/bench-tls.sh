@@ -22,7 +22,7 @@ for ((r = 1; r <= rounds; r++)); do
     [ "$label" = tls ] && flags=(--tls "$work/ca/coord")
     if LEAP_WORKER="$bin/worker" "$bin/coordinator" bench-dispatch --jobs 100000 --workers 2 --slots 64 --json "${flags[@]}" \
       > "$work/out" 2> "$work/err"; then
-      python3 -c 'import json,sys; print(json.load(sys.stdin)["jobs_per_second"])' < "$work/out" >> "$work/dispatch-$label"
+      python3 scripts/jobs_per_second.py < "$work/out" >> "$work/dispatch-$label"
     else
       # Counted, not hidden: a failed run is reported with its last words.
       echo "round $r, $label: bench-dispatch failed:" >&2

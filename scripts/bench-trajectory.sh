@@ -12,7 +12,8 @@
 # the test command's; docs/BENCHMARKS.md keeps the figures)
 set -euo pipefail
 cd "$(dirname "$0")/.."
-bin="${LEAP_BIN_DIR:-$HOME/.cache/leap/target/debug}"
+. scripts/target-env.sh
+bin="${LEAP_BIN_DIR:-$CARGO_TARGET_DIR/debug}"
 seeds="${LEAP_BENCH_SEEDS:-2}"
 work="$(mktemp -d)"
 trap 'rm -rf "$work"' EXIT
@@ -25,20 +26,7 @@ build() {
         "$bin/coordinator" submit jobs/river.toml --out "$out" --json \
         --set "dataset.demos_per_transition=$seeds" "$@" > "$work/$name.json" 2> "$work/$name.log" ||
         { cat "$work/$name.log" >&2; exit 1; }
-    python3 - "$name" "$out" "$work/$name.time" "$work/$name.json" <<'EOF'
-import json, pathlib, sys
-name, out, times, summary = sys.argv[1:]
-out = pathlib.Path(out)
-user, system = map(float, open(times).read().split()[-2:])
-demos = json.load(open(summary))["demos"]
-info = json.loads((out / "meta/info.json").read_text())
-size = lambda d: sum(f.stat().st_size for f in (out / d).rglob("*") if f.is_file()) if (out / d).exists() else 0
-data, videos = size("data"), size("videos")
-seconds = info["total_frames"] / info["fps"] if info["fps"] > 1 else 0
-per_s = f"{videos / seconds / 1e3:9.1f}" if videos else "        -"
-print(f"{name:<12} {demos:>5} {(user + system) / demos * 1e3:>9.1f} ms {(data + videos) / demos / 1e3:>9.1f} kB "
-      f"{seconds / demos:>6.2f} s {per_s} kB/s {data / 1e6:>8.1f} MB {videos / 1e6:>8.1f} MB")
-EOF
+    python3 scripts/trajectory_build_row.py "$name" "$out" "$work/$name.time" "$work/$name.json"
 }
 
 echo "$(date -u +%F) $(nproc) cores, binaries in $bin, River, $seeds demos per transition"

@@ -2,8 +2,7 @@
 # (scripts/test.sh, scripts/cargo.sh): where it is, and the lint-while-compiling
 # wrapper, so that what one builds the other reuses.
 #   . scripts/cargo-env.sh
-# A shared target dir outside the clone, so CI and fresh clones reuse builds.
-export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$HOME/.cache/leap/target}"
+. scripts/target-env.sh
 export CARGO_TERM_COLOR=never
 # Test binaries bake their checkout's path in (env!("CARGO_MANIFEST_DIR")), and
 # cargo reuses a binary built from another clone of the same sources: when the

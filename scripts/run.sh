@@ -5,11 +5,11 @@
 # Usage: scripts/run.sh [JOB.toml] [submit flags...]
 set -euo pipefail
 cd "$(dirname "$0")/.."
-export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$HOME/.cache/leap/target}"
+. scripts/target-env.sh
 job="${1:-jobs/river.toml}"
 shift || true
 # Cargo's own progress shows: the first build on a fresh machine takes minutes.
-cargo build --release --bin coordinator --bin worker
+build_release
 bin="$CARGO_TARGET_DIR/release"
 "$bin/coordinator" submit "$job" "$@"
 name="$(basename "$job" .toml)"

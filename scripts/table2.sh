@@ -15,7 +15,7 @@
 # report to $LEAP_RESULTS (default docs/RESULTS.md, its chart beside it in results/).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$HOME/.cache/leap/target}"
+. scripts/target-env.sh
 
 task="${1:?usage: scripts/table2.sh TASK [--scale small|paper]}"
 shift
@@ -50,7 +50,7 @@ fi
 if [ -n "${LEAP_BIN_DIR:-}" ]; then
   bin="$LEAP_BIN_DIR"
 else
-  cargo build --release --quiet --bin coordinator --bin worker
+  build_release --quiet
   cargo build --release --quiet -p leap-trainer --bin trainer
   bin="$CARGO_TARGET_DIR/release"
 fi
@@ -61,12 +61,7 @@ mkdir -p "$work"
 # so the seeds per column follow from the machine's transitions per operation.
 if [ -n "$per_op" ]; then
   plan="$("$bin/coordinator" plan "$job" --json)"
-  seeds="$(python3 -c '
-import json, math, sys
-p = json.loads(sys.argv[1])
-per = p["transitions"] / p["operations"]
-print(" ".join(str(math.ceil(int(n) / per)) for n in sys.argv[2].split()))
-' "$plan" "$per_op")"
+  seeds="$(python3 scripts/table2_seeds.py "$plan" "$per_op")"
 fi
 
 # --seeds: only these columns (e.g. when time allows only some).
@@ -101,11 +96,7 @@ for n in $seeds; do
     train="$("$bin/trainer" train --dataset "$data" --out "$model" --steps "$steps" --json $resume $model_sets)"
     evaluation="$("$bin/trainer" eval --job "$job" --model "$model" --episodes "$episodes" \
       --rollouts "$rollouts" --seed "$eval_seed" --json --plot "$work/eval-$mode-$n-$tag.png")"
-    python3 -c '
-import json, sys
-print(json.dumps({"seeds": int(sys.argv[1]), "mode": sys.argv[2], "build": json.loads(sys.argv[3]),
-                  "train": json.loads(sys.argv[4]), "eval": json.loads(sys.argv[5])}))
-' "$n" "$mode" "$build" "$train" "$evaluation" > "$cell.tmp"
+    python3 scripts/table2_cell.py "$n" "$mode" "$build" "$train" "$evaluation" > "$cell.tmp"
     mv "$cell.tmp" "$cell"
     cat "$cell" >> "$results"
   done
