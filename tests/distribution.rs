@@ -122,7 +122,7 @@ fn one_or_three_workers_give_the_thread_builds_bytes() {
         .expect("river");
     let identity = leap_sim::assets::identity(&job).expect("identity");
     let smsl = leap_common::smsl::plan(&job.compile().expect("compiles")).expect("plans");
-    let jobs = leap_coordinator::hub::expand::expand(&identity.jobs, &smsl, &job.spec.dataset);
+    let jobs = leap_coordinator::pipeline::expand::expand(&identity.jobs, &smsl, &job.spec.dataset);
     let sim = leap_sim::runner::Simulator::new(&job).expect("simulator");
     threads::thread_build(&sim, &job, &jobs, 2, &thread);
     let outputs = files(&thread);
