@@ -179,9 +179,7 @@ impl Task {
             .chain(spec.positions.iter().map(|p| &p.name));
         for name in all_names {
             let n = name.get_ref().as_str();
-            let ok = n.chars().next().is_some_and(|c| c.is_ascii_alphabetic())
-                && n.chars().all(|c| c.is_ascii_alphanumeric() || c == '_');
-            if !ok {
+            if !is_name(n) {
                 return Err(at(
                     name.span(),
                     format!(
@@ -1002,9 +1000,7 @@ fn kinds_of(
     for (e, spec) in job.spec.entities.iter().enumerate() {
         let Some(kind) = &spec.kind else { continue };
         let name = kind.get_ref();
-        let plain = name.chars().next().is_some_and(|c| c.is_ascii_alphabetic())
-            && name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_');
-        if !plain
+        if !is_name(name)
             || entity_names.contains(name)
             || position_names.contains(name)
             || RESERVED.contains(&name.as_str())
@@ -1050,6 +1046,13 @@ fn kinds_of(
         kind_of[e] = Some(k as u8);
     }
     Ok((kinds, kind_of))
+}
+
+/// Whether `n` is shaped as an entity's, position's or kind's name: ASCII
+/// letters, digits and `_`, starting with a letter.
+fn is_name(n: &str) -> bool {
+    n.chars().next().is_some_and(|c| c.is_ascii_alphabetic())
+        && n.chars().all(|c| c.is_ascii_alphanumeric() || c == '_')
 }
 
 /// Names the expression language keeps for itself.
