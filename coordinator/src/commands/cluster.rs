@@ -15,6 +15,19 @@ use crate::hub::dispatch::Policy;
 use crate::hub::server::HubOptions;
 use crate::pipeline::local_workers::worker_program;
 
+/// `--workers`, checked against the endpoints: zero local workers needs a way
+/// for others to join.
+pub fn local_workers(cluster: &ClusterArgs, workers: Option<usize>) -> anyhow::Result<usize> {
+    let open = !cluster.listen.is_empty() || !cluster.connect.is_empty();
+    match workers {
+        Some(0) if !open => bail!(
+            "--workers 0 starts no local worker, and without --listen or --connect no other worker can join: give 1 or more, or add --listen tls/0.0.0.0:7447 with --tls FOLDER (or --insecure on a network you trust)"
+        ),
+        Some(n) => Ok(n),
+        None => Ok(std::thread::available_parallelism().map_or(1, |n| n.get())),
+    }
+}
+
 /// Endpoints, policy and security from the flags; a free loopback port when
 /// no endpoint is given.
 pub fn serve_options(cluster: &ClusterArgs, local_workers: usize) -> anyhow::Result<HubOptions> {

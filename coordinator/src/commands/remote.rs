@@ -14,8 +14,8 @@ use leap_protocol::control::{
 use leap_protocol::messages::Asset;
 
 use crate::cli::{BuildArgs, JobArgs, ScheduleCommand, StatusArgs, SubmitArgs, ToArgs};
+use crate::pipeline::check;
 use crate::service::client::{ServiceClient, request};
-use crate::service::prepare;
 use crate::service::schedule::Schedule;
 
 /// A line of what the service answered, its names and messages printable
@@ -33,7 +33,7 @@ fn submission(job: &JobArgs, priority: u32) -> anyhow::Result<(Submission, JobFi
         .into_iter()
         .map(|(path, bytes)| Asset { path, bytes })
         .collect();
-    let checked = prepare::check_job(file.clone(), &assets)?;
+    let checked = check::check_job(file.clone(), &assets)?;
     Schedule::of_job(&checked.job)?;
     let job_name = job
         .job

@@ -4,7 +4,7 @@ use anyhow::bail;
 
 use crate::cli::ServeArgs;
 use crate::commands::cluster::serve_options;
-use crate::service::prepare::PlanLimits;
+use crate::pipeline::check::PlanLimits;
 use crate::service::{self, ServiceOptions};
 
 /// Runs the service until SIGTERM or SIGINT.

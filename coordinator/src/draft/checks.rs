@@ -12,7 +12,7 @@ use leap_common::job_file::JobFile;
 use leap_common::smsl::{self, Smsl};
 use serde::Serialize;
 
-use crate::service::prepare::PlanLimits;
+use crate::pipeline::check::PlanLimits;
 
 /// The stages, in order.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]

@@ -19,7 +19,7 @@ use serde::Serialize;
 use serde_json::json;
 
 use crate::cli::DraftArgs;
-use crate::service::prepare::PlanLimits;
+use crate::pipeline::check::PlanLimits;
 use chat::{Chat, Message};
 use checks::{Checker, Verdict};
 use transcript::Transcript;

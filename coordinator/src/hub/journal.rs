@@ -15,9 +15,10 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use leap_common::jobs::{Job, JobId};
-use leap_dataset::shard::sha256_hex;
 use leap_protocol::messages::JobReport;
 use serde::{Deserialize, Serialize};
+
+use crate::pipeline::intact::intact;
 
 #[derive(Serialize, Deserialize)]
 struct Line {
@@ -84,7 +85,7 @@ impl Journal {
     /// The report of a finished job whose output is still intact, if any.
     pub fn done(&self, dataset: &Path, job: &Job) -> Option<JobReport> {
         let report = self.reports.get(&job.id)?;
-        intact(dataset, job, report).then(|| report.clone())
+        intact(dataset, &job.output, report).then(|| report.clone())
     }
 
     /// Every job recorded, with its last report (intact or not).
@@ -117,14 +118,6 @@ impl Journal {
         }
         Ok(())
     }
-}
-
-/// Whether every file `report` vouches for is in `dataset` with its SHA-256:
-/// the job's output, and a train or eval job's other files.
-pub fn intact(dataset: &Path, job: &Job, report: &JobReport) -> bool {
-    report.written(&job.output).iter().all(|(path, sha)| {
-        std::fs::read(dataset.join(path)).is_ok_and(|bytes| sha256_hex(&bytes) == *sha)
-    })
 }
 
 #[cfg(test)]

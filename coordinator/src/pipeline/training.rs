@@ -17,9 +17,10 @@ use leap_protocol::messages::{Asset, JobReport};
 use serde::Serialize;
 
 use crate::hub::build_run::BuildPlan;
-use crate::hub::journal::{Journal, intact};
+use crate::hub::journal::Journal;
 use crate::hub::one_build;
 use crate::hub::server::{self, HubOptions};
+use crate::pipeline::intact::intact;
 
 /// The two jobs of the training step. A train job's id hashes what the model
 /// depends on: the jobs basis, the `[train]` section and the bytes of the
@@ -120,7 +121,7 @@ pub fn plan(
     let jobs = jobs(step.basis, step.spec, manifest);
     let done = jobs
         .iter()
-        .map(|j| done(j).filter(|r| intact(dir, j, r)))
+        .map(|j| done(j).filter(|r| intact(dir, &j.output, r)))
         .collect();
     Ok(BuildPlan {
         build: step.build.training_step(),

@@ -11,9 +11,9 @@ use leap_protocol::control::{BuildState, Control, ControlReply, EventKind, Submi
 use leap_protocol::keys;
 
 use crate::hub::server::Hub;
+use crate::pipeline::check::{self, Checked, PlanLimits};
 use crate::service::isolate::isolated;
 use crate::service::lifecycle::Service;
-use crate::service::prepare::{self, Checked, PlanLimits};
 use crate::service::schedule::Schedule;
 use crate::service::status;
 use crate::service::store::{BuildRow, ScheduleRow, now_ms};
@@ -221,7 +221,7 @@ impl PendingCheck {
         };
         let (name, text, assets) = (s.job_name.clone(), s.job_text.clone(), s.assets.clone());
         let checked = isolated("check", move || {
-            prepare::check_within(&name, &text, &assets, limits)
+            check::check_within(&name, &text, &assets, limits)
         });
         CheckedRequest {
             request: self.request,

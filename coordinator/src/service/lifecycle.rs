@@ -12,14 +12,16 @@ use anyhow::Context;
 use leap_dataset::manifest::Manifest;
 use leap_protocol::build_id::BuildId;
 use leap_protocol::control::{BuildState, EventKind, Submission};
-use leap_protocol::messages::{Asset, JobReport};
+use leap_protocol::messages::Asset;
 use tokio::sync::mpsc;
 
 use crate::hub::server::{BuildOutcome, Hub};
-use crate::pipeline::{finalize, training};
+use crate::pipeline::check::{Checked, PlanLimits};
+use crate::pipeline::finish::{self, BuildFailure};
+use crate::pipeline::training;
 use crate::service::control_plane::ControlError;
 use crate::service::isolate::isolated;
-use crate::service::prepare::{self, PlanLimits, Prepared};
+use crate::service::prepare::{self, Prepared};
 use crate::service::schedule::Schedule;
 use crate::service::store::{BuildRow, Store, WorkerRow, now_ms};
 use crate::service::store_table::StoreTable;
@@ -27,7 +29,7 @@ use crate::service::{http, status};
 
 /// A build on the hub: its checked job file and its version's folder.
 struct OnHub {
-    checked: prepare::Checked,
+    checked: Checked,
     dir: PathBuf,
     /// The version (the store's build id); on the hub, a training step goes
     /// by its [`BuildId::training_step`].
@@ -73,40 +75,6 @@ pub struct Service {
     pub(super) local_credential: Option<String>,
     /// Events of the hub not yet in the store (it was full), oldest first.
     unsaved_events: VecDeque<(BuildId, EventKind, String)>,
-}
-
-/// Why a build's version did not become `latest` (its failed jobs are in its events).
-#[derive(Debug, thiserror::Error)]
-pub enum BuildFailure {
-    /// Outputs could not be committed (a full disk).
-    #[error("{0}")]
-    Commit(String),
-    /// Jobs failed for good.
-    #[error("{failed} of {jobs} jobs failed; submit again to retry them (the others are reused)")]
-    JobsFailed {
-        /// Jobs failed.
-        failed: usize,
-        /// Jobs in all.
-        jobs: usize,
-    },
-    /// The dataset could not be finalized.
-    #[error("cannot finalize: {0:#}")]
-    Finalize(anyhow::Error),
-    /// More demos failed than the job file allows.
-    #[error(
-        "{failed} of {demos} demos failed, more than dataset.max_failed_fraction = {max}; the version is kept but not made latest"
-    )]
-    TooManyDemosFailed {
-        /// Demos failed.
-        failed: u64,
-        /// Demos in all.
-        demos: u64,
-        /// `dataset.max_failed_fraction`.
-        max: f64,
-    },
-    /// The training step failed, or its evaluation cannot be read.
-    #[error("{0}")]
-    Training(String),
 }
 
 impl Service {
@@ -159,41 +127,6 @@ impl Service {
             .set_build_state(build, BuildState::Failed, Some(why))?;
         self.store.event(Some(build), EventKind::Failed, why)
     }
-}
-
-/// Finalizes an ended build's version, or says why it failed (the failed
-/// jobs themselves are already in its events).
-fn finish(serving: &OnHub, served: BuildOutcome) -> Result<Manifest, BuildFailure> {
-    if let Some(fatal) = served.fatal {
-        return Err(BuildFailure::Commit(fatal));
-    }
-    if !served.failures.is_empty() {
-        return Err(BuildFailure::JobsFailed {
-            failed: served.failures.len(),
-            jobs: served.jobs.len(),
-        });
-    }
-    let reports: Vec<JobReport> = served.reports.into_iter().flatten().collect();
-    let checked = &serving.checked;
-    let manifest = finalize::finalize(
-        &serving.dir,
-        &checked.job,
-        &checked.identity.build,
-        &checked.smsl,
-        &served.jobs,
-        &reports,
-    )
-    .map_err(BuildFailure::Finalize)?;
-    let spec = &checked.job.spec.dataset;
-    let c = &manifest.counts;
-    if spec.too_many_failed(c.failed, c.demos) {
-        return Err(BuildFailure::TooManyDemosFailed {
-            failed: c.failed,
-            demos: c.demos,
-            max: spec.max_failed_fraction,
-        });
-    }
-    Ok(manifest)
 }
 
 impl Service {
@@ -543,7 +476,9 @@ impl Service {
         if serving.training {
             return self.trained(build, &serving, &served);
         }
-        let manifest = match finish(&serving, served) {
+        let finished = finish::finish(&serving.dir, &serving.checked, served)
+            .and_then(|m| finish::within_bar(&m, &serving.checked).map(|()| m));
+        let manifest = match finished {
             Ok(m) => m,
             Err(why) => {
                 self.fail(build, &why.to_string())?;

@@ -55,7 +55,7 @@ pub struct ServiceOptions {
     /// The shortest time between two runs of a schedule it accepts.
     pub min_schedule_interval_s: u64,
     /// How far a submitted job file's plan may grow.
-    pub plan_limits: prepare::PlanLimits,
+    pub plan_limits: crate::pipeline::check::PlanLimits,
 }
 
 /// Job files checked at once (each may plan up to the limits' states); a

@@ -1,7 +1,6 @@
 //! Turning a submitted job file into a servable build, off the event loop:
-//! everything `coordinator submit` checks (the file, its scene and assets, the
-//! plan, the size), the version folder with `job.toml` and `smsl.json`, and
-//! the jobs already done: this build's own (a restarted service) and every
+//! the checks both hosts run ([`crate::pipeline::check`]), the version
+//! folder with `job.toml` and `smsl.json`, and the jobs already done: this build's own (a restarted service) and every
 //! job an earlier version committed under the same id, hard-linked in.
 //!
 //! Hard links, not a content-addressed store: each version folder stays a
@@ -12,136 +11,16 @@
 //! (every write is a new file renamed over the path), so a link never sees
 //! another version's later change.
 
-use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
-use leap_common::identity::Identity;
-use leap_common::job_file::JobFile;
 use leap_common::jobs::JobKind;
-use leap_common::smsl::Smsl;
-use leap_dataset::shard::sha256_hex;
 use leap_protocol::messages::{Asset, JobReport};
-use leap_scene::assets::AssetSource;
 
 use crate::hub::build_run::BuildPlan;
-use crate::pipeline::expand;
+use crate::pipeline::check::{self, Checked, PlanLimits};
+use crate::pipeline::intact::intact;
 use crate::service::store::{BuildRow, JobRow, Store};
-
-/// A job file checked the way `submit` checks it, before anything is written.
-pub struct Checked {
-    /// The job file (its path is its name: no file behind it here).
-    pub job: JobFile,
-    /// Its identity.
-    pub identity: Identity,
-    /// Its machine.
-    pub smsl: Smsl,
-    /// The submitted files loading the scene read, by path: what the
-    /// service keeps of a submission (anything else sent is dropped).
-    pub assets: Vec<Asset>,
-}
-
-/// How far a service lets a submitted job file's plan grow, whatever its own
-/// `[plan]` says: the states and transitions bound the memory and the time of
-/// planning, which runs beside the service's loop.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct PlanLimits {
-    /// Candidate states the enumeration may visit.
-    pub max_candidates: u64,
-    /// Valid states.
-    pub max_states: u64,
-    /// Valid transitions.
-    pub max_transitions: u64,
-}
-
-impl Default for PlanLimits {
-    fn default() -> Self {
-        // A fifth of what one-off builds allow: a service plans beside other
-        // builds (a 12-ring Hanoi, 531,441 states, fits; 13 rings do not).
-        PlanLimits {
-            max_candidates: 10_000_000,
-            max_states: 1_000_000,
-            max_transitions: 10_000_000,
-        }
-    }
-}
-
-impl PlanLimits {
-    /// Lowers `plan`'s limits to these where it asks for more; whether it did.
-    pub fn clamp(&self, plan: &mut leap_common::job_file::PlanSpec) -> bool {
-        let capped = plan.max_candidates > self.max_candidates
-            || plan.max_states > self.max_states
-            || plan.max_transitions > self.max_transitions;
-        plan.max_candidates = plan.max_candidates.min(self.max_candidates);
-        plan.max_states = plan.max_states.min(self.max_states);
-        plan.max_transitions = plan.max_transitions.min(self.max_transitions);
-        capped
-    }
-}
-
-/// Parses, plans and checks a submitted job file (errors name its lines).
-pub fn check(job_name: &str, job_text: &str, assets: &[Asset]) -> anyhow::Result<Checked> {
-    check_job(JobFile::parse(Path::new(job_name), job_text, &[])?, assets)
-}
-
-/// [`check`] within a service's `limits`: a job file may lower its plan's
-/// limits, never raise them above these.
-pub fn check_within(
-    job_name: &str,
-    job_text: &str,
-    assets: &[Asset],
-    limits: PlanLimits,
-) -> anyhow::Result<Checked> {
-    let mut job = JobFile::parse(Path::new(job_name), job_text, &[])?;
-    let capped = limits.clamp(&mut job.spec.plan);
-    check_job(job, assets).map_err(|e| {
-        let too_large = e
-            .chain()
-            .any(|c| c.downcast_ref::<leap_common::smsl::PlanError>().is_some());
-        if capped && too_large {
-            e.context(format!(
-                "this service plans at most {} candidates, {} states and {} transitions whatever the job file says (`serve --max-states`, `--max-transitions`, `--max-candidates`)",
-                limits.max_candidates, limits.max_states, limits.max_transitions
-            ))
-        } else {
-            e
-        }
-    })
-}
-
-/// Plans and checks a loaded job file with the given assets.
-pub fn check_job(job: JobFile, assets: &[Asset]) -> anyhow::Result<Checked> {
-    let job_name = job.path.display().to_string();
-    let sent: BTreeMap<String, Vec<u8>> = assets
-        .iter()
-        .map(|a| (a.path.clone(), a.bytes.clone()))
-        .collect();
-    // What loading the scene reads of what was sent (a file it names but the
-    // submission lacks is refused here); nothing else counts.
-    let bytes = leap_scene::assets::read_assets_in(&job, &AssetSource::Memory(sent))?;
-    let identity = Identity::of_assets(&job, &bytes)?;
-    let used = bytes
-        .iter()
-        .map(|(path, bytes)| Asset {
-            path: path.clone(),
-            bytes: bytes.clone(),
-        })
-        .collect();
-    let task = job.compile()?;
-    let smsl = leap_common::smsl::plan(&task).with_context(|| format!("planning {job_name}"))?;
-    if job.spec.dataset.mode != leap_common::job_file::DatasetMode::DryRun {
-        let model =
-            leap_scene::model::SceneModel::with_assets(&job, &task, &AssetSource::Memory(bytes))?;
-        leap_scene::model::check_capacity(&job, &model, &smsl)?;
-    }
-    expand::check_size(&job, &smsl)?;
-    Ok(Checked {
-        job,
-        identity,
-        smsl,
-        assets: used,
-    })
-}
 
 /// A build ready for the hub.
 pub struct Prepared {
@@ -167,9 +46,8 @@ pub fn prepare(
 ) -> anyhow::Result<Prepared> {
     let (build, dir, priority) = (&row.id, row.dir.as_path(), row.priority);
     let (job_name, job_text) = (row.job_name.as_str(), row.job_text.as_str());
-    let checked = check_within(job_name, job_text, &assets, limits)?;
-    let spec = &checked.job.spec.dataset;
-    let jobs = expand::expand(&checked.identity.jobs, &checked.smsl, spec);
+    let checked = check::check_within(job_name, job_text, &assets, limits)?;
+    let jobs = checked.jobs();
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     write_if_changed(&dir.join("job.toml"), job_text.as_bytes())?;
     write_if_changed(&dir.join("smsl.json"), &serde_json::to_vec(&checked.smsl)?)?;
@@ -178,9 +56,9 @@ pub fn prepare(
     let mut done: Vec<Option<JobReport>> = Vec::with_capacity(jobs.len());
     let mut linked = Vec::new();
     for job in &jobs {
-        // This build's own commit (a restart), if its file is intact.
+        // This build's own commit (a restart), if its files are intact.
         if let Some(row) = own.get(&job.id)
-            && intact(&dir.join(&job.output), &row.report)
+            && intact(dir, &job.output, &row.report)
         {
             done.push(Some(row.report.clone()));
             continue;
@@ -188,8 +66,9 @@ pub fn prepare(
         let mut found = None;
         if !matches!(job.kind, JobKind::Noop { .. }) {
             for (other, row) in store.outputs_of(&job.id, build)? {
-                let from = other.join(&row.output);
-                if intact(&from, &row.report) && link(&from, &dir.join(&job.output))? {
+                if intact(&other, &row.output, &row.report)
+                    && link_all(&other, &row.output, dir, &job.output, &row.report)?
+                {
                     found = Some(row.report);
                     break;
                 }
@@ -206,21 +85,8 @@ pub fn prepare(
         done.push(found);
     }
     store.append_jobs(build, &linked)?;
-    let units: Vec<u64> = jobs.iter().map(expand::units_of).collect();
-    let demos = units.iter().sum();
-    let plan = BuildPlan {
-        build: build.clone(),
-        job_name: job_name.to_string(),
-        job_text: job_text.to_string(),
-        assets,
-        units,
-        unit: "demos",
-        capability: leap_protocol::messages::capability::of_dataset(spec),
-        train_inputs: Vec::new(),
-        jobs,
-        done,
-        priority,
-    };
+    let plan = checked.build_plan(build.clone(), job_name.to_string(), jobs, done, priority);
+    let demos = plan.units.iter().sum();
     Ok(Prepared {
         plan,
         checked,
@@ -230,18 +96,27 @@ pub fn prepare(
     })
 }
 
-/// Whether the file holds the output `report` vouches for.
-fn intact(path: &Path, report: &JobReport) -> bool {
-    let Some((sha, size)) = report.expected_output() else {
-        return true;
-    };
-    let Ok(meta) = std::fs::symlink_metadata(path) else {
-        return false;
-    };
-    if !meta.is_file() || size.is_some_and(|s| s != meta.len()) {
-        return false;
+/// Links every file `report` vouches for from the version in `from_dir`
+/// into `to_dir` (the output from `from_output` to `to_output`); whether all
+/// of them could be.
+fn link_all(
+    from_dir: &Path,
+    from_output: &str,
+    to_dir: &Path,
+    to_output: &str,
+    report: &JobReport,
+) -> anyhow::Result<bool> {
+    for (path, _) in report.written(from_output) {
+        let to = if path == from_output {
+            to_output
+        } else {
+            &path
+        };
+        if !link(&from_dir.join(&path), &to_dir.join(to))? {
+            return Ok(false);
+        }
     }
-    std::fs::read(path).is_ok_and(|b| sha256_hex(&b) == sha)
+    Ok(true)
 }
 
 /// Hard-links `from` to `to` (a copy where links cannot be made); whether it worked.
