@@ -28,20 +28,20 @@ fn path(p: &Path) -> &str {
 }
 
 /// A running `coordinator serve` and where it keeps things.
-struct Service {
+struct ServiceProcess {
     process: Watched,
     to: String,
     state: PathBuf,
     data: PathBuf,
 }
 
-impl Service {
-    fn start(dir: &Path, port: u16, workers: usize) -> Service {
-        Service::start_with(dir, port, workers, &[])
+impl ServiceProcess {
+    fn start(dir: &Path, port: u16, workers: usize) -> ServiceProcess {
+        ServiceProcess::start_with(dir, port, workers, &[])
     }
 
-    fn start_with(dir: &Path, port: u16, workers: usize, extra: &[&str]) -> Service {
-        Service::start_with_env(dir, port, workers, extra, &[])
+    fn start_with(dir: &Path, port: u16, workers: usize, extra: &[&str]) -> ServiceProcess {
+        ServiceProcess::start_with_env(dir, port, workers, extra, &[])
     }
 
     /// With `env` set for the service (and so its local workers).
@@ -51,7 +51,7 @@ impl Service {
         workers: usize,
         extra: &[&str],
         env: &[(&str, &str)],
-    ) -> Service {
+    ) -> ServiceProcess {
         let to = format!("tcp/127.0.0.1:{port}");
         let (state, data) = (dir.join("state"), dir.join("data"));
         let mut cmd = Command::new(env!("CARGO_BIN_EXE_coordinator"));
@@ -63,7 +63,7 @@ impl Service {
             .current_dir(repo());
         let process = Watched::spawn(&mut cmd);
         process.wait_for("serving:", Duration::from_secs(60));
-        Service {
+        ServiceProcess {
             process,
             to,
             state,
@@ -151,7 +151,7 @@ fn ended_ok(b: &serde_json::Value) {
 #[test]
 fn builds_submitted_from_elsewhere_share_the_workers_and_equal_the_embedded_build() {
     let dir = tempfile::tempdir().expect("temp dir");
-    let service = Service::start(dir.path(), free_port(), 2);
+    let service = ServiceProcess::start(dir.path(), free_port(), 2);
     let river = service.submit("jobs/river.toml", RIVER);
     let hanoi = service.submit(
         "jobs/hanoi.toml",
@@ -220,7 +220,7 @@ fn builds_submitted_from_elsewhere_share_the_workers_and_equal_the_embedded_buil
 fn a_killed_service_resumes_its_build_and_keeps_its_history() {
     let dir = tempfile::tempdir().expect("temp dir");
     let port = free_port();
-    let mut service = Service::start(dir.path(), port, 1);
+    let mut service = ServiceProcess::start(dir.path(), port, 1);
     let first = service.submit(
         "jobs/river.toml",
         &["--set", "dataset.demos_per_transition=1"],
@@ -272,7 +272,7 @@ fn a_killed_service_resumes_its_build_and_keeps_its_history() {
     std::fs::create_dir_all(torn.parent().expect("parent")).expect("mkdir");
     std::fs::write(&torn, b"half a shard").expect("plant");
 
-    let service = Service::start(dir.path(), port, 1);
+    let service = ServiceProcess::start(dir.path(), port, 1);
     assert_eq!((service.state.clone(), service.data.clone()), (state, data));
     let b = &service.wait_all(&[&second])[0];
     ended_ok(b);
@@ -333,7 +333,7 @@ fn river_text() -> String {
 fn a_schedule_fires_twice_and_its_second_version_runs_nothing() {
     let dir = tempfile::tempdir().expect("temp dir");
     // Every two seconds: below the default minimum interval of 60 s.
-    let service = Service::start_with(
+    let service = ServiceProcess::start_with(
         dir.path(),
         free_port(),
         2,
@@ -426,7 +426,7 @@ fn a_schedule_fires_twice_and_its_second_version_runs_nothing() {
 fn a_cancelled_build_stops_the_jobs_its_workers_run() {
     let dir = tempfile::tempdir().expect("temp dir");
     // One shard of all 92 transitions, each demo 0.2 s slower: 18 s at least.
-    let service = Service::start_with_env(
+    let service = ServiceProcess::start_with_env(
         dir.path(),
         free_port(),
         1,
@@ -474,7 +474,7 @@ fn a_cancelled_build_stops_the_jobs_its_workers_run() {
 #[test]
 fn a_job_file_keeps_its_last_versions_and_the_older_ones_are_deleted() {
     let dir = tempfile::tempdir().expect("temp dir");
-    let service = Service::start(dir.path(), free_port(), 2);
+    let service = ServiceProcess::start(dir.path(), free_port(), 2);
     let schedule = |keep: u32| {
         format!(
             "{}\n[schedule]\ncron = \"0 2 * * *\"\nkeep_last = {keep}\n",
@@ -561,7 +561,7 @@ fn two_blocks(landing: &str) -> String {
 #[test]
 fn more_seeds_run_only_the_new_jobs_and_a_reworded_goal_only_its_shards() {
     let dir = tempfile::tempdir().expect("temp dir");
-    let service = Service::start(dir.path(), free_port(), 2);
+    let service = ServiceProcess::start(dir.path(), free_port(), 2);
     let v1 = service.submit("jobs/river.toml", RIVER);
     let v1 = &service.wait_all(&[&v1])[0];
     ended_ok(v1);
@@ -636,7 +636,7 @@ fn more_seeds_run_only_the_new_jobs_and_a_reworded_goal_only_its_shards() {
 #[test]
 fn bad_requests_are_refused_clearly_and_create_nothing() {
     let dir = tempfile::tempdir().expect("temp dir");
-    let service = Service::start(dir.path(), free_port(), 1);
+    let service = ServiceProcess::start(dir.path(), free_port(), 1);
     let broken = river_with(
         dir.path(),
         "broken.toml",
@@ -790,23 +790,18 @@ fn raw_submit(to: &str, submission: Control) -> std::thread::JoinHandle<ControlR
                 let s = session::open(Role::Worker, &[], &[to], &Security::Plain)
                     .await
                     .expect("connects");
-                let deadline = Instant::now() + LONG;
-                loop {
-                    let reply = rpc::ask_with(
-                        &s,
-                        &keys::control_operate("tester"),
-                        codec::encode(&submission),
-                        credential.clone(),
-                        LONG,
-                    )
-                    .await
-                    .expect("sends");
-                    if let Some(bytes) = reply {
-                        return codec::decode::<ControlReply>(&bytes).expect("a reply");
-                    }
-                    // Routes to the service may take a moment after connecting.
-                    assert!(Instant::now() < deadline, "no reply");
-                }
+                // Routes to the service may take a moment after connecting.
+                let bytes = rpc::ask_until(
+                    &s,
+                    &keys::control_operate("tester"),
+                    &codec::encode(&submission),
+                    credential.as_deref(),
+                    LONG,
+                    Instant::now() + LONG,
+                )
+                .await
+                .unwrap_or_else(|e| panic!("{e}"));
+                codec::decode::<ControlReply>(&bytes).expect("a reply")
             })
         })
         .expect("a thread")
@@ -818,7 +813,7 @@ fn raw_submit(to: &str, submission: Control) -> std::thread::JoinHandle<ControlR
 #[test]
 fn a_deeply_nested_asset_is_refused_while_the_running_build_goes_on() {
     let dir = tempfile::tempdir().expect("temp dir");
-    let service = Service::start(dir.path(), free_port(), 1);
+    let service = ServiceProcess::start(dir.path(), free_port(), 1);
     let running = service.submit("jobs/river.toml", RIVER);
     // River's own files, one of them 3,000 levels of unknown elements deep.
     let mut deep = String::from("<robot name=\"boat\">\n<link name=\"base\">\n");
@@ -856,7 +851,7 @@ fn another_local_user_may_read_a_loopback_service_but_not_change_it() {
     use std::os::unix::fs::PermissionsExt;
     use std::os::unix::process::CommandExt;
     let dir = tempfile::tempdir().expect("temp dir");
-    let service = Service::start(dir.path(), free_port(), 1);
+    let service = ServiceProcess::start(dir.path(), free_port(), 1);
     let build = service.submit("jobs/river.toml", RIVER);
     // The other user's copy of the program: ours sits under root's 0700 home.
     let theirs = tempfile::tempdir().expect("temp dir");
@@ -902,7 +897,7 @@ fn another_local_user_may_read_a_loopback_service_but_not_change_it() {
 #[test]
 fn files_sent_beside_a_job_file_but_not_read_by_its_scene_are_not_kept() {
     let dir = tempfile::tempdir().expect("temp dir");
-    let service = Service::start(dir.path(), free_port(), 1);
+    let service = ServiceProcess::start(dir.path(), free_port(), 1);
     // Terminal controls in the name: retitle the window, clear the screen.
     let mut submission = submission_of(
         &repo().join("jobs/river.toml"),
@@ -942,7 +937,7 @@ fn files_sent_beside_a_job_file_but_not_read_by_its_scene_are_not_kept() {
 #[test]
 fn a_large_job_file_is_checked_beside_the_loop_within_the_services_limits() {
     let dir = tempfile::tempdir().expect("temp dir");
-    let service = Service::start_with(dir.path(), free_port(), 1, &["--max-states", "3000000"]);
+    let service = ServiceProcess::start_with(dir.path(), free_port(), 1, &["--max-states", "3000000"]);
     // 14 rings: 4,782,969 states, over the service's 3,000,000 (seconds of
     // enumeration, a small table); the job file raises its own limit, which
     // the service does not honour.
@@ -1047,7 +1042,7 @@ fn a_full_state_disk_pauses_the_service_and_space_resumes_it() {
         .env("RUST_LOG", "warn,leap_worker=info");
     let process = Watched::spawn(&mut cmd);
     process.wait_for("serving:", Duration::from_secs(60));
-    let service = Service {
+    let service = ServiceProcess {
         process,
         to,
         state: state.clone(),
@@ -1104,7 +1099,7 @@ const RIVER_SMALL_SHARDS: &[&str] = &[
 #[test]
 fn a_second_service_on_the_same_folders_refuses_to_start() {
     let dir = tempfile::tempdir().expect("temp dir");
-    let service = Service::start(dir.path(), free_port(), 1);
+    let service = ServiceProcess::start(dir.path(), free_port(), 1);
     for (state, data, why) in [
         (
             dir.path().join("state-2"),
@@ -1192,7 +1187,7 @@ fn the_status_page_shows_builds_workers_and_the_machine_in_a_browser() {
     let dir = tempfile::tempdir().expect("temp dir");
     let http = free_port();
     let addr = format!("127.0.0.1:{http}");
-    let service = Service::start_with(dir.path(), free_port(), 2, &["--http", &addr]);
+    let service = ServiceProcess::start_with(dir.path(), free_port(), 2, &["--http", &addr]);
     let id = service.submit(
         "jobs/river.toml",
         &["--set", "dataset.demos_per_transition=1"],

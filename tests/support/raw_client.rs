@@ -38,13 +38,7 @@ pub async fn ask_answered(
     limit: Duration,
 ) -> Vec<u8> {
     let deadline = Instant::now() + limit;
-    loop {
-        let reply = rpc::ask(s, key, payload.clone(), Duration::from_secs(2))
-            .await
-            .expect("sends");
-        if let Some(bytes) = reply {
-            return bytes;
-        }
-        assert!(Instant::now() < deadline, "no reply on {key}");
-    }
+    rpc::ask_until(s, key, &payload, None, Duration::from_secs(2), deadline)
+        .await
+        .unwrap_or_else(|e| panic!("{e}"))
 }

@@ -14,14 +14,14 @@ use leap_common::jobs::{Job, JobId, JobKind};
 use leap_protocol::build_id::BuildId;
 use leap_protocol::messages::{
     Asset, Assignment, Checkpoint, CheckpointReply, Claim, ClaimReply, Done, DoneReply, Fetch,
-    FetchReply, JobReport, Leave, LeaveReply, Renew, RenewReply,
+    FetchReply, Hello, JobReport, Leave, LeaveReply, Renew, RenewReply, Welcome,
 };
 
 use crate::hub::checkpoints;
 use crate::hub::commit::{CommitRequest, Committed};
-use crate::hub::dispatch::{Dispatcher, JobFailure};
+use crate::hub::dispatch::{Dispatcher, JobFailure, Policy};
 use crate::hub::events::BuildEvent;
-use crate::hub::handlers::{self, ClaimNow};
+use crate::hub::handlers::{self, Candidate, ClaimNow};
 use crate::hub::progress::Progress;
 
 /// A claim held open until jobs are ready or its wait is over; `R` is how
@@ -59,6 +59,24 @@ pub struct BuildPlan {
     /// Files of the dataset folder a train job reads: (path, SHA-256). They are
     /// fetchable by this build's workers and listed as every train job's inputs.
     pub train_inputs: Vec<(String, String)>,
+}
+
+/// How the build went.
+pub struct BuildOutcome {
+    /// The build's jobs (what `reports` and `failures` refer to).
+    pub jobs: Vec<Job>,
+    /// Reports of every committed job, by job index (`None`: not committed).
+    pub reports: Vec<Option<JobReport>>,
+    /// Jobs that failed for good.
+    pub failures: Vec<(Job, JobFailure)>,
+    /// Attempts committed by this run (jobs run, not reused).
+    pub jobs_run: u64,
+    /// Workers that said hello.
+    pub workers_seen: u64,
+    /// From the first job handed out to the last one committed.
+    pub busy: Duration,
+    /// Why outputs could not be committed (a full disk), if that stopped it.
+    pub fatal: Option<String>,
 }
 
 /// One build being served; `R` answers its held claims (the hub's: a Zenoh
@@ -100,15 +118,35 @@ pub struct BuildRun<R> {
 }
 
 impl<R> BuildRun<R> {
-    /// A build to serve: `plan` with its committer.
+    /// A build to serve: `plan` with its committer, dispatched under
+    /// `(policy, epoch)`; `show_progress` draws its bar.
     pub fn new(
         plan: BuildPlan,
         seq: u64,
-        dispatcher: Dispatcher,
-        progress: Progress,
+        (policy, epoch): (Policy, u32),
+        show_progress: bool,
         dir: PathBuf,
         committer: (std_mpsc::Sender<CommitRequest>, std::thread::JoinHandle<()>),
     ) -> BuildRun<R> {
+        let done: Vec<bool> = plan.done.iter().map(Option::is_some).collect();
+        let dispatcher = Dispatcher::new(plan.jobs.clone(), &done, policy, epoch);
+        // What is left: state configurations (one each), then units.
+        let pending = |stage1: bool| {
+            plan.jobs
+                .iter()
+                .zip(&plan.units)
+                .zip(&done)
+                .filter(|((j, _), d)| {
+                    !**d && matches!(j.kind, JobKind::StateConfigs { .. }) == stage1
+                })
+                .map(|((_, u), _)| if stage1 { 1 } else { *u })
+                .sum::<u64>()
+        };
+        let progress = if show_progress {
+            Progress::new(pending(true), pending(false), plan.unit)
+        } else {
+            Progress::hidden(pending(true), pending(false), plan.unit)
+        };
         let mut outputs = HashMap::new();
         for (j, r) in plan.jobs.iter().zip(&plan.done) {
             if let Some(r) = r {
@@ -162,6 +200,123 @@ impl<R> BuildRun<R> {
             events: Vec::new(),
             leaving: HashSet::new(),
         }
+    }
+
+    /// Jobs left to run.
+    pub fn open(&self) -> usize {
+        self.dispatcher.open()
+    }
+
+    /// Ends the run: the claims it still holds (each to be told the build is
+    /// over) and what it gave, once its committer has written everything sent.
+    pub fn finish(mut self) -> (Vec<R>, BuildOutcome) {
+        let held = std::mem::take(&mut self.waiters)
+            .into_iter()
+            .map(|w| w.query)
+            .collect();
+        drop(self.commit_tx.take());
+        if let Some(c) = self.committer.take() {
+            let _ = c.join();
+        }
+        self.progress.finish();
+        let outcome = BuildOutcome {
+            jobs: self.plan.jobs,
+            reports: self.reports,
+            failures: self.failures,
+            jobs_run: self.jobs_run,
+            workers_seen: self.workers_seen,
+            busy: match (self.first_assignment, self.last_commit) {
+                (Some(a), Some(z)) => z.saturating_duration_since(a),
+                _ => Duration::ZERO,
+            },
+            fatal: self.fatal,
+        };
+        (held, outcome)
+    }
+
+    /// A `hello` routed here joins: its id and its welcome.
+    pub fn welcome(&mut self, hello: &Hello, lease_ms: u64) -> Welcome {
+        let id = self
+            .dispatcher
+            .add_worker(&hello.name, &hello.host, hello.slots);
+        self.workers_seen += 1;
+        self.events.push(BuildEvent::WorkerJoined {
+            name: hello.name.clone(),
+            host: hello.host.clone(),
+            slots: hello.slots,
+        });
+        self.progress
+            .set_workers(self.dispatcher.workers(), self.failures.len());
+        Welcome {
+            build: self.plan.build.clone(),
+            worker: id,
+            job_name: self.plan.job_name.clone(),
+            job_text: self.plan.job_text.clone(),
+            assets: self.plan.assets.clone(),
+            lease_ms,
+        }
+    }
+
+    /// How the build looks to a `hello` being routed ([`handlers::route`]).
+    pub fn candidate<'a>(&'a mut self, id: &'a str, now: Instant) -> Candidate<'a> {
+        Candidate {
+            id,
+            seq: self.seq,
+            over: self.cancelled || self.dispatcher.finished(),
+            needs: self.plan.capability,
+            ready: self.dispatcher.has_ready(now),
+            slots: self.dispatcher.slots(),
+            priority: self.plan.priority,
+        }
+    }
+
+    /// Its workers' slots and its priority: its share against other builds.
+    pub fn share(&self) -> (u64, u32) {
+        (self.dispatcher.slots(), self.plan.priority)
+    }
+
+    /// Whether it could use another worker now: not cancelled, jobs ready.
+    pub fn wants_workers(&mut self, now: Instant) -> bool {
+        !self.cancelled && self.dispatcher.has_ready(now)
+    }
+
+    /// The slots of `worker` if it holds nothing (so may move to another build).
+    pub fn idle_worker_slots(&self, worker: u64) -> Option<u64> {
+        let info = self.dispatcher.worker(worker)?;
+        info.held.is_empty().then(|| u64::from(info.slots.max(1)))
+    }
+
+    /// The attempts `worker` holds.
+    pub fn held(&self, worker: u64) -> usize {
+        self.dispatcher.worker(worker).map_or(0, |w| w.held.len())
+    }
+
+    /// Takes an idle `worker` off to serve another build; its name.
+    pub fn move_out(&mut self, worker: u64, now: Instant) -> String {
+        let name = self
+            .dispatcher
+            .worker(worker)
+            .map_or_else(|| "?".to_string(), |w| w.name.clone());
+        self.dispatcher.remove_worker(worker, "moved", now);
+        self.events
+            .push(BuildEvent::WorkerMoved { name: name.clone() });
+        name
+    }
+
+    /// Time passed: leases that ran out are retried or fail for good.
+    pub fn tick(&mut self, now: Instant) {
+        let failed = self.dispatcher.expire(now);
+        self.record_failures(failed);
+    }
+
+    /// Marks it cancelled: it is [`BuildRun::ended`] from now on.
+    pub fn cancel(&mut self) {
+        self.cancelled = true;
+    }
+
+    /// What happened since the last call, oldest first.
+    pub fn drain_events(&mut self) -> impl Iterator<Item = BuildEvent> + '_ {
+        self.events.drain(..)
     }
 
     /// Over: every job done or failed and committed, a fatal commit error, or cancelled.
@@ -467,7 +622,6 @@ mod tests {
             // Retries are ready at once: no test waits out a backoff.
             backoff: Duration::ZERO,
         };
-        let dispatcher = Dispatcher::new(jobs.clone(), &vec![false; n], policy, 1);
         let plan = BuildPlan {
             build: BuildId::named("b"),
             job_name: "test".into(),
@@ -491,8 +645,8 @@ mod tests {
         let run = BuildRun::new(
             plan,
             1,
-            dispatcher,
-            Progress::hidden(0, n as u64, "demos"),
+            (policy, 1),
+            false,
             dir.path().to_path_buf(),
             (tx, committer),
         );
@@ -607,5 +761,66 @@ mod tests {
             [(2, ClaimReply::Jobs(jobs))] => assert_eq!(jobs[0].try_number, 2),
             other => panic!("the job again, not {other:?}"),
         }
+    }
+
+    /// A hello is welcomed with the plan; an idle worker moves out and one
+    /// holding jobs does not; the end hands back the claims still held and
+    /// the committed reports.
+    #[test]
+    fn workers_join_move_and_the_end_returns_held_claims() {
+        let (mut run, _rx, _dir) = run(1);
+        let hello = Hello {
+            leap_version: "test".into(),
+            name: "w".into(),
+            host: "h".into(),
+            pid: 1,
+            slots: 2,
+            capabilities: vec![capability::SIM.into()],
+            build: None,
+        };
+        let welcome = run.welcome(&hello, 5000);
+        assert_eq!(
+            (welcome.job_name.as_str(), welcome.lease_ms),
+            ("test", 5000)
+        );
+        assert_eq!(run.share(), (2, 1));
+        let now = Instant::now();
+        assert!(run.wants_workers(now));
+        assert_eq!(run.candidate("b", now).slots, 2);
+        assert_eq!(run.idle_worker_slots(welcome.worker), Some(2));
+
+        // Holding a job, it stays.
+        assert!(
+            run.on_claim(&claim(welcome.worker, 1, 0), 1, ClaimReply::Finished)
+                .is_none()
+        );
+        assert!(matches!(&run.serve_waiters()[..], [(1, ClaimReply::Jobs(j))] if j.len() == 1));
+        assert_eq!(run.held(welcome.worker), 1);
+        assert_eq!(run.idle_worker_slots(welcome.worker), None);
+
+        // Nothing is left for the second: its claim waits.
+        let other = run.welcome(
+            &Hello {
+                name: "v".into(),
+                ..hello
+            },
+            5000,
+        );
+        assert!(
+            run.on_claim(&claim(other.worker, 1, 60_000), 8, ClaimReply::Finished)
+                .is_none()
+        );
+        assert!(run.serve_waiters().is_empty());
+        assert!(!run.wants_workers(Instant::now()));
+        assert_eq!(run.move_out(other.worker, Instant::now()), "v");
+        let events: Vec<BuildEvent> = run.drain_events().collect();
+        assert!(matches!(events.last(), Some(BuildEvent::WorkerMoved { name }) if name == "v"));
+
+        run.cancel();
+        assert!(run.ended());
+        let (held, outcome) = run.finish();
+        assert_eq!(held, [8], "the claim left waiting is handed back");
+        assert_eq!((outcome.jobs.len(), outcome.workers_seen), (1, 2));
+        assert!(outcome.reports.iter().all(Option::is_none));
     }
 }

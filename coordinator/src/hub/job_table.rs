@@ -1,8 +1,9 @@
 //! Where committed jobs are recorded, after their outputs are durable (the
-//! worker heard "accepted", taken for commit, already): a one-shot build's journal in its dataset
-//! folder ([`Journal`], `.leap/journal`) or a service's store (SQLite,
-//! `service::store_table::StoreTable`). Both keep the last report of a job recorded twice,
-//! and both are held to that by one test suite ([`suite`]).
+//! worker heard "accepted", taken for commit, already): a one-shot build's
+//! journal in its dataset folder ([`Journal`], `.leap/journal`) or a
+//! service's store (SQLite, `service::store_table::StoreTable`). Both keep
+//! the last report of a job recorded twice, and both are held to that by one
+//! test suite ([`suite`]).
 
 use std::collections::HashMap;
 

@@ -9,9 +9,10 @@ use leap_protocol::keys;
 use leap_protocol::messages::capability;
 use leap_protocol::session::{self, Role};
 
+use crate::hub::build_run::BuildOutcome;
 use crate::hub::build_run::BuildPlan;
 use crate::hub::job_table::JobTable;
-use crate::hub::server::{BuildOutcome, Hub, HubOptions};
+use crate::hub::server::{Hub, HubOptions};
 use crate::pipeline::local_workers::LocalWorkers;
 
 /// How long a finished build's coordinator stays to tell its workers: each

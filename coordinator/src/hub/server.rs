@@ -18,23 +18,21 @@ use std::sync::mpsc as std_mpsc;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
-use leap_common::jobs::{Job, JobKind};
 use leap_protocol::build_id::BuildId;
 use leap_protocol::keys::Request;
 use leap_protocol::messages::{
     Checkpoint, CheckpointReply, Claim, ClaimReply, Done, DoneReply, Fetch, FetchReply, Hello,
-    HelloReply, JobReport, Leave, LeaveReply, Renew, RenewReply, Welcome,
+    HelloReply, Leave, LeaveReply, Renew, RenewReply,
 };
 use tokio::sync::mpsc;
 use zenoh::query::{Query, Queryable};
 
-use crate::hub::build_run::{BuildPlan, BuildRun};
+use crate::hub::build_run::{BuildOutcome, BuildPlan, BuildRun};
 use crate::hub::commit::{CommitRequest, Committed, commit_loop};
-use crate::hub::dispatch::{Dispatcher, JobFailure, Policy};
+use crate::hub::dispatch::Policy;
 use crate::hub::events::BuildEvent;
 use crate::hub::handlers::{self, Candidate, HelloRoute, share};
 use crate::hub::job_table::JobTable;
-use crate::hub::progress::Progress;
 use crate::hub::roster::Roster;
 use crate::hub::transitions::TransitionStatus;
 use crate::hub::transport::{self, Incoming, Registration};
@@ -72,24 +70,6 @@ impl HubOptions {
             .collect::<Vec<_>>()
             .join(", ")
     }
-}
-
-/// How the build went.
-pub struct BuildOutcome {
-    /// The build's jobs (what `reports` and `failures` refer to).
-    pub jobs: Vec<Job>,
-    /// Reports of every committed job, by job index (`None`: not committed).
-    pub reports: Vec<Option<JobReport>>,
-    /// Jobs that failed for good.
-    pub failures: Vec<(Job, JobFailure)>,
-    /// Attempts committed by this run (jobs run, not reused).
-    pub jobs_run: u64,
-    /// Workers that said hello.
-    pub workers_seen: u64,
-    /// From the first job handed out to the last one committed.
-    pub busy: Duration,
-    /// Why outputs could not be committed (a full disk), if that stopped it.
-    pub fatal: Option<String>,
 }
 
 /// One step of the hub's loop: a worker's message, a committer's result, or
@@ -182,24 +162,6 @@ impl Hub {
             bail!("build {build} is already being served");
         }
         self.retired.remove(&build);
-        let done: Vec<bool> = plan.done.iter().map(Option::is_some).collect();
-        let dispatcher = Dispatcher::new(plan.jobs.clone(), &done, self.policy, self.epoch);
-        let pending = |stage1: bool| {
-            plan.jobs
-                .iter()
-                .zip(&plan.units)
-                .zip(&done)
-                .filter(|((j, _), d)| {
-                    !**d && matches!(j.kind, JobKind::StateConfigs { .. }) == stage1
-                })
-                .map(|((_, u), _)| if stage1 { 1 } else { *u })
-                .sum::<u64>()
-        };
-        let progress = if progress {
-            Progress::new(pending(true), pending(false), plan.unit)
-        } else {
-            Progress::hidden(pending(true), pending(false), plan.unit)
-        };
         let (commit_tx, commit_rx) = std_mpsc::channel::<CommitRequest>();
         let committer = {
             let (dir, build, results) =
@@ -210,16 +172,16 @@ impl Hub {
                 .context("cannot start the committer thread")?
         };
         let registration = transport::register(session, &build, &self.incoming_tx).await?;
-        let open = dispatcher.open();
         self.next_seq += 1;
         let run = BuildRun::new(
             plan,
             self.next_seq,
-            dispatcher,
+            (self.policy, self.epoch),
             progress,
             dir.to_path_buf(),
             (commit_tx, committer),
         );
+        let open = run.open();
         self.registrations.insert(build.clone(), registration);
         self.builds.insert(build, run);
         Ok(open)
@@ -231,7 +193,7 @@ impl Hub {
     pub fn drain_events(&mut self) -> Vec<(BuildId, BuildEvent)> {
         let mut out = Vec::new();
         for (id, b) in &mut self.builds {
-            out.extend(b.events.drain(..).map(|e| (id.clone(), e)));
+            out.extend(b.drain_events().map(|e| (id.clone(), e)));
         }
         out
     }
@@ -255,7 +217,7 @@ impl Hub {
     pub fn cancel(&mut self, build: &str) -> bool {
         match self.builds.get_mut(build) {
             Some(b) => {
-                b.cancelled = true;
+                b.cancel();
                 true
             }
             None => false,
@@ -274,42 +236,24 @@ impl Hub {
 
     /// The number of attempts a worker of `build` holds.
     pub fn held(&self, build: &str, worker: u64) -> usize {
-        self.builds
-            .get(build)
-            .and_then(|b| b.dispatcher.worker(worker))
-            .map_or(0, |w| w.held.len())
+        self.builds.get(build).map_or(0, |b| b.held(worker))
     }
 
     /// Stops serving a build: its remaining claims are told the build is over,
     /// its committer is joined, and its outcome returned.
     pub fn take(&mut self, build: &str) -> Option<BuildOutcome> {
-        let (id, mut b) = self.builds.remove_entry(build)?;
+        let (id, b) = self.builds.remove_entry(build)?;
+        let (held, outcome) = b.finish();
         let reply = self.over_reply();
-        for w in std::mem::take(&mut b.waiters) {
+        for query in held {
             let reply = reply.clone();
-            tokio::spawn(async move { transport::reply(&w.query, &reply).await });
+            tokio::spawn(async move { transport::reply(&query, &reply).await });
         }
-        drop(b.commit_tx.take());
-        if let Some(c) = b.committer.take() {
-            let _ = c.join();
-        }
-        b.progress.finish();
         self.roster.build_ended(build);
         if let Some(registration) = self.registrations.remove(&id) {
             self.retired.insert(id, (Instant::now(), registration));
         }
-        Some(BuildOutcome {
-            jobs: b.plan.jobs,
-            reports: b.reports,
-            failures: b.failures,
-            jobs_run: b.jobs_run,
-            workers_seen: b.workers_seen,
-            busy: match (b.first_assignment, b.last_commit) {
-                (Some(a), Some(z)) => z.saturating_duration_since(a),
-                _ => Duration::ZERO,
-            },
-            fatal: b.fatal,
-        })
+        Some(outcome)
     }
 
     /// What a worker of an ended build hears when it claims.
@@ -343,10 +287,7 @@ impl Hub {
             Step::Tick => {
                 let now = Instant::now();
                 for b in self.builds.values_mut() {
-                    let failed = b.dispatcher.expire(now);
-                    b.record_failures(failed);
-                    b.progress
-                        .set_workers(b.dispatcher.workers(), b.failures.len());
+                    b.tick(now);
                 }
                 self.retired.retain(|_, (at, _)| at.elapsed() < RETIRED_FOR);
             }
@@ -480,30 +421,19 @@ impl Hub {
         let Some(b) = self.builds.get(build) else {
             return false;
         };
-        let Some(info) = b.dispatcher.worker(claim.worker) else {
+        // Only a worker that holds nothing moves.
+        let Some(slots) = b.idle_worker_slots(claim.worker) else {
             return false;
         };
-        if !info.held.is_empty() {
-            return false;
-        }
-        let slots = u64::from(info.slots.max(1));
-        let here = (b.dispatcher.slots(), b.plan.priority);
+        let here = b.share();
         let now = Instant::now();
         let better = self.builds.iter_mut().any(|(id, other)| {
-            id != build
-                && !other.cancelled
-                && other.dispatcher.has_ready(now)
-                && worth_moving(slots, here, (other.dispatcher.slots(), other.plan.priority))
+            id != build && other.wants_workers(now) && worth_moving(slots, here, other.share())
         });
         if better {
-            let now = Instant::now();
             if let Some(b) = self.builds.get_mut(build) {
-                let name = b.dispatcher.worker(claim.worker).map(|w| w.name.clone());
-                b.dispatcher.remove_worker(claim.worker, "moved", now);
-                b.events.push(BuildEvent::WorkerMoved {
-                    name: name.clone().unwrap_or_else(|| "?".into()),
-                });
-                tracing::info!(worker = ?name, from = %build, "worker moved to a build that needs it more");
+                let name = b.move_out(claim.worker, now);
+                tracing::info!(worker = %name, from = %build, "worker moved to a build that needs it more");
             }
             self.roster.moved(build, claim.worker);
         }
@@ -518,15 +448,7 @@ impl Hub {
         let candidates: Vec<Candidate<'_>> = self
             .builds
             .iter_mut()
-            .map(|(id, b)| Candidate {
-                id: id.as_str(),
-                seq: b.seq,
-                over: b.cancelled || b.dispatcher.finished(),
-                needs: b.plan.capability,
-                ready: b.dispatcher.has_ready(now),
-                slots: b.dispatcher.slots(),
-                priority: b.plan.priority,
-            })
+            .map(|(id, b)| b.candidate(id, now))
             .collect();
         let build = match handlers::route(&hello, &candidates) {
             HelloRoute::Join(build) => build,
@@ -544,29 +466,12 @@ impl Hub {
         else {
             return;
         };
-        let id = b
-            .dispatcher
-            .add_worker(&hello.name, &hello.host, hello.slots);
-        b.workers_seen += 1;
-        b.events.push(BuildEvent::WorkerJoined {
-            name: hello.name.clone(),
-            host: hello.host.clone(),
-            slots: hello.slots,
-        });
+        let welcome = b.welcome(&hello, lease_ms);
         tracing::info!(worker = %hello.name, host = %hello.host, pid = hello.pid, slots = hello.slots, build = %build, "worker joined");
-        b.progress
-            .set_workers(b.dispatcher.workers(), b.failures.len());
-        let welcome = HelloReply::Welcome(Welcome {
-            build: build.clone(),
-            worker: id,
-            job_name: b.plan.job_name.clone(),
-            job_text: b.plan.job_text.clone(),
-            assets: b.plan.assets.clone(),
-            lease_ms,
-        });
+        let id = welcome.worker;
         self.roster
             .welcome(&hello.name, &hello.host, hello.slots, (build, id), now_ms());
-        transport::reply(&q, &welcome).await;
+        transport::reply(&q, &HelloReply::Welcome(welcome)).await;
     }
 
     fn on_committed(&mut self, build: &str, c: Committed) {

@@ -9,7 +9,7 @@ use std::path::Path;
 use leap_dataset::manifest::Manifest;
 use leap_protocol::messages::JobReport;
 
-use crate::hub::server::BuildOutcome;
+use crate::hub::build_run::BuildOutcome;
 use crate::pipeline::check::Checked;
 use crate::pipeline::finalize;
 

@@ -19,7 +19,7 @@ use serde::Serialize;
 use crate::hub::build_run::BuildPlan;
 use crate::hub::journal::Journal;
 use crate::hub::one_build;
-use crate::hub::server::{self, HubOptions};
+use crate::hub::server::HubOptions;
 use crate::pipeline::intact::intact;
 
 /// The two jobs of the training step. A train job's id hashes what the model
@@ -214,7 +214,7 @@ pub fn run(
 }
 
 /// Why a served step failed, naming the job and its error.
-pub fn failure(served: &server::BuildOutcome) -> Option<String> {
+pub fn failure(served: &crate::hub::build_run::BuildOutcome) -> Option<String> {
     let (job, f) = served.failures.first()?;
     Some(format!(
         "the training step failed: job {} ({}) after {} tries: {}",

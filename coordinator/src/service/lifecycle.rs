@@ -15,7 +15,8 @@ use leap_protocol::control::{BuildState, EventKind, Submission};
 use leap_protocol::messages::Asset;
 use tokio::sync::mpsc;
 
-use crate::hub::server::{BuildOutcome, Hub};
+use crate::hub::build_run::BuildOutcome;
+use crate::hub::server::Hub;
 use crate::pipeline::check::{Checked, PlanLimits};
 use crate::pipeline::finish::{self, BuildFailure};
 use crate::pipeline::training;
