@@ -60,6 +60,10 @@ echo "== [${SECONDS}s] cargo test --workspace"
 # two threads each on two cores run several times slower than one. One libtorch
 # thread per process keeps the cores busy without that.
 OMP_NUM_THREADS=1 cargo test --workspace
+# The patched TLS link is no workspace member: its full-duplex stress test
+# (patches/zenoh-link-tls/PATCHED.md) runs apart.
+echo "== [${SECONDS}s] cargo test -p zenoh-link-tls (the patch's stress test)"
+cargo test -p zenoh-link-tls
 # The binaries `cargo test` just built (for tests/); building them again with
 # `cargo build` would resolve other features and recompile arrow and parquet.
 export LEAP_BIN_DIR="$CARGO_TARGET_DIR/debug"

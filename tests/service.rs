@@ -937,7 +937,8 @@ fn files_sent_beside_a_job_file_but_not_read_by_its_scene_are_not_kept() {
 #[test]
 fn a_large_job_file_is_checked_beside_the_loop_within_the_services_limits() {
     let dir = tempfile::tempdir().expect("temp dir");
-    let service = ServiceProcess::start_with(dir.path(), free_port(), 1, &["--max-states", "3000000"]);
+    let service =
+        ServiceProcess::start_with(dir.path(), free_port(), 1, &["--max-states", "3000000"]);
     // 14 rings: 4,782,969 states, over the service's 3,000,000 (seconds of
     // enumeration, a small table); the job file raises its own limit, which
     // the service does not honour.

@@ -99,12 +99,7 @@ pub fn execute(
     let entity_yaw = Pose::from_isometry(&entity_pose).yaw();
 
     // Target: the slot of `to`, at the height of what lies below in the next state.
-    let below: f64 = expected
-        .map_or(&[][..], |x| x[to].as_slice())
-        .iter()
-        .take_while(|&&x| usize::from(x) != entity)
-        .map(|&x| model.entities[usize::from(x)].height_m)
-        .sum();
+    let below = height_below(model, expected, to, entity);
     let slot_index = if model.positions[to].stacked {
         0
     } else {
@@ -261,6 +256,22 @@ pub fn execute(
 }
 
 /// The first slot of a set position with no entity on it.
+/// How high the pieces under `entity` stand at `to` in the next state
+/// `expected` (none known: nothing below).
+pub(crate) fn height_below(
+    model: &SceneModel,
+    expected: Option<&[Vec<u8>]>,
+    to: usize,
+    entity: usize,
+) -> f64 {
+    expected
+        .map_or(&[][..], |x| x[to].as_slice())
+        .iter()
+        .take_while(|&&x| usize::from(x) != entity)
+        .map(|&x| model.entities[usize::from(x)].height_m)
+        .sum()
+}
+
 pub(crate) fn free_slot(model: &SceneModel, world: &World, p: usize, moving: usize) -> usize {
     let slots = model.positions[p].slots.len();
     (0..slots)

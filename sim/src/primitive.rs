@@ -16,7 +16,7 @@ use leap_scene::pose::{Pose, at_yaw};
 
 use crate::expert::{
     APPROACH_M, Contact, FREE_SPEED_M, Motion, Outcome, SLOW_ZONE_M, attach, current_tip, descend,
-    descend_carrying, free_slot, move_tip, release, touched_entity,
+    descend_carrying, free_slot, height_below, move_tip, release, touched_entity,
 };
 use crate::world::World;
 
@@ -58,12 +58,7 @@ pub fn expert_action(
     let target_yaw = e
         .symmetry
         .target_yaw(Pose::from_isometry(&slot).yaw(), entity_yaw);
-    let below: f64 = expected
-        .map_or(&[][..], |x| x[to].as_slice())
-        .iter()
-        .take_while(|&&x| usize::from(x) != entity)
-        .map(|&x| model.entities[usize::from(x)].height_m)
-        .sum();
+    let below = height_below(model, expected, to, entity);
     // The surface seen from above at the place: whatever stands highest there.
     let fixed = model.positions[to].fixed;
     let top = (model.fixed[fixed].surface.top + world.layout[fixed].translation.z)

@@ -681,3 +681,8 @@ impl From<TlsAuthId> for LinkAuthId {
         LinkAuthId::Tls(value.auth_value.clone())
     }
 }
+
+// leap: the patch's stress test (PATCHED.md).
+#[cfg(test)]
+#[path = "full_duplex_test.rs"]
+mod full_duplex_test;
