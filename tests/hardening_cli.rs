@@ -923,3 +923,56 @@ fn workers_0_on_loopback_advises_a_listener_that_is_accepted() {
         );
     }
 }
+
+/// The scene check before any build: an overlapping set refuses `plan`,
+/// `submit` (which writes nothing) and `worker run-one` alike, at the slots'
+/// line; `scene.check = "warn"` plans it with the same words as a warning.
+#[test]
+fn a_scene_whose_neighbours_overlap_is_refused_before_any_build() {
+    let dir = tempdir();
+    let river = repo().join("jobs/river.toml");
+    let river = path(&river);
+    let tight = "scene.positions.boat.slots=[[0.01, 0.0, 0.01], [-0.01, 0.0, 0.01]]";
+    let expect = |why: &str| {
+        assert!(why.contains("of `boat` overlap by"), "{why}");
+        assert!(why.contains("the slots are 0.020 m apart"), "{why}");
+    };
+    // A refusal names where the slots were given: here the --set flag.
+    let at_the_flag = |why: String| {
+        assert!(why.contains("--set scene.positions.boat.slots="), "{why}");
+        why
+    };
+    expect(&at_the_flag(refused(&coordinator(&[
+        "plan", river, "--set", tight,
+    ]))));
+    let out = dir.path().join("tight");
+    expect(&at_the_flag(refused(&submit(
+        river,
+        &out,
+        &["--set", tight],
+    ))));
+    assert!(!out.exists(), "a refused scene writes nothing");
+    expect(&refused(&worker(&[
+        "run-one",
+        river,
+        "--transition",
+        "0",
+        "--set",
+        tight,
+    ])));
+
+    let warned = coordinator(&[
+        "plan",
+        river,
+        "--set",
+        tight,
+        "--set",
+        "scene.check=\"warn\"",
+    ]);
+    assert!(
+        warned.status.success(),
+        "{}",
+        String::from_utf8_lossy(&warned.stderr)
+    );
+    expect(&String::from_utf8_lossy(&warned.stderr));
+}

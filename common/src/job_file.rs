@@ -138,6 +138,27 @@ pub struct SceneSpec {
     /// The most triangles one mesh file may have (default 200,000).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub max_mesh_triangles: Option<u64>,
+    /// What the scene check before a build does with what it finds: refuse
+    /// the build (the default) or warn and go on.
+    #[serde(default, skip_serializing_if = "SceneCheck::is_default")]
+    pub check: SceneCheck,
+}
+
+/// `[scene] check`: what a scene's problems found before a build do.
+#[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq, JsonSchema)]
+#[serde(rename_all = "kebab-case")]
+pub enum SceneCheck {
+    /// Refuse the build, naming the entity, the slot and the numbers.
+    #[default]
+    Refuse,
+    /// Say the same as a warning, and build.
+    Warn,
+}
+
+impl SceneCheck {
+    fn is_default(&self) -> bool {
+        *self == SceneCheck::Refuse
+    }
 }
 
 /// The arm every scene loads, inside the assets folder.

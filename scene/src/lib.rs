@@ -5,6 +5,7 @@
 //! checks a job's scene with them and links no physics engine.
 
 pub mod assets;
+pub mod check;
 pub mod classify;
 pub mod kinematics;
 pub mod model;

@@ -5,7 +5,7 @@
 //! re-exported here. No Zenoh, no Parquet, no tch: the worker and the evaluation
 //! both build on it.
 
-pub use leap_scene::{assets, classify, kinematics, model, pose, surface};
+pub use leap_scene::{assets, check, classify, kinematics, model, pose, surface};
 
 pub mod collider;
 

@@ -29,6 +29,7 @@ pub fn run(args: &PlanArgs) -> anyhow::Result<()> {
     let machine =
         smsl::plan(&task).with_context(|| format!("planning {}", args.job.job.display()))?;
     let seconds = started.elapsed().as_secs_f64();
+    check_scene(&job, &task, &machine)?;
     if let Some(out) = &args.out {
         let bytes = serde_json::to_vec(&machine).context("serializing the SMSL")?;
         leap_dataset::atomic::write(out, &bytes)
@@ -45,6 +46,27 @@ pub fn run(args: &PlanArgs) -> anyhow::Result<()> {
         leap_common::say!("{}", summary(&machine, seconds, args))?;
     } else {
         print_text(&machine, seconds, args)?;
+    }
+    Ok(())
+}
+
+/// The scene checked as a build checks it ([`leap_scene::check`]), where
+/// the job has one to simulate: what would refuse a build refuses the plan,
+/// what would only be warned of is warned of.
+fn check_scene(
+    job: &JobFile,
+    task: &leap_common::task::Task,
+    machine: &Smsl,
+) -> anyhow::Result<()> {
+    if job.spec.scene.is_none()
+        || job.spec.dataset.mode == leap_common::job_file::DatasetMode::DryRun
+    {
+        return Ok(());
+    }
+    let model = leap_scene::model::SceneModel::new(job, task)?;
+    leap_scene::model::check_capacity(job, &model, machine)?;
+    for problem in leap_scene::check::check_scene(job, &model, machine)? {
+        leap_common::note!("warning: {}", problem.message);
     }
     Ok(())
 }

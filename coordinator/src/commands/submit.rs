@@ -26,6 +26,9 @@ pub fn run(args: &SubmitArgs) -> anyhow::Result<()> {
     let local_workers = cluster::local_workers(&args.cluster, args.workers)?;
     let checked = check::check_file(&args.job.job, &args.job.overrides)?;
     let (job, smsl, identity) = (&checked.job, &checked.smsl, &checked.identity);
+    for warning in &checked.warnings {
+        leap_common::note!("warning: {warning}");
+    }
     if let Some(report) = smsl.unreachable_report() {
         // Built as the paper's Chess counts them: every valid state's demos.
         leap_common::note!(

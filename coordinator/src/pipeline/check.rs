@@ -29,6 +29,9 @@ pub struct Checked {
     /// The files loading the scene reads, by path: all a build sends its
     /// workers (a service drops anything else a submission sent).
     pub assets: Vec<Asset>,
+    /// What the scene check found that does not refuse the build
+    /// ([`leap_scene::check`]), to be shown.
+    pub warnings: Vec<String>,
 }
 
 /// How far a service lets a submitted job file's plan grow, whatever its own
@@ -134,10 +137,15 @@ fn check_from(job: JobFile, source: &AssetSource) -> anyhow::Result<Checked> {
         .with_context(|| format!("planning {}", job.path.display()))?;
     // The scene is checked without physics: workers would refuse it later.
     // A dry run simulates nothing.
+    let mut warnings = Vec::new();
     if job.spec.dataset.mode != leap_common::job_file::DatasetMode::DryRun {
         let model =
             leap_scene::model::SceneModel::with_assets(&job, &task, &AssetSource::Memory(bytes))?;
         leap_scene::model::check_capacity(&job, &model, &smsl)?;
+        warnings = leap_scene::check::check_scene(&job, &model, &smsl)?
+            .into_iter()
+            .map(|p| p.message)
+            .collect();
     }
     expand::check_size(&job, &smsl)?;
     Ok(Checked {
@@ -145,6 +153,7 @@ fn check_from(job: JobFile, source: &AssetSource) -> anyhow::Result<Checked> {
         identity,
         smsl,
         assets,
+        warnings,
     })
 }
 

@@ -47,6 +47,9 @@ pub fn prepare(
     let (build, dir, priority) = (&row.id, row.dir.as_path(), row.priority);
     let (job_name, job_text) = (row.job_name.as_str(), row.job_text.as_str());
     let checked = check::check_within(job_name, job_text, &assets, limits)?;
+    for warning in &checked.warnings {
+        tracing::warn!(build = %build, "{job_name}: {warning}");
+    }
     let jobs = checked.jobs();
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     write_if_changed(&dir.join("job.toml"), job_text.as_bytes())?;

@@ -16,6 +16,10 @@ pub fn run(args: &RunOneArgs) -> anyhow::Result<()> {
         super::check_output_folder(out)?;
     }
     let sim = Simulator::new(&job)?;
+    // The scene checked as a build checks it, before anything is simulated.
+    for problem in leap_sim::check::check_scene(&job, &sim.model, &sim.machine)? {
+        leap_common::note!("warning: {}", problem.message);
+    }
     let t = TransitionId(args.transition);
     let transition = sim
         .machine
