@@ -976,3 +976,58 @@ fn a_scene_whose_neighbours_overlap_is_refused_before_any_build() {
     );
     expect(&String::from_utf8_lossy(&warned.stderr));
 }
+
+/// What needs physics: `worker run-one` leaves the scene alone first, and a
+/// ball placed at a land's edge rolls off: refused, naming the entity, the
+/// position and how far it went; warned of with `scene.check = "warn"`.
+#[test]
+fn a_scene_that_does_not_come_to_rest_is_refused_by_run_one() {
+    let dir = tempdir();
+    let jobs = copy_of_the_tasks(dir.path());
+    std::fs::write(
+        dir.path().join("assets/river/ball.urdf"),
+        r#"<?xml version="1.0"?>
+<robot name="ball">
+  <link name="base">
+    <inertial><mass value="0.05"/><inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"/></inertial>
+    <visual><origin xyz="0 0 0.018"/><geometry><sphere radius="0.018"/></geometry></visual>
+    <collision><origin xyz="0 0 0.018"/><geometry><sphere radius="0.018"/></geometry></collision>
+  </link>
+</robot>
+"#,
+    )
+    .expect("a ball");
+    let river = jobs.join("river.toml");
+    let run_one = |extra: &[&str]| {
+        let mut args = vec![
+            "run-one",
+            path(&river),
+            "--transition",
+            "0",
+            "--set",
+            "scene.entities.human.asset=\"river/ball.urdf\"",
+            // The red land is 0.15 m wide: the ball's centre 5 mm past its edge.
+            "--set",
+            "scene.positions.red_land.slots=[[0.08, 0.035, 0.01], [0.035, -0.035, 0.01], [-0.035, 0.035, 0.01], [-0.035, -0.035, 0.01]]",
+        ];
+        args.extend_from_slice(extra);
+        worker(&args)
+    };
+    let why = refused(&run_one(&[]));
+    assert!(why.contains("`human` placed on `red_land`"), "{why}");
+    assert!(
+        why.contains("does not come to rest where it is placed"),
+        "{why}"
+    );
+    assert!(
+        why.contains("more than half the success tolerance (0.030 m)"),
+        "{why}"
+    );
+    let warned = run_one(&["--set", "scene.check=\"warn\""]);
+    let stderr = String::from_utf8_lossy(&warned.stderr);
+    assert!(
+        stderr.contains("warning: `human` placed on `red_land`"),
+        "{stderr}"
+    );
+    assert!(!stderr.contains("panicked"), "{stderr}");
+}

@@ -235,7 +235,8 @@ fn hull_parts(entity: &EntityModel) -> Vec<(Pose, SharedShape)> {
 const REACH_GRID: usize = 5;
 
 /// Slots of `p` the arm cannot reach from above, at the height of the
-/// highest stack a state puts there and [`APPROACH_M`] above it, for some of
+/// highest stack a state puts there (a set's tallest entity) and
+/// [`APPROACH_M`] above it, for some of
 /// the sampled spawns of its fixed object: refused when for all of them (no
 /// build gets there), a warning with the share of them otherwise (those
 /// scenes' demos fail).
@@ -257,14 +258,19 @@ fn out_of_reach(model: &SceneModel, machine: &Smsl, p: usize, key: &str) -> Vec<
         .flat_map(|i| (0..REACH_GRID).map(move |j| (i, j)))
         .flat_map(|(i, j)| yaws.map(|yaw| (along(xa, xb, i), along(ya, yb, j), yaw)))
         .collect();
+    // A stack's pieces are on one another; a set's stand side by side.
     let stack_m = machine
         .states
         .iter()
         .map(|s| {
-            indices(model, &s.placement[p])
+            let heights = indices(model, &s.placement[p])
                 .into_iter()
-                .map(|e| model.entities[e].height_m)
-                .sum::<f64>()
+                .map(|e| model.entities[e].height_m);
+            if position.stacked {
+                heights.sum::<f64>()
+            } else {
+                heights.fold(0.0, f64::max)
+            }
         })
         .fold(0.0, f64::max);
     let mut out = Vec::new();

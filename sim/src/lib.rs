@@ -18,5 +18,6 @@ pub mod primitive;
 pub mod profile;
 pub mod render;
 pub mod runner;
+pub mod settling;
 pub mod trajectory;
 pub mod world;
