@@ -7,6 +7,8 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
+use leap_fixtures::workspace::copy_of_the_tasks;
+
 use crate::support::{RIVER_SMALL, coordinator, files, refused, repo, submit, summary, worker};
 
 fn tempdir() -> tempfile::TempDir {
@@ -21,25 +23,6 @@ fn built_river(dir: &Path) -> PathBuf {
 
 fn path(p: &Path) -> &str {
     p.to_str().expect("utf-8")
-}
-
-/// A copy of `jobs/` and `assets/` in `dir`, so a test may edit them.
-fn copy_of_the_tasks(dir: &Path) -> PathBuf {
-    fn copy(from: &Path, to: &Path) {
-        std::fs::create_dir_all(to).expect("mkdir");
-        for entry in std::fs::read_dir(from).expect("list") {
-            let entry = entry.expect("entry");
-            let target = to.join(entry.file_name());
-            if entry.file_type().expect("type").is_dir() {
-                copy(&entry.path(), &target);
-            } else {
-                std::fs::copy(entry.path(), target).expect("copy");
-            }
-        }
-    }
-    copy(&repo().join("jobs"), &dir.join("jobs"));
-    copy(&repo().join("assets"), &dir.join("assets"));
-    dir.join("jobs")
 }
 
 // --- Data loss and writing outside the dataset folder --------------------------

@@ -315,6 +315,11 @@ pub struct CollisionSpec {
     /// Decomposition: the most convex pieces (default 32).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub max_hulls: Option<u32>,
+    /// A convex hull's most vertices (default 64), as MuJoCo's `maxhullvert`
+    /// and Bullet's hull simplification cap them: a high-poly convex mesh
+    /// collides as a hull of this many of its vertices.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_hull_vertices: Option<u32>,
 }
 
 /// What a mesh part collides as.

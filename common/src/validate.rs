@@ -219,6 +219,14 @@ fn collision_numbers(job: &JobFile, key: &str, c: &CollisionSpec) -> Result<(), 
             format!("max_hulls is {n}; give 1 to 1024"),
         )?;
     }
+    if let Some(n) = c.max_hull_vertices {
+        require(
+            job,
+            (8..=100_000).contains(&n),
+            &format!("{key}.max_hull_vertices"),
+            format!("max_hull_vertices is {n}; give 8 to 100000 (64 is the default)"),
+        )?;
+    }
     Ok(())
 }
 

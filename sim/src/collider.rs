@@ -45,6 +45,12 @@ pub const DEFAULT_CONCAVITY: f64 = 0.01;
 /// The most convex pieces by default.
 pub const DEFAULT_MAX_HULLS: u32 = 32;
 
+/// A convex hull's most vertices by default: a 5,000-face ball as 64 of its
+/// vertices keeps 91% of its volume (every vertex on its surface) and
+/// collides several times faster (docs/BENCHMARKS.md, "High-poly convex
+/// entities").
+pub const DEFAULT_MAX_HULL_VERTICES: u32 = 64;
+
 /// A mesh is convex when its volume is within this fraction of its hull's.
 const CONVEX_WITHIN: f64 = 0.01;
 
@@ -247,7 +253,8 @@ fn mesh_shape(mesh: &MeshShape, role: Role, spec: &CollisionSpec, scale: f32) ->
     let pieces = || PartKind::Pieces(Arc::new(decomposed(&decomposition(mesh, &p, &key), scale)));
     let shape = match kind {
         ColliderKind::Hull | ColliderKind::Auto => {
-            SharedShape::convex_hull(&points(mesh, scale)).map_or_else(pieces, PartKind::Convex)
+            let most = spec.max_hull_vertices.unwrap_or(DEFAULT_MAX_HULL_VERTICES) as usize;
+            capped_hull(&points(mesh, scale), most).map_or_else(pieces, PartKind::Convex)
         }
         ColliderKind::Trimesh => SharedShape::trimesh(points(mesh, scale), mesh.triangles.clone())
             .map_or_else(|_| pieces(), PartKind::Mesh),
@@ -257,6 +264,38 @@ fn mesh_shape(mesh: &MeshShape, role: Role, spec: &CollisionSpec, scale: f32) ->
         m.insert(memo_key, shape.clone());
     }
     shape
+}
+
+/// The convex hull of `points` with at most `most` vertices: where the full
+/// hull has more, the hull of `most` of its vertices picked farthest first
+/// (each the farthest from those picked before, starting from the farthest
+/// from their centre), which keeps the extremes of the shape. Deterministic:
+/// ties go to the lower index.
+pub fn capped_hull(points: &[Vector], most: usize) -> Option<SharedShape> {
+    let hull = SharedShape::convex_hull(points)?;
+    let vertices = hull.as_convex_polyhedron()?.points();
+    if vertices.len() <= most {
+        return Some(hull);
+    }
+    let centre = vertices.iter().fold(Vector::ZERO, |a, v| a + *v) / vertices.len() as f32;
+    let farthest = |d: &[f32]| {
+        d.iter()
+            .enumerate()
+            .fold((0, f32::NEG_INFINITY), |best, (i, &x)| {
+                if x > best.1 { (i, x) } else { best }
+            })
+            .0
+    };
+    let mut nearest: Vec<f32> = vertices.iter().map(|v| (*v - centre).length()).collect();
+    let mut picked = Vec::with_capacity(most);
+    while picked.len() < most {
+        let i = farthest(&nearest);
+        picked.push(vertices[i]);
+        for (d, v) in nearest.iter_mut().zip(vertices) {
+            *d = d.min((*v - vertices[i]).length());
+        }
+    }
+    SharedShape::convex_hull(&picked)
 }
 
 /// Convex pieces: points and faces of each hull, as VHACD gave them.
@@ -508,5 +547,58 @@ mod tests {
             "world-writable folder"
         );
         std::fs::remove_dir_all(dir.parent().expect("scratch")).expect("clean up");
+    }
+
+    /// A UV sphere of `rings` x `segments` vertices (about 2 x rings x
+    /// segments faces), radius 0.03.
+    fn sphere_points(rings: usize, segments: usize) -> Vec<Vector> {
+        let mut points = vec![Vector::new(0.0, 0.0, 0.03), Vector::new(0.0, 0.0, -0.03)];
+        for r in 1..rings {
+            let theta = std::f32::consts::PI * r as f32 / rings as f32;
+            for k in 0..segments {
+                let phi = std::f32::consts::TAU * k as f32 / segments as f32;
+                points.push(
+                    Vector::new(
+                        theta.sin() * phi.cos(),
+                        theta.sin() * phi.sin(),
+                        theta.cos(),
+                    ) * 0.03,
+                );
+            }
+        }
+        points
+    }
+
+    /// A 5,000-face ball keeps 64 of its vertices, all on its surface, and
+    /// 91% of its volume; a hull under the cap is the full hull.
+    #[test]
+    fn a_high_poly_hull_is_capped_in_vertices() {
+        let points = sphere_points(50, 50);
+        let full = SharedShape::convex_hull(&points).expect("a hull");
+        let full_volume = full.mass_properties(1.0).mass();
+        let capped = capped_hull(&points, DEFAULT_MAX_HULL_VERTICES as usize).expect("a hull");
+        let kept = capped.as_convex_polyhedron().expect("convex").points();
+        assert_eq!(kept.len(), DEFAULT_MAX_HULL_VERTICES as usize);
+        assert!(kept.iter().all(|v| (v.length() - 0.03).abs() < 1e-6));
+        let ratio = capped.mass_properties(1.0).mass() / full_volume;
+        assert!((0.90..=1.0).contains(&ratio), "volume ratio {ratio}");
+        // Deterministic, and the full hull below the cap.
+        let again = capped_hull(&points, DEFAULT_MAX_HULL_VERTICES as usize).expect("a hull");
+        assert_eq!(again.as_convex_polyhedron().expect("convex").points(), kept);
+        let small = sphere_points(4, 6);
+        let under = capped_hull(&small, 64).expect("a hull");
+        assert_eq!(
+            under.as_convex_polyhedron().expect("convex").points().len(),
+            full_vertices(&small)
+        );
+    }
+
+    fn full_vertices(points: &[Vector]) -> usize {
+        SharedShape::convex_hull(points)
+            .expect("a hull")
+            .as_convex_polyhedron()
+            .expect("convex")
+            .points()
+            .len()
     }
 }
