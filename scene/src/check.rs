@@ -40,16 +40,21 @@ pub struct Problem {
     pub certain: bool,
 }
 
-/// Checks `model`'s scene for the states of `machine`. With `[scene] check =
-/// "refuse"` (the default) the first problem every build would meet refuses
-/// the build at its line, saying how many more there are; the others, and
-/// with `"warn"` every problem, come back to be shown as warnings.
+/// Checks `model`'s scene for the states of `machine`, judged by [`judge`].
 pub fn check_scene(
     job: &JobFile,
     model: &SceneModel,
     machine: &Smsl,
 ) -> Result<Vec<Problem>, SceneError> {
-    let problems = problems(model, machine);
+    judge(job, problems(model, machine))
+}
+
+/// What `problems` do to a build of `job`. With `[scene] check = "refuse"`
+/// (the default) the first problem every build would meet refuses it at its
+/// line, saying how many more there are; the others, and with `"warn"` every
+/// problem, come back to be shown as warnings. The physics part of the check
+/// (`leap_sim::settling`) is judged here too.
+pub fn judge(job: &JobFile, problems: Vec<Problem>) -> Result<Vec<Problem>, SceneError> {
     let mode = job
         .spec
         .scene
@@ -186,8 +191,7 @@ fn overlap(
     b: &[(Pose, SharedShape)],
     at_b: &Isometry3<f64>,
 ) -> f64 {
-    let pose = |iso: &Isometry3<f64>| crate::pose::Pose::from_isometry(iso).to_parry();
-    let (at_a, at_b) = (pose(at_a), pose(at_b));
+    let (at_a, at_b) = (crate::pose::parry_of(at_a), crate::pose::parry_of(at_b));
     let mut deepest: f64 = 0.0;
     for (pa, sa) in a {
         for (pb, sb) in b {
@@ -203,7 +207,6 @@ fn overlap(
 /// An entity's collision parts as convex shapes in its frame: primitives as
 /// they are, a mesh as its convex hull.
 fn hull_parts(entity: &EntityModel) -> Vec<(Pose, SharedShape)> {
-    let pose = |iso: &Isometry3<f64>| crate::pose::Pose::from_isometry(iso).to_parry();
     entity
         .asset
         .body()
@@ -211,7 +214,7 @@ fn hull_parts(entity: &EntityModel) -> Vec<(Pose, SharedShape)> {
         .iter()
         .filter_map(|part| {
             if let Some((at, shape)) = primitive_shape(part, 1.0) {
-                return Some((pose(&at), shape));
+                return Some((crate::pose::parry_of(&at), shape));
             }
             let Shape::Mesh(mesh) = &part.shape else {
                 return None;
@@ -332,11 +335,13 @@ mod tests {
         problems(&model, &machine)
     }
 
-    fn shipped(name: &str) -> JobFile {
+    /// The shipped job file `name` with `--set` overrides.
+    fn shipped(name: &str, overrides: &[&str]) -> JobFile {
         let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
             .join("../jobs")
             .join(name);
-        JobFile::load(&path, &[]).expect("loads")
+        let overrides: Vec<String> = overrides.iter().map(|o| o.to_string()).collect();
+        JobFile::load(&path, &overrides).expect("loads")
     }
 
     /// Every job file shipped in `jobs/`: nothing refused (warnings shown).
@@ -356,7 +361,7 @@ mod tests {
         names.sort();
         assert!(names.len() >= 8, "{names:?}");
         for name in names {
-            let job = shipped(&name);
+            let job = shipped(&name, &[]);
             if job.spec.scene.is_none() {
                 continue;
             }
@@ -369,16 +374,11 @@ mod tests {
     }
 
     fn river(overrides: &[&str]) -> JobFile {
-        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../jobs/river.toml");
-        let overrides: Vec<String> = overrides.iter().map(|o| o.to_string()).collect();
-        JobFile::load(&path, &overrides).expect("loads")
+        shipped("river.toml", overrides)
     }
 
     fn refusal(job: &JobFile) -> String {
-        let task = job.compile().expect("compiles");
-        let machine = leap_common::smsl::plan(&task).expect("plans");
-        let model = SceneModel::new(job, &task).expect("a scene");
-        match check_scene(job, &model, &machine) {
+        match judge(job, checked(job)) {
             Err(e) => e.to_string(),
             Ok(found) => panic!("not refused: {found:#?}"),
         }
@@ -440,10 +440,7 @@ mod tests {
             "scene.positions.boat.slots=[[0.01, 0.0, 0.01], [-0.01, 0.0, 0.01]]",
             "scene.check=\"warn\"",
         ]);
-        let task = job.compile().expect("compiles");
-        let machine = leap_common::smsl::plan(&task).expect("plans");
-        let model = SceneModel::new(&job, &task).expect("a scene");
-        let found = check_scene(&job, &model, &machine).expect("warned, not refused");
+        let found = judge(&job, checked(&job)).expect("warned, not refused");
         assert!(
             found.iter().any(|p| p.message.contains("overlap by")),
             "{found:#?}"

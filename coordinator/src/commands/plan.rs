@@ -10,6 +10,7 @@ use serde_json::json;
 use crate::cli::PlanArgs;
 use crate::graph;
 use crate::hub::transitions::TransitionStatus;
+use crate::pipeline::check;
 
 /// Loads, compiles and plans the job; writes `--out` and `--svg` only when
 /// everything succeeded.
@@ -50,23 +51,20 @@ pub fn run(args: &PlanArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// The scene checked as a build checks it ([`leap_scene::check`]), where
-/// the job has one to simulate: what would refuse a build refuses the plan,
-/// what would only be warned of is warned of.
+/// The scene checked as a build checks it ([`check::scene`]), where the
+/// job has one: what would refuse a build refuses the plan, what would only
+/// be warned of is warned of.
 fn check_scene(
     job: &JobFile,
     task: &leap_common::task::Task,
     machine: &Smsl,
 ) -> anyhow::Result<()> {
-    if job.spec.scene.is_none()
-        || job.spec.dataset.mode == leap_common::job_file::DatasetMode::DryRun
-    {
+    if job.spec.scene.is_none() {
         return Ok(());
     }
-    let model = leap_scene::model::SceneModel::new(job, task)?;
-    leap_scene::model::check_capacity(job, &model, machine)?;
-    for problem in leap_scene::check::check_scene(job, &model, machine)? {
-        leap_common::note!("warning: {}", problem.message);
+    let source = leap_scene::assets::AssetSource::of_job(job);
+    for warning in check::scene(job, task, machine, &source)? {
+        leap_common::note!("warning: {warning}");
     }
     Ok(())
 }

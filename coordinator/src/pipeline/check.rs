@@ -135,18 +135,7 @@ fn check_from(job: JobFile, source: &AssetSource) -> anyhow::Result<Checked> {
     let task = job.compile()?;
     let smsl = leap_common::smsl::plan(&task)
         .with_context(|| format!("planning {}", job.path.display()))?;
-    // The scene is checked without physics: workers would refuse it later.
-    // A dry run simulates nothing.
-    let mut warnings = Vec::new();
-    if job.spec.dataset.mode != leap_common::job_file::DatasetMode::DryRun {
-        let model =
-            leap_scene::model::SceneModel::with_assets(&job, &task, &AssetSource::Memory(bytes))?;
-        leap_scene::model::check_capacity(&job, &model, &smsl)?;
-        warnings = leap_scene::check::check_scene(&job, &model, &smsl)?
-            .into_iter()
-            .map(|p| p.message)
-            .collect();
-    }
+    let warnings = scene(&job, &task, &smsl, &AssetSource::Memory(bytes))?;
     expand::check_size(&job, &smsl)?;
     Ok(Checked {
         job,
@@ -155,6 +144,27 @@ fn check_from(job: JobFile, source: &AssetSource) -> anyhow::Result<Checked> {
         assets,
         warnings,
     })
+}
+
+/// The scene checked without physics, its assets read from `source`
+/// (workers would refuse it later): the sets' capacity and
+/// [`leap_scene::check`]. What does not refuse the build comes back as
+/// warnings. A dry run simulates nothing and is not checked.
+pub fn scene(
+    job: &JobFile,
+    task: &leap_common::task::Task,
+    smsl: &Smsl,
+    source: &AssetSource,
+) -> anyhow::Result<Vec<String>> {
+    if job.spec.dataset.mode == leap_common::job_file::DatasetMode::DryRun {
+        return Ok(Vec::new());
+    }
+    let model = leap_scene::model::SceneModel::with_assets(job, task, source)?;
+    leap_scene::model::check_capacity(job, &model, smsl)?;
+    Ok(leap_scene::check::check_scene(job, &model, smsl)?
+        .into_iter()
+        .map(|p| p.message)
+        .collect())
 }
 
 impl Checked {

@@ -2,7 +2,7 @@
 
 use anyhow::Context;
 use leap_common::ids::TransitionId;
-use leap_common::job_file::{JobFile, SceneCheck};
+use leap_common::job_file::JobFile;
 use leap_sim::runner::Simulator;
 use serde_json::json;
 
@@ -34,28 +34,15 @@ pub fn run(args: &RunOneArgs) -> anyhow::Result<()> {
         .clone();
     let dict = sim.spawn(transition.from, args.seed)?;
     // What needs physics: the scene stays where it was placed.
-    let unsettled = leap_sim::settling::unsettled(&sim, transition.from, &dict);
-    if let Some(first) = unsettled.first() {
-        if job
-            .spec
-            .scene
-            .as_ref()
-            .is_some_and(|s| s.check == SceneCheck::Warn)
-        {
-            for problem in &unsettled {
-                leap_common::note!("warning: {}", problem.message);
-            }
-        } else {
-            return Err(job
-                .error_at_key(
-                    &first.key,
-                    format!(
-                        "{} (seed {}); or set `[scene] check = \"warn\"` to go on",
-                        first.message, args.seed
-                    ),
-                )
-                .into());
-        }
+    let unsettled = leap_sim::settling::unsettled(&sim, transition.from, &dict)
+        .into_iter()
+        .map(|mut p| {
+            p.message.push_str(&format!(" (seed {})", args.seed));
+            p
+        })
+        .collect();
+    for problem in leap_sim::check::judge(&job, unsettled)? {
+        leap_common::note!("warning: {}", problem.message);
     }
     let world = sim.world(&dict);
     let observation = leap_sim::render::observe(
