@@ -18,6 +18,11 @@ pub struct Pose {
     pub quaternion: [f64; 4],
 }
 
+/// An isometry as the f32 pose the simulator (parry, rapier) holds.
+pub fn parry_of(iso: &Isometry3<f64>) -> parry3d::math::Pose {
+    Pose::from_isometry(iso).to_parry()
+}
+
 impl Pose {
     /// As the f32 pose the simulator (parry, rapier) holds.
     pub fn to_parry(&self) -> parry3d::math::Pose {

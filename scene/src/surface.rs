@@ -190,9 +190,8 @@ pub fn primitive_shape(part: &Part, scale: f32) -> Option<(Isometry3<f64>, Share
 /// A part as a parry shape at its pose (f32, as the simulator holds it; a
 /// mesh as its triangles).
 fn parry_part(p: &Part) -> Option<(Pose, SharedShape)> {
-    let pose = |iso: &Isometry3<f64>| crate::pose::Pose::from_isometry(iso).to_parry();
     if let Some((at, shape)) = primitive_shape(p, 1.0) {
-        return Some((pose(&at), shape));
+        return Some((crate::pose::parry_of(&at), shape));
     }
     let Shape::Mesh(m) = &p.shape else {
         return None;
@@ -203,7 +202,7 @@ fn parry_part(p: &Part) -> Option<(Pose, SharedShape)> {
         .map(|v| Vector::new(v[0] as f32, v[1] as f32, v[2] as f32))
         .collect();
     let mesh = SharedShape::trimesh(vertices, m.triangles.clone()).ok()?;
-    Some((pose(&p.origin), mesh))
+    Some((crate::pose::parry_of(&p.origin), mesh))
 }
 
 /// The grid the grasp search casts on: spacing and the index range per axis,

@@ -97,7 +97,7 @@ const RESTING_STEPS: u64 = 5;
 
 /// As the simulator's f32 pose (exact for poses read from it).
 pub fn to_rapier(iso: &Isometry3<f64>) -> rapier3d::math::Pose {
-    pose_to_rapier(&Pose::from_isometry(iso))
+    leap_scene::pose::parry_of(iso)
 }
 
 /// A dictionary pose as rapier's f32 pose.
