@@ -317,7 +317,8 @@ pub struct CollisionSpec {
     pub max_hulls: Option<u32>,
     /// A convex hull's most vertices (default 64), as MuJoCo's `maxhullvert`
     /// and Bullet's hull simplification cap them: a high-poly convex mesh
-    /// collides as a hull of this many of its vertices.
+    /// collides as a hull of this many of its vertices, and so does each
+    /// piece of a decomposition or of a given set of hulls.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub max_hull_vertices: Option<u32>,
 }
@@ -326,12 +327,17 @@ pub struct CollisionSpec {
 #[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq, JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum ColliderKind {
-    /// A moving entity: its convex hull where the mesh is convex, else a convex
+    /// A moving entity: its convex hull where the mesh is convex, its own
+    /// hulls where it is a set of them (`hulls`), else a convex
     /// decomposition; a fixed object: the triangle mesh itself.
     #[default]
     Auto,
     /// The convex hull of the mesh's vertices.
     Hull,
+    /// A set of convex hulls as given (a VHACD file: one closed surface per
+    /// hull): each connected surface collides as its own convex hull, capped
+    /// in vertices, with no decomposition computed.
+    Hulls,
     /// A convex decomposition (VHACD), computed once per mesh and cached.
     Decomposition,
     /// The triangle mesh itself (fixed objects only: moving triangle meshes tunnel).

@@ -295,7 +295,7 @@ fn scene_numbers(job: &JobFile, scene: &SceneSpec) -> Result<(), JobError> {
                 c.shape != ColliderKind::Trimesh,
                 &key,
                 format!(
-                    "entity `{name}` cannot collide as a triangle mesh (a moving triangle mesh passes through others); use \"hull\" or \"decomposition\""
+                    "entity `{name}` cannot collide as a triangle mesh (a moving triangle mesh passes through others); use \"hull\", \"hulls\" or \"decomposition\""
                 ),
             )?;
         }

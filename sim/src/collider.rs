@@ -2,9 +2,12 @@
 //!
 //! Primitives become rapier's cuboids, cylinders and balls. A mesh part of a
 //! moving entity becomes its convex hull where the mesh is convex (its volume
-//! within 1% of its hull's), else a convex decomposition (parry's VHACD); a
-//! fixed object's mesh is the triangle mesh itself. The job file may choose
-//! per asset (`collision = { shape = ..., resolution, concavity, max_hulls }`).
+//! within 1% of its hull's), its own hulls where it is a set of closed convex
+//! surfaces (a VHACD file, used as given), else a convex decomposition
+//! (parry's VHACD); a fixed object's mesh is the triangle mesh itself. Every
+//! convex piece is capped in vertices. The job file may choose per asset
+//! (`collision = { shape = ..., resolution, concavity, max_hulls,
+//! max_hull_vertices }`).
 //!
 //! A decomposition takes seconds, so it is computed once per mesh and set of
 //! parameters and kept on disk, named by a hash of both ([`cache_dir`]); the
@@ -201,6 +204,8 @@ fn kind(mesh: &MeshShape, role: Role, spec: &CollisionSpec) -> ColliderKind {
         (ColliderKind::Auto, Role::Dynamic) => {
             if is_convex(mesh) {
                 ColliderKind::Hull
+            } else if is_hull_set(mesh) {
+                ColliderKind::Hulls
             } else {
                 ColliderKind::Decomposition
             }
@@ -211,22 +216,48 @@ fn kind(mesh: &MeshShape, role: Role, spec: &CollisionSpec) -> ColliderKind {
 }
 
 fn points(mesh: &MeshShape, scale: f32) -> Vec<Vector> {
-    mesh.vertices
-        .iter()
-        .map(|v| Vector::new(v[0] as f32, v[1] as f32, v[2] as f32) * scale)
-        .collect()
+    mesh.vertices.iter().map(|v| to_vector(*v, scale)).collect()
 }
 
 /// Closed, with a volume within 1% of its convex hull's.
 fn is_convex(mesh: &MeshShape) -> bool {
-    if !mesh.closed {
-        return false;
-    }
-    let Some(hull) = SharedShape::convex_hull(&points(mesh, 1.0)) else {
+    mesh.closed && convex_surface(&mesh.vertices, mesh.volume())
+}
+
+/// Whether a closed surface of `volume` is within 1% of its hull's.
+fn convex_surface(vertices: &[[f64; 3]], volume: f64) -> bool {
+    let points: Vec<Vector> = vertices.iter().map(|v| to_vector(*v, 1.0)).collect();
+    let Some(hull) = SharedShape::convex_hull(&points) else {
         return false;
     };
     let hull_volume = f64::from(hull.mass_properties(1.0).mass());
-    hull_volume > 0.0 && mesh.volume() >= (1.0 - CONVEX_WITHIN) * hull_volume
+    hull_volume > 0.0 && volume >= (1.0 - CONVEX_WITHIN) * hull_volume
+}
+
+/// Several surfaces, each closed and convex: a set of hulls someone computed
+/// (a VHACD file), to be used as given rather than decomposed again.
+fn is_hull_set(mesh: &MeshShape) -> bool {
+    let surfaces = mesh.surfaces();
+    surfaces.len() > 1
+        && surfaces
+            .iter()
+            .all(|s| s.closed && convex_surface(&s.vertices, s.volume()))
+}
+
+/// Each connected surface's hull, capped in vertices; pieces that have no
+/// hull (flat, a line) are left out.
+fn given_hulls(mesh: &MeshShape, most: usize, scale: f32) -> Vec<SharedShape> {
+    mesh.surfaces()
+        .iter()
+        .filter_map(|s| {
+            let points: Vec<Vector> = s.vertices.iter().map(|v| to_vector(*v, scale)).collect();
+            capped_hull(&points, most)
+        })
+        .collect()
+}
+
+fn to_vector(v: [f64; 3], scale: f32) -> Vector {
+    Vector::new(v[0] as f32, v[1] as f32, v[2] as f32) * scale
 }
 
 fn params(spec: &CollisionSpec) -> VHACDParameters {
@@ -250,12 +281,22 @@ fn mesh_shape(mesh: &MeshShape, role: Role, spec: &CollisionSpec, scale: f32) ->
     let kind = kind(mesh, role, spec);
     let p = params(spec);
     let key = decomposition_key(mesh, &p);
-    let pieces = || PartKind::Pieces(Arc::new(decomposed(&decomposition(mesh, &p, &key), scale)));
+    let most = spec.max_hull_vertices.unwrap_or(DEFAULT_MAX_HULL_VERTICES) as usize;
+    let pieces = || {
+        PartKind::Pieces(Arc::new(decomposed(
+            &decomposition(mesh, &p, &key),
+            most,
+            scale,
+        )))
+    };
     let shape = match kind {
         ColliderKind::Hull | ColliderKind::Auto => {
-            let most = spec.max_hull_vertices.unwrap_or(DEFAULT_MAX_HULL_VERTICES) as usize;
             capped_hull(&points(mesh, scale), most).map_or_else(pieces, PartKind::Convex)
         }
+        ColliderKind::Hulls => match given_hulls(mesh, most, scale) {
+            hulls if hulls.is_empty() => pieces(),
+            hulls => PartKind::Pieces(Arc::new(hulls)),
+        },
         ColliderKind::Trimesh => SharedShape::trimesh(points(mesh, scale), mesh.triangles.clone())
             .map_or_else(|_| pieces(), PartKind::Mesh),
         ColliderKind::Decomposition => pieces(),
@@ -301,8 +342,9 @@ pub fn capped_hull(points: &[Vector], most: usize) -> Option<SharedShape> {
 /// Convex pieces: points and faces of each hull, as VHACD gave them.
 pub type Hulls = Vec<(Vec<[f32; 3]>, Vec<[u32; 3]>)>;
 
-/// Convex meshes, built the same way from fresh or cached hulls.
-fn decomposed(hulls: &Hulls, scale: f32) -> Vec<SharedShape> {
+/// Convex meshes, built the same way from fresh or cached hulls; a piece of
+/// more than `most` vertices becomes its capped hull ([`capped_hull`]).
+fn decomposed(hulls: &Hulls, most: usize, scale: f32) -> Vec<SharedShape> {
     let pieces: Vec<SharedShape> = hulls
         .iter()
         .filter_map(|(points, faces)| {
@@ -310,7 +352,11 @@ fn decomposed(hulls: &Hulls, scale: f32) -> Vec<SharedShape> {
                 .iter()
                 .map(|p| Vector::new(p[0], p[1], p[2]) * scale)
                 .collect();
-            SharedShape::convex_mesh(points, faces)
+            if points.len() > most {
+                capped_hull(&points, most)
+            } else {
+                SharedShape::convex_mesh(points, faces)
+            }
         })
         .collect();
     if pieces.is_empty() {
@@ -600,5 +646,111 @@ mod tests {
             .expect("convex")
             .points()
             .len()
+    }
+
+    /// Two boxes as a VHACD file holds them: closed, convex, not touching.
+    fn two_boxes() -> MeshShape {
+        let cube = |dx: f64| {
+            let v: Vec<[f64; 3]> = (0..8)
+                .map(|k| {
+                    let b = |bit: u32| f64::from((k >> bit) & 1) * 0.02;
+                    [b(0) + dx, b(1), b(2)]
+                })
+                .collect();
+            v
+        };
+        // Faces of the unit cube, outward (corners numbered x + 2y + 4z).
+        let faces = [
+            [0, 2, 1],
+            [1, 2, 3],
+            [4, 5, 6],
+            [5, 7, 6],
+            [0, 1, 4],
+            [1, 5, 4],
+            [2, 6, 3],
+            [3, 6, 7],
+            [0, 4, 2],
+            [2, 4, 6],
+            [1, 3, 5],
+            [3, 7, 5],
+        ];
+        let mut vertices = cube(0.0);
+        vertices.extend(cube(0.05));
+        let mut triangles: Vec<[u32; 3]> = faces.to_vec();
+        triangles.extend(faces.iter().map(|f| f.map(|i| i + 8)));
+        MeshShape {
+            file: "hulls.obj".into(),
+            vertices,
+            triangles,
+            colors: None,
+            closed: true,
+            digest: "two-boxes".into(),
+            uvs: None,
+        }
+    }
+
+    #[test]
+    fn a_set_of_hulls_is_used_as_given() {
+        let mesh = two_boxes();
+        assert!(
+            (mesh.volume() - 2.0 * 0.02f64.powi(3)).abs() < 1e-12,
+            "outward"
+        );
+        let spec = CollisionSpec::default();
+        assert_eq!(kind(&mesh, Role::Dynamic, &spec), ColliderKind::Hulls);
+        let PartKind::Pieces(pieces) = mesh_shape(&mesh, Role::Dynamic, &spec, 1.0) else {
+            panic!("pieces");
+        };
+        assert_eq!(pieces.len(), 2, "one piece per hull, none cut");
+        for (piece, dx) in pieces.iter().zip([0.0, 0.05]) {
+            let volume = piece.mass_properties(1.0).mass();
+            assert!((volume - 0.02f32.powi(3)).abs() < 1e-9, "{volume}");
+            let aabb = piece.compute_local_aabb();
+            assert!((aabb.mins.x - dx).abs() < 1e-6, "{aabb:?}");
+        }
+        // One box alone is convex: a hull, as before.
+        let one = MeshShape {
+            vertices: mesh.vertices[..8].to_vec(),
+            triangles: mesh.triangles[..12].to_vec(),
+            digest: "one-box".into(),
+            ..mesh.clone()
+        };
+        assert_eq!(kind(&one, Role::Dynamic, &spec), ColliderKind::Hull);
+        // The L is one concave surface: decomposed.
+        assert_eq!(
+            kind(&l_prism(), Role::Dynamic, &spec),
+            ColliderKind::Decomposition
+        );
+    }
+
+    #[test]
+    fn decomposition_pieces_are_capped_in_vertices() {
+        let ball: Vec<[f32; 3]> = sphere_points(30, 30)
+            .iter()
+            .map(|v| [v.x, v.y, v.z])
+            .collect();
+        let small: Vec<[f32; 3]> = sphere_points(3, 4)
+            .iter()
+            .map(|v| [v.x, v.y, v.z])
+            .collect();
+        let small_hull =
+            SharedShape::convex_hull(&small.iter().map(|p| Vector::from(*p)).collect::<Vec<_>>())
+                .expect("a hull");
+        let small_faces = small_hull
+            .as_convex_polyhedron()
+            .expect("convex")
+            .to_trimesh()
+            .1;
+        let hulls: Hulls = vec![(ball, Vec::new()), (small.clone(), small_faces)];
+        let pieces = decomposed(&hulls, 24, 1.0);
+        let counts: Vec<usize> = pieces
+            .iter()
+            .map(|p| p.as_convex_polyhedron().expect("convex").points().len())
+            .collect();
+        assert_eq!(
+            counts,
+            vec![24, small.len()],
+            "the big piece capped, the small as given"
+        );
     }
 }

@@ -63,6 +63,52 @@ impl MeshShape {
         signed_volume(&self.vertices, &self.triangles)
     }
 
+    /// The mesh's connected surfaces (triangles joined through a shared
+    /// corner, vertices welded by position), in the order their first
+    /// triangle comes: a convex decomposition's file (VHACD writes one
+    /// closed hull after another) has one per hull.
+    pub fn surfaces(&self) -> Vec<Surface> {
+        let welded = welded(&self.vertices);
+        // Union-find over welded vertices, each triangle joining its corners.
+        let mut parent: Vec<u32> = (0..welded.iter().max().map_or(0, |m| m + 1)).collect();
+        fn root(parent: &mut [u32], mut i: u32) -> u32 {
+            while parent[i as usize] != i {
+                parent[i as usize] = parent[parent[i as usize] as usize];
+                i = parent[i as usize];
+            }
+            i
+        }
+        for t in &self.triangles {
+            let [a, b, c] = t.map(|i| root(&mut parent, welded[i as usize]));
+            parent[b as usize] = a;
+            let c = root(&mut parent, c);
+            parent[c as usize] = root(&mut parent, a);
+        }
+        let mut order: BTreeMap<u32, usize> = BTreeMap::new();
+        let mut out: Vec<Surface> = Vec::new();
+        let mut index: Vec<BTreeMap<u32, u32>> = Vec::new();
+        for t in &self.triangles {
+            let r = root(&mut parent, welded[t[0] as usize]);
+            let k = *order.entry(r).or_insert_with(|| {
+                out.push(Surface::default());
+                index.push(BTreeMap::new());
+                out.len() - 1
+            });
+            let (surface, ids) = (&mut out[k], &mut index[k]);
+            let tri = t.map(|i| {
+                *ids.entry(welded[i as usize]).or_insert_with(|| {
+                    surface.vertices.push(self.vertices[i as usize]);
+                    surface.vertices.len() as u32 - 1
+                })
+            });
+            surface.triangles.push(tri);
+        }
+        for s in &mut out {
+            s.closed = is_closed(&s.vertices, &s.triangles) && s.volume() > 0.0;
+        }
+        out
+    }
+
     /// The same mesh without its own colours (the URDF's colour then applies).
     pub fn uncoloured(&self) -> MeshShape {
         MeshShape {
@@ -241,6 +287,24 @@ pub fn load(
     })
 }
 
+/// One connected surface of a mesh ([`MeshShape::surfaces`]).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Surface {
+    /// Its vertices, each position once.
+    pub vertices: Vec<[f64; 3]>,
+    /// Its triangles, indexing `vertices`.
+    pub triangles: Vec<[u32; 3]>,
+    /// Closed and wound outwards, as [`MeshShape::closed`].
+    pub closed: bool,
+}
+
+impl Surface {
+    /// The enclosed volume (meaningful where `closed`).
+    pub fn volume(&self) -> f64 {
+        signed_volume(&self.vertices, &self.triangles)
+    }
+}
+
 /// An MTL read: its name inside the assets folder and its text.
 type Mtl = (String, Vec<u8>);
 
@@ -405,18 +469,24 @@ fn signed_volume(vertices: &[[f64; 3]], triangles: &[[u32; 3]]) -> f64 {
         / 6.0
 }
 
-/// Whether every directed edge meets its reverse exactly once, vertices welded
-/// by position (an STL repeats each vertex per face).
-fn is_closed(vertices: &[[f64; 3]], triangles: &[[u32; 3]]) -> bool {
+/// Per vertex, one id per position: an STL repeats each vertex per face, an
+/// OBJ per material.
+fn welded(vertices: &[[f64; 3]]) -> Vec<u32> {
     let mut ids: BTreeMap<[u64; 3], u32> = BTreeMap::new();
-    let welded: Vec<u32> = vertices
+    vertices
         .iter()
         .map(|v| {
             let key = v.map(|c| (c + 0.0).to_bits());
             let next = ids.len() as u32;
             *ids.entry(key).or_insert(next)
         })
-        .collect();
+        .collect()
+}
+
+/// Whether every directed edge meets its reverse exactly once, vertices welded
+/// by position.
+fn is_closed(vertices: &[[f64; 3]], triangles: &[[u32; 3]]) -> bool {
+    let welded = welded(vertices);
     let mut edges: BTreeMap<(u32, u32), i32> = BTreeMap::new();
     for t in triangles {
         let w = t.map(|i| welded[i as usize]);
@@ -484,6 +554,60 @@ mod tests {
         let bare = files(&[("m/cube.obj", CUBE_OBJ.as_bytes())]);
         let b = load(&bare, "m/cube.obj", [0.01; 3], &LoadOptions::default()).expect("loads");
         assert_eq!(b.digest, m.digest);
+    }
+
+    /// Two cubes as a VHACD file writes them: `o` per hull, vertices numbered on.
+    fn two_hulls_obj() -> String {
+        let mut obj = String::new();
+        for (k, dx) in [(0, 0.0), (1, 2.0)] {
+            obj.push_str(&format!("o convex_{k}\n"));
+            for line in CUBE_OBJ.lines().filter(|l| l.starts_with("v ")) {
+                let c: Vec<f64> = line[2..].split(' ').map(|x| x.parse().unwrap()).collect();
+                obj.push_str(&format!("v {} {} {}\n", c[0] + dx, c[1], c[2]));
+            }
+            for line in CUBE_OBJ.lines().filter(|l| l.starts_with("f ")) {
+                let f: Vec<u32> = line[2..].split(' ').map(|x| x.parse().unwrap()).collect();
+                let f = f
+                    .iter()
+                    .map(|i| (i + 8 * k).to_string())
+                    .collect::<Vec<_>>();
+                obj.push_str(&format!("f {}\n", f.join(" ")));
+            }
+        }
+        obj
+    }
+
+    #[test]
+    fn surfaces_are_what_shares_a_corner_whatever_the_materials() {
+        // One cube whose faces lie in two materials (two meshes to mesh-loader).
+        let src = files(&[
+            ("m/cube.obj", CUBE_OBJ.as_bytes()),
+            ("m/cube.mtl", CUBE_MTL.as_bytes()),
+        ]);
+        let m = load(&src, "m/cube.obj", [0.01; 3], &LoadOptions::default()).expect("loads");
+        let one = m.surfaces();
+        assert_eq!(one.len(), 1);
+        assert_eq!((one[0].vertices.len(), one[0].triangles.len()), (8, 12));
+        assert!(one[0].closed);
+        // Two hulls: two closed surfaces, in the file's order.
+        let obj = two_hulls_obj();
+        let src = files(&[("h.obj", obj.as_bytes())]);
+        let m = load(&src, "h.obj", [0.01; 3], &LoadOptions::default()).expect("loads");
+        let two = m.surfaces();
+        assert_eq!(two.len(), 2);
+        assert!(
+            two.iter()
+                .all(|s| s.closed && (s.volume() - 1e-6).abs() < 1e-12)
+        );
+        assert!(two[0].vertices.iter().all(|v| v[0] <= 0.01));
+        assert!(two[1].vertices.iter().all(|v| v[0] >= 0.02));
+        // An open surface stays one, not closed.
+        let open = CUBE_OBJ.replace("f 1 3 2\nf 1 4 3\n", "");
+        let src = files(&[("o.obj", open.as_bytes())]);
+        let m = load(&src, "o.obj", [0.01; 3], &LoadOptions::default()).expect("loads");
+        let s = m.surfaces();
+        assert_eq!(s.len(), 1);
+        assert!(!s[0].closed);
     }
 
     #[test]
