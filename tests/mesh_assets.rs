@@ -265,45 +265,16 @@ fn a_convex_mesh_entity_builds_through_a_package_path() {
     assert_eq!(s["failed"], 0, "the expert moves a hull-collider cube");
 }
 
-/// Two boxes as VHACD writes a decomposition: an `o` per hull, each closed
-/// and convex, together a 40 x 20 x 20 mm brick with a 1 mm seam.
-fn two_hull_obj() -> String {
-    let mut obj = String::new();
-    for (k, (x0, x1)) in [(-20.0, 0.0), (1.0, 20.0)].into_iter().enumerate() {
-        obj.push_str(&format!("o convex_{k}\n"));
-        for z in [0.0, 20.0] {
-            for (x, y) in [(x0, -10.0), (x1, -10.0), (x1, 10.0), (x0, 10.0)] {
-                obj.push_str(&format!("v {x} {y} {z}\n"));
-            }
-        }
-        let faces = [
-            [1, 3, 2],
-            [1, 4, 3],
-            [5, 6, 7],
-            [5, 7, 8],
-            [1, 2, 6],
-            [1, 6, 5],
-            [2, 3, 7],
-            [2, 7, 6],
-            [3, 4, 8],
-            [3, 8, 7],
-            [4, 1, 5],
-            [4, 5, 8],
-        ];
-        for f in faces {
-            let [a, b, c] = f.map(|i| i + 8 * k);
-            obj.push_str(&format!("f {a} {b} {c}\n"));
-        }
-    }
-    obj
-}
-
 /// A mesh given as a set of convex hulls (a VHACD file) collides as those
 /// hulls: it builds, and no decomposition is computed or cached.
 #[test]
 fn a_set_of_hulls_is_used_as_given() {
     let dir = tempfile::tempdir().expect("temp dir");
-    let obj = two_hull_obj();
+    // A 40 x 20 x 20 mm brick as two hulls with a 1 mm seam (millimetres).
+    let obj = leap_fixtures::mesh::hulls_obj(&[
+        ([-20.0, -10.0, 0.0], [0.0, 10.0, 20.0]),
+        ([1.0, -10.0, 0.0], [20.0, 10.0, 20.0]),
+    ]);
     let job = mesh_job(
         dir.path(),
         &thing_urdf("brick_hulls.obj"),

@@ -178,10 +178,14 @@ fn indices(model: &SceneModel, names: &[String]) -> Vec<usize> {
 }
 
 /// Where an entity stands in a slot, in its fixed object's frame: upright,
-/// turned like the object, its lowest point on the slot (as
-/// [`SceneModel::place`] puts it).
+/// turned like the object, its body's centre over the slot and its lowest
+/// point on it (as [`SceneModel::place`] puts it).
 fn at_slot(entity: &EntityModel, slot: Vector3<f64>) -> Isometry3<f64> {
-    Isometry3::translation(slot.x, slot.y, slot.z - entity.bottom_m)
+    entity.frame_at(Isometry3::translation(
+        slot.x,
+        slot.y,
+        slot.z - entity.bottom_m,
+    ))
 }
 
 /// How deep two entities at these poses overlap (0 apart or touching).

@@ -1,5 +1,5 @@
 //! The state classifier: reads the symbolic state back from geometry. An entity is
-//! at the position whose slot is nearest its frame's x and y (within
+//! at the position whose slot is nearest its body's centre in x and y (within
 //! [`CAPTURE_M`]); a stack is ordered by the height of each entity's lowest point.
 
 use crate::model::{CAPTURE_M, SceneModel};
@@ -31,8 +31,9 @@ pub fn observe(model: &SceneModel, poses: &PoseDict) -> Option<Vec<Vec<u8>>> {
     let layout = model.layout_of(poses);
     let mut stacks: Vec<Vec<(f64, u8)>> = vec![Vec::new(); model.positions.len()];
     for (i, e) in model.entities.iter().enumerate() {
-        let at = poses.get(&e.name)?.isometry().translation.vector;
-        let p = nearest_position(model, &layout, &at)?;
+        let frame = poses.get(&e.name)?.isometry();
+        let p = nearest_position(model, &layout, &e.body(&frame))?;
+        let at = frame.translation.vector;
         // Ordered by the lowest point, wherever each entity's frame sits.
         stacks[p].push((at.z + e.bottom_m, i as u8));
     }
@@ -49,11 +50,8 @@ pub fn observe(model: &SceneModel, poses: &PoseDict) -> Option<Vec<Vec<u8>>> {
 
 /// The position entity `e` is at (nearest slot within [`CAPTURE_M`]), if any.
 pub fn position_of(model: &SceneModel, poses: &PoseDict, e: usize) -> Option<usize> {
-    let at = poses
-        .get(&model.entities[e].name)?
-        .isometry()
-        .translation
-        .vector;
+    let entity = &model.entities[e];
+    let at = entity.body(&poses.get(&entity.name)?.isometry());
     nearest_position(model, &model.layout_of(poses), &at)
 }
 

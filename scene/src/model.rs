@@ -79,10 +79,32 @@ pub struct EntityModel {
     pub bottom_m: f64,
     /// Suction point in the entity frame.
     pub grasp: Vector3<f64>,
+    /// The middle of its body in x and y, in the entity frame
+    /// ([`Surface::centre`]): what is placed on a slot and judged there, so
+    /// an object whose frame is at a corner or outside it behaves as a
+    /// centred one does.
+    pub centre: Vector3<f64>,
     /// How its yaw matters (rings: not at all; a cube: up to quarter turns).
     pub symmetry: Symmetry,
     /// How its meshes collide.
     pub collision: CollisionSpec,
+}
+
+impl EntityModel {
+    /// Where its body's centre is with its frame at `frame`.
+    pub fn body(&self, frame: &Isometry3<f64>) -> Vector3<f64> {
+        (frame * nalgebra::Point3::from(self.centre)).coords
+    }
+
+    /// Its frame's pose that puts its body's centre at `body` (with `body`'s
+    /// rotation).
+    pub fn frame_at(&self, body: Isometry3<f64>) -> Isometry3<f64> {
+        if self.centre == Vector3::zeros() {
+            body
+        } else {
+            body * Isometry3::translation(-self.centre.x, -self.centre.y, -self.centre.z)
+        }
+    }
 }
 
 /// Where a symbolic position is.
@@ -358,6 +380,7 @@ impl SceneModel {
                     height_m: surface.height(),
                     bottom_m: surface.bottom,
                     grasp: surface.grasp(asset.body()),
+                    centre: surface.centre,
                     asset,
                     symmetry: Symmetry::of(s.symmetric, s.symmetry),
                     collision: s.collision.unwrap_or_default(),
@@ -511,7 +534,9 @@ impl SceneModel {
                 let entity = &self.entities[usize::from(e)];
                 // A hair of clearance so stacked bodies start apart, not
                 // interpenetrating; the entity's lowest point on what is below.
-                let pose = slot * Isometry3::translation(0.0, 0.0, z + 0.0005 - entity.bottom_m);
+                let pose = entity.frame_at(
+                    slot * Isometry3::translation(0.0, 0.0, z + 0.0005 - entity.bottom_m),
+                );
                 z += entity.height_m;
                 dict.insert(entity.name.clone(), Pose::from_isometry(&pose).quantized());
             }
@@ -561,7 +586,10 @@ impl SceneModel {
             }
             let p = found.ok_or(SceneError::NoLayout(TRIES))?;
             taken.push((p, radius));
-            let pose = at_yaw(p, uniform(-std::f64::consts::PI, std::f64::consts::PI));
+            let pose = e.frame_at(at_yaw(
+                p,
+                uniform(-std::f64::consts::PI, std::f64::consts::PI),
+            ));
             dict.insert(e.name.clone(), Pose::from_isometry(&pose).quantized());
         }
         Ok(dict)

@@ -25,7 +25,15 @@ pub struct Surface {
     pub top: f64,
     /// Farthest point of the geometry (drawn or colliding) from the frame's z axis.
     pub footprint: f64,
+    /// The middle of the collision geometry's extent in x and y, in the frame
+    /// (z = 0): where the body is, wherever its frame sits. 0 for bodies
+    /// centred on their frame (within [`CENTRED_M`]), as leap's own are.
+    pub centre: Vector3<f64>,
 }
+
+/// A body whose extent's middle is this near its frame's axis is centred on
+/// it: what floats leave of a symmetric mesh does not move its placements.
+pub const CENTRED_M: f64 = 1e-6;
 
 /// Grid spacing of the grasp search, metres (finer for small objects, see [`grid`]).
 const GRID_M: f64 = 0.0005;
@@ -54,6 +62,7 @@ impl Surface {
             bottom: if bottom.is_finite() { bottom } else { 0.0 },
             top: if top.is_finite() { top } else { 0.0 },
             footprint,
+            centre: centre_of(&body.collisions),
         }
     }
 
@@ -62,7 +71,7 @@ impl Surface {
     pub fn grasp(&self, body: &Link) -> Vector3<f64> {
         let parts = &body.collisions;
         if parts.iter().any(|p| matches!(p.shape, Shape::Mesh(_))) {
-            ray_cast_grasp(parts, self.top)
+            ray_cast_grasp(parts, self.top, self.centre)
         } else {
             primitive_grasp(parts)
         }
@@ -107,6 +116,66 @@ fn vertical_range(p: &Part) -> [f64; 2] {
         }
     };
     [z - half, z + half]
+}
+
+/// The middle of the parts' extent in x and y (snapped to the axis within
+/// [`CENTRED_M`]).
+fn centre_of(parts: &[Part]) -> Vector3<f64> {
+    let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+    let mut take = |p: Point3<f64>| {
+        for k in 0..2 {
+            lo[k] = lo[k].min(p[k]);
+            hi[k] = hi[k].max(p[k]);
+        }
+    };
+    for p in parts {
+        let c = p.origin.translation.vector;
+        let around = |r: f64, take: &mut dyn FnMut(Point3<f64>)| {
+            for (dx, dy) in [(-r, -r), (r, r)] {
+                take(Point3::new(c.x + dx, c.y + dy, c.z));
+            }
+        };
+        match &p.shape {
+            Shape::Box(s) => {
+                for i in 0..8 {
+                    let corner = Point3::new(
+                        if i & 1 == 0 { -s[0] } else { s[0] } / 2.0,
+                        if i & 2 == 0 { -s[1] } else { s[1] } / 2.0,
+                        if i & 4 == 0 { -s[2] } else { s[2] } / 2.0,
+                    );
+                    take(p.origin * corner);
+                }
+            }
+            // Upright cylinders and balls exactly; a tilted cylinder within its reach.
+            Shape::Cylinder { radius, length } => {
+                let upright = (p.origin.rotation.to_rotation_matrix().matrix()[(2, 2)].abs() - 1.0)
+                    .abs()
+                    < 1e-12;
+                around(
+                    if upright {
+                        *radius
+                    } else {
+                        radius.hypot(length / 2.0)
+                    },
+                    &mut take,
+                );
+            }
+            Shape::Sphere(radius) => around(*radius, &mut take),
+            Shape::Mesh(m) => m
+                .vertices
+                .iter()
+                .for_each(|v| take(p.origin * Point3::from(*v))),
+        }
+    }
+    if !(lo[0].is_finite() && hi[0].is_finite()) {
+        return Vector3::zeros();
+    }
+    let snap = |v: f64| if v.abs() < CENTRED_M { 0.0 } else { v };
+    Vector3::new(
+        snap((lo[0] + hi[0]) / 2.0),
+        snap((lo[1] + hi[1]) / 2.0),
+        0.0,
+    )
 }
 
 /// Farthest distance of a part from the frame's z axis (an upper bound for
@@ -224,8 +293,9 @@ fn grid(parts: &[Part]) -> (f64, [[i64; 2]; 2]) {
 }
 
 /// The grasp point by rays cast down on a grid: the point of the top surface
-/// farthest from its edges, nearest the axis on a tie.
-fn ray_cast_grasp(parts: &[Part], top: f64) -> Vector3<f64> {
+/// farthest from its edges, nearest the body's centre on a tie (the grid
+/// point nearest it: a centred body's is the frame's axis).
+fn ray_cast_grasp(parts: &[Part], top: f64, centre: Vector3<f64>) -> Vector3<f64> {
     let shapes: Vec<(Pose, SharedShape)> = parts.iter().filter_map(parry_part).collect();
     let (step, [xs, ys]) = grid(parts);
     let (nx, ny) = ((xs[1] - xs[0] + 1) as usize, (ys[1] - ys[0] + 1) as usize);
@@ -251,6 +321,10 @@ fn ray_cast_grasp(parts: &[Part], top: f64) -> Vector3<f64> {
         return Vector3::new(0.0, 0.0, top);
     }
     let on_top: Vec<bool> = height.iter().map(|&h| h >= highest - FLAT_M).collect();
+    let (cx, cy) = (
+        (centre.x / step).round() as i64,
+        (centre.y / step).round() as i64,
+    );
     let clearance = distance_to_outside(&on_top, nx, ny);
     let mut best: Option<(i64, i64, usize)> = None;
     for j in 0..ny {
@@ -259,8 +333,8 @@ fn ray_cast_grasp(parts: &[Part], top: f64) -> Vector3<f64> {
             if !on_top[k] {
                 continue;
             }
-            let (x, y) = (xs[0] + i as i64, ys[0] + j as i64);
-            // Larger clearance first, then nearer the axis (squared grid units).
+            let (x, y) = (xs[0] + i as i64 - cx, ys[0] + j as i64 - cy);
+            // Larger clearance first, then nearer the centre (squared grid units).
             let score = (clearance[k], -(x * x + y * y));
             if best.is_none_or(|(c, d, _)| score > (c, d)) {
                 best = Some((score.0, score.1, k));
@@ -410,6 +484,48 @@ mod tests {
         assert!((grasp.z - 0.005).abs() < 1e-5, "on top: {}", grasp.z);
         assert!((s.footprint - 0.030).abs() < 1e-9);
         assert!(annulus().volume() > 0.0);
+    }
+
+    #[test]
+    fn a_body_off_its_frame_has_its_centre_and_grasp_on_the_body() {
+        let ring = |at: [f64; 2]| {
+            let mut m = annulus();
+            for v in &mut m.vertices {
+                v[0] += at[0];
+                v[1] += at[1];
+            }
+            Link {
+                collisions: vec![Part {
+                    origin: Isometry3::identity(),
+                    shape: Shape::Mesh(Arc::new(m)),
+                    color: [0.5; 3],
+                }],
+                ..Link::default()
+            }
+        };
+        // Centred: exactly on the axis, whatever the floats of its vertices.
+        assert_eq!(Surface::of(&ring([0.0, 0.0])).centre, Vector3::zeros());
+        let body = ring([0.05, -0.02]);
+        let s = Surface::of(&body);
+        assert!(
+            (s.centre - Vector3::new(0.05, -0.02, 0.0)).norm() < 1e-9,
+            "{}",
+            s.centre
+        );
+        let grasp = s.grasp(&body);
+        let r = (grasp - s.centre).xy().norm();
+        assert!((r - 0.0225).abs() < 0.0008, "mid-rim of the body, at {r}");
+        // A box beside its frame: the box's middle.
+        let beside = Link {
+            collisions: vec![Part {
+                origin: Isometry3::translation(0.04, 0.025, 0.01),
+                shape: Shape::Box([0.03, 0.02, 0.02]),
+                color: [0.5; 3],
+            }],
+            ..Link::default()
+        };
+        let c = Surface::of(&beside).centre;
+        assert!((c - Vector3::new(0.04, 0.025, 0.0)).norm() < 1e-12, "{c}");
     }
 
     #[test]

@@ -237,9 +237,9 @@ fn convex_surface(vertices: &[[f64; 3]], volume: f64) -> bool {
 /// Several surfaces, each closed and convex: a set of hulls someone computed
 /// (a VHACD file), to be used as given rather than decomposed again.
 fn is_hull_set(mesh: &MeshShape) -> bool {
-    let surfaces = mesh.surfaces();
-    surfaces.len() > 1
-        && surfaces
+    let shells = mesh.shells();
+    shells.len() > 1
+        && shells
             .iter()
             .all(|s| s.closed && convex_surface(&s.vertices, s.volume()))
 }
@@ -247,7 +247,7 @@ fn is_hull_set(mesh: &MeshShape) -> bool {
 /// Each connected surface's hull, capped in vertices; pieces that have no
 /// hull (flat, a line) are left out.
 fn given_hulls(mesh: &MeshShape, most: usize, scale: f32) -> Vec<SharedShape> {
-    mesh.surfaces()
+    mesh.shells()
         .iter()
         .filter_map(|s| {
             let points: Vec<Vector> = s.vertices.iter().map(|v| to_vector(*v, scale)).collect();

@@ -108,11 +108,11 @@ pub fn execute(
     let slot = model.slot(&world.layout, to, slot_index);
     let slot_yaw = Pose::from_isometry(&slot).yaw();
     let target_yaw = e.symmetry.target_yaw(slot_yaw, entity_yaw);
-    // The frame lands where the entity's lowest point rests on what is below.
-    let target = at_yaw(
+    // The body's centre lands on the slot, its lowest point on what is below.
+    let target = e.frame_at(at_yaw(
         slot.translation.vector + Vector3::new(0.0, 0.0, below - e.bottom_m),
         target_yaw,
-    );
+    ));
 
     // Suction poses: the grasp point on top, tool turned with the entity.
     let grasp_world = entity_pose * nalgebra::Point3::from(e.grasp);
@@ -198,7 +198,7 @@ pub fn execute(
     }
     for _ in 0..2 {
         hold(world, HOLD_STEPS);
-        let error = target.translation.vector - world.entity_pose(entity).translation.vector;
+        let error = e.body(&target) - e.body(&world.entity_pose(entity));
         goal = Isometry3::translation(error.x, error.y, 0.0) * goal;
         if let Motion::Stuck(why) = segment(
             world,
@@ -229,9 +229,7 @@ pub fn execute(
     let poses = world.poses(model);
     let observed = profile::time(Stage::Classify, || classify::observe(model, &poses));
     let final_pose = world.entity_pose(entity);
-    let dx = (final_pose.translation.vector - target.translation.vector)
-        .xy()
-        .norm();
+    let dx = (e.body(&final_pose) - e.body(&target)).xy().norm();
     let dyaw = e
         .symmetry
         .yaw_error_deg(Pose::from_isometry(&final_pose).yaw(), target_yaw);
@@ -277,9 +275,10 @@ pub(crate) fn free_slot(model: &SceneModel, world: &World, p: usize, moving: usi
     (0..slots)
         .find(|&k| {
             let s = model.slot(&world.layout, p, k).translation.vector;
-            (0..model.entities.len())
-                .filter(|&i| i != moving)
-                .all(|i| (world.entity_pose(i).translation.vector - s).xy().norm() > 0.02)
+            (0..model.entities.len()).filter(|&i| i != moving).all(|i| {
+                let at = model.entities[i].body(&world.entity_pose(i));
+                (at - s).xy().norm() > 0.02
+            })
         })
         .unwrap_or(0)
 }

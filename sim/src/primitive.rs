@@ -64,10 +64,10 @@ pub fn expert_action(
     let top = (model.fixed[fixed].surface.top + world.layout[fixed].translation.z)
         .max(slot.translation.z + below);
     // The tip lands where the grasp point will be with the entity on its target.
-    let target = at_yaw(
+    let target = e.frame_at(at_yaw(
         slot.translation.vector + Vector3::new(0.0, 0.0, below - e.bottom_m),
         target_yaw,
-    );
+    ));
     let place = target * nalgebra::Point3::from(e.grasp);
     Action {
         pick: [grasp.x, grasp.y, grasp.z],
@@ -205,13 +205,12 @@ pub fn slot_error(
     to: usize,
 ) -> (f64, Option<f64>, Isometry3<f64>) {
     let final_pose = world.entity_pose(entity);
+    let body = model.entities[entity].body(&final_pose);
     let slots = model.positions[to].slots.len();
     let (distance, slot) = (0..slots)
         .map(|k| {
             let s = model.slot(&world.layout, to, k);
-            let d = (final_pose.translation.vector - s.translation.vector)
-                .xy()
-                .norm();
+            let d = (body - s.translation.vector).xy().norm();
             (d, s)
         })
         .min_by(|a, b| a.0.total_cmp(&b.0))

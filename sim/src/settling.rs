@@ -38,7 +38,7 @@ pub fn unsettled(sim: &Simulator, state: StateId, dict: &PoseDict) -> Vec<Proble
                 continue;
             };
             let now = world.entity_pose(usize::from(e));
-            let drift = (now.translation.vector - placed.isometry().translation.vector)
+            let drift = (entity.body(&now) - entity.body(&placed.isometry()))
                 .xy()
                 .norm();
             if drift <= limit {

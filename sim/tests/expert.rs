@@ -228,16 +228,96 @@ fn river_from_the_object_library_succeeds() {
         read.keys().collect::<Vec<_>>()
     );
     let sim = Simulator::new(&job).expect("builds");
-    let (mut runs, mut ok) = (0, 0);
+    let outcomes = every_transition(&sim, 2);
+    let (runs, ok) = (
+        outcomes.len(),
+        outcomes.iter().filter(|o| o.success).count(),
+    );
+    assert!(ok as f64 >= 0.99 * runs as f64, "{ok}/{runs}");
+}
+
+/// River with every token's frame off its body: the human and the sheep as
+/// cylinders 47 mm beside their frame, the wolf and the grass as OBJ bricks
+/// whose frame is a bottom corner. Every transition x 10 seeds lands, and
+/// the body (not the frame) ends on the slot, as a centred token's does.
+#[test]
+fn tokens_whose_frame_is_off_their_body_land_as_centred_ones_do() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let jobs = leap_fixtures::workspace::copy_of_the_tasks(dir.path());
+    let river = jobs.join("../assets/river");
+    for token in ["human", "sheep"] {
+        let file = river.join(format!("{token}.urdf"));
+        let urdf = std::fs::read_to_string(&file).expect("urdf");
+        assert_eq!(urdf.matches("xyz=\"0 0 0.01\"").count(), 2, "{token}");
+        let moved = urdf.replace("xyz=\"0 0 0.01\"", "xyz=\"0.04 0.025 0.01\"");
+        std::fs::write(&file, moved).expect("write");
+    }
+    // A 30 x 24 x 20 mm brick from its corner (millimetres).
+    let obj = leap_fixtures::mesh::box_obj([0.0; 3], [30.0, 24.0, 20.0], 1);
+    std::fs::write(river.join("brick.obj"), obj).expect("obj");
+    for (token, colour) in [("wolf", "0.2 0.2 0.2 1"), ("grass", "0.3 0.8 0.2 1")] {
+        let mesh =
+            "<geometry><mesh filename=\"brick.obj\" scale=\"0.001 0.001 0.001\"/></geometry>";
+        let urdf = format!(
+            "<robot name=\"{token}\">\n  <material name=\"c\"><color rgba=\"{colour}\"/></material>\n  <link name=\"base\">\n    <inertial><mass value=\"0.05\"/><inertia ixx=\"0\" ixy=\"0\" ixz=\"0\" iyy=\"0\" iyz=\"0\" izz=\"0\"/></inertial>\n    <visual>{mesh}<material name=\"c\"/></visual>\n    <collision>{mesh}</collision>\n  </link>\n</robot>\n"
+        );
+        std::fs::write(river.join(format!("{token}.urdf")), urdf).expect("urdf");
+    }
+    let job = JobFile::load(&jobs.join("river.toml"), &[]).expect("job loads");
+    let sim = Simulator::new(&job).expect("simulator builds");
+    let centres: Vec<_> = sim.model.entities.iter().map(|e| e.centre).collect();
+    for c in &centres {
+        assert!(
+            c.xy().norm() > 0.015,
+            "every body off its frame: {centres:?}"
+        );
+    }
+    let outcomes = every_transition(&sim, SEEDS);
+    let (runs, ok) = (
+        outcomes.len(),
+        outcomes.iter().filter(|o| o.success).count(),
+    );
+    // Every entity's body over its nearest slot, after every landed move.
+    let mut worst = 0.0f64;
+    for o in outcomes.iter().filter(|o| o.success) {
+        let layout = sim.model.layout_of(&o.poses);
+        for e in &sim.model.entities {
+            let body = e.body(&o.poses[&e.name].isometry());
+            let slots = sim
+                .model
+                .positions
+                .iter()
+                .enumerate()
+                .flat_map(|(p, pos)| (0..pos.slots.len()).map(move |k| (p, k)));
+            let nearest = slots
+                .map(|(p, k)| {
+                    (sim.model.slot(&layout, p, k).translation.vector - body)
+                        .xy()
+                        .norm()
+                })
+                .fold(f64::INFINITY, f64::min);
+            worst = worst.max(nearest);
+        }
+    }
+    let rate = ok as f64 / runs as f64;
+    println!("off-frame River: {ok}/{runs}, the farthest body from its slot {worst:.4} m");
+    assert!(rate >= 0.99, "success rate {rate:.4}");
+    assert!(
+        worst <= sim.model.tolerance.position_m,
+        "a body {worst:.4} m from its slot"
+    );
+}
+
+/// Every transition of `sim` from `seeds` spawned scenes each, in order.
+fn every_transition(sim: &Simulator, seeds: u64) -> Vec<leap_sim::expert::Outcome> {
+    let mut out = Vec::new();
     for t in &sim.machine.transitions {
-        for seed in 0..2u64 {
+        for seed in 0..seeds {
             let dict = sim
                 .spawn(t.from, seed * 7919 + u64::from(t.id.0))
                 .expect("spawns");
-            let o = sim.run_transition(t.id, &dict).expect("runs");
-            runs += 1;
-            ok += usize::from(o.success);
+            out.push(sim.run_transition(t.id, &dict).expect("runs"));
         }
     }
-    assert!(ok as f64 >= 0.99 * runs as f64, "{ok}/{runs}");
+    out
 }

@@ -63,11 +63,11 @@ impl MeshShape {
         signed_volume(&self.vertices, &self.triangles)
     }
 
-    /// The mesh's connected surfaces (triangles joined through a shared
+    /// The mesh's shells, its connected surfaces (triangles joined through a shared
     /// corner, vertices welded by position), in the order their first
     /// triangle comes: a convex decomposition's file (VHACD writes one
     /// closed hull after another) has one per hull.
-    pub fn surfaces(&self) -> Vec<Surface> {
+    pub fn shells(&self) -> Vec<Shell> {
         let welded = welded(&self.vertices);
         // Union-find over welded vertices, each triangle joining its corners.
         let mut parent: Vec<u32> = (0..welded.iter().max().map_or(0, |m| m + 1)).collect();
@@ -85,12 +85,12 @@ impl MeshShape {
             parent[c as usize] = root(&mut parent, a);
         }
         let mut order: BTreeMap<u32, usize> = BTreeMap::new();
-        let mut out: Vec<Surface> = Vec::new();
+        let mut out: Vec<Shell> = Vec::new();
         let mut index: Vec<BTreeMap<u32, u32>> = Vec::new();
         for t in &self.triangles {
             let r = root(&mut parent, welded[t[0] as usize]);
             let k = *order.entry(r).or_insert_with(|| {
-                out.push(Surface::default());
+                out.push(Shell::default());
                 index.push(BTreeMap::new());
                 out.len() - 1
             });
@@ -287,9 +287,9 @@ pub fn load(
     })
 }
 
-/// One connected surface of a mesh ([`MeshShape::surfaces`]).
+/// One connected surface of a mesh ([`MeshShape::shells`]).
 #[derive(Clone, Debug, Default, PartialEq)]
-pub struct Surface {
+pub struct Shell {
     /// Its vertices, each position once.
     pub vertices: Vec<[f64; 3]>,
     /// Its triangles, indexing `vertices`.
@@ -298,7 +298,7 @@ pub struct Surface {
     pub closed: bool,
 }
 
-impl Surface {
+impl Shell {
     /// The enclosed volume (meaningful where `closed`).
     pub fn volume(&self) -> f64 {
         signed_volume(&self.vertices, &self.triangles)
@@ -578,14 +578,14 @@ mod tests {
     }
 
     #[test]
-    fn surfaces_are_what_shares_a_corner_whatever_the_materials() {
+    fn shells_are_what_shares_a_corner_whatever_the_materials() {
         // One cube whose faces lie in two materials (two meshes to mesh-loader).
         let src = files(&[
             ("m/cube.obj", CUBE_OBJ.as_bytes()),
             ("m/cube.mtl", CUBE_MTL.as_bytes()),
         ]);
         let m = load(&src, "m/cube.obj", [0.01; 3], &LoadOptions::default()).expect("loads");
-        let one = m.surfaces();
+        let one = m.shells();
         assert_eq!(one.len(), 1);
         assert_eq!((one[0].vertices.len(), one[0].triangles.len()), (8, 12));
         assert!(one[0].closed);
@@ -593,7 +593,7 @@ mod tests {
         let obj = two_hulls_obj();
         let src = files(&[("h.obj", obj.as_bytes())]);
         let m = load(&src, "h.obj", [0.01; 3], &LoadOptions::default()).expect("loads");
-        let two = m.surfaces();
+        let two = m.shells();
         assert_eq!(two.len(), 2);
         assert!(
             two.iter()
@@ -605,7 +605,7 @@ mod tests {
         let open = CUBE_OBJ.replace("f 1 3 2\nf 1 4 3\n", "");
         let src = files(&[("o.obj", open.as_bytes())]);
         let m = load(&src, "o.obj", [0.01; 3], &LoadOptions::default()).expect("loads");
-        let s = m.surfaces();
+        let s = m.shells();
         assert_eq!(s.len(), 1);
         assert!(!s[0].closed);
     }

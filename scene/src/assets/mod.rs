@@ -22,7 +22,7 @@ pub mod urdf;
 pub mod xml_depth;
 
 pub use generate::{CHESS_IMPASSABLE, chess_block, generate, write_all};
-pub use mesh::{DEFAULT_MAX_TRIANGLES, MeshShape, Surface};
+pub use mesh::{DEFAULT_MAX_TRIANGLES, MeshShape, Shell};
 pub use source::{AssetSource, LoadOptions, Recorded, identity, read_assets, read_assets_in};
 pub use urdf::{load, parse, parse_with};
 
