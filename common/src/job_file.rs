@@ -138,6 +138,10 @@ pub struct SceneSpec {
     /// The most triangles one mesh file may have (default 200,000).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub max_mesh_triangles: Option<u64>,
+    /// The most triangles an object's meshes are drawn with (default 2,000):
+    /// more are simplified for the cameras (meshoptimizer), collision untouched.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub drawn_triangles: Option<u32>,
     /// What the scene check before a build does with what it finds: refuse
     /// the build (the default) or warn and go on.
     #[serde(default, skip_serializing_if = "SceneCheck::is_default")]

@@ -300,6 +300,16 @@ fn scene_numbers(job: &JobFile, scene: &SceneSpec) -> Result<(), JobError> {
             )?;
         }
     }
+    if let Some(n) = scene.drawn_triangles {
+        require(
+            job,
+            (12..=1_000_000).contains(&n),
+            "scene.drawn_triangles",
+            format!(
+                "drawn_triangles is {n}; give 12 to 1000000 (the most triangles an object is drawn with)"
+            ),
+        )?;
+    }
     if let Some(n) = scene.max_mesh_triangles {
         require(
             job,

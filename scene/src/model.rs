@@ -135,7 +135,13 @@ pub struct SceneModel {
     pub tolerance: ToleranceSpec,
     /// Spawn area.
     pub spawn: [[f64; 2]; 2],
+    /// The most triangles an object's meshes are drawn with.
+    pub drawn_triangles: usize,
 }
+
+/// Triangles an object's meshes are drawn with unless the job file says
+/// otherwise (`[scene] drawn_triangles`).
+pub const DEFAULT_DRAWN_TRIANGLES: u32 = 2_000;
 
 /// Distance within which an entity counts as being at a slot.
 pub const CAPTURE_M: f64 = 0.05;
@@ -437,6 +443,7 @@ impl SceneModel {
             positions,
             arm,
             tolerance: spec.tolerance,
+            drawn_triangles: spec.drawn_triangles.unwrap_or(DEFAULT_DRAWN_TRIANGLES) as usize,
             spawn: [spec.spawn.x, spec.spawn.y],
         })
     }

@@ -194,16 +194,14 @@ pub fn scene_mesh(model: &SceneModel, poses: &PoseDict, joints: &Joints) -> Mesh
     if joints.map(f64::to_bits) == model.home_joints().map(f64::to_bits) {
         mesh.background = mesh.triangles.len();
     }
-    for f in &model.fixed {
-        if let Some(p) = poses.get(&f.name) {
-            for part in &f.asset.body().visuals {
-                mesh.add_part(&p.isometry(), part);
-            }
-        }
-    }
-    for e in &model.entities {
-        if let Some(p) = poses.get(&e.name) {
-            for part in &e.asset.body().visuals {
+    // Objects at the scene's triangle budget each (the arm is primitives).
+    let objects = (model.fixed.iter().map(|f| (&f.name, &f.asset)))
+        .chain(model.entities.iter().map(|e| (&e.name, &e.asset)));
+    for (name, asset) in objects {
+        if let Some(p) = poses.get(name) {
+            let parts =
+                super::simplify::within_budget(&asset.body().visuals, model.drawn_triangles);
+            for part in parts.iter() {
                 mesh.add_part(&p.isometry(), part);
             }
         }

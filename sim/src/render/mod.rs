@@ -12,7 +12,8 @@
 //! `benches/render.rs` times it; `tests/render_reference.rs` compares its images
 //! with the rasteriser it replaced.
 //!
-//! One file per stage: `mesh.rs` (the scene as triangles), `raster.rs` (the
+//! One file per stage: `mesh.rs` (the scene as triangles, each object's
+//! meshes within a triangle budget by `simplify.rs`), `raster.rs` (the
 //! span rasteriser both projections share), `camera.rs` (perspective RGB-D
 //! views over cached backgrounds), `heightmap.rs` (the top-down view); this
 //! file puts them together as an [`Observation`].
@@ -21,6 +22,7 @@ mod camera;
 mod heightmap;
 mod mesh;
 mod raster;
+mod simplify;
 
 use leap_scene::kinematics::Joints;
 use leap_scene::model::SceneModel;
