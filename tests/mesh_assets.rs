@@ -85,6 +85,35 @@ fn ravens_hanoi_builds_the_same_bytes_whatever_the_workers_and_the_cache() {
     assert_same_files(&one, &killed);
 }
 
+/// River on YCB objects (jobs/river-ycb.toml: given hull sets, a scan as its
+/// capped hull, a decomposed scan, a frame off its body, meshes drawn
+/// simplified), with the cameras' views: the same bytes from one worker or three.
+#[test]
+fn river_on_ycb_objects_builds_the_same_bytes_with_one_worker_or_three() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let cache = dir.path().join("cache");
+    let build = |name: &str, workers: &str| {
+        let out = dir.path().join(name);
+        let result = Command::new(env!("CARGO_BIN_EXE_coordinator"))
+            .args(["submit", "jobs/river-ycb.toml", "--json", "--out"])
+            .arg(&out)
+            .args(["--set", "dataset.demos_per_transition=1"])
+            .args(["--set", "dataset.cameras=true", "--workers", workers])
+            .env("LEAP_CACHE_DIR", &cache)
+            .current_dir(repo())
+            .output()
+            .expect("coordinator runs");
+        let s = summary(&result);
+        assert_eq!(
+            (s["demos"].as_u64(), s["failed"].as_u64()),
+            (Some(92), Some(0))
+        );
+        out
+    };
+    let (one, three) = (build("one", "1"), build("three", "3"));
+    assert_same_files(&one, &three);
+}
+
 /// A job of one mesh entity on a box stand, in a folder of its own.
 fn mesh_job(dir: &Path, urdf: &str, files: &[(&str, &[u8])], scene_extra: &str) -> String {
     let assets = dir.join("assets");

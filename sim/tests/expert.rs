@@ -88,6 +88,13 @@ fn river_every_transition_succeeds() {
     check_rate("river");
 }
 
+/// River with YCB objects for tokens (jobs/river-ycb.toml): textured scans,
+/// given hull sets, a frame off its body, a decomposed mesh.
+#[test]
+fn river_ycb_every_transition_succeeds() {
+    check_rate("river-ycb");
+}
+
 #[test]
 fn tower_every_transition_succeeds() {
     check_rate("tower");
