@@ -223,6 +223,21 @@ pub struct FixedSpec {
     /// How its meshes collide (default: the triangle mesh itself).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub collision: Option<CollisionSpec>,
+    /// Draws its asset in one colour, as CLIPort recolours Ravens' bowls and
+    /// blocks per task (default: the asset's own colours).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub colour: Option<Colour>,
+}
+
+/// A colour: a name of the object library's palette (`"green"`) or linear
+/// RGB in 0..1 (`[0.35, 0.66, 0.31]`).
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq, JsonSchema)]
+#[serde(untagged)]
+pub enum Colour {
+    /// A palette name.
+    Named(String),
+    /// Red, green and blue, each 0 to 1.
+    Rgb([f64; 3]),
 }
 
 /// `[scene.entities.NAME]`
@@ -247,6 +262,9 @@ pub struct EntityAssetSpec {
     /// How its meshes collide (default: convex hull where convex, else a decomposition).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub collision: Option<CollisionSpec>,
+    /// Draws its asset in one colour (default: the asset's own colours).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub colour: Option<Colour>,
 }
 
 /// A primitive of the object library (`scene/src/assets/library.rs`):

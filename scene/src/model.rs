@@ -211,6 +211,14 @@ impl SceneModel {
             .as_ref()
             .ok_or_else(|| SceneError::NoScene(path.clone()))?;
         let invalid = |key: &str, message: String| SceneError::Job(job.error_at_key(key, message));
+        // `colour = ...`: the asset drawn in one colour.
+        let recolour =
+            |asset: &mut Asset, colour: Option<&leap_common::job_file::Colour>, key: &str| {
+                if let Some(c) = colour {
+                    asset.recolour(assets::library::colour(c).map_err(|e| invalid(key, e))?);
+                }
+                Ok::<(), SceneError>(())
+            };
         let options = LoadOptions::of_job(job);
         // An asset error names the URDF; the job file's line names who asked for it.
         let load = |file: &str, key: &str| {
@@ -275,11 +283,16 @@ impl SceneModel {
             .iter()
             .enumerate()
             .map(|(i, f)| {
-                let asset = load_object(
+                let mut asset = load_object(
                     &f.asset,
                     f.object.as_ref(),
                     &format!("scene.fixed.{i}.asset"),
                     &f.name,
+                )?;
+                recolour(
+                    &mut asset,
+                    f.colour.as_ref(),
+                    &format!("scene.fixed.{i}.colour"),
                 )?;
                 let surface = Surface::of(asset.body());
                 let footprint_m = match f.footprint_m {
@@ -354,7 +367,8 @@ impl SceneModel {
                         )
                     })?;
                 let key = format!("scene.entities.{entry}.asset");
-                let asset = load_object(&s.asset, s.object.as_ref(), &key, &e.name)?;
+                let mut asset = load_object(&s.asset, s.object.as_ref(), &key, &e.name)?;
+                recolour(&mut asset, s.colour.as_ref(), &format!("scene.entities.{entry}.colour"))?;
                 if asset.body().mass <= 0.0 {
                     return Err(invalid(
                         &key,
@@ -615,5 +629,49 @@ impl SceneModel {
         let tip = kinematics::tip_pose(Vector3::new(0.2, 0.0, 0.45), 0.0);
         kinematics::inverse_nearest(&kinematics::base_from_tip(&tip), &reference)
             .unwrap_or(reference)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn river(overrides: &[&str]) -> Result<SceneModel, SceneError> {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../jobs/river.toml");
+        let overrides: Vec<String> = overrides.iter().map(|o| o.to_string()).collect();
+        let job = JobFile::load(&path, &overrides).expect("loads");
+        SceneModel::new(&job, &job.compile().expect("compiles"))
+    }
+
+    #[test]
+    fn a_colour_draws_the_asset_in_it_and_a_bad_one_is_refused_at_its_key() {
+        let model = river(&[
+            "scene.entities.human.colour=\"blue\"",
+            "scene.fixed.1.colour=[0.35, 0.66, 0.31]",
+        ])
+        .expect("a scene");
+        let human = &model.entities[0];
+        assert_eq!(human.name, "human");
+        let blue = assets::library::colour(&leap_common::job_file::Colour::Named("blue".into()))
+            .expect("in the palette");
+        assert!(human.asset.body().visuals.iter().all(|p| p.color == blue));
+        assert!(
+            model.fixed[1]
+                .asset
+                .body()
+                .visuals
+                .iter()
+                .all(|p| p.color == [0.35, 0.66, 0.31])
+        );
+        // The others keep their own.
+        assert_ne!(model.entities[1].asset.body().visuals[0].color, blue);
+        for (set, fragment) in [
+            ("scene.entities.human.colour=\"mauve\"", "no colour `mauve`"),
+            ("scene.fixed.0.colour=[2.0, 0.0, 0.0]", "each from 0 to 1"),
+        ] {
+            let why = river(&[set]).expect_err("refused").to_string();
+            assert!(why.contains(fragment), "{why}");
+            assert!(why.contains("river.toml") || why.contains("--set"), "{why}");
+        }
     }
 }

@@ -6,15 +6,42 @@
 
 use std::f64::consts::PI;
 
-use leap_common::job_file::{ObjectKind, ObjectSpec};
+use leap_common::job_file::{Colour, ObjectKind, ObjectSpec};
 
-use super::Shape;
 use super::generate::{COLORS, object};
+use super::{Rgb, Shape};
 
 /// Walls and floors of trays and bowls, metres.
 const WALL_M: f64 = 0.005;
 /// Segments of a bowl's wall.
 const BOWL_SEGMENTS: usize = 24;
+
+/// The palette entry `name` names, or why none does (with the names).
+fn palette(name: &str) -> Result<(&'static str, Rgb), String> {
+    COLORS
+        .iter()
+        .find(|(c, _)| *c == name)
+        .copied()
+        .ok_or_else(|| {
+            let names: Vec<&str> = COLORS.iter().map(|(c, _)| *c).collect();
+            format!(
+                "no colour `{name}` in the library; its colours: {}",
+                names.join(", ")
+            )
+        })
+}
+
+/// The colour a job file's `colour` gives: a palette name, or RGB each within
+/// 0 to 1.
+pub fn colour(c: &Colour) -> Result<Rgb, String> {
+    match c {
+        Colour::Named(name) => palette(name).map(|(_, rgb)| rgb),
+        Colour::Rgb(rgb) if rgb.iter().all(|v| (0.0..=1.0).contains(v)) => Ok(*rgb),
+        Colour::Rgb(rgb) => Err(format!(
+            "colour {rgb:?}: give red, green and blue each from 0 to 1, or a name"
+        )),
+    }
+}
 
 /// The URDF text of `spec` named `name`, or why it cannot be made (to be
 /// said at the `object` key).
@@ -30,19 +57,7 @@ pub fn urdf(name: &str, spec: &ObjectSpec) -> Result<String, String> {
             spec.size_m
         ));
     }
-    let colour_named = |name: &str| -> Result<&'static str, String> {
-        COLORS
-            .iter()
-            .find(|(c, _)| *c == name)
-            .map(|(c, _)| *c)
-            .ok_or_else(|| {
-                let names: Vec<&str> = COLORS.iter().map(|(c, _)| *c).collect();
-                format!(
-                    "no colour `{name}` in the library; its colours: {}",
-                    names.join(", ")
-                )
-            })
-    };
+    let colour_named = |name: &str| palette(name).map(|(c, _)| c);
     let colour = colour_named(&spec.colour)?;
     // Keys that belong to one kind are refused on the others, as typos.
     let only_for = |key: &str, set: bool, kind: ObjectKind| -> Result<(), String> {

@@ -159,6 +159,25 @@ impl Asset {
     pub fn body(&self) -> &Link {
         &self.rigid
     }
+
+    /// Every visual drawn in `colour`: its meshes' own colours and
+    /// textures give way.
+    pub fn recolour(&mut self, colour: Rgb) {
+        for link in self
+            .links
+            .iter_mut()
+            .chain(std::iter::once(&mut self.rigid))
+        {
+            for part in &mut link.visuals {
+                part.color = colour;
+                if let Shape::Mesh(m) = &part.shape
+                    && m.colors.is_some()
+                {
+                    part.shape = Shape::Mesh(Arc::new(m.uncoloured()));
+                }
+            }
+        }
+    }
 }
 
 /// Why an asset could not be loaded. Every message starts with the file (and,

@@ -47,8 +47,9 @@ fn mesh_triangles(part: &Part) -> usize {
     }
 }
 
-/// Simplified copies by mesh digest and budget.
-type Simplified = BTreeMap<(String, usize), Arc<MeshShape>>;
+/// Simplified copies by mesh digest, budget, and whether the faces keep
+/// their colours (a recoloured asset's copy has none).
+type Simplified = BTreeMap<(String, usize, bool), Arc<MeshShape>>;
 
 /// `mesh` with at most `most` triangles (or as few as its topology allows),
 /// from the process's memory when it was simplified before.
@@ -57,7 +58,7 @@ pub fn simplified(mesh: &Arc<MeshShape>, most: usize) -> Arc<MeshShape> {
         return mesh.clone();
     }
     static MEMO: OnceLock<Mutex<Simplified>> = OnceLock::new();
-    let key = (mesh.digest.clone(), most);
+    let key = (mesh.digest.clone(), most, mesh.colors.is_some());
     let memo = MEMO.get_or_init(|| Mutex::new(BTreeMap::new()));
     if let Some(found) = memo.lock().ok().and_then(|m| m.get(&key).cloned()) {
         return found;
