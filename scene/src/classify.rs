@@ -1,28 +1,41 @@
 //! The state classifier: reads the symbolic state back from geometry. An entity is
 //! at the position whose slot is nearest its body's centre in x and y (within
-//! [`CAPTURE_M`]); a stack is ordered by the height of each entity's lowest point.
+//! [`CAPTURE_M`]), among the slots not above its lowest point; of slots equally
+//! near (to the millimetre: a pyramid's apex over its base's middle), the
+//! highest it rests above. A stack is ordered by the height of each entity's
+//! lowest point.
 
 use crate::model::{CAPTURE_M, SceneModel};
 use crate::pose::PoseDict;
 
-/// The position whose slot is nearest to `at` in x/y, if within [`CAPTURE_M`].
+/// A slot more than this above an entity's lowest point cannot hold it.
+const ABOVE_M: f64 = 0.01;
+
+/// The position whose slot is nearest to `at` in x/y, if within
+/// [`CAPTURE_M`], for an entity whose lowest point is at height `bottom`.
 fn nearest_position(
     model: &SceneModel,
     layout: &[nalgebra::Isometry3<f64>],
     at: &nalgebra::Vector3<f64>,
+    bottom: f64,
 ) -> Option<usize> {
-    let mut best: Option<(f64, usize)> = None;
+    let mut best: Option<((i64, f64), f64, usize)> = None;
     for (p, pos) in model.positions.iter().enumerate() {
         for k in 0..pos.slots.len() {
-            let d = (model.slot(layout, p, k).translation.vector - at)
-                .xy()
-                .norm();
-            if best.is_none_or(|(bd, _)| d < bd) {
-                best = Some((d, p));
+            let slot = model.slot(layout, p, k).translation.vector;
+            let rise = bottom - slot.z;
+            if rise < -ABOVE_M {
+                continue;
+            }
+            let d = (slot - at).xy().norm();
+            // Nearer to the millimetre first, then the slot it rests least above.
+            let score = ((d * 1000.0).round() as i64, rise.abs());
+            if best.is_none_or(|(b, _, _)| score.0 < b.0 || (score.0 == b.0 && score.1 < b.1)) {
+                best = Some((score, d, p));
             }
         }
     }
-    best.filter(|(d, _)| *d <= CAPTURE_M).map(|(_, p)| p)
+    best.filter(|(_, d, _)| *d <= CAPTURE_M).map(|(_, _, p)| p)
 }
 
 /// Per position, the entities seen there bottom to top; `None` if some entity is
@@ -32,8 +45,8 @@ pub fn observe(model: &SceneModel, poses: &PoseDict) -> Option<Vec<Vec<u8>>> {
     let mut stacks: Vec<Vec<(f64, u8)>> = vec![Vec::new(); model.positions.len()];
     for (i, e) in model.entities.iter().enumerate() {
         let frame = poses.get(&e.name)?.isometry();
-        let p = nearest_position(model, &layout, &e.body(&frame))?;
         let at = frame.translation.vector;
+        let p = nearest_position(model, &layout, &e.body(&frame), at.z + e.bottom_m)?;
         // Ordered by the lowest point, wherever each entity's frame sits.
         stacks[p].push((at.z + e.bottom_m, i as u8));
     }
@@ -51,8 +64,9 @@ pub fn observe(model: &SceneModel, poses: &PoseDict) -> Option<Vec<Vec<u8>>> {
 /// The position entity `e` is at (nearest slot within [`CAPTURE_M`]), if any.
 pub fn position_of(model: &SceneModel, poses: &PoseDict, e: usize) -> Option<usize> {
     let entity = &model.entities[e];
-    let at = entity.body(&poses.get(&entity.name)?.isometry());
-    nearest_position(model, &model.layout_of(poses), &at)
+    let frame = poses.get(&entity.name)?.isometry();
+    let bottom = frame.translation.z + entity.bottom_m;
+    nearest_position(model, &model.layout_of(poses), &entity.body(&frame), bottom)
 }
 
 /// Canonical form for comparison: sets sorted by entity, stacks as they are,

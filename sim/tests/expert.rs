@@ -95,6 +95,18 @@ fn river_ycb_every_transition_succeeds() {
     check_rate("river-ycb");
 }
 
+/// CLIPort's put-block-in-bowl on Ravens' bowl and block.
+#[test]
+fn put_block_in_bowl_every_transition_succeeds() {
+    check_rate("put-block-in-bowl");
+}
+
+/// CLIPort's stack-block-pyramid-seq on Ravens' stand and block.
+#[test]
+fn stack_block_pyramid_seq_every_transition_succeeds() {
+    check_rate("stack-block-pyramid-seq");
+}
+
 #[test]
 fn tower_every_transition_succeeds() {
     check_rate("tower");
