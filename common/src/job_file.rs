@@ -138,7 +138,7 @@ pub struct SceneSpec {
     /// The most triangles one mesh file may have (default 200,000).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub max_mesh_triangles: Option<u64>,
-    /// The most triangles an object's meshes are drawn with (default 2,000):
+    /// The most triangles an object's meshes are drawn with (default 1,000):
     /// more are simplified for the cameras (meshoptimizer), collision untouched.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub drawn_triangles: Option<u32>,
@@ -334,13 +334,14 @@ pub struct CollisionSpec {
     /// the mesh's size (VHACD's concavity, default 0.01).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub concavity: Option<f64>,
-    /// Decomposition: the most convex pieces (default 32).
+    /// The most convex pieces of a decomposition, or of a given set of hulls
+    /// (merged down to it, neighbours first), default 8.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub max_hulls: Option<u32>,
     /// A convex hull's most vertices (default 64), as MuJoCo's `maxhullvert`
     /// and Bullet's hull simplification cap them: a high-poly convex mesh
     /// collides as a hull of this many of its vertices, and so does each
-    /// piece of a decomposition or of a given set of hulls.
+    /// piece of a decomposition or of a given set of hulls (default 32).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub max_hull_vertices: Option<u32>,
 }
@@ -375,6 +376,11 @@ pub struct SlotSpec {
     /// Slot points `[x, y, z]` in that object's frame (z = the surface entities rest
     /// on). A stack has one slot; a set one per entity it can hold.
     pub slots: Vec<[f64; 3]>,
+    /// Per slot, its turn about the vertical in degrees in that object's
+    /// frame (a kit's holes): what lands there is turned so, up to its
+    /// symmetry. Default 0 for each.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub yaw_deg: Option<Vec<f64>>,
 }
 
 /// `[task]`

@@ -319,6 +319,18 @@ fn scene_numbers(job: &JobFile, scene: &SceneSpec) -> Result<(), JobError> {
         )?;
     }
     for (name, slot) in &scene.positions {
+        if let Some(yaws) = &slot.yaw_deg {
+            require(
+                job,
+                yaws.len() == slot.slots.len() && yaws.iter().all(|y| y.is_finite()),
+                &format!("scene.positions.{name}.yaw_deg"),
+                format!(
+                    "position `{name}` has {} slots and {} yaw_deg values; give one finite angle in degrees per slot",
+                    slot.slots.len(),
+                    yaws.len()
+                ),
+            )?;
+        }
         for (k, point) in slot.slots.iter().enumerate() {
             require(
                 job,

@@ -19,7 +19,7 @@ use leap_common::smsl::Smsl;
 
 use crate::assets::Shape;
 use crate::kinematics::{base_from_tip, inverse, tip_pose};
-use crate::model::{EntityModel, SceneError, SceneModel};
+use crate::model::{EntityModel, PositionModel, SceneError, SceneModel};
 use crate::surface::primitive_shape;
 
 /// Overlap two neighbours may have before it counts: contact solvers keep
@@ -140,9 +140,9 @@ fn overlaps(
                 }
                 let depth = overlap(
                     &shapes[a],
-                    &at_slot(&model.entities[a], position.slots[i]),
+                    &at_slot(&model.entities[a], position, i),
                     &shapes[b],
-                    &at_slot(&model.entities[b], position.slots[j]),
+                    &at_slot(&model.entities[b], position, j),
                 );
                 if depth > OVERLAP_TOLERANCE_M && worst.is_none_or(|w| depth > w.0) {
                     worst = Some((depth, i, j));
@@ -178,13 +178,13 @@ fn indices(model: &SceneModel, names: &[String]) -> Vec<usize> {
 }
 
 /// Where an entity stands in a slot, in its fixed object's frame: upright,
-/// turned like the object, its body's centre over the slot and its lowest
+/// turned like the object and the slot, its body's centre over the slot and its lowest
 /// point on it (as [`SceneModel::place`] puts it).
-fn at_slot(entity: &EntityModel, slot: Vector3<f64>) -> Isometry3<f64> {
-    entity.frame_at(Isometry3::translation(
-        slot.x,
-        slot.y,
-        slot.z - entity.bottom_m,
+fn at_slot(entity: &EntityModel, position: &PositionModel, k: usize) -> Isometry3<f64> {
+    let slot = position.slots[k];
+    entity.frame_at(Isometry3::new(
+        Vector3::new(slot.x, slot.y, slot.z - entity.bottom_m),
+        Vector3::z() * position.yaws[k],
     ))
 }
 

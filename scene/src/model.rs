@@ -114,6 +114,8 @@ pub struct PositionModel {
     pub fixed: usize,
     /// Slot points in the fixed object's frame.
     pub slots: Vec<Vector3<f64>>,
+    /// Per slot, its turn about the vertical in that frame, radians.
+    pub yaws: Vec<f64>,
     /// Whether entities stack (one slot) or sit side by side (a set).
     pub stacked: bool,
 }
@@ -141,7 +143,7 @@ pub struct SceneModel {
 
 /// Triangles an object's meshes are drawn with unless the job file says
 /// otherwise (`[scene] drawn_triangles`).
-pub const DEFAULT_DRAWN_TRIANGLES: u32 = 2_000;
+pub const DEFAULT_DRAWN_TRIANGLES: u32 = 1_000;
 
 /// Distance within which an entity counts as being at a slot.
 pub const CAPTURE_M: f64 = 0.05;
@@ -445,6 +447,10 @@ impl SceneModel {
                         .iter()
                         .map(|v| Vector3::new(v[0], v[1], v[2]))
                         .collect(),
+                    yaws: s.yaw_deg.as_ref().map_or_else(
+                        || vec![0.0; s.slots.len()],
+                        |y| y.iter().map(|d| d.to_radians()).collect(),
+                    ),
                     stacked,
                 })
             })
@@ -510,7 +516,13 @@ impl SceneModel {
         let pos = &self.positions[p];
         let frame = layout[pos.fixed];
         let point = frame * nalgebra::Point3::from(pos.slots[k]);
-        Isometry3::from_parts(point.coords.into(), frame.rotation)
+        let turn = match pos.yaws.get(k) {
+            Some(&yaw) if yaw != 0.0 => {
+                nalgebra::UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw)
+            }
+            _ => nalgebra::UnitQuaternion::identity(),
+        };
+        Isometry3::from_parts(point.coords.into(), frame.rotation * turn)
     }
 
     /// Fixed-object poses read back from a dictionary.
@@ -673,5 +685,30 @@ mod tests {
             assert!(why.contains(fragment), "{why}");
             assert!(why.contains("river.toml") || why.contains("--set"), "{why}");
         }
+    }
+
+    #[test]
+    fn a_slot_turned_by_yaw_deg_turns_what_lands_there_and_a_bad_list_is_refused() {
+        let model = river(&["scene.positions.boat.yaw_deg=[90.0, 0.0]"]).expect("a scene");
+        let boat = model
+            .task
+            .positions
+            .iter()
+            .position(|p| p.named.name == "boat")
+            .expect("boat");
+        let layout = vec![Isometry3::identity(); model.fixed.len()];
+        let turned = model.slot(&layout, boat, 0);
+        assert!((Pose::from_isometry(&turned).yaw() - std::f64::consts::FRAC_PI_2).abs() < 1e-12);
+        assert!(
+            Pose::from_isometry(&model.slot(&layout, boat, 1))
+                .yaw()
+                .abs()
+                < 1e-12
+        );
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../jobs/river.toml");
+        let why = JobFile::load(&path, &["scene.positions.boat.yaw_deg=[90.0]".to_string()])
+            .expect_err("refused at load")
+            .to_string();
+        assert!(why.contains("has 2 slots and 1 yaw_deg values"), "{why}");
     }
 }

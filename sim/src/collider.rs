@@ -45,14 +45,22 @@ pub enum Role {
 pub const DEFAULT_RESOLUTION: u32 = 64;
 /// VHACD's concavity default (a fraction of the mesh's size).
 pub const DEFAULT_CONCAVITY: f64 = 0.01;
-/// The most convex pieces by default.
-pub const DEFAULT_MAX_HULLS: u32 = 32;
+/// The most convex pieces by default, of a decomposition or of a given set of
+/// hulls: each piece is a contact to compute on every step, and a scanned
+/// object of 14 given hulls cost its demos half as much again as one of 6.
+pub const DEFAULT_MAX_HULLS: u32 = 8;
 
 /// A convex hull's most vertices by default: a 5,000-face ball as 64 of its
 /// vertices keeps 91% of its volume (every vertex on its surface) and
 /// collides several times faster (docs/BENCHMARKS.md, "High-poly convex
 /// entities").
 pub const DEFAULT_MAX_HULL_VERTICES: u32 = 64;
+
+/// A piece's most vertices by default, of a decomposition or of a given set
+/// of hulls: pieces are a part of the body each, and a compound of many
+/// 64-vertex pieces cost a scanned object's demos a third more time in
+/// contacts (docs/BENCHMARKS.md, "Users' own objects").
+pub const DEFAULT_MAX_PIECE_VERTICES: u32 = 32;
 
 /// A mesh is convex when its volume is within this fraction of its hull's.
 const CONVEX_WITHIN: f64 = 0.01;
@@ -244,15 +252,68 @@ fn is_hull_set(mesh: &MeshShape) -> bool {
             .all(|s| s.closed && convex_surface(&s.vertices, s.volume()))
 }
 
-/// Each connected surface's hull, capped in vertices; pieces that have no
+/// Each connected surface's hull, at most `pieces` of them (merged where
+/// there are more, [`merged`]), each capped in vertices; pieces that have no
 /// hull (flat, a line) are left out.
-fn given_hulls(mesh: &MeshShape, most: usize, scale: f32) -> Vec<SharedShape> {
-    mesh.shells()
+fn given_hulls(mesh: &MeshShape, pieces: usize, most: usize, scale: f32) -> Vec<SharedShape> {
+    let shells: Vec<Vec<Vector>> = mesh
+        .shells()
         .iter()
-        .filter_map(|s| {
-            let points: Vec<Vector> = s.vertices.iter().map(|v| to_vector(*v, scale)).collect();
-            capped_hull(&points, most)
-        })
+        .map(|s| s.vertices.iter().map(|v| to_vector(*v, scale)).collect())
+        .collect();
+    merged(shells, pieces)
+        .iter()
+        .filter_map(|points| capped_hull(points, most))
+        .collect()
+}
+
+/// Point sets merged until at most `most` are left: each time the pair whose
+/// joint hull adds the least volume to theirs (neighbours before pieces far
+/// apart), the lower index keeping the merged set. Deterministic: ties go to
+/// the first pair in index order.
+pub fn merged(mut sets: Vec<Vec<Vector>>, most: usize) -> Vec<Vec<Vector>> {
+    let volume = |points: &[Vector]| {
+        SharedShape::convex_hull(points).map_or(0.0, |h| f64::from(h.mass_properties(1.0).mass()))
+    };
+    let mut volumes: Vec<f64> = sets.iter().map(|s| volume(s)).collect();
+    let joint = |a: &[Vector], b: &[Vector]| {
+        let both: Vec<Vector> = a.iter().chain(b).copied().collect();
+        volume(&both)
+    };
+    // The cost of merging i and j, i < j, kept up to date as pieces merge.
+    let mut cost: BTreeMap<(usize, usize), f64> = BTreeMap::new();
+    if sets.len() > most.max(1) {
+        for i in 0..sets.len() {
+            for j in i + 1..sets.len() {
+                cost.insert((i, j), joint(&sets[i], &sets[j]) - volumes[i] - volumes[j]);
+            }
+        }
+    }
+    let mut alive: Vec<bool> = vec![true; sets.len()];
+    while alive.iter().filter(|a| **a).count() > most.max(1) {
+        let (&(i, j), _) = cost
+            .iter()
+            .fold(
+                None,
+                |best: Option<(&(usize, usize), &f64)>, c| match best {
+                    Some(b) if b.1 <= c.1 => Some(b),
+                    _ => Some(c),
+                },
+            )
+            .expect("two pieces are left");
+        let taken = std::mem::take(&mut sets[j]);
+        sets[i].extend(taken);
+        alive[j] = false;
+        volumes[i] = volume(&sets[i]);
+        cost.retain(|&(a, b), _| a != j && b != j && a != i && b != i);
+        for k in (0..sets.len()).filter(|&k| alive[k] && k != i) {
+            let key = (i.min(k), i.max(k));
+            cost.insert(key, joint(&sets[i], &sets[k]) - volumes[i] - volumes[k]);
+        }
+    }
+    sets.into_iter()
+        .zip(alive)
+        .filter_map(|(s, a)| a.then_some(s))
         .collect()
 }
 
@@ -282,10 +343,11 @@ fn mesh_shape(mesh: &MeshShape, role: Role, spec: &CollisionSpec, scale: f32) ->
     let p = params(spec);
     let key = decomposition_key(mesh, &p);
     let most = spec.max_hull_vertices.unwrap_or(DEFAULT_MAX_HULL_VERTICES) as usize;
+    let most_a_piece = spec.max_hull_vertices.unwrap_or(DEFAULT_MAX_PIECE_VERTICES) as usize;
     let pieces = || {
         PartKind::Pieces(Arc::new(decomposed(
             &decomposition(mesh, &p, &key),
-            most,
+            most_a_piece,
             scale,
         )))
     };
@@ -293,10 +355,12 @@ fn mesh_shape(mesh: &MeshShape, role: Role, spec: &CollisionSpec, scale: f32) ->
         ColliderKind::Hull | ColliderKind::Auto => {
             capped_hull(&points(mesh, scale), most).map_or_else(pieces, PartKind::Convex)
         }
-        ColliderKind::Hulls => match given_hulls(mesh, most, scale) {
-            hulls if hulls.is_empty() => pieces(),
-            hulls => PartKind::Pieces(Arc::new(hulls)),
-        },
+        ColliderKind::Hulls => {
+            match given_hulls(mesh, p.max_convex_hulls as usize, most_a_piece, scale) {
+                hulls if hulls.is_empty() => pieces(),
+                hulls => PartKind::Pieces(Arc::new(hulls)),
+            }
+        }
         ColliderKind::Trimesh => SharedShape::trimesh(points(mesh, scale), mesh.triangles.clone())
             .map_or_else(|_| pieces(), PartKind::Mesh),
         ColliderKind::Decomposition => pieces(),
@@ -752,5 +816,30 @@ mod tests {
             vec![24, small.len()],
             "the big piece capped, the small as given"
         );
+    }
+
+    #[test]
+    fn a_set_of_hulls_over_the_cap_merges_neighbours_first() {
+        let cube = |x: f32| -> Vec<Vector> {
+            (0..8)
+                .map(|k| {
+                    let b = |bit: u32| ((k >> bit) & 1) as f32;
+                    Vector::new(x + b(0), b(1), b(2))
+                })
+                .collect()
+        };
+        // Two pairs of cubes, each pair 5 cm apart, the pairs 2 m apart.
+        let sets = vec![cube(0.0), cube(3.0), cube(1.05), cube(4.05)];
+        let two = merged(sets.clone(), 2);
+        assert_eq!(two.len(), 2);
+        let xs = |s: &[Vector]| {
+            let lo = s.iter().map(|v| v.x).fold(f32::INFINITY, f32::min);
+            let hi = s.iter().map(|v| v.x).fold(f32::NEG_INFINITY, f32::max);
+            (lo, hi)
+        };
+        assert_eq!(xs(&two[0]), (0.0, 2.05), "the near pair merged");
+        assert_eq!(xs(&two[1]), (3.0, 5.05));
+        assert_eq!(merged(sets.clone(), 8), sets, "under the cap: as given");
+        assert_eq!(merged(sets.clone(), 2), two, "the same again");
     }
 }

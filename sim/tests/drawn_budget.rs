@@ -1,6 +1,6 @@
 //! Meshes drawn at the scene's triangle budget (`[scene] drawn_triangles`):
 //! River with the human as a 19,800-face ball, red above and blue below, drawn
-//! at the default budget and in full. The three camera views agree where the
+//! at the default budget (1,000) and in full. The three camera views agree where the
 //! ball is (colour and depth), the drawn scene has at most the budget's
 //! triangles for it, and collision is the mesh as loaded.
 
@@ -56,8 +56,8 @@ fn a_high_poly_ball_drawn_at_the_budget_looks_as_drawn_in_full() {
         let whole = render::scene_mesh(&full.model, &poses, &joints);
         let saved = whole.triangles.len() - drawn.triangles.len();
         assert!(
-            saved >= 19_800 - 2_000,
-            "the ball drawn with at most 2,000 triangles: {saved} fewer"
+            saved >= 19_800 - leap_sim::model::DEFAULT_DRAWN_TRIANGLES as usize,
+            "the ball drawn within the default budget: {saved} fewer"
         );
         let mut without = poses.clone();
         without.remove("human");

@@ -107,6 +107,19 @@ fn stack_block_pyramid_seq_every_transition_succeeds() {
     check_rate("stack-block-pyramid-seq");
 }
 
+/// CLIPort's packing-shapes on Ravens' kit shapes and container.
+#[test]
+fn packing_shapes_every_transition_succeeds() {
+    check_rate("packing-shapes");
+}
+
+/// CLIPort's assembling-kits-seq on Ravens' kit and kit shapes: each shape
+/// turned to its hole's angle.
+#[test]
+fn assembling_kits_seq_every_transition_succeeds() {
+    check_rate("assembling-kits-seq");
+}
+
 #[test]
 fn tower_every_transition_succeeds() {
     check_rate("tower");
