@@ -335,7 +335,7 @@ pub struct CollisionSpec {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub concavity: Option<f64>,
     /// The most convex pieces of a decomposition, or of a given set of hulls
-    /// (merged down to it, neighbours first), default 8.
+    /// (merged down to it, neighbours first), default 4.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub max_hulls: Option<u32>,
     /// A convex hull's most vertices (default 64), as MuJoCo's `maxhullvert`

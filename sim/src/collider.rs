@@ -46,9 +46,10 @@ pub const DEFAULT_RESOLUTION: u32 = 64;
 /// VHACD's concavity default (a fraction of the mesh's size).
 pub const DEFAULT_CONCAVITY: f64 = 0.01;
 /// The most convex pieces by default, of a decomposition or of a given set of
-/// hulls: each piece is a contact to compute on every step, and a scanned
-/// object of 14 given hulls cost its demos half as much again as one of 6.
-pub const DEFAULT_MAX_HULLS: u32 = 8;
+/// hulls: each piece is a contact to compute on every step (the YCB scissors'
+/// 14 given hulls cost River 1.69x, merged to 4 pieces 1.17x), and Ravens'
+/// rings keep their hole at 4.
+pub const DEFAULT_MAX_HULLS: u32 = 4;
 
 /// A convex hull's most vertices by default: a 5,000-face ball as 64 of its
 /// vertices keeps 91% of its volume (every vertex on its surface) and

@@ -135,6 +135,12 @@ impl World {
         if s != 1.0 {
             // Rapier's own length tolerances (sleep, allowed error) follow.
             physics.integration_parameters.length_unit = s;
+            // No continuous collision detection among meshes: rapier sweeps
+            // a carried compound every step and works out each convex
+            // piece's mass properties from its faces to do so (12% of a
+            // scanned object's build). Nothing here moves fast enough to pass
+            // through anything: the arm carries at most [`MAX_TIP_STEP_M`] a step.
+            physics.integration_parameters.max_ccd_substeps = 0;
         }
         // Normalised by the length unit: PREDICTION_M metres at any scale.
         physics
