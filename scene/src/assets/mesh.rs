@@ -84,14 +84,15 @@ impl MeshShape {
             let c = root(&mut parent, c);
             parent[c as usize] = root(&mut parent, a);
         }
-        let mut order: BTreeMap<u32, usize> = BTreeMap::new();
+        // Hash maps: the output's order is the triangles', whatever the maps'.
+        let mut order: std::collections::HashMap<u32, usize> = std::collections::HashMap::new();
         let mut out: Vec<Shell> = Vec::new();
-        let mut index: Vec<BTreeMap<u32, u32>> = Vec::new();
+        let mut index: Vec<std::collections::HashMap<u32, u32>> = Vec::new();
         for t in &self.triangles {
             let r = root(&mut parent, welded[t[0] as usize]);
             let k = *order.entry(r).or_insert_with(|| {
                 out.push(Shell::default());
-                index.push(BTreeMap::new());
+                index.push(std::collections::HashMap::new());
                 out.len() - 1
             });
             let (surface, ids) = (&mut out[k], &mut index[k]);
@@ -472,7 +473,9 @@ fn signed_volume(vertices: &[[f64; 3]], triangles: &[[u32; 3]]) -> f64 {
 /// Per vertex, one id per position: an STL repeats each vertex per face, an
 /// OBJ per material.
 fn welded(vertices: &[[f64; 3]]) -> Vec<u32> {
-    let mut ids: BTreeMap<[u64; 3], u32> = BTreeMap::new();
+    // Ids in vertex order, whatever the map's: a hash map is as deterministic here.
+    let mut ids: std::collections::HashMap<[u64; 3], u32> =
+        std::collections::HashMap::with_capacity(vertices.len());
     vertices
         .iter()
         .map(|v| {
@@ -487,22 +490,22 @@ fn welded(vertices: &[[f64; 3]]) -> Vec<u32> {
 /// by position.
 fn is_closed(vertices: &[[f64; 3]], triangles: &[[u32; 3]]) -> bool {
     let welded = welded(vertices);
-    let mut edges: BTreeMap<(u32, u32), i32> = BTreeMap::new();
+    // Directed edges, sorted: each once, and its reverse there too.
+    let mut edges: Vec<(u32, u32)> = Vec::with_capacity(triangles.len() * 3);
     for t in triangles {
         let w = t.map(|i| welded[i as usize]);
         if w[0] == w[1] || w[1] == w[2] || w[0] == w[2] {
             continue;
         }
-        for k in 0..3 {
-            let (a, b) = (w[k], w[(k + 1) % 3]);
-            let count = edges.entry((a, b)).or_insert(0);
-            *count += 1;
-            if *count > 1 {
-                return false;
-            }
-        }
+        edges.extend((0..3).map(|k| (w[k], w[(k + 1) % 3])));
     }
-    edges.keys().all(|&(a, b)| edges.get(&(b, a)) == Some(&1))
+    edges.sort_unstable();
+    if edges.windows(2).any(|p| p[0] == p[1]) {
+        return false;
+    }
+    edges
+        .iter()
+        .all(|&(a, b)| edges.binary_search(&(b, a)).is_ok())
 }
 
 fn digest(vertices: &[[f64; 3]], triangles: &[[u32; 3]]) -> String {

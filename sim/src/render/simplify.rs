@@ -73,7 +73,8 @@ pub fn simplified(mesh: &Arc<MeshShape>, most: usize) -> Arc<MeshShape> {
 fn simplify(mesh: &MeshShape, most: usize) -> MeshShape {
     // Welded by position: an STL repeats every corner per face, and an
     // unwelded mesh has no edge to collapse.
-    let mut ids: BTreeMap<[u64; 3], u32> = BTreeMap::new();
+    // Ids in vertex order, whatever the map's.
+    let mut ids: std::collections::HashMap<[u64; 3], u32> = std::collections::HashMap::new();
     let mut positions: Vec<[f64; 3]> = Vec::new();
     let welded: Vec<u32> = mesh
         .vertices
