@@ -147,8 +147,11 @@ fn full_duplex_traffic_crosses_key_updates() {
             LinkAuthId::Tls(None),
             None,
         ));
+        // Both links live until both sides are done: a side that closed on
+        // finishing first, with a key update of the other's still unread,
+        // reset the connection under the other's last records.
         let traffic = async {
-            let (from_a, from_b) = tokio::join!(both_ways(a), both_ways(b));
+            let (from_a, from_b) = tokio::join!(both_ways(a.clone()), both_ways(b.clone()));
             from_a.and(from_b)
         };
         // The published crate stalls here (a lost wakeup on its shared
