@@ -19,7 +19,7 @@ fn nearest_position(
     at: &nalgebra::Vector3<f64>,
     bottom: f64,
 ) -> Option<usize> {
-    let mut best: Option<((i64, f64), f64, usize)> = None;
+    let mut best: Option<((i64, f64, f64), f64, usize)> = None;
     for (p, pos) in model.positions.iter().enumerate() {
         for k in 0..pos.slots.len() {
             let slot = model.slot(layout, p, k).translation.vector;
@@ -28,9 +28,14 @@ fn nearest_position(
                 continue;
             }
             let d = (slot - at).xy().norm();
-            // Nearer to the millimetre first, then the slot it rests least above.
-            let score = ((d * 1000.0).round() as i64, rise.abs());
-            if best.is_none_or(|(b, _, _)| score.0 < b.0 || (score.0 == b.0 && score.1 < b.1)) {
+            // Nearer to the millimetre first, then the slot it rests least
+            // above, then the nearer.
+            let score = ((d * 1000.0).round() as i64, rise.abs(), d);
+            let better = |b: &(i64, f64, f64)| {
+                score.0 < b.0
+                    || (score.0 == b.0 && (score.1 < b.1 || (score.1 == b.1 && score.2 < b.2)))
+            };
+            if best.is_none_or(|(b, _, _)| better(&b)) {
                 best = Some((score, d, p));
             }
         }
@@ -84,4 +89,43 @@ pub fn normalize(model: &SceneModel, stacks: &[Vec<u8>]) -> Vec<Vec<u8>> {
             s
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use leap_common::job_file::JobFile;
+
+    /// The pyramid's goal placed as the scene model places it reads back as
+    /// itself: the apex over the base's middle square is the apex, and each
+    /// base block is not taken for the layer above it.
+    #[test]
+    fn a_slot_standing_over_another_holds_what_rests_on_its_level() {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../jobs/stack-block-pyramid-seq.toml");
+        let job = JobFile::load(&path, &[]).expect("loads");
+        let task = job.compile().expect("compiles");
+        let machine = leap_common::smsl::plan(&task).expect("plans");
+        let model = SceneModel::new(&job, &task).expect("a scene");
+        let goal = machine.goal_state.expect("a goal");
+        let stacks: Vec<Vec<u8>> = machine.states[goal.0 as usize]
+            .placement
+            .iter()
+            .map(|names| {
+                names
+                    .iter()
+                    .map(|n| {
+                        model
+                            .entities
+                            .iter()
+                            .position(|e| &e.name == n)
+                            .expect("an entity") as u8
+                    })
+                    .collect()
+            })
+            .collect();
+        let layout = model.random_layout(3).expect("a layout");
+        let poses = model.place(&layout, &stacks).expect("placed");
+        assert_eq!(observe(&model, &poses), Some(stacks));
+    }
 }
