@@ -91,7 +91,7 @@ fn vertical_range(p: &Part) -> [f64; 2] {
     let z = p.origin.translation.z;
     // Upright (or upside down), a primitive's half height is half its size,
     // exactly: leap's own assets stand so, and their numbers must not move.
-    let upright = (r[(2, 2)].abs() - 1.0).abs() < 1e-12;
+    let upright = is_upright(p);
     let half = match &p.shape {
         Shape::Box(s) if upright => s[2] / 2.0,
         Shape::Box(s) => {
@@ -118,6 +118,23 @@ fn vertical_range(p: &Part) -> [f64; 2] {
     [z - half, z + half]
 }
 
+/// Whether a part stands upright (or upside down): its z axis is the frame's.
+fn is_upright(p: &Part) -> bool {
+    (p.origin.rotation.to_rotation_matrix().matrix()[(2, 2)].abs() - 1.0).abs() < 1e-12
+}
+
+/// A box part's eight corners, in its link's frame.
+fn box_corners<'a>(p: &'a Part, s: &'a [f64; 3]) -> impl Iterator<Item = Point3<f64>> + 'a {
+    (0..8).map(move |i| {
+        p.origin
+            * Point3::new(
+                if i & 1 == 0 { -s[0] } else { s[0] } / 2.0,
+                if i & 2 == 0 { -s[1] } else { s[1] } / 2.0,
+                if i & 4 == 0 { -s[2] } else { s[2] } / 2.0,
+            )
+    })
+}
+
 /// The middle of the parts' extent in x and y (snapped to the axis within
 /// [`CENTRED_M`]).
 fn centre_of(parts: &[Part]) -> Vector3<f64> {
@@ -136,23 +153,11 @@ fn centre_of(parts: &[Part]) -> Vector3<f64> {
             }
         };
         match &p.shape {
-            Shape::Box(s) => {
-                for i in 0..8 {
-                    let corner = Point3::new(
-                        if i & 1 == 0 { -s[0] } else { s[0] } / 2.0,
-                        if i & 2 == 0 { -s[1] } else { s[1] } / 2.0,
-                        if i & 4 == 0 { -s[2] } else { s[2] } / 2.0,
-                    );
-                    take(p.origin * corner);
-                }
-            }
+            Shape::Box(s) => box_corners(p, s).for_each(&mut take),
             // Upright cylinders and balls exactly; a tilted cylinder within its reach.
             Shape::Cylinder { radius, length } => {
-                let upright = (p.origin.rotation.to_rotation_matrix().matrix()[(2, 2)].abs() - 1.0)
-                    .abs()
-                    < 1e-12;
                 around(
-                    if upright {
+                    if is_upright(p) {
                         *radius
                     } else {
                         radius.hypot(length / 2.0)
@@ -183,18 +188,9 @@ fn centre_of(parts: &[Part]) -> Vector3<f64> {
 fn reach(p: &Part) -> f64 {
     let centre = p.origin.translation.vector.xy().norm();
     match &p.shape {
-        Shape::Box(s) => {
-            let mut far: f64 = 0.0;
-            for i in 0..8 {
-                let c = Point3::new(
-                    if i & 1 == 0 { -s[0] } else { s[0] } / 2.0,
-                    if i & 2 == 0 { -s[1] } else { s[1] } / 2.0,
-                    if i & 4 == 0 { -s[2] } else { s[2] } / 2.0,
-                );
-                far = far.max((p.origin * c).coords.xy().norm());
-            }
-            far
-        }
+        Shape::Box(s) => box_corners(p, s)
+            .map(|c| c.coords.xy().norm())
+            .fold(0.0, f64::max),
         Shape::Cylinder { radius, length } => centre + radius.hypot(length / 2.0),
         Shape::Sphere(radius) => centre + radius,
         Shape::Mesh(m) => m

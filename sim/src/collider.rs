@@ -292,15 +292,10 @@ pub fn merged(mut sets: Vec<Vec<Vector>>, most: usize) -> Vec<Vec<Vector>> {
     }
     let mut alive: Vec<bool> = vec![true; sets.len()];
     while alive.iter().filter(|a| **a).count() > most.max(1) {
+        // The first of the cheapest, in index order (`min_by` keeps the first).
         let (&(i, j), _) = cost
             .iter()
-            .fold(
-                None,
-                |best: Option<(&(usize, usize), &f64)>, c| match best {
-                    Some(b) if b.1 <= c.1 => Some(b),
-                    _ => Some(c),
-                },
-            )
+            .min_by(|a, b| a.1.partial_cmp(b.1).unwrap_or(std::cmp::Ordering::Equal))
             .expect("two pieces are left");
         let taken = std::mem::take(&mut sets[j]);
         sets[i].extend(taken);

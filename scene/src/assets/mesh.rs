@@ -63,14 +63,20 @@ impl MeshShape {
         signed_volume(&self.vertices, &self.triangles)
     }
 
+    /// Its vertices welded by position: per vertex an id, and the distinct
+    /// positions in id order (first come, first numbered).
+    pub fn welded(&self) -> (Vec<u32>, Vec<[f64; 3]>) {
+        weld(&self.vertices)
+    }
+
     /// The mesh's shells, its connected surfaces (triangles joined through a shared
     /// corner, vertices welded by position), in the order their first
     /// triangle comes: a convex decomposition's file (VHACD writes one
     /// closed hull after another) has one per hull.
     pub fn shells(&self) -> Vec<Shell> {
-        let welded = welded(&self.vertices);
+        let (welded, positions) = self.welded();
         // Union-find over welded vertices, each triangle joining its corners.
-        let mut parent: Vec<u32> = (0..welded.iter().max().map_or(0, |m| m + 1)).collect();
+        let mut parent: Vec<u32> = (0..positions.len() as u32).collect();
         fn root(parent: &mut [u32], mut i: u32) -> u32 {
             while parent[i as usize] != i {
                 parent[i as usize] = parent[parent[i as usize] as usize];
@@ -470,26 +476,30 @@ fn signed_volume(vertices: &[[f64; 3]], triangles: &[[u32; 3]]) -> f64 {
         / 6.0
 }
 
-/// Per vertex, one id per position: an STL repeats each vertex per face, an
-/// OBJ per material.
-fn welded(vertices: &[[f64; 3]]) -> Vec<u32> {
+/// Per vertex, one id per position (an STL repeats each vertex per face, an
+/// OBJ per material), and the positions in id order.
+fn weld(vertices: &[[f64; 3]]) -> (Vec<u32>, Vec<[f64; 3]>) {
     // Ids in vertex order, whatever the map's: a hash map is as deterministic here.
     let mut ids: std::collections::HashMap<[u64; 3], u32> =
         std::collections::HashMap::with_capacity(vertices.len());
-    vertices
+    let mut positions = Vec::new();
+    let welded = vertices
         .iter()
         .map(|v| {
-            let key = v.map(|c| (c + 0.0).to_bits());
-            let next = ids.len() as u32;
-            *ids.entry(key).or_insert(next)
+            *ids.entry(v.map(|c| (c + 0.0).to_bits()))
+                .or_insert_with(|| {
+                    positions.push(*v);
+                    positions.len() as u32 - 1
+                })
         })
-        .collect()
+        .collect();
+    (welded, positions)
 }
 
 /// Whether every directed edge meets its reverse exactly once, vertices welded
 /// by position.
 fn is_closed(vertices: &[[f64; 3]], triangles: &[[u32; 3]]) -> bool {
-    let welded = welded(vertices);
+    let (welded, _) = weld(vertices);
     // Directed edges, sorted: each once, and its reverse there too.
     let mut edges: Vec<(u32, u32)> = Vec::with_capacity(triangles.len() * 3);
     for t in triangles {

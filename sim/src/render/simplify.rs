@@ -73,20 +73,7 @@ pub fn simplified(mesh: &Arc<MeshShape>, most: usize) -> Arc<MeshShape> {
 fn simplify(mesh: &MeshShape, most: usize) -> MeshShape {
     // Welded by position: an STL repeats every corner per face, and an
     // unwelded mesh has no edge to collapse.
-    // Ids in vertex order, whatever the map's.
-    let mut ids: std::collections::HashMap<[u64; 3], u32> = std::collections::HashMap::new();
-    let mut positions: Vec<[f64; 3]> = Vec::new();
-    let welded: Vec<u32> = mesh
-        .vertices
-        .iter()
-        .map(|v| {
-            *ids.entry(v.map(|c| (c + 0.0).to_bits()))
-                .or_insert_with(|| {
-                    positions.push(*v);
-                    positions.len() as u32 - 1
-                })
-        })
-        .collect();
+    let (welded, positions) = mesh.welded();
     let mut indices = Vec::with_capacity(mesh.triangles.len() * 3);
     let mut kept = Vec::with_capacity(mesh.triangles.len());
     for (k, t) in mesh.triangles.iter().enumerate() {
@@ -173,7 +160,7 @@ mod tests {
 
     /// A closed UV sphere of radius `r` with `rings` x `segments` quads, the
     /// top half red and the bottom blue.
-    pub(in crate::render) fn ball(r: f64, rings: u32, segments: u32) -> MeshShape {
+    fn ball(r: f64, rings: u32, segments: u32) -> MeshShape {
         let mut vertices = vec![[0.0, 0.0, r], [0.0, 0.0, -r]];
         for i in 1..rings {
             let th = std::f64::consts::PI * f64::from(i) / f64::from(rings);
