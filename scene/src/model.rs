@@ -570,7 +570,11 @@ impl SceneModel {
                 let pose = entity.frame_at(
                     slot * Isometry3::translation(0.0, 0.0, z + 0.0005 - entity.bottom_m),
                 );
-                z += entity.height_m;
+                // A stack rises; a set's entities each stand on the object in
+                // their own slot.
+                if self.positions[p].stacked {
+                    z += entity.height_m;
+                }
                 dict.insert(entity.name.clone(), Pose::from_isometry(&pose).quantized());
             }
         }
