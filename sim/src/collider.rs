@@ -100,14 +100,11 @@ pub fn entity_density(asset: &Asset, spec: &CollisionSpec, scale: f32) -> f32 {
     if asset.body().inertial.is_some() {
         return 0.0;
     }
-    let volume = volume(asset, Role::Dynamic, spec);
-    let density = (asset.body().mass.max(0.01) / volume.max(1e-9)) as f32;
-    // Exact where the scale is 1.
-    if scale == 1.0 {
-        density
-    } else {
-        density / (scale * scale * scale)
-    }
+    // Over the volume of the very colliders the body gets: their hulls are
+    // worked out once, at the scene's scale, not again at 1.
+    let volume = volume(asset, Role::Dynamic, spec, scale);
+    let unit = f64::from(scale).powi(3);
+    (asset.body().mass.max(0.01) / volume.max(1e-9 * unit)) as f32
 }
 
 /// A moving object's compound collider and its mass properties at its
@@ -180,21 +177,23 @@ fn parts(
         .collect()
 }
 
-/// The volume the simulator gives mass to: primitives exactly (as leap always
-/// did), meshes as the volume of their collider.
-pub fn volume(asset: &Asset, role: Role, spec: &CollisionSpec) -> f64 {
-    let shapes = parts(asset, role, spec, 1.0);
+/// The volume the simulator gives mass to, in cubic physics units of `scale`
+/// per metre: primitives exactly (as leap always did), meshes as the volume
+/// of their collider.
+pub fn volume(asset: &Asset, role: Role, spec: &CollisionSpec, scale: f32) -> f64 {
+    let shapes = parts(asset, role, spec, scale);
+    let unit = f64::from(scale).powi(3);
     asset
         .body()
         .collisions
         .iter()
         .zip(&shapes)
         .map(|(p, (_, kind))| match (&p.shape, kind) {
-            (Shape::Box(s), _) => s[0] * s[1] * s[2],
+            (Shape::Box(s), _) => s[0] * s[1] * s[2] * unit,
             (Shape::Cylinder { radius, length }, _) => {
-                std::f64::consts::PI * radius * radius * length
+                std::f64::consts::PI * radius * radius * length * unit
             }
-            (Shape::Sphere(r), _) => 4.0 / 3.0 * std::f64::consts::PI * r * r * r,
+            (Shape::Sphere(r), _) => 4.0 / 3.0 * std::f64::consts::PI * r * r * r * unit,
             (Shape::Mesh(_), PartKind::Convex(s) | PartKind::Mesh(s)) => {
                 f64::from(s.mass_properties(1.0).mass())
             }
