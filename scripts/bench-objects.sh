@@ -26,7 +26,7 @@ export LEAP_CACHE_DIR="$work/cache"
 # name, job file, then --set flags.
 scenes=(
     "primitive River|jobs/river.toml"
-    "banana (6 given hulls merged to 4, textured)|jobs/river.toml|scene.entities.human.asset=\"ycb/banana.urdf\""
+    "banana (its 6 given hulls, textured)|jobs/river.toml|scene.entities.human.asset=\"ycb/banana.urdf\"|scene.entities.human.collision={ max_hulls = 6 }"
     "foam brick (15,728-face hull)|jobs/river.toml|scene.entities.sheep.asset=\"ycb/foam_brick.urdf\"|scene.entities.sheep.collision={ shape = \"hull\" }"
     "scissors (14 given hulls merged to 4, frame off its body)|jobs/river.toml|scene.entities.wolf.asset=\"ycb/scissors.urdf\""
     "power drill (decomposed by leap into 4)|jobs/river.toml|scene.entities.grass.asset=\"ycb/power_drill.urdf\""

@@ -224,7 +224,7 @@ fn hull_parts(entity: &EntityModel) -> Vec<(Pose, SharedShape)> {
                 return None;
             };
             let points: Vec<Vector> = mesh
-                .vertices
+                .hull_vertices()
                 .iter()
                 .map(|v| {
                     let p = part.origin * Point3::from(*v);

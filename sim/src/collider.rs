@@ -229,7 +229,7 @@ fn points(mesh: &MeshShape, scale: f32) -> Vec<Vector> {
 
 /// Closed, with a volume within 1% of its convex hull's.
 fn is_convex(mesh: &MeshShape) -> bool {
-    mesh.closed && convex_surface(&mesh.vertices, mesh.volume())
+    mesh.closed && convex_surface(&mesh.hull_vertices(), mesh.volume())
 }
 
 /// Whether a closed surface of `volume` is within 1% of its hull's.
@@ -348,7 +348,13 @@ fn mesh_shape(mesh: &MeshShape, role: Role, spec: &CollisionSpec, scale: f32) ->
     };
     let shape = match kind {
         ColliderKind::Hull | ColliderKind::Auto => {
-            capped_hull(&points(mesh, scale), most).map_or_else(pieces, PartKind::Convex)
+            // The hull of the hull's vertices is the mesh's hull.
+            let hull: Vec<Vector> = mesh
+                .hull_vertices()
+                .iter()
+                .map(|v| to_vector(*v, scale))
+                .collect();
+            capped_hull(&hull, most).map_or_else(pieces, PartKind::Convex)
         }
         ColliderKind::Hulls => {
             match given_hulls(mesh, p.max_convex_hulls as usize, most_a_piece, scale) {

@@ -63,6 +63,40 @@ impl MeshShape {
         signed_volume(&self.vertices, &self.triangles)
     }
 
+    /// The vertices of its convex hull (metres, in the part's frame, each as
+    /// the f32 the simulator holds it), worked out once per process and mesh:
+    /// the hull of these is the mesh's hull, from a few hundred points
+    /// instead of every vertex of a scan. Empty where there is no hull (flat,
+    /// a line).
+    pub fn hull_vertices(&self) -> std::sync::Arc<Vec<[f64; 3]>> {
+        type Memo =
+            std::sync::Mutex<std::collections::HashMap<String, std::sync::Arc<Vec<[f64; 3]>>>>;
+        static MEMO: std::sync::OnceLock<Memo> = std::sync::OnceLock::new();
+        let memo = MEMO.get_or_init(Default::default);
+        if let Some(found) = memo.lock().ok().and_then(|m| m.get(&self.digest).cloned()) {
+            return found;
+        }
+        let points: Vec<parry3d::math::Vector> = self
+            .vertices
+            .iter()
+            .map(|v| parry3d::math::Vector::new(v[0] as f32, v[1] as f32, v[2] as f32))
+            .collect();
+        let hull = std::sync::Arc::new(
+            parry3d::transformation::try_convex_hull(&points)
+                .map(|(vertices, _)| {
+                    vertices
+                        .iter()
+                        .map(|p| [f64::from(p.x), f64::from(p.y), f64::from(p.z)])
+                        .collect::<Vec<_>>()
+                })
+                .unwrap_or_default(),
+        );
+        if let Ok(mut m) = memo.lock() {
+            m.insert(self.digest.clone(), hull.clone());
+        }
+        hull
+    }
+
     /// Its vertices welded by position: per vertex an id, and the distinct
     /// positions in id order (first come, first numbered).
     pub fn welded(&self) -> (Vec<u32>, Vec<[f64; 3]>) {
@@ -500,22 +534,28 @@ fn weld(vertices: &[[f64; 3]]) -> (Vec<u32>, Vec<[f64; 3]>) {
 /// by position.
 fn is_closed(vertices: &[[f64; 3]], triangles: &[[u32; 3]]) -> bool {
     let (welded, _) = weld(vertices);
-    // Directed edges, sorted: each once, and its reverse there too.
-    let mut edges: Vec<(u32, u32)> = Vec::with_capacity(triangles.len() * 3);
+    // Directed edges as (from << 32 | to), sorted: each once, and the sorted
+    // reverses the same list (every edge met by its reverse, exactly once).
+    let key = |a: u32, b: u32| (u64::from(a) << 32) | u64::from(b);
+    let mut edges: Vec<u64> = Vec::with_capacity(triangles.len() * 3);
+    let mut reverses: Vec<u64> = Vec::with_capacity(triangles.len() * 3);
     for t in triangles {
         let w = t.map(|i| welded[i as usize]);
         if w[0] == w[1] || w[1] == w[2] || w[0] == w[2] {
             continue;
         }
-        edges.extend((0..3).map(|k| (w[k], w[(k + 1) % 3])));
+        for k in 0..3 {
+            let (a, b) = (w[k], w[(k + 1) % 3]);
+            edges.push(key(a, b));
+            reverses.push(key(b, a));
+        }
     }
     edges.sort_unstable();
     if edges.windows(2).any(|p| p[0] == p[1]) {
         return false;
     }
-    edges
-        .iter()
-        .all(|&(a, b)| edges.binary_search(&(b, a)).is_ok())
+    reverses.sort_unstable();
+    edges == reverses
 }
 
 fn digest(vertices: &[[f64; 3]], triangles: &[[u32; 3]]) -> String {
@@ -588,6 +628,28 @@ mod tests {
             }
         }
         obj
+    }
+
+    #[test]
+    fn the_hull_vertices_are_the_corners_of_the_whole() {
+        // Two cubes in a row: their hull is one box, its 8 outer corners;
+        // the 8 corners where the cubes face each other are inside it.
+        let obj = two_hulls_obj();
+        let src = files(&[("h.obj", obj.as_bytes())]);
+        let m = load(&src, "h.obj", [0.01; 3], &LoadOptions::default()).expect("loads");
+        let hull = m.hull_vertices();
+        assert_eq!(hull.len(), 8, "{hull:?}");
+        let xs = m.vertices.iter().map(|v| v[0]);
+        let (lo, hi) = xs.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| {
+            (a.min(x), b.max(x))
+        });
+        assert!(
+            hull.iter()
+                .all(|v| (v[0] - lo).abs() < 1e-6 || (v[0] - hi).abs() < 1e-6),
+            "{hull:?}"
+        );
+        // Worked out once: the same list again.
+        assert!(std::sync::Arc::ptr_eq(&hull, &m.hull_vertices()));
     }
 
     #[test]
