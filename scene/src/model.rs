@@ -537,8 +537,9 @@ impl SceneModel {
     }
 
     /// The pose dictionary of a symbolic state (`stacks[p]` = entities bottom to
-    /// top) with the fixed objects at `layout`: entities sit in their slots,
-    /// stacked by height, turned like the object they are on.
+    /// top) with the fixed objects at `layout`: a stack's entities on one
+    /// another, a set's each on the object in its own slot, turned like the
+    /// object they are on.
     pub fn place(
         &self,
         layout: &[Isometry3<f64>],
