@@ -314,6 +314,13 @@ impl World {
         dict
     }
 
+    /// Whether every entity is asleep (nothing moves until something wakes it).
+    pub fn asleep(&self) -> bool {
+        self.entity_bodies
+            .iter()
+            .all(|&h| self.physics.bodies[h].is_sleeping())
+    }
+
     /// Whether every entity rests (slower than 5 mm/s, or asleep).
     pub fn at_rest(&self) -> bool {
         self.entity_bodies.iter().all(|&h| {
