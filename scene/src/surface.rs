@@ -252,24 +252,6 @@ pub fn primitive_shape(part: &Part, scale: f32) -> Option<(Isometry3<f64>, Share
     })
 }
 
-/// A part as a parry shape at its pose (f32, as the simulator holds it; a
-/// mesh as its triangles).
-fn parry_part(p: &Part) -> Option<(Pose, SharedShape)> {
-    if let Some((at, shape)) = primitive_shape(p, 1.0) {
-        return Some((crate::pose::parry_of(&at), shape));
-    }
-    let Shape::Mesh(m) = &p.shape else {
-        return None;
-    };
-    let vertices = m
-        .vertices
-        .iter()
-        .map(|v| Vector::new(v[0] as f32, v[1] as f32, v[2] as f32))
-        .collect();
-    let mesh = SharedShape::trimesh(vertices, m.triangles.clone()).ok()?;
-    Some((crate::pose::parry_of(&p.origin), mesh))
-}
-
 /// The grid the grasp search casts on: spacing and the index range per axis,
 /// with the frame's axis on a grid point.
 fn grid(parts: &[Part]) -> (f64, [[i64; 2]; 2]) {
@@ -292,24 +274,38 @@ fn grid(parts: &[Part]) -> (f64, [[i64; 2]; 2]) {
 /// farthest from its edges, nearest the body's centre on a tie (the grid
 /// point nearest it: a centred body's is the frame's axis).
 fn ray_cast_grasp(parts: &[Part], top: f64, centre: Vector3<f64>) -> Vector3<f64> {
-    let shapes: Vec<(Pose, SharedShape)> = parts.iter().filter_map(parry_part).collect();
     let (step, [xs, ys]) = grid(parts);
     let (nx, ny) = ((xs[1] - xs[0] + 1) as usize, (ys[1] - ys[0] + 1) as usize);
-    let start = top as f32 + 0.01;
     let mut height = vec![f64::NEG_INFINITY; nx * ny];
-    for (j, y) in (ys[0]..=ys[1]).enumerate() {
-        for (i, x) in (xs[0]..=xs[1]).enumerate() {
-            let ray = Ray::new(
-                Vector::new((x as f64 * step) as f32, (y as f64 * step) as f32, start),
-                Vector::new(0.0, 0.0, -1.0),
-            );
-            let hit = shapes
-                .iter()
-                .filter_map(|(pose, s)| s.cast_ray(pose, &ray, f32::MAX, true))
-                .fold(f32::INFINITY, f32::min);
-            if hit.is_finite() {
-                height[j * nx + i] = f64::from(start - hit);
+    // Primitives by rays; meshes drawn from above ([`draw_from_above`]): what
+    // a ray down at a grid point hits first is the highest triangle over it,
+    // without a search tree over a scan's every triangle.
+    let primitives: Vec<(Pose, SharedShape)> = parts
+        .iter()
+        .filter_map(|p| primitive_shape(p, 1.0))
+        .map(|(at, shape)| (crate::pose::parry_of(&at), shape))
+        .collect();
+    if !primitives.is_empty() {
+        let start = top as f32 + 0.01;
+        for (j, y) in (ys[0]..=ys[1]).enumerate() {
+            for (i, x) in (xs[0]..=xs[1]).enumerate() {
+                let ray = Ray::new(
+                    Vector::new((x as f64 * step) as f32, (y as f64 * step) as f32, start),
+                    Vector::new(0.0, 0.0, -1.0),
+                );
+                let hit = primitives
+                    .iter()
+                    .filter_map(|(pose, s)| s.cast_ray(pose, &ray, f32::MAX, true))
+                    .fold(f32::INFINITY, f32::min);
+                if hit.is_finite() {
+                    height[j * nx + i] = f64::from(start - hit);
+                }
             }
+        }
+    }
+    for p in parts {
+        if let Shape::Mesh(m) = &p.shape {
+            draw_from_above(p, m, step, [xs[0], ys[0]], [nx, ny], &mut height);
         }
     }
     let highest = height.iter().copied().fold(f64::NEG_INFINITY, f64::max);
@@ -346,6 +342,65 @@ fn ray_cast_grasp(parts: &[Part], top: f64, centre: Vector3<f64>) -> Vector3<f64
         (ys[0] + j as i64) as f64 * step,
         height[k],
     )
+}
+
+/// Raises each grid point of `height` (point (i, j) at ((x0 + i) step,
+/// (y0 + j) step) in the link's frame) to the highest of `mesh`'s triangles
+/// over it, at `part`'s pose: a triangle covers the points inside it or on
+/// its edges, seen from above; one seen edge-on covers none (the faces
+/// beside it do).
+fn draw_from_above(
+    part: &Part,
+    mesh: &crate::assets::mesh::MeshShape,
+    step: f64,
+    [x0, y0]: [i64; 2],
+    [nx, ny]: [usize; 2],
+    height: &mut [f64],
+) {
+    let at: Vec<Point3<f64>> = mesh
+        .vertices
+        .iter()
+        .map(|v| part.origin * Point3::from(*v))
+        .collect();
+    for t in &mesh.triangles {
+        let [a, b, c] = t.map(|i| at[i as usize]);
+        let area = (b.x - a.x) * (c.y - a.y) - (c.x - a.x) * (b.y - a.y);
+        if area == 0.0 {
+            continue;
+        }
+        let cell =
+            |v: f64, origin: i64, n: usize| (v / step - origin as f64).clamp(0.0, n as f64 - 1.0);
+        let (lo_x, hi_x) = (a.x.min(b.x).min(c.x), a.x.max(b.x).max(c.x));
+        let (lo_y, hi_y) = (a.y.min(b.y).min(c.y), a.y.max(b.y).max(c.y));
+        let (i0, i1) = (
+            cell(lo_x, x0, nx).ceil() as usize,
+            cell(hi_x, x0, nx).floor() as usize,
+        );
+        let (j0, j1) = (
+            cell(lo_y, y0, ny).ceil() as usize,
+            cell(hi_y, y0, ny).floor() as usize,
+        );
+        for j in j0..=j1 {
+            let y = (y0 + j as i64) as f64 * step;
+            for i in i0..=i1 {
+                let x = (x0 + i as i64) as f64 * step;
+                // Barycentric weights, of the triangle's sign where inside.
+                let wa = (b.x - x) * (c.y - y) - (c.x - x) * (b.y - y);
+                let wb = (c.x - x) * (a.y - y) - (a.x - x) * (c.y - y);
+                let wc = area - wa - wb;
+                let inside = if area > 0.0 {
+                    wa >= 0.0 && wb >= 0.0 && wc >= 0.0
+                } else {
+                    wa <= 0.0 && wb <= 0.0 && wc <= 0.0
+                };
+                if inside {
+                    let z = (wa * a.z + wb * b.z + wc * c.z) / area;
+                    let k = j * nx + i;
+                    height[k] = height[k].max(z);
+                }
+            }
+        }
+    }
 }
 
 /// Per cell, the squared distance (in cells) to the nearest cell outside the
