@@ -445,14 +445,9 @@ fn decomposition_key(mesh: &MeshShape, p: &VHACDParameters) -> String {
     leap_common::identity::hex(&h.finalize())
 }
 
-/// Where decompositions are kept: `$LEAP_CACHE_DIR`, else `$XDG_CACHE_HOME/leap`,
-/// else `~/.cache/leap`; `None` where none can be named.
+/// Where decompositions are kept ([`crate::disk_cache::folder`]).
 pub fn cache_dir() -> Option<PathBuf> {
-    let base = std::env::var_os("LEAP_CACHE_DIR")
-        .map(PathBuf::from)
-        .or_else(|| std::env::var_os("XDG_CACHE_HOME").map(|d| PathBuf::from(d).join("leap")))
-        .or_else(|| std::env::var_os("HOME").map(|d| PathBuf::from(d).join(".cache/leap")))?;
-    Some(base.join("decompositions"))
+    crate::disk_cache::folder("decompositions")
 }
 
 /// The decomposition of `mesh`: read from the cache, else computed and stored.
@@ -497,19 +492,8 @@ const MAX_CACHED_BYTES: u64 = 256 << 20;
 /// else is computed again, so a damaged or planted file (hulls scaled, moved)
 /// can cost time but never change a collider.
 fn read_cached(file: &Path, key: &str, mesh: &MeshShape) -> Option<Hulls> {
-    use std::os::unix::fs::PermissionsExt;
-    let dir = std::fs::metadata(file.parent()?).ok()?;
-    if dir.permissions().mode() & 0o022 != 0 {
-        return None;
-    }
-    let bytes = leap_scene::assets::source::read_capped(file, MAX_CACHED_BYTES).ok()?;
-    let text = std::str::from_utf8(&bytes).ok()?;
-    let (first, rest) = text.split_once('\n')?;
-    let (hash, json) = rest.split_once('\n')?;
-    if first != key || hash != content_hash(json) {
-        return None;
-    }
-    let hulls: Hulls = serde_json::from_str(json).ok()?;
+    let json = crate::disk_cache::read(file, key, MAX_CACHED_BYTES)?;
+    let hulls: Hulls = serde_json::from_str(&json).ok()?;
     let own = points(mesh, 1.0);
     let surface = SharedShape::trimesh(own.clone(), mesh.triangles.clone()).ok()?;
     // Far below any change that moves a collider, far above f32 rounding.
@@ -527,32 +511,8 @@ fn read_cached(file: &Path, key: &str, mesh: &MeshShape) -> Option<Hulls> {
     sound.then_some(hulls)
 }
 
-fn content_hash(json: &str) -> String {
-    leap_common::identity::hex(&Sha256::digest(json.as_bytes()))
-}
-
 fn write_cached(file: &Path, key: &str, hulls: &Hulls) -> std::io::Result<()> {
-    use std::io::Write;
-    use std::os::unix::fs::DirBuilderExt;
-    let dir = file.parent().unwrap_or(Path::new("."));
-    // The owner's alone: read_cached trusts no other folder.
-    std::fs::DirBuilder::new()
-        .recursive(true)
-        .mode(0o700)
-        .create(dir)?;
-    let json = serde_json::to_string(hulls)?;
-    let text = format!("{key}\n{}\n{json}", content_hash(&json));
-    // Written whole, then renamed: a reader never sees half a file. A fresh
-    // name, never a link someone left in its place.
-    let tmp = dir.join(format!(".{key}.{}.tmp", std::process::id()));
-    let _ = std::fs::remove_file(&tmp);
-    let mut out = std::fs::OpenOptions::new()
-        .write(true)
-        .create_new(true)
-        .open(&tmp)?;
-    out.write_all(text.as_bytes())?;
-    drop(out);
-    std::fs::rename(&tmp, file)
+    crate::disk_cache::write(file, key, &serde_json::to_string(hulls)?)
 }
 
 #[cfg(test)]

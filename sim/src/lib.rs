@@ -10,6 +10,7 @@ pub use leap_scene::{assets, check, classify, kinematics, model, pose, surface};
 pub mod collider;
 
 pub mod deflate_rows;
+pub mod disk_cache;
 pub mod encode;
 pub mod episode;
 pub mod expert;

@@ -71,6 +71,11 @@ pub fn simplified(mesh: &Arc<MeshShape>, most: usize) -> Arc<MeshShape> {
 }
 
 fn simplify(mesh: &MeshShape, most: usize) -> MeshShape {
+    simplify_in(crate::disk_cache::folder("drawn").as_deref(), mesh, most)
+}
+
+/// [`simplify`], its cache in `dir` (`None`: none).
+fn simplify_in(dir: Option<&std::path::Path>, mesh: &MeshShape, most: usize) -> MeshShape {
     // Welded by position: an STL repeats every corner per face, and an
     // unwelded mesh has no edge to collapse.
     let (welded, positions) = mesh.welded();
@@ -101,39 +106,24 @@ fn simplify(mesh: &MeshShape, most: usize) -> MeshShape {
             .collect()
     });
     let target = most * 3;
-    // Any error up to the mesh's whole extent: the budget is what counts,
-    // and the simplifier keeps the shape as well as that many triangles can.
-    let error = 1.0;
-    let mut result = match &colours {
-        Some(c) => {
-            let flat: Vec<f32> = c.iter().flatten().copied().collect();
-            meshopt::simplify_with_attributes_and_locks_decoder(
-                &indices,
-                &points,
-                &flat,
-                &[COLOUR_WEIGHT; 3],
-                std::mem::size_of::<[f32; 3]>(),
-                &vec![false; points.len()],
-                target,
-                error,
-                meshopt::SimplifyOptions::None,
-                None,
-            )
+    // Worked out once per mesh and budget, then read from the cache by every
+    // later process: meshoptimizer is a fifth of a worker's start on scans.
+    let key = drawn_key(mesh, most);
+    let file = dir.map(|d| d.join(format!("{key}.json")));
+    let cached = file
+        .as_ref()
+        .and_then(|f| crate::disk_cache::read(f, &key, MAX_CACHED_BYTES))
+        .and_then(|json| serde_json::from_str::<Vec<u32>>(&json).ok())
+        // Triangles of the mesh's own corners, or worked out again.
+        .filter(|r| r.len() % 3 == 0 && r.iter().all(|&i| (i as usize) < points.len()));
+    let result = cached.unwrap_or_else(|| {
+        let result = simplified_indices(&indices, &points, colours.as_deref(), target);
+        if let (Some(file), Ok(json)) = (&file, serde_json::to_string(&result)) {
+            // A cache that cannot be written costs time, never a result.
+            let _ = crate::disk_cache::write(file, &key, &json);
         }
-        None => meshopt::simplify_decoder(
-            &indices,
-            &points,
-            target,
-            error,
-            meshopt::SimplifyOptions::None,
-            None,
-        ),
-    };
-    // Topology (many small pieces, open borders) can stop it short: then the
-    // sloppy simplifier, which merges vertices on a grid, reaches the budget.
-    if result.len() > target {
-        result = meshopt::simplify_sloppy_decoder(&indices, &points, target, error, None);
-    }
+        result
+    });
     let triangles: Vec<[u32; 3]> = result.chunks(3).map(|t| [t[0], t[1], t[2]]).collect();
     let colors = colours.map(|c| {
         triangles
@@ -154,9 +144,99 @@ fn simplify(mesh: &MeshShape, most: usize) -> MeshShape {
     }
 }
 
+/// The most bytes a cached simplified mesh is read to.
+const MAX_CACHED_BYTES: u64 = 64 << 20;
+
+/// The name of `mesh`'s simplification to `most` triangles.
+fn drawn_key(mesh: &MeshShape, most: usize) -> String {
+    use sha2::{Digest, Sha256};
+    let mut h = Sha256::new();
+    h.update(b"leap-drawn-v1\n");
+    h.update(mesh.digest.as_bytes());
+    h.update(format!(
+        "\n{most} {} {}\n",
+        mesh.colors.is_some(),
+        COLOUR_WEIGHT.to_bits()
+    ));
+    leap_common::identity::hex(&h.finalize())
+}
+
+/// meshoptimizer's simplification of welded `indices` to at most `target`
+/// indices, colours kept as attributes where the mesh has them.
+fn simplified_indices(
+    indices: &[u32],
+    points: &[[f32; 3]],
+    colours: Option<&[[f32; 3]]>,
+    target: usize,
+) -> Vec<u32> {
+    // Any error up to the mesh's whole extent: the budget is what counts,
+    // and the simplifier keeps the shape as well as that many triangles can.
+    let error = 1.0;
+    let mut result = match colours {
+        Some(c) => {
+            let flat: Vec<f32> = c.iter().flatten().copied().collect();
+            meshopt::simplify_with_attributes_and_locks_decoder(
+                indices,
+                points,
+                &flat,
+                &[COLOUR_WEIGHT; 3],
+                std::mem::size_of::<[f32; 3]>(),
+                &vec![false; points.len()],
+                target,
+                error,
+                meshopt::SimplifyOptions::None,
+                None,
+            )
+        }
+        None => meshopt::simplify_decoder(
+            indices,
+            points,
+            target,
+            error,
+            meshopt::SimplifyOptions::None,
+            None,
+        ),
+    };
+    // Topology (many small pieces, open borders) can stop it short: then the
+    // sloppy simplifier, which merges vertices on a grid, reaches the budget.
+    if result.len() > target {
+        result = meshopt::simplify_sloppy_decoder(indices, points, target, error, None);
+    }
+    result
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_simplification_is_read_back_from_the_cache_unless_it_is_unsound() {
+        let dir = std::env::temp_dir().join(format!("leap-drawn-test-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let mesh = ball(0.02, 30, 60);
+        let fresh = simplify_in(Some(&dir), &mesh, 200);
+        assert!(fresh.triangles.len() <= 200 && fresh.triangles.len() > 100);
+        let file = dir.join(format!("{}.json", drawn_key(&mesh, 200)));
+        assert!(file.exists(), "stored");
+        assert_eq!(
+            simplify_in(Some(&dir), &mesh, 200),
+            fresh,
+            "read back the same"
+        );
+        // What is read is used: an entry of one triangle gives one.
+        let key = drawn_key(&mesh, 200);
+        crate::disk_cache::write(&file, &key, "[0,1,2]").expect("written");
+        assert_eq!(
+            simplify_in(Some(&dir), &mesh, 200).triangles,
+            vec![[0, 1, 2]]
+        );
+        // A corner the mesh does not have, or a damaged file: worked out again.
+        crate::disk_cache::write(&file, &key, "[0,1,99999]").expect("written");
+        assert_eq!(simplify_in(Some(&dir), &mesh, 200), fresh);
+        std::fs::write(&file, "damaged").expect("written");
+        assert_eq!(simplify_in(Some(&dir), &mesh, 200), fresh);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 
     /// A closed UV sphere of radius `r` with `rings` x `segments` quads, the
     /// top half red and the bottom blue.
