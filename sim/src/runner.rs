@@ -56,12 +56,6 @@ impl Simulator {
         let machine = smsl::plan(&task)?;
         let model = SceneModel::with_assets(job, &task, assets)?;
         check_capacity(job, &model, &machine)?;
-        Ok(Simulator::of(&task, machine, model))
-    }
-
-    /// The simulator of a task's planned machine and its scene model, built
-    /// already (a coordinator's scene check has both).
-    pub fn of(task: &leap_common::task::Task, machine: Smsl, model: SceneModel) -> Simulator {
         let index = |name: &str| {
             task.entities
                 .iter()
@@ -78,11 +72,11 @@ impl Simulator {
                     .collect()
             })
             .collect();
-        Simulator {
+        Ok(Simulator {
             model,
             machine,
             stacks,
-        }
+        })
     }
 
     /// Per position, the entities of a state, bottom to top.

@@ -161,15 +161,7 @@ pub fn scene(
     }
     let model = leap_scene::model::SceneModel::with_assets(job, task, source)?;
     leap_scene::model::check_capacity(job, &model, smsl)?;
-    let mut found = leap_scene::check::problems(&model, smsl);
-    // What needs physics: the scenes of states that put every entity in every
-    // place it goes, left alone, stay where they were placed.
-    let sim = leap_sim::runner::Simulator::of(task, smsl.clone(), model);
-    found.extend(leap_sim::settling::unsettled_sample(
-        &sim,
-        job.spec.dataset.seed,
-    ));
-    Ok(leap_scene::check::judge(job, found)?
+    Ok(leap_scene::check::check_scene(job, &model, smsl)?
         .into_iter()
         .map(|p| p.message)
         .collect())
