@@ -3,7 +3,8 @@
 //! the point a suction cup should touch, and the footprint used for spawning.
 //!
 //! Bodies of primitives are measured exactly. A body with a mesh is measured
-//! by casting rays straight down (parry) on a grid over it: the grasp point is
+//! on a grid over it, seen from above (rays cast down at its primitives, its
+//! meshes' triangles drawn onto the grid): the grasp point is
 //! on the highest surface, where the cup is farthest from any edge of it (the
 //! middle of a ring's rim, the centre of a lid), nearest the frame's axis on a
 //! tie. No bounding box stands in for a surface.
@@ -67,11 +68,11 @@ impl Surface {
     }
 
     /// The suction point of `body` (the one this was measured on), in its
-    /// frame; only an entity needs it, and a mesh's takes a grid of rays.
+    /// frame; only an entity needs it, and a mesh's takes a grid seen from above.
     pub fn grasp(&self, body: &Link) -> Vector3<f64> {
         let parts = &body.collisions;
         if parts.iter().any(|p| matches!(p.shape, Shape::Mesh(_))) {
-            ray_cast_grasp(parts, self.top, self.centre)
+            grid_grasp(parts, self.top, self.centre)
         } else {
             primitive_grasp(parts)
         }
@@ -270,10 +271,10 @@ fn grid(parts: &[Part]) -> (f64, [[i64; 2]; 2]) {
     (step, [range(0), range(1)])
 }
 
-/// The grasp point by rays cast down on a grid: the point of the top surface
+/// The grasp point on a grid seen from above: the point of the top surface
 /// farthest from its edges, nearest the body's centre on a tie (the grid
 /// point nearest it: a centred body's is the frame's axis).
-fn ray_cast_grasp(parts: &[Part], top: f64, centre: Vector3<f64>) -> Vector3<f64> {
+fn grid_grasp(parts: &[Part], top: f64, centre: Vector3<f64>) -> Vector3<f64> {
     let (step, [xs, ys]) = grid(parts);
     let (nx, ny) = ((xs[1] - xs[0] + 1) as usize, (ys[1] - ys[0] + 1) as usize);
     let mut height = vec![f64::NEG_INFINITY; nx * ny];
@@ -362,14 +363,14 @@ fn draw_from_above(
         .iter()
         .map(|v| part.origin * Point3::from(*v))
         .collect();
+    let cell =
+        |v: f64, origin: i64, n: usize| (v / step - origin as f64).clamp(0.0, n as f64 - 1.0);
     for t in &mesh.triangles {
         let [a, b, c] = t.map(|i| at[i as usize]);
         let area = (b.x - a.x) * (c.y - a.y) - (c.x - a.x) * (b.y - a.y);
         if area == 0.0 {
             continue;
         }
-        let cell =
-            |v: f64, origin: i64, n: usize| (v / step - origin as f64).clamp(0.0, n as f64 - 1.0);
         let (lo_x, hi_x) = (a.x.min(b.x).min(c.x), a.x.max(b.x).max(c.x));
         let (lo_y, hi_y) = (a.y.min(b.y).min(c.y), a.y.max(b.y).max(c.y));
         let (i0, i1) = (
@@ -517,7 +518,7 @@ mod tests {
     }
 
     #[test]
-    fn a_rings_grasp_is_the_middle_of_its_rim_by_ray_casts() {
+    fn a_rings_grasp_is_the_middle_of_its_rim_seen_from_above() {
         let body = Link {
             collisions: vec![Part {
                 origin: Isometry3::identity(),
