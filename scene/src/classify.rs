@@ -31,11 +31,8 @@ fn nearest_position(
             // Nearer to the millimetre first, then the slot it rests least
             // above, then the nearer.
             let score = ((d * 1000.0).round() as i64, rise.abs(), d);
-            let better = |b: &(i64, f64, f64)| {
-                score.0 < b.0
-                    || (score.0 == b.0 && (score.1 < b.1 || (score.1 == b.1 && score.2 < b.2)))
-            };
-            if best.is_none_or(|(b, _, _)| better(&b)) {
+            // Tuples compare in that order.
+            if best.is_none_or(|(b, _, _)| score < b) {
                 best = Some((score, d, p));
             }
         }
