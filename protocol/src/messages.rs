@@ -212,6 +212,19 @@ pub struct Asset {
     pub bytes: Vec<u8>,
 }
 
+/// A job file and the files its scene reads, as a coordinator hands them to
+/// `worker settle -` on its standard input: the scene check's part that
+/// needs physics runs in the worker program, which links the simulator.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SceneFiles {
+    /// The job file's name, for messages (e.g. `river.toml`).
+    pub job_name: String,
+    /// The effective job file text (after `--set` overrides).
+    pub job_text: String,
+    /// Every asset the scene names.
+    pub assets: Vec<Asset>,
+}
+
 /// Ask for up to `max` jobs (key `leap/build/<id>/claim`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Claim {

@@ -4,7 +4,9 @@
 //! overlap in any two of its slots, and every slot can be reached by the arm
 //! from above wherever its fixed object spawns. Each problem names the
 //! entity, the slot and the numbers; `[scene] check = "warn"` turns the
-//! refusal into warnings.
+//! refusal into warnings. Whether a scene comes to rest needs physics
+//! (`leap_sim::settling`, which the coordinator has the worker program run):
+//! its problems are judged here too.
 //!
 //! Entities are compared as the convex hulls of their collision parts (a
 //! primitive is its own hull): exact for convex objects, and on the safe side
@@ -28,8 +30,9 @@ pub const OVERLAP_TOLERANCE_M: f64 = 0.001;
 /// How high above a slot the expert starts its descent (`sim::expert::APPROACH_M`).
 pub const APPROACH_M: f64 = 0.32;
 
-/// One thing the check found.
-#[derive(Clone, Debug, PartialEq)]
+/// One thing the check found (a worker program sends the ones that need
+/// physics to a coordinator as JSON).
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Problem {
     /// The job file key it is about (for the line).
     pub key: String,

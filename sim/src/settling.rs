@@ -75,3 +75,98 @@ pub fn unsettled(sim: &Simulator, state: StateId, dict: &PoseDict) -> Vec<Proble
     }
     out
 }
+
+/// States that together put every entity at every place some state of the
+/// machine puts it (each position's slot, or level of a stack), taken in the
+/// machine's order while they add one, at most `most` of them.
+pub fn covering_states(sim: &Simulator, most: usize) -> Vec<StateId> {
+    let mut seen = std::collections::BTreeSet::new();
+    let mut out = Vec::new();
+    for state in &sim.machine.states {
+        if out.len() >= most {
+            break;
+        }
+        let mut adds = false;
+        for (p, stack) in sim.stacks(state.id).iter().enumerate() {
+            for (k, &e) in stack.iter().enumerate() {
+                adds |= seen.insert((e, p, k));
+            }
+        }
+        if adds {
+            out.push(state.id);
+        }
+    }
+    out
+}
+
+/// At most this many states are settled by the check before a build.
+pub const SAMPLED_STATES: usize = 64;
+
+/// The part of the check before a build that needs physics: the spawn at
+/// `seed` of each covering state ([`covering_states`]) left alone as
+/// [`unsettled`] leaves it; the first problem found for each entity (a
+/// build's every demo meets the same entity in the same places). Spawns that
+/// cannot be made are the static check's to report.
+pub fn unsettled_sample(sim: &Simulator, seed: u64) -> Vec<Problem> {
+    let mut out: Vec<Problem> = Vec::new();
+    for state in covering_states(sim, SAMPLED_STATES) {
+        let Ok(dict) = sim.spawn(state, seed) else {
+            continue;
+        };
+        for p in unsettled(sim, state, &dict) {
+            if !out.iter().any(|q| q.key == p.key) {
+                out.push(Problem {
+                    message: format!("{} (seed {seed})", p.message),
+                    ..p
+                });
+            }
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::collections::BTreeSet;
+
+    fn river() -> Simulator {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../jobs/river.toml");
+        let job = leap_common::job_file::JobFile::load(&path, &[]).expect("river loads");
+        Simulator::new(&job).expect("river builds")
+    }
+
+    fn places(sim: &Simulator, states: &[StateId]) -> BTreeSet<(u8, usize, usize)> {
+        states
+            .iter()
+            .flat_map(|&s| {
+                sim.stacks(s)
+                    .iter()
+                    .enumerate()
+                    .flat_map(|(p, stack)| stack.iter().enumerate().map(move |(k, &e)| (e, p, k)))
+            })
+            .collect()
+    }
+
+    #[test]
+    fn the_covering_states_put_every_entity_everywhere_the_machine_does() {
+        let sim = river();
+        let all: Vec<StateId> = sim.machine.states.iter().map(|s| s.id).collect();
+        let covering = covering_states(&sim, SAMPLED_STATES);
+        assert_eq!(places(&sim, &covering), places(&sim, &all));
+        assert!(
+            covering.len() < all.len(),
+            "{} of {}",
+            covering.len(),
+            all.len()
+        );
+        assert_eq!(covering[0], all[0], "the first state always adds");
+        // Capped: the first states only.
+        assert_eq!(covering_states(&sim, 3), covering[..3].to_vec());
+    }
+
+    #[test]
+    fn shipped_river_settles_in_every_sampled_scene() {
+        assert_eq!(unsettled_sample(&river(), 0), Vec::new());
+    }
+}

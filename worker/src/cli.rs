@@ -73,6 +73,10 @@ pub enum Command {
     RunOne(RunOneArgs),
     /// Render a state's scene to PNG files (heightmap, colour map, camera views).
     Render(RenderArgs),
+    /// Leave a scene of each state that puts an entity somewhere new alone
+    /// and report what does not come to rest where it is placed (the part of
+    /// `coordinator plan`'s and `submit`'s scene check that needs physics).
+    Settle(SettleArgs),
     /// Write the generated URDF assets into a folder.
     Assets(AssetsArgs),
 }
@@ -127,6 +131,22 @@ pub struct RenderArgs {
     pub out: PathBuf,
 }
 
+/// `worker settle`.
+#[derive(Debug, Args)]
+pub struct SettleArgs {
+    /// The job file and overrides; as the job file `-`, a coordinator's job
+    /// file and assets on standard input (the protocol's `SceneFiles`).
+    #[command(flatten)]
+    pub job: JobArgs,
+    /// Scene seed (default: the dataset's seed, as plan and submit use).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Print what was found as one JSON array on stdout, not judged: the
+    /// caller refuses or warns.
+    #[arg(long)]
+    pub json: bool,
+}
+
 /// `worker assets`.
 #[derive(Debug, Args)]
 pub struct AssetsArgs {
@@ -143,6 +163,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
     match command {
         Command::RunOne(args) => commands::run_one::run(&args),
         Command::Render(args) => commands::render::run(&args),
+        Command::Settle(args) => commands::settle::run(&args),
         Command::Assets(args) => {
             commands::output_folder(&args.out)?;
             let n = leap_sim::assets::write_all(&args.out).map_err(|e| {
@@ -197,6 +218,16 @@ mod tests {
             panic!("not render")
         };
         assert_eq!((args.state, args.seed), (Some(4), 0));
+    }
+
+    #[test]
+    fn settle_flags_parse() {
+        let cli = Cli::try_parse_from(["worker", "settle", "-", "--json"]).expect("parses");
+        let Some(Command::Settle(args)) = cli.command else {
+            panic!("not settle")
+        };
+        assert_eq!(args.job.job, PathBuf::from("-"));
+        assert_eq!((args.seed, args.json), (None, true));
     }
 
     #[test]

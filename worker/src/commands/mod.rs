@@ -3,6 +3,7 @@
 pub mod render;
 pub mod run_one;
 pub mod serve;
+pub mod settle;
 
 /// Makes `--out` a folder to write into, with messages that name it.
 pub fn output_folder(out: &std::path::Path) -> anyhow::Result<()> {
