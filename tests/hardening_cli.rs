@@ -9,7 +9,9 @@ use std::time::{Duration, Instant};
 
 use leap_fixtures::workspace::copy_of_the_tasks;
 
-use crate::support::{RIVER_SMALL, coordinator, files, refused, repo, submit, summary, worker};
+use crate::support::{
+    BALL_URDF, RIVER_SMALL, coordinator, files, refused, repo, submit, summary, worker,
+};
 
 fn tempdir() -> tempfile::TempDir {
     tempfile::tempdir().expect("temp dir")
@@ -960,52 +962,62 @@ fn a_scene_whose_neighbours_overlap_is_refused_before_any_build() {
     expect(&String::from_utf8_lossy(&warned.stderr));
 }
 
-/// What needs physics: `worker run-one` leaves the scene alone first, and a
-/// ball placed at a land's edge rolls off: refused, naming the entity, the
-/// position and how far it went; warned of with `scene.check = "warn"`.
+/// What needs physics: a ball placed at a land's edge rolls off. `plan` and
+/// `submit` settle a scene of every state that puts an entity somewhere new
+/// (in the worker program, `worker settle`), `worker run-one` the scene it is
+/// about to run: each is refused, naming the entity, the position and how far
+/// it went, before anything is written; warned of with `scene.check = "warn"`.
 #[test]
-fn a_scene_that_does_not_come_to_rest_is_refused_by_run_one() {
+fn a_scene_that_does_not_come_to_rest_is_refused_before_any_build() {
     let dir = tempdir();
     let jobs = copy_of_the_tasks(dir.path());
-    std::fs::write(
-        dir.path().join("assets/river/ball.urdf"),
-        r#"<?xml version="1.0"?>
-<robot name="ball">
-  <link name="base">
-    <inertial><mass value="0.05"/><inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"/></inertial>
-    <visual><origin xyz="0 0 0.018"/><geometry><sphere radius="0.018"/></geometry></visual>
-    <collision><origin xyz="0 0 0.018"/><geometry><sphere radius="0.018"/></geometry></collision>
-  </link>
-</robot>
-"#,
-    )
-    .expect("a ball");
+    std::fs::write(dir.path().join("assets/river/ball.urdf"), BALL_URDF).expect("a ball");
     let river = jobs.join("river.toml");
+    let ball = [
+        "--set",
+        "scene.entities.human.asset=\"river/ball.urdf\"",
+        // The red land is 0.15 m wide: the ball's centre 5 mm past its edge.
+        "--set",
+        "scene.positions.red_land.slots=[[0.08, 0.035, 0.01], [0.035, -0.035, 0.01], [-0.035, 0.035, 0.01], [-0.035, -0.035, 0.01]]",
+    ];
+    let expect = |why: &str| {
+        assert!(why.contains("`human` placed on `red_land`"), "{why}");
+        assert!(
+            why.contains("does not come to rest where it is placed"),
+            "{why}"
+        );
+        assert!(
+            why.contains("more than half the success tolerance (0.030 m)"),
+            "{why}"
+        );
+        // At the entity's line of the job file.
+        assert!(why.contains("river.toml:"), "{why}");
+    };
     let run_one = |extra: &[&str]| {
-        let mut args = vec![
-            "run-one",
-            path(&river),
-            "--transition",
-            "0",
-            "--set",
-            "scene.entities.human.asset=\"river/ball.urdf\"",
-            // The red land is 0.15 m wide: the ball's centre 5 mm past its edge.
-            "--set",
-            "scene.positions.red_land.slots=[[0.08, 0.035, 0.01], [0.035, -0.035, 0.01], [-0.035, 0.035, 0.01], [-0.035, -0.035, 0.01]]",
-        ];
+        let mut args = vec!["run-one", path(&river), "--transition", "0"];
+        args.extend_from_slice(&ball);
         args.extend_from_slice(extra);
         worker(&args)
     };
-    let why = refused(&run_one(&[]));
-    assert!(why.contains("`human` placed on `red_land`"), "{why}");
+    expect(&refused(&run_one(&[])));
+    let mut plan = vec!["plan", path(&river)];
+    plan.extend_from_slice(&ball);
+    expect(&refused(&coordinator(&plan)));
+    let out = dir.path().join("rolling");
+    expect(&refused(&submit(path(&river), &out, &ball)));
+    assert!(!out.exists(), "a refused scene writes nothing");
+    // The worker's own command for it, which plan and submit run.
+    let mut settle = vec!["settle", path(&river)];
+    settle.extend_from_slice(&ball);
+    expect(&refused(&worker(&settle)));
+    let shipped = worker(&["settle", "jobs/river.toml"]);
+    assert!(shipped.status.success(), "{shipped:?}");
     assert!(
-        why.contains("does not come to rest where it is placed"),
-        "{why}"
+        String::from_utf8_lossy(&shipped.stdout)
+            .contains("every entity comes to rest where it is placed"),
+        "{shipped:?}"
     );
-    assert!(
-        why.contains("more than half the success tolerance (0.030 m)"),
-        "{why}"
-    );
+
     let warned = run_one(&["--set", "scene.check=\"warn\""]);
     let stderr = String::from_utf8_lossy(&warned.stderr);
     assert!(
@@ -1013,4 +1025,9 @@ fn a_scene_that_does_not_come_to_rest_is_refused_by_run_one() {
         "{stderr}"
     );
     assert!(!stderr.contains("panicked"), "{stderr}");
+    plan.extend_from_slice(&["--set", "scene.check=\"warn\""]);
+    let warned = coordinator(&plan);
+    let stderr = String::from_utf8_lossy(&warned.stderr);
+    assert!(warned.status.success(), "{stderr}");
+    assert!(stderr.contains("`human` placed on `red_land`"), "{stderr}");
 }

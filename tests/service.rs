@@ -17,7 +17,7 @@ use leap_protocol::session::{self, Role};
 use nix::sys::signal::Signal;
 
 use crate::support::{
-    Watched, assert_same_files, coordinator, files, free_port, repo, submit, summary,
+    BALL_URDF, Watched, assert_same_files, coordinator, files, free_port, repo, submit, summary,
 };
 use leap_fixtures::river;
 
@@ -774,6 +774,17 @@ fn submission_of(job: &Path, name: &str) -> Submission {
     }
 }
 
+/// The service's refusal of `submission`, sent as [`raw_submit`] sends it.
+fn refused_raw(to: &str, submission: Submission) -> String {
+    let reply = raw_submit(to, Control::Submit(submission))
+        .join()
+        .expect("the client");
+    let ControlReply::Refused(why) = reply else {
+        panic!("not refused: {reply:?}");
+    };
+    why
+}
+
 /// Sends `submission` as a client that checks nothing itself would (`submit
 /// --to` checks the job file locally first), on a thread of its own: the
 /// service's reply. It presents the loopback credential, as this user's
@@ -827,12 +838,7 @@ fn a_deeply_nested_asset_is_refused_while_the_running_build_goes_on() {
         .find(|a| a.path.ends_with("river/boat.urdf"))
         .expect("the boat");
     boat.bytes = deep.into_bytes();
-    let reply = raw_submit(&service.to, Control::Submit(submission))
-        .join()
-        .expect("the client");
-    let ControlReply::Refused(why) = reply else {
-        panic!("not refused: {reply:?}");
-    };
+    let why = refused_raw(&service.to, submission);
     assert!(
         why.contains("river/boat.urdf:3") && why.contains("nest more than"),
         "{why}"
@@ -840,6 +846,37 @@ fn a_deeply_nested_asset_is_refused_while_the_running_build_goes_on() {
     let builds = service.wait_all(&[&running]);
     ended_ok(&builds[0]);
     assert_eq!(service.status()["builds"].as_array().map(Vec::len), Some(1));
+}
+
+/// The service settles a submission's scenes as `submit` does, whatever the
+/// client checked: River with a ball for its human, placed past the red
+/// land's edge, is refused naming the entity, and nothing is built.
+#[test]
+fn a_submitted_scene_that_does_not_come_to_rest_is_refused() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let service = ServiceProcess::start(dir.path(), free_port(), 1);
+    let mut submission = submission_of(&repo().join("jobs/river.toml"), "river.toml");
+    let first_slot = "slots = [[0.035, 0.035, 0.01],";
+    assert!(submission.job_text.contains(first_slot), "River's red land");
+    // The red land is 0.15 m wide: the ball's centre 5 mm past its edge.
+    submission.job_text =
+        submission
+            .job_text
+            .replacen(first_slot, "slots = [[0.08, 0.035, 0.01],", 1);
+    let human = submission
+        .assets
+        .iter_mut()
+        .find(|a| a.path.ends_with("river/human.urdf"))
+        .expect("the human");
+    human.bytes = BALL_URDF.as_bytes().to_vec();
+    let why = refused_raw(&service.to, submission);
+    assert!(
+        why.contains("`human` placed on `red_land`")
+            && why.contains("does not come to rest where it is placed"),
+        "{why}"
+    );
+    assert_eq!(service.status()["builds"].as_array().map(Vec::len), Some(0));
+    assert!(!service.data.join("river").exists(), "nothing is created");
 }
 
 /// On loopback without TLS, `USER=uid-0 coordinator schedule remove` by

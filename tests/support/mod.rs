@@ -262,3 +262,15 @@ impl Drop for Watched {
         }
     }
 }
+
+/// A ball 36 mm across: placed near a land's edge, it rolls off (the scene
+/// check's settling part refuses it).
+pub const BALL_URDF: &str = r#"<?xml version="1.0"?>
+<robot name="ball">
+  <link name="base">
+    <inertial><mass value="0.05"/><inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"/></inertial>
+    <visual><origin xyz="0 0 0.018"/><geometry><sphere radius="0.018"/></geometry></visual>
+    <collision><origin xyz="0 0 0.018"/><geometry><sphere radius="0.018"/></geometry></collision>
+  </link>
+</robot>
+"#;

@@ -17,6 +17,7 @@ use leap_scene::assets::AssetSource;
 
 use crate::hub::build_run::BuildPlan;
 use crate::pipeline::expand;
+use crate::pipeline::settling::{self, Settled};
 
 /// A job file that passed every check.
 pub struct Checked {
@@ -146,10 +147,12 @@ fn check_from(job: JobFile, source: &AssetSource) -> anyhow::Result<Checked> {
     })
 }
 
-/// The scene checked without physics, its assets read from `source`
-/// (workers would refuse it later): the sets' capacity and
-/// [`leap_scene::check`]. What does not refuse the build comes back as
-/// warnings. A dry run simulates nothing and is not checked.
+/// The scene checked, its assets read from `source` (workers would refuse it
+/// later): the sets' capacity and [`leap_scene::check`] without physics,
+/// then, when that refuses nothing, whether every entity comes to rest where
+/// it is placed ([`settling`], in the worker program). What does not refuse
+/// the build comes back as warnings. A dry run simulates nothing and is not
+/// checked.
 pub fn scene(
     job: &JobFile,
     task: &leap_common::task::Task,
@@ -161,9 +164,23 @@ pub fn scene(
     }
     let model = leap_scene::model::SceneModel::with_assets(job, task, source)?;
     leap_scene::model::check_capacity(job, &model, smsl)?;
-    Ok(leap_scene::check::check_scene(job, &model, smsl)?
+    // What refuses without physics refuses first: settling a scene that
+    // cannot be built says nothing new.
+    let mut found = leap_scene::check::problems(&model, smsl);
+    leap_scene::check::judge(job, found.clone())?;
+    let mut warnings = Vec::new();
+    match settling::settle(job, source)? {
+        Settled::Checked(problems) => found.extend(problems),
+        Settled::NoWorker(program) => warnings.push(format!(
+            "not checked whether the entities come to rest where they are placed: there is no worker program at {} (set LEAP_WORKER to the `worker` program)",
+            program.display()
+        )),
+    }
+    let judged = leap_scene::check::judge(job, found)?;
+    Ok(judged
         .into_iter()
         .map(|p| p.message)
+        .chain(warnings)
         .collect())
 }
 

@@ -1,6 +1,7 @@
 //! A dataset build's steps, whichever host runs it (the one-shot `submit` or
 //! the service): the checks before anything is written (and the one
-//! `BuildPlan` a checked job gives), the jobs a machine expands into, the
+//! `BuildPlan` a checked job gives), the settling check the worker program
+//! runs for them, the jobs a machine expands into, the
 //! folder a build claims and what it already holds, the one rule for an
 //! intact committed job, the build's end (finishing a dataset from its
 //! committed reports, or why not), the training step, and the local worker
@@ -15,4 +16,5 @@ pub mod folder;
 pub mod intact;
 pub mod local_workers;
 pub mod resume;
+pub mod settling;
 pub mod training;
