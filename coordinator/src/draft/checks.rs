@@ -5,7 +5,7 @@
 //! written for the model to act on.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
+use std::process::Command;
 use std::time::{Duration, Instant};
 
 use leap_common::job_file::JobFile;
@@ -13,6 +13,7 @@ use leap_common::smsl::{self, Smsl};
 use serde::Serialize;
 
 use crate::pipeline::check::PlanLimits;
+use crate::pipeline::worker_call::{self, Called};
 
 /// The stages, in order.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
@@ -290,43 +291,27 @@ impl Checker {
     /// `Ok(None)`: the expert succeeded; `Ok(Some(why))`: it failed;
     /// `Err(why)`: the program could not run the transition at all.
     fn run_one(&self, transition: u32, seed: u64) -> Result<Option<String>, String> {
-        let mut child = Command::new(&self.worker)
-            .arg("run-one")
-            .arg(&self.scratch)
-            .args(["--transition", &transition.to_string()])
-            .args(["--seed", &seed.to_string(), "--json"])
-            .stdin(Stdio::null())
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
-            .map_err(|e| format!("cannot start {}: {e}", self.worker.display()))?;
-        let deadline = Instant::now() + self.run_timeout;
-        loop {
-            match child.try_wait() {
-                Ok(Some(_)) => break,
-                Ok(None) if Instant::now() >= deadline => {
-                    let _ = child.kill();
-                    let _ = child.wait();
-                    return Ok(Some(format!(
-                        "the demo did not end within {} s",
-                        self.run_timeout.as_secs()
-                    )));
-                }
-                // A child has no way to say it is done but ending: poll it.
-                Ok(None) => std::thread::sleep(Duration::from_millis(20)),
-                Err(e) => return Err(format!("cannot wait for the worker: {e}")),
+        let called = worker_call::call(
+            Command::new(&self.worker)
+                .arg("run-one")
+                .arg(&self.scratch)
+                .args(["--transition", &transition.to_string()])
+                .args(["--seed", &seed.to_string(), "--json"]),
+            None,
+            self.run_timeout,
+        )
+        .map_err(|e| format!("cannot start {}: {e}", self.worker.display()))?;
+        let output = match called {
+            Called::Exited(answer) => answer,
+            Called::TimedOut => {
+                return Ok(Some(format!(
+                    "the demo did not end within {} s",
+                    self.run_timeout.as_secs()
+                )));
             }
-        }
-        let output = child
-            .wait_with_output()
-            .map_err(|e| format!("cannot read the worker: {e}"))?;
-        if !output.status.success() {
-            let stderr = String::from_utf8_lossy(&output.stderr);
-            let last = stderr.lines().rev().find(|l| !l.trim().is_empty());
-            return Err(last
-                .unwrap_or("it failed without a message")
-                .trim_start_matches("error: ")
-                .to_string());
+        };
+        if let Some(why) = output.failure() {
+            return Err(why);
         }
         let outcome: serde_json::Value = serde_json::from_slice(&output.stdout)
             .map_err(|e| format!("the worker's answer is not JSON: {e}"))?;

@@ -5,9 +5,8 @@
 //! not come to rest where it is placed; [`super::check::scene`] judges that
 //! with what the check found without physics.
 
-use std::io::{Read, Write};
 use std::path::PathBuf;
-use std::process::{Command, Stdio};
+use std::process::Command;
 use std::time::Duration;
 
 use anyhow::Context;
@@ -17,6 +16,7 @@ use leap_scene::assets::AssetSource;
 use leap_scene::check::Problem;
 
 use crate::pipeline::local_workers::worker_program;
+use crate::pipeline::worker_call::{self, Called};
 
 /// How long the worker may take: at most 64 scenes of 2 s of physics each,
 /// seconds even for a large scene of meshes.
@@ -48,85 +48,41 @@ pub fn settle(job: &JobFile, source: &AssetSource) -> anyhow::Result<Settled> {
         job_text: job.text.clone(),
         assets,
     });
-    let mut child = match Command::new(&program)
-        .args(["settle", "-", "--json"])
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-    {
-        Ok(child) => child,
+    let called = worker_call::call(
+        Command::new(&program).args(["settle", "-", "--json"]),
+        Some(input),
+        TIMEOUT,
+    );
+    let answer = match called {
+        Ok(Called::Exited(answer)) => answer,
+        Ok(Called::TimedOut) => anyhow::bail!(
+            "the check that the scene comes to rest (`{} settle`) did not finish within {} s",
+            program.display(),
+            TIMEOUT.as_secs()
+        ),
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
             return Ok(Settled::NoWorker(program));
         }
         Err(e) => {
             return Err(e).with_context(|| {
                 format!(
-                    "cannot start {} to check that the scene comes to rest (set LEAP_WORKER to the `worker` program)",
+                    "cannot run {} to check that the scene comes to rest (set LEAP_WORKER to the `worker` program)",
                     program.display()
                 )
             });
         }
     };
-    // Each pipe on a thread of its own: the worker reads all its input
-    // before it writes, and a full pipe must never stop either side.
-    let mut stdin = child.stdin.take().context("the worker's standard input")?;
-    let writer = named("settle-input", move || stdin.write_all(&input))?;
-    let mut stderr = child.stderr.take().context("the worker's standard error")?;
-    let errors = named("settle-errors", move || {
-        let mut text = String::new();
-        let _ = stderr.read_to_string(&mut text);
-        text
-    })?;
-    let mut stdout = child
-        .stdout
-        .take()
-        .context("the worker's standard output")?;
-    let (answered, answer) = std::sync::mpsc::channel();
-    named("settle-answer", move || {
-        let mut bytes = Vec::new();
-        let read = stdout.read_to_end(&mut bytes).map(|_| bytes);
-        let _ = answered.send(read);
-    })?;
-    // Standard output closes when the worker exits.
-    let Ok(read) = answer.recv_timeout(TIMEOUT) else {
-        let _ = child.kill();
-        let _ = child.wait();
-        anyhow::bail!(
-            "the check that the scene comes to rest (`{} settle`) did not finish within {} s",
-            program.display(),
-            TIMEOUT.as_secs()
-        );
-    };
-    let status = child.wait().context("cannot wait for the worker program")?;
-    let stderr = errors.join().unwrap_or_default();
     // A worker that failed may not have read its input: its own error says why.
-    let wrote = writer.join();
-    if !status.success() {
-        let last = stderr.lines().rev().find(|l| !l.trim().is_empty());
+    if let Some(why) = answer.failure() {
         anyhow::bail!(
-            "the check that the scene comes to rest failed in `{} settle`: {}",
-            program.display(),
-            last.unwrap_or("it failed without a message")
-                .trim_start_matches("error: ")
+            "the check that the scene comes to rest failed in `{} settle`: {why}",
+            program.display()
         );
     }
-    if let Ok(Err(e)) = wrote {
+    if let Some(e) = answer.unread_input {
         return Err(e).context("cannot hand the scene to the worker program");
     }
-    let bytes = read.context("cannot read the worker program's answer")?;
-    let problems = serde_json::from_slice(&bytes)
+    let problems = serde_json::from_slice(&answer.stdout)
         .context("the worker program's answer to the settling check is not its JSON")?;
     Ok(Settled::Checked(problems))
-}
-
-/// A thread named for the pipe it serves.
-fn named<T: Send + 'static>(
-    name: &str,
-    work: impl FnOnce() -> T + Send + 'static,
-) -> anyhow::Result<std::thread::JoinHandle<T>> {
-    std::thread::Builder::new()
-        .name(name.into())
-        .spawn(work)
-        .with_context(|| format!("cannot start the {name} thread"))
 }
