@@ -125,6 +125,74 @@ pub fn unsettled_sample(sim: &Simulator, seed: u64) -> Vec<Problem> {
     out
 }
 
+/// [`unsettled_sample`] of the scene whose job file and assets `inputs`
+/// encode (a coordinator's `SceneFiles`), read from the cache
+/// ([`crate::disk_cache`], kind `settled`) where this program settled the
+/// same inputs at `seed` before: a rebuild, a resume or a nightly build of
+/// an unchanged job does not load and settle its scenes again. `sim` builds
+/// the simulator on a miss.
+pub fn unsettled_sample_cached<E>(
+    inputs: &[u8],
+    seed: u64,
+    sim: impl FnOnce() -> Result<Simulator, E>,
+) -> Result<Vec<Problem>, E> {
+    unsettled_sample_in(
+        crate::disk_cache::folder("settled").as_deref(),
+        inputs,
+        seed,
+        sim,
+    )
+}
+
+fn unsettled_sample_in<E>(
+    dir: Option<&std::path::Path>,
+    inputs: &[u8],
+    seed: u64,
+    sim: impl FnOnce() -> Result<Simulator, E>,
+) -> Result<Vec<Problem>, E> {
+    use sha2::{Digest, Sha256};
+    let mut h = Sha256::new();
+    // Another build of the program may settle differently: its stamp is
+    // part of the key.
+    h.update(format!("settled 1\n{}\n{seed}\n", program_stamp()));
+    h.update(inputs);
+    let key = leap_common::identity::hex(&h.finalize());
+    let file = dir.map(|d| d.join(format!("{key}.json")));
+    let cached = file
+        .as_ref()
+        .and_then(|f| crate::disk_cache::read(f, &key, MAX_CACHED_BYTES))
+        .and_then(|json| serde_json::from_str::<Vec<Problem>>(&json).ok());
+    if let Some(problems) = cached {
+        return Ok(problems);
+    }
+    let problems = unsettled_sample(&sim()?, seed);
+    if let (Some(file), Ok(json)) = (&file, serde_json::to_string(&problems)) {
+        // A cache that cannot be written costs time, never a result.
+        let _ = crate::disk_cache::write(file, &key, &json);
+    }
+    Ok(problems)
+}
+
+/// At most one problem per entity, each a sentence: far below this.
+const MAX_CACHED_BYTES: u64 = 1 << 20;
+
+/// This program's build: its path, size and modification time (a rebuilt
+/// binary is another program), cheap to take at every start.
+fn program_stamp() -> String {
+    let Ok(exe) = std::env::current_exe() else {
+        return String::new();
+    };
+    let Ok(meta) = std::fs::metadata(&exe) else {
+        return exe.display().to_string();
+    };
+    let modified = meta
+        .modified()
+        .ok()
+        .and_then(|t| t.duration_since(std::time::UNIX_EPOCH).ok())
+        .map_or(0, |d| d.as_nanos());
+    format!("{} {} {modified}", exe.display(), meta.len())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -168,5 +236,22 @@ mod tests {
     #[test]
     fn shipped_river_settles_in_every_sampled_scene() {
         assert_eq!(unsettled_sample(&river(), 0), Vec::new());
+    }
+
+    #[test]
+    fn a_cached_answer_is_read_back_and_other_inputs_are_settled_again() {
+        let dir = tempfile::tempdir().expect("temp dir");
+        let dir = Some(dir.path());
+        let built = std::cell::Cell::new(0);
+        let sim = || -> Result<Simulator, ()> {
+            built.set(built.get() + 1);
+            Ok(river())
+        };
+        assert_eq!(unsettled_sample_in(dir, b"river", 0, sim), Ok(Vec::new()));
+        assert_eq!(unsettled_sample_in(dir, b"river", 0, sim), Ok(Vec::new()));
+        assert_eq!(built.get(), 1, "the second answer came from the cache");
+        assert_eq!(unsettled_sample_in(dir, b"river", 1, sim), Ok(Vec::new()));
+        assert_eq!(unsettled_sample_in(dir, b"river-2", 0, sim), Ok(Vec::new()));
+        assert_eq!(built.get(), 3, "another seed or input is settled again");
     }
 }

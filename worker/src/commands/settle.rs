@@ -17,16 +17,30 @@ use crate::cli::SettleArgs;
 
 /// Settles the sampled scenes; prints the problems (JSON) or judges them.
 pub fn run(args: &SettleArgs) -> anyhow::Result<()> {
-    let (job, assets) = if args.job.job == Path::new("-") {
-        from_stdin(&args.job.overrides)?
+    let (job, problems, scenes) = if args.job.job == Path::new("-") {
+        // A coordinator's: the same inputs are settled once (cached).
+        let mut input = Vec::new();
+        std::io::stdin()
+            .read_to_end(&mut input)
+            .context("cannot read the job file and assets from standard input")?;
+        let (job, assets) = scene_files(&input, &args.job.overrides)?;
+        let seed = args.seed.unwrap_or(job.spec.dataset.seed);
+        let mut key = input;
+        for o in &args.job.overrides {
+            key.extend_from_slice(format!("\n{o}").as_bytes());
+        }
+        let problems = leap_sim::settling::unsettled_sample_cached(&key, seed, || {
+            Simulator::with_assets(&job, &assets)
+        })?;
+        (job, problems, None)
     } else {
         let job = JobFile::load(&args.job.job, &args.job.overrides)?;
-        let assets = AssetSource::of_job(&job);
-        (job, assets)
+        let sim = Simulator::with_assets(&job, &AssetSource::of_job(&job))?;
+        let problems = unsettled_sample(&sim, args.seed.unwrap_or(job.spec.dataset.seed));
+        let scenes = covering_states(&sim, SAMPLED_STATES).len();
+        (job, problems, Some(scenes))
     };
-    let sim = Simulator::with_assets(&job, &assets)?;
     let seed = args.seed.unwrap_or(job.spec.dataset.seed);
-    let problems = unsettled_sample(&sim, seed);
     if args.json {
         leap_common::say!("{}", serde_json::to_string(&problems)?)?;
         return Ok(());
@@ -35,28 +49,22 @@ pub fn run(args: &SettleArgs) -> anyhow::Result<()> {
     for problem in &found {
         leap_common::note!("warning: {}", problem.message);
     }
-    let scenes = covering_states(&sim, SAMPLED_STATES).len();
+    let scenes = match scenes {
+        Some(n) => format!("{n} scenes left alone for {SETTLE_S} s (seed {seed})"),
+        None => format!("the scenes left alone for {SETTLE_S} s (seed {seed})"),
+    };
     if found.is_empty() {
-        leap_common::say!(
-            "{scenes} scenes left alone for {SETTLE_S} s (seed {seed}): every entity comes to rest where it is placed"
-        )?;
+        leap_common::say!("{scenes}: every entity comes to rest where it is placed")?;
     } else {
-        leap_common::say!(
-            "{scenes} scenes left alone for {SETTLE_S} s (seed {seed}): {} warnings",
-            found.len()
-        )?;
+        leap_common::say!("{scenes}: {} warnings", found.len())?;
     }
     Ok(())
 }
 
-/// A coordinator's job file and assets ([`SceneFiles`]), read whole from
-/// standard input.
-fn from_stdin(overrides: &[String]) -> anyhow::Result<(JobFile, AssetSource)> {
-    let mut bytes = Vec::new();
-    std::io::stdin()
-        .read_to_end(&mut bytes)
-        .context("cannot read the job file and assets from standard input")?;
-    let files: SceneFiles = leap_protocol::codec::decode(&bytes).map_err(|e| {
+/// A coordinator's job file and assets ([`SceneFiles`]) from the bytes it
+/// wrote on standard input.
+fn scene_files(input: &[u8], overrides: &[String]) -> anyhow::Result<(JobFile, AssetSource)> {
+    let files: SceneFiles = leap_protocol::codec::decode(input).map_err(|e| {
         anyhow::anyhow!("standard input is not a job file and its assets from a coordinator: {e}")
     })?;
     let job = JobFile::parse(Path::new(&files.job_name), &files.job_text, overrides)?;
