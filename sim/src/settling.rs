@@ -17,9 +17,13 @@ use crate::world::{HZ, World};
 /// to roll off.
 pub const SETTLE_S: f32 = 2.0;
 
+/// The least drift reported, whatever the tolerance: 1 mm, as the scene
+/// check lets neighbours overlap.
+pub const LEAST_DRIFT_M: f64 = leap_scene::check::OVERLAP_TOLERANCE_M;
+
 /// Entities of `dict` (a scene of `state`) that, left alone for
 /// [`SETTLE_S`], moved farther from their placed pose than half the success
-/// tolerance, or have not come to rest.
+/// tolerance (at least [`LEAST_DRIFT_M`]), or have not come to rest.
 pub fn unsettled(sim: &Simulator, state: StateId, dict: &PoseDict) -> Vec<Problem> {
     let model = &sim.model;
     let mut world = World::build(model, dict, model.home_joints());
@@ -31,7 +35,14 @@ pub fn unsettled(sim: &Simulator, state: StateId, dict: &PoseDict) -> Vec<Proble
             break;
         }
     }
-    let limit = model.tolerance.position_m / 2.0;
+    // A job's tolerance may be far finer than contacts settle (they sink an
+    // entity by micrometres): rolling is what this looks for.
+    let limit = (model.tolerance.position_m / 2.0).max(LEAST_DRIFT_M);
+    let limit_is = if limit > LEAST_DRIFT_M {
+        format!("half the success tolerance ({limit:.3} m)")
+    } else {
+        format!("{LEAST_DRIFT_M} m (half the success tolerance, at least that)")
+    };
     let moving = !world.at_rest();
     let state_name = &sim.machine.states[state.0 as usize].name;
     let mut out = Vec::new();
@@ -57,7 +68,7 @@ pub fn unsettled(sim: &Simulator, state: StateId, dict: &PoseDict) -> Vec<Proble
             out.push(Problem {
                 key: format!("scene.entities.{}", model.task.display_name(e)),
                 message: format!(
-                    "`{}` placed on `{position}` (state {state_name}) moved {drift:.3} m in the {SETTLE_S} s after it was placed, before the arm touched it{still}, more than half the success tolerance ({limit:.3} m): it does not come to rest where it is placed (a round object on a flat surface rolls); give it a flat bottom, or a slot that holds it (a bowl, a rim)",
+                    "`{}` placed on `{position}` (state {state_name}) moved {drift:.3} m in the {SETTLE_S} s after it was placed, before the arm touched it{still}, more than {limit_is}: it does not come to rest where it is placed (a round object on a flat surface rolls); give it a flat bottom, or a slot that holds it (a bowl, a rim)",
                     entity.name
                 ),
                 certain: true,
@@ -236,6 +247,16 @@ mod tests {
     #[test]
     fn shipped_river_settles_in_every_sampled_scene() {
         assert_eq!(unsettled_sample(&river(), 0), Vec::new());
+    }
+
+    #[test]
+    fn a_tolerance_finer_than_contacts_settle_is_no_rolling() {
+        // Contacts sink an entity by micrometres: not what the check is for.
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../jobs/river.toml");
+        let fine = ["scene.tolerance.position_m=0.000000001".to_string()];
+        let job = leap_common::job_file::JobFile::load(&path, &fine).expect("river loads");
+        let sim = Simulator::new(&job).expect("river builds");
+        assert_eq!(unsettled_sample(&sim, 0), Vec::new());
     }
 
     #[test]
