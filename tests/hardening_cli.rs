@@ -10,7 +10,8 @@ use std::time::{Duration, Instant};
 use leap_fixtures::workspace::copy_of_the_tasks;
 
 use crate::support::{
-    BALL_URDF, RIVER_SMALL, coordinator, files, refused, repo, submit, summary, worker,
+    BALL_URDF, RIVER_SMALL, ROLLING_BALL, coordinator, files, refused, repo, submit, summary,
+    worker,
 };
 
 fn tempdir() -> tempfile::TempDir {
@@ -973,13 +974,7 @@ fn a_scene_that_does_not_come_to_rest_is_refused_before_any_build() {
     let jobs = copy_of_the_tasks(dir.path());
     std::fs::write(dir.path().join("assets/river/ball.urdf"), BALL_URDF).expect("a ball");
     let river = jobs.join("river.toml");
-    let ball = [
-        "--set",
-        "scene.entities.human.asset=\"river/ball.urdf\"",
-        // The red land is 0.15 m wide: the ball's centre 5 mm past its edge.
-        "--set",
-        "scene.positions.red_land.slots=[[0.08, 0.035, 0.01], [0.035, -0.035, 0.01], [-0.035, 0.035, 0.01], [-0.035, -0.035, 0.01]]",
-    ];
+    let ball = ROLLING_BALL;
     let expect = |why: &str| {
         assert!(why.contains("`human` placed on `red_land`"), "{why}");
         assert!(

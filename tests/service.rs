@@ -17,9 +17,11 @@ use leap_protocol::session::{self, Role};
 use nix::sys::signal::Signal;
 
 use crate::support::{
-    BALL_URDF, Watched, assert_same_files, coordinator, files, free_port, repo, submit, summary,
+    BALL_URDF, ROLLING_BALL, Watched, assert_same_files, coordinator, files, free_port, repo,
+    submit, summary,
 };
 use leap_fixtures::river;
+use leap_fixtures::workspace::copy_of_the_tasks;
 
 const LONG: Duration = Duration::from_secs(300);
 
@@ -877,6 +879,24 @@ fn a_submitted_scene_that_does_not_come_to_rest_is_refused() {
     );
     assert_eq!(service.status()["builds"].as_array().map(Vec::len), Some(0));
     assert!(!service.data.join("river").exists(), "nothing is created");
+    // With check = "warn" it is taken, and `submit --to`, which checks the
+    // job file before it sends it, shows the warning the service keeps to
+    // itself.
+    let jobs = copy_of_the_tasks(&dir.path().join("tasks"));
+    std::fs::write(dir.path().join("tasks/assets/river/ball.urdf"), BALL_URDF).expect("a ball");
+    let river = jobs.join("river.toml");
+    let mut args = vec!["submit", path(&river)];
+    args.extend_from_slice(&ROLLING_BALL);
+    args.extend_from_slice(&["--set", "scene.check=\"warn\"", "--to", &service.to]);
+    let taken = coordinator(&args);
+    let stderr = String::from_utf8_lossy(&taken.stderr);
+    assert!(taken.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("warning: ") && stderr.contains("`human` placed on `red_land`"),
+        "{stderr}"
+    );
+    let id = String::from_utf8_lossy(&taken.stdout).trim().to_string();
+    service.ask(&["cancel", &id]);
 }
 
 /// On loopback without TLS, `USER=uid-0 coordinator schedule remove` by

@@ -274,3 +274,13 @@ pub const BALL_URDF: &str = r#"<?xml version="1.0"?>
   </link>
 </robot>
 "#;
+
+/// River's `--set` flags that make its human a ball ([`BALL_URDF`] at
+/// `river/ball.urdf` in the assets) placed past the red land's edge: the
+/// land is 0.15 m wide, the ball's centre 5 mm beyond it.
+pub const ROLLING_BALL: [&str; 4] = [
+    "--set",
+    "scene.entities.human.asset=\"river/ball.urdf\"",
+    "--set",
+    "scene.positions.red_land.slots=[[0.08, 0.035, 0.01], [0.035, -0.035, 0.01], [-0.035, 0.035, 0.01], [-0.035, -0.035, 0.01]]",
+];

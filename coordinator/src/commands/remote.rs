@@ -34,6 +34,11 @@ fn submission(job: &JobArgs, priority: u32) -> anyhow::Result<(Submission, JobFi
         .map(|(path, bytes)| Asset { path, bytes })
         .collect();
     let checked = check::check_job(file.clone(), &assets)?;
+    // The service checks again but answers only yes or no: what its check
+    // warns of is shown here, as a one-shot submit shows it.
+    for warning in &checked.warnings {
+        leap_common::note!("warning: {warning}");
+    }
     Schedule::of_job(&checked.job)?;
     let job_name = job
         .job
