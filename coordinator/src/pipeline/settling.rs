@@ -5,6 +5,7 @@
 //! not come to rest where it is placed; [`super::check::scene`] judges that
 //! with what the check found without physics.
 
+use std::borrow::Cow;
 use std::path::PathBuf;
 use std::process::Command;
 use std::time::Duration;
@@ -35,9 +36,19 @@ pub enum Settled {
 /// `source`.
 pub fn settle(job: &JobFile, source: &AssetSource) -> anyhow::Result<Settled> {
     let program = worker_program()?;
-    let assets = leap_scene::assets::read_assets_in(job, source)?
-        .into_iter()
-        .map(|(path, bytes)| Asset { path, bytes })
+    // Files in memory are sent as they are (a build's checks hold only what
+    // loading read, and a worker reads only what it needs); a folder's are
+    // the ones loading reads.
+    let files = match source {
+        AssetSource::Memory(files) => Cow::Borrowed(files),
+        AssetSource::Dir(_) => Cow::Owned(leap_scene::assets::read_assets_in(job, source)?),
+    };
+    let assets = files
+        .iter()
+        .map(|(path, bytes)| Asset {
+            path: path.clone(),
+            bytes: bytes.clone(),
+        })
         .collect();
     let job_name = job.path.file_name().map_or_else(
         || job.path.display().to_string(),
