@@ -1,10 +1,11 @@
-//! What a process works out from a mesh once and every later process reads:
-//! convex decompositions (`collider`) and the simplified meshes drawn
-//! (`render::simplify`). One file per entry, named by a hash of its inputs:
-//! its key, the SHA-256 of the rest, then the entry as JSON. An entry is
-//! trusted only where its folder is writable by its owner alone and the key
-//! and hash match; each kind checks what it read against the mesh too, so a
-//! damaged or planted file costs time, never a result. Entries are written
+//! What a process works out once and every later process reads: convex
+//! decompositions (`collider`), the simplified meshes drawn
+//! (`render::simplify`) and the settling check's answers (`settling`). One
+//! file per entry, named by a hash of its inputs: its key, the SHA-256 of the
+//! rest, then the entry as JSON. An entry is trusted only where its folder is
+//! writable by its owner alone and the key and hash match; the mesh kinds
+//! check what they read against the mesh too, so a damaged or planted file
+//! costs them time, never a result. Entries are written
 //! whole and renamed, so a reader never sees half of one.
 
 use std::path::{Path, PathBuf};

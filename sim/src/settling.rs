@@ -119,8 +119,13 @@ pub const SAMPLED_STATES: usize = 64;
 /// build's every demo meets the same entity in the same places). Spawns that
 /// cannot be made are the static check's to report.
 pub fn unsettled_sample(sim: &Simulator, seed: u64) -> Vec<Problem> {
+    unsettled_in(sim, &covering_states(sim, SAMPLED_STATES), seed)
+}
+
+/// [`unsettled_sample`] over `states`.
+pub fn unsettled_in(sim: &Simulator, states: &[StateId], seed: u64) -> Vec<Problem> {
     let mut out: Vec<Problem> = Vec::new();
-    for state in covering_states(sim, SAMPLED_STATES) {
+    for &state in states {
         let Ok(dict) = sim.spawn(state, seed) else {
             continue;
         };

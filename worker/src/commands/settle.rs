@@ -11,13 +11,13 @@ use leap_common::job_file::JobFile;
 use leap_protocol::messages::SceneFiles;
 use leap_sim::assets::AssetSource;
 use leap_sim::runner::Simulator;
-use leap_sim::settling::{SAMPLED_STATES, SETTLE_S, covering_states, unsettled_sample};
+use leap_sim::settling::{SAMPLED_STATES, SETTLE_S, covering_states, unsettled_in};
 
 use crate::cli::SettleArgs;
 
 /// Settles the sampled scenes; prints the problems (JSON) or judges them.
 pub fn run(args: &SettleArgs) -> anyhow::Result<()> {
-    let (job, problems, scenes) = if args.job.job == Path::new("-") {
+    let (job, seed, problems, scenes) = if args.job.job == Path::new("-") {
         // A coordinator's: the same inputs are settled once (cached).
         let mut input = Vec::new();
         std::io::stdin()
@@ -32,15 +32,15 @@ pub fn run(args: &SettleArgs) -> anyhow::Result<()> {
         let problems = leap_sim::settling::unsettled_sample_cached(&key, seed, || {
             Simulator::with_assets(&job, &assets)
         })?;
-        (job, problems, None)
+        (job, seed, problems, None)
     } else {
         let job = JobFile::load(&args.job.job, &args.job.overrides)?;
+        let seed = args.seed.unwrap_or(job.spec.dataset.seed);
         let sim = Simulator::with_assets(&job, &AssetSource::of_job(&job))?;
-        let problems = unsettled_sample(&sim, args.seed.unwrap_or(job.spec.dataset.seed));
-        let scenes = covering_states(&sim, SAMPLED_STATES).len();
-        (job, problems, Some(scenes))
+        let states = covering_states(&sim, SAMPLED_STATES);
+        let problems = unsettled_in(&sim, &states, seed);
+        (job, seed, problems, Some(states.len()))
     };
-    let seed = args.seed.unwrap_or(job.spec.dataset.seed);
     if args.json {
         leap_common::say!("{}", serde_json::to_string(&problems)?)?;
         return Ok(());
