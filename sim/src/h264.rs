@@ -10,8 +10,11 @@
 //! (not on which episodes a worker encoded before). Settings are pinned: one
 //! encoder thread, no skipped frames, a keyframe every [`KEYFRAME_INTERVAL`]
 //! frames, no rate control (OpenH264's constant quantiser, 26), so a frame's
-//! bytes do not depend on a clock, low effort ([`Settings::PINNED`]); colour is converted by OpenH264's scalar
-//! path, as its SIMD path is chosen by the CPU it runs on.
+//! bytes do not depend on a clock, low effort ([`Settings::PINNED`]). Colour
+//! is converted here ([`Yuv420`]), in integers: OpenH264's crate converts
+//! through `f32::mul_add`, a library call per channel on CPUs built for
+//! without FMA (a fifth of a trajectory build), and its SIMD path is chosen
+//! by the CPU it runs on.
 
 use openh264::OpenH264API;
 use openh264::Timestamp;
@@ -19,7 +22,7 @@ pub use openh264::encoder::Complexity;
 use openh264::encoder::{
     Encoder, EncoderConfig, FrameRate, FrameType, IntraFramePeriod, RateControlMode, UsageType,
 };
-use openh264::formats::{RgbSliceU8, YUVBuffer, YUVSource};
+use openh264::formats::YUVSource;
 
 /// Frames from one keyframe to the next (`leap_dataset::video` says so in
 /// `meta/info.json`): lerobot's own encoder uses 2 (its `g`), so that a frame
@@ -59,7 +62,7 @@ impl Settings {
 /// One camera's encoder for one episode.
 pub struct EpisodeVideo {
     encoder: Encoder,
-    yuv: YUVBuffer,
+    yuv: Yuv420,
     fps: u32,
     frames: u64,
 }
@@ -94,7 +97,7 @@ impl EpisodeVideo {
             .map_err(|e| H264Error(format!("cannot start the H.264 encoder: {e}")))?;
         Ok(EpisodeVideo {
             encoder,
-            yuv: YUVBuffer::new(width, height),
+            yuv: Yuv420::new(width, height),
             fps,
             frames: 0,
         })
@@ -103,8 +106,7 @@ impl EpisodeVideo {
     /// The next frame (`rgb`, row-major RGB8) as one Annex-B access unit; a
     /// keyframe carries the parameter sets before its slice.
     pub fn encode(&mut self, rgb: &[u8]) -> Result<Vec<u8>, H264Error> {
-        let (w, h) = self.yuv.dimensions();
-        self.yuv.read_rgb(RgbSliceU8::new(rgb, (w, h)));
+        self.yuv.read_rgb(rgb);
         let at = Timestamp::from_millis(self.frames * 1000 / u64::from(self.fps));
         self.frames += 1;
         let stream = self
@@ -119,6 +121,98 @@ impl EpisodeVideo {
             )));
         }
         Ok(stream.to_vec())
+    }
+}
+
+/// A frame as 4:2:0 planes, converted from RGB8 with BT.601's studio-range
+/// coefficients in 1/256ths, each luma sample of its own pixel and each
+/// chroma sample of its 2x2 block's sum, truncated: what OpenH264's crate
+/// computes in exact `f32` arithmetic (every product and sum there is a
+/// multiple of 1/1024 below 2^24), so the bytes are those it gave.
+struct Yuv420 {
+    width: usize,
+    height: usize,
+    y: Vec<u8>,
+    u: Vec<u8>,
+    v: Vec<u8>,
+}
+
+impl Yuv420 {
+    fn new(width: usize, height: usize) -> Yuv420 {
+        assert!(
+            width.is_multiple_of(2) && height.is_multiple_of(2),
+            "4:2:0 frames have even sides"
+        );
+        let chroma = width / 2 * (height / 2);
+        Yuv420 {
+            width,
+            height,
+            y: vec![0; width * height],
+            u: vec![0; chroma],
+            v: vec![0; chroma],
+        }
+    }
+
+    /// Converts `rgb` (row-major RGB8 of this frame's size).
+    fn read_rgb(&mut self, rgb: &[u8]) {
+        let w = self.width;
+        assert_eq!(
+            rgb.len(),
+            w * self.height * 3,
+            "an RGB8 frame of the encoder's size"
+        );
+        let luma = |p: &[u8]| {
+            let [r, g, b] = [p[0], p[1], p[2]].map(i32::from);
+            (((66 * r + 129 * g + 25 * b) >> 8) + 16) as u8
+        };
+        let rows = rgb.chunks_exact(6 * w);
+        let ys = self.y.chunks_exact_mut(2 * w);
+        let chroma = self
+            .u
+            .chunks_exact_mut(w / 2)
+            .zip(self.v.chunks_exact_mut(w / 2));
+        for ((pair, y), (u, v)) in rows.zip(ys).zip(chroma) {
+            let (top, bottom) = pair.split_at(3 * w);
+            let (y_top, y_bottom) = y.split_at_mut(w);
+            for (out, p) in y_top.iter_mut().zip(top.chunks_exact(3)) {
+                *out = luma(p);
+            }
+            for (out, p) in y_bottom.iter_mut().zip(bottom.chunks_exact(3)) {
+                *out = luma(p);
+            }
+            let blocks = top.chunks_exact(6).zip(bottom.chunks_exact(6));
+            for ((u, v), (a, b)) in u.iter_mut().zip(v.iter_mut()).zip(blocks) {
+                let sum = |c: usize| {
+                    i32::from(a[c]) + i32::from(a[c + 3]) + i32::from(b[c]) + i32::from(b[c + 3])
+                };
+                let [r, g, b] = [sum(0), sum(1), sum(2)];
+                // Arithmetic shifts floor; both stay within 16..=240 here.
+                *u = (((-38 * r - 74 * g + 112 * b) >> 10) + 128) as u8;
+                *v = (((112 * r - 94 * g - 18 * b) >> 10) + 128) as u8;
+            }
+        }
+    }
+}
+
+impl YUVSource for Yuv420 {
+    fn dimensions(&self) -> (usize, usize) {
+        (self.width, self.height)
+    }
+
+    fn strides(&self) -> (usize, usize, usize) {
+        (self.width, self.width / 2, self.width / 2)
+    }
+
+    fn y(&self) -> &[u8] {
+        &self.y
+    }
+
+    fn u(&self) -> &[u8] {
+        &self.u
+    }
+
+    fn v(&self) -> &[u8] {
+        &self.v
     }
 }
 
@@ -153,6 +247,27 @@ mod tests {
         (0..n)
             .map(|t| video.encode(&frame(64, 48, t)).expect("frame"))
             .collect()
+    }
+
+    #[test]
+    fn colour_converts_as_openh264s_crate_did() {
+        // Scattered colours, white beside black, against the crate's own
+        // (per-pixel, scalar) conversion of the same frame.
+        let (w, h) = (64, 32);
+        let mut rgb = Vec::with_capacity(w * h * 3);
+        for i in 0..w * h {
+            let k = i * 7919;
+            rgb.extend([(k % 256) as u8, (k / 3 % 256) as u8, (k / 11 % 256) as u8]);
+        }
+        rgb[..3].copy_from_slice(&[255, 255, 255]);
+        rgb[3..6].copy_from_slice(&[0, 0, 0]);
+        let mut ours = Yuv420::new(w, h);
+        ours.read_rgb(&rgb);
+        let mut theirs = openh264::formats::YUVBuffer::new(w, h);
+        theirs.read_rgb(openh264::formats::RgbSliceU8::new(&rgb, (w, h)));
+        assert_eq!(ours.y(), theirs.y());
+        assert_eq!(ours.u(), theirs.u());
+        assert_eq!(ours.v(), theirs.v());
     }
 
     #[test]
