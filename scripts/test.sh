@@ -10,6 +10,8 @@ cd "$(dirname "$0")/.."
 
 echo "== [${SECONDS}s] cargo fmt --check"
 cargo fmt --all -- --check
+# Before any build, and before the Debian packages below install beside it.
+ensure_nasm
 # The LeRobot reader's venv (minutes on a fresh machine: torch, lerobot) needs
 # nothing built: it is set up in the background while the Rust builds run.
 lerobot_log="$(mktemp)"
