@@ -10,7 +10,7 @@ use leap_scene::kinematics::Joints;
 use leap_scene::model::SceneModel;
 use leap_scene::pose::PoseDict;
 
-use super::mesh::{Mesh, scene_mesh};
+use super::mesh::{Mesh, cylinder_sides, scene_mesh_with};
 use super::raster::{Setup, clip_near, pack, unpack, with_colors};
 
 /// A pinhole camera (OpenCV frame: x right, y down, z forward).
@@ -78,7 +78,8 @@ pub fn ravens_cameras_at(width: usize, height: usize) -> [Camera; 3] {
 }
 
 /// The views of `cameras` of a scene with the arm at `joints` into `views`
-/// (one per camera, in order), reusing their buffers.
+/// (one per camera, in order), reusing their buffers; cylinders with as many
+/// sides as the widest camera needs ([`cylinder_sides`]).
 pub fn views_into(
     model: &SceneModel,
     poses: &PoseDict,
@@ -86,7 +87,8 @@ pub fn views_into(
     cameras: &[Camera],
     views: &mut Vec<(&'static str, Image)>,
 ) {
-    let mesh = scene_mesh(model, poses, joints);
+    let width = cameras.iter().map(|c| c.width).max().unwrap_or(0);
+    let mesh = scene_mesh_with(model, poses, joints, cylinder_sides(width));
     views.truncate(cameras.len());
     for (k, camera) in cameras.iter().enumerate() {
         if k == views.len() {

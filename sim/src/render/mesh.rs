@@ -61,6 +61,11 @@ impl Mesh {
 
     /// Adds a primitive at `pose`.
     pub fn add_part(&mut self, pose: &Isometry3<f64>, part: &Part) {
+        self.add_part_with(pose, part, CYLINDER_SIDES);
+    }
+
+    /// [`Mesh::add_part`], a cylinder drawn as a prism of `sides` sides.
+    fn add_part_with(&mut self, pose: &Isometry3<f64>, part: &Part, sides: usize) {
         let frame = pose * part.origin;
         let at = |x: f64, y: f64, z: f64| frame * Point3::new(x, y, z);
         match &part.shape {
@@ -88,13 +93,13 @@ impl Mesh {
                 }
             }
             Shape::Cylinder { radius, length } => {
-                const N: usize = 24;
+                let n = sides.max(3);
                 let h = length / 2.0;
                 let rim = |k: usize, z: f64| {
-                    let a = 2.0 * std::f64::consts::PI * k as f64 / N as f64;
+                    let a = 2.0 * std::f64::consts::PI * k as f64 / n as f64;
                     at(radius * a.cos(), radius * a.sin(), z)
                 };
-                for k in 0..N {
+                for k in 0..n {
                     let (a0, a1, b0, b1) = (rim(k, -h), rim(k + 1, -h), rim(k, h), rim(k + 1, h));
                     self.push([a0, a1, b1], part.color);
                     self.push([a0, b1, b0], part.color);
@@ -134,6 +139,21 @@ impl Mesh {
             }
         }
     }
+}
+
+/// Sides of a drawn cylinder in the Ravens views (640 pixels wide) and the heightmap.
+const CYLINDER_SIDES: usize = 24;
+
+/// The sides a cylinder is drawn with in images `width` pixels wide: as
+/// many per pixel of width as in the Ravens views, at least 12 (a multiple
+/// of 4). The prism's edge then stays as far inside the circle in pixels:
+/// at 256 pixels, half the triangles of the arm (most of what is drawn over
+/// the table) for a rim within a third of a pixel of the circle.
+pub fn cylinder_sides(width: usize) -> usize {
+    (CYLINDER_SIDES * width)
+        .div_ceil(640)
+        .clamp(12, CYLINDER_SIDES)
+        .next_multiple_of(4)
 }
 
 /// The table colour.
@@ -180,6 +200,16 @@ fn table() -> Mesh {
 
 /// Triangles of the whole scene: table, the arm at `joints`, fixed objects and entities.
 pub fn scene_mesh(model: &SceneModel, poses: &PoseDict, joints: &Joints) -> Mesh {
+    scene_mesh_with(model, poses, joints, CYLINDER_SIDES)
+}
+
+/// [`scene_mesh`] with cylinders of `sides` sides ([`cylinder_sides`]).
+pub fn scene_mesh_with(
+    model: &SceneModel,
+    poses: &PoseDict,
+    joints: &Joints,
+    sides: usize,
+) -> Mesh {
     let mut mesh = table();
     mesh.background = mesh.triangles.len();
     // The arm next: at home it is the same in every scene (fixed objects move
@@ -188,7 +218,7 @@ pub fn scene_mesh(model: &SceneModel, poses: &PoseDict, joints: &Joints) -> Mesh
     for (link, pose) in model.arm.links.iter().zip(&links) {
         let world = world_from_base() * pose;
         for part in &link.visuals {
-            mesh.add_part(&world, part);
+            mesh.add_part_with(&world, part, sides);
         }
     }
     if joints.map(f64::to_bits) == model.home_joints().map(f64::to_bits) {
@@ -202,7 +232,7 @@ pub fn scene_mesh(model: &SceneModel, poses: &PoseDict, joints: &Joints) -> Mesh
             let parts =
                 super::simplify::within_budget(&asset.body().visuals, model.drawn_triangles);
             for part in parts.iter() {
-                mesh.add_part(&p.isometry(), part);
+                mesh.add_part_with(&p.isometry(), part, sides);
             }
         }
     }
@@ -249,27 +279,49 @@ pub(super) mod tests {
                 shape: shape.clone(),
                 color: [0.5, 0.5, 0.5],
             };
-            let mut mesh = Mesh::default();
-            mesh.add_part(&pose, &part);
-            let centre = pose * part.origin * Point3::origin();
-            let mut edges = std::collections::BTreeMap::new();
-            for t in &mesh.triangles {
-                let n = (t[1] - t[0]).cross(&(t[2] - t[0]));
-                if n.norm() < 1e-12 {
-                    continue;
+            for sides in [CYLINDER_SIDES, cylinder_sides(256)] {
+                let mut mesh = Mesh::default();
+                mesh.add_part_with(&pose, &part, sides);
+                let centre = pose * part.origin * Point3::origin();
+                let mut edges = std::collections::BTreeMap::new();
+                for t in &mesh.triangles {
+                    let n = (t[1] - t[0]).cross(&(t[2] - t[0]));
+                    if n.norm() < 1e-12 {
+                        continue;
+                    }
+                    let mid = (t[0].coords + t[1].coords + t[2].coords) / 3.0;
+                    assert!(n.dot(&(mid - centre.coords)) > 0.0, "{shape:?} inward");
+                    // Closed: every directed edge has its reverse in another triangle.
+                    for k in 0..3 {
+                        let key = |a: &Point3<f64>, b: &Point3<f64>| {
+                            format!("{:.9?} {:.9?}", a.coords.as_slice(), b.coords.as_slice())
+                        };
+                        *edges.entry(key(&t[k], &t[(k + 1) % 3])).or_insert(0) += 1;
+                        *edges.entry(key(&t[(k + 1) % 3], &t[k])).or_insert(0) -= 1;
+                    }
                 }
-                let mid = (t[0].coords + t[1].coords + t[2].coords) / 3.0;
-                assert!(n.dot(&(mid - centre.coords)) > 0.0, "{shape:?} inward");
-                // Closed: every directed edge has its reverse in another triangle.
-                for k in 0..3 {
-                    let key = |a: &Point3<f64>, b: &Point3<f64>| {
-                        format!("{:.9?} {:.9?}", a.coords.as_slice(), b.coords.as_slice())
-                    };
-                    *edges.entry(key(&t[k], &t[(k + 1) % 3])).or_insert(0) += 1;
-                    *edges.entry(key(&t[(k + 1) % 3], &t[k])).or_insert(0) -= 1;
-                }
+                assert!(edges.values().all(|&v| v == 0), "{shape:?} not closed");
             }
-            assert!(edges.values().all(|&v| v == 0), "{shape:?} not closed");
         }
+    }
+
+    #[test]
+    fn cylinders_have_as_many_sides_per_pixel_as_in_the_ravens_views() {
+        assert_eq!(cylinder_sides(640), CYLINDER_SIDES);
+        assert_eq!(cylinder_sides(1280), CYLINDER_SIDES);
+        assert_eq!(cylinder_sides(480), 20);
+        assert_eq!(cylinder_sides(256), 12);
+        assert_eq!(cylinder_sides(64), 12);
+        let mut mesh = Mesh::default();
+        let part = Part {
+            origin: Isometry3::identity(),
+            shape: Shape::Cylinder {
+                radius: 0.05,
+                length: 0.1,
+            },
+            color: [0.5, 0.5, 0.5],
+        };
+        mesh.add_part_with(&Isometry3::identity(), &part, 12);
+        assert_eq!(mesh.triangles.len(), 4 * 12);
     }
 }
