@@ -6,8 +6,8 @@
 
 use std::path::Path;
 
-use leap_common::job_file::JobFile;
-use leap_sim::runner::Simulator;
+mod support;
+use support::simulator;
 
 /// States checked per task at most, spread evenly over its machine.
 const STATES: usize = 40;
@@ -15,9 +15,7 @@ const STATES: usize = 40;
 const SEEDS: u64 = 2;
 
 fn unsettled_spawns(name: &str) -> Vec<String> {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("../jobs/{name}.toml"));
-    let job = JobFile::load(&path, &[]).expect("job loads");
-    let sim = Simulator::new(&job).expect("simulator builds");
+    let sim = simulator(name);
     let states = &sim.machine.states;
     let every = states.len().div_ceil(STATES).max(1);
     let mut out = Vec::new();

@@ -2,21 +2,20 @@
 //! frame, ends the episode a success; the same seed and actions give the
 //! same observations bit for bit; a wrong move ends it as a failure.
 
-use std::path::Path;
 use std::sync::Arc;
 
 use leap_common::ids::TransitionId;
-use leap_common::job_file::JobFile;
 use leap_sim::episode::{Episode, Goal, Settings, StepError};
 use leap_sim::render;
 use leap_sim::runner::Simulator;
 use leap_sim::trajectory::actions;
 
+mod support;
+
 const STEPS_PER_FRAME: u64 = 48; // 10 frames a second at 480 Hz
 
 fn simulator(name: &str) -> Arc<Simulator> {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("../jobs/{name}.toml"));
-    Arc::new(Simulator::new(&JobFile::load(&path, &[]).expect("job loads")).expect("builds"))
+    Arc::new(support::simulator(name))
 }
 
 fn settings(max_steps: u32) -> Settings {

@@ -9,12 +9,10 @@ use leap_common::job_file::JobFile;
 use leap_sim::classify;
 use leap_sim::runner::Simulator;
 
-const SEEDS: u64 = 10;
+mod support;
+use support::simulator;
 
-fn simulator(name: &str) -> Simulator {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("../jobs/{name}.toml"));
-    Simulator::new(&JobFile::load(&path, &[]).expect("job loads")).expect("simulator builds")
-}
+const SEEDS: u64 = 10;
 
 /// Runs every transition over every seed on two named threads; returns (successes, runs, failures).
 fn success_rate(name: &str) -> (usize, usize, Vec<String>) {

@@ -2,16 +2,11 @@
 //! picks the other cross for "put a cross on the centre square" has done the
 //! move, while picking the wrong one of two distinct blocks is still a failure.
 
-use std::path::Path;
-
-use leap_common::job_file::JobFile;
 use leap_sim::primitive;
 use leap_sim::runner::Simulator;
 
-fn simulator(name: &str) -> Simulator {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("../jobs/{name}.toml"));
-    Simulator::new(&JobFile::load(&path, &[]).expect("job loads")).expect("simulator builds")
-}
+mod support;
+use support::simulator;
 
 fn entity(sim: &Simulator, name: &str) -> usize {
     sim.model

@@ -4,16 +4,10 @@
 //! and an action aimed at nothing fails. This is what makes `trainer eval`'s
 //! scores mean something.
 
-use std::path::Path;
-
-use leap_common::job_file::JobFile;
 use leap_sim::primitive::Action;
-use leap_sim::runner::Simulator;
 
-fn simulator(name: &str) -> Simulator {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("../jobs/{name}.toml"));
-    Simulator::new(&JobFile::load(&path, &[]).expect("job loads")).expect("simulator builds")
-}
+mod support;
+use support::simulator;
 
 #[test]
 fn the_experts_actions_succeed_through_the_primitive() {

@@ -13,15 +13,14 @@
 
 mod reference;
 
-use std::path::Path;
-
 use nalgebra::{Isometry3, Point3, Vector3};
 
-use leap_common::job_file::JobFile;
 use leap_sim::assets::{Part, Shape};
 use leap_sim::kinematics::{self, Joints};
 use leap_sim::render::{self, BOUNDS, Mesh, PIXEL_M};
-use leap_sim::runner::Simulator;
+
+mod support;
+use support::simulator;
 
 /// At most this share of an image's pixels may differ.
 const MAX_DIFFERING: f64 = 0.005;
@@ -141,8 +140,7 @@ fn reaching(home: &Joints, x: f64, y: f64, z: f64) -> Joints {
 #[test]
 fn new_renderer_matches_the_reference() {
     for name in ["hanoi", "river", "chess"] {
-        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("../jobs/{name}.toml"));
-        let sim = Simulator::new(&JobFile::load(&path, &[]).expect("job")).expect("simulator");
+        let sim = simulator(name);
         let transitions = &sim.machine.transitions;
         for k in 0..3 {
             let t = &transitions[k * transitions.len() / 3];
@@ -309,8 +307,7 @@ fn depth_pngs_are_in_millimetres() {
 #[test]
 fn the_cached_table_gives_the_same_pixels() {
     for name in ["hanoi", "river", "chess", "hanoi-ravens"] {
-        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("../jobs/{name}.toml"));
-        let sim = Simulator::new(&JobFile::load(&path, &[]).expect("job")).expect("simulator");
+        let sim = simulator(name);
         let t = &sim.machine.transitions[1];
         let world = sim.world(&sim.spawn(t.from, 5).expect("spawn"));
         let poses = world.poses(&sim.model);
@@ -344,8 +341,7 @@ fn the_cached_table_gives_the_same_pixels() {
 /// fresh render would; and outside its overlay's spans it is the bare table.
 #[test]
 fn an_image_drawn_into_again_matches_a_fresh_one() {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../jobs/river.toml");
-    let sim = Simulator::new(&JobFile::load(&path, &[]).expect("job")).expect("simulator");
+    let sim = simulator("river");
     let camera = &render::ravens_cameras()[0];
     let mut kept = render::Image::default();
     let mut scenes = 0;

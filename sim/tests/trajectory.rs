@@ -3,17 +3,11 @@
 //! frame at a time from the same start, reach the same end state; and
 //! recording a demo does not change what the expert achieves.
 
-use std::path::Path;
-
-use leap_common::job_file::JobFile;
 use leap_sim::classify;
-use leap_sim::runner::Simulator;
 use leap_sim::trajectory::{Action, actions};
 
-fn simulator(name: &str) -> Simulator {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("../jobs/{name}.toml"));
-    Simulator::new(&JobFile::load(&path, &[]).expect("job loads")).expect("simulator builds")
-}
+mod support;
+use support::simulator;
 
 /// 480 Hz physics, 10 frames per second.
 const STEPS_PER_FRAME: u64 = 48;
