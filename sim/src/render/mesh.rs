@@ -149,7 +149,7 @@ const CYLINDER_SIDES: usize = 24;
 /// of 4). The prism's edge then stays as far inside the circle in pixels:
 /// at 256 pixels, half the triangles of the arm (most of what is drawn over
 /// the table) for a rim within a third of a pixel of the circle.
-pub fn cylinder_sides(width: usize) -> usize {
+pub(super) fn cylinder_sides(width: usize) -> usize {
     (CYLINDER_SIDES * width)
         .div_ceil(640)
         .clamp(12, CYLINDER_SIDES)
@@ -204,7 +204,7 @@ pub fn scene_mesh(model: &SceneModel, poses: &PoseDict, joints: &Joints) -> Mesh
 }
 
 /// [`scene_mesh`] with cylinders of `sides` sides ([`cylinder_sides`]).
-pub fn scene_mesh_with(
+pub(super) fn scene_mesh_with(
     model: &SceneModel,
     poses: &PoseDict,
     joints: &Joints,

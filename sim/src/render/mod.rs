@@ -36,7 +36,7 @@ pub use camera::{
 pub use heightmap::{
     BOUNDS, Heightmap, PIXEL_M, png_height_preview, render_heightmap, render_heightmap_into,
 };
-pub use mesh::{Mesh, cylinder_sides, scene_mesh};
+pub use mesh::{Mesh, scene_mesh};
 
 /// What the policy sees before an action: the heightmap and colour map, and the
 /// three camera views when asked for.
