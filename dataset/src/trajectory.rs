@@ -16,12 +16,17 @@ use std::sync::Arc;
 use arrow_array::builder::{
     BinaryBuilder, FixedSizeListBuilder, Float32Builder, Int64Builder, StringBuilder, StructBuilder,
 };
-use arrow_array::{Array, ArrayRef, BooleanArray, Int64Array, RecordBatch};
+use arrow_array::{Array, ArrayRef, Int64Array, RecordBatch};
 use arrow_schema::{DataType, Field, Fields, Schema};
-use parquet::arrow::ArrowWriter;
-use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
+use parquet::arrow::arrow_reader::{
+    ArrowReaderMetadata, ArrowReaderOptions, ParquetRecordBatchReaderBuilder,
+};
+use parquet::arrow::arrow_writer::compute_leaves;
+use parquet::arrow::{ArrowWriter, ProjectionMask};
 use parquet::basic::{Compression, ZstdLevel};
+use parquet::column::writer::ColumnCloseResult;
 use parquet::file::properties::WriterProperties;
+use parquet::schema::types::ColumnPath;
 use serde_json::{Value, json};
 
 use leap_common::robot::{ACTION_LEN, ACTION_NAMES, STATE_LEN, STATE_NAMES};
@@ -336,18 +341,34 @@ fn record_batch(rows: &[FrameRow], layout: Layout) -> Result<RecordBatch, Datase
     Ok(RecordBatch::try_new(shard_schema(layout), columns)?)
 }
 
-fn properties() -> Result<WriterProperties, DatasetError> {
-    Ok(WriterProperties::builder()
+/// zstd, but for what is coded already: no dictionary for the images (no two
+/// frames' PNGs are alike, and hashing every one cost more than zstd saved
+/// after it), and the access units (H.264, which zstd does not shrink) stored
+/// as they are. A data file's copied columns keep their shard's settings.
+fn properties(layout: Layout) -> Result<WriterProperties, DatasetError> {
+    let mut builder = WriterProperties::builder()
         .set_compression(Compression::ZSTD(ZstdLevel::try_new(3)?))
-        .set_created_by("leap".to_string())
-        .build())
+        .set_created_by("leap".to_string());
+    for key in image_columns(layout) {
+        builder = builder
+            .set_column_dictionary_enabled(ColumnPath::new(vec![key, "bytes".into()]), false);
+    }
+    if layout.video {
+        for c in CAMERAS {
+            let path = ColumnPath::from(access_unit_column(c));
+            builder = builder
+                .set_column_dictionary_enabled(path.clone(), false)
+                .set_column_compression(path, Compression::UNCOMPRESSED);
+        }
+    }
+    Ok(builder.build())
 }
 
 /// Writes `batch` with one row group per run of equal `episode_index`.
-fn write_by_episode(batch: &RecordBatch) -> Result<Vec<u8>, DatasetError> {
+fn write_by_episode(batch: &RecordBatch, layout: Layout) -> Result<Vec<u8>, DatasetError> {
     let episodes = episode_column(batch)?;
     let mut out = Vec::new();
-    let mut writer = ArrowWriter::try_new(&mut out, batch.schema(), Some(properties()?))?;
+    let mut writer = ArrowWriter::try_new(&mut out, batch.schema(), Some(properties(layout)?))?;
     let mut start = 0;
     while start < batch.num_rows() {
         let e = episodes.value(start);
@@ -374,7 +395,7 @@ fn episode_column(batch: &RecordBatch) -> Result<Int64Array, DatasetError> {
 /// A worker's shard: `rows` (episodes in order, their frames in order) as
 /// zstd Parquet, one row group per episode.
 pub fn encode(rows: &[FrameRow], layout: Layout) -> Result<Vec<u8>, DatasetError> {
-    write_by_episode(&record_batch(rows, layout)?)
+    write_by_episode(&record_batch(rows, layout)?, layout)
 }
 
 /// One camera's access units of the kept episodes, for its video file.
@@ -398,122 +419,194 @@ pub struct Reindexed {
     pub videos: Vec<CameraUnits>,
 }
 
-/// A worker's shard as a dataset data file: its `k`-th episode becomes
-/// episode `episodes[k]` (`None`: left out), and its kept frames are numbered
-/// from `first_index` on. Every other byte of every row is kept, but the
-/// access units of a video layout, which come back beside the file.
+/// A worker's shard as a dataset data file: its `k`-th episode (its `k`-th
+/// row group) becomes episode `episodes[k]` (`None`: left out), and its kept
+/// frames are numbered from `first_index` on. Every other column chunk is
+/// copied as the worker encoded and compressed it (the bulk of a file, its
+/// PNGs, is not decoded and compressed again), but the access units of a
+/// video layout, which come back beside the file.
 pub fn reindex(
     shard: &[u8],
     layout: Layout,
     episodes: &[Option<i64>],
     first_index: i64,
 ) -> Result<Reindexed, DatasetError> {
-    let reader =
-        ParquetRecordBatchReaderBuilder::try_new(bytes::Bytes::copy_from_slice(shard))?.build()?;
+    let shard = bytes::Bytes::copy_from_slice(shard);
+    let meta = ArrowReaderMetadata::load(&shard, ArrowReaderOptions::default())?;
+    let groups = meta.metadata().row_groups();
+    if groups.is_empty() {
+        return Err(DatasetError::Invalid(
+            "a trajectory shard holds no rows".into(),
+        ));
+    }
+    let out_schema = self::schema(layout);
+    for field in out_schema.fields() {
+        let same = meta
+            .schema()
+            .field_with_name(field.name())
+            .is_ok_and(|f| f.data_type() == field.data_type());
+        if !same {
+            return Err(DatasetError::Invalid(format!(
+                "a trajectory shard has no {} (it was written for another layout of frames)",
+                field.name()
+            )));
+        }
+    }
+    // Which episode each row group holds, and the access units if any.
+    let mut read = vec!["episode_index".to_string()];
+    if layout.video {
+        read.extend(CAMERAS.iter().map(|c| access_unit_column(c)));
+    }
+    let roots = read
+        .iter()
+        .map(|name| {
+            meta.schema().index_of(name).map_err(|_| {
+                DatasetError::Invalid(format!("a video trajectory shard has no {name} column"))
+            })
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    let mask = ProjectionMask::roots(meta.parquet_schema(), roots);
+    let reader = ParquetRecordBatchReaderBuilder::new_with_metadata(shard.clone(), meta.clone())
+        .with_projection(mask)
+        .build()?;
     let mut batches = Vec::new();
     for b in reader {
         batches.push(b?);
     }
-    let Some(first) = batches.first() else {
-        return Err(DatasetError::Invalid(
-            "a trajectory shard holds no rows".into(),
-        ));
-    };
-    let schema = first.schema();
-    let batch = arrow_select::concat::concat_batches(&schema, &batches)?;
-    let local = episode_column(&batch)?;
-    let mut keep = Vec::with_capacity(batch.num_rows());
-    let mut new_episode = Int64Builder::new();
-    let mut new_index = Int64Builder::new();
-    let mut next = first_index;
-    for row in 0..batch.num_rows() {
-        let k = usize::try_from(local.value(row))
-            .map_err(|_| DatasetError::Invalid("a negative episode in a shard".into()))?;
+    let projected = arrow_select::concat::concat_batches(&reader_schema(&batches)?, &batches)?;
+    let local = episode_column(&projected)?;
+    let mut kept_groups = Vec::new();
+    let mut row = 0;
+    for (k, group) in groups.iter().enumerate() {
+        let n = usize::try_from(group.num_rows())
+            .map_err(|_| DatasetError::Invalid("a row group of negative length".into()))?;
+        let holds = |v: i64| (row..row + n).all(|r| local.value(r) == v);
+        if n == 0 || !holds(k as i64) {
+            return Err(DatasetError::Invalid(format!(
+                "row group {k} of a trajectory shard is not its episode {k} alone"
+            )));
+        }
         let target = *episodes.get(k).ok_or_else(|| {
             DatasetError::Invalid(format!(
                 "the shard holds episode {k}, its report {} episodes",
                 episodes.len()
             ))
         })?;
-        keep.push(target.is_some());
         if let Some(e) = target {
-            new_episode.append_value(e);
-            new_index.append_value(next);
-            next += 1;
+            kept_groups.push((k, e, row, n));
         }
+        row += n;
     }
-    let kept = arrow_select::filter::filter_record_batch(&batch, &BooleanArray::from(keep))?;
-    let renumbered_episodes = new_episode.finish();
+    if row != local.len() {
+        return Err(DatasetError::Invalid(
+            "a trajectory shard's row groups do not add up to its rows".into(),
+        ));
+    }
     let videos = if layout.video {
-        access_units(&kept, &renumbered_episodes)?
+        access_units(&projected, &kept_groups)?
     } else {
         Vec::new()
     };
-    let mut by_name: HashMap<&str, ArrayRef> = schema
-        .fields()
-        .iter()
-        .zip(kept.columns())
-        .map(|(f, c)| (f.name().as_str(), Arc::clone(c)))
-        .collect();
-    by_name.insert("episode_index", Arc::new(renumbered_episodes));
-    by_name.insert("index", Arc::new(new_index.finish()));
-    let schema = self::schema(layout);
-    let columns = schema
-        .fields()
-        .iter()
-        .map(|f| {
-            by_name.get(f.name().as_str()).cloned().ok_or_else(|| {
-                DatasetError::Invalid(format!(
-                    "a trajectory shard has no {} (it was written for another layout of frames)",
-                    f.name()
-                ))
-            })
-        })
-        .collect::<Result<Vec<_>, _>>()?;
-    let rows = kept.num_rows() as u64;
-    let batch = RecordBatch::try_new(schema.clone(), columns)?;
-    let bytes = if rows == 0 {
-        let mut out = Vec::new();
-        let writer = ArrowWriter::try_new(&mut out, schema, Some(properties()?))?;
+    let rows: usize = kept_groups.iter().map(|&(.., n)| n).sum();
+    let mut out = Vec::new();
+    let writer = ArrowWriter::try_new(&mut out, out_schema.clone(), Some(properties(layout)?))?;
+    if kept_groups.is_empty() {
         writer.close()?;
-        out
     } else {
-        write_by_episode(&batch)?
-    };
+        let (mut file, factory) = writer.into_serialized_writer()?;
+        let leaves = file.schema_descr().clone();
+        let shard_leaves: HashMap<&[String], usize> = meta
+            .parquet_schema()
+            .columns()
+            .iter()
+            .enumerate()
+            .map(|(i, c)| (c.path().parts(), i))
+            .collect();
+        let mut next = first_index;
+        for (g, &(k, episode, _, n)) in kept_groups.iter().enumerate() {
+            let writers = factory.create_column_writers(g)?;
+            let mut group = file.next_row_group()?;
+            for (leaf, mut writer) in leaves.columns().iter().zip(writers) {
+                let name = leaf.path().parts()[0].as_str();
+                let renumbered: Option<ArrayRef> = match name {
+                    "episode_index" => Some(Arc::new(Int64Array::from(vec![episode; n]))),
+                    "index" => Some(Arc::new(Int64Array::from_iter_values(
+                        next..next + n as i64,
+                    ))),
+                    _ => None,
+                };
+                if let Some(array) = renumbered {
+                    for column in compute_leaves(out_schema.field_with_name(name)?, &array)? {
+                        writer.write(&column)?;
+                    }
+                    writer.close()?.append_to_row_group(&mut group)?;
+                    continue;
+                }
+                let i = *shard_leaves.get(leaf.path().parts()).ok_or_else(|| {
+                    DatasetError::Invalid(format!(
+                        "a trajectory shard has no {} column",
+                        leaf.path()
+                    ))
+                })?;
+                let chunk = groups[k].column(i);
+                group.append_column(
+                    &shard,
+                    ColumnCloseResult {
+                        bytes_written: chunk.compressed_size() as u64,
+                        rows_written: n as u64,
+                        metadata: chunk.clone(),
+                        bloom_filter: None,
+                        column_index: None,
+                        offset_index: None,
+                    },
+                )?;
+            }
+            group.close()?;
+            next += n as i64;
+        }
+        file.close()?;
+    }
     Ok(Reindexed {
-        bytes,
-        rows,
+        bytes: out,
+        rows: rows as u64,
         videos,
     })
 }
 
-/// Every camera's access units of the kept rows, grouped by episode.
+/// The schema of a reader's batches (they hold at least one row group).
+fn reader_schema(batches: &[RecordBatch]) -> Result<Arc<Schema>, DatasetError> {
+    batches
+        .first()
+        .map(RecordBatch::schema)
+        .ok_or_else(|| DatasetError::Invalid("a trajectory shard holds no rows".into()))
+}
+
+/// Every camera's access units of the kept episodes (`(row group, episode,
+/// first row, rows)` of the shard), one list per episode.
 fn access_units(
-    kept: &RecordBatch,
-    episodes: &Int64Array,
+    shard: &RecordBatch,
+    kept: &[(usize, i64, usize, usize)],
 ) -> Result<Vec<CameraUnits>, DatasetError> {
     let mut out = Vec::new();
     for c in CAMERAS {
         let name = access_unit_column(c);
-        let column = kept
+        let column = shard
             .column_by_name(&name)
             .and_then(|a| a.as_any().downcast_ref::<arrow_array::BinaryArray>())
             .ok_or_else(|| {
                 DatasetError::Invalid(format!("a video trajectory shard has no {name} column"))
             })?;
-        let mut camera = CameraUnits {
+        out.push(CameraUnits {
             key: colour_key(c),
-            episodes: Vec::new(),
-        };
-        for row in 0..kept.num_rows() {
-            if row == 0 || episodes.value(row) != episodes.value(row - 1) {
-                camera.episodes.push(Vec::new());
-            }
-            if let Some(e) = camera.episodes.last_mut() {
-                e.push(column.value(row).to_vec());
-            }
-        }
-        out.push(camera);
+            episodes: kept
+                .iter()
+                .map(|&(_, _, first, n)| {
+                    (first..first + n)
+                        .map(|r| column.value(r).to_vec())
+                        .collect()
+                })
+                .collect(),
+        });
     }
     Ok(out)
 }
@@ -624,6 +717,64 @@ mod tests {
                 .bytes
         );
         assert!(out.videos.is_empty());
+    }
+
+    /// The compressed bytes of column `name`'s chunk in row group `group`.
+    fn chunk_bytes(file: &[u8], group: usize, name: &[&str]) -> Vec<u8> {
+        let meta = parquet::file::metadata::ParquetMetaDataReader::new()
+            .parse_and_finish(&bytes::Bytes::copy_from_slice(file))
+            .expect("metadata");
+        let rg = meta.row_group(group);
+        let chunk = rg
+            .columns()
+            .iter()
+            .find(|c| c.column_path().parts() == name)
+            .expect("column");
+        let (start, len) = chunk.byte_range();
+        file[start as usize..(start + len) as usize].to_vec()
+    }
+
+    #[test]
+    fn reindexing_copies_the_frames_column_chunks_as_the_worker_wrote_them() {
+        let bytes = encode(&rows(&[2, 3, 1]), DEPTH).expect("encodes");
+        let out = reindex(&bytes, DEPTH, &[None, Some(7), Some(8)], 40).expect("reindexes");
+        for column in [
+            &["observation.depth.left", "bytes"][..],
+            &["observation.images.front", "bytes"],
+            &["observation.state", "list", "item"],
+            &["frame_index"],
+        ] {
+            assert_eq!(
+                chunk_bytes(&out.bytes, 0, column),
+                chunk_bytes(&bytes, 1, column),
+                "{column:?}"
+            );
+            assert_eq!(
+                chunk_bytes(&out.bytes, 1, column),
+                chunk_bytes(&bytes, 2, column)
+            );
+        }
+        // The renumbered columns are written anew.
+        let (batch, _) = read(&out.bytes);
+        assert_eq!(ints(&batch, "index"), [40, 41, 42, 43]);
+        assert_eq!(ints(&batch, "episode_index"), [7, 7, 7, 8]);
+    }
+
+    #[test]
+    fn a_shard_whose_row_groups_are_not_its_episodes_is_refused() {
+        // One row group holding two episodes: not a shard `encode` writes.
+        let batch = record_batch(&rows(&[1, 1]), IMAGES).expect("batch");
+        let mut bytes = Vec::new();
+        let mut writer = ArrowWriter::try_new(
+            &mut bytes,
+            batch.schema(),
+            Some(properties(IMAGES).expect("props")),
+        )
+        .expect("writer");
+        writer.write(&batch).expect("write");
+        writer.close().expect("close");
+        let err = reindex(&bytes, IMAGES, &[Some(0), Some(1)], 0).expect_err("refused");
+        assert!(err.to_string().contains("row group 0"), "{err}");
     }
 
     #[test]
