@@ -461,7 +461,7 @@ pub fn reindex(
         .iter()
         .map(|name| {
             meta.schema().index_of(name).map_err(|_| {
-                DatasetError::Invalid(format!("a video trajectory shard has no {name} column"))
+                DatasetError::Invalid(format!("a trajectory shard has no {name} column"))
             })
         })
         .collect::<Result<Vec<_>, _>>()?;
@@ -475,7 +475,7 @@ pub fn reindex(
     }
     let projected = arrow_select::concat::concat_batches(&reader_schema(&batches)?, &batches)?;
     let local = episode_column(&projected)?;
-    let mut kept_groups = Vec::new();
+    let mut kept = Vec::new();
     let mut row = 0;
     for (k, group) in groups.iter().enumerate() {
         let n = usize::try_from(group.num_rows())
@@ -492,8 +492,13 @@ pub fn reindex(
                 episodes.len()
             ))
         })?;
-        if let Some(e) = target {
-            kept_groups.push((k, e, row, n));
+        if let Some(episode) = target {
+            kept.push(KeptEpisode {
+                group: k,
+                episode,
+                first_row: row,
+                rows: n,
+            });
         }
         row += n;
     }
@@ -503,14 +508,38 @@ pub fn reindex(
         ));
     }
     let videos = if layout.video {
-        access_units(&projected, &kept_groups)?
+        access_units(&projected, &kept)?
     } else {
         Vec::new()
     };
-    let rows: usize = kept_groups.iter().map(|&(.., n)| n).sum();
+    Ok(Reindexed {
+        bytes: renumbered_copy(&shard, &meta, layout, &kept, first_index)?,
+        rows: kept.iter().map(|e| e.rows as u64).sum(),
+        videos,
+    })
+}
+
+/// A shard's row group that goes into the data file, as episode `episode`.
+struct KeptEpisode {
+    group: usize,
+    episode: i64,
+    first_row: usize,
+    rows: usize,
+}
+
+/// The data file of `kept`: per episode a row group of the shard's column
+/// chunks, but `episode_index` and `index` (from `first_index` on).
+fn renumbered_copy(
+    shard: &bytes::Bytes,
+    meta: &ArrowReaderMetadata,
+    layout: Layout,
+    kept: &[KeptEpisode],
+    first_index: i64,
+) -> Result<Vec<u8>, DatasetError> {
+    let out_schema = self::schema(layout);
     let mut out = Vec::new();
     let writer = ArrowWriter::try_new(&mut out, out_schema.clone(), Some(properties(layout)?))?;
-    if kept_groups.is_empty() {
+    if kept.is_empty() {
         writer.close()?;
     } else {
         let (mut file, factory) = writer.into_serialized_writer()?;
@@ -522,14 +551,16 @@ pub fn reindex(
             .enumerate()
             .map(|(i, c)| (c.path().parts(), i))
             .collect();
+        let groups = meta.metadata().row_groups();
         let mut next = first_index;
-        for (g, &(k, episode, _, n)) in kept_groups.iter().enumerate() {
+        for (g, e) in kept.iter().enumerate() {
+            let n = e.rows;
             let writers = factory.create_column_writers(g)?;
             let mut group = file.next_row_group()?;
             for (leaf, mut writer) in leaves.columns().iter().zip(writers) {
                 let name = leaf.path().parts()[0].as_str();
                 let renumbered: Option<ArrayRef> = match name {
-                    "episode_index" => Some(Arc::new(Int64Array::from(vec![episode; n]))),
+                    "episode_index" => Some(Arc::new(Int64Array::from(vec![e.episode; n]))),
                     "index" => Some(Arc::new(Int64Array::from_iter_values(
                         next..next + n as i64,
                     ))),
@@ -548,9 +579,9 @@ pub fn reindex(
                         leaf.path()
                     ))
                 })?;
-                let chunk = groups[k].column(i);
+                let chunk = groups[e.group].column(i);
                 group.append_column(
-                    &shard,
+                    shard,
                     ColumnCloseResult {
                         bytes_written: chunk.compressed_size() as u64,
                         rows_written: n as u64,
@@ -566,11 +597,7 @@ pub fn reindex(
         }
         file.close()?;
     }
-    Ok(Reindexed {
-        bytes: out,
-        rows: rows as u64,
-        videos,
-    })
+    Ok(out)
 }
 
 /// The schema of a reader's batches (they hold at least one row group).
@@ -581,11 +608,11 @@ fn reader_schema(batches: &[RecordBatch]) -> Result<Arc<Schema>, DatasetError> {
         .ok_or_else(|| DatasetError::Invalid("a trajectory shard holds no rows".into()))
 }
 
-/// Every camera's access units of the kept episodes (`(row group, episode,
-/// first row, rows)` of the shard), one list per episode.
+/// Every camera's access units of the kept episodes (`shard`: the shard's
+/// rows, its access-unit columns among them), one list per episode.
 fn access_units(
     shard: &RecordBatch,
-    kept: &[(usize, i64, usize, usize)],
+    kept: &[KeptEpisode],
 ) -> Result<Vec<CameraUnits>, DatasetError> {
     let mut out = Vec::new();
     for c in CAMERAS {
@@ -600,8 +627,8 @@ fn access_units(
             key: colour_key(c),
             episodes: kept
                 .iter()
-                .map(|&(_, _, first, n)| {
-                    (first..first + n)
+                .map(|e| {
+                    (e.first_row..e.first_row + e.rows)
                         .map(|r| column.value(r).to_vec())
                         .collect()
                 })
