@@ -469,18 +469,19 @@ pub fn reindex(
     let reader = ParquetRecordBatchReaderBuilder::new_with_metadata(shard.clone(), meta.clone())
         .with_projection(mask)
         .build()?;
+    let projected_schema = arrow_array::RecordBatchReader::schema(&reader);
     let mut batches = Vec::new();
     for b in reader {
         batches.push(b?);
     }
-    let projected = arrow_select::concat::concat_batches(&reader_schema(&batches)?, &batches)?;
+    let projected = arrow_select::concat::concat_batches(&projected_schema, &batches)?;
     let local = episode_column(&projected)?;
     let mut kept = Vec::new();
     let mut row = 0;
     for (k, group) in groups.iter().enumerate() {
         let n = usize::try_from(group.num_rows())
             .map_err(|_| DatasetError::Invalid("a row group of negative length".into()))?;
-        let holds = |v: i64| (row..row + n).all(|r| local.value(r) == v);
+        let holds = |v: i64| row + n <= local.len() && (row..row + n).all(|r| local.value(r) == v);
         if n == 0 || !holds(k as i64) {
             return Err(DatasetError::Invalid(format!(
                 "row group {k} of a trajectory shard is not its episode {k} alone"
@@ -513,7 +514,7 @@ pub fn reindex(
         Vec::new()
     };
     Ok(Reindexed {
-        bytes: renumbered_copy(&shard, &meta, layout, &kept, first_index)?,
+        bytes: renumbered_copy(&shard, &meta, &out_schema, layout, &kept, first_index)?,
         rows: kept.iter().map(|e| e.rows as u64).sum(),
         videos,
     })
@@ -527,16 +528,17 @@ struct KeptEpisode {
     rows: usize,
 }
 
-/// The data file of `kept`: per episode a row group of the shard's column
-/// chunks, but `episode_index` and `index` (from `first_index` on).
+/// The data file of `kept` (of schema `out_schema`): per episode a row group
+/// of the shard's column chunks, but `episode_index` and `index` (from
+/// `first_index` on).
 fn renumbered_copy(
     shard: &bytes::Bytes,
     meta: &ArrowReaderMetadata,
+    out_schema: &Arc<Schema>,
     layout: Layout,
     kept: &[KeptEpisode],
     first_index: i64,
 ) -> Result<Vec<u8>, DatasetError> {
-    let out_schema = self::schema(layout);
     let mut out = Vec::new();
     let writer = ArrowWriter::try_new(&mut out, out_schema.clone(), Some(properties(layout)?))?;
     if kept.is_empty() {
@@ -598,14 +600,6 @@ fn renumbered_copy(
         file.close()?;
     }
     Ok(out)
-}
-
-/// The schema of a reader's batches (they hold at least one row group).
-fn reader_schema(batches: &[RecordBatch]) -> Result<Arc<Schema>, DatasetError> {
-    batches
-        .first()
-        .map(RecordBatch::schema)
-        .ok_or_else(|| DatasetError::Invalid("a trajectory shard holds no rows".into()))
 }
 
 /// Every camera's access units of the kept episodes (`shard`: the shard's
