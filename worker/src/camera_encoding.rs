@@ -84,23 +84,27 @@ pub fn encode_camera(
     rgb_stats: &mut Moments,
     depth_stats: &mut Moments,
 ) -> CameraImages {
-    encode_camera_with(name, image, rgb_stats, depth_stats, true)
+    encode_camera_with(name, image, rgb_stats, Some(depth_stats), true)
 }
 
 /// [`encode_camera`], the colour PNG left empty unless `colour_png` (a
-/// trajectory's colour frames may go to a video instead).
+/// trajectory's colour frames may go to a video instead) and the depth PNG
+/// without `depth_stats` (a trajectory without depth frames).
 pub fn encode_camera_with(
     name: &str,
     image: &Image,
     rgb_stats: &mut Moments,
-    depth_stats: &mut Moments,
+    depth_stats: Option<&mut Moments>,
     colour_png: bool,
 ) -> CameraImages {
     let (w, h) = (image.width, image.height);
     let Some(over) = image.over.as_ref().filter(|o| o.spans.len() == h && w > 0) else {
-        let depth = encode::units(&image.depth, 1e-3);
         rgb_stats.add_image(&image.rgb, 3, 1.0 / 255.0);
-        depth_stats.add_image(&depth, 1, 1.0);
+        let depth_png = depth_stats.map_or_else(Vec::new, |stats| {
+            let depth = encode::units(&image.depth, 1e-3);
+            stats.add_image(&depth, 1, 1.0);
+            encode::png_units(w, h, &depth)
+        });
         return CameraImages {
             name: name.to_string(),
             rgb_png: if colour_png {
@@ -108,10 +112,33 @@ pub fn encode_camera_with(
             } else {
                 Vec::new()
             },
-            depth_png: encode::png_units(w, h, &depth),
+            depth_png,
         };
     };
     let view = prepared(&over.background, w);
+    rgb_stats.add_image_over(&image.rgb, &over.spans, &view.rgb_backdrop, 1.0 / 255.0);
+    CameraImages {
+        name: name.to_string(),
+        rgb_png: if colour_png {
+            encode::png_rgb_over(w, &image.rgb, &view.rgb_rows, &over.spans)
+        } else {
+            Vec::new()
+        },
+        depth_png: depth_stats.map_or_else(Vec::new, |stats| {
+            depth_png_over(&view, w, &image.depth, &over.spans, stats)
+        }),
+    }
+}
+
+/// The depth PNG of an image `w` pixels wide drawn over `view` in `spans`,
+/// its millimetres added to `stats`.
+fn depth_png_over(
+    view: &Prepared,
+    w: usize,
+    metres: &[f32],
+    spans: &[[usize; 2]],
+    stats: &mut Moments,
+) -> Vec<u8> {
     let taken = lock(&view.scratch).pop();
     let mut scratch = taken.unwrap_or_else(|| DepthScratch {
         mm: view.depth_mm.clone(),
@@ -121,18 +148,19 @@ pub fn encode_camera_with(
     let DepthScratch {
         mm: depth,
         be: depth_be,
-        spans,
+        spans: drawn,
     } = &mut scratch;
     // The background back where the last image drew, then this image's spans.
-    for (y, &[x0, x1]) in spans.iter().enumerate() {
+    for (y, &[x0, x1]) in drawn.iter().enumerate() {
         let (i0, i1) = (y * w + x0, y * w + x1.max(x0));
         depth[i0..i1].copy_from_slice(&view.depth_mm[i0..i1]);
         depth_be[2 * i0..2 * i1].copy_from_slice(&view.depth_be[2 * i0..2 * i1]);
     }
-    spans.clone_from(&over.spans);
-    for (y, &[x0, x1]) in over.spans.iter().enumerate() {
+    drawn.clear();
+    drawn.extend_from_slice(spans);
+    for (y, &[x0, x1]) in spans.iter().enumerate() {
         let (i0, i1) = (y * w + x0, y * w + x1.max(x0));
-        encode::units_into(&image.depth[i0..i1], 1e-3, &mut depth[i0..i1]);
+        encode::units_into(&metres[i0..i1], 1e-3, &mut depth[i0..i1]);
         for (out, v) in depth_be[2 * i0..2 * i1]
             .chunks_exact_mut(2)
             .zip(&depth[i0..i1])
@@ -140,19 +168,10 @@ pub fn encode_camera_with(
             out.copy_from_slice(&v.to_be_bytes());
         }
     }
-    rgb_stats.add_image_over(&image.rgb, &over.spans, &view.rgb_backdrop, 1.0 / 255.0);
-    depth_stats.add_image_over(depth, &over.spans, &view.depth_backdrop, 1.0);
-    let encoded = CameraImages {
-        name: name.to_string(),
-        rgb_png: if colour_png {
-            encode::png_rgb_over(w, &image.rgb, &view.rgb_rows, &over.spans)
-        } else {
-            Vec::new()
-        },
-        depth_png: encode::png_bytes_over(w, depth_be, &view.depth_rows, &over.spans),
-    };
+    stats.add_image_over(depth, spans, &view.depth_backdrop, 1.0);
+    let png = encode::png_bytes_over(w, depth_be, &view.depth_rows, spans);
     lock(&view.scratch).push(scratch);
-    encoded
+    png
 }
 
 #[cfg(test)]
@@ -192,5 +211,44 @@ mod tests {
         }
         assert_eq!(fast, whole);
         assert_eq!(fast[0].frames, 12);
+    }
+
+    /// Without depth, a view drawn over its background gives the colour PNG
+    /// and statistics of the whole image, no depth PNG, and no depth work
+    /// left behind for the next view that has depth.
+    #[test]
+    fn views_without_depth_encode_their_colour_as_whole_images() {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../jobs/river.toml");
+        let sim = Simulator::new(&JobFile::load(&path, &[]).expect("job")).expect("simulator");
+        let mut observation = render::Observation::default();
+        let (mut fast, mut whole) = (Moments::default(), Moments::default());
+        for (k, t) in sim.machine.transitions.iter().take(3).enumerate() {
+            let world = sim.world(&sim.spawn(t.from, k as u64).expect("spawn"));
+            let poses = world.poses(&sim.model);
+            render::observe_into(&sim.model, &poses, &world.joints, true, &mut observation);
+            for (name, image) in &observation.cameras {
+                assert!(image.over.is_some(), "drawn over the background");
+                let a = encode_camera_with(name, image, &mut fast, None, true);
+                let plain = Image {
+                    over: None,
+                    ..image.clone()
+                };
+                let b = encode_camera_with(name, &plain, &mut whole, None, true);
+                assert!(a.depth_png.is_empty() && b.depth_png.is_empty());
+                assert_eq!(a.rgb_png, b.rgb_png, "{name}");
+                assert_eq!(
+                    a.rgb_png,
+                    encode::png_rgb(image.width, image.height, &image.rgb)
+                );
+                // With depth after views without it: the whole image's bytes.
+                let (mut r, mut d) = (Moments::default(), Moments::default());
+                let with_depth = encode_camera(name, image, &mut r, &mut d);
+                let (mut r2, mut d2) = (Moments::default(), Moments::default());
+                assert_eq!(with_depth, encode_camera(name, &plain, &mut r2, &mut d2));
+                assert_eq!((r, d), (r2, d2));
+            }
+        }
+        assert_eq!(fast, whole);
+        assert_eq!(fast.frames, 9);
     }
 }

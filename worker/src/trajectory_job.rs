@@ -21,7 +21,6 @@ use leap_dataset::shard::{ShardInfo, sha256_hex};
 use leap_dataset::stats::Moments;
 use leap_dataset::trajectory::{self, FrameRow, Layout};
 use leap_protocol::messages::{JobOutput, JobReport};
-use leap_sim::encode;
 use leap_sim::h264::EpisodeVideo;
 use leap_sim::pose::PoseDict;
 use leap_sim::profile::{self, Stage};
@@ -217,28 +216,16 @@ fn encode_view(
     stats: &mut BTreeMap<String, Moments>,
 ) -> CameraImages {
     let rgb_key = trajectory::colour_key(name);
-    if layout.depth {
-        let depth_key = format!("observation.depth.{name}");
-        let mut rgb = stats.remove(&rgb_key).unwrap_or_default();
-        let mut d = stats.remove(&depth_key).unwrap_or_default();
-        let images =
-            camera_encoding::encode_camera_with(name, image, &mut rgb, &mut d, !layout.video);
-        stats.insert(rgb_key, rgb);
+    let depth_key = format!("observation.depth.{name}");
+    let mut rgb = stats.remove(&rgb_key).unwrap_or_default();
+    let mut depth = layout
+        .depth
+        .then(|| stats.remove(&depth_key).unwrap_or_default());
+    let images =
+        camera_encoding::encode_camera_with(name, image, &mut rgb, depth.as_mut(), !layout.video);
+    stats.insert(rgb_key, rgb);
+    if let Some(d) = depth {
         stats.insert(depth_key, d);
-        images
-    } else {
-        stats
-            .entry(rgb_key)
-            .or_default()
-            .add_image(&image.rgb, 3, 1.0 / 255.0);
-        CameraImages {
-            name: name.to_string(),
-            rgb_png: if layout.video {
-                Vec::new()
-            } else {
-                encode::png_rgb(image.width, image.height, &image.rgb)
-            },
-            depth_png: Vec::new(),
-        }
     }
+    images
 }
