@@ -8,6 +8,8 @@
 #   trajectory  record = "trajectory" at 10 fps, 256x192, colour as H.264 video
 #   images      the same with colour as PNG images in the data files
 #   no depth    the video build without depth frames (what ACT trains on)
+#   images, no depth  colour as PNG images and no depth: the build without
+#               the H.264 encoder, what the frames cost to draw and store
 # Usage: scripts/bench-trajectory.sh   (LEAP_BIN_DIR: the binaries, default
 # the test command's; docs/BENCHMARKS.md keeps the figures)
 set -euo pipefail
@@ -35,3 +37,5 @@ build camera --set dataset.cameras=true
 build trajectory --set 'dataset.record="trajectory"'
 build images --set 'dataset.record="trajectory"' --set 'dataset.frames="images"'
 build no-depth --set 'dataset.record="trajectory"' --set dataset.depth=false
+build img-no-depth --set 'dataset.record="trajectory"' --set 'dataset.frames="images"' \
+    --set dataset.depth=false
