@@ -122,6 +122,16 @@ impl Provenance {
 /// Camera names a dataset with cameras carries, in column order.
 pub const CAMERAS: [&str; 3] = ["front", "left", "right"];
 
+/// The column (LeRobot feature) of a camera's colour frames, image or video.
+pub fn colour_key(camera: &str) -> String {
+    format!("observation.images.{camera}")
+}
+
+/// The column (LeRobot feature) of a camera's depth frames.
+pub fn depth_key(camera: &str) -> String {
+    format!("observation.depth.{camera}")
+}
+
 fn image_type() -> DataType {
     DataType::Struct(image_fields())
 }
@@ -141,8 +151,8 @@ pub fn image_columns(cameras: bool) -> Vec<String> {
     ];
     if cameras {
         for c in CAMERAS {
-            cols.push(format!("observation.images.{c}"));
-            cols.push(format!("observation.depth.{c}"));
+            cols.push(colour_key(c));
+            cols.push(depth_key(c));
         }
     }
     cols

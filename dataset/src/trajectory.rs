@@ -32,7 +32,7 @@ use serde_json::{Value, json};
 use leap_common::robot::{ACTION_LEN, ACTION_NAMES, STATE_LEN, STATE_NAMES};
 
 use crate::DatasetError;
-use crate::schema::{CAMERAS, CameraImages, dtype_name};
+use crate::schema::{CAMERAS, CameraImages, colour_key, depth_key, dtype_name};
 
 /// Where a worker's trajectory shard `file_index` is kept in the dataset
 /// folder: `.leap/frames/chunk-XXX/file-YYY.parquet` (its renumbered copy is
@@ -69,11 +69,6 @@ pub fn access_unit_column(camera: &str) -> String {
     format!("h264.{camera}")
 }
 
-/// The LeRobot feature of a camera's colour frames, image or video.
-pub fn colour_key(camera: &str) -> String {
-    format!("observation.images.{camera}")
-}
-
 /// One frame of a trajectory.
 #[derive(Clone, Debug, PartialEq)]
 pub struct FrameRow {
@@ -108,7 +103,7 @@ pub fn image_columns(layout: Layout) -> Vec<String> {
             cols.push(colour_key(c));
         }
         if layout.depth {
-            cols.push(format!("observation.depth.{c}"));
+            cols.push(depth_key(c));
         }
     }
     cols

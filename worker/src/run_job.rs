@@ -13,7 +13,7 @@ use leap_common::job_file::{DatasetMode, DatasetSpec};
 pub use leap_common::jobs::state_config_path;
 use leap_common::jobs::{Job, JobKind};
 use leap_dataset::manifest::{Artifact, Failure};
-use leap_dataset::schema::{ACTION_LEN, DemoRow, Provenance};
+use leap_dataset::schema::{ACTION_LEN, DemoRow, Provenance, colour_key, depth_key};
 use leap_dataset::shard::{ShardInfo, ShardWriter, sha256_hex};
 use leap_dataset::stats::Moments;
 pub use leap_protocol::messages::{JobOutput, JobReport};
@@ -455,20 +455,16 @@ fn encode_demo(
         .or_default()
         .add_vector(&row.action.map(f64::from));
     for (name, image) in &observation.cameras {
-        let mut rgb_stats = stats
-            .remove(&format!("observation.images.{name}"))
-            .unwrap_or_default();
-        let mut depth_stats = stats
-            .remove(&format!("observation.depth.{name}"))
-            .unwrap_or_default();
+        let mut rgb_stats = stats.remove(&colour_key(name)).unwrap_or_default();
+        let mut depth_stats = stats.remove(&depth_key(name)).unwrap_or_default();
         row.cameras.push(camera_encoding::encode_camera(
             name,
             image,
             &mut rgb_stats,
             &mut depth_stats,
         ));
-        stats.insert(format!("observation.images.{name}"), rgb_stats);
-        stats.insert(format!("observation.depth.{name}"), depth_stats);
+        stats.insert(colour_key(name), rgb_stats);
+        stats.insert(depth_key(name), depth_stats);
     }
     row.colormap_png = encode::png_rgb(h.cols, h.rows, &h.rgb);
     row.heightmap_png = encode::png_units(h.cols, h.rows, &heights);

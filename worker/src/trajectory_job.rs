@@ -15,8 +15,8 @@ use std::sync::mpsc;
 use anyhow::Context;
 use leap_common::ids::TransitionId;
 use leap_common::jobs::Job;
-use leap_dataset::schema::CAMERAS;
 use leap_dataset::schema::CameraImages;
+use leap_dataset::schema::{CAMERAS, colour_key, depth_key};
 use leap_dataset::shard::{ShardInfo, sha256_hex};
 use leap_dataset::stats::Moments;
 use leap_dataset::trajectory::{self, FrameRow, Layout};
@@ -215,17 +215,23 @@ fn encode_view(
     layout: Layout,
     stats: &mut BTreeMap<String, Moments>,
 ) -> CameraImages {
-    let rgb_key = trajectory::colour_key(name);
-    let depth_key = format!("observation.depth.{name}");
+    let rgb_key = colour_key(name);
     let mut rgb = stats.remove(&rgb_key).unwrap_or_default();
-    let mut depth = layout
-        .depth
-        .then(|| stats.remove(&depth_key).unwrap_or_default());
-    let images =
-        camera_encoding::encode_camera_with(name, image, &mut rgb, depth.as_mut(), !layout.video);
+    let mut depth = layout.depth.then(|| {
+        let key = depth_key(name);
+        let moments = stats.remove(&key).unwrap_or_default();
+        (key, moments)
+    });
+    let images = camera_encoding::encode_camera_with(
+        name,
+        image,
+        &mut rgb,
+        depth.as_mut().map(|(_, moments)| moments),
+        !layout.video,
+    );
     stats.insert(rgb_key, rgb);
-    if let Some(d) = depth {
-        stats.insert(depth_key, d);
+    if let Some((key, moments)) = depth {
+        stats.insert(key, moments);
     }
     images
 }

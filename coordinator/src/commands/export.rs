@@ -17,7 +17,7 @@ use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use leap_dataset::manifest::Manifest;
 use leap_dataset::pickle::{self, Py};
 use leap_dataset::ravens::{Episode, FIELDS, View};
-use leap_dataset::schema::{ACTION_LEN, CAMERAS};
+use leap_dataset::schema::{ACTION_LEN, CAMERAS, colour_key, depth_key};
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use serde_json::json;
 
@@ -182,8 +182,8 @@ fn episodes(
     for camera in CAMERAS {
         views.push((
             camera,
-            image_bytes(format!("observation.images.{camera}"))?,
-            image_bytes(format!("observation.depth.{camera}"))?,
+            image_bytes(colour_key(camera))?,
+            image_bytes(depth_key(camera))?,
         ));
     }
     let action = column_as::<FixedSizeListArray>(batch, "action", &shard)?;
